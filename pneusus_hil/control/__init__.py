@@ -1,0 +1,1 @@
+"""Pure discrete-time controllers of the pneumatic suspension and their building blocks."""

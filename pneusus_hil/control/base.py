@@ -1,0 +1,64 @@
+"""The interface every controller implements, and the measurement it is stepped with.
+
+A controller is a small stateful object: ``reset()`` puts it back to its initial state and
+``step(t_s, measurement)`` advances it by one control period. It never reads a clock, sleeps,
+logs or touches a bus; time since engagement is passed in. The same object runs offline and in
+the daemon.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the controller is told about the plant at one sample, all SI.
+
+    Attributes:
+        body_height_m: z_s = x1, body displacement from its rest position.
+        body_velocity_m_s: z_s' = x2 (measured or estimated).
+        wheel_height_m: z_u = x3.
+        wheel_velocity_m_s: z_u' = x4 (measured or estimated).
+        bellow_pressure_pa: P_as, bellow pressure deviation from the static pressure.
+        sprung_mass_kg: the sprung mass if the measurement path knows it (offline full-state
+            runs pass the plant's m_s(t), as the paper does); ``None`` makes the controller use
+            its nominal mass to form x5 = A_as P_as / m_s.
+    """
+
+    body_height_m: float
+    body_velocity_m_s: float
+    wheel_height_m: float
+    wheel_velocity_m_s: float
+    bellow_pressure_pa: float
+    sprung_mass_kg: float | None = None
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """Result of one controller step.
+
+    Attributes:
+        valve_voltage_v: the saturated valve command u in V, always finite and within +-u_B.
+        signals: internal signals for telemetry and figures (names carry their units), for
+            example ``tracking_error_m``, ``funnel_upper_m``, ``nussbaum_zeta``, ``theta``.
+    """
+
+    valve_voltage_v: float
+    signals: dict[str, float] = field(default_factory=dict)
+
+
+class Controller(Protocol):
+    """A discrete-time suspension controller stepped at a fixed period."""
+
+    name: str
+    period_s: float
+
+    def reset(self) -> None:
+        """Return to the initial state (time since engagement restarts at zero)."""
+        ...
+
+    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+        """Advance one period; ``t_s`` is the time since engagement in seconds."""
+        ...
