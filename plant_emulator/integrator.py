@@ -25,7 +25,7 @@ def rk4_hold(
     period_s: float,
     substeps: int,
 ) -> State:
-    """Advance ``state`` from ``t_s`` by ``period_s`` with ``substeps`` RK4 steps, u held constant."""
+    """Advance ``state`` by ``period_s`` from ``t_s`` in ``substeps`` RK4 steps, u held."""
     h = period_s / substeps
     half = 0.5 * h
     x = state

@@ -39,8 +39,8 @@ STATE_NAMES: tuple[str, ...] = (
 class PlantOutputs:
     """Derived quantities of one state, all SI.
 
-    ``x5_m_s2`` is A_as P_as / m_s(t); ``relative_suspension_deflection`` is (z_s - z_u)/z_R (eq. 15)
-    and ``relative_tire_force`` is F_t / ((m_s + m_u) g) (eq. 16).
+    ``x5_m_s2`` is A_as P_as / m_s(t); ``relative_suspension_deflection`` is (z_s - z_u)/z_R
+    (eq. 15) and ``relative_tire_force`` is F_t / ((m_s + m_u) g) (eq. 16).
     """
 
     sprung_mass_kg: float
@@ -73,9 +73,8 @@ class QuarterCar:
         deflection_m = z_s - z_u
         deflection_rate_m_s = v_s - v_u
         suspension_n = (
-            (p.suspension_stiffness_n_m + p.pneumatic_stiffness_n_m) * deflection_m
-            + p.suspension_damping_n_s_m * deflection_rate_m_s
-        )
+            p.suspension_stiffness_n_m + p.pneumatic_stiffness_n_m
+        ) * deflection_m + p.suspension_damping_n_s_m * deflection_rate_m_s
         tire_n = p.tire_stiffness_n_m * (z_u - self.road.height_m(t_s)) + p.tire_damping_n_s_m * (
             v_u - self.road.velocity_m_s(t_s)
         )
@@ -93,8 +92,10 @@ class QuarterCar:
         wheel_acceleration = (suspension_n - bellow_n - tire_n) / p.unsprung_mass_kg
         height_m = max(p.bellow_initial_height_m + z_s - z_u, p.minimum_bellow_height_m)
         mass_flow_kg_s = p.valve_flow_gain_kg_s_v * valve_voltage_v
-        pressure_rate = self._gamma_r_t / (p.bellow_area_m2 * height_m) * (
-            mass_flow_kg_s - pressure_pa * p.bellow_area_m2 * (v_s - v_u) * self._inv_r_t
+        pressure_rate = (
+            self._gamma_r_t
+            / (p.bellow_area_m2 * height_m)
+            * (mass_flow_kg_s - pressure_pa * p.bellow_area_m2 * (v_s - v_u) * self._inv_r_t)
         )
         modelling_error_m_s3 = p.modelling_error_amplitude_m_s3 * math.sin(
             p.modelling_error_frequency_rad_s * t_s

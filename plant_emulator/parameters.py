@@ -57,7 +57,9 @@ class PlantParameters:
     minimum_bellow_height_m: float = 0.01
 
     @classmethod
-    def from_table(cls, values: dict, prefix: str = "plant.", source: str | None = None) -> PlantParameters:
+    def from_table(
+        cls, values: dict, prefix: str = "plant.", source: str | None = None
+    ) -> PlantParameters:
         """Build from a TOML table; unknown fields and out-of-range values are rejected."""
         positive = (1e-12, None)
         bounds = {

@@ -108,7 +108,9 @@ def reject_unknown_keys(
     for key in values:
         if key not in known:
             allowed = ", ".join(sorted(known))
-            raise ConfigError(f"{prefix}{key}", values[key], f"unknown field; known: {allowed}", source)
+            raise ConfigError(
+                f"{prefix}{key}", values[key], f"unknown field; known: {allowed}", source
+            )
 
 
 def replace_numbers(

@@ -43,10 +43,13 @@ class ControlOutput:
         valve_voltage_v: the saturated valve command u in V, always finite and within +-u_B.
         signals: internal signals for telemetry and figures (names carry their units), for
             example ``tracking_error_m``, ``funnel_upper_m``, ``nussbaum_zeta``, ``theta``.
+        valid: False when the controller's own computation became non-finite or overflowed
+            (divergence); the voltage is then the safe 0 V and the caller must stop using it.
     """
 
     valve_voltage_v: float
     signals: dict[str, float] = field(default_factory=dict)
+    valid: bool = True
 
 
 class Controller(Protocol):
@@ -62,3 +65,14 @@ class Controller(Protocol):
     def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         """Advance one period; ``t_s`` is the time since engagement in seconds."""
         ...
+
+
+def x5_from_measurement(measurement: Measurement, nominal_mass_kg: float, area_m2: float) -> float:
+    """x5 = A_as P_as / m_s in m/s^2, with the measured mass if known, else the nominal one."""
+    mass_kg = measurement.sprung_mass_kg or nominal_mass_kg
+    return area_m2 * measurement.bellow_pressure_pa / mass_kg
+
+
+def diverged_output(signal_names: tuple[str, ...]) -> ControlOutput:
+    """The output of a controller whose computation failed: 0 V, NaN signals, ``valid=False``."""
+    return ControlOutput(0.0, dict.fromkeys(signal_names, float("nan")), valid=False)

@@ -37,12 +37,16 @@ class PerformanceFunction:
 
     def rho_m(self, t_s: float) -> float:
         """rho(t) in m."""
-        return (self.rho_0_m - self.rho_inf_m) * math.exp(-self.decay_rate_1_s * t_s) + self.rho_inf_m
+        return (self.rho_0_m - self.rho_inf_m) * math.exp(
+            -self.decay_rate_1_s * t_s
+        ) + self.rho_inf_m
 
     def rho_rate_m_s(self, t_s: float) -> float:
         """d rho / dt in m/s."""
-        return -self.decay_rate_1_s * (self.rho_0_m - self.rho_inf_m) * math.exp(
-            -self.decay_rate_1_s * t_s
+        return (
+            -self.decay_rate_1_s
+            * (self.rho_0_m - self.rho_inf_m)
+            * math.exp(-self.decay_rate_1_s * t_s)
         )
 
     def upper_m(self, t_s: float) -> float:

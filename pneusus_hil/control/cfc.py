@@ -1,0 +1,109 @@
+"""Command-filtered backstepping (Farrell et al.) with compensating signals: the "CFC" baseline.
+
+Nominal model, Levant command filters (the same as the proposed controller's) and the
+compensating signals of eq. (25)::
+
+    alpha1 = x_d - k1 e1                      x2c, x2c' = filter(sat(alpha1, limit))
+    alpha2 = -f2 - k2 e2 + x2c' - z1          x3c, x3c' = filter(alpha2)
+    u      = sat((-f3 - k3 e3 + x3c' - z2) / g3)
+    omega1' = -k1 omega1 + omega2 + (x2c - alpha1)
+    omega2' = -k2 omega2 - omega1 + (x3c - alpha2)
+
+with e1 = x1 - x_d, e2 = x2 - x2c, e3 = x5 - x3c and z_i = e_i - omega_i. The compensating
+signals also absorb the magnitude limit on x2c (CONTROL_NOTES change 3). Forward Euler on omega.
+"""
+
+from __future__ import annotations
+
+import math
+
+from pneusus_hil.control.base import (
+    ControlOutput,
+    Measurement,
+    diverged_output,
+    x5_from_measurement,
+)
+from pneusus_hil.control.levant import LevantDifferentiator
+from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.control.saturation import saturate
+
+_SIGNALS = (
+    "tracking_error_m",
+    "funnel_upper_m",
+    "funnel_lower_m",
+    "velocity_command_m_s",
+    "x5_command_m_s2",
+    "compensation_1_m",
+    "compensation_2_m_s",
+    "x5_m_s2",
+    "unsaturated_voltage_v",
+)
+
+
+class CommandFilteredController:
+    """Farrell's command-filtered backstepping on the nominal model."""
+
+    name = "cfc"
+
+    def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
+        self.parameters = parameters
+        self.period_s = period_s
+        self.velocity_filter = LevantDifferentiator(
+            parameters.levant_r1, parameters.levant_r2, period_s
+        )
+        self.x5_filter = LevantDifferentiator(parameters.levant_r1, parameters.levant_r2, period_s)
+        self.compensation_1_m = 0.0
+        self.compensation_2_m_s = 0.0
+
+    def reset(self) -> None:
+        """Filters restart on their next input; compensating signals back to zero."""
+        self.velocity_filter.reset()
+        self.x5_filter.reset()
+        self.compensation_1_m = 0.0
+        self.compensation_2_m_s = 0.0
+
+    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+        """One control period; ``t_s`` is the time since engagement."""
+        try:
+            return self._step(t_s, measurement)
+        except (ArithmeticError, ValueError):
+            return diverged_output(_SIGNALS)
+
+    def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+        p = self.parameters
+        model = p.nominal
+        dt = self.period_s
+        x1 = measurement.body_height_m
+        x2 = measurement.body_velocity_m_s
+        x3 = measurement.wheel_height_m
+        x4 = measurement.wheel_velocity_m_s
+        x5 = x5_from_measurement(measurement, model.sprung_mass_kg, model.bellow_area_m2)
+        e1 = x1 - p.desired_height_m
+        alpha1 = -p.k1 * e1
+        x2c, x2c_rate = self.velocity_filter.step(saturate(alpha1, p.velocity_command_limit_m_s))
+        e2 = x2 - x2c
+        z1 = e1 - self.compensation_1_m
+        alpha2 = -model.f2(x1, x2, x3, x4) - p.k2 * e2 + x2c_rate - z1
+        x3c, x3c_rate = self.x5_filter.step(alpha2)
+        e3 = x5 - x3c
+        z2 = e2 - self.compensation_2_m_s
+        voltage = (-model.f3(x1, x2, x3, x4, x5) - p.k3 * e3 + x3c_rate - z2) / model.g3(x1, x3)
+        omega1, omega2 = self.compensation_1_m, self.compensation_2_m_s
+        self.compensation_1_m = omega1 + dt * (-p.k1 * omega1 + omega2 + (x2c - alpha1))
+        self.compensation_2_m_s = omega2 + dt * (-p.k2 * omega2 - omega1 + (x3c - alpha2))
+        if not (math.isfinite(voltage) and math.isfinite(self.compensation_2_m_s)):
+            return diverged_output(_SIGNALS)
+        return ControlOutput(
+            saturate(voltage, p.saturation_bound_v),
+            {
+                "tracking_error_m": e1,
+                "funnel_upper_m": p.performance.upper_m(t_s),
+                "funnel_lower_m": p.performance.lower_m(t_s),
+                "velocity_command_m_s": x2c,
+                "x5_command_m_s2": x3c,
+                "compensation_1_m": self.compensation_1_m,
+                "compensation_2_m_s": self.compensation_2_m_s,
+                "x5_m_s2": x5,
+                "unsaturated_voltage_v": voltage,
+            },
+        )

@@ -1,0 +1,161 @@
+"""Controller parameters (paper Table 3 plus the documented discrete-time departures).
+
+Every departure from the paper is named here and in the README:
+
+* ``levant_r1`` = 126 instead of Table 3's 40 (less filter lag; CFC needs it at 200 Hz).
+* ``velocity_command_limit_m_s`` = 0.06: Farrell's magnitude limit on the velocity command
+  x2c in CFC, PPF and the proposed controller (without it the body reaches 0.3 m/s).
+* ``theta_projection``: theta is projected onto [0, theta_max] (bounded adaptation).
+* ``nussbaum_zeta_initial`` = 2.0 (N = -1.66, the stabilising lobe for g3 > 0) and a small
+  ``nussbaum_adaptation_gain`` instead of zeta(0) = 0 with gain 1.
+
+The controllers' knowledge of the plant is the :class:`NominalModel`: nominal mass, no k_a,
+no p(t). The baselines use it as their model; the proposed controller uses only u_B and the
+nominal mass to form x5 when the measurement path does not know the sprung mass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
+from pneusus_hil.control.ppf import PerformanceFunction
+from pneusus_hil.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class NominalModel:
+    """What the controllers know of the plant (SI): Table 2 values at the nominal mass."""
+
+    sprung_mass_kg: float = 550.0
+    unsprung_mass_kg: float = 60.0
+    suspension_stiffness_n_m: float = 16000.0
+    suspension_damping_n_s_m: float = 2300.0
+    bellow_initial_height_m: float = 0.18
+    bellow_area_m2: float = 0.0047
+    gas_constant_j_kg_k: float = 287.5
+    polytropic_index: float = 1.4
+    air_temperature_k: float = 293.15
+    valve_flow_gain_kg_s_v: float = 0.0015
+    minimum_bellow_height_m: float = 0.01
+
+    def f2(self, x1: float, x2: float, x3: float, x4: float) -> float:
+        """f2 = (-k_s (x1 - x3) - c_a (x2 - x4)) / m_s in m/s^2 (eq. 18)."""
+        return (
+            -self.suspension_stiffness_n_m * (x1 - x3) - self.suspension_damping_n_s_m * (x2 - x4)
+        ) / self.sprung_mass_kg
+
+    def bellow_height_m(self, x1: float, x3: float) -> float:
+        """z_as0 + x1 - x3, floored for numerical safety."""
+        return max(self.bellow_initial_height_m + x1 - x3, self.minimum_bellow_height_m)
+
+    def f3(self, x1: float, x2: float, x3: float, x4: float, x5: float) -> float:
+        """f3 = -gamma x5 (x2 - x4) / (z_as0 + x1 - x3) in m/s^3 (eq. 18)."""
+        return -self.polytropic_index * x5 * (x2 - x4) / self.bellow_height_m(x1, x3)
+
+    def g3(self, x1: float, x3: float) -> float:
+        """g3 = gamma R T sigma_sv q_as / (m_s (z_as0 + x1 - x3)) in m/s^3 per V (eq. 18)."""
+        return (
+            self.polytropic_index
+            * self.gas_constant_j_kg_k
+            * self.air_temperature_k
+            * self.valve_flow_gain_kg_s_v
+            / (self.sprung_mass_kg * self.bellow_height_m(x1, x3))
+        )
+
+
+_GAIN_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "k1": (1e-6, 1e4),
+    "k2": (1e-6, 1e4),
+    "k3": (1e-6, 1e4),
+    "levant_r1": (1e-6, 1e6),
+    "levant_r2": (1e-6, 1e7),
+    "r2": (1e-6, 1e3),
+    "r3": (1e-6, 1e3),
+    "adaptation_gain": (0.0, 1e3),
+    "leakage": (0.0, 1e3),
+    "node_count": (1, 200),
+    "rbf_width_fraction": (1e-3, 10.0),
+    "velocity_command_limit_m_s": (1e-4, 10.0),
+    "saturation_bound_v": (1e-3, 100.0),
+    "nussbaum_zeta_initial": (-100.0, 100.0),
+    "nussbaum_adaptation_gain": (0.0, 100.0),
+    "desired_height_m": (-0.2, 0.2),
+}
+
+
+@dataclass(frozen=True)
+class ControllerParameters:
+    """Gains and design constants shared by the five controllers (SI where dimensional).
+
+    Attributes:
+        k1, k2, k3: backstepping gains (Table 3: 35, 25, 10), 1/s.
+        levant_r1, levant_r2: Levant command-filter gains R1, R2 (Table 3: 40, 100).
+        r2, r3: Young's-inequality constants of the NN terms (Table 3: 0.1, 0.1).
+        adaptation_gain: m of eq. (67) (Table 3: 1).
+        leakage: q of eq. (67) (Table 3: 1), 1/s.
+        node_count: n, RBF nodes per network (Table 3: 20).
+        rbf_width_fraction: RBF width per axis as a fraction of the operating range.
+        velocity_command_limit_m_s: magnitude limit of the velocity command x2c.
+        saturation_bound_v: u_B of eq. (12).
+        nussbaum_zeta_initial: zeta(0).
+        nussbaum_adaptation_gain: gain on zeta' = gain z3 w (paper: 1).
+        desired_height_m: x_d, constant body-height set point.
+        performance: the prescribed performance funnel (PPF and proposed controllers).
+        nominal: the nominal plant model the controllers use.
+    """
+
+    k1: float = 35.0
+    k2: float = 25.0
+    k3: float = 10.0
+    levant_r1: float = 126.0
+    levant_r2: float = 100.0
+    r2: float = 0.1
+    r3: float = 0.1
+    adaptation_gain: float = 1.0
+    leakage: float = 1.0
+    node_count: int = 20
+    rbf_width_fraction: float = 0.5
+    velocity_command_limit_m_s: float = 0.06
+    saturation_bound_v: float = 10.0
+    nussbaum_zeta_initial: float = 2.0
+    nussbaum_adaptation_gain: float = 0.0
+    desired_height_m: float = 0.0
+    performance: PerformanceFunction = field(default_factory=PerformanceFunction)
+    nominal: NominalModel = field(default_factory=NominalModel)
+
+    @classmethod
+    def from_table(
+        cls, values: dict, prefix: str = "controller.", source: str | None = None
+    ) -> ControllerParameters:
+        """Build from a TOML table (gains at the top level, ``performance`` as a sub-table)."""
+        values = dict(table(values, prefix.rstrip("."), source))
+        performance_values = values.pop("performance", {})
+        result = replace_numbers(cls(), values, prefix, source, _GAIN_BOUNDS)
+        if performance_values:
+            performance_values = table(performance_values, f"{prefix}performance", source)
+            reject_unknown_keys(
+                performance_values,
+                ("rho_0_m", "rho_inf_m", "decay_rate_1_s", "kappa_lower", "kappa_upper"),
+                f"{prefix}performance.",
+                source,
+            )
+            bounds = {
+                "rho_0_m": (1e-6, 1.0),
+                "rho_inf_m": (1e-6, 1.0),
+                "decay_rate_1_s": (1e-6, 1e3),
+                "kappa_lower": (1e-6, 10.0),
+                "kappa_upper": (1e-6, 10.0),
+            }
+            try:
+                performance = replace_numbers(
+                    result.performance, performance_values, f"{prefix}performance.", source, bounds
+                )
+            except ValueError as error:
+                if isinstance(error, ConfigError):
+                    raise
+                raise ConfigError(
+                    f"{prefix}performance", performance_values, str(error), source
+                ) from None
+            result = cls(**{**result.__dict__, "performance": performance})
+        return result

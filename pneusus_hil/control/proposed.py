@@ -1,0 +1,226 @@
+"""The paper's adaptive neural command-filtered backstepping with PPF, Nussbaum gain and
+input saturation (Section III), in a working discrete-time form and a paper-literal form.
+
+Design, step by step (x_d constant; t is the time since engagement)::
+
+    e1 = x1 - x_d, beta = e1 / rho, z1 = S^-1(beta), varsigma = dz1/de1       (eqs. 27-34)
+    alpha1 = e1 rho'/rho - k1 z1 / varsigma                                   (eq. 37)
+    x2c, x2c' = Levant(sat(alpha1, limit)), e2 = x2 - x2c, z2 = e2 - omega2   (eqs. 39-40)
+    alpha2 = -c z1 - z2 S2'S2 theta / (2 r2^2) + x2c' - z2 - k2 e2            (eq. 46)
+    x3c, x3c' = Levant(alpha2), z3 = e3 = x5 - x3c                            (eqs. 52-54)
+    w = k3 z3 + z3 S3'S3 theta / (2 r3^2) [+ z2 - x3c']                       (eq. 61)
+    u = sat(N(zeta) w),  zeta' = gain z3 w                                    (eqs. 12, 61, 62)
+    omega2' = -k2 omega2 + (x3c - alpha2)                                     (eq. 41)
+    theta' = m/(2 r2^2) z2^2 S2'S2 + m/(2 r3^2) z3^2 S3'S3 - q theta          (eq. 67)
+
+The RBF inputs are X2 = [x1, x2] and X3 = [x1, x2, x5].
+
+Default variant (each change from CONTROL_NOTES, each needed in discrete time):
+
+1. implicit (backward-Euler) Levant steps;
+2. unit-consistent V1 = rho^2 z1^2 / 2, so the coupling term is c = rho^2 varsigma z1 instead
+   of the paper's varsigma z1;
+3. |x2c| <= velocity_command_limit_m_s;
+4. the known terms z2 and x3c' are kept outside the network in w (bracketed above);
+5. theta projected onto [0, theta_max], theta_max = min(2 r2^2 k2 / max S2'S2,
+   2 r3^2 k3 / max S3'S3), keeping the NN damping gains below the sampled loop's limit;
+6. zeta(0) = 2.0 (inside the stabilising lobe N < 0 for g3 > 0) and a small zeta gain. This
+   keeps the Nussbaum gain where the sampled loop is stable, and so limits the
+   unknown-control-direction feature: a plant with g3 < 0 would need zeta to travel to the next
+   lobe, which the small gain makes slow. A scaled Nussbaum function is an open improvement.
+
+The ``paper_literal`` variant drops all six changes (forward-Euler filters, R1 = 40, zeta(0) =
+0, gain 1, no limits): it diverges, and the divergence is reported, not raised.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pneusus_hil.control.base import (
+    ControlOutput,
+    Measurement,
+    diverged_output,
+    x5_from_measurement,
+)
+from pneusus_hil.control.levant import LevantDifferentiator
+from pneusus_hil.control.nussbaum import nussbaum_gain
+from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.control.rbf import GaussianLayer
+from pneusus_hil.control.saturation import saturate
+
+#: Operating box of the RBF inputs: x1 in m, x2 in m/s, x5 in m/s^2 (CONTROL_NOTES).
+RBF_BOX_LOW = (-0.06, -0.6, -15.0)
+RBF_BOX_HIGH = (0.06, 0.6, 15.0)
+
+_SIGNALS = (
+    "tracking_error_m",
+    "funnel_upper_m",
+    "funnel_lower_m",
+    "transformed_error",
+    "velocity_command_m_s",
+    "x5_command_m_s2",
+    "compensation_2_m_s",
+    "theta",
+    "nussbaum_zeta",
+    "nussbaum_gain",
+    "x5_m_s2",
+    "unsaturated_voltage_v",
+    "funnel_touched",
+)
+
+
+@dataclass(frozen=True)
+class ProposedVariant:
+    """Switches between the working discrete-time design and the literal transcription."""
+
+    name: str = "proposed"
+    implicit_filters: bool = True
+    weighted_first_step: bool = True
+    limit_velocity_command: bool = True
+    known_terms_outside_network: bool = True
+    project_theta: bool = True
+    levant_r1: float | None = None
+    zeta_initial: float | None = None
+    zeta_gain: float | None = None
+
+
+DEFAULT_VARIANT = ProposedVariant()
+PAPER_LITERAL_VARIANT = ProposedVariant(
+    name="proposed_paper_literal",
+    implicit_filters=False,
+    weighted_first_step=False,
+    limit_velocity_command=False,
+    known_terms_outside_network=False,
+    project_theta=False,
+    levant_r1=40.0,
+    zeta_initial=0.0,
+    zeta_gain=1.0,
+)
+
+
+class ProposedController:
+    """Adaptive neural command-filtered backstepping with PPF, Nussbaum gain and saturation."""
+
+    def __init__(
+        self,
+        parameters: ControllerParameters,
+        period_s: float,
+        variant: ProposedVariant = DEFAULT_VARIANT,
+    ) -> None:
+        self.parameters = parameters
+        self.period_s = period_s
+        self.variant = variant
+        self.name = variant.name
+        r1 = variant.levant_r1 if variant.levant_r1 is not None else parameters.levant_r1
+        implicit = variant.implicit_filters
+        self.velocity_filter = LevantDifferentiator(r1, parameters.levant_r2, period_s, implicit)
+        self.x5_filter = LevantDifferentiator(r1, parameters.levant_r2, period_s, implicit)
+        count, width = parameters.node_count, parameters.rbf_width_fraction
+        self.network_2 = GaussianLayer(RBF_BOX_LOW[:2], RBF_BOX_HIGH[:2], count, width)
+        self.network_3 = GaussianLayer(RBF_BOX_LOW, RBF_BOX_HIGH, count, width)
+        self.theta_max = min(
+            2.0 * parameters.r2**2 * parameters.k2 / self.network_2.maximum_energy,
+            2.0 * parameters.r3**2 * parameters.k3 / self.network_3.maximum_energy,
+        )
+        self.zeta_initial = (
+            variant.zeta_initial
+            if variant.zeta_initial is not None
+            else parameters.nussbaum_zeta_initial
+        )
+        self.zeta_gain = (
+            variant.zeta_gain
+            if variant.zeta_gain is not None
+            else parameters.nussbaum_adaptation_gain
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state: filters, omega2 = 0, theta = 0, zeta = zeta(0)."""
+        self.velocity_filter.reset()
+        self.x5_filter.reset()
+        self.compensation_2_m_s = 0.0
+        self.theta = 0.0
+        self.zeta = self.zeta_initial
+        self.funnel_touches = 0
+
+    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+        """One control period; ``t_s`` is the time since engagement."""
+        try:
+            return self._step(t_s, measurement)
+        except (ArithmeticError, ValueError):
+            return diverged_output(_SIGNALS)
+
+    def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+        p = self.parameters
+        v = self.variant
+        dt = self.period_s
+        performance = p.performance
+        x1 = measurement.body_height_m
+        x2 = measurement.body_velocity_m_s
+        x5 = x5_from_measurement(measurement, p.nominal.sprung_mass_kg, p.nominal.bellow_area_m2)
+
+        # Step 1-2: PPF transform and the virtual velocity.
+        e1 = x1 - p.desired_height_m
+        rho = performance.rho_m(t_s)
+        beta, touched = performance.clamp_beta(e1 / rho)
+        self.funnel_touches += touched
+        z1 = performance.transform(beta)
+        gain = performance.transform_gain(beta, rho)
+        alpha1 = e1 * performance.rho_rate_m_s(t_s) / rho - p.k1 * z1 / gain
+        if v.limit_velocity_command:
+            alpha1 = saturate(alpha1, p.velocity_command_limit_m_s)
+        x2c, x2c_rate = self.velocity_filter.step(alpha1)
+
+        # Step 3: virtual x5 with the first network's damping term.
+        e2 = x2 - x2c
+        z2 = e2 - self.compensation_2_m_s
+        energy_2 = self.network_2.energy((x1, x2))
+        coupling = rho * rho * gain * z1 if v.weighted_first_step else gain * z1
+        theta = self.theta
+        alpha2 = -coupling - z2 * energy_2 * theta / (2.0 * p.r2**2) + x2c_rate - z2 - p.k2 * e2
+        x3c, x3c_rate = self.x5_filter.step(alpha2)
+
+        # Step 4: actual input through the Nussbaum gain and the saturation.
+        z3 = x5 - x3c
+        energy_3 = self.network_3.energy((x1, x2, x5))
+        w = p.k3 * z3 + z3 * energy_3 * theta / (2.0 * p.r3**2)
+        if v.known_terms_outside_network:
+            w += z2 - x3c_rate
+        nussbaum = nussbaum_gain(self.zeta)
+        unsaturated = nussbaum * w
+        voltage = saturate(unsaturated, p.saturation_bound_v)
+
+        # Adaptation (forward Euler), evaluated with this step's errors.
+        signals = {
+            "tracking_error_m": e1,
+            "funnel_upper_m": performance.kappa_upper * rho,
+            "funnel_lower_m": -performance.kappa_lower * rho,
+            "transformed_error": z1,
+            "velocity_command_m_s": x2c,
+            "x5_command_m_s2": x3c,
+            "compensation_2_m_s": self.compensation_2_m_s,
+            "theta": theta,
+            "nussbaum_zeta": self.zeta,
+            "nussbaum_gain": nussbaum,
+            "x5_m_s2": x5,
+            "unsaturated_voltage_v": unsaturated,
+            "funnel_touched": float(touched),
+        }
+        self.compensation_2_m_s += dt * (-p.k2 * self.compensation_2_m_s + (x3c - alpha2))
+        theta_rate = (
+            p.adaptation_gain / (2.0 * p.r2**2) * z2 * z2 * energy_2
+            + p.adaptation_gain / (2.0 * p.r3**2) * z3 * z3 * energy_3
+            - p.leakage * theta
+        )
+        theta += dt * theta_rate
+        if v.project_theta:
+            theta = min(max(theta, 0.0), self.theta_max)
+        self.theta = theta
+        self.zeta += dt * self.zeta_gain * z3 * w
+        if not all(
+            math.isfinite(x) for x in (unsaturated, self.theta, self.zeta, self.compensation_2_m_s)
+        ):
+            return diverged_output(_SIGNALS)
+        return ControlOutput(voltage, signals)

@@ -1,0 +1,70 @@
+"""Gaussian radial-basis-function layer S(X) of eq. (20).
+
+S_i(X) = exp(-sum_j ((X_j - xi_ij) / sigma_j)^2), i = 1..n. Each activation lies in (0, 1], so
+S'S lies in (0, n]. Centres are spread over an operating box with a deterministic Halton
+sequence (scipy.stats.qmc); the width of each axis is a fraction of that axis' range. The paper's
+Table 3 "n = 20, xi = 0.01" cannot be one common centre; this spreading follows CONTROL_NOTES.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.stats import qmc
+
+
+class GaussianLayer:
+    """n Gaussian nodes over the box [low_j, high_j] of each input axis j.
+
+    Args:
+        low: lower corner of the operating box, one value per input (input units).
+        high: upper corner of the operating box.
+        node_count: n, the number of Gaussian nodes.
+        width_fraction: sigma_j = width_fraction * (high_j - low_j).
+    """
+
+    def __init__(
+        self,
+        low: Sequence[float],
+        high: Sequence[float],
+        node_count: int = 20,
+        width_fraction: float = 0.5,
+    ) -> None:
+        if len(low) != len(high) or not low:
+            raise ValueError("low and high need the same, non-zero number of axes")
+        if node_count < 1:
+            raise ValueError("the RBF layer needs at least one node")
+        if any(h <= lo for lo, h in zip(low, high, strict=True)) or width_fraction <= 0.0:
+            raise ValueError("each axis needs high > low and the width fraction must be positive")
+        dimension = len(low)
+        unit = qmc.Halton(d=dimension, scramble=False).random(node_count + 1)[1:]
+        centres = qmc.scale(unit, list(low), list(high))
+        self.centres: list[tuple[float, ...]] = [tuple(float(v) for v in row) for row in centres]
+        self.inverse_widths: tuple[float, ...] = tuple(
+            1.0 / (width_fraction * (h - lo)) for lo, h in zip(low, high, strict=True)
+        )
+        self.node_count = node_count
+        self.maximum_energy = max(self.energy(centre) for centre in self.centres)
+
+    def activations(self, inputs: Sequence[float]) -> list[float]:
+        """S(X): every node's activation in (0, 1]."""
+        result = []
+        for centre in self.centres:
+            distance = 0.0
+            for value, middle, inverse in zip(inputs, centre, self.inverse_widths, strict=True):
+                scaled = (value - middle) * inverse
+                distance += scaled * scaled
+            result.append(math.exp(-distance))
+        return result
+
+    def energy(self, inputs: Sequence[float]) -> float:
+        """S(X)'S(X), in (0, n]; the quantity the controller's adaptive terms use."""
+        return sum(a * a for a in self.activations(inputs))
+
+    def activation_array(self, inputs: np.ndarray) -> np.ndarray:
+        """Vectorised S(X) for a batch of inputs of shape (m, dimension) -> (m, n)."""
+        centres = np.asarray(self.centres)
+        scaled = (inputs[:, None, :] - centres[None, :, :]) * np.asarray(self.inverse_widths)
+        return np.exp(-np.sum(scaled * scaled, axis=2))
