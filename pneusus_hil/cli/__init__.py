@@ -45,6 +45,3 @@ def main(argv: list[str] | None = None) -> int:
         print("pneusus-hil: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())

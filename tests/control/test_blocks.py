@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -79,7 +80,7 @@ def test_funnel_starts_at_rho_0_and_decays_to_rho_inf() -> None:
     assert PAPER_FUNNEL.rho_m(50.0) == pytest.approx(0.0029, rel=1e-9)
     times = np.linspace(0.0, 5.0, 101)
     values = [PAPER_FUNNEL.rho_m(t) for t in times]
-    assert all(a > b for a, b in zip(values, values[1:], strict=False))
+    assert all(a > b for a, b in pairwise(values))
     h = 1e-6
     numeric = (PAPER_FUNNEL.rho_m(0.7 + h) - PAPER_FUNNEL.rho_m(0.7 - h)) / (2 * h)
     assert PAPER_FUNNEL.rho_rate_m_s(0.7) == pytest.approx(numeric, rel=1e-6)
@@ -104,7 +105,9 @@ def test_transform_gain_is_the_derivative_of_z1_with_respect_to_e1() -> None:
     rho = PAPER_FUNNEL.rho_m(0.3)
     for beta in (-0.9, -0.2, 0.0, 0.5, 0.95):
         h = 1e-7
-        numeric = (PAPER_FUNNEL.transform(beta + h) - PAPER_FUNNEL.transform(beta - h)) / (2 * h * rho)
+        numeric = (PAPER_FUNNEL.transform(beta + h) - PAPER_FUNNEL.transform(beta - h)) / (
+            2 * h * rho
+        )
         assert PAPER_FUNNEL.transform_gain(beta, rho) == pytest.approx(numeric, rel=1e-5)
 
 
@@ -139,7 +142,7 @@ def test_nussbaum_lobes_alternate_in_sign_and_grow() -> None:
         assert all(math.copysign(1.0, s) == sign for s in samples)
         assert sign == (-1.0 if k % 2 == 0 else 1.0)  # (pi/2, 3pi/2) is negative
         peaks.append(max(abs(s) for s in samples))
-    assert all(b > a for a, b in zip(peaks, peaks[1:], strict=False))
+    assert all(b > a for a, b in pairwise(peaks))
 
 
 def test_nussbaum_running_mean_reaches_new_highs_and_lows() -> None:
