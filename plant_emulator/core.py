@@ -1,0 +1,328 @@
+"""The plant emulator's pure core: plant state, sensor frames, command validity and hold rule.
+
+No clock, no bus: every time is passed in. One :class:`EmulatorCore` runs one scenario at one
+control period ``period_s``. Per period k (plant time t_k = k * period_s, exactly as the offline
+loop :func:`pneusus_hil.sim.closed_loop.run_closed_loop`):
+
+1. :meth:`EmulatorCore.sensor_frame` gives the sensor sample of the state at t_k;
+2. valve commands are fed in with :meth:`EmulatorCore.on_command_data` (raw payload) or
+   :meth:`EmulatorCore.on_command` (a decoded frame); a command is *valid* when it passes the
+   receive monitor (:class:`pneusus_hil.can.monitor.ReceiveMonitor`: length, E2E CRC, E2E
+   counter, DBC ranges) and, if an answer is expected (lock-step), its ``sensor_counter``
+   equals the expected sensor counter;
+3. :meth:`EmulatorCore.advance` records row k (true state at t_k, ``valve_voltage_v`` as
+   applied) and integrates the plant over [t_k, t_k+1] with ``rk4_hold`` under that voltage.
+
+Hold rule: the latest valid command is held (zero-order hold); after more than
+:data:`HOLD_PERIODS` consecutive periods without a valid command the valve is closed (0 V):
+the command of period j is held through periods j+1..j+3 and 0 V is applied from period j+4.
+Before the first valid command the valve is closed.
+
+The recorded series has exactly the columns :data:`PLANT_COLUMNS` of the offline loop, so its
+KPIs (:func:`plant_kpis`) compare one to one with an offline run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from plant_emulator.integrator import rk4_hold, substeps_for
+from plant_emulator.model import QuarterCar, State
+from pneusus_hil.analysis.kpi import compute_kpis
+from pneusus_hil.can.codec import Codec, CodecError
+from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
+from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
+from pneusus_hil.sim.closed_loop import PLANT_COLUMNS
+from pneusus_hil.sim.comparison import kpi_settings_for
+from pneusus_hil.sim.scenario import Scenario
+
+HOLD_PERIODS = 3
+"""A valid command is held for at most this many further periods; then the valve closes."""
+
+#: Same divergence limits as the offline loop (m, m/s, m, m/s, Pa).
+RUNAWAY_LIMITS: tuple[float, ...] = (1.0, 50.0, 1.0, 50.0, 1e8)
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Optional sensor imperfections added before the wire quantisation of the codec.
+
+    Attributes:
+        height_std_m: standard deviation of white Gaussian noise on both heights (m).
+        pressure_std_pa: standard deviation of white Gaussian noise on the pressure (Pa).
+        height_step_m: extra quantisation step of the heights (m), 0 for none.
+        pressure_step_pa: extra quantisation step of the pressure (Pa), 0 for none.
+        seed: seed of the ``numpy.random.default_rng`` generator; one draw per frame.
+    """
+
+    height_std_m: float = 0.0
+    pressure_std_pa: float = 0.0
+    height_step_m: float = 0.0
+    pressure_step_pa: float = 0.0
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("height_std_m", "pressure_std_pa", "height_step_m", "pressure_step_pa"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, not {value!r}")
+
+    @property
+    def is_active(self) -> bool:
+        """True when any noise or extra quantisation is configured."""
+        return any((self.height_std_m, self.pressure_std_pa, self.height_step_m,
+                    self.pressure_step_pa))
+
+
+class EmulatorCore:
+    """Plant of ``scenario`` stepped at ``period_s`` (s), fed with valve commands.
+
+    Args:
+        scenario: plant, road, load, initial state and duration.
+        period_s: control period in s (use ``1.0 / rate_hz`` to match the offline loop).
+        codec: the CAN codec (default: the project DBC); gives the sensor ranges and decodes.
+        noise: optional sensor noise and extra quantisation.
+        duration_s: simulated time in s (default: the scenario's); the run records
+            ``round(duration_s / period_s) + 1`` rows, as the offline loop.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        period_s: float,
+        codec: Codec | None = None,
+        noise: SensorNoise | None = None,
+        duration_s: float | None = None,
+    ) -> None:
+        if not (math.isfinite(period_s) and 0.0 < period_s <= 1.0):
+            raise ValueError(f"the period must be in (0, 1] s, not {period_s!r}")
+        self.scenario = scenario
+        self.period_s = period_s
+        self.codec = codec if codec is not None else Codec.from_dbc()
+        self.noise = noise if noise is not None else SensorNoise()
+        self._rng = np.random.default_rng(self.noise.seed)
+        duration = scenario.duration_s if duration_s is None else duration_s
+        self.duration_s = duration
+        self.step_count = round(duration / period_s) + 1
+        self.substeps = substeps_for(period_s, scenario.maximum_plant_step_s)
+        self.plant = QuarterCar(scenario.plant, scenario.road, scenario.mass)
+        self.monitor = ReceiveMonitor(
+            self.codec, [ValveCommandFrame], MonitorSettings(control_period_s=period_s)
+        )
+        self._limits = {
+            name: self.codec.limits(SensorFrame, name)
+            for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
+        }
+        self._state: State = scenario.initial_state
+        self._index = 0
+        self._columns = {name: np.full(self.step_count, np.nan) for name in PLANT_COLUMNS}
+        self._pending: ValveCommandFrame | None = None
+        self._held_v: float | None = None
+        self._missed = 0
+        self._expected_counter: int | None = None
+        self.latest_command: ValveCommandFrame | None = None
+        self.applied_commands = 0
+        self.missed_periods = 0
+        self.closed_periods = 0
+        self.unanswered_commands = 0
+        self.invalid_commands = 0
+        self.divergence_time_s: float | None = None
+        self.divergence_reason = ""
+
+    # -- state ---------------------------------------------------------------------------------
+
+    @property
+    def index(self) -> int:
+        """Index k of the current period (rows recorded so far)."""
+        return self._index
+
+    @property
+    def t_s(self) -> float:
+        """Plant time t_k = k * period_s in s of the current state."""
+        return self._index * self.period_s
+
+    @property
+    def state(self) -> State:
+        """True plant state at :attr:`t_s` (m, m/s, m, m/s, Pa)."""
+        return self._state
+
+    @property
+    def finished(self) -> bool:
+        """True when every row is recorded or the plant diverged."""
+        return self._index >= self.step_count or self.divergence_time_s is not None
+
+    # -- sensors -------------------------------------------------------------------------------
+
+    def sensor_frame(self) -> SensorFrame:
+        """Sensor sample of the state at :attr:`t_s` (counter 0; the packer sets it).
+
+        True heights and pressure, plus the configured noise and extra quantisation, clipped
+        to the DBC ranges (a real sensor saturates); the codec quantises on the wire.
+        """
+        body_m, _, wheel_m, _, pressure_pa = self._state
+        noise = self.noise
+        if noise.is_active:
+            draw = self._rng.standard_normal(3)
+            body_m = _step(body_m + noise.height_std_m * float(draw[0]), noise.height_step_m)
+            wheel_m = _step(wheel_m + noise.height_std_m * float(draw[1]), noise.height_step_m)
+            pressure_pa = _step(pressure_pa + noise.pressure_std_pa * float(draw[2]),
+                                noise.pressure_step_pa)
+        return SensorFrame(
+            body_height_m=self._clip("body_height_m", body_m),
+            wheel_height_m=self._clip("wheel_height_m", wheel_m),
+            bellow_pressure_pa=self._clip("bellow_pressure_pa", pressure_pa),
+        )
+
+    def _clip(self, name: str, value: float) -> float:
+        low, high = self._limits[name]
+        if not math.isfinite(value):
+            return 0.0
+        return min(max(value, low), high)
+
+    # -- commands ------------------------------------------------------------------------------
+
+    def expect_answer_to(self, sensor_counter: int | None) -> None:
+        """Lock-step: only a command with this ``sensor_counter`` (0..15) counts from now on.
+
+        ``None`` accepts any valid command (real time). Setting an expectation also drops a
+        pending command not yet applied (it answered an earlier frame).
+        """
+        if sensor_counter is not None and not 0 <= sensor_counter <= 15:
+            raise ValueError(f"a sensor counter is 0..15, not {sensor_counter!r}")
+        self._expected_counter = sensor_counter
+        if sensor_counter is not None:
+            self._pending = None
+
+    def on_command_data(
+        self, t_s: float, arbitration_id: int, data: bytes | bytearray, *,
+        is_extended_id: bool = False,
+    ) -> ValveCommandFrame | None:
+        """Feed one received frame at monotonic time ``t_s`` (s, never decreasing).
+
+        Returns the command if it is valid and becomes the command of the current period,
+        else ``None`` (not a command, corrupted, repeated or out of order, or in lock-step an
+        answer to another sensor frame). Other identifiers are ignored.
+        """
+        spec = self.codec.spec_for_id(arbitration_id, is_extended_id)
+        watched = spec is not None and spec.frame_type is ValveCommandFrame
+        frame = self.monitor.on_frame(t_s, arbitration_id, data, is_extended_id=is_extended_id)
+        if not watched:
+            return None
+        if not isinstance(frame, ValveCommandFrame):
+            self.invalid_commands += 1
+            return None
+        if self._expected_counter is not None and frame.sensor_counter != self._expected_counter:
+            self.unanswered_commands += 1
+            return None
+        self._pending = frame
+        self.latest_command = frame
+        return frame
+
+    def on_command(self, t_s: float, frame: ValveCommandFrame) -> ValveCommandFrame | None:
+        """:meth:`on_command_data` for a decoded frame (re-encoded with its own counter).
+
+        A frame that cannot be encoded (out of range, non-finite) is invalid.
+        """
+        spec = self.codec.spec(ValveCommandFrame)
+        try:
+            data = self.codec.encode(frame)
+        except CodecError:
+            self.invalid_commands += 1
+            return None
+        return self.on_command_data(t_s, spec.arbitration_id, data)
+
+    def monitor_counts(self) -> ReceiveCounts:
+        """Receive-monitor counts of the command frame."""
+        return self.monitor.counts(ValveCommandFrame)
+
+    def next_voltage_v(self) -> float:
+        """The voltage :meth:`advance` would apply now (V), without changing any state."""
+        if self._pending is not None:
+            return self._pending.valve_voltage_v
+        if self._held_v is not None and self._missed + 1 <= HOLD_PERIODS:
+            return self._held_v
+        return 0.0
+
+    # -- integration ---------------------------------------------------------------------------
+
+    def advance(self) -> float:
+        """Record row k, integrate one period under the held command; return the voltage (V)."""
+        if self.finished:
+            raise RuntimeError("the run is finished; no further period to advance")
+        t_s = self.t_s
+        state = self._state
+        if not _state_is_sane(state):
+            self._diverge(t_s, "plant state non-finite or runaway")
+            return 0.0
+        voltage = self.next_voltage_v()
+        if self._pending is not None:
+            self._held_v = voltage
+            self._missed = 0
+            self.applied_commands += 1
+        else:
+            self._missed += 1
+            self.missed_periods += 1
+            if self._missed > HOLD_PERIODS:
+                self._held_v = None
+                self.closed_periods += 1
+        self._pending = None
+        derived = self.plant.outputs(t_s, state)
+        row = (
+            t_s, *state, derived.road_height_m, derived.sprung_mass_kg,
+            derived.body_acceleration_m_s2, derived.relative_suspension_deflection,
+            derived.relative_tire_force, voltage,
+        )
+        for name, value in zip(PLANT_COLUMNS, row, strict=True):
+            self._columns[name][self._index] = value
+        self._index += 1
+        try:
+            self._state = rk4_hold(
+                self.plant.derivative, t_s, state, voltage, self.period_s, self.substeps
+            )
+        except (ArithmeticError, ValueError):
+            self._diverge(t_s + self.period_s, "plant integration overflowed")
+        return voltage
+
+    def _diverge(self, t_s: float, reason: str) -> None:
+        self.divergence_time_s = t_s
+        self.divergence_reason = reason
+
+    # -- results -------------------------------------------------------------------------------
+
+    def series(self) -> dict[str, np.ndarray]:
+        """Recorded true-state series, columns :data:`PLANT_COLUMNS` (copies, SI units)."""
+        return {name: values[: self._index].copy() for name, values in self._columns.items()}
+
+    def kpis(self) -> dict[str, float]:
+        """KPIs of the true states (:func:`plant_kpis` of :meth:`series`)."""
+        return plant_kpis(self.series(), self.scenario, self.divergence_time_s)
+
+
+def plant_kpis(
+    series: Mapping[str, np.ndarray], scenario: Scenario, divergence_time_s: float | None = None
+) -> dict[str, float]:
+    """``compute_kpis`` of true-state series, with the true tracking error x1 - x_d (m).
+
+    Use it on an offline run's series too, so both sides are measured the same way (the
+    offline run's own ``tracking_error_m`` is the controller's, from its measurement).
+    """
+    columns = dict(series)
+    columns["tracking_error_m"] = (
+        np.asarray(series["body_height_m"], dtype=float) - scenario.controller.desired_height_m
+    )
+    return compute_kpis(columns, kpi_settings_for(scenario), divergence_time_s)
+
+
+def _step(value: float, step: float) -> float:
+    return value if step <= 0.0 else round(value / step) * step
+
+
+def _state_is_sane(state: State) -> bool:
+    return all(
+        math.isfinite(value) and abs(value) < limit
+        for value, limit in zip(state, RUNAWAY_LIMITS, strict=True)
+    )
