@@ -1,0 +1,45 @@
+"""``pneusus-hil run --config FILE``: the controller daemon."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pneusus_hil.daemon.config import load_daemon_config
+from pneusus_hil.errors import ConfigError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``run`` parser."""
+    parser = subparsers.add_parser("run", help="run the controller daemon on a CAN bus")
+    parser.add_argument("--config", required=True, help="daemon configuration TOML file")
+    parser.add_argument(
+        "--duration-s",
+        default=None,
+        help="stop after this many seconds (default: run until stopped)",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(arguments: argparse.Namespace) -> int:
+    """Load and validate the configuration, then run the daemon until stopped."""
+    from pneusus_hil.daemon.service import run_daemon
+
+    config = load_daemon_config(arguments.config)
+    dbc_path = config.daemon.dbc_path
+    if dbc_path is not None and not Path(dbc_path).is_file():
+        raise ConfigError("daemon.dbc", str(dbc_path), "no such file", config.source)
+    duration_s = None
+    if arguments.duration_s is not None:
+        try:
+            duration_s = float(arguments.duration_s)
+        except ValueError:
+            raise ConfigError("--duration-s", arguments.duration_s, "must be a number") from None
+        if not duration_s > 0.0:
+            raise ConfigError("--duration-s", arguments.duration_s, "must be > 0")
+    summary = run_daemon(config, duration_s=duration_s)
+    print(
+        f"daemon stopped: {summary.control_steps} control steps, {summary.engagements} "
+        f"engagements, {summary.overruns} overruns, {summary.bus_errors} bus errors"
+    )
+    return 0

@@ -1,0 +1,134 @@
+"""The daemon process: the only impure loop. Bus, monotonic clock and recording live here.
+
+Event-driven on the sensor frame with a watchdog: ``recv`` waits at most until the core's next
+deadline (watchdog or status schedule, absolute times from one monotonic start, so the
+schedule does not drift); every received frame goes to :class:`DaemonCore`, whatever it returns
+is packed (E2E counter and CRC) and sent. Handling one sensor frame for longer than a control
+period counts as an overrun. A send or receive error is counted and the loop goes on: a peer
+that disappears and comes back is recovered without a restart.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from types import FrameType
+
+import can
+
+from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec, FramePacker
+from pneusus_hil.can.recording import FrameRecorder
+from pneusus_hil.can.transport import TransportConfig, open_bus
+from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.daemon.config import DaemonConfig
+from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+
+_MAXIMUM_WAIT_S = 0.05
+
+
+@dataclass
+class DaemonSummary:
+    """What a finished daemon run reports (counts; latencies in s)."""
+
+    received_frames: int = 0
+    sent_frames: int = 0
+    bus_errors: int = 0
+    overruns: int = 0
+    control_steps: int = 0
+    engagements: int = 0
+    handling_times_s: list[float] = field(default_factory=list)
+
+
+def core_settings_from(config: DaemonConfig) -> CoreSettings:
+    """The control core's settings from a validated daemon configuration."""
+    return CoreSettings(
+        controller=config.daemon.controller,
+        rate_hz=float(config.daemon.rate_hz),
+        controller_parameters=ControllerParameters(),
+        state_machine=config.state_machine,
+        safety=config.safety,
+        estimator=config.estimator,
+        sensor_timeout_periods=config.daemon.sensor_timeout_periods,
+    )
+
+
+def transport_from(config: DaemonConfig) -> TransportConfig:
+    """The bus to open, from the ``[bus]`` table."""
+    return TransportConfig(
+        interface=config.bus.interface,
+        channel=config.bus.channel,
+        port=config.bus.port,
+        bitrate_bit_s=config.bus.bitrate_bit_s,
+    )
+
+
+def run_daemon(
+    config: DaemonConfig,
+    stop: threading.Event | None = None,
+    duration_s: float | None = None,
+) -> DaemonSummary:
+    """Run until ``stop`` is set, SIGTERM/SIGINT arrives or ``duration_s`` has passed."""
+    codec = Codec.from_dbc(config.daemon.dbc_path or DEFAULT_DBC_PATH)
+    core = DaemonCore(core_settings_from(config), codec)
+    packer = FramePacker(codec)
+    stop = stop or threading.Event()
+    _install_signal_handlers(stop)
+    bus = open_bus(transport_from(config))
+    recorder = FrameRecorder.open([config.log.candump_path]) if config.log.candump_path else None
+    summary = DaemonSummary()
+    start_s = time.monotonic()
+    try:
+        while not stop.is_set():
+            now_s = time.monotonic() - start_s
+            if duration_s is not None and now_s >= duration_s:
+                break
+            wait_s = min(max(core.next_deadline_s() - now_s, 0.0), _MAXIMUM_WAIT_S)
+            try:
+                message = bus.recv(timeout=wait_s)
+            except can.CanError:
+                summary.bus_errors += 1
+                message = None
+            handling_started = time.perf_counter()
+            now_s = time.monotonic() - start_s
+            out = []
+            if message is not None and not message.is_error_frame:
+                summary.received_frames += 1
+                if recorder is not None:
+                    recorder.record(message, now_s)
+                out = core.on_frame(now_s, message.arbitration_id, bytes(message.data))
+            out += core.on_tick(now_s)
+            for frame in out:
+                packed = packer.pack(frame, now_s)
+                try:
+                    bus.send(packed)
+                    summary.sent_frames += 1
+                except can.CanError:
+                    summary.bus_errors += 1
+                if recorder is not None:
+                    recorder.record(packed, now_s)
+            if out and message is not None:
+                handling_s = time.perf_counter() - handling_started
+                summary.handling_times_s.append(handling_s)
+                if handling_s > core.period_s:
+                    core.counters.overruns += 1
+    finally:
+        bus.shutdown()
+        if recorder is not None:
+            recorder.close()
+    summary.overruns = core.counters.overruns
+    summary.control_steps = core.counters.control_steps
+    summary.engagements = core.counters.engagements
+    return summary
+
+
+def _install_signal_handlers(stop: threading.Event) -> None:
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
