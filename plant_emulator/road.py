@@ -154,8 +154,9 @@ class Iso8608Road:
     Between grid points the height is the cubic Hermite interpolant of those exact values and
     slopes, and ``velocity_m_s`` is the exact time derivative of that interpolant, so the two are
     consistent and continuous. Per call this is one floor, one list lookup and a Horner step in
-    plain Python (about 0.5 us), with no numpy call. The interpolation error is below 1e-5 of the
-    amplitude of the shortest wave.
+    plain Python (about 0.5 us), with no numpy call. For the shortest wave the interpolation error
+    is (omega h)^4 / 384 = 2.5e-5 of its height amplitude and 2.5e-4 of its velocity amplitude;
+    longer waves, which carry almost all of the roughness, are far more accurate.
 
     Attributes:
         road_class: ISO 8608 class, "A" (very good) to "E" (very poor).
