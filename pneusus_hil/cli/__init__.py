@@ -16,6 +16,8 @@ from pneusus_hil.errors import PneususError
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "simulate",
     "compare",
+    "dbc_report",
+    "run",
 )
 
 

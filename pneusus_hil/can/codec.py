@@ -1,0 +1,482 @@
+"""The codec of the pneusus CAN matrix: the only module that knows DBC message and signal names.
+
+It loads ``dbc/pneusus.dbc`` with cantools in strict mode, encodes typed frames strictly
+(every value range-checked; an error names the field, the DBC signal, the bound and the value),
+applies E2E Profile 2 on send and checks it on receive (:mod:`pneusus_hil.can.e2e`, shared by
+both sides), and decodes into the frozen dataclasses of :mod:`pneusus_hil.can.frames` in SI
+units. :meth:`Codec.quantize` and :meth:`Codec.resolution` give the wire quantization so that
+offline runs can apply exactly the same rounding.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+import numpy as np
+from cantools.database.can import Database
+from cantools.database.can import Message as DbcMessage
+from cantools.database.can.signal import Signal
+
+from pneusus_hil.can import e2e
+from pneusus_hil.can.frames import (
+    AdaptationFrame,
+    ControllerSelection,
+    DaemonState,
+    FaultFlag,
+    Frame,
+    ReceiveDiagnosticsFrame,
+    SensorFrame,
+    StatusFrame,
+    SupervisorRequest,
+    ValveCommandFrame,
+)
+from pneusus_hil.errors import ConfigError, PneususError
+
+DEFAULT_DBC_PATH = Path(__file__).resolve().parents[2] / "dbc" / "pneusus.dbc"
+"""The project's CAN matrix (``dbc/pneusus.dbc`` at the repository root)."""
+
+
+class CodecError(PneususError, ValueError):
+    """A frame cannot be encoded or decoded. ``kind`` names the receive-monitor failure kind."""
+
+    kind = "codec"
+
+
+class UnknownFrameError(CodecError):
+    """The arbitration identifier is not in the DBC."""
+
+    kind = "unknown_id"
+
+
+class FrameLengthError(CodecError):
+    """The data length differs from the DBC message length."""
+
+    kind = "length"
+
+
+class E2eCrcError(CodecError):
+    """The E2E Profile 2 CRC in byte 0 does not match."""
+
+    kind = "crc"
+
+
+class SignalRangeError(CodecError):
+    """A value lies outside its DBC range, is not finite, or is not a defined enum value."""
+
+    kind = "out_of_range"
+
+
+@dataclass(frozen=True)
+class MessageSpec:
+    """What the bus layers need to know about one DBC message, without its signal names."""
+
+    name: str
+    frame_type: type
+    arbitration_id: int
+    is_extended_id: bool
+    length_bytes: int
+    cycle_time_s: float | None
+    """``GenMsgCycleTime`` in seconds; ``None`` for event-driven frames."""
+    follows_control_rate: bool
+    """Sent once per control period (``ControlRateFrame = Yes``); the DBC period is the default."""
+    e2e: e2e.Profile2 | None
+    senders: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class _Field:
+    """One dataclass field bound to one DBC signal."""
+
+    field: str
+    signal: str
+    kind: str  # "number", "integer", "enum", "bool" or "flag"
+    enum_type: type[enum.IntEnum] | None = None
+    flag: FaultFlag = FaultFlag.NONE
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class _Binding:
+    message: str
+    frame_type: type
+    crc_signal: str | None
+    counter_signal: str | None
+    fields: tuple[_Field, ...]
+
+
+_FAULT_SIGNALS: tuple[tuple[str, FaultFlag], ...] = (
+    ("StatusFaultSensorTimeout", FaultFlag.SENSOR_TIMEOUT),
+    ("StatusFaultSensorInvalid", FaultFlag.SENSOR_INVALID),
+    ("StatusFaultRequestTimeout", FaultFlag.REQUEST_TIMEOUT),
+    ("StatusFaultLoopOverrun", FaultFlag.LOOP_OVERRUN),
+    ("StatusFaultNonFinite", FaultFlag.NON_FINITE),
+    ("StatusFaultValveSaturated", FaultFlag.VALVE_SATURATED),
+    ("StatusFaultMeasurementRange", FaultFlag.MEASUREMENT_RANGE),
+    ("StatusFaultInternal", FaultFlag.INTERNAL),
+)
+
+_BINDINGS: tuple[_Binding, ...] = (
+    _Binding("CornerSensor", SensorFrame, "SensorCrc", "SensorCounter", (
+        _Field("body_height_m", "SensorBodyHeight", "number", unit="m"),
+        _Field("wheel_height_m", "SensorWheelHeight", "number", unit="m"),
+        _Field("bellow_pressure_pa", "SensorBellowPressure", "number", unit="Pa"),
+    )),
+    _Binding("ValveCommand", ValveCommandFrame, "CommandCrc", "CommandCounter", (
+        _Field("valve_voltage_v", "CommandValveVoltage", "number", unit="V"),
+        _Field("controller", "CommandController", "enum", ControllerSelection),
+        _Field("daemon_state", "CommandDaemonState", "enum", DaemonState),
+        _Field("sensor_counter", "CommandSensorCounter", "integer"),
+    )),
+    _Binding("SupervisorRequest", SupervisorRequest, "RequestCrc", "RequestCounter", (
+        _Field("enable_requested", "RequestEnable", "bool"),
+        _Field("controller", "RequestController", "enum", ControllerSelection),
+        _Field("freshness_value", "RequestFreshnessValue", "integer"),
+        _Field("authenticator", "RequestAuthenticator", "integer"),
+    )),
+    _Binding("ControllerStatus", StatusFrame, "StatusCrc", "StatusCounter", (
+        _Field("daemon_state", "StatusDaemonState", "enum", DaemonState),
+        *(_Field("fault_flags", name, "flag", flag=flag) for name, flag in _FAULT_SIGNALS),
+        _Field("tracking_error_m", "StatusTrackingError", "number", unit="m"),
+        _Field("ppf_bound_m", "StatusPpfBound", "number", unit="m"),
+        _Field("overrun_count", "StatusOverrunCount", "integer"),
+    )),
+    _Binding("ControllerAdaptation", AdaptationFrame, "AdaptationCrc", "AdaptationCounter", (
+        _Field("nussbaum_gain", "AdaptationNussbaumGain", "number"),
+        _Field("theta", "AdaptationTheta", "number"),
+    )),
+    _Binding("ReceiveDiagnostics", ReceiveDiagnosticsFrame, None, None, (
+        _Field("timeout_count", "RxDiagTimeoutCount", "integer"),
+        _Field("crc_failure_count", "RxDiagCrcFailureCount", "integer"),
+        _Field("length_failure_count", "RxDiagLengthFailureCount", "integer"),
+        _Field("repeated_count", "RxDiagRepeatedCount", "integer"),
+        _Field("skipped_count", "RxDiagSkippedCount", "integer"),
+        _Field("sequence_failure_count", "RxDiagSequenceFailureCount", "integer"),
+        _Field("range_failure_count", "RxDiagRangeFailureCount", "integer"),
+        _Field("unknown_id_count", "RxDiagUnknownIdCount", "integer"),
+    )),
+)
+
+
+class Codec:
+    """Strict encoder/decoder between typed frames and 8-byte CAN payloads."""
+
+    def __init__(self, database: Database, source: str = "<database>") -> None:
+        self._source = source
+        self._bindings: dict[type, _Binding] = {b.frame_type: b for b in _BINDINGS}
+        self._messages: dict[type, DbcMessage] = {}
+        self._specs: dict[type, MessageSpec] = {}
+        self._by_id: dict[tuple[int, bool], type] = {}
+        dbc_names = {message.name for message in database.messages}
+        missing = [b.message for b in _BINDINGS if b.message not in dbc_names]
+        extra = sorted(dbc_names - {b.message for b in _BINDINGS})
+        if missing or extra:
+            raise ConfigError("dbc", source, f"messages missing {missing}, unexpected {extra}")
+        for binding in _BINDINGS:
+            message = database.get_message_by_name(binding.message)
+            self._check_binding(binding, message)
+            spec = _spec_of(message, binding, source)
+            self._messages[binding.frame_type] = message
+            self._specs[binding.frame_type] = spec
+            self._by_id[(spec.arbitration_id, spec.is_extended_id)] = binding.frame_type
+
+    @classmethod
+    def from_dbc(cls, path: str | Path = DEFAULT_DBC_PATH) -> Codec:
+        """Load a DBC file in cantools' strict mode; errors become :class:`ConfigError`."""
+        dbc_path = Path(path)
+        try:
+            database = cantools.database.load_file(dbc_path, database_format="dbc", strict=True)
+        except FileNotFoundError:
+            raise ConfigError("dbc", str(dbc_path), "no such file") from None
+        except Exception as error:  # cantools raises several parser-specific types
+            raise ConfigError("dbc", str(dbc_path), f"not a valid DBC ({error})") from None
+        assert isinstance(database, Database)
+        return cls(database, str(dbc_path))
+
+    @property
+    def specs(self) -> tuple[MessageSpec, ...]:
+        """Every message, in DBC order."""
+        return tuple(self._specs.values())
+
+    def spec(self, frame_type: type) -> MessageSpec:
+        """The message specification of a frame type."""
+        try:
+            return self._specs[frame_type]
+        except KeyError:
+            raise CodecError(f"{frame_type!r} is not a frame type of the pneusus DBC") from None
+
+    def spec_for_id(self, arbitration_id: int, is_extended_id: bool = False) -> MessageSpec | None:
+        """The message with this identifier, or ``None`` when the DBC has none."""
+        frame_type = self._by_id.get((arbitration_id, is_extended_id))
+        return None if frame_type is None else self._specs[frame_type]
+
+    def encode(self, frame: Frame) -> bytes:
+        """Encode ``frame`` strictly (range-checked) and apply E2E Profile 2 where the DBC says."""
+        binding = self._binding(type(frame))
+        message = self._messages[type(frame)]
+        spec = self._specs[type(frame)]
+        values: dict[str, Any] = {}
+        for item in binding.fields:
+            signal = message.get_signal_by_name(item.signal)
+            values[item.signal] = self._signal_value(frame, item, signal, binding)
+        if binding.counter_signal is not None:
+            values[binding.counter_signal] = self._checked_number(
+                frame, "counter", frame.counter, message, binding.counter_signal, ""
+            )
+        if binding.crc_signal is not None:
+            values[binding.crc_signal] = 0
+        data = message.encode(values, scaling=True, strict=True)
+        if spec.e2e is not None:
+            data = spec.e2e.protect(data, int(frame.counter))
+        return bytes(data)
+
+    def to_message(self, frame: Frame, timestamp_s: float = 0.0) -> can.Message:
+        """Encode ``frame`` into a classic CAN :class:`can.Message` (timestamp passed in)."""
+        spec = self.spec(type(frame))
+        return can.Message(
+            timestamp=timestamp_s,
+            arbitration_id=spec.arbitration_id,
+            is_extended_id=spec.is_extended_id,
+            data=self.encode(frame),
+            is_fd=False,
+            is_rx=False,
+        )
+
+    def decode(self, arbitration_id: int, data: bytes | bytearray, *,
+               is_extended_id: bool = False) -> Frame:
+        """Check length, E2E CRC and every range, then decode into a frame in SI units.
+
+        Raises :class:`UnknownFrameError`, :class:`FrameLengthError`, :class:`E2eCrcError` or
+        :class:`SignalRangeError` (their ``kind`` is the receive-monitor failure kind).
+        """
+        spec = self.spec_for_id(arbitration_id, is_extended_id)
+        if spec is None:
+            raise UnknownFrameError(f"identifier 0x{arbitration_id:X} is not in {self._source}")
+        payload = bytes(data)
+        if len(payload) != spec.length_bytes:
+            raise FrameLengthError(
+                f"{spec.name}: expected {spec.length_bytes} bytes, got {len(payload)}"
+            )
+        if spec.e2e is not None and not spec.e2e.crc_is_valid(payload):
+            raise E2eCrcError(f"{spec.name}: E2E Profile 2 CRC mismatch in {payload.hex(' ')}")
+        binding = self._bindings[spec.frame_type]
+        message = self._messages[spec.frame_type]
+        raw = message.decode(payload, decode_choices=False, scaling=False)
+        for name, raw_value in raw.items():
+            _check_raw(message.get_signal_by_name(name), raw_value, spec.name)
+        arguments: dict[str, Any] = {}
+        for item in binding.fields:
+            signal = message.get_signal_by_name(item.signal)
+            value = signal.conversion.raw_to_scaled(raw[item.signal], decode_choices=False)
+            arguments[item.field] = _from_signal(item, value, arguments.get(item.field), spec.name)
+        if binding.counter_signal is not None:
+            arguments["counter"] = int(raw[binding.counter_signal])
+        return spec.frame_type(**arguments)
+
+    def decode_message(self, message: can.Message) -> Frame:
+        """:meth:`decode` for a :class:`can.Message`."""
+        return self.decode(message.arbitration_id, message.data,
+                           is_extended_id=message.is_extended_id)
+
+    def resolution(self, frame_type: type, field: str) -> float:
+        """Quantization step of a numeric field in its SI unit (e.g. 1e-5 m for heights)."""
+        return float(self._numeric_signal(frame_type, field).scale)
+
+    def limits(self, frame_type: type, field: str) -> tuple[float, float]:
+        """The DBC range ``(minimum, maximum)`` of a numeric field in its SI unit."""
+        signal = self._numeric_signal(frame_type, field)
+        assert signal.minimum is not None and signal.maximum is not None
+        return float(signal.minimum), float(signal.maximum)
+
+    def quantize(self, frame_type: type, field: str, value: float) -> float:
+        """The value a receiver decodes when ``value`` is sent: the exact wire rounding."""
+        signal = self._numeric_signal(frame_type, field)
+        binding = self._binding(frame_type)
+        message = self._messages[frame_type]
+        item = next(f for f in binding.fields if f.field == field)
+        checked = self._checked_number(
+            frame_type, field, value, message, item.signal, item.unit
+        )
+        raw = signal.conversion.numeric_scaled_to_raw(checked)
+        return float(signal.conversion.raw_to_scaled(raw, decode_choices=False))
+
+    def quantize_array(self, frame_type: type, field: str, values: Iterable[float]) -> np.ndarray:
+        """:meth:`quantize` applied element-wise (for offline runs of recorded signals)."""
+        return np.array([self.quantize(frame_type, field, float(v)) for v in values], dtype=float)
+
+    def _binding(self, frame_type: type) -> _Binding:
+        try:
+            return self._bindings[frame_type]
+        except KeyError:
+            raise CodecError(f"{frame_type!r} is not a frame type of the pneusus DBC") from None
+
+    def _numeric_signal(self, frame_type: type, field: str) -> Signal:
+        binding = self._binding(frame_type)
+        for item in binding.fields:
+            if item.field == field and item.kind == "number":
+                return self._messages[frame_type].get_signal_by_name(item.signal)
+        numeric = [f.field for f in binding.fields if f.kind == "number"]
+        raise CodecError(
+            f"{frame_type.__name__} has no numeric field {field!r}; numeric: {numeric}"
+        )
+
+    def _signal_value(self, frame: Frame, item: _Field, signal: Signal, binding: _Binding) -> Any:
+        value = getattr(frame, item.field)
+        message = self._messages[type(frame)]
+        if item.kind == "flag":
+            return 1 if FaultFlag(value) & item.flag else 0
+        if item.kind == "bool":
+            if not isinstance(value, bool):
+                raise SignalRangeError(
+                    f"{type(frame).__name__}.{item.field} = {value!r}: must be True or False "
+                    f"(DBC signal {binding.message}.{item.signal})"
+                )
+            return int(value)
+        if item.kind == "enum":
+            assert item.enum_type is not None
+            try:
+                member = item.enum_type(value)
+            except ValueError:
+                allowed = ", ".join(m.name for m in item.enum_type)
+                raise SignalRangeError(
+                    f"{type(frame).__name__}.{item.field} = {value!r}: not one of {allowed} "
+                    f"(DBC signal {binding.message}.{item.signal})"
+                ) from None
+            return int(member)
+        return self._checked_number(frame, item.field, value, message, item.signal, item.unit)
+
+    @staticmethod
+    def _checked_number(owner: object, field: str, value: object, message: DbcMessage,
+                        signal_name: str, unit: str) -> float | int:
+        owner_name = owner.__name__ if isinstance(owner, type) else type(owner).__name__
+        where = f"(DBC signal {message.name}.{signal_name})"
+        signal = message.get_signal_by_name(signal_name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise SignalRangeError(f"{owner_name}.{field} = {value!r}: must be a number {where}")
+        if not math.isfinite(value):
+            raise SignalRangeError(f"{owner_name}.{field} = {value!r}: must be finite {where}")
+        unit_text = f" {unit}" if unit else ""
+        if signal.minimum is not None and value < signal.minimum:
+            raise SignalRangeError(
+                f"{owner_name}.{field} = {value:g}{unit_text} is below the minimum "
+                f"{signal.minimum:g}{unit_text} {where}"
+            )
+        if signal.maximum is not None and value > signal.maximum:
+            raise SignalRangeError(
+                f"{owner_name}.{field} = {value:g}{unit_text} is above the maximum "
+                f"{signal.maximum:g}{unit_text} {where}"
+            )
+        if signal.scale == 1 and signal.offset == 0 and isinstance(value, float):
+            if not value.is_integer():
+                raise SignalRangeError(
+                    f"{owner_name}.{field} = {value!r}: must be an integer {where}"
+                )
+            return int(value)
+        return value
+
+    def _check_binding(self, binding: _Binding, message: DbcMessage) -> None:
+        bound = {item.signal for item in binding.fields}
+        bound |= {name for name in (binding.crc_signal, binding.counter_signal) if name}
+        present = {signal.name for signal in message.signals}
+        if bound != present:
+            raise ConfigError(
+                "dbc", self._source,
+                f"message {message.name} must have exactly the signals {sorted(bound)}, "
+                f"has {sorted(present)}",
+            )
+
+
+def _spec_of(message: DbcMessage, binding: _Binding, source: str) -> MessageSpec:
+    attributes = message.dbc.attributes if message.dbc is not None else {}
+    profile_name = attributes["E2EProfile"].value if "E2EProfile" in attributes else "None"
+    protection: e2e.Profile2 | None = None
+    if profile_name == "Profile2":
+        try:
+            protection = e2e.Profile2.from_text(str(attributes["E2EDataIDList"].value))
+        except (KeyError, e2e.E2eConfigurationError) as error:
+            raise ConfigError("dbc", source, f"{message.name}: E2EDataIDList: {error}") from None
+    elif profile_name != "None":
+        raise ConfigError("dbc", source, f"{message.name}: unknown E2EProfile {profile_name!r}")
+    if (protection is None) != (binding.counter_signal is None):
+        raise ConfigError("dbc", source, f"{message.name}: E2E attributes do not match signals")
+    control_rate = attributes["ControlRateFrame"].value if "ControlRateFrame" in attributes else 0
+    cycle_ms = message.cycle_time
+    return MessageSpec(
+        name=message.name,
+        frame_type=binding.frame_type,
+        arbitration_id=message.frame_id,
+        is_extended_id=message.is_extended_frame,
+        length_bytes=message.length,
+        cycle_time_s=None if not cycle_ms else cycle_ms / 1000.0,
+        follows_control_rate=control_rate in (1, "Yes"),
+        e2e=protection,
+        senders=tuple(message.senders),
+    )
+
+
+def _check_raw(signal: Signal, raw_value: float, message_name: str) -> None:
+    """Reject a received raw value whose physical value lies outside the DBC range."""
+    assert signal.minimum is not None and signal.maximum is not None  # every signal has both
+    low = signal.conversion.numeric_scaled_to_raw(signal.minimum)
+    high = signal.conversion.numeric_scaled_to_raw(signal.maximum)
+    if low > high:  # negative scale
+        low, high = high, low
+    if not low <= raw_value <= high:
+        value = signal.conversion.raw_to_scaled(raw_value, decode_choices=False)
+        unit = f" {signal.unit}" if signal.unit else ""
+        raise SignalRangeError(
+            f"{message_name}.{signal.name} = {value:g}{unit} is outside the range "
+            f"[{signal.minimum:g}, {signal.maximum:g}]{unit}"
+        )
+
+
+def _from_signal(item: _Field, value: float, current: object, message_name: str) -> object:
+    if item.kind == "flag":
+        flags = FaultFlag(current) if current is not None else FaultFlag.NONE
+        return flags | item.flag if value else flags
+    if item.kind == "bool":
+        return bool(value)
+    if item.kind == "enum":
+        assert item.enum_type is not None
+        try:
+            return item.enum_type(int(value))
+        except ValueError:
+            raise SignalRangeError(
+                f"{message_name}.{item.signal} = {value:g} is not a defined "
+                f"{item.enum_type.__name__} value"
+            ) from None
+    if item.kind == "integer":
+        return int(value)
+    return float(value)
+
+
+class FramePacker:
+    """Sending side: fills in the E2E counter per message (opendbc's packer, minus its pitfalls).
+
+    The first frame of each message carries counter 1 (AUTOSAR: the counter is incremented before
+    it is written), then 2, ... 15, 0, 1, ... An unknown frame type raises instead of sending.
+    """
+
+    def __init__(self, codec: Codec) -> None:
+        self._codec = codec
+        self._last_counter: dict[type, int] = {}
+
+    def pack(self, frame: Frame, timestamp_s: float = 0.0) -> can.Message:
+        """Return ``frame`` as a :class:`can.Message` with the next counter of its message."""
+        spec = self._codec.spec(type(frame))
+        if spec.e2e is not None:
+            counter = e2e.next_counter(self._last_counter.get(type(frame), 0))
+            self._last_counter[type(frame)] = counter
+            frame = dataclasses.replace(frame, counter=counter)  # type: ignore[type-var]
+        return self._codec.to_message(frame, timestamp_s)
+
+    def reset(self) -> None:
+        """Start every message's counter again from 1."""
+        self._last_counter.clear()

@@ -1,0 +1,189 @@
+"""Typed frames of the pneusus CAN matrix, in SI units; no DBC names here (those live in the codec).
+
+Every frame is a frozen dataclass. Frames protected by E2E Profile 2 carry their ``counter``
+(0..15): decoding fills it in, encoding writes it (a :class:`~pneusus_hil.can.codec.FramePacker`
+manages it per message on the sending side).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+COUNT_FIELD_MAX = 255
+"""Largest value of the 8-bit saturating counters in status and diagnostics frames."""
+
+
+class ControllerSelection(enum.IntEnum):
+    """Controllers the daemon can run; the names are the configuration names."""
+
+    PASSIVE = 0
+    BACKSTEPPING = 1
+    CFC = 2
+    PPF = 3
+    PROPOSED = 4
+    PROPOSED_PAPER_LITERAL = 5
+
+    @property
+    def config_name(self) -> str:
+        """The name used in configuration files and on the command line (``"proposed"``)."""
+        return self.name.lower()
+
+    @classmethod
+    def from_config_name(cls, name: str) -> ControllerSelection:
+        """The member for a configuration name; ``ValueError`` naming the allowed ones."""
+        for member in cls:
+            if member.config_name == name:
+                return member
+        allowed = ", ".join(member.config_name for member in cls)
+        raise ValueError(f"unknown controller {name!r}; known: {allowed}")
+
+
+class DaemonState(enum.IntEnum):
+    """States of the controller daemon."""
+
+    INIT = 0
+    STANDBY = 1
+    ACTIVE = 2
+    SAFE = 3
+
+
+class FaultFlag(enum.IntFlag):
+    """Fault bits of the controller status frame (bit i of byte 2)."""
+
+    NONE = 0
+    SENSOR_TIMEOUT = 1 << 0
+    SENSOR_INVALID = 1 << 1
+    REQUEST_TIMEOUT = 1 << 2
+    LOOP_OVERRUN = 1 << 3
+    NON_FINITE = 1 << 4
+    VALVE_SATURATED = 1 << 5
+    MEASUREMENT_RANGE = 1 << 6
+    INTERNAL = 1 << 7
+
+
+@dataclass(frozen=True)
+class SensorFrame:
+    """One corner sample: heights are deviations from static equilibrium, positive up."""
+
+    body_height_m: float
+    wheel_height_m: float
+    bellow_pressure_pa: float
+    """Bellow pressure deviation from the static pressure in Pa (may be negative)."""
+    counter: int = 0
+
+
+@dataclass(frozen=True)
+class ValveCommandFrame:
+    """The valve command of one control period."""
+
+    valve_voltage_v: float
+    controller: ControllerSelection
+    daemon_state: DaemonState
+    sensor_counter: int = 0
+    """E2E counter of the sensor frame the command was computed from (0..15)."""
+    counter: int = 0
+
+
+@dataclass(frozen=True)
+class SupervisorRequest:
+    """Enable/disable and controller selection from the supervisor.
+
+    ``freshness_value`` and ``authenticator`` are the raw SecOC fields reserved for issue 6
+    (8-bit truncated freshness value, 32-bit truncated MAC); zero until then.
+    """
+
+    enable_requested: bool
+    controller: ControllerSelection
+    counter: int = 0
+    freshness_value: int = 0
+    authenticator: int = 0
+
+
+@dataclass(frozen=True)
+class StatusFrame:
+    """Controller status (every 20 ms)."""
+
+    daemon_state: DaemonState
+    fault_flags: FaultFlag
+    tracking_error_m: float
+    ppf_bound_m: float
+    overrun_count: int
+    """Control period overruns since start; saturate with :func:`saturate_count` (0..255)."""
+    counter: int = 0
+
+
+@dataclass(frozen=True)
+class AdaptationFrame:
+    """Adaptive controller internals (every 20 ms); both values are dimensionless."""
+
+    nussbaum_gain: float
+    """The Nussbaum argument zeta of N(zeta) = zeta^2 cos(zeta)."""
+    theta: float
+    counter: int = 0
+
+
+@dataclass(frozen=True)
+class ReceiveDiagnosticsFrame:
+    """Receive failure counts of the daemon (every 100 ms), each saturating at 255."""
+
+    timeout_count: int
+    crc_failure_count: int
+    length_failure_count: int
+    repeated_count: int
+    skipped_count: int
+    sequence_failure_count: int
+    range_failure_count: int
+    unknown_id_count: int
+
+    @classmethod
+    def from_totals(
+        cls,
+        *,
+        timeout: int,
+        crc: int,
+        length: int,
+        repeated: int,
+        skipped: int,
+        sequence: int,
+        out_of_range: int,
+        unknown_id: int,
+    ) -> ReceiveDiagnosticsFrame:
+        """Build the frame from cumulative totals, saturating each at 255."""
+        return cls(
+            timeout_count=saturate_count(timeout),
+            crc_failure_count=saturate_count(crc),
+            length_failure_count=saturate_count(length),
+            repeated_count=saturate_count(repeated),
+            skipped_count=saturate_count(skipped),
+            sequence_failure_count=saturate_count(sequence),
+            range_failure_count=saturate_count(out_of_range),
+            unknown_id_count=saturate_count(unknown_id),
+        )
+
+
+Frame = (
+    SensorFrame
+    | ValveCommandFrame
+    | SupervisorRequest
+    | StatusFrame
+    | AdaptationFrame
+    | ReceiveDiagnosticsFrame
+)
+"""Any frame of the pneusus CAN matrix."""
+
+FRAME_TYPES: tuple[type, ...] = (
+    SensorFrame,
+    ValveCommandFrame,
+    SupervisorRequest,
+    StatusFrame,
+    AdaptationFrame,
+    ReceiveDiagnosticsFrame,
+)
+
+
+def saturate_count(count: int, limit: int = COUNT_FIELD_MAX) -> int:
+    """Clamp a non-negative count to ``limit`` (the 8-bit count fields saturate at 255)."""
+    if count < 0:
+        raise ValueError(f"a count may not be negative, got {count}")
+    return min(int(count), limit)

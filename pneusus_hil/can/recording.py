@@ -1,0 +1,132 @@
+"""Recording of any bus to candump ``.log`` and Vector ``.blf`` files with python-can's writers.
+
+Two ways in:
+
+* :class:`RecordingBus` wraps the bus a node already uses and records every frame it sends and
+  receives (the node keeps calling ``send``/``recv``; nothing else reads the bus);
+* :class:`Sniffer` reads a bus nobody else reads (a separate logger process on
+  ``udp_multicast``, say) through a python-can ``Notifier`` thread.
+
+The writers come from ``can.Logger`` (format by suffix). Every recorded frame is written with
+one channel name (default ``can0``) so that stock tools such as ``cantools decode`` and
+``candump``-style readers see one consistent interface, and with the timestamp the caller passes
+(monotonic seconds) when one is given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from types import TracebackType
+
+import can
+
+from pneusus_hil.errors import PneususError
+
+LOG_SUFFIXES: tuple[str, ...] = (".log", ".blf")
+"""candump text log and Vector binary logging format."""
+
+
+class RecordingError(PneususError, ValueError):
+    """A recording path has an unsupported suffix."""
+
+
+class FrameRecorder:
+    """Writes every frame handed to :meth:`record` to each of its log files."""
+
+    def __init__(self, writers: Iterable[can.io.generic.MessageWriter],
+                 channel_name: str = "can0") -> None:
+        self._writers = tuple(writers)
+        self._channel_name = channel_name
+        self.frame_count = 0
+
+    @classmethod
+    def open(cls, paths: Iterable[str | Path], channel_name: str = "can0") -> FrameRecorder:
+        """Open one python-can writer per path (``.log`` or ``.blf``), parents created."""
+        writers = []
+        for path in map(Path, paths):
+            if path.suffix.lower() not in LOG_SUFFIXES:
+                for writer in writers:
+                    writer.stop()
+                raise RecordingError(
+                    f"cannot record to {path}: the suffix must be one of {', '.join(LOG_SUFFIXES)}"
+                )
+            path.parent.mkdir(parents=True, exist_ok=True)
+            writers.append(can.Logger(path))
+        return cls(writers, channel_name)
+
+    def record(self, message: can.Message, t_s: float | None = None) -> None:
+        """Write ``message``; ``t_s`` (s, monotonic) replaces its timestamp when given."""
+        copy = can.Message(
+            timestamp=message.timestamp if t_s is None else t_s,
+            arbitration_id=message.arbitration_id,
+            is_extended_id=message.is_extended_id,
+            is_remote_frame=message.is_remote_frame,
+            is_error_frame=message.is_error_frame,
+            channel=self._channel_name,
+            dlc=message.dlc,
+            data=message.data,
+            is_fd=message.is_fd,
+            is_rx=message.is_rx,
+            bitrate_switch=message.bitrate_switch,
+            error_state_indicator=message.error_state_indicator,
+        )
+        for writer in self._writers:
+            writer.on_message_received(copy)
+        self.frame_count += 1
+
+    def close(self) -> None:
+        """Flush and close every file."""
+        for writer in self._writers:
+            writer.stop()
+
+    def __enter__(self) -> FrameRecorder:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, value: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        self.close()
+
+
+class RecordingBus:
+    """A bus whose sent and received frames all go to a :class:`FrameRecorder`."""
+
+    def __init__(self, bus: can.BusABC, recorder: FrameRecorder) -> None:
+        self.bus = bus
+        self.recorder = recorder
+
+    def send(self, message: can.Message, t_s: float | None = None,
+             timeout: float | None = None) -> None:
+        """Send ``message`` and record it as transmitted."""
+        self.bus.send(message, timeout=timeout)
+        message.is_rx = False
+        self.recorder.record(message, t_s)
+
+    def recv(self, timeout: float | None = None, t_s: float | None = None) -> can.Message | None:
+        """Receive one frame (``None`` after ``timeout`` s) and record it as received."""
+        message = self.bus.recv(timeout)
+        if message is not None:
+            message.is_rx = True
+            self.recorder.record(message, t_s)
+        return message
+
+
+class Sniffer:
+    """Records everything a bus receives, in a python-can ``Notifier`` thread."""
+
+    def __init__(self, bus: can.BusABC, recorder: FrameRecorder) -> None:
+        self._recorder = recorder
+        self._notifier = can.Notifier(bus, [_RecorderListener(recorder)], timeout=0.1)
+
+    def stop(self) -> None:
+        """Stop the notifier (before the bus is shut down) and close the files."""
+        self._notifier.stop()
+        self._recorder.close()
+
+
+class _RecorderListener(can.Listener):
+    def __init__(self, recorder: FrameRecorder) -> None:
+        self._recorder = recorder
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._recorder.record(msg)
