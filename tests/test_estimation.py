@@ -177,7 +177,9 @@ def test_constant_acceleration_is_tracked_without_steady_state_error() -> None:
 
 def test_a_start_on_a_moving_body_converges_although_far_from_the_prediction() -> None:
     dt_s = 2e-3
-    estimator = VelocityEstimator()
+    # From rest, the prediction error on a 1 m/s ramp peaks at about 4.2 mm before settling:
+    # the innovation limit (3 mm here) must not apply until the axis has settled.
+    estimator = VelocityEstimator(VelocityEstimatorSettings(maximum_innovation_m=0.003))
     estimates = _run(estimator, [(-0.5 + 1.0 * k * dt_s, 0.0) for k in range(200)], dt_s)
     assert all(estimate.body_sample_accepted for estimate in estimates)
     assert estimates[-1].body_velocity_m_s == pytest.approx(1.0, abs=1e-6)
