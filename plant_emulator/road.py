@@ -9,6 +9,7 @@ precomputed with numpy once and then read from Python lists (see :class:`Iso8608
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -130,7 +131,7 @@ def iso8608_displacement_psd_m3(road_class: str, spatial_frequency_cycles_m: flo
     return ISO_8608_CLASS_PSD_M3[road_class] / (ratio * ratio)
 
 
-_MAXIMUM_GRID_STEP_S = 5e-4
+_MAXIMUM_GRID_POINTS = 20_000_000
 _GRID_POINTS_PER_SHORTEST_WAVE = 20
 
 
@@ -150,13 +151,16 @@ class Iso8608Road:
     t = 0).
 
     Evaluation: height and velocity are computed exactly (one inverse real FFT each) on a uniform
-    time grid of step min(0.5 ms, 1 / (20 V * highest)), at least 20 points per shortest wave.
-    Between grid points the height is the cubic Hermite interpolant of those exact values and
-    slopes, and ``velocity_m_s`` is the exact time derivative of that interpolant, so the two are
-    consistent and continuous. Per call this is one floor, one list lookup and a Horner step in
-    plain Python (about 0.5 us), with no numpy call. For the shortest wave the interpolation error
-    is (omega h)^4 / 384 = 2.5e-5 of its height amplitude and 2.5e-4 of its velocity amplitude;
-    longer waves, which carry almost all of the roughness, are far more accurate.
+    time grid of step h = 1 / (20 V * highest), 20 points per shortest wave (0.88 ms at 20 m/s),
+    and kept in two ``array("d")`` (16 bytes per point: 1.3 MB for 10 s at 20 m/s). Between grid
+    points the height is the cubic Hermite interpolant of those exact values and slopes, and
+    ``velocity_m_s`` is the exact time derivative of that interpolant, so the two are consistent
+    and continuous. Per call this is one floor, four array reads and a Horner step in plain Python
+    (about 0.5 us), with no numpy call. Give the run's duration: memory and set-up time grow
+    with it (at most 2e7 grid points). The interpolation error of a wave of amplitude A and
+    angular frequency omega is at most A (omega h)^4 / 384 in height and
+    A omega (omega h)^3 / (72 sqrt 3) in velocity: 2.5e-5 and 2.5e-4 of the shortest wave's
+    amplitudes; the longer waves, which carry almost all of the roughness, are far more accurate.
 
     Attributes:
         road_class: ISO 8608 class, "A" (very good) to "E" (very poor).
@@ -173,12 +177,9 @@ class Iso8608Road:
     seed: int = 0
     lowest_spatial_frequency_cycles_m: float = 0.011
     highest_spatial_frequency_cycles_m: float = 2.83
-    _height_coefficients: list[tuple[float, float, float, float]] = field(
-        init=False, repr=False, compare=False
-    )
-    _velocity_coefficients: list[tuple[float, float, float]] = field(
-        init=False, repr=False, compare=False
-    )
+    _heights: array = field(init=False, repr=False, compare=False)
+    _slopes: array = field(init=False, repr=False, compare=False)
+    _count: int = field(init=False, repr=False, compare=False)
     _inverse_step_1_s: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -202,10 +203,10 @@ class Iso8608Road:
                 "the spatial band needs 0 < lowest < highest <= 100 cycles/m, "
                 f"not [{low!r}, {high!r}]"
             )
-        if self.period_s / self.grid_step_s > 2e7:
+        if self.period_s / self.grid_step_s > _MAXIMUM_GRID_POINTS:
             raise ValueError(
                 f"the road at {self.speed_m_s!r} m/s over {self.period_s:.6g} s needs more than "
-                "2e7 grid points; shorten the duration or lower the highest spatial frequency"
+                f"{_MAXIMUM_GRID_POINTS:.0e} grid points; give the run's duration, not more"
             )
         self._precompute()
 
@@ -217,15 +218,8 @@ class Iso8608Road:
     @property
     def grid_step_s(self) -> float:
         """Step in s of the precomputed time grid (the period is an integer number of steps)."""
-        target = min(
-            _MAXIMUM_GRID_STEP_S,
-            1.0
-            / (
-                _GRID_POINTS_PER_SHORTEST_WAVE
-                * self.speed_m_s
-                * self.highest_spatial_frequency_cycles_m
-            ),
-        )
+        shortest_wave_s = 1.0 / (self.speed_m_s * self.highest_spatial_frequency_cycles_m)
+        target = shortest_wave_s / _GRID_POINTS_PER_SHORTEST_WAVE
         return self.period_s / _grid_count(self.period_s, target)
 
     def components(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -258,44 +252,42 @@ class Iso8608Road:
         angular = 2.0 * math.pi * self.speed_m_s * np.arange(spectrum.size) / length_m
         velocity = np.fft.irfft(1j * angular * spectrum, n=count)
         height -= height[0]
-        z0, z1 = height, np.roll(height, -1)
-        d0, d1 = step_s * velocity, step_s * np.roll(velocity, -1)
-        c2 = 3.0 * (z1 - z0) - 2.0 * d0 - d1
-        c3 = 2.0 * (z0 - z1) + d0 + d1
-        object.__setattr__(
-            self,
-            "_height_coefficients",
-            list(zip(z0.tolist(), d0.tolist(), c2.tolist(), c3.tolist(), strict=True)),
-        )
-        object.__setattr__(
-            self,
-            "_velocity_coefficients",
-            list(
-                zip(
-                    (d0 / step_s).tolist(),
-                    (2.0 * c2 / step_s).tolist(),
-                    (3.0 * c3 / step_s).tolist(),
-                    strict=True,
-                )
-            ),
-        )
+        # One extra node closes the period so that node i + 1 always exists.
+        heights = np.append(height, height[0])
+        slopes = step_s * np.append(velocity, velocity[0])
+        object.__setattr__(self, "_heights", array("d", heights.tobytes()))
+        object.__setattr__(self, "_slopes", array("d", slopes.tobytes()))
+        object.__setattr__(self, "_count", count)
         object.__setattr__(self, "_inverse_step_1_s", 1.0 / step_s)
 
     def height_m(self, t_s: float) -> float:
         position = t_s * self._inverse_step_1_s
         index = math.floor(position)
         s = position - index
-        coefficients = self._height_coefficients
-        c0, c1, c2, c3 = coefficients[index % len(coefficients)]
-        return c0 + s * (c1 + s * (c2 + s * c3))
+        index %= self._count
+        heights = self._heights
+        slopes = self._slopes
+        z0 = heights[index]
+        d0 = slopes[index]
+        d1 = slopes[index + 1]
+        change = heights[index + 1] - z0
+        c2 = 3.0 * change - 2.0 * d0 - d1
+        c3 = d0 + d1 - 2.0 * change
+        return z0 + s * (d0 + s * (c2 + s * c3))
 
     def velocity_m_s(self, t_s: float) -> float:
         position = t_s * self._inverse_step_1_s
         index = math.floor(position)
         s = position - index
-        coefficients = self._velocity_coefficients
-        b0, b1, b2 = coefficients[index % len(coefficients)]
-        return b0 + s * (b1 + s * b2)
+        index %= self._count
+        heights = self._heights
+        slopes = self._slopes
+        d0 = slopes[index]
+        d1 = slopes[index + 1]
+        change = heights[index + 1] - heights[index]
+        c2 = 3.0 * change - 2.0 * d0 - d1
+        c3 = d0 + d1 - 2.0 * change
+        return (d0 + s * (2.0 * c2 + 3.0 * s * c3)) * self._inverse_step_1_s
 
 
 def _grid_count(period_s: float, target_step_s: float) -> int:

@@ -114,14 +114,18 @@ def test_iso8608_height_and_velocity_are_consistent_and_exact() -> None:
     argument = 2.0 * math.pi * np.outer(road.speed_m_s * times, frequencies) + phases
     exact_height = np.cos(argument) @ amplitudes - np.sum(amplitudes * np.cos(phases))
     exact_velocity = -np.sin(argument) @ (amplitudes * 2.0 * math.pi * frequencies * 25.0)
-    scale_height = float(np.sqrt(0.5 * np.sum(amplitudes**2)))
-    scale_velocity = float(np.std(exact_velocity))
+    # Cubic Hermite bounds per wave, summed: A (w h)^4 / 384 and A w (w h)^3 / (72 sqrt 3).
+    omega = 2.0 * math.pi * frequencies * 25.0
+    wh = omega * road.grid_step_s
+    height_bound = float(np.sum(amplitudes * wh**4) / 384.0)
+    velocity_bound = float(np.sum(amplitudes * omega * wh**3) / (72.0 * math.sqrt(3.0)))
+    assert height_bound < 5e-5 * float(np.sqrt(0.5 * np.sum(amplitudes**2)))  # vs the RMS
     h = 1e-7
     for t_s, z, v in zip(times, exact_height, exact_velocity, strict=True):
-        assert road.height_m(t_s) == pytest.approx(z, abs=1e-6 * scale_height)
-        assert road.velocity_m_s(t_s) == pytest.approx(v, abs=2e-4 * scale_velocity)
+        assert road.height_m(t_s) == pytest.approx(z, abs=height_bound)
+        assert road.velocity_m_s(t_s) == pytest.approx(v, abs=velocity_bound)
         numeric = (road.height_m(t_s + h) - road.height_m(t_s - h)) / (2.0 * h)
-        assert road.velocity_m_s(t_s) == pytest.approx(numeric, abs=1e-5 * scale_velocity)
+        assert road.velocity_m_s(t_s) == pytest.approx(numeric, rel=1e-6, abs=1e-6)
     # Periodic beyond the generated period (also before t = 0).
     assert road.height_m(1.3 + road.period_s) == pytest.approx(road.height_m(1.3), abs=1e-12)
     assert road.height_m(-0.2) == pytest.approx(road.height_m(road.period_s - 0.2), abs=1e-12)
