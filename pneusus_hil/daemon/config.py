@@ -1,0 +1,316 @@
+"""Configuration of ``pneusus-hil run``: frozen dataclasses loaded from one TOML file.
+
+Schema (every table and field is optional; the defaults are shown)::
+
+    [bus]
+    interface = "loopback"        # socketcan | udp_multicast | loopback | virtual
+    channel = <per interface>     # socketcan: device (vcan0); udp_multicast: group
+                                  # (239.74.163.2); loopback: host (127.0.0.1); virtual: name
+    port = <per interface>        # udp_multicast 43113, loopback 54701; 1..65535
+    bitrate_bit_s = 500000        # 125000 | 250000 | 500000 | 1000000 (set on the device with
+                                  # deploy/setup-can0.sh; used here for the bus budget)
+    [daemon]
+    dbc = <the DBC shipped with pneusus-hil>
+    rate_hz = 500                 # 200 | 500 | 1000
+    controller = "proposed"       # passive | backstepping | cfc | ppf | proposed |
+                                  # proposed_paper_literal
+    auto_engage = false           # engage without a supervisor enable request
+    valid_periods_to_recover = 10 # 1..100000 consecutive good periods: INIT/SAFE -> STANDBY
+    sensor_timeout_periods = 3.0  # 1.5..3 periods without a sensor frame -> stale -> SAFE
+    [safety]
+    voltage_limit_v = 10.0        # (0, 10] V, the valve command range of the DBC
+    rate_limit_v_s = 5000.0       # (0, 1e6] V/s (see pneusus_hil.daemon.safety_gate)
+    [estimator]                   # VelocityEstimatorSettings, see pneusus_hil.estimation
+    [telemetry]
+    sink = "off"                  # off | file | url | spawn
+    path = ""                     # sink = "file": the .rrd file to write
+    url = ""                      # sink = "url": rerun+http://HOST:PORT/proxy
+    memory_limit = "1GB"          # sink = "spawn": memory limit of the spawned viewer
+    [log]
+    candump = ""                  # a .log file (candump format) of every frame; "" = none
+    [emulator]                    # reserved for pneusus-emulator, not read by the daemon
+
+Relative paths are resolved against the directory of the configuration file, so a file in
+``/etc/pneusus-hil`` can say ``dbc = "pneusus.dbc"``. Every error is a
+:class:`~pneusus_hil.errors.ConfigError` naming the file, the field (``table.key``), the value
+and what is allowed.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import os
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pneusus_hil import config as helpers
+from pneusus_hil.can.transport import TransportConfig
+from pneusus_hil.control.registry import CONTROLLER_NAMES
+from pneusus_hil.daemon.safety_gate import SafetyGateSettings
+from pneusus_hil.daemon.state_machine import StateMachineSettings
+from pneusus_hil.errors import ConfigError
+from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
+
+INTERFACES: tuple[str, ...] = ("socketcan", "udp_multicast", "loopback", "virtual")
+BITRATES_BIT_S: tuple[int, ...] = (125_000, 250_000, 500_000, 1_000_000)
+CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
+TELEMETRY_SINKS: tuple[str, ...] = ("off", "file", "url", "spawn")
+TABLES: tuple[str, ...] = ("bus", "daemon", "safety", "estimator", "telemetry", "log", "emulator")
+MAXIMUM_VOLTAGE_LIMIT_V = 10.0
+MAXIMUM_RATE_LIMIT_V_S = 1e6
+
+_SOCKETCAN_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_.-]{0,14}$")
+_TELEMETRY_URL = re.compile(r"^rerun(\+https?)?://[^\s/]+(/\S*)?$")
+_MEMORY_LIMIT = re.compile(r"^[0-9]+(\.[0-9]+)?(%|B|[KMGT]i?B)$")
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """Which CAN bus to open (``None`` channel or port: the interface's default)."""
+
+    interface: str = "loopback"
+    channel: str | None = None
+    port: int | None = None
+    bitrate_bit_s: int = 500_000
+
+    def transport_config(self) -> TransportConfig:
+        """This bus as the CAN layer describes it (for ``pneusus_hil.can.transport.open_bus``)."""
+        return TransportConfig(
+            interface=self.interface,
+            channel=self.channel,
+            port=self.port,
+            bitrate_bit_s=self.bitrate_bit_s,
+        )
+
+
+@dataclass(frozen=True)
+class DaemonSettings:
+    """The control loop.
+
+    Attributes:
+        dbc_path: the CAN matrix; ``None`` is the DBC shipped with pneusus-hil.
+        rate_hz: control rate in Hz (200, 500 or 1000).
+        controller: controller name (see :data:`pneusus_hil.control.registry.CONTROLLER_NAMES`).
+        auto_engage: engage without a supervisor enable request.
+        valid_periods_to_recover: consecutive good periods to leave INIT or SAFE.
+        sensor_timeout_periods: control periods after which a sensor frame is stale (1.5..3).
+    """
+
+    dbc_path: Path | None = None
+    rate_hz: int = 500
+    controller: str = "proposed"
+    auto_engage: bool = False
+    valid_periods_to_recover: int = 10
+    sensor_timeout_periods: float = 3.0
+
+    @property
+    def period_s(self) -> float:
+        """Control period in s."""
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class TelemetrySettings:
+    """Where telemetry goes; only the field of the chosen sink is used."""
+
+    sink: str = "off"
+    path: Path | None = None
+    url: str | None = None
+    memory_limit: str = "1GB"
+
+
+@dataclass(frozen=True)
+class LogSettings:
+    """Recording of the bus traffic (``None``: no recording)."""
+
+    candump_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """Everything ``pneusus-hil run`` needs; ``source`` is the file it came from."""
+
+    bus: BusSettings = field(default_factory=BusSettings)
+    daemon: DaemonSettings = field(default_factory=DaemonSettings)
+    safety: SafetyGateSettings = field(default_factory=SafetyGateSettings)
+    estimator: VelocityEstimatorSettings = field(default_factory=VelocityEstimatorSettings)
+    telemetry: TelemetrySettings = field(default_factory=TelemetrySettings)
+    log: LogSettings = field(default_factory=LogSettings)
+    source: str | None = None
+
+    @property
+    def state_machine(self) -> StateMachineSettings:
+        """The state machine's settings."""
+        return StateMachineSettings(
+            auto_engage=self.daemon.auto_engage,
+            valid_periods_to_recover=self.daemon.valid_periods_to_recover,
+        )
+
+    def check_paths(self) -> None:
+        """Raise a ConfigError if a file the daemon must read does not exist (the DBC)."""
+        dbc = self.daemon.dbc_path
+        if dbc is not None and not dbc.is_file():
+            raise ConfigError("daemon.dbc", str(dbc), "no such file", self.source)
+
+
+def load_daemon_config(path: str | Path) -> DaemonConfig:
+    """Read and validate the daemon configuration file ``path``."""
+    file_path = Path(path)
+    values = helpers.load_toml(file_path)
+    return daemon_config_from_mapping(
+        values, source=str(file_path), base=file_path.absolute().parent
+    )
+
+
+def daemon_config_from_mapping(
+    values: Mapping[str, Any], source: str | None = None, base: Path | None = None
+) -> DaemonConfig:
+    """Validate already parsed TOML ``values``; relative paths are taken relative to ``base``."""
+    helpers.reject_unknown_keys(values, TABLES, "", source)
+    tables = {name: helpers.table(values.get(name, {}), name, source) for name in TABLES}
+    directory = base if base is not None else Path.cwd()
+    estimator = VelocityEstimatorSettings.from_table(
+        dict(tables["estimator"]), "estimator.", source
+    )
+    return DaemonConfig(
+        bus=_bus(tables["bus"], source),
+        daemon=_daemon(tables["daemon"], source, directory),
+        safety=_safety(tables["safety"], source),
+        estimator=estimator,
+        telemetry=_telemetry(tables["telemetry"], source, directory),
+        log=_log(tables["log"], source, directory),
+        source=source,
+    )
+
+
+def _bus(values: Mapping[str, Any], source: str | None) -> BusSettings:
+    helpers.reject_unknown_keys(values, ("interface", "channel", "port", "bitrate_bit_s"), "bus.",
+                                source)
+    interface = helpers.choice(values.get("interface", "loopback"), "bus.interface", INTERFACES,
+                               source)
+    channel = None
+    if "channel" in values:
+        channel = helpers.text(values["channel"], "bus.channel", source)
+        _check_channel(interface, channel, source)
+    port = None
+    if "port" in values:
+        port = helpers.integer(values["port"], "bus.port", low=1, high=65535, source=source)
+    bitrate = values.get("bitrate_bit_s", 500_000)
+    if isinstance(bitrate, bool) or bitrate not in BITRATES_BIT_S:
+        allowed = ", ".join(str(rate) for rate in BITRATES_BIT_S)
+        raise ConfigError("bus.bitrate_bit_s", bitrate, f"allowed: {allowed}", source)
+    return BusSettings(interface, channel, port, int(bitrate))
+
+
+def _check_channel(interface: str, channel: str, source: str | None) -> None:
+    if interface == "socketcan" and not _SOCKETCAN_NAME.match(channel):
+        allowed = "a network device name such as can0 or vcan0"
+    elif interface == "udp_multicast" and not _is_address(channel, multicast=True):
+        allowed = "a multicast group in 224.0.0.0/4 or ff00::/8"
+    elif interface == "loopback" and not (channel == "localhost" or _is_address(channel)):
+        allowed = "a loopback host (127.0.0.1, ::1, localhost)"
+    elif interface == "virtual" and not channel:
+        allowed = "a non-empty channel name"
+    else:
+        return
+    raise ConfigError("bus.channel", channel, f"for interface {interface}: {allowed}", source)
+
+
+def _is_address(text: str, multicast: bool = False) -> bool:
+    try:
+        address = ipaddress.ip_address(text)
+    except ValueError:
+        return False
+    return address.is_multicast if multicast else address.is_loopback
+
+
+def _daemon(values: Mapping[str, Any], source: str | None, directory: Path) -> DaemonSettings:
+    known = ("dbc", "rate_hz", "controller", "auto_engage", "valid_periods_to_recover",
+             "sensor_timeout_periods")
+    helpers.reject_unknown_keys(values, known, "daemon.", source)
+    defaults = DaemonSettings()
+    rate = values.get("rate_hz", defaults.rate_hz)
+    if isinstance(rate, bool) or rate not in CONTROL_RATES_HZ:
+        allowed = ", ".join(str(value) for value in CONTROL_RATES_HZ)
+        raise ConfigError("daemon.rate_hz", rate, f"allowed: {allowed} (Hz)", source)
+    return DaemonSettings(
+        dbc_path=_path(values, "dbc", "daemon.", source, directory),
+        rate_hz=int(rate),
+        controller=helpers.choice(values.get("controller", defaults.controller),
+                                  "daemon.controller", CONTROLLER_NAMES, source),
+        auto_engage=helpers.boolean(values.get("auto_engage", defaults.auto_engage),
+                                    "daemon.auto_engage", source),
+        valid_periods_to_recover=helpers.integer(
+            values.get("valid_periods_to_recover", defaults.valid_periods_to_recover),
+            "daemon.valid_periods_to_recover", low=1, high=100_000, source=source),
+        sensor_timeout_periods=helpers.number(
+            values.get("sensor_timeout_periods", defaults.sensor_timeout_periods),
+            "daemon.sensor_timeout_periods", low=1.5, high=3.0, source=source),
+    )
+
+
+def _safety(values: Mapping[str, Any], source: str | None) -> SafetyGateSettings:
+    helpers.reject_unknown_keys(values, ("voltage_limit_v", "rate_limit_v_s"), "safety.", source)
+    defaults = SafetyGateSettings()
+    return SafetyGateSettings(
+        voltage_limit_v=helpers.number(
+            values.get("voltage_limit_v", defaults.voltage_limit_v), "safety.voltage_limit_v",
+            low=0.0, high=MAXIMUM_VOLTAGE_LIMIT_V, low_inclusive=False, source=source),
+        rate_limit_v_s=helpers.number(
+            values.get("rate_limit_v_s", defaults.rate_limit_v_s), "safety.rate_limit_v_s",
+            low=0.0, high=MAXIMUM_RATE_LIMIT_V_S, low_inclusive=False, source=source),
+    )
+
+
+def _telemetry(
+    values: Mapping[str, Any], source: str | None, directory: Path
+) -> TelemetrySettings:
+    helpers.reject_unknown_keys(values, ("sink", "path", "url", "memory_limit"), "telemetry.",
+                                source)
+    sink = helpers.choice(values.get("sink", "off"), "telemetry.sink", TELEMETRY_SINKS, source)
+    path = _path(values, "path", "telemetry.", source, directory)
+    if path is not None and path.suffix != ".rrd":
+        raise ConfigError("telemetry.path", str(path), "a Rerun recording file ending in .rrd",
+                          source)
+    if sink == "file" and path is None:
+        raise ConfigError("telemetry.path", values.get("path", ""),
+                          'required when telemetry.sink = "file"', source)
+    url = helpers.text(values["url"], "telemetry.url", source) if "url" in values else ""
+    if url and not _TELEMETRY_URL.match(url):
+        raise ConfigError("telemetry.url", url,
+                          "a Rerun gRPC URL such as rerun+http://127.0.0.1:9876/proxy", source)
+    if sink == "url" and not url:
+        raise ConfigError("telemetry.url", values.get("url", ""),
+                          'required when telemetry.sink = "url"', source)
+    memory_limit = helpers.text(values.get("memory_limit", "1GB"), "telemetry.memory_limit",
+                                source)
+    if not _MEMORY_LIMIT.match(memory_limit):
+        raise ConfigError("telemetry.memory_limit", memory_limit,
+                          "a size such as 512MB, 2GB or a share such as 25%", source)
+    return TelemetrySettings(sink=sink, path=path, url=url or None, memory_limit=memory_limit)
+
+
+def _log(values: Mapping[str, Any], source: str | None, directory: Path) -> LogSettings:
+    helpers.reject_unknown_keys(values, ("candump",), "log.", source)
+    path = _path(values, "candump", "log.", source, directory)
+    if path is not None and path.suffix != ".log":
+        raise ConfigError("log.candump", str(path), "a candump file ending in .log", source)
+    return LogSettings(candump_path=path)
+
+
+def _path(
+    values: Mapping[str, Any], key: str, prefix: str, source: str | None, directory: Path
+) -> Path | None:
+    """The path in ``values[key]``, absolute or taken relative to ``directory`` (normalised);
+    absent or "" is ``None``."""
+    if key not in values:
+        return None
+    text = helpers.text(values[key], f"{prefix}{key}", source)
+    if not text:
+        return None
+    if "\x00" in text:
+        raise ConfigError(f"{prefix}{key}", text, "a file path (no NUL characters)", source)
+    return Path(os.path.normpath(directory / text))
