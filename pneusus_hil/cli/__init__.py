@@ -18,6 +18,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "compare",
     "dbc_report",
     "run",
+    "demo",
 )
 
 

@@ -18,6 +18,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="stop after this many seconds (default: run until stopped)",
     )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="run on frame time, for a lock-step emulator (HIL bench, CI)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -37,7 +42,7 @@ def run(arguments: argparse.Namespace) -> int:
             raise ConfigError("--duration-s", arguments.duration_s, "must be a number") from None
         if not duration_s > 0.0:
             raise ConfigError("--duration-s", arguments.duration_s, "must be > 0")
-    summary = run_daemon(config, duration_s=duration_s)
+    summary = run_daemon(config, duration_s=duration_s, lockstep=arguments.lockstep)
     print(
         f"daemon stopped: {summary.control_steps} control steps, {summary.engagements} "
         f"engagements, {summary.overruns} overruns, {summary.bus_errors} bus errors"

@@ -19,6 +19,7 @@ from types import FrameType
 import can
 
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec, FramePacker
+from pneusus_hil.can.frames import SensorFrame
 from pneusus_hil.can.recording import FrameRecorder
 from pneusus_hil.can.transport import TransportConfig, open_bus
 from pneusus_hil.control.parameters import ControllerParameters
@@ -26,6 +27,8 @@ from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 
 _MAXIMUM_WAIT_S = 0.05
+#: Lock-step: wall-clock silence after which the frame time advances (the watchdog still works).
+LOCKSTEP_SILENCE_S = 0.5
 
 
 @dataclass
@@ -68,8 +71,15 @@ def run_daemon(
     config: DaemonConfig,
     stop: threading.Event | None = None,
     duration_s: float | None = None,
+    lockstep: bool = False,
 ) -> DaemonSummary:
-    """Run until ``stop`` is set, SIGTERM/SIGINT arrives or ``duration_s`` has passed."""
+    """Run until ``stop`` is set, SIGTERM/SIGINT arrives or ``duration_s`` has passed.
+
+    ``lockstep``: the core runs on frame time (one control period per received sensor frame)
+    instead of the wall clock, so a lock-step emulator that is slower or jittery in wall time
+    gives exactly the offline result; after ``LOCKSTEP_SILENCE_S`` of wall-clock silence the
+    frame time advances by the silence, so the watchdog still reaches SAFE.
+    """
     codec = Codec.from_dbc(config.daemon.dbc_path or DEFAULT_DBC_PATH)
     core = DaemonCore(core_settings_from(config), codec)
     packer = FramePacker(codec)
@@ -79,12 +89,17 @@ def run_daemon(
     recorder = FrameRecorder.open([config.log.candump_path]) if config.log.candump_path else None
     summary = DaemonSummary()
     start_s = time.monotonic()
+    sensor_id = codec.spec(SensorFrame).arbitration_id
+    frame_time_s = 0.0
+    last_activity_s = 0.0
     try:
         while not stop.is_set():
             now_s = time.monotonic() - start_s
             if duration_s is not None and now_s >= duration_s:
                 break
             wait_s = min(max(core.next_deadline_s() - now_s, 0.0), _MAXIMUM_WAIT_S)
+            if lockstep:
+                wait_s = _MAXIMUM_WAIT_S
             try:
                 message = bus.recv(timeout=wait_s)
             except can.CanError:
@@ -92,6 +107,15 @@ def run_daemon(
                 message = None
             handling_started = time.perf_counter()
             now_s = time.monotonic() - start_s
+            if lockstep:
+                wall_s = now_s
+                if message is not None and message.arbitration_id == sensor_id:
+                    frame_time_s += core.period_s
+                    last_activity_s = wall_s
+                elif wall_s - last_activity_s > LOCKSTEP_SILENCE_S:
+                    frame_time_s += wall_s - last_activity_s
+                    last_activity_s = wall_s
+                now_s = frame_time_s
             out = []
             if message is not None and not message.is_error_frame:
                 summary.received_frames += 1

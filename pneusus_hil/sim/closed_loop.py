@@ -86,10 +86,14 @@ def run_closed_loop(
     measurement_path: MeasurementPath | None = None,
     duration_s: float | None = None,
     progress: ProgressCallback | None = None,
+    actuator: Callable[[float], float] | None = None,
 ) -> RunResult:
     """Simulate ``controller`` on ``scenario`` at ``rate_hz`` and record every step.
 
     ``progress`` (if given) is called with the completed fraction about every 5 % of the run.
+    ``actuator`` (if given) maps the controller's voltage to the one applied to the valve: the
+    daemon's safety gate and the command's wire quantisation, so the offline loop can reproduce
+    the HIL command path exactly.
     """
     duration = scenario.duration_s if duration_s is None else duration_s
     period_s = 1.0 / rate_hz
@@ -115,7 +119,7 @@ def run_closed_loop(
         if not output.valid or not math.isfinite(output.valve_voltage_v):
             divergence_time, reason = t_s, "controller computation non-finite"
             break
-        voltage = output.valve_voltage_v
+        voltage = output.valve_voltage_v if actuator is None else actuator(output.valve_voltage_v)
         derived = plant.outputs(t_s, state)
         row = (
             t_s,

@@ -1,0 +1,112 @@
+"""``pneusus-hil demo``: the embedded default. Broker, emulator and daemon as separate processes.
+
+Starts the loopback CAN broker (127.0.0.1 only, no root), the plant emulator and the controller
+daemon as two further processes, runs the paper scenario (lock-step by default, ``--realtime``
+for wall-clock pacing), then prints the KPI table of the true plant states and where the
+candump log and the results are.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pneusus_hil.can.loopback import LoopbackBroker
+from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
+from pneusus_hil.errors import ConfigError, PneususError
+from pneusus_hil.sim.comparison import format_value
+
+_DAEMON_START_TIMEOUT_S = 5.0
+_SHUTDOWN_TIMEOUT_S = 10.0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``demo`` parser."""
+    parser = subparsers.add_parser(
+        "demo", help="closed loop over a loopback CAN bus: emulator and daemon as processes"
+    )
+    parser.add_argument(
+        "--scenario", default="paper", help="scenario name or TOML (default: paper)"
+    )
+    parser.add_argument("--controller", default="proposed", help="controller (default: proposed)")
+    parser.add_argument("--rate-hz", default="500", help="control rate in Hz (default: 500)")
+    parser.add_argument("--duration-s", default=None, help="simulated time (default: scenario's)")
+    parser.add_argument("--realtime", action="store_true", help="wall-clock pacing")
+    parser.add_argument("--out", default="out/demo", help="output directory (default: out/demo)")
+    parser.set_defaults(func=run)
+
+
+def run(arguments: argparse.Namespace) -> int:
+    """Run the demo; returns the exit code."""
+    from pneusus_hil.control.registry import CONTROLLER_NAMES
+
+    rate_hz = parse_rate_hz(arguments.rate_hz)
+    if rate_hz not in (200.0, 500.0, 1000.0):
+        raise ConfigError("--rate-hz", arguments.rate_hz, "allowed: 200, 500, 1000")
+    duration_s = parse_duration_s(arguments.duration_s)
+    if arguments.controller not in CONTROLLER_NAMES:
+        raise ConfigError(
+            "--controller", arguments.controller, f"allowed: {', '.join(CONTROLLER_NAMES)}"
+        )
+    out_dir = Path(arguments.out).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log_path = out_dir / "bus.log"
+    started = time.perf_counter()
+    with LoopbackBroker.start("127.0.0.1", 0) as broker:
+        config_path = out_dir / "daemon.toml"
+        config_path.write_text(
+            '[bus]\ninterface = "loopback"\nchannel = "127.0.0.1"\n'
+            f'port = {broker.port}\n\n[daemon]\ncontroller = "{arguments.controller}"\n'
+            f"rate_hz = {int(rate_hz)}\nauto_engage = true\n\n"
+            f'[log]\ncandump = "{log_path}"\n'
+        )
+        daemon = subprocess.Popen(
+            [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config_path)]
+            + ([] if arguments.realtime else ["--lockstep"]),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        emulator_command = [
+            sys.executable, "-m", "plant_emulator",
+            "--scenario", arguments.scenario, "--rate-hz", str(rate_hz),
+            "--mode", "realtime" if arguments.realtime else "lockstep",
+            "--interface", "loopback", "--channel", "127.0.0.1", "--port", str(broker.port),
+            "--out", str(out_dir / "emulator"),
+        ]  # fmt: skip
+        if duration_s is not None:
+            emulator_command += ["--duration-s", str(duration_s)]
+        print(f"demo: broker on 127.0.0.1:{broker.port}, daemon pid {daemon.pid}", file=sys.stderr)
+        emulator = subprocess.run(emulator_command, capture_output=True, text=True)
+        daemon.terminate()
+        try:
+            daemon_out, daemon_err = daemon.communicate(timeout=_SHUTDOWN_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            daemon.kill()
+            daemon_out, daemon_err = daemon.communicate()
+    if emulator.returncode != 0:
+        raise PneususError(f"the emulator failed: {emulator.stderr.strip().splitlines()[-1:]}")
+    if daemon.returncode not in (0, -15):
+        raise PneususError(f"the daemon failed: {daemon_err.strip().splitlines()[-1:]}")
+    sys.stderr.write(emulator.stderr)
+    kpi_path = out_dir / "emulator" / "emulator_kpis.json"
+    kpis = json.loads(kpi_path.read_text())
+    print(
+        f"demo: {arguments.controller} on {arguments.scenario}, {rate_hz:g} Hz, "
+        f"{'real time' if arguments.realtime else 'lock-step'}, over a loopback CAN bus\n"
+    )
+    width = max(len(key) for key in kpis)
+    for key, value in kpis.items():
+        print(f"{key:<{width}}  {format_value(math.nan if value is None else value)}")
+    print(f"\n{daemon_out.strip()}")
+    print(f"candump log: {log_path}")
+    print(
+        f"results:     {out_dir / 'emulator'}/ (emulator_kpis.json, emulator_series.csv, emulator_run.json)"
+    )
+    print(f"wall time {time.perf_counter() - started:.2f} s")
+    return 0

@@ -1,0 +1,44 @@
+"""The offline run that a lock-step HIL run over CAN must reproduce.
+
+Same scenario and controller, the daemon's measurement path (wire quantisation of the sensor
+frame, the velocity estimator, unknown mass) and its command path (safety gate, wire
+quantisation of the valve command).
+"""
+
+from __future__ import annotations
+
+from pneusus_hil.can.codec import Codec
+from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
+from pneusus_hil.control.registry import make_controller
+from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
+from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
+from pneusus_hil.sim.closed_loop import RunResult, run_closed_loop
+from pneusus_hil.sim.measurement import SensorMeasurement
+from pneusus_hil.sim.scenario import Scenario
+
+
+def run_hil_reference(
+    scenario: Scenario,
+    controller_name: str,
+    rate_hz: float,
+    codec: Codec,
+    duration_s: float | None = None,
+    safety: SafetyGateSettings | None = None,
+    estimator: VelocityEstimatorSettings | None = None,
+) -> RunResult:
+    """Offline closed loop through exactly the daemon's measurement and command paths."""
+    period_s = 1.0 / rate_hz
+    path = SensorMeasurement(
+        period_s,
+        lambda value: codec.quantize(SensorFrame, "body_height_m", value),
+        lambda value: codec.quantize(SensorFrame, "bellow_pressure_pa", value),
+        estimator,
+    )
+    gate = SafetyGate(safety)
+
+    def actuator(voltage_v: float) -> float:
+        gated = gate.step(voltage_v, period_s, True).voltage_v
+        return codec.quantize(ValveCommandFrame, "valve_voltage_v", gated)
+
+    controller = make_controller(controller_name, scenario.controller, rate_hz)
+    return run_closed_loop(scenario, controller, rate_hz, path, duration_s, actuator=actuator)
