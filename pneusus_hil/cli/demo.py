@@ -106,7 +106,8 @@ def run(arguments: argparse.Namespace) -> int:
     print(f"\n{daemon_out.strip()}")
     print(f"candump log: {log_path}")
     print(
-        f"results:     {out_dir / 'emulator'}/ (emulator_kpis.json, emulator_series.csv, emulator_run.json)"
+        f"results:     {out_dir / 'emulator'}/ "
+        "(emulator_kpis.json, emulator_series.csv, emulator_run.json)"
     )
     print(f"wall time {time.perf_counter() - started:.2f} s")
     return 0
