@@ -118,7 +118,14 @@ def load_scenario(path: str | Path) -> Scenario:
     controller = base.controller
     if "controller" in values:
         controller = ControllerParameters.from_table(values["controller"], "controller.", source)
-    road = _road_from_table(values["road"], source) if "road" in values else base.road
+    duration_s = number(
+        values.get("duration_s", base.duration_s),
+        "duration_s",
+        low=0.01,
+        high=3600.0,
+        source=source,
+    )
+    road = _road_from_table(values["road"], source, duration_s) if "road" in values else base.road
     mass = _mass_from_table(values["mass"], source) if "mass" in values else base.mass
     initial = base.initial_state
     if "initial_state" in values:
@@ -129,18 +136,12 @@ def load_scenario(path: str | Path) -> Scenario:
         road=road,
         mass=mass,
         initial_state=initial,
-        duration_s=number(
-            values.get("duration_s", base.duration_s),
-            "duration_s",
-            low=0.01,
-            high=3600.0,
-            source=source,
-        ),
+        duration_s=duration_s,
         controller=controller,
     )
 
 
-def _road_from_table(values: Any, source: str) -> RoadProfile:
+def _road_from_table(values: Any, source: str, duration_s: float) -> RoadProfile:
     from plant_emulator.road import BumpRoad, FlatRoad, Iso8608Road
 
     values = dict(table(values, "road", source))
@@ -202,11 +203,7 @@ def _road_from_table(values: Any, source: str) -> RoadProfile:
         speed_m_s=number(
             values.get("speed_m_s", 20.0), "road.speed_m_s", low=0.5, high=70.0, source=source
         ),
-        duration_s=number(
-            values.get("duration_s", 10.0), "road.duration_s", low=0.1, high=3600.0, source=source
-        )
-        if "duration_s" in values
-        else 3600.0,
+        duration_s=duration_s,
         seed=int(number(values.get("seed", 1), "road.seed", low=0, high=2**31, source=source)),
     )
 
