@@ -30,8 +30,8 @@ def run_hil_reference(
     period_s = 1.0 / rate_hz
     path = SensorMeasurement(
         period_s,
-        lambda value: codec.quantize(SensorFrame, "body_height_m", value),
-        lambda value: codec.quantize(SensorFrame, "bellow_pressure_pa", value),
+        lambda value: _sensor(codec, "body_height_m", value),
+        lambda value: _sensor(codec, "bellow_pressure_pa", value),
         estimator,
     )
     gate = SafetyGate(safety)
@@ -42,3 +42,10 @@ def run_hil_reference(
 
     controller = make_controller(controller_name, scenario.controller, rate_hz)
     return run_closed_loop(scenario, controller, rate_hz, path, duration_s, actuator=actuator)
+
+
+def _sensor(codec: Codec, field: str, value: float) -> float:
+    """What the bus delivers: the value clipped to the sensor's DBC range (a saturating
+    sensor, as the emulator does), then quantised exactly as on the wire."""
+    low, high = codec.limits(SensorFrame, field)
+    return codec.quantize(SensorFrame, field, min(max(value, low), high))
