@@ -1,6 +1,159 @@
-"""Command line of the plant emulator process (filled in by the HIL work)."""
+"""Command line of the plant emulator process, ``pneusus-emulator``.
+
+Example (lock-step, paper scenario, 10 s at 500 Hz on the loopback broker)::
+
+    pneusus-emulator --scenario paper --rate-hz 500 --duration-s 10 --mode lockstep \\
+        --interface loopback --out out/hil
+
+Bad input prints one line naming the option, its value and what is allowed, and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import NoReturn, TypeVar
+
+from plant_emulator.core import EmulatorCore, SensorNoise
+from plant_emulator.service import (
+    MODES,
+    ServiceSettings,
+    open_emulator_bus,
+    run_emulator,
+    write_results,
+)
+from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
+from pneusus_hil.can.transport import TransportConfig
+from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
+from pneusus_hil.errors import ConfigError, PneususError
+from pneusus_hil.sim.scenario import resolve_scenario
+
+T = TypeVar("T")
+
+PROG = "pneusus-emulator"
+INTERFACES: tuple[str, ...] = ("loopback", "udp_multicast", "virtual", "socketcan")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block), exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``pneusus-emulator`` argument parser (values are validated after parsing)."""
+    parser = _Parser(prog=PROG, description="Pneumatic quarter-car plant emulator on a CAN bus.")
+    add = parser.add_argument
+    add("--scenario", default="paper",
+        help="built-in scenario (paper, iso8608-c, bump) or a scenario TOML file (default: paper)")
+    add("--rate-hz", default="500", help="control / sensor rate in Hz (default: 500)")
+    add("--duration-s", default=None, help="simulated time in s (default: the scenario's)")
+    add("--mode", default="lockstep", help=f"{' or '.join(MODES)} (default: lockstep)")
+    add("--interface", default="loopback", help=f"{', '.join(INTERFACES)} (default: loopback)")
+    add("--channel", default=None, help="bus channel (default: the interface's)")
+    add("--port", default=None, help="udp_multicast UDP port / loopback broker TCP port")
+    add("--dbc", default=str(DEFAULT_DBC_PATH), help="CAN matrix (default: dbc/pneusus.dbc)")
+    add("--out", default=None, help="output directory (default: out/emulator-SCENARIO)")
+    add("--noise-m", default="0", help="std of white noise on both heights in m (default: 0)")
+    add("--noise-pa", default="0", help="std of white noise on the pressure in Pa (default: 0)")
+    add("--seed", default="1", help="seed of the sensor noise (default: 1)")
+    add("--command-timeout-s", default="1.0",
+        help="lock-step: longest wait for each command in s (default: 1)")
+    add("--preroll-timeout-s", default="10.0",
+        help="longest wait for an ACTIVE daemon at t = 0 in s, 0 = none (default: 10)")
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``pneusus-emulator``."""
-    raise SystemExit("pneusus-emulator: not available yet")
+    """Entry point of ``pneusus-emulator``; returns the exit code."""
+    arguments = build_parser().parse_args(argv)
+    try:
+        return _run(arguments)
+    except PneususError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    scenario = _as_option("scenario", lambda: resolve_scenario(arguments.scenario))
+    rate_hz = parse_rate_hz(arguments.rate_hz)
+    duration_s = parse_duration_s(arguments.duration_s)
+    mode = _choice("--mode", arguments.mode, MODES)
+    interface = _choice("--interface", arguments.interface, INTERFACES)
+    noise = SensorNoise(
+        height_std_m=_number("--noise-m", arguments.noise_m, 0.0, 0.01),
+        pressure_std_pa=_number("--noise-pa", arguments.noise_pa, 0.0, 1e4),
+        seed=int(_number("--seed", arguments.seed, 0, 2**32 - 1, integer=True)),
+    )
+    settings = ServiceSettings(
+        mode=mode,
+        command_timeout_s=_number("--command-timeout-s", arguments.command_timeout_s, 1e-3, 60.0),
+        preroll_timeout_s=_number("--preroll-timeout-s", arguments.preroll_timeout_s, 0.0, 3600),
+    )
+    port = None
+    if arguments.port is not None:
+        port = int(_number("--port", arguments.port, 1, 65535, integer=True))
+    try:
+        transport = TransportConfig(interface=interface, channel=arguments.channel, port=port)
+    except ConfigError as error:
+        raise ConfigError(f"--{error.field.removeprefix('can.')}", error.value,
+                          error.allowed) from None
+    codec = _as_option("dbc", lambda: Codec.from_dbc(arguments.dbc))
+    out_dir = Path(arguments.out or f"out/emulator-{scenario.name}")
+    core = EmulatorCore(scenario, 1.0 / rate_hz, codec, noise, duration_s)
+    bus = open_emulator_bus(transport)
+    try:
+        print(f"{PROG}: {scenario.name}, {rate_hz:g} Hz, {core.duration_s:g} s, {mode} on "
+              f"{transport.description}", file=sys.stderr, flush=True)
+        report = run_emulator(core, bus, settings)
+    finally:
+        bus.shutdown()
+    if settings.preroll_timeout_s > 0 and not report.engaged:
+        print(f"{PROG}: warning: no ACTIVE command within {settings.preroll_timeout_s:g} s "
+              "of pre-roll; the run started anyway", file=sys.stderr)
+    paths = write_results(core, report, out_dir)
+    print(f"{PROG}: {report.periods} periods in {report.wall_time_s:.2f} s, "
+          f"{report.applied_commands} commands applied, {report.missed_periods} periods "
+          f"without a command, {report.late_periods} late", file=sys.stderr)
+    if report.divergence_time_s is not None:
+        print(f"{PROG}: the plant diverged at {report.divergence_time_s:.4f} s "
+              f"({report.divergence_reason})", file=sys.stderr)
+    for path in paths:
+        print(path)
+    return 0
+
+
+def _as_option(field: str, build: Callable[[], T]) -> T:
+    """Call ``build``; a ConfigError about ``field`` itself names the option ``--field``."""
+    try:
+        return build()
+    except ConfigError as error:
+        if error.field != field or error.source is not None:
+            raise
+        raise ConfigError(f"--{field}", error.value, error.allowed) from None
+
+
+def _choice(option: str, value: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ConfigError(option, value, f"allowed: {', '.join(allowed)}")
+    return value
+
+
+def _number(option: str, text: str, low: float, high: float, integer: bool = False) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(option, text, "must be a number") from None
+    if not math.isfinite(value) or not low <= value <= high:
+        raise ConfigError(option, text, f"allowed: {low:g} to {high:g}")
+    if integer and not value.is_integer():
+        raise ConfigError(option, text, "must be an integer")
+    return value

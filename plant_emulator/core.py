@@ -120,6 +120,7 @@ class EmulatorCore:
         self._state: State = scenario.initial_state
         self._index = 0
         self._columns = {name: np.full(self.step_count, np.nan) for name in PLANT_COLUMNS}
+        self._ages = np.zeros(self.step_count, dtype=int)
         self._pending: ValveCommandFrame | None = None
         self._held_v: float | None = None
         self._missed = 0
@@ -235,6 +236,15 @@ class EmulatorCore:
             return None
         return self.on_command_data(t_s, spec.arbitration_id, data)
 
+    @property
+    def pending_command(self) -> ValveCommandFrame | None:
+        """The valid command received for the current period, not yet applied."""
+        return self._pending
+
+    def discard_pending(self) -> None:
+        """Forget the pending command (pre-roll: the plant stays frozen at t = 0)."""
+        self._pending = None
+
     def monitor_counts(self) -> ReceiveCounts:
         """Receive-monitor counts of the command frame."""
         return self.monitor.counts(ValveCommandFrame)
@@ -278,6 +288,7 @@ class EmulatorCore:
         )
         for name, value in zip(PLANT_COLUMNS, row, strict=True):
             self._columns[name][self._index] = value
+        self._ages[self._index] = self._missed
         self._index += 1
         try:
             self._state = rk4_hold(
@@ -296,6 +307,11 @@ class EmulatorCore:
     def series(self) -> dict[str, np.ndarray]:
         """Recorded true-state series, columns :data:`PLANT_COLUMNS` (copies, SI units)."""
         return {name: values[: self._index].copy() for name, values in self._columns.items()}
+
+    def command_ages(self) -> np.ndarray:
+        """Per recorded period: 0 if a fresh valid command was applied, else the number of
+        consecutive periods without one (1..3: held, > 3: valve closed)."""
+        return self._ages[: self._index].copy()
 
     def kpis(self) -> dict[str, float]:
         """KPIs of the true states (:func:`plant_kpis` of :meth:`series`)."""

@@ -1,0 +1,303 @@
+"""The plant emulator's impure loops: an :class:`EmulatorCore` on a python-can bus.
+
+Two modes (:func:`run_emulator`):
+
+* **lock-step** (:func:`run_lockstep`, deterministic, as fast as both processes allow). Per
+  period k: send the sensor frame of t_k (E2E counter c_k), wait (at most
+  ``command_timeout_s``) for a valid ValveCommand whose ``sensor_counter`` is c_k, apply it,
+  advance one period. An answer that does not come counts as missed; the hold rule of the core
+  applies (held for 3 periods, then 0 V). The monitor's time is the plant time, so a silence
+  of more than 3 periods resynchronises the command counter (a restarted daemon is accepted).
+* **real time** (:func:`run_realtime`): wall-clock paced on absolute deadlines
+  ``start + k * period_s`` (``time.monotonic``, drift-free, never skipping a period: when late
+  it catches up). At deadline k+1 the plant is integrated over period k with the latest valid
+  command received during it, then the sensor frame of t_k+1 is sent. Lateness (how long after
+  its deadline each frame went out) is recorded, not printed.
+
+**Pre-roll** (both modes; ``preroll_timeout_s = 0`` disables it): the plant stays frozen at
+t = 0 and the t = 0 sensor frame is sent again (a new E2E counter each time) until a valid
+command answering it reports ``daemon_state == ACTIVE``; that command is the command of
+period 0. So the controller's engagement coincides with plant t = 0. In lock-step, until the
+first valid command of any kind has arrived, each pre-roll frame waits only one period for its
+answer (a daemon that is starting sees frames at the control rate); from then on it waits up
+to ``command_timeout_s``, so the daemon's first ACTIVE answer is never overtaken by the next
+frame. If no ACTIVE command comes within ``preroll_timeout_s`` the run starts anyway and the
+report says so.
+
+:func:`write_results` writes the KPIs (JSON, NaN as null), the true-state series (CSV) and a
+run report (JSON) to an output directory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import numpy as np
+
+from plant_emulator.core import EmulatorCore
+from pneusus_hil.can import e2e
+from pneusus_hil.can.codec import FramePacker
+from pneusus_hil.can.frames import DaemonState, ValveCommandFrame
+from pneusus_hil.can.transport import TransportConfig, open_bus
+from pneusus_hil.errors import ConfigError
+
+MODES: tuple[str, ...] = ("lockstep", "realtime")
+
+Clock = Callable[[], float]
+
+KPI_FILE = "emulator_kpis.json"
+SERIES_FILE = "emulator_series.csv"
+REPORT_FILE = "emulator_run.json"
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    """How the emulator runs on the bus.
+
+    Attributes:
+        mode: "lockstep" or "realtime".
+        command_timeout_s: lock-step: longest wait for the answer to one sensor frame (s).
+        preroll_timeout_s: longest pre-roll before the run starts anyway (s); 0 disables it.
+        late_threshold_periods: real time: a frame sent more than this fraction of a period
+            after its deadline counts as late.
+    """
+
+    mode: str = "lockstep"
+    command_timeout_s: float = 1.0
+    preroll_timeout_s: float = 10.0
+    late_threshold_periods: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError("--mode", self.mode, f"allowed: {', '.join(MODES)}")
+        if not (math.isfinite(self.command_timeout_s) and 0.0 < self.command_timeout_s <= 60.0):
+            raise ConfigError("--command-timeout-s", self.command_timeout_s,
+                              "allowed: > 0 and <= 60 s")
+        if not (math.isfinite(self.preroll_timeout_s) and 0.0 <= self.preroll_timeout_s <= 3600):
+            raise ConfigError("--preroll-timeout-s", self.preroll_timeout_s,
+                              "allowed: 0 (no pre-roll) to 3600 s")
+        if not (math.isfinite(self.late_threshold_periods) and self.late_threshold_periods > 0):
+            raise ConfigError("late_threshold_periods", self.late_threshold_periods,
+                              "allowed: > 0")
+
+
+@dataclass
+class RunReport:
+    """What happened on the bus during one run (counts, times in s)."""
+
+    mode: str
+    scenario: str
+    rate_hz: float
+    periods: int = 0
+    sensor_frames_sent: int = 0
+    preroll_frames: int = 0
+    engaged: bool = False
+    """An ACTIVE command arrived in the pre-roll (False also when the pre-roll is disabled)."""
+    missed_answers: int = 0
+    """Lock-step: sensor frames whose answer did not come within the command timeout."""
+    applied_commands: int = 0
+    missed_periods: int = 0
+    closed_periods: int = 0
+    """Periods with the valve closed by the hold rule (no valid command for > 3 periods)."""
+    invalid_commands: int = 0
+    unanswered_commands: int = 0
+    late_periods: int = 0
+    lateness_p50_s: float = math.nan
+    lateness_p99_s: float = math.nan
+    lateness_max_s: float = math.nan
+    wall_time_s: float = 0.0
+    divergence_time_s: float | None = None
+    divergence_reason: str = ""
+    monitor: dict[str, int] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, object]:
+        """A JSON-ready dict (NaN as null)."""
+        return {key: _json_value(value) for key, value in dataclasses.asdict(self).items()}
+
+
+def open_emulator_bus(config: TransportConfig) -> can.BusABC:
+    """The emulator's bus (the project transport factory)."""
+    return open_bus(config)
+
+
+def run_emulator(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
+                 clock: Clock = time.monotonic) -> RunReport:
+    """Run ``core`` to its end on ``bus`` in ``settings.mode``; return the report."""
+    if settings.mode == "lockstep":
+        return run_lockstep(core, bus, settings, clock)
+    return run_realtime(core, bus, settings, clock)
+
+
+def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
+                 clock: Clock = time.monotonic) -> RunReport:
+    """Lock-step run (see the module docstring); the monitor's time is the plant time."""
+    report = _new_report(core, "lockstep")
+    packer = FramePacker(core.codec)
+    started = clock()
+    _drain(bus)
+    if settings.preroll_timeout_s > 0.0:
+        deadline = clock() + settings.preroll_timeout_s
+        while True:
+            _publish(core, bus, packer, report, expect=True)
+            report.preroll_frames += 1
+            alive = core.monitor_counts().accepted > 0
+            wait_s = settings.command_timeout_s if alive else core.period_s
+            answer = _await_answer(core, bus, clock, min(wait_s, max(0.0, deadline - clock())))
+            if answer is not None and answer.daemon_state == DaemonState.ACTIVE:
+                report.engaged = True
+                break
+            if clock() >= deadline:
+                break
+        core.advance()
+    while not core.finished:
+        _publish(core, bus, packer, report, expect=True)
+        if _await_answer(core, bus, clock, settings.command_timeout_s) is None:
+            report.missed_answers += 1
+        core.advance()
+    return _finish(core, report, clock() - started)
+
+
+def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
+                 clock: Clock = time.monotonic) -> RunReport:
+    """Wall-clock paced run on absolute deadlines (see the module docstring)."""
+    report = _new_report(core, "realtime")
+    packer = FramePacker(core.codec)
+    period_s = core.period_s
+    lateness = np.full(core.step_count, np.nan)
+    _drain(bus)
+    core.expect_answer_to(None)
+    start = clock()
+    preroll_deadline = start + settings.preroll_timeout_s
+    preroll = settings.preroll_timeout_s > 0.0
+    slot = 0
+    while True:
+        if slot > 0:
+            if preroll:
+                pending = core.pending_command
+                if pending is not None and pending.daemon_state == DaemonState.ACTIVE:
+                    report.engaged, preroll = True, False
+                elif start + slot * period_s >= preroll_deadline:
+                    preroll = False
+                else:
+                    core.discard_pending()
+            if not preroll:
+                core.advance()
+                if core.finished:
+                    break
+        late_s = clock() - (start + slot * period_s)
+        _publish(core, bus, packer, report, expect=False)
+        if preroll:
+            report.preroll_frames += 1
+        else:
+            lateness[core.index] = late_s
+        slot += 1
+        _receive_until(core, bus, clock, start + slot * period_s)
+    measured = lateness[np.isfinite(lateness)]
+    if measured.size:
+        report.lateness_p50_s = float(np.percentile(measured, 50))
+        report.lateness_p99_s = float(np.percentile(measured, 99))
+        report.lateness_max_s = float(np.max(measured))
+        report.late_periods = int(np.count_nonzero(
+            measured > settings.late_threshold_periods * period_s))
+    return _finish(core, report, clock() - start)
+
+
+def write_results(core: EmulatorCore, report: RunReport, out_dir: Path) -> list[Path]:
+    """Write the KPIs, the true-state series and the run report; return the paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    kpi_path = out_dir / KPI_FILE
+    kpis = {key: _json_value(value) for key, value in core.kpis().items()}
+    kpi_path.write_text(json.dumps(kpis, indent=2, allow_nan=False) + "\n")
+    series = core.series()
+    series_path = out_dir / SERIES_FILE
+    matrix = np.column_stack([series[name] for name in series]) if series else np.empty((0, 0))
+    np.savetxt(series_path, matrix, delimiter=",", header=",".join(series), comments="",
+               fmt="%.17g")
+    report_path = out_dir / REPORT_FILE
+    report_path.write_text(json.dumps(report.to_json(), indent=2, allow_nan=False) + "\n")
+    return [kpi_path, series_path, report_path]
+
+
+# -- helpers --------------------------------------------------------------------------------
+
+
+def _new_report(core: EmulatorCore, mode: str) -> RunReport:
+    return RunReport(mode=mode, scenario=core.scenario.name, rate_hz=1.0 / core.period_s)
+
+
+def _publish(core: EmulatorCore, bus: can.BusABC, packer: FramePacker, report: RunReport,
+             expect: bool) -> int:
+    """Send the sensor frame of the current state; return its E2E counter."""
+    message = packer.pack(core.sensor_frame())
+    counter = e2e.counter_of(message.data)
+    if expect:
+        core.expect_answer_to(counter)
+    bus.send(message)
+    report.sensor_frames_sent += 1
+    return counter
+
+
+def _await_answer(core: EmulatorCore, bus: can.BusABC, clock: Clock,
+                  timeout_s: float) -> ValveCommandFrame | None:
+    """Receive until the expected answer arrives or ``timeout_s`` passes."""
+    deadline = clock() + timeout_s
+    while True:
+        remaining = deadline - clock()
+        if remaining <= 0.0:
+            return None
+        message = bus.recv(timeout=remaining)
+        if message is None:
+            return None
+        if message.is_error_frame or message.is_remote_frame:
+            continue
+        answer = core.on_command_data(core.t_s, message.arbitration_id, message.data,
+                                      is_extended_id=message.is_extended_id)
+        if answer is not None:
+            return answer
+
+
+def _receive_until(core: EmulatorCore, bus: can.BusABC, clock: Clock, deadline_s: float) -> None:
+    """Feed every frame received before ``deadline_s`` (monotonic s) to the core."""
+    while True:
+        remaining = deadline_s - clock()
+        if remaining <= 0.0:
+            return
+        message = bus.recv(timeout=remaining)
+        if message is None or message.is_error_frame or message.is_remote_frame:
+            continue
+        core.on_command_data(clock(), message.arbitration_id, message.data,
+                             is_extended_id=message.is_extended_id)
+
+
+def _drain(bus: can.BusABC) -> None:
+    """Drop frames queued before the run (stale answers of an earlier run)."""
+    for _ in range(100_000):
+        if bus.recv(timeout=0.0) is None:
+            return
+
+
+def _finish(core: EmulatorCore, report: RunReport, wall_time_s: float) -> RunReport:
+    report.periods = core.index
+    report.applied_commands = core.applied_commands
+    report.missed_periods = core.missed_periods
+    report.closed_periods = core.closed_periods
+    report.invalid_commands = core.invalid_commands
+    report.unanswered_commands = core.unanswered_commands
+    report.divergence_time_s = core.divergence_time_s
+    report.divergence_reason = core.divergence_reason
+    report.monitor = dataclasses.asdict(core.monitor_counts())
+    report.wall_time_s = wall_time_s
+    return report
+
+
+def _json_value(value: object) -> object:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
