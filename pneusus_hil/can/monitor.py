@@ -177,7 +177,7 @@ class ReceiveMonitor:
         self._good_checks = 0
         self._all_valid = False
 
-    def on_message(self, message: can.Message, t_s: float) -> Frame | None:
+    def on_message(self, t_s: float, message: can.Message) -> Frame | None:
         """:meth:`on_frame` for a :class:`can.Message`; error and remote frames are ignored."""
         if message.is_error_frame or message.is_remote_frame:
             self._advance(t_s)

@@ -146,7 +146,7 @@ def test_unknown_and_unwatched_identifiers(codec: Codec) -> None:
     assert monitor.on_frame(0.0, 0x110, command) is None
     totals = monitor.counts()
     assert (totals.unknown_id, totals.ignored, totals.accepted) == (2, 1, 0)
-    assert monitor.on_message(can.Message(is_error_frame=True), 0.001) is None
+    assert monitor.on_message(0.001, can.Message(is_error_frame=True)) is None
     assert monitor.counts().ignored == 2
 
 

@@ -52,7 +52,7 @@ def child(port: int, count: int) -> int:
             message = bus.recv(0.1)
             if message is None:
                 continue
-            frame = monitor.on_message(message, time.monotonic())
+            frame = monitor.on_message(time.monotonic(), message)
             if isinstance(frame, SensorFrame):
                 bus.send(packer.pack(ValveCommandFrame(
                     valve_voltage_v=round(100.0 * frame.body_height_m, 3),
@@ -91,7 +91,7 @@ def parent(port: int, count: int) -> int:
                 message = bus.recv(0.05)
                 if message is None:
                     continue
-                frame = monitor.on_message(message, time.monotonic())
+                frame = monitor.on_message(time.monotonic(), message)
                 if isinstance(frame, ValveCommandFrame):
                     round_trips_s.append(time.monotonic() - sent_at)
                     replies.append([frame.sensor_counter, frame.valve_voltage_v,
