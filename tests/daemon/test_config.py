@@ -178,6 +178,7 @@ BAD_VALUES = [
     ('[bus]\ninterface = "socketcan"\nchannel = "can 0"', "bus.channel", "device name"),
     ('[bus]\ninterface = "socketcan"\nchannel = "a_very_long_name0"', "bus.channel", "device"),
     ('[bus]\ninterface = "udp_multicast"\nchannel = "10.0.0.1"', "bus.channel", "multicast"),
+    ('[bus]\ninterface = "udp_multicast"\nchannel = "group"', "bus.channel", "multicast"),
     ('[bus]\ninterface = "loopback"\nchannel = "192.168.1.2"', "bus.channel", "loopback host"),
     ('[bus]\ninterface = "virtual"\nchannel = ""', "bus.channel", "non-empty"),
     ("[bus]\nchannel = 0", "bus.channel", "string"),
