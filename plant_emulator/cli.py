@@ -12,10 +12,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn, TypeVar
+
+import can
 
 from plant_emulator.core import EmulatorCore, SensorNoise
 from plant_emulator.service import (
@@ -77,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     except PneususError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
+    except (can.CanError, OSError) as error:
+        print(f"{PROG}: error: bus failed during the run: {' '.join(str(error).split())}",
+              file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
@@ -110,11 +118,14 @@ def _run(arguments: argparse.Namespace) -> int:
     out_dir = Path(arguments.out or f"out/emulator-{scenario.name}")
     core = EmulatorCore(scenario, 1.0 / rate_hz, codec, noise, duration_s)
     bus = open_emulator_bus(transport)
+    stop = threading.Event()
+    restore = _stop_on_signals(stop)
     try:
         print(f"{PROG}: {scenario.name}, {rate_hz:g} Hz, {core.duration_s:g} s, {mode} on "
               f"{transport.description}", file=sys.stderr, flush=True)
-        report = run_emulator(core, bus, settings)
+        report = run_emulator(core, bus, settings, stop=stop)
     finally:
+        restore()
         bus.shutdown()
     if settings.preroll_timeout_s > 0 and not report.engaged:
         print(f"{PROG}: warning: no ACTIVE command within {settings.preroll_timeout_s:g} s "
@@ -128,7 +139,29 @@ def _run(arguments: argparse.Namespace) -> int:
               f"({report.divergence_reason})", file=sys.stderr)
     for path in paths:
         print(path)
+    if report.stopped_early:
+        print(f"{PROG}: interrupted after {report.periods} periods", file=sys.stderr)
+        return 130
     return 0
+
+
+def _stop_on_signals(stop: threading.Event) -> Callable[[], None]:
+    """SIGINT/SIGTERM set ``stop`` (the run ends and writes its results); returns a restorer."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(number: int, frame: object) -> None:
+        stop.set()
+
+    for number in previous:
+        signal.signal(number, handler)
+
+    def restore() -> None:
+        for number, action in previous.items():
+            signal.signal(number, action)
+
+    return restore
 
 
 def _as_option(field: str, build: Callable[[], T]) -> T:

@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -115,6 +116,8 @@ class RunReport:
     wall_time_s: float = 0.0
     divergence_time_s: float | None = None
     divergence_reason: str = ""
+    stopped_early: bool = False
+    """The run was stopped (signal) before its end; the results cover the periods run."""
     monitor: dict[str, int] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, object]:
@@ -128,16 +131,17 @@ def open_emulator_bus(config: TransportConfig) -> can.BusABC:
 
 
 def run_emulator(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
-                 clock: Clock = time.monotonic) -> RunReport:
-    """Run ``core`` to its end on ``bus`` in ``settings.mode``; return the report."""
+                 clock: Clock = time.monotonic, stop: threading.Event | None = None) -> RunReport:
+    """Run ``core`` to its end (or until ``stop`` is set) on ``bus``; return the report."""
     if settings.mode == "lockstep":
-        return run_lockstep(core, bus, settings, clock)
-    return run_realtime(core, bus, settings, clock)
+        return run_lockstep(core, bus, settings, clock, stop)
+    return run_realtime(core, bus, settings, clock, stop)
 
 
 def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
-                 clock: Clock = time.monotonic) -> RunReport:
+                 clock: Clock = time.monotonic, stop: threading.Event | None = None) -> RunReport:
     """Lock-step run (see the module docstring); the monitor's time is the plant time."""
+    stop = stop or threading.Event()
     report = _new_report(core, "lockstep")
     packer = FramePacker(core.codec)
     started = clock()
@@ -153,20 +157,23 @@ def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
             if answer is not None and answer.daemon_state == DaemonState.ACTIVE:
                 report.engaged = True
                 break
-            if clock() >= deadline:
+            if clock() >= deadline or stop.is_set():
                 break
-        core.advance()
-    while not core.finished:
+        if not stop.is_set():
+            core.advance()
+    while not core.finished and not stop.is_set():
         _publish(core, bus, packer, report, expect=True)
         if _await_answer(core, bus, clock, settings.command_timeout_s) is None:
             report.missed_answers += 1
         core.advance()
+    report.stopped_early = stop.is_set() and not core.finished
     return _finish(core, report, clock() - started)
 
 
 def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
-                 clock: Clock = time.monotonic) -> RunReport:
+                 clock: Clock = time.monotonic, stop: threading.Event | None = None) -> RunReport:
     """Wall-clock paced run on absolute deadlines (see the module docstring)."""
+    stop = stop or threading.Event()
     report = _new_report(core, "realtime")
     packer = FramePacker(core.codec)
     period_s = core.period_s
@@ -177,7 +184,7 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
     preroll_deadline = start + settings.preroll_timeout_s
     preroll = settings.preroll_timeout_s > 0.0
     slot = 0
-    while True:
+    while not stop.is_set():
         if slot > 0:
             if preroll:
                 pending = core.pending_command
@@ -206,6 +213,7 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
         report.lateness_max_s = float(np.max(measured))
         report.late_periods = int(np.count_nonzero(
             measured > settings.late_threshold_periods * period_s))
+    report.stopped_early = stop.is_set() and not core.finished
     return _finish(core, report, clock() - start)
 
 

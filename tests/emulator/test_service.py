@@ -9,6 +9,9 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -217,3 +220,49 @@ def test_cli_bad_input_is_one_line_and_exit_2(argv: list[str], expected: str,
     assert cli.main(argv) == 2
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and expected in error and "Traceback" not in error
+
+
+def test_a_stop_request_ends_the_run_with_partial_results(codec: Codec) -> None:
+    stop = threading.Event()
+
+    def answer(index: int) -> bool:
+        if index == 30:
+            stop.set()
+        return True
+
+    channel = f"emulator-test-{next(_channels)}"
+    bus = virtual_bus(channel)
+    daemon = FakeDaemon(codec, channel, standby_frames=5, answer=answer)
+    daemon.start()
+    core = EmulatorCore(paper_scenario(), PERIOD_S, codec, duration_s=1.0)
+    try:
+        report = run_emulator(core, bus, ServiceSettings(), stop=stop)
+    finally:
+        daemon.stop.set()
+        daemon.join(timeout=5.0)
+        bus.shutdown()
+    assert report.stopped_early and 20 <= report.periods < core.step_count
+    assert core.kpis()["duration_s"] == pytest.approx((report.periods - 1) * PERIOD_S)
+
+
+def test_sigint_stops_the_emulator_process_which_still_writes_its_results(tmp_path: Path) -> None:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "plant_emulator", "--interface", "virtual", "--out", str(tmp_path),
+         "--preroll-timeout-s", "30"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 20.0
+        assert process.stderr is not None
+        first_line = process.stderr.readline()  # printed once the bus is open
+        assert "lockstep on virtual" in first_line and time.monotonic() < deadline
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=10.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == 130, err
+    assert "interrupted after 0 periods" in err and "Traceback" not in err
+    assert out.split()[0] == str(tmp_path / KPI_FILE)
+    assert json.loads((tmp_path / REPORT_FILE).read_text())["stopped_early"] is True
