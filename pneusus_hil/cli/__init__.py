@@ -47,4 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pneusus-hil: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (``pneusus-hil dbc-report | head``): not an error of ours.
+        sys.stderr.close()
+        return 0
 
