@@ -78,7 +78,9 @@ class VelocityEstimatorSettings:
     """Tuning and plausibility limits of :class:`VelocityEstimator`, all SI.
 
     Attributes:
-        height_resolution_m: quantisation step of the height signals (the DBC factor).
+        height_resolution_m: effective quantisation step of the heights: the coarser of the
+            sensor's step and the DBC factor (1e-5 m). The default 0.1 mm is the sensor of the
+            paper-scenario acceptance test; with 10 um heights, 1e-5 is the honest value.
         height_noise_m: standard deviation of white sensor noise on top of the quantisation.
         body_jerk_psd_m2_s5: power spectral density of the body's white jerk (process noise).
         wheel_jerk_psd_m2_s5: the same for the wheel.
