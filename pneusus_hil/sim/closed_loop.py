@@ -147,6 +147,11 @@ def run_closed_loop(
         if progress is not None and index % report_every == 0:
             progress(index / step_count)
     series = {name: values[:recorded] for name, values in {**columns, **signal_columns}.items()}
+    # KPIs judge the plant, not what the controller believed: the controller's own e1 (from its
+    # measurement path) is kept as measured_tracking_error_m, tracking_error_m is the true one.
+    if "tracking_error_m" in series:
+        series["measured_tracking_error_m"] = series.pop("tracking_error_m")
+    series["tracking_error_m"] = series["body_height_m"] - scenario.controller.desired_height_m
     return RunResult(
         controller=controller.name,
         scenario=scenario.name,

@@ -72,3 +72,7 @@ def test_lockstep_hil_over_udp_multicast_matches_the_offline_run(tmp_path: Path)
             assert measured is None, key
             continue
         assert measured == pytest.approx(value, rel=0.01, abs=1e-9), key
+    # Stronger than the 1 % the issue asks: in lock-step the two runs are the same numbers.
+    assert hil["rms_acceleration_iso_wk_m_s2"] == pytest.approx(
+        expected["rms_acceleration_iso_wk_m_s2"], rel=1e-9
+    )
