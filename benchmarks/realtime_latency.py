@@ -1,0 +1,189 @@
+"""Real-time benchmark of the HIL loop: sensor-to-command latency, period jitter, overruns.
+
+Runs the controller daemon as its own process on the loopback CAN broker, and in this process
+a wall-clock paced plant (the emulator's core) at the control rate with absolute deadlines:
+each period it sends the sensor frame, waits for the command that answers it (by its echoed
+sensor counter) and applies it. Then, on the same broker in the same run, a bare python-can
+echo process answers pings at the same rate: the floor that the bus and python-can alone give.
+
+    .venv/bin/python benchmarks/realtime_latency.py --duration-s 60 --rate-hz 500
+
+Prints a table and writes JSON next to it (``--out``). All traffic stays on 127.0.0.1. This is
+a measurement, not a test: nothing here asserts a number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+from plant_emulator.core import EmulatorCore
+from pneusus_hil.can.codec import Codec, FramePacker
+from pneusus_hil.can.frames import ValveCommandFrame
+from pneusus_hil.can.loopback import LoopbackBroker
+from pneusus_hil.can.transport import TransportConfig, open_bus
+from pneusus_hil.sim.scenario import paper_scenario
+
+PING_ID = 0x7A0
+PONG_ID = 0x7A1
+
+ECHO_SOURCE = f"""
+import sys, can
+from pneusus_hil.can.transport import TransportConfig, open_bus
+bus = open_bus(TransportConfig(interface="loopback", port=int(sys.argv[1])))
+print("ready", flush=True)
+while True:
+    message = bus.recv(timeout=2.0)
+    if message is None:
+        break
+    if message.arbitration_id == {PING_ID}:
+        bus.send(can.Message(arbitration_id={PONG_ID}, data=message.data, is_extended_id=False))
+bus.shutdown()
+"""
+
+
+def percentiles_ms(samples_s: list[float]) -> dict[str, float]:
+    """p50, p99 and max of ``samples_s`` in ms (NaN when empty)."""
+    if not samples_s:
+        return {"p50_ms": float("nan"), "p99_ms": float("nan"), "max_ms": float("nan")}
+    values = np.asarray(samples_s) * 1e3
+    return {
+        "p50_ms": float(np.percentile(values, 50)),
+        "p99_ms": float(np.percentile(values, 99)),
+        "max_ms": float(values.max()),
+    }
+
+
+def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path) -> dict:
+    """Daemon process + paced plant; returns latency, jitter and the daemon's counts."""
+    config = out_dir / "daemon.toml"
+    config.write_text(
+        f'[bus]\ninterface = "loopback"\nport = {port}\n\n'
+        f'[daemon]\ncontroller = "proposed"\nrate_hz = {int(rate_hz)}\nauto_engage = true\n'
+    )
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    codec = Codec.from_dbc()
+    packer = FramePacker(codec)
+    period_s = 1.0 / rate_hz
+    core = EmulatorCore(paper_scenario(), period_s, codec, duration_s=duration_s + 5.0)
+    bus = open_bus(TransportConfig(interface="loopback", port=port))
+    command_id = codec.spec(ValveCommandFrame).arbitration_id
+    latencies_s: list[float] = []
+    jitters_s: list[float] = []
+    missed = 0
+    time.sleep(1.0)  # let the daemon connect to the broker
+    start = time.monotonic()
+    deadline = start
+    periods = round(duration_s * rate_hz)
+    for _ in range(periods):
+        while (now := time.monotonic()) < deadline:
+            time.sleep(max(0.0, min(deadline - now - 2e-4, 1e-3)))
+        message = packer.pack(core.sensor_frame())
+        sent = time.monotonic()
+        jitters_s.append(sent - deadline)
+        bus.send(message)
+        counter = message.data[1] & 0x0F
+        answered = False
+        next_deadline = deadline + period_s
+        while not answered and (remaining := next_deadline - time.monotonic()) > 0:
+            reply = bus.recv(timeout=remaining)
+            if reply is None or reply.arbitration_id != command_id:
+                continue
+            frame = core.on_command_data(time.monotonic() - start, reply.arbitration_id, reply.data)
+            if frame is not None and frame.sensor_counter == counter:
+                latencies_s.append(time.monotonic() - sent)
+                answered = True
+        missed += not answered
+        core.advance()
+        deadline = next_deadline
+    bus.shutdown()
+    daemon.terminate()
+    daemon_out, _ = daemon.communicate(timeout=10)
+    return {
+        "periods": periods,
+        "answered": len(latencies_s),
+        "missed": missed,
+        "latency": percentiles_ms(latencies_s),
+        "period_jitter": percentiles_ms([abs(j) for j in jitters_s]),
+        "daemon": daemon_out.strip(),
+    }
+
+
+def run_echo(port: int, rate_hz: float, duration_s: float) -> dict:
+    """Bare python-can ping/pong through the same broker at the same rate."""
+    echo = subprocess.Popen(
+        [sys.executable, "-c", ECHO_SOURCE, str(port)], stdout=subprocess.PIPE, text=True
+    )
+    assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
+    bus = open_bus(TransportConfig(interface="loopback", port=port))
+    period_s = 1.0 / rate_hz
+    round_trips_s: list[float] = []
+    deadline = time.monotonic()
+    for index in range(round(duration_s * rate_hz)):
+        while (now := time.monotonic()) < deadline:
+            time.sleep(max(0.0, min(deadline - now - 2e-4, 1e-3)))
+        payload = index.to_bytes(4, "little")
+        sent = time.monotonic()
+        bus.send(can.Message(arbitration_id=PING_ID, data=payload, is_extended_id=False))
+        deadline += period_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            reply = bus.recv(timeout=remaining)
+            if (
+                reply is not None
+                and reply.arbitration_id == PONG_ID
+                and bytes(reply.data) == payload
+            ):
+                round_trips_s.append(time.monotonic() - sent)
+                break
+    bus.shutdown()
+    echo.wait(timeout=10)
+    return {"pings": round(duration_s * rate_hz), "answered": len(round_trips_s),
+            "round_trip": percentiles_ms(round_trips_s)}  # fmt: skip
+
+
+def main() -> int:
+    """Run both phases and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration-s", type=float, default=60.0)
+    parser.add_argument("--rate-hz", type=float, default=500.0)
+    parser.add_argument("--out", type=Path, default=Path("out/benchmarks"))
+    arguments = parser.parse_args()
+    arguments.out.mkdir(parents=True, exist_ok=True)
+    with LoopbackBroker.start("127.0.0.1", 0) as broker:
+        loop = run_control_loop(broker.port, arguments.rate_hz, arguments.duration_s, arguments.out)
+        echo = run_echo(broker.port, arguments.rate_hz, arguments.duration_s)
+    result = {"rate_hz": arguments.rate_hz, "duration_s": arguments.duration_s,
+              "control_loop": loop, "bare_echo": echo}  # fmt: skip
+    (arguments.out / "realtime_latency.json").write_text(json.dumps(result, indent=2) + "\n")
+    lat, jit, rt = loop["latency"], loop["period_jitter"], echo["round_trip"]
+    print(f"real time, {arguments.rate_hz:g} Hz, {arguments.duration_s:g} s, loopback broker")
+    print("| measure | p50 ms | p99 ms | max ms |")
+    print("|---|---:|---:|---:|")
+    for label, row in (
+        ("sensor-to-command latency (daemon)", lat),
+        ("bare python-can echo round trip", rt),
+        ("period jitter of the paced sender", jit),
+    ):
+        print(f"| {label} | {row['p50_ms']:.3f} | {row['p99_ms']:.3f} | {row['max_ms']:.3f} |")
+    print(
+        f"periods {loop['periods']}, answered {loop['answered']}, missed {loop['missed']}; "
+        f"echo answered {echo['answered']}/{echo['pings']}"
+    )
+    print(f"daemon: {loop['daemon']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
