@@ -1,0 +1,61 @@
+"""``pneusus-hil run`` refuses bad input in one line; ``pneusus-hil demo`` closes the loop."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+
+
+def run_cli(*arguments: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "pneusus_hil.cli", *arguments],
+        capture_output=True,
+        text=True,
+        cwd=REPOSITORY,
+        timeout=timeout_s,
+    )
+
+
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        (None, "no such file"),
+        ('[daemon]\ndbc = "missing.dbc"\n', "daemon.dbc"),
+        ('[bus]\ninterface = "socketcan"\nchannel = "can7"\n', "can7"),
+        ('[bus]\ninterface = "flexray"\n', "bus.interface = 'flexray'"),
+        ("[daemon]\nrate_hz = 333\n", "daemon.rate_hz = 333"),
+        ('[daemon]\ncontroller = "fuzzy"\n', "daemon.controller = 'fuzzy'"),
+        ("[safety]\nvoltage_limit_v = 50\n", "safety.voltage_limit_v = 50"),
+    ],
+)
+def test_run_with_bad_input_prints_one_line_and_exits_non_zero(
+    tmp_path: Path, content: str | None, expected: str
+) -> None:
+    config = tmp_path / "daemon.toml"
+    if content is not None:
+        config.write_text(content)
+    completed = run_cli("run", "--config", str(config), "--duration-s", "0.2")
+    assert completed.returncode == 2
+    lines = completed.stderr.strip().splitlines()
+    assert len(lines) == 1, completed.stderr
+    assert expected in lines[0]
+    assert "Traceback" not in completed.stderr
+
+
+def test_demo_runs_broker_emulator_and_daemon_as_processes(tmp_path: Path) -> None:
+    completed = run_cli("demo", "--duration-s", "1", "--out", str(tmp_path), timeout_s=120.0)
+    assert completed.returncode == 0, completed.stderr
+    assert "ppf_violation_samples" in completed.stdout
+    assert "candump log:" in completed.stdout
+    kpis = json.loads((tmp_path / "emulator" / "emulator_kpis.json").read_text())
+    assert kpis["duration_s"] == pytest.approx(1.0)
+    assert kpis["ppf_violation_samples"] == 0
+    log_lines = (tmp_path / "bus.log").read_text().splitlines()
+    assert sum(" 100#" in line for line in log_lines) >= 500  # every sensor frame recorded
+    assert sum(" 110#" in line for line in log_lines) >= 500  # and every command
