@@ -101,7 +101,7 @@ class DaemonCore:
     @property
     def state(self) -> DaemonState:
         """The daemon state as on the bus."""
-        return DaemonState(int(self.state_machine.state))
+        return self.state_machine.state
 
     # --- inputs --------------------------------------------------------------------------
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes) -> list[Frame]:

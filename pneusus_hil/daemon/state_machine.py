@@ -55,14 +55,16 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+from pneusus_hil.can.frames import DaemonState
 
-class DaemonState(enum.IntEnum):
-    """States of the daemon, numbered as on the bus."""
-
-    INIT = 0
-    STANDBY = 1
-    ACTIVE = 2
-    SAFE = 3
+__all__ = [
+    "DaemonState",
+    "Decision",
+    "FaultFlag",
+    "PeriodEvents",
+    "StateMachine",
+    "StateMachineSettings",
+]
 
 
 class FaultFlag(enum.IntFlag):
