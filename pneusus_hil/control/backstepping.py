@@ -21,9 +21,10 @@ import math
 
 from pneusus_hil.control.base import (
     ControlOutput,
+    GuardedStep,
     Measurement,
     diverged_output,
-    x5_from_measurement,
+    measured_states,
 )
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.saturation import saturate
@@ -40,10 +41,11 @@ _SIGNALS = (
 )
 
 
-class Backstepping:
+class Backstepping(GuardedStep):
     """Traditional backstepping with analytic virtual-control derivatives (nominal model)."""
 
     name = "backstepping"
+    signal_names = _SIGNALS
 
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         self.parameters = parameters
@@ -77,21 +79,12 @@ class Backstepping:
         e2 = x2 - alpha1
         return -p.nominal.f2(x1, x2, x3, x4) + alpha1_rate - self.coupling(t_s, x1) - p.k2 * e2
 
-    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
-        """One control period; ``t_s`` is the time since engagement."""
-        try:
-            return self._step(t_s, measurement)
-        except (ArithmeticError, ValueError):
-            return diverged_output(_SIGNALS)
-
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         p = self.parameters
         model = p.nominal
-        x1 = measurement.body_height_m
-        x2 = measurement.body_velocity_m_s
-        x3 = measurement.wheel_height_m
-        x4 = measurement.wheel_velocity_m_s
-        x5 = x5_from_measurement(measurement, model.sprung_mass_kg, model.bellow_area_m2)
+        x1, x2, x3, x4, x5 = measured_states(
+            measurement, model.sprung_mass_kg, model.bellow_area_m2
+        )
         alpha1 = self.virtual_velocity(t_s, x1)
         alpha2 = self.virtual_x5(t_s, x1, x2, x3, x4)
         h = _DERIVATIVE_STEP_S

@@ -76,3 +76,33 @@ def x5_from_measurement(measurement: Measurement, nominal_mass_kg: float, area_m
 def diverged_output(signal_names: tuple[str, ...]) -> ControlOutput:
     """The output of a controller whose computation failed: 0 V, NaN signals, ``valid=False``."""
     return ControlOutput(0.0, dict.fromkeys(signal_names, float("nan")), valid=False)
+
+
+def measured_states(
+    measurement: Measurement, nominal_mass_kg: float, area_m2: float
+) -> tuple[float, float, float, float, float]:
+    """(x1, x2, x3, x4, x5) of the paper from a measurement (m, m/s, m, m/s, m/s^2)."""
+    return (
+        measurement.body_height_m,
+        measurement.body_velocity_m_s,
+        measurement.wheel_height_m,
+        measurement.wheel_velocity_m_s,
+        x5_from_measurement(measurement, nominal_mass_kg, area_m2),
+    )
+
+
+class GuardedStep:
+    """Mixin: ``step`` runs the subclass' ``_step`` and turns an overflow or a math domain
+    error (a diverging controller) into :func:`diverged_output` instead of raising."""
+
+    signal_names: tuple[str, ...] = ()
+
+    def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+        raise NotImplementedError
+
+    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+        """One control period; ``t_s`` is the time since engagement in s."""
+        try:
+            return self._step(t_s, measurement)
+        except (ArithmeticError, ValueError):
+            return diverged_output(self.signal_names)

@@ -19,9 +19,10 @@ import math
 
 from pneusus_hil.control.base import (
     ControlOutput,
+    GuardedStep,
     Measurement,
     diverged_output,
-    x5_from_measurement,
+    measured_states,
 )
 from pneusus_hil.control.levant import LevantDifferentiator
 from pneusus_hil.control.parameters import ControllerParameters
@@ -40,10 +41,11 @@ _SIGNALS = (
 )
 
 
-class CommandFilteredController:
+class CommandFilteredController(GuardedStep):
     """Farrell's command-filtered backstepping on the nominal model."""
 
     name = "cfc"
+    signal_names = _SIGNALS
 
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         self.parameters = parameters
@@ -62,22 +64,13 @@ class CommandFilteredController:
         self.compensation_1_m = 0.0
         self.compensation_2_m_s = 0.0
 
-    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
-        """One control period; ``t_s`` is the time since engagement."""
-        try:
-            return self._step(t_s, measurement)
-        except (ArithmeticError, ValueError):
-            return diverged_output(_SIGNALS)
-
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         p = self.parameters
         model = p.nominal
         dt = self.period_s
-        x1 = measurement.body_height_m
-        x2 = measurement.body_velocity_m_s
-        x3 = measurement.wheel_height_m
-        x4 = measurement.wheel_velocity_m_s
-        x5 = x5_from_measurement(measurement, model.sprung_mass_kg, model.bellow_area_m2)
+        x1, x2, x3, x4, x5 = measured_states(
+            measurement, model.sprung_mass_kg, model.bellow_area_m2
+        )
         e1 = x1 - p.desired_height_m
         alpha1 = -p.k1 * e1
         x2c, x2c_rate = self.velocity_filter.step(saturate(alpha1, p.velocity_command_limit_m_s))

@@ -40,9 +40,10 @@ from dataclasses import dataclass
 
 from pneusus_hil.control.base import (
     ControlOutput,
+    GuardedStep,
     Measurement,
     diverged_output,
-    x5_from_measurement,
+    measured_states,
 )
 from pneusus_hil.control.levant import LevantDifferentiator
 from pneusus_hil.control.nussbaum import nussbaum_gain
@@ -100,8 +101,10 @@ PAPER_LITERAL_VARIANT = ProposedVariant(
 )
 
 
-class ProposedController:
+class ProposedController(GuardedStep):
     """Adaptive neural command-filtered backstepping with PPF, Nussbaum gain and saturation."""
+
+    signal_names = _SIGNALS
 
     def __init__(
         self,
@@ -145,21 +148,14 @@ class ProposedController:
         self.zeta = self.zeta_initial
         self.funnel_touches = 0
 
-    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
-        """One control period; ``t_s`` is the time since engagement."""
-        try:
-            return self._step(t_s, measurement)
-        except (ArithmeticError, ValueError):
-            return diverged_output(_SIGNALS)
-
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         p = self.parameters
         v = self.variant
         dt = self.period_s
         performance = p.performance
-        x1 = measurement.body_height_m
-        x2 = measurement.body_velocity_m_s
-        x5 = x5_from_measurement(measurement, p.nominal.sprung_mass_kg, p.nominal.bellow_area_m2)
+        x1, x2, _, _, x5 = measured_states(
+            measurement, p.nominal.sprung_mass_kg, p.nominal.bellow_area_m2
+        )
 
         # Step 1-2: PPF transform and the virtual velocity.
         e1 = x1 - p.desired_height_m
