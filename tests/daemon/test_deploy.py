@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -107,7 +108,14 @@ def test_not_root_is_refused_before_touching_anything(script: Path) -> None:
     if IS_ROOT:
         if shutil.which("setpriv") is None:
             pytest.skip("needs setpriv to drop root")
-        command = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", *command]
+        # The checkout may sit in a folder only root can enter (a CI clone in a mktemp -d
+        # directory): give the unprivileged user its own readable copy of the script.
+        readable = Path(tempfile.mkdtemp(prefix="pneusus-deploy-"))
+        readable.chmod(0o755)
+        copy = readable / script.name
+        shutil.copy(script, copy)
+        copy.chmod(0o755)
+        command = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", "bash", str(copy)]
     result = subprocess.run(command, capture_output=True, text=True, timeout=30, check=False)
     assert result.returncode == 1
     assert "must run as root" in result.stderr
