@@ -20,6 +20,11 @@ Schema (every table and field is optional; the defaults are shown)::
     [safety]
     voltage_limit_v = 10.0        # (0, 10] V, the valve command range of the DBC
     rate_limit_v_s = 5000.0       # (0, 1e6] V/s (see pneusus_hil.daemon.safety_gate)
+    [security]                    # supervisor-request authentication (pneusus_hil.can.secoc)
+    key_path = ""                 # AES-128 key file, not accessible to other users; "" = no
+                                  # key: every supervisor request is rejected
+    freshness_path = ""           # latest accepted freshness value; required with key_path
+    verify_attempts = 4           # 1..256 freshness candidates per request (gap 256 each)
     [estimator]                   # VelocityEstimatorSettings, see pneusus_hil.estimation
     [telemetry]
     sink = "off"                  # off | file | url | spawn
@@ -58,7 +63,9 @@ INTERFACES: tuple[str, ...] = ("socketcan", "udp_multicast", "loopback", "virtua
 BITRATES_BIT_S: tuple[int, ...] = (125_000, 250_000, 500_000, 1_000_000)
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
 TELEMETRY_SINKS: tuple[str, ...] = ("off", "file", "url", "spawn")
-TABLES: tuple[str, ...] = ("bus", "daemon", "safety", "estimator", "telemetry", "log", "emulator")
+TABLES: tuple[str, ...] = (
+    "bus", "daemon", "safety", "security", "estimator", "telemetry", "log", "emulator"
+)
 MAXIMUM_VOLTAGE_LIMIT_V = 10.0
 MAXIMUM_RATE_LIMIT_V_S = 1e6
 
@@ -113,6 +120,21 @@ class DaemonSettings:
 
 
 @dataclass(frozen=True)
+class SecuritySettings:
+    """Authentication of supervisor requests (``None`` key path: every request is rejected).
+
+    Attributes:
+        key_path: the AES-128 key file (see :mod:`pneusus_hil.daemon.authentication`).
+        freshness_path: where the latest accepted freshness value is kept across restarts.
+        verify_attempts: freshness candidates tried per request (1..256).
+    """
+
+    key_path: Path | None = None
+    freshness_path: Path | None = None
+    verify_attempts: int = 4
+
+
+@dataclass(frozen=True)
 class TelemetrySettings:
     """Where telemetry goes; only the field of the chosen sink is used."""
 
@@ -136,6 +158,7 @@ class DaemonConfig:
     bus: BusSettings = field(default_factory=BusSettings)
     daemon: DaemonSettings = field(default_factory=DaemonSettings)
     safety: SafetyGateSettings = field(default_factory=SafetyGateSettings)
+    security: SecuritySettings = field(default_factory=SecuritySettings)
     estimator: VelocityEstimatorSettings = field(default_factory=VelocityEstimatorSettings)
     telemetry: TelemetrySettings = field(default_factory=TelemetrySettings)
     log: LogSettings = field(default_factory=LogSettings)
@@ -179,6 +202,7 @@ def daemon_config_from_mapping(
         bus=_bus(tables["bus"], source),
         daemon=_daemon(tables["daemon"], source, directory),
         safety=_safety(tables["safety"], source),
+        security=_security(tables["security"], source, directory),
         estimator=estimator,
         telemetry=_telemetry(tables["telemetry"], source, directory),
         log=_log(tables["log"], source, directory),
@@ -263,6 +287,24 @@ def _safety(values: Mapping[str, Any], source: str | None) -> SafetyGateSettings
             values.get("rate_limit_v_s", defaults.rate_limit_v_s), "safety.rate_limit_v_s",
             low=0.0, high=MAXIMUM_RATE_LIMIT_V_S, low_inclusive=False, source=source),
     )
+
+
+def _security(values: Mapping[str, Any], source: str | None, directory: Path) -> SecuritySettings:
+    helpers.reject_unknown_keys(values, ("key_path", "freshness_path", "verify_attempts"),
+                                "security.", source)
+    key_path = _path(values, "key_path", "security.", source, directory)
+    freshness_path = _path(values, "freshness_path", "security.", source, directory)
+    if key_path is not None and freshness_path is None:
+        raise ConfigError("security.freshness_path", values.get("freshness_path", ""),
+                          "required with security.key_path (freshness survives a restart)",
+                          source)
+    if key_path is not None and freshness_path == key_path:
+        raise ConfigError("security.freshness_path", str(freshness_path),
+                          "must differ from security.key_path", source)
+    attempts = helpers.integer(values.get("verify_attempts", 4), "security.verify_attempts",
+                               low=1, high=256, source=source)
+    return SecuritySettings(key_path=key_path, freshness_path=freshness_path,
+                            verify_attempts=attempts)
 
 
 def _telemetry(

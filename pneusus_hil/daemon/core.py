@@ -5,7 +5,10 @@ machine -> controller step -> transmit safety gate -> valve command (which echoe
 frame's E2E counter, so a lock-step emulator knows which period the command answers). A
 watchdog tick (:meth:`DaemonCore.on_tick`) handles the periods in which no sensor frame came:
 after the monitor's timeout (3 periods) the state machine goes to SAFE and a 0 V command is
-sent. Status frames follow their own absolute schedule.
+sent. Status frames follow their own absolute schedule. Supervisor requests are authenticated
+(:mod:`pneusus_hil.can.secoc`, truncated CMAC and freshness): only an accepted request changes
+the enable request, which falls back to disabled 3 request periods (0.3 s) after the last
+accepted one; without a verifier (no key) every request is rejected and counted.
 
 The controller's time is the number of control periods since engagement times the period, so a
 lock-step run is deterministic and equals the offline loop. The bus, the clock and logging live
@@ -17,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from pneusus_hil.can.codec import Codec
+from pneusus_hil.can.codec import Codec, CodecError
 from pneusus_hil.can.frames import (
     AdaptationFrame,
     ControllerSelection,
@@ -30,7 +33,8 @@ from pneusus_hil.can.frames import (
     ValveCommandFrame,
     saturate_count,
 )
-from pneusus_hil.can.monitor import MonitorSettings, ReceiveMonitor
+from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
+from pneusus_hil.can.secoc import RequestVerifier, Verdict
 from pneusus_hil.control.base import ControlOutput
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.registry import make_controller
@@ -65,14 +69,24 @@ class CoreCounters:
     engagements: int = 0
     non_finite_outputs: int = 0
     overruns: int = 0
+    requests_accepted: int = 0
+    requests_forged: int = 0
+    """Requests whose MAC matched no acceptable freshness value."""
+    requests_stale: int = 0
+    """Authentic requests that were not fresh (replayed or delayed)."""
+    requests_unauthenticated: int = 0
+    """Requests received while no key is configured (all rejected)."""
 
 
 class DaemonCore:
     """Pure control core of the daemon (see the module docstring)."""
 
-    def __init__(self, settings: CoreSettings, codec: Codec) -> None:
+    def __init__(self, settings: CoreSettings, codec: Codec,
+                 verifier: RequestVerifier | None = None) -> None:
         self.settings = settings
         self.codec = codec
+        self.verifier = verifier
+        """Authenticates supervisor requests; ``None`` (no key) rejects every request."""
         self.period_s = 1.0 / settings.rate_hz
         self.monitor = ReceiveMonitor(
             codec,
@@ -97,6 +111,12 @@ class DaemonCore:
         self._previous_output_finite = True
         self._last_sensor_t_s: float | None = None
         self._next_status_t_s: float | None = None
+        request_spec = codec.spec(SupervisorRequest)
+        self._request_id = request_spec.arbitration_id
+        self.request_timeout_s = 3.0 * (request_spec.cycle_time_s or 0.1)
+        self.request_receive_counts = ReceiveCounts()
+        """Requests rejected before authentication (length, CRC, range)."""
+        self._request_t_s: float | None = None
 
     @property
     def state(self) -> DaemonState:
@@ -106,8 +126,8 @@ class DaemonCore:
     # --- inputs --------------------------------------------------------------------------
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes) -> list[Frame]:
         """One received frame at monotonic time ``t_s``; returns the frames to send now."""
-        if arbitration_id == self.codec.spec(SupervisorRequest).arbitration_id:
-            self._on_request(data)
+        if arbitration_id == self._request_id:
+            self._on_request(t_s, data)
             return []
         frame = self.monitor.on_frame(t_s, arbitration_id, data)
         if not isinstance(frame, SensorFrame):
@@ -153,7 +173,7 @@ class DaemonCore:
             PeriodEvents(
                 inputs_valid=inputs_valid and estimate_ok,
                 inputs_fresh=inputs_valid,
-                enable_requested=self.enable_requested,
+                enable_requested=self._request_enables(t_s),
                 controller_output_finite=self._previous_output_finite,
             )
         )
@@ -175,6 +195,8 @@ class DaemonCore:
         gated = self.gate.step(requested_v, self.period_s, decision.engaged)
         self.last_voltage_v = gated.voltage_v
         self.fault_flags = self._fault_flags(decision.fault_flags, gated.clamped)
+        if not self.settings.state_machine.auto_engage and self._request_timed_out(t_s):
+            self.fault_flags |= FaultFlag.REQUEST_TIMEOUT
         return ValveCommandFrame(
             valve_voltage_v=gated.voltage_v,
             controller=self.selection,
@@ -190,13 +212,42 @@ class DaemonCore:
             flags |= FaultFlag.LOOP_OVERRUN
         return flags
 
-    def _on_request(self, data: bytes) -> None:
+    def _on_request(self, t_s: float, data: bytes) -> None:
+        """Length, E2E CRC and ranges (codec), then MAC and freshness (verifier).
+
+        The E2E counter is not checked: the freshness value is a stronger replay check, and a
+        forged frame with a correct CRC must not move any receive state. Only an accepted
+        request changes ``enable_requested``; it enables only the controller that runs.
+        """
         try:
-            request = self.codec.decode(self.codec.spec(SupervisorRequest).arbitration_id, data)
-        except ValueError:
+            request = self.codec.decode(self._request_id, data)
+        except CodecError as error:
+            kind = error.kind if error.kind in ("length", "crc") else "out_of_range"
+            self.request_receive_counts = self.request_receive_counts + ReceiveCounts(
+                **{kind: 1}
+            )
             return
         assert isinstance(request, SupervisorRequest)
-        self.enable_requested = request.enable_requested
+        if self.verifier is None:
+            self.counters.requests_unauthenticated += 1
+            return
+        verdict = self.verifier.verify(data, request)
+        if verdict is Verdict.FORGED:
+            self.counters.requests_forged += 1
+            return
+        if verdict is Verdict.STALE:
+            self.counters.requests_stale += 1
+            return
+        self.counters.requests_accepted += 1
+        self.enable_requested = request.enable_requested and request.controller is self.selection
+        self._request_t_s = t_s
+
+    def _request_enables(self, t_s: float) -> bool:
+        """The latest accepted request asks for ACTIVE and is at most 3 periods old."""
+        return self.enable_requested and not self._request_timed_out(t_s)
+
+    def _request_timed_out(self, t_s: float) -> bool:
+        return self._request_t_s is None or t_s - self._request_t_s > self.request_timeout_s
 
     # --- status ----------------------------------------------------------------------------
     def status_frames(self) -> list[Frame]:
@@ -223,7 +274,7 @@ class DaemonCore:
                 nussbaum_gain=_clip(zeta, zeta_low, zeta_high),
                 theta=_clip(theta, theta_low, theta_high),
             ),
-            self.monitor.diagnostics_frame(),
+            (self.monitor.counts() + self.request_receive_counts).diagnostics_frame(),
         ]
 
 

@@ -6,11 +6,17 @@ schedule does not drift); every received frame goes to :class:`DaemonCore`, what
 is packed (E2E counter and CRC) and sent. Handling one sensor frame for longer than a control
 period counts as an overrun. A send or receive error is counted and the loop goes on: a peer
 that disappears and comes back is recovered without a restart.
+
+Before the bus is opened the ``[security]`` key is loaded (a missing, malformed or
+world-accessible key file stops the start with one line) with the freshness value stored by the
+previous run; after every accepted supervisor request the new freshness value is stored
+(:mod:`pneusus_hil.daemon.authentication`).
 """
 
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -23,6 +29,7 @@ from pneusus_hil.can.frames import SensorFrame
 from pneusus_hil.can.recording import FrameRecorder
 from pneusus_hil.can.transport import TransportConfig, open_bus
 from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.daemon.authentication import open_request_verifier
 from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 
@@ -81,11 +88,15 @@ def run_daemon(
     frame time advances by the silence, so the watchdog still reaches SAFE.
     """
     codec = Codec.from_dbc(config.daemon.dbc_path or DEFAULT_DBC_PATH)
-    core = DaemonCore(core_settings_from(config), codec)
+    verifier, freshness = open_request_verifier(config.security, codec, config.source)
+    core = DaemonCore(core_settings_from(config), codec, verifier)
     packer = FramePacker(codec)
     stop = stop or threading.Event()
     _install_signal_handlers(stop)
     bus = open_bus(transport_from(config))
+    if verifier is None and not config.daemon.auto_engage:
+        print("pneusus-hil: warning: no security.key_path: every supervisor request is "
+              "rejected, so the daemon never engages", file=sys.stderr, flush=True)
     recorder = FrameRecorder.open([config.log.candump_path]) if config.log.candump_path else None
     summary = DaemonSummary()
     start_s = time.monotonic()
@@ -122,6 +133,8 @@ def run_daemon(
                 if recorder is not None:
                     recorder.record(message, now_s)
                 out = core.on_frame(now_s, message.arbitration_id, bytes(message.data))
+                if freshness is not None and verifier is not None:
+                    freshness.save(verifier.latest_freshness_value)
             out += core.on_tick(now_s)
             for frame in out:
                 packed = packer.pack(frame, now_s)

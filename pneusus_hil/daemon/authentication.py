@@ -1,0 +1,157 @@
+"""The key file and the persisted freshness of the supervisor-request authentication.
+
+The only module of the request authentication that touches files; the checks themselves are
+pure (:mod:`pneusus_hil.can.secoc`).
+
+Key file (``[security] key_path``): the 16-byte AES-128 key, either as 32 hexadecimal digits
+(surrounding whitespace ignored) or as 16 raw bytes. Make one with::
+
+    python3 -c "import secrets; print(secrets.token_hex(16))" > /etc/pneusus-hil/request.key
+    chmod 600 /etc/pneusus-hil/request.key
+
+The daemon refuses to start, with one line naming the file, when the key file is not a regular
+file, grants any permission to other users, or is writable by its group (someone else could
+read or replace the key).
+
+Freshness file (``[security] freshness_path``): the latest accepted freshness value and the
+fingerprint of the key it belongs to, as JSON, rewritten atomically (temporary file and
+``os.replace``) after every accepted request. A file of another key counts as none (a new key
+starts at 0); a file that cannot be read is an error, because starting from 0 under the same
+key would let old requests be replayed. It is not fsync'ed per request (a write must not stall
+the control loop): after a power loss it may be one write behind, which re-opens only the
+requests accepted just before the loss.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from pathlib import Path
+
+from pneusus_hil.can.codec import Codec
+from pneusus_hil.can.secoc import (
+    KEY_LENGTH_BYTES,
+    MAXIMUM_FRESHNESS_VALUE,
+    RequestVerifier,
+    SecOcKey,
+)
+from pneusus_hil.daemon.config import SecuritySettings
+from pneusus_hil.errors import ConfigError
+
+KEY_FIELD = "security.key_path"
+FRESHNESS_FIELD = "security.freshness_path"
+_MAXIMUM_KEY_FILE_BYTES = 256
+
+
+def load_key(path: Path, source: str | None = None) -> SecOcKey:
+    """Read the key file ``path`` after checking its type and permissions (see the module)."""
+    try:
+        descriptor = os.open(path, os.O_RDONLY)
+    except FileNotFoundError:
+        raise ConfigError(KEY_FIELD, str(path), "no such key file", source) from None
+    except OSError as error:
+        raise ConfigError(KEY_FIELD, str(path), f"cannot open the key file ({error.strerror})",
+                          source) from None
+    try:
+        status = os.fstat(descriptor)
+        _check_permissions(path, status, source)
+        raw = os.read(descriptor, _MAXIMUM_KEY_FILE_BYTES + 1)
+    finally:
+        os.close(descriptor)
+    return SecOcKey(_key_material(path, raw, source))
+
+
+def _check_permissions(path: Path, status: os.stat_result, source: str | None) -> None:
+    mode = stat.S_IMODE(status.st_mode)
+    if not stat.S_ISREG(status.st_mode):
+        raise ConfigError(KEY_FIELD, str(path), "the key must be a regular file", source)
+    if mode & 0o007:
+        raise ConfigError(KEY_FIELD, str(path),
+                          f"the key file is accessible to other users (mode {mode:04o}); "
+                          f"run chmod 600 on it", source)
+    if mode & 0o020:
+        raise ConfigError(KEY_FIELD, str(path),
+                          f"the key file is writable by its group (mode {mode:04o}); "
+                          f"run chmod 600 on it", source)
+
+
+def _key_material(path: Path, raw: bytes, source: str | None) -> bytes:
+    if len(raw) == KEY_LENGTH_BYTES:
+        return raw
+    try:
+        text = raw.decode("ascii").strip()
+        material = bytes.fromhex(text)
+    except (UnicodeDecodeError, ValueError):
+        material = b""
+    if len(material) != KEY_LENGTH_BYTES:
+        raise ConfigError(KEY_FIELD, str(path),
+                          f"the key file must hold {2 * KEY_LENGTH_BYTES} hex digits or "
+                          f"{KEY_LENGTH_BYTES} raw bytes", source)
+    return material
+
+
+class FreshnessStore:
+    """The latest accepted freshness value of one key, in the file ``path``."""
+
+    def __init__(self, path: Path, key_id: str, source: str | None = None) -> None:
+        self.path = path
+        self.key_id = key_id
+        self._source = source
+        self.saved_value: int | None = None
+
+    def load(self) -> int:
+        """The stored value of this key; 0 when there is none (no file, or another key's)."""
+        try:
+            text = self.path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return 0
+        except OSError as error:
+            raise self._error(f"cannot read it ({error.strerror})") from None
+        try:
+            content = json.loads(text)
+            key_id = content["key_id"]
+            value = content["freshness_value"]
+        except (ValueError, TypeError, KeyError):
+            raise self._error("not a freshness file; delete it only together with a key "
+                              "change") from None
+        if key_id != self.key_id:
+            return 0
+        if isinstance(value, bool) or not isinstance(value, int) or not (
+            0 <= value <= MAXIMUM_FRESHNESS_VALUE
+        ):
+            raise self._error(f"freshness_value {value!r} is not 0..{MAXIMUM_FRESHNESS_VALUE}")
+        self.saved_value = value
+        return value
+
+    def save(self, value: int) -> None:
+        """Store ``value`` atomically (skipped when it is the value already stored)."""
+        if value == self.saved_value:
+            return
+        temporary = self.path.with_name(f".{self.path.name}.tmp")
+        content = json.dumps({"key_id": self.key_id, "freshness_value": int(value)})
+        descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
+            handle.write(content + "\n")
+        os.replace(temporary, self.path)
+        self.saved_value = value
+
+    def _error(self, allowed: str) -> ConfigError:
+        return ConfigError(FRESHNESS_FIELD, str(self.path), allowed, self._source)
+
+
+def open_request_verifier(
+    settings: SecuritySettings, codec: Codec, source: str | None = None
+) -> tuple[RequestVerifier | None, FreshnessStore | None]:
+    """The verifier and its freshness store from ``[security]``; ``(None, None)`` without a key.
+
+    Raises :class:`ConfigError` (one line) for a key file that is missing, malformed or
+    accessible to others, and for an unreadable freshness file: the daemon does not start.
+    """
+    if settings.key_path is None:
+        return None, None
+    assert settings.freshness_path is not None  # the configuration requires it with a key
+    key = load_key(settings.key_path, source)
+    store = FreshnessStore(settings.freshness_path, key.key_id, source)
+    verifier = RequestVerifier(codec, key, store.load(), settings.verify_attempts)
+    return verifier, store
