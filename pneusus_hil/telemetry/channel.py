@@ -1,0 +1,190 @@
+"""The loop's side of telemetry: a batcher feeding a separate logger process.
+
+:class:`TelemetryChannel` starts the logger (:mod:`pneusus_hil.telemetry.logger`) with the
+multiprocessing context ``"spawn"`` (``fork`` with Rerun is known to hang) and hands it blocks
+through a bounded queue with ``put_nowait``: a full queue or a dead logger drops the block and
+counts it. This process never imports Rerun and never waits for the logger while running; only
+:meth:`TelemetryChannel.close` waits, for at most ``close_timeout_s``, then stops the logger.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import queue
+import re
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pneusus_hil.errors import ConfigError
+from pneusus_hil.telemetry.batcher import (
+    DEFAULT_BLOCK_ROWS,
+    DEFAULT_FLUSH_INTERVAL_S,
+    BlockBatcher,
+)
+from pneusus_hil.telemetry.layout import APPLICATION_ID, LAYOUTS
+from pneusus_hil.telemetry.sink import SinkSettings
+
+DEFAULT_QUEUE_BLOCKS = 256
+"""Blocks the queue holds (about 10 s of rows at 40 ms per block) before blocks are dropped."""
+CLOSE_TIMEOUT_S = 15.0
+LOGGER_NICENESS = 10
+"""The logger process runs this much nicer than the loop (Linux nice levels)."""
+_RECORDING_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+@dataclass(frozen=True)
+class StreamSettings:
+    """What the logger process logs and into which recording.
+
+    Attributes:
+        source: the layout, ``"daemon"`` or ``"emulator"`` (:data:`layout.LAYOUTS`).
+        rate_hz: control rate (sets the quarter car's display decimation), Hz.
+        recording_id: Rerun recording id; processes with the same id share one recording.
+        send_blueprint: send the blueprint (one process of a recording does).
+        application_id: Rerun application id.
+    """
+
+    source: str
+    rate_hz: float
+    recording_id: str
+    send_blueprint: bool = False
+    application_id: str = APPLICATION_ID
+
+    def __post_init__(self) -> None:
+        if self.source not in LAYOUTS:
+            raise ValueError(f"unknown telemetry source {self.source!r}")
+
+
+def new_recording_id() -> str:
+    """A fresh recording id (a UUID4); pass the same one to every process of a run."""
+    return str(uuid.uuid4())
+
+
+def checked_recording_id(option: str, text: str) -> str:
+    """``text`` if it is a usable recording id (1-64 of A-Z a-z 0-9 - _), else a ConfigError."""
+    if not _RECORDING_ID.match(text):
+        raise ConfigError(option, text, "1 to 64 letters, digits, '-' or '_' (e.g. a UUID)")
+    return text
+
+
+@dataclass(frozen=True)
+class TelemetryReport:
+    """What became of the rows of one run (counts of rows, one row per period)."""
+
+    sink: str
+    rows_recorded: int
+    rows_written: int
+    rows_dropped_in_loop: int
+    problem: str = ""
+
+    @property
+    def rows_lost(self) -> int:
+        """Rows that never reached the sink, for whatever reason."""
+        return max(self.rows_recorded - self.rows_written, 0)
+
+    def line(self) -> str:
+        """One line for the run's output."""
+        if self.rows_lost == 0:
+            return f"telemetry: {self.rows_written} rows to {self.sink}, none lost"
+        reasons = []
+        if self.problem:
+            reasons.append(self.problem)
+        if self.rows_dropped_in_loop:
+            reasons.append(f"{self.rows_dropped_in_loop} dropped at the full queue")
+        why = "; ".join(reasons) or "the logger did not finish"
+        return (f"telemetry: {self.rows_lost} of {self.rows_recorded} rows lost ({self.sink}: "
+                f"{why}); the control loop was not held up")
+
+
+class TelemetryChannel:
+    """Batches rows of ``stream.source``'s layout and ships them to a logger process."""
+
+    def __init__(self, sink: SinkSettings, stream: StreamSettings,
+                 block_rows: int = DEFAULT_BLOCK_ROWS,
+                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+                 queue_blocks: int = DEFAULT_QUEUE_BLOCKS) -> None:
+        self.sink = sink
+        self.stream = stream
+        context = multiprocessing.get_context("spawn")
+        self._blocks: Any = context.Queue(maxsize=queue_blocks)
+        self._results: Any = context.Queue()
+        self._process = context.Process(
+            target=_logger_main, args=(sink, stream, self._blocks, self._results),
+            name=f"pneusus-telemetry-{stream.source}", daemon=True,
+        )
+        self._process.start()
+        self._logger_alive = True
+        self._batcher = BlockBatcher(len(LAYOUTS[stream.source].columns), self._send,
+                                     block_rows, flush_interval_s)
+        self._closed: TelemetryReport | None = None
+
+    def append(self, row: Sequence[float]) -> None:
+        """Copy one row into the current block (the loop's only telemetry call per period)."""
+        self._batcher.append(row)
+
+    @property
+    def rows_recorded(self) -> int:
+        """Rows appended so far."""
+        return self._batcher.rows_appended
+
+    def _send(self, block: np.ndarray) -> bool:
+        if not self._logger_alive:
+            return False
+        if not self._process.is_alive():
+            self._logger_alive = False
+            return False
+        try:
+            self._blocks.put_nowait(block)
+        except queue.Full:
+            return False
+        return True
+
+    def close(self, close_timeout_s: float = CLOSE_TIMEOUT_S) -> TelemetryReport:
+        """Send what is left, let the logger finish its sink, and report (idempotent)."""
+        if self._closed is not None:
+            return self._closed
+        self._batcher.flush()
+        result: dict[str, Any] = {}
+        if self._process.is_alive():
+            try:
+                self._blocks.put(None, timeout=min(1.0, close_timeout_s))
+                result = self._results.get(timeout=close_timeout_s)
+            except (queue.Full, queue.Empty):
+                result = {"problem": f"the logger did not finish within {close_timeout_s:g} s"}
+        self._process.join(timeout=1.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(timeout=1.0)
+        self._blocks.cancel_join_thread()
+        self._blocks.close()
+        self._results.close()
+        problem = result.get("problem", "")
+        if not result and not problem:
+            problem = f"the logger process ended early (exit code {self._process.exitcode})"
+        self._closed = TelemetryReport(
+            sink=self.sink.describe(),
+            rows_recorded=self._batcher.rows_appended,
+            rows_written=int(result.get("rows_written", 0)),
+            rows_dropped_in_loop=self._batcher.rows_dropped,
+            problem=problem,
+        )
+        return self._closed
+
+
+def _logger_main(sink: SinkSettings, stream: StreamSettings, blocks: Any, results: Any) -> None:
+    """Entry point of the logger process (imports Rerun there, not here).
+
+    Its priority is lowered first, before the heavy Rerun import: when the loop and the logger
+    want the same CPU, the loop wins.
+    """
+    with contextlib.suppress(OSError):
+        os.nice(LOGGER_NICENESS)
+    from pneusus_hil.telemetry.logger import run_logger
+
+    run_logger(sink, stream, blocks, results)

@@ -1,0 +1,142 @@
+"""Where telemetry goes, and the checks that keep an absent viewer from stalling anything.
+
+Sinks: ``off``; ``file`` (an ``.rrd``, never blocks); ``url`` (a running viewer's gRPC
+endpoint, ``rerun+http://HOST:PORT/proxy``); ``spawn`` (start a viewer bound to 127.0.0.1 with
+an explicit memory limit, then connect to it). A gRPC sink to a viewer that is not there blocks
+Rerun's logging after some tens of MB, so every gRPC sink is checked first with one TCP connect
+of :data:`REACHABILITY_TIMEOUT_S`; an unreachable viewer or a missing display turns the sink
+off with a reason, and the rows are counted as lost instead of buffered.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import urlsplit
+
+SINKS: tuple[str, ...] = ("off", "file", "url", "spawn")
+DEFAULT_VIEWER_PORT = 9876
+REACHABILITY_TIMEOUT_S = 0.3
+"""One TCP connect attempt; a refused loopback port answers at once."""
+SPAWN_READY_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class SinkSettings:
+    """One telemetry sink (validated by the daemon configuration or the emulator's CLI).
+
+    Attributes:
+        kind: off, file, url or spawn.
+        path: ``file``: the ``.rrd`` to write (parents are created).
+        url: ``url``: the viewer's gRPC URL.
+        memory_limit: ``spawn``: the viewer's memory limit (``1GB``, ``25%``).
+        port: ``spawn``: the port the spawned viewer listens on (127.0.0.1).
+    """
+
+    kind: str = "off"
+    path: Path | None = None
+    url: str | None = None
+    memory_limit: str = "1GB"
+    port: int = DEFAULT_VIEWER_PORT
+
+    def __post_init__(self) -> None:
+        if self.kind not in SINKS:
+            raise ValueError(f"telemetry sink {self.kind!r}: allowed {', '.join(SINKS)}")
+        if self.kind == "file" and self.path is None:
+            raise ValueError("telemetry sink file needs a path")
+        if self.kind == "url" and not self.url:
+            raise ValueError("telemetry sink url needs a URL")
+
+    @property
+    def enabled(self) -> bool:
+        """Anything but ``off``."""
+        return self.kind != "off"
+
+    def describe(self) -> str:
+        """A few words for reports: ``file out/x.rrd``, ``url rerun+http://...``."""
+        if self.kind == "file":
+            return f"file {self.path}"
+        if self.kind == "url":
+            return f"url {self.url}"
+        if self.kind == "spawn":
+            return f"spawned viewer on 127.0.0.1:{self.port} ({self.memory_limit})"
+        return "off"
+
+
+def viewer_address(url: str) -> tuple[str, int]:
+    """Host and TCP port of a Rerun gRPC URL (``rerun+http://127.0.0.1:9876/proxy``)."""
+    parts = urlsplit(url)
+    if not parts.scheme.startswith("rerun") or not parts.hostname:
+        raise ValueError(f"not a Rerun gRPC URL: {url!r}")
+    default_port = 443 if parts.scheme == "rerun+https" else DEFAULT_VIEWER_PORT
+    return parts.hostname, parts.port or default_port
+
+
+def viewer_url(host: str, port: int) -> str:
+    """The gRPC URL of a viewer at ``host:port``."""
+    return f"rerun+http://{host}:{port}/proxy"
+
+
+def unreachable_reason(host: str, port: int, timeout_s: float = REACHABILITY_TIMEOUT_S) -> str:
+    """``""`` if a TCP connection to ``host:port`` opens within ``timeout_s``, else why not."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return ""
+    except TimeoutError:
+        return f"no answer within {timeout_s:g} s"
+    except OSError as error:
+        return error.strerror or type(error).__name__
+
+
+def display_missing_reason() -> str:
+    """``""`` if a viewer window can open (a display on Linux), else why not."""
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        return "no display (neither DISPLAY nor WAYLAND_DISPLAY is set)"
+    return ""
+
+
+def viewer_executable() -> Path:
+    """The ``rerun`` viewer shipped with rerun-sdk, beside this Python."""
+    return Path(sys.executable).parent / "rerun"
+
+
+def spawn_viewer(memory_limit: str, port: int = DEFAULT_VIEWER_PORT,
+                 ready_timeout_s: float = SPAWN_READY_TIMEOUT_S) -> tuple[str, str]:
+    """Start a viewer on 127.0.0.1:``port`` with ``memory_limit``; return (url, failure reason).
+
+    The viewer is detached (its own session) and outlives the run. Fails with a reason, never
+    raises: without a display, without the executable, or when it does not listen in time.
+    """
+    url = viewer_url("127.0.0.1", port)
+    reason = display_missing_reason()
+    if reason:
+        return url, reason
+    if not unreachable_reason("127.0.0.1", port):
+        return url, ""  # a viewer already listens there: use it
+    executable = viewer_executable()
+    if not executable.exists():
+        return url, f"no viewer executable at {executable}"
+    try:
+        viewer = subprocess.Popen(
+            [str(executable), "--bind", "127.0.0.1", "--port", str(port),
+             "--memory-limit", memory_limit],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True, env={**os.environ, "RERUN_APP_ONLY": "true"},
+        )
+    except OSError as error:
+        return url, f"cannot start the viewer: {error.strerror or error}"
+    deadline = time.monotonic() + ready_timeout_s
+    while time.monotonic() < deadline:
+        if viewer.poll() is not None:
+            return url, f"the viewer exited at start (exit code {viewer.returncode})"
+        if not unreachable_reason("127.0.0.1", port):
+            return url, ""
+        time.sleep(0.1)
+    return url, f"the viewer did not listen on port {port} within {ready_timeout_s:g} s"
