@@ -23,6 +23,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="run on frame time, for a lock-step emulator (HIL bench, CI)",
     )
+    parser.add_argument(
+        "--recording-id",
+        default=None,
+        help="telemetry: Rerun recording id to share with the emulator (default: a new one)",
+    )
+    parser.add_argument(
+        "--no-telemetry-blueprint",
+        action="store_true",
+        help="telemetry: do not send the viewer layout (another process of the recording does)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -42,9 +52,24 @@ def run(arguments: argparse.Namespace) -> int:
             raise ConfigError("--duration-s", arguments.duration_s, "must be a number") from None
         if not duration_s > 0.0:
             raise ConfigError("--duration-s", arguments.duration_s, "must be > 0")
-    summary = run_daemon(config, duration_s=duration_s, lockstep=arguments.lockstep)
+    recording_id = None
+    if arguments.recording_id is not None:
+        from pneusus_hil.telemetry.channel import checked_recording_id
+
+        recording_id = checked_recording_id("--recording-id", arguments.recording_id)
+    summary = run_daemon(config, duration_s=duration_s, lockstep=arguments.lockstep,
+                         recording_id=recording_id,
+                         send_blueprint=not arguments.no_telemetry_blueprint)
     print(
         f"daemon stopped: {summary.control_steps} control steps, {summary.engagements} "
         f"engagements, {summary.overruns} overruns, {summary.bus_errors} bus errors"
     )
+    if summary.handling_times_s:
+        handling_us = sorted(1e6 * value for value in summary.handling_times_s)
+        p50 = handling_us[len(handling_us) // 2]
+        p99 = handling_us[min(len(handling_us) - 1, (99 * len(handling_us)) // 100)]
+        print(f"loop timing: handling p50 {p50:.0f} us, p99 {p99:.0f} us, max "
+              f"{handling_us[-1]:.0f} us over {len(handling_us)} periods")
+    if summary.telemetry:
+        print(summary.telemetry)
     return 0

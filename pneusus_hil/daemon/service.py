@@ -32,6 +32,8 @@ from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.authentication import open_request_verifier
 from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+from pneusus_hil.telemetry.probes import DaemonProbe
+from pneusus_hil.telemetry.sink import SinkSettings
 
 _MAXIMUM_WAIT_S = 0.05
 #: Lock-step: wall-clock silence after which the frame time advances (the watchdog still works).
@@ -49,6 +51,8 @@ class DaemonSummary:
     control_steps: int = 0
     engagements: int = 0
     handling_times_s: list[float] = field(default_factory=list)
+    telemetry: str = ""
+    """The telemetry's one-line report (rows written or lost); "" when it is off."""
 
 
 def core_settings_from(config: DaemonConfig) -> CoreSettings:
@@ -79,6 +83,8 @@ def run_daemon(
     stop: threading.Event | None = None,
     duration_s: float | None = None,
     lockstep: bool = False,
+    recording_id: str | None = None,
+    send_blueprint: bool = True,
 ) -> DaemonSummary:
     """Run until ``stop`` is set, SIGTERM/SIGINT arrives or ``duration_s`` has passed.
 
@@ -86,6 +92,10 @@ def run_daemon(
     instead of the wall clock, so a lock-step emulator that is slower or jittery in wall time
     gives exactly the offline result; after ``LOCKSTEP_SILENCE_S`` of wall-clock silence the
     frame time advances by the silence, so the watchdog still reaches SAFE.
+
+    Telemetry (``[telemetry]``): one probe call per iteration copies a row into a block for
+    a separate logger process; ``recording_id`` joins the emulator's recording,
+    ``send_blueprint`` sends the viewer layout (one process per recording does).
     """
     codec = Codec.from_dbc(config.daemon.dbc_path or DEFAULT_DBC_PATH)
     verifier, freshness = open_request_verifier(config.security, codec, config.source)
@@ -93,7 +103,14 @@ def run_daemon(
     packer = FramePacker(codec)
     stop = stop or threading.Event()
     _install_signal_handlers(stop)
-    bus = open_bus(transport_from(config))
+    # Before joining the bus: frames queued while the logger process starts would be a backlog.
+    telemetry = _open_telemetry(config, recording_id, send_blueprint)
+    try:
+        bus = open_bus(transport_from(config))
+    except BaseException:
+        if telemetry is not None:
+            telemetry.close()
+        raise
     if verifier is None and not config.daemon.auto_engage:
         print("pneusus-hil: warning: no security.key_path: every supervisor request is "
               "rejected, so the daemon never engages", file=sys.stderr, flush=True)
@@ -150,14 +167,31 @@ def run_daemon(
                 summary.handling_times_s.append(handling_s)
                 if handling_s > core.period_s:
                     core.counters.overruns += 1
+            if telemetry is not None:
+                telemetry.after_iteration(now_s, core, out, handling_started)
     finally:
         bus.shutdown()
         if recorder is not None:
             recorder.close()
+        if telemetry is not None:
+            summary.telemetry = telemetry.close().line()
     summary.overruns = core.counters.overruns
     summary.control_steps = core.counters.control_steps
     summary.engagements = core.counters.engagements
     return summary
+
+
+def _open_telemetry(config: DaemonConfig, recording_id: str | None,
+                    send_blueprint: bool) -> DaemonProbe | None:
+    """The telemetry probe of ``[telemetry]`` (``None`` when the sink is off)."""
+    from pneusus_hil.telemetry.channel import new_recording_id
+
+    settings = config.telemetry
+    sink = SinkSettings(kind=settings.sink, path=settings.path, url=settings.url,
+                        memory_limit=settings.memory_limit)
+    return DaemonProbe.open(sink, recording_id or new_recording_id(), send_blueprint,
+                            float(config.daemon.rate_hz),
+                            ControllerParameters().desired_height_m)
 
 
 def _install_signal_handlers(stop: threading.Event) -> None:
