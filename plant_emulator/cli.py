@@ -34,6 +34,8 @@ from pneusus_hil.can.transport import TransportConfig
 from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
 from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.sim.scenario import resolve_scenario
+from pneusus_hil.telemetry.options import add_telemetry_options, telemetry_from_options
+from pneusus_hil.telemetry.probes import EmulatorProbe
 
 T = TypeVar("T")
 
@@ -70,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="lock-step: longest wait for each command in s (default: 1)")
     add("--preroll-timeout-s", default="10.0",
         help="longest wait for an ACTIVE daemon at t = 0 in s, 0 = none (default: 10)")
+    add_telemetry_options(parser)
     return parser
 
 
@@ -117,16 +120,20 @@ def _run(arguments: argparse.Namespace) -> int:
     codec = _as_option("dbc", lambda: Codec.from_dbc(arguments.dbc))
     out_dir = Path(arguments.out or f"out/emulator-{scenario.name}")
     core = EmulatorCore(scenario, 1.0 / rate_hz, codec, noise, duration_s)
+    sink, recording_id, send_blueprint = telemetry_from_options(arguments)
+    probe = EmulatorProbe.open(sink, recording_id, send_blueprint, rate_hz)
     bus = open_emulator_bus(transport)
     stop = threading.Event()
     restore = _stop_on_signals(stop)
     try:
         print(f"{PROG}: {scenario.name}, {rate_hz:g} Hz, {core.duration_s:g} s, {mode} on "
               f"{transport.description}", file=sys.stderr, flush=True)
-        report = run_emulator(core, bus, settings, stop=stop)
+        report = run_emulator(core, bus, settings, stop=stop, probe=probe)
     finally:
         restore()
         bus.shutdown()
+        if probe is not None:
+            print(f"{PROG}: {probe.close().line()}", file=sys.stderr)
     if settings.preroll_timeout_s > 0 and not report.engaged:
         print(f"{PROG}: warning: no ACTIVE command within {settings.preroll_timeout_s:g} s "
               "of pre-roll; the run started anyway", file=sys.stderr)

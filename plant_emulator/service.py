@@ -38,6 +38,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import can
 import numpy as np
@@ -52,6 +53,13 @@ from pneusus_hil.errors import ConfigError
 MODES: tuple[str, ...] = ("lockstep", "realtime")
 
 Clock = Callable[[], float]
+
+
+class PeriodProbe(Protocol):
+    """Called after each plant period (:class:`pneusus_hil.telemetry.probes.EmulatorProbe`)."""
+
+    def after_advance(self, core: EmulatorCore) -> None:
+        """The core has just recorded one period."""
 
 KPI_FILE = "emulator_kpis.json"
 SERIES_FILE = "emulator_series.csv"
@@ -131,15 +139,21 @@ def open_emulator_bus(config: TransportConfig) -> can.BusABC:
 
 
 def run_emulator(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
-                 clock: Clock = time.monotonic, stop: threading.Event | None = None) -> RunReport:
-    """Run ``core`` to its end (or until ``stop`` is set) on ``bus``; return the report."""
+                 clock: Clock = time.monotonic, stop: threading.Event | None = None,
+                 probe: PeriodProbe | None = None) -> RunReport:
+    """Run ``core`` to its end (or until ``stop`` is set) on ``bus``; return the report.
+
+    ``probe`` (telemetry) is called after every plant period with the core; it copies the
+    recorded row into a block for a separate logger process, nothing more.
+    """
     if settings.mode == "lockstep":
-        return run_lockstep(core, bus, settings, clock, stop)
-    return run_realtime(core, bus, settings, clock, stop)
+        return run_lockstep(core, bus, settings, clock, stop, probe)
+    return run_realtime(core, bus, settings, clock, stop, probe)
 
 
 def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
-                 clock: Clock = time.monotonic, stop: threading.Event | None = None) -> RunReport:
+                 clock: Clock = time.monotonic, stop: threading.Event | None = None,
+                 probe: PeriodProbe | None = None) -> RunReport:
     """Lock-step run (see the module docstring); the monitor's time is the plant time."""
     stop = stop or threading.Event()
     report = _new_report(core, "lockstep")
@@ -161,17 +175,22 @@ def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
                 break
         if not stop.is_set():
             core.advance()
+            if probe is not None:
+                probe.after_advance(core)
     while not core.finished and not stop.is_set():
         _publish(core, bus, packer, report, expect=True)
         if _await_answer(core, bus, clock, settings.command_timeout_s) is None:
             report.missed_answers += 1
         core.advance()
+        if probe is not None:
+            probe.after_advance(core)
     report.stopped_early = stop.is_set() and not core.finished
     return _finish(core, report, clock() - started)
 
 
 def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
-                 clock: Clock = time.monotonic, stop: threading.Event | None = None) -> RunReport:
+                 clock: Clock = time.monotonic, stop: threading.Event | None = None,
+                 probe: PeriodProbe | None = None) -> RunReport:
     """Wall-clock paced run on absolute deadlines (see the module docstring)."""
     stop = stop or threading.Event()
     report = _new_report(core, "realtime")
@@ -196,6 +215,8 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
                     core.discard_pending()
             if not preroll:
                 core.advance()
+                if probe is not None:
+                    probe.after_advance(core)
                 if core.finished:
                     break
         late_s = clock() - (start + slot * period_s)
