@@ -3,7 +3,9 @@
 Starts the loopback CAN broker (127.0.0.1 only, no root), the plant emulator and the controller
 daemon as two further processes, runs the paper scenario (lock-step by default, ``--realtime``
 for wall-clock pacing), then prints the KPI table of the true plant states and where the
-candump log and the results are.
+candump log and the results are. Telemetry (``--telemetry``, default ``file``): both processes
+log into one Rerun recording (same recording id, the daemon sends the blueprint), saved as
+``OUT/telemetry.rrd``; the demo prints how to open it.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pneusus_hil.can.loopback import LoopbackBroker
 from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
 from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.sim.comparison import format_value
+from pneusus_hil.telemetry.demo_wiring import DemoTelemetry
 
 _DAEMON_START_TIMEOUT_S = 5.0
 _SHUTDOWN_TIMEOUT_S = 10.0
@@ -38,6 +41,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--duration-s", default=None, help="simulated time (default: scenario's)")
     parser.add_argument("--realtime", action="store_true", help="wall-clock pacing")
     parser.add_argument("--out", default="out/demo", help="output directory (default: out/demo)")
+    parser.add_argument("--telemetry", default="file",
+                        help="Rerun telemetry: file (OUT/telemetry.rrd), url, spawn or off "
+                        "(default: file)")
+    parser.add_argument("--telemetry-url", default=None,
+                        help="--telemetry url: a running viewer, rerun+http://HOST:PORT/proxy")
+    parser.add_argument("--telemetry-memory-limit", default="1GB",
+                        help="--telemetry spawn: memory limit of the viewer (default: 1GB)")
     parser.set_defaults(func=run)
 
 
@@ -56,6 +66,10 @@ def run(arguments: argparse.Namespace) -> int:
     out_dir = Path(arguments.out).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     log_path = out_dir / "bus.log"
+    telemetry = DemoTelemetry.prepare(arguments.telemetry, out_dir, arguments.telemetry_url,
+                                      arguments.telemetry_memory_limit)
+    if telemetry.notice:
+        print(f"demo: {telemetry.notice}", file=sys.stderr)
     started = time.perf_counter()
     with LoopbackBroker.start("127.0.0.1", 0) as broker:
         config_path = out_dir / "daemon.toml"
@@ -63,11 +77,11 @@ def run(arguments: argparse.Namespace) -> int:
             '[bus]\ninterface = "loopback"\nchannel = "127.0.0.1"\n'
             f'port = {broker.port}\n\n[daemon]\ncontroller = "{arguments.controller}"\n'
             f"rate_hz = {int(rate_hz)}\nauto_engage = true\n\n"
-            f'[log]\ncandump = "{log_path}"\n'
+            f'[log]\ncandump = "{log_path}"\n' + telemetry.daemon_table()
         )
         daemon = subprocess.Popen(
             [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config_path)]
-            + ([] if arguments.realtime else ["--lockstep"]),
+            + ([] if arguments.realtime else ["--lockstep"]) + telemetry.daemon_arguments(),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -81,6 +95,7 @@ def run(arguments: argparse.Namespace) -> int:
         ]  # fmt: skip
         if duration_s is not None:
             emulator_command += ["--duration-s", str(duration_s)]
+        emulator_command += telemetry.emulator_arguments()
         print(f"demo: broker on 127.0.0.1:{broker.port}, daemon pid {daemon.pid}", file=sys.stderr)
         emulator = subprocess.run(emulator_command, capture_output=True, text=True)
         daemon.terminate()
@@ -109,5 +124,7 @@ def run(arguments: argparse.Namespace) -> int:
         f"results:     {out_dir / 'emulator'}/ "
         "(emulator_kpis.json, emulator_series.csv, emulator_run.json)"
     )
+    for line in telemetry.finish():
+        print(line)
     print(f"wall time {time.perf_counter() - started:.2f} s")
     return 0

@@ -1,0 +1,142 @@
+"""The demo's Rerun recording, read back: entities, one row per period, values equal the CSV.
+
+One short lock-step demo (1 s at 500 Hz, simulated time) with the default file telemetry;
+both processes write into one recording, merged into ``OUT/telemetry.rrd``.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from pneusus_hil.telemetry.layout import (
+    APPLICATION_ID,
+    DAEMON_LAYOUT,
+    EMULATOR_LAYOUT,
+    ESTIMATOR_ERROR_PLOT,
+    PLANT_TIMELINE,
+)
+from pneusus_hil.telemetry.readback import entity_paths, read_scalars, static_entities
+from tests.telemetry.demo_run import DURATION_S, RATE_HZ, DemoRun, shared_demo
+
+STATE_ACTIVE = 2.0
+HALF_VOLTAGE_STEP_V = 0.0005 + 1e-12
+HALF_HEIGHT_STEP_M = 5e-6 + 1e-12
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> DemoRun:
+    return shared_demo(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def csv(demo: DemoRun) -> dict[str, np.ndarray]:
+    data = np.genfromtxt(demo.series_csv, delimiter=",", names=True)
+    return {name: np.asarray(data[name]) for name in data.dtype.names}
+
+
+@pytest.fixture(scope="module")
+def scalars(demo: DemoRun) -> dict:
+    return read_scalars(demo.recording)
+
+
+def _plant_ns(csv: dict[str, np.ndarray]) -> np.ndarray:
+    return np.rint(csv["time_s"] * 1e9).astype(np.int64)
+
+
+def test_the_demo_saves_one_recording_and_says_how_to_open_it(demo: DemoRun) -> None:
+    assert demo.recording.is_file()
+    assert f"rerun {demo.recording}" in demo.stdout
+    assert not any((demo.out_dir / "telemetry").glob("*.rrd")), "parts are merged and removed"
+    assert "rows to file" in demo.stdout and "none lost" in demo.stdout  # the daemon's line
+    assert "none lost" in demo.stderr  # the emulator's line
+    verify = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify",
+                             str(demo.recording)], capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
+
+
+def test_one_recording_one_application_and_a_blueprint(demo: DemoRun) -> None:
+    reader = RrdReader(str(demo.recording))
+    recordings = reader.recordings()
+    assert len(recordings) == 1, "daemon and emulator share the recording id"
+    assert recordings[0].application_id == APPLICATION_ID
+    assert len(reader.blueprints()) == 1, "the blueprint is sent once"
+
+
+def test_entity_paths_of_the_domain_layout(demo: DemoRun) -> None:
+    paths = entity_paths(demo.recording)
+    expected = {f"/{plot.entity}" for plot in (*DAEMON_LAYOUT.plots, *EMULATOR_LAYOUT.plots)}
+    expected |= {f"/{ESTIMATOR_ERROR_PLOT.entity}", "/daemon_state/events"}
+    expected |= {f"/quarter_car/{part}" for part in ("road", "wheel", "bellow", "body", "rest")}
+    assert expected <= paths, sorted(expected - paths)
+    styled = static_entities(demo.recording)
+    assert {f"/{plot.entity}" for plot in DAEMON_LAYOUT.plots} <= styled, "names logged static"
+
+
+def test_emulator_series_equal_the_csv_row_for_row(scalars: dict,
+                                                   csv: dict[str, np.ndarray]) -> None:
+    assert len(csv["time_s"]) == round(DURATION_S * RATE_HZ) + 1
+    pairs = {
+        "/body_displacement/emulator": ["body_height_m"],
+        "/body_acceleration/emulator": ["body_acceleration_m_s2"],
+        "/suspension/emulator": ["relative_suspension_deflection", "relative_tire_force"],
+        "/valve_voltage/emulator": ["valve_voltage_v"],
+        "/estimator/body_velocity/emulator": ["body_velocity_m_s"],
+        "/estimator/wheel_velocity/emulator": ["wheel_velocity_m_s"],
+    }
+    for entity, columns in pairs.items():
+        times, values = scalars[entity].on(PLANT_TIMELINE)
+        np.testing.assert_array_equal(times, _plant_ns(csv), err_msg=entity)
+        expected = np.column_stack([csv[name] for name in columns])
+        np.testing.assert_array_equal(values, expected, err_msg=entity)
+
+
+def test_daemon_has_one_row_per_control_step_aligned_with_the_plant(
+        scalars: dict, csv: dict[str, np.ndarray]) -> None:
+    plant_ns = _plant_ns(csv)
+    times, commanded = scalars["/valve_voltage/daemon"].on(PLANT_TIMELINE)
+    in_run = (times >= 0) & (times <= plant_ns[-1])
+    np.testing.assert_array_equal(times[in_run], plant_ns)  # every period once, same instant
+    # Commanded (daemon, before the 1 mV wire step) against applied (emulator, from the wire).
+    difference = np.abs(commanded[in_run, 1] - csv["valve_voltage_v"])
+    assert np.max(difference) <= HALF_VOLTAGE_STEP_V
+    _, measured = scalars["/body_displacement/daemon"].on(PLANT_TIMELINE)
+    true_height = csv["body_height_m"]
+    assert np.max(np.abs(measured[in_run, 0] - true_height)) <= HALF_HEIGHT_STEP_M
+    _, state = scalars["/daemon_state/daemon"].on(PLANT_TIMELINE)
+    assert np.all(state[in_run, 0] == STATE_ACTIVE)
+    for entity in ("/tracking_error/daemon", "/nussbaum/daemon", "/theta/daemon",
+                   "/loop_timing/daemon", "/bus_health/daemon"):
+        entity_times, _ = scalars[entity].on(PLANT_TIMELINE)
+        np.testing.assert_array_equal(entity_times[(entity_times >= 0)
+                                                   & (entity_times <= plant_ns[-1])], plant_ns)
+
+
+def test_pre_engagement_rows_are_on_the_daemon_time_line_only(scalars: dict) -> None:
+    entity = scalars["/daemon_state/daemon"]
+    daemon_times, states = entity.on("daemon_time")
+    plant_times, _ = entity.on(PLANT_TIMELINE)
+    assert len(daemon_times) > len(plant_times), "INIT/STANDBY rows before the engagement"
+    assert states[0, 0] == 0.0  # INIT
+
+
+def test_estimator_error_is_estimate_minus_truth(scalars: dict,
+                                                 csv: dict[str, np.ndarray]) -> None:
+    times, error = scalars[f"/{ESTIMATOR_ERROR_PLOT.entity}"].on(PLANT_TIMELINE)
+    estimate_times, estimate = scalars["/estimator/body_velocity/daemon"].on(PLANT_TIMELINE)
+    plant_ns = _plant_ns(csv)
+    assert set(plant_ns) <= set(times)
+    at = np.searchsorted(times, plant_ns)
+    from_daemon = estimate[np.searchsorted(estimate_times, plant_ns), 0]
+    np.testing.assert_allclose(error[at, 0], from_daemon - csv["body_velocity_m_s"],
+                               rtol=0, atol=1e-15)
+
+
+def test_quarter_car_is_drawn_at_the_display_rate(demo: DemoRun) -> None:
+    rows = sum(chunk.num_rows for chunk in RrdReader(str(demo.recording)).stream()
+               if chunk.entity_path == "/quarter_car/body" and not chunk.is_static)
+    assert 25 <= rows / DURATION_S <= 35, rows
