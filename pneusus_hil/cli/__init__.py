@@ -19,6 +19,8 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "dbc_report",
     "run",
     "demo",
+    "replay",
+    "report",
 )
 
 
