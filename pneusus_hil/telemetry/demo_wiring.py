@@ -89,7 +89,8 @@ class DemoTelemetry:
     def finish(self) -> list[str]:
         """After the run: merge the parts (file sink); the lines to print."""
         if self.sink == "url":
-            return [f"telemetry:   sent to the viewer at {self.url}"]
+            return [f"telemetry:   streamed to the viewer at {self.url} (rows written or lost: "
+                    "the daemon's and the emulator's telemetry lines)"]
         if self.sink != "file":
             return []
         from pneusus_hil.telemetry.merge import finish_recording
