@@ -14,6 +14,7 @@ import multiprocessing
 import os
 import queue
 import re
+import time
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -33,8 +34,10 @@ from pneusus_hil.telemetry.sink import SinkSettings
 DEFAULT_QUEUE_BLOCKS = 256
 """Blocks the queue holds (about 10 s of rows at 40 ms per block) before blocks are dropped."""
 CLOSE_TIMEOUT_S = 15.0
+READY_TIMEOUT_S = 15.0
+"""Longest start-up wait for the logger (a spawned viewer may take 10 s to listen)."""
 LOGGER_NICENESS = 10
-"""The logger process runs this much nicer than the loop (Linux nice levels)."""
+"""Nice level of the logger where ``SCHED_IDLE`` is not available."""
 _RECORDING_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -120,9 +123,35 @@ class TelemetryChannel:
         )
         self._process.start()
         self._logger_alive = True
+        self._ready = False
+        self._final: dict[str, Any] | None = None
         self._batcher = BlockBatcher(len(LAYOUTS[stream.source].columns), self._send,
                                      block_rows, flush_interval_s)
         self._closed: TelemetryReport | None = None
+
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
+        """Wait until the logger has imported Rerun and opened its sink (start-up only).
+
+        Called before the loop starts, so the logger's heavy start does not compete with the
+        first control periods for the CPU. Returns False after ``timeout_s`` or if the logger
+        ended; the channel works either way (rows wait in the queue or are dropped).
+        """
+        deadline = time.monotonic() + timeout_s
+        while not self._ready and self._final is None:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                return False
+            try:
+                message = self._results.get(timeout=min(remaining, 0.1))
+            except queue.Empty:
+                if not self._process.is_alive():
+                    return False
+                continue
+            if message.get("ready"):
+                self._ready = True
+            else:
+                self._final = message
+        return self._ready
 
     def append(self, row: Sequence[float]) -> None:
         """Copy one row into the current block (the loop's only telemetry call per period)."""
@@ -152,11 +181,14 @@ class TelemetryChannel:
         self._batcher.flush()
         result: dict[str, Any] = {}
         if self._process.is_alive():
-            try:
-                self._blocks.put(None, timeout=min(1.0, close_timeout_s))
-                result = self._results.get(timeout=close_timeout_s)
-            except (queue.Full, queue.Empty):
-                result = {"problem": f"the logger did not finish within {close_timeout_s:g} s"}
+            started = time.monotonic()
+            with contextlib.suppress(queue.Full):  # a working logger makes room
+                self._blocks.put(None, timeout=close_timeout_s)
+            remaining_s = max(close_timeout_s - (time.monotonic() - started), 0.1)
+            result = self._final_report(remaining_s) or {
+                "problem": f"the logger did not finish within {close_timeout_s:g} s"}
+        else:
+            result = self._final_report(0.1) or {}
         self._process.join(timeout=1.0)
         if self._process.is_alive():
             self._process.terminate()
@@ -177,14 +209,47 @@ class TelemetryChannel:
         return self._closed
 
 
+    def _final_report(self, timeout_s: float) -> dict[str, Any] | None:
+        """The logger's last message (its counts), skipping the start-up "ready"."""
+        if self._final is not None:
+            return self._final
+        deadline = time.monotonic() + timeout_s
+        while (remaining := deadline - time.monotonic()) > 0.0:
+            try:
+                message = self._results.get(timeout=remaining)
+            except queue.Empty:
+                return None
+            if not message.get("ready"):
+                self._final = message
+                return message
+        return None
+
+
+def lower_priority() -> str:
+    """Run this process only on otherwise idle CPU (Linux ``SCHED_IDLE``), else nice it.
+
+    Returns what was done ("SCHED_IDLE", "nice 10" or "unchanged").
+    """
+    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return "SCHED_IDLE"
+        except OSError:
+            pass
+    try:
+        os.nice(LOGGER_NICENESS)
+    except OSError:
+        return "unchanged"
+    return f"nice {LOGGER_NICENESS}"
+
+
 def _logger_main(sink: SinkSettings, stream: StreamSettings, blocks: Any, results: Any) -> None:
     """Entry point of the logger process (imports Rerun there, not here).
 
-    Its priority is lowered first, before the heavy Rerun import: when the loop and the logger
-    want the same CPU, the loop wins.
+    Its priority is lowered first, before the heavy Rerun import (Rerun's threads inherit it):
+    when the loop and the logger want the same CPU, the loop wins.
     """
-    with contextlib.suppress(OSError):
-        os.nice(LOGGER_NICENESS)
+    lower_priority()
     from pneusus_hil.telemetry.logger import run_logger
 
     run_logger(sink, stream, blocks, results)

@@ -47,6 +47,7 @@ def run_logger(sink: SinkSettings, stream: StreamSettings, blocks: Any, results:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent closes us in order
     parent_pid = os.getppid()
     writer = RecordingWriter(sink, stream)
+    results.put({"ready": True})
     try:
         while True:
             try:

@@ -59,11 +59,13 @@ class DaemonProbe:
     @classmethod
     def open(cls, sink: SinkSettings, recording_id: str, send_blueprint: bool, rate_hz: float,
              desired_height_m: float) -> DaemonProbe | None:
-        """A probe with its logger process, or ``None`` when the sink is off."""
+        """A probe with its logger process (started and ready), or ``None`` when off."""
         if not sink.enabled:
             return None
         stream = StreamSettings("daemon", rate_hz, recording_id, send_blueprint)
-        return cls(TelemetryChannel(sink, stream), 1.0 / rate_hz, desired_height_m)
+        channel = TelemetryChannel(sink, stream)
+        channel.wait_ready()
+        return cls(channel, 1.0 / rate_hz, desired_height_m)
 
     def after_iteration(self, now_s: float, core: Any, out: list[Any],
                         handling_started_s: float) -> None:
@@ -140,11 +142,13 @@ class EmulatorProbe:
     @classmethod
     def open(cls, sink: SinkSettings, recording_id: str, send_blueprint: bool,
              rate_hz: float) -> EmulatorProbe | None:
-        """A probe with its logger process, or ``None`` when the sink is off."""
+        """A probe with its logger process (started and ready), or ``None`` when off."""
         if not sink.enabled:
             return None
         stream = StreamSettings("emulator", rate_hz, recording_id, send_blueprint)
-        return cls(TelemetryChannel(sink, stream))
+        channel = TelemetryChannel(sink, stream)
+        channel.wait_ready()
+        return cls(channel)
 
     def after_advance(self, core: Any) -> None:
         """Copy the row the core recorded in its last :meth:`advance` (if it recorded one)."""
