@@ -120,14 +120,18 @@ def _run(arguments: argparse.Namespace) -> int:
     codec = _as_option("dbc", lambda: Codec.from_dbc(arguments.dbc))
     out_dir = Path(arguments.out or f"out/emulator-{scenario.name}")
     core = EmulatorCore(scenario, 1.0 / rate_hz, codec, noise, duration_s)
+    if mode == "lockstep" and core.faults is not None and core.faults.has_bus_faults:
+        raise ConfigError("--mode", mode, "the scenario's bus faults (drop, delay, CRC, "
+                          "counter, length, Data ID, babbling) need --mode realtime")
     sink, recording_id, send_blueprint = telemetry_from_options(arguments)
     probe = EmulatorProbe.open(sink, recording_id, send_blueprint, rate_hz)
     bus = open_emulator_bus(transport)
     stop = threading.Event()
     restore = _stop_on_signals(stop)
     try:
+        faults = f", {len(scenario.faults)} scheduled faults" if scenario.faults else ""
         print(f"{PROG}: {scenario.name}, {rate_hz:g} Hz, {core.duration_s:g} s, {mode} on "
-              f"{transport.description}", file=sys.stderr, flush=True)
+              f"{transport.description}{faults}", file=sys.stderr, flush=True)
         report = run_emulator(core, bus, settings, stop=stop, probe=probe)
     finally:
         restore()

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from plant_emulator.faults import FaultInjector, injector_for
 from plant_emulator.integrator import rk4_hold, substeps_for
 from plant_emulator.model import QuarterCar, State
 from pneusus_hil.analysis.kpi import compute_kpis
@@ -88,6 +89,9 @@ class EmulatorCore:
         noise: optional sensor noise and extra quantisation.
         duration_s: simulated time in s (default: the scenario's); the run records
             ``round(duration_s / period_s) + 1`` rows, as the offline loop.
+        faults: fault injection (default: the scenario's ``faults`` schedule, if any); its
+            sensor faults act in :meth:`sensor_frame`, its valve faults in :meth:`advance`,
+            its bus faults are applied by the loop that sends the frames.
     """
 
     def __init__(
@@ -97,6 +101,7 @@ class EmulatorCore:
         codec: Codec | None = None,
         noise: SensorNoise | None = None,
         duration_s: float | None = None,
+        faults: FaultInjector | None = None,
     ) -> None:
         if not (math.isfinite(period_s) and 0.0 < period_s <= 1.0):
             raise ValueError(f"the period must be in (0, 1] s, not {period_s!r}")
@@ -104,6 +109,7 @@ class EmulatorCore:
         self.period_s = period_s
         self.codec = codec if codec is not None else Codec.from_dbc()
         self.noise = noise if noise is not None else SensorNoise()
+        self.faults = faults if faults is not None else injector_for(scenario.faults, self.codec)
         self._rng = np.random.default_rng(self.noise.seed)
         duration = scenario.duration_s if duration_s is None else duration_s
         self.duration_s = duration
@@ -161,8 +167,9 @@ class EmulatorCore:
     def sensor_frame(self) -> SensorFrame:
         """Sensor sample of the state at :attr:`t_s` (counter 0; the packer sets it).
 
-        True heights and pressure, plus the configured noise and extra quantisation, clipped
-        to the DBC ranges (a real sensor saturates); the codec quantises on the wire.
+        True heights and pressure, plus the configured noise and extra quantisation and the
+        active sensor faults, clipped to the DBC ranges (a real sensor saturates); the codec
+        quantises on the wire.
         """
         body_m, _, wheel_m, _, pressure_pa = self._state
         noise = self.noise
@@ -172,6 +179,12 @@ class EmulatorCore:
             wheel_m = _step(wheel_m + noise.height_std_m * float(draw[1]), noise.height_step_m)
             pressure_pa = _step(pressure_pa + noise.pressure_std_pa * float(draw[2]),
                                 noise.pressure_step_pa)
+        if self.faults is not None:
+            faulty = self.faults.sensor_values(
+                self.t_s, SensorFrame(body_m, wheel_m, pressure_pa)
+            )
+            body_m, wheel_m = faulty.body_height_m, faulty.wheel_height_m
+            pressure_pa = faulty.bellow_pressure_pa
         return SensorFrame(
             body_height_m=self._clip("body_height_m", body_m),
             wheel_height_m=self._clip("wheel_height_m", wheel_m),
@@ -290,9 +303,12 @@ class EmulatorCore:
             self._columns[name][self._index] = value
         self._ages[self._index] = self._missed
         self._index += 1
+        executed_v = voltage
+        if self.faults is not None:  # a faulty valve executes another voltage than commanded
+            executed_v = self.faults.valve_voltage_v(t_s, voltage)
         try:
             self._state = rk4_hold(
-                self.plant.derivative, t_s, state, voltage, self.period_s, self.substeps
+                self.plant.derivative, t_s, state, executed_v, self.period_s, self.substeps
             )
         except (ArithmeticError, ValueError):
             self._diverge(t_s + self.period_s, "plant integration overflowed")

@@ -24,6 +24,12 @@ to ``command_timeout_s``, so the daemon's first ACTIVE answer is never overtaken
 frame. If no ACTIVE command comes within ``preroll_timeout_s`` the run starts anyway and the
 report says so.
 
+**Faults** (the scenario's ``[[faults]]``, :mod:`plant_emulator.faults`): sensor and valve
+faults act in the core in both modes; bus faults (drop, delay and jitter, CRC, counter, length,
+Data ID, babbling node) only in real time, where delayed and babbling frames are sent when due.
+Lock-step refuses them (its daemon runs on frame time and would not see a lost frame as late).
+The pre-roll is free of bus faults.
+
 :func:`write_results` writes the KPIs (JSON, NaN as null), the true-state series (CSV) and a
 run report (JSON) to an output directory.
 """
@@ -31,6 +37,8 @@ run report (JSON) to an output directory.
 from __future__ import annotations
 
 import dataclasses
+import heapq
+import itertools
 import json
 import math
 import threading
@@ -44,6 +52,7 @@ import can
 import numpy as np
 
 from plant_emulator.core import EmulatorCore
+from plant_emulator.faults import Delivery
 from pneusus_hil.can import e2e
 from pneusus_hil.can.codec import FramePacker
 from pneusus_hil.can.frames import DaemonState, ValveCommandFrame
@@ -127,6 +136,8 @@ class RunReport:
     stopped_early: bool = False
     """The run was stopped (signal) before its end; the results cover the periods run."""
     monitor: dict[str, int] = field(default_factory=dict)
+    faults: dict[str, int] = field(default_factory=dict)
+    """Per scheduled fault (``"index:kind"``): frames or periods it acted on."""
 
     def to_json(self) -> dict[str, object]:
         """A JSON-ready dict (NaN as null)."""
@@ -197,6 +208,7 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
     packer = FramePacker(core.codec)
     period_s = core.period_s
     lateness = np.full(core.step_count, np.nan)
+    outbox = _Outbox(clock) if core.faults is not None and core.faults.has_bus_faults else None
     _drain(bus)
     core.expect_answer_to(None)
     start = clock()
@@ -220,13 +232,13 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
                 if core.finished:
                     break
         late_s = clock() - (start + slot * period_s)
-        _publish(core, bus, packer, report, expect=False)
+        _publish(core, bus, packer, report, expect=False, outbox=None if preroll else outbox)
         if preroll:
             report.preroll_frames += 1
         else:
             lateness[core.index] = late_s
         slot += 1
-        _receive_until(core, bus, clock, start + slot * period_s)
+        _receive_until(core, bus, clock, start + slot * period_s, outbox)
     measured = lateness[np.isfinite(lateness)]
     if measured.size:
         report.lateness_p50_s = float(np.percentile(measured, 50))
@@ -262,15 +274,51 @@ def _new_report(core: EmulatorCore, mode: str) -> RunReport:
 
 
 def _publish(core: EmulatorCore, bus: can.BusABC, packer: FramePacker, report: RunReport,
-             expect: bool) -> int:
-    """Send the sensor frame of the current state; return its E2E counter."""
+             expect: bool, outbox: _Outbox | None = None) -> int:
+    """Send the sensor frame of the current state (through the bus faults when ``outbox`` is
+    given); return its E2E counter."""
     message = packer.pack(core.sensor_frame())
     counter = e2e.counter_of(message.data)
     if expect:
         core.expect_answer_to(counter)
-    bus.send(message)
+    if outbox is None:
+        bus.send(message)
+    else:
+        outbox.schedule(core, message)
+        outbox.flush(bus)
     report.sensor_frames_sent += 1
     return counter
+
+
+class _Outbox:
+    """Real time: the sensor frame as the bus faults let it through, and the babbling node's
+    frames, each sent when due (monotonic s of ``clock``)."""
+
+    def __init__(self, clock: Clock) -> None:
+        self._clock = clock
+        self._queue: list[tuple[float, int, Delivery]] = []
+        self._sequence = itertools.count()
+
+    def schedule(self, core: EmulatorCore, message: can.Message) -> None:
+        faults = core.faults
+        assert faults is not None
+        now_s = self._clock()
+        for delivery in faults.transmit(core.t_s, message.arbitration_id, bytes(message.data)):
+            self._push(now_s + delivery.delay_s, delivery)
+        for t_s, delivery in faults.babble(core.t_s, core.t_s + core.period_s):
+            self._push(now_s + t_s - core.t_s, delivery)
+
+    def _push(self, due_s: float, delivery: Delivery) -> None:
+        heapq.heappush(self._queue, (due_s, next(self._sequence), delivery))
+
+    def next_due_s(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
+
+    def flush(self, bus: can.BusABC) -> None:
+        while self._queue and self._queue[0][0] <= self._clock():
+            _, _, delivery = heapq.heappop(self._queue)
+            bus.send(can.Message(arbitration_id=delivery.arbitration_id, data=delivery.data,
+                                 is_extended_id=False))
 
 
 def _await_answer(core: EmulatorCore, bus: can.BusABC, clock: Clock,
@@ -292,12 +340,19 @@ def _await_answer(core: EmulatorCore, bus: can.BusABC, clock: Clock,
             return answer
 
 
-def _receive_until(core: EmulatorCore, bus: can.BusABC, clock: Clock, deadline_s: float) -> None:
-    """Feed every frame received before ``deadline_s`` (monotonic s) to the core."""
+def _receive_until(core: EmulatorCore, bus: can.BusABC, clock: Clock, deadline_s: float,
+                   outbox: _Outbox | None = None) -> None:
+    """Feed every frame received before ``deadline_s`` (monotonic s) to the core; send the
+    frames of ``outbox`` as they fall due."""
     while True:
+        if outbox is not None:
+            outbox.flush(bus)
         remaining = deadline_s - clock()
         if remaining <= 0.0:
             return
+        due_s = outbox.next_due_s() if outbox is not None else None
+        if due_s is not None:
+            remaining = min(remaining, max(0.0, due_s - clock()))
         message = bus.recv(timeout=remaining)
         if message is None or message.is_error_frame or message.is_remote_frame:
             continue
@@ -322,6 +377,7 @@ def _finish(core: EmulatorCore, report: RunReport, wall_time_s: float) -> RunRep
     report.divergence_time_s = core.divergence_time_s
     report.divergence_reason = core.divergence_reason
     report.monitor = dataclasses.asdict(core.monitor_counts())
+    report.faults = core.faults.counts() if core.faults is not None else {}
     report.wall_time_s = wall_time_s
     return report
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from plant_emulator.faults import FaultSpec, faults_from_toml
 from plant_emulator.model import State
 from plant_emulator.parameters import PlantParameters
 from plant_emulator.profiles import ConstantMass, MassProfile, SineMass, StepMass
@@ -39,6 +40,8 @@ class Scenario:
         duration_s: simulated time.
         controller: controller parameters (gains, funnel, nominal model).
         maximum_plant_step_s: longest RK4 substep of the plant integration.
+        faults: the fault schedule of the plant emulator (``[[faults]]``, see
+            :mod:`plant_emulator.faults`); the offline loop ignores it.
     """
 
     name: str
@@ -49,6 +52,7 @@ class Scenario:
     duration_s: float = 10.0
     controller: ControllerParameters = field(default_factory=ControllerParameters)
     maximum_plant_step_s: float = 1e-3
+    faults: tuple[FaultSpec, ...] = ()
 
 
 def paper_scenario() -> Scenario:
@@ -100,7 +104,9 @@ def resolve_scenario(name_or_path: str) -> Scenario:
     raise ConfigError("scenario", name_or_path, f"allowed: {allowed}, or a path to a .toml file")
 
 
-_TOP_LEVEL = ("name", "base", "duration_s", "plant", "road", "mass", "initial_state", "controller")
+_TOP_LEVEL = (
+    "name", "base", "duration_s", "plant", "road", "mass", "initial_state", "controller", "faults"
+)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -130,6 +136,7 @@ def load_scenario(path: str | Path) -> Scenario:
     initial = base.initial_state
     if "initial_state" in values:
         initial = _initial_state_from_table(values["initial_state"], initial, source)
+    faults = faults_from_toml(values["faults"], source) if "faults" in values else base.faults
     return Scenario(
         name=text(values.get("name", Path(path).stem), "name", source),
         plant=plant,
@@ -138,6 +145,7 @@ def load_scenario(path: str | Path) -> Scenario:
         initial_state=initial,
         duration_s=duration_s,
         controller=controller,
+        faults=faults,
     )
 
 
