@@ -17,7 +17,9 @@ from tests.telemetry.demo_run import DemoRun, shared_demo
 
 SENSOR_ID = 0x100
 MODIFIED_SENSOR_FRAME = 300
-"""Which received sensor frame the modified logs change (well after the engagement)."""
+"""The modified logs change the first received sensor frame from this one on (well after the
+engagement) whose command is not saturated."""
+UNSATURATED_V = 8.0
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +45,7 @@ def _modified_log(source: Path, target: Path, change: str) -> tuple[float, int]:
             commands += 1
         if int(identifier, 16) != SENSOR_ID or direction != "R":
             continue
-        if sensors == MODIFIED_SENSOR_FRAME:
+        if sensors >= MODIFIED_SENSOR_FRAME and _unsaturated_answer(codec, lines[number + 1]):
             payload = bytes.fromhex(data)
             if change == "value":  # a plausible, valid frame: 0.5 mm more body height
                 sample = codec.decode(SENSOR_ID, payload)
@@ -58,6 +60,18 @@ def _modified_log(source: Path, target: Path, change: str) -> tuple[float, int]:
             return float(stamp.strip("()")), commands
         sensors += 1
     raise AssertionError("the log has too few sensor frames")
+
+
+def _unsaturated_answer(codec: Codec, line: str) -> bool:
+    """The line is the command answering the frame before it, and it is not saturated (a
+    saturated command would hide a small change of its input)."""
+    _, _, frame, direction = line.split()
+    identifier, data = frame.split("#")
+    if int(identifier, 16) != 0x110 or direction != "T":
+        return False
+    command = codec.decode(0x110, bytes.fromhex(data))
+    assert isinstance(command, ValveCommandFrame)
+    return abs(command.valve_voltage_v) < UNSATURATED_V
 
 
 def test_replaying_the_demo_log_reproduces_every_command_exactly(
