@@ -10,6 +10,23 @@ sent. Status frames follow their own absolute schedule. Supervisor requests are 
 the enable request, which falls back to disabled 3 request periods (0.3 s) after the last
 accepted one; without a verifier (no key) every request is rejected and counted.
 
+Reactions to faults (measured in :mod:`pneusus_hil.faults.reactions`):
+
+* one or two missing sensor frames while ACTIVE (``hold_missing_periods``, default 2): degraded
+  operation, 1.5 periods after the last frame the period runs on the held estimate (heights
+  extrapolated with the estimated velocities), so the controller's time keeps pace with the
+  plant; the next frame is accepted across the counter gap. A third missing frame is the
+  monitor's timeout: SAFE, 0 V;
+* a frame that fails length, CRC, counter or range never reaches the estimator; repeated
+  failures make the message unhealthy (score 5) and the inputs invalid: SAFE;
+* PPF-based controllers (ppf, proposed): when the measured e1 stays on or outside the
+  controller's funnel for ``funnel_loss_periods`` (default 5), its guarantee is lost and the
+  output counts as invalid: SAFE, then re-engagement with a fresh funnel;
+* a sensor reading at the edge of its DBC range sets ``MEASUREMENT_RANGE`` in the status (not
+  SAFE: in the plant model, 0 V at a large negative bellow pressure diverges);
+* SAFE -> STANDBY after ``valid_periods_to_recover`` good periods, then ACTIVE (controller
+  reset) if engagement is wanted.
+
 The controller's time is the number of control periods since engagement times the period, so a
 lock-step run is deterministic and equals the offline loop. The bus, the clock and logging live
 in :mod:`pneusus_hil.daemon.service`; this class is what the tests drive in simulated time.
@@ -17,6 +34,7 @@ in :mod:`pneusus_hil.daemon.service`; this class is what the tests drive in simu
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -35,7 +53,7 @@ from pneusus_hil.can.frames import (
 )
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
 from pneusus_hil.can.secoc import RequestVerifier, Verdict
-from pneusus_hil.control.base import ControlOutput
+from pneusus_hil.control.base import ControlOutput, Measurement
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
@@ -58,6 +76,15 @@ class CoreSettings:
     estimator: VelocityEstimatorSettings | None = None
     sensor_timeout_periods: float = 3.0
     status_period_s: float = 0.02
+    hold_missing_periods: int = 2
+    """Degraded operation: periods (0..2) run on the held estimate when a sensor frame is
+    missing while ACTIVE; the receive monitor then accepts a counter gap of this many lost
+    frames. 0: no hold (the emulator holds the last command, gaps of one frame accepted)."""
+    funnel_loss_periods: int = 5
+    """Supervision of the PPF-based controllers (ppf, proposed): after this many consecutive
+    periods with the measured e1 on or outside the controller's funnel (its ``funnel_touches``
+    count grows) the output counts as invalid, so the daemon goes SAFE and re-engages with a
+    fresh funnel. 0 disables it."""
 
 
 @dataclass
@@ -69,6 +96,12 @@ class CoreCounters:
     engagements: int = 0
     non_finite_outputs: int = 0
     overruns: int = 0
+    held_periods: int = 0
+    """Periods run on the held estimate because the sensor frame was missing."""
+    funnel_losses: int = 0
+    """Times the funnel supervision declared the controller output invalid."""
+    range_periods: int = 0
+    """Periods with a sensor reading at the limit of its DBC range (a saturated sensor)."""
     requests_accepted: int = 0
     requests_forged: int = 0
     """Requests whose MAC matched no acceptable freshness value."""
@@ -92,7 +125,8 @@ class DaemonCore:
             codec,
             (SensorFrame,),
             MonitorSettings(
-                timeout_periods=settings.sensor_timeout_periods, control_period_s=self.period_s
+                timeout_periods=settings.sensor_timeout_periods, control_period_s=self.period_s,
+                max_delta_counter=settings.hold_missing_periods + 1,
             ),
         )
         self.estimator = VelocityEstimator(settings.estimator)
@@ -117,6 +151,16 @@ class DaemonCore:
         self.request_receive_counts = ReceiveCounts()
         """Requests rejected before authentication (length, CRC, range)."""
         self._request_t_s: float | None = None
+        if not 0 <= settings.hold_missing_periods <= 2:
+            raise ValueError("hold_missing_periods is 0..2 (the sensor times out after 3)")
+        self._held = 0
+        self._last_frame: SensorFrame | None = None
+        self._touches = 0
+        self._touch_run = 0
+        self._sensor_limits = {
+            name: codec.limits(SensorFrame, name)
+            for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
+        }
 
     @property
     def state(self) -> DaemonState:
@@ -133,6 +177,8 @@ class DaemonCore:
         if not isinstance(frame, SensorFrame):
             return []
         self._last_sensor_t_s = t_s
+        self._held = 0
+        self._last_frame = frame
         return [self._control_period(t_s, frame)]
 
     def on_tick(self, t_s: float) -> list[Frame]:
@@ -142,6 +188,10 @@ class DaemonCore:
         if late and not self.monitor.check(t_s):
             out.append(self._control_period(t_s, None))
             self._last_sensor_t_s = t_s
+        elif late and self._may_hold():
+            assert self._last_sensor_t_s is not None
+            out.append(self._control_period(t_s, None, held=True))
+            self._last_sensor_t_s += self.period_s  # the time the missing frame was due
         if self._next_status_t_s is None:
             self._next_status_t_s = t_s
         if t_s >= self._next_status_t_s:
@@ -157,8 +207,18 @@ class DaemonCore:
         return min(watchdog, status)
 
     # --- one control period --------------------------------------------------------------
-    def _control_period(self, t_s: float, frame: SensorFrame | None) -> ValveCommandFrame:
-        inputs_valid = self.monitor.check(t_s) and frame is not None
+    def _may_hold(self) -> bool:
+        """A missing frame may be bridged: ACTIVE, fresh inputs, fewer holds than allowed."""
+        return (self.state is DaemonState.ACTIVE and self._last_frame is not None
+                and self._held < self.settings.hold_missing_periods)
+
+    def _control_period(self, t_s: float, frame: SensorFrame | None,
+                        held: bool = False) -> ValveCommandFrame:
+        """One period on ``frame``; ``None``: a watchdog period (SAFE), or with ``held`` a
+        degraded period on the estimate held from the last frame (heights extrapolated with
+        the estimated velocities, the last pressure)."""
+        fresh = self.monitor.all_valid if held else self.monitor.check(t_s)
+        inputs_valid = fresh and (frame is not None or held)
         estimate_ok = False
         measurement = None
         if frame is not None:
@@ -167,8 +227,11 @@ class DaemonCore:
             )
             estimate_ok = estimate.settled and estimate.body_sample_accepted
             measurement = measurement_from_estimate(estimate, frame.bellow_pressure_pa)
+        elif held:
+            measurement, estimate_ok = self._held_measurement()
         else:
             self.counters.watchdog_periods += 1
+        at_limit = self._at_sensor_limit(frame)
         decision = self.state_machine.step(
             PeriodEvents(
                 inputs_valid=inputs_valid and estimate_ok,
@@ -181,6 +244,7 @@ class DaemonCore:
         if decision.reset_controller:
             self.controller.reset()
             self._engaged_steps = 0
+            self._touches = self._touch_run = 0
             self.counters.engagements += 1
         requested_v = 0.0
         if decision.engaged and measurement is not None:
@@ -190,6 +254,9 @@ class DaemonCore:
             if not output.valid or not math.isfinite(output.valve_voltage_v):
                 self.counters.non_finite_outputs += 1
                 self._previous_output_finite = False
+            elif self._funnel_lost():
+                self.counters.funnel_losses += 1
+                self._previous_output_finite = False
             self.last_output = output
             requested_v = output.valve_voltage_v
         gated = self.gate.step(requested_v, self.period_s, decision.engaged)
@@ -197,12 +264,54 @@ class DaemonCore:
         self.fault_flags = self._fault_flags(decision.fault_flags, gated.clamped)
         if not self.settings.state_machine.auto_engage and self._request_timed_out(t_s):
             self.fault_flags |= FaultFlag.REQUEST_TIMEOUT
+        if at_limit:
+            self.fault_flags |= FaultFlag.MEASUREMENT_RANGE
         return ValveCommandFrame(
             valve_voltage_v=gated.voltage_v,
             controller=self.selection,
             daemon_state=self.state,
             sensor_counter=frame.counter if frame is not None else 0,
         )
+
+    def _held_measurement(self) -> tuple[Measurement, bool]:
+        """The estimator bridges the gap (a NaN sample holds its state and accumulates the
+        time, so the next frame predicts over the whole gap); heights are extrapolated."""
+        assert self._last_frame is not None
+        self._held += 1
+        self.counters.held_periods += 1
+        estimate = self.estimator.update(math.nan, math.nan, self.period_s)
+        gap_s = self._held * self.period_s
+        extrapolated = dataclasses.replace(
+            estimate,
+            body_height_m=estimate.body_height_m + gap_s * estimate.body_velocity_m_s,
+            wheel_height_m=estimate.wheel_height_m + gap_s * estimate.wheel_velocity_m_s,
+        )
+        measurement = measurement_from_estimate(extrapolated, self._last_frame.bellow_pressure_pa)
+        return measurement, estimate.settled
+
+    def _at_sensor_limit(self, frame: SensorFrame | None) -> bool:
+        """A reading at the edge of its DBC range: the sensor saturates and the value is not
+        the true one (the emulator clips as a real sensor does). Flagged and counted only."""
+        if frame is None:
+            return False
+        for name, (low, high) in self._sensor_limits.items():
+            value = getattr(frame, name)
+            if value <= low or value >= high:
+                self.counters.range_periods += 1
+                return True
+        return False
+
+    def _funnel_lost(self) -> bool:
+        """The measured e1 touched the controller's funnel for ``funnel_loss_periods``."""
+        touches = getattr(self.controller, "funnel_touches", None)
+        if touches is None or self.settings.funnel_loss_periods <= 0:
+            return False
+        self._touch_run = self._touch_run + 1 if touches > self._touches else 0
+        self._touches = touches
+        if self._touch_run < self.settings.funnel_loss_periods:
+            return False
+        self._touch_run = 0
+        return True
 
     def _fault_flags(self, machine_flags: int, saturated: bool) -> FaultFlag:
         flags = FaultFlag(int(machine_flags) & 0xFF)

@@ -1,0 +1,189 @@
+"""Back-to-back bench: an :class:`EmulatorCore` and a :class:`DaemonCore` in one process.
+
+No bus and no clock: the emulator's encoded sensor frames go through the fault injector
+(:mod:`plant_emulator.faults`) to the daemon core at their (possibly delayed) delivery times,
+and every valve command the daemon core returns is encoded and handed straight back to the
+emulator. Time is simulated: bench time ``tau`` (s) runs from 0 through a pre-roll, plant time
+``t = tau - preroll_s`` starts when the daemon first answers ACTIVE, as in the emulator service.
+
+Per control period k (period ``T``), in bench time ``[tau_k, tau_k + T)``:
+
+1. the sensor frame of the plant state at t_k is packed (E2E counter and CRC), passed through
+   the bus faults and scheduled for delivery ``tau_k + delay``; babbling frames of the period
+   are scheduled at their own times;
+2. the daemon core gets every delivery at its time (``on_frame``) and a watchdog tick
+   (``on_tick``) at ``ticks_per_period`` evenly spaced times (deliveries first at equal times);
+3. every command it returns reaches the emulator at the same bench time; the emulator applies
+   the latest valid one of the period and holds it by its hold rule (real-time semantics: any
+   valid command counts, not only the answer to this period's frame);
+4. the emulator integrates the plant over the period (valve faults act here).
+
+Bus arbitration is not modelled: a babbling node's frames are delivered besides the sensor
+frames and do not delay them. The command path has no faults.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plant_emulator.core import EmulatorCore, plant_kpis
+from plant_emulator.faults import Delivery, FaultInjector, injector_for
+from pneusus_hil.can.codec import Codec, FramePacker
+from pneusus_hil.can.frames import DaemonState, SensorFrame, ValveCommandFrame
+from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+from pneusus_hil.sim.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class BenchSettings:
+    """How the bench runs.
+
+    Attributes:
+        core: the daemon core's settings (controller, rate, state machine, ...).
+        ticks_per_period: watchdog ticks of the daemon core per control period (>= 1).
+        preroll_limit_s: longest pre-roll (bench time) before the run is declared failed.
+    """
+
+    core: CoreSettings = field(default_factory=CoreSettings)
+    ticks_per_period: int = 4
+    preroll_limit_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.ticks_per_period < 1:
+            raise ValueError("ticks_per_period must be at least 1")
+        if not self.preroll_limit_s > 0.0:
+            raise ValueError("preroll_limit_s must be positive")
+
+
+@dataclass
+class BenchRun:
+    """A finished run: true-state series, per-period daemon state, KPIs and both cores."""
+
+    scenario: Scenario
+    series: dict[str, np.ndarray]
+    """Plant columns (true state, commanded voltage), plus ``daemon_state`` per period and the
+    true ``tracking_error_m`` and its funnel edges ``funnel_upper_m``/``funnel_lower_m``."""
+    kpis: dict[str, float]
+    preroll_s: float
+    core: DaemonCore
+    emulator: EmulatorCore
+    injector: FaultInjector | None
+
+    @property
+    def funnel_held(self) -> bool:
+        """e1 stayed strictly inside the funnel over the whole run (and nothing diverged)."""
+        return (self.kpis["ppf_violation_samples"] == 0
+                and self.emulator.divergence_time_s is None)
+
+
+class BackToBackBench:
+    """One run of ``scenario`` (see the module docstring); call :meth:`run` once."""
+
+    def __init__(self, scenario: Scenario, settings: BenchSettings | None = None,
+                 injector: FaultInjector | None = None, duration_s: float | None = None,
+                 codec: Codec | None = None) -> None:
+        self.settings = settings if settings is not None else BenchSettings()
+        self.codec = codec if codec is not None else Codec.from_dbc()
+        self.scenario = scenario
+        self.period_s = 1.0 / self.settings.core.rate_hz
+        if injector is None:
+            injector = injector_for(scenario.faults, self.codec)
+        self.injector = injector
+        self.core = DaemonCore(self.settings.core, self.codec)
+        self.emulator = EmulatorCore(scenario, self.period_s, self.codec,
+                                     duration_s=duration_s, faults=injector)
+        self.emulator.expect_answer_to(None)
+        self._sensor_packer = FramePacker(self.codec)
+        self._command_packer = FramePacker(self.codec)
+        self._sensor_id = self.codec.spec(SensorFrame).arbitration_id
+        self._queue: list[tuple[float, int, Delivery]] = []
+        self._sequence = itertools.count()
+        self._states = np.zeros(self.emulator.step_count, dtype=int)
+
+    def run(self) -> BenchRun:
+        """Pre-roll to ACTIVE, then every period to the end of the scenario."""
+        tau_s = 0.0
+        while True:
+            self._exchange(tau_s, None)
+            tau_s += self.period_s
+            pending = self.emulator.pending_command
+            if pending is not None and pending.daemon_state is DaemonState.ACTIVE:
+                break
+            self.emulator.discard_pending()
+            if tau_s > self.settings.preroll_limit_s:
+                raise RuntimeError(f"the daemon core was not ACTIVE after {tau_s:.3f} s")
+        preroll_s = tau_s
+        self._record_and_advance()
+        while not self.emulator.finished:
+            self._exchange(tau_s, self.emulator.t_s)
+            tau_s += self.period_s
+            self._record_and_advance()
+        return self._result(preroll_s)
+
+    # -- one period ------------------------------------------------------------------------
+
+    def _exchange(self, tau_s: float, plant_t_s: float | None) -> None:
+        """Send the sensor frame of the current state and run the daemon for one period.
+
+        ``plant_t_s`` is ``None`` in the pre-roll: no bus faults there.
+        """
+        message = self._sensor_packer.pack(self.emulator.sensor_frame())
+        data = bytes(message.data)
+        if self.injector is None or plant_t_s is None:
+            deliveries = [Delivery(0.0, self._sensor_id, data)]
+        else:
+            deliveries = self.injector.transmit(plant_t_s, self._sensor_id, data)
+            for t_s, frame in self.injector.babble(plant_t_s, plant_t_s + self.period_s):
+                self._schedule(tau_s + (t_s - plant_t_s), frame)
+        for delivery in deliveries:
+            self._schedule(tau_s + delivery.delay_s, delivery)
+        ticks = self.settings.ticks_per_period
+        for index in range(ticks):
+            tick_s = tau_s + index * self.period_s / ticks
+            while self._queue and self._queue[0][0] <= tick_s:
+                at_s, _, delivery = heapq.heappop(self._queue)
+                self._route(at_s, self.core.on_frame(at_s, delivery.arbitration_id,
+                                                     delivery.data))
+            self._route(tick_s, self.core.on_tick(tick_s))
+        end_s = tau_s + self.period_s
+        while self._queue and self._queue[0][0] < end_s:
+            at_s, _, delivery = heapq.heappop(self._queue)
+            self._route(at_s, self.core.on_frame(at_s, delivery.arbitration_id, delivery.data))
+
+    def _schedule(self, at_s: float, delivery: Delivery) -> None:
+        heapq.heappush(self._queue, (at_s, next(self._sequence), delivery))
+
+    def _route(self, tau_s: float, frames: list) -> None:
+        for frame in frames:
+            if isinstance(frame, ValveCommandFrame):
+                message = self._command_packer.pack(frame)
+                self.emulator.on_command_data(tau_s, message.arbitration_id, bytes(message.data))
+
+    def _record_and_advance(self) -> None:
+        self._states[self.emulator.index] = int(self.core.state)
+        self.emulator.advance()
+
+    def _result(self, preroll_s: float) -> BenchRun:
+        series = self.emulator.series()
+        rows = len(series["time_s"])
+        series["daemon_state"] = self._states[:rows].astype(float)
+        funnel = self.scenario.controller.performance
+        desired_m = self.scenario.controller.desired_height_m
+        rho = np.array([funnel.rho_m(float(t)) for t in series["time_s"]])
+        series["tracking_error_m"] = series["body_height_m"] - desired_m
+        series["funnel_upper_m"] = funnel.kappa_upper * rho
+        series["funnel_lower_m"] = -funnel.kappa_lower * rho
+        kpis = plant_kpis(series, self.scenario, self.emulator.divergence_time_s)
+        return BenchRun(self.scenario, series, kpis, preroll_s, self.core, self.emulator,
+                        self.injector)
+
+
+def run_back_to_back(scenario: Scenario, settings: BenchSettings | None = None,
+                     injector: FaultInjector | None = None,
+                     duration_s: float | None = None) -> BenchRun:
+    """Run ``scenario`` back to back with its fault schedule (or ``injector``)."""
+    return BackToBackBench(scenario, settings, injector, duration_s).run()

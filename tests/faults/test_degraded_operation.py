@@ -1,0 +1,159 @@
+"""Daemon core under missing, late and implausible sensor frames (simulated time, no plant)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pneusus_hil.can.codec import Codec, FramePacker
+from pneusus_hil.can.frames import DaemonState, FaultFlag, SensorFrame, ValveCommandFrame
+from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+
+PERIOD_S = 0.002
+CODEC = Codec.from_dbc()
+
+
+class Bench:
+    """Sensor frames at the control period into a core, watchdog ticks at quarter periods."""
+
+    def __init__(self, **settings: object) -> None:
+        self.core = DaemonCore(CoreSettings(rate_hz=1.0 / PERIOD_S, **settings), CODEC)
+        self.packer = FramePacker(CODEC)
+        self.k = 0
+        self.commands: list[tuple[int, ValveCommandFrame]] = []
+        self.states: list[DaemonState] = []
+
+    def period(self, send: bool = True, body_height_m: float = 0.01,
+               pressure_pa: float = 2000.0) -> None:
+        t_s = self.k * PERIOD_S
+        frame = self.packer.pack(SensorFrame(body_height_m, 0.0, pressure_pa))  # counter runs on
+        out = self.core.on_frame(t_s, 0x100, bytes(frame.data)) if send else []
+        for quarter in range(4):
+            out += self.core.on_tick(t_s + quarter * PERIOD_S / 4)
+        for item in out:
+            if isinstance(item, ValveCommandFrame):
+                self.commands.append((self.k, item))
+                assert math.isfinite(item.valve_voltage_v) and abs(item.valve_voltage_v) <= 10
+        self.states.append(self.core.state)
+        self.k += 1
+
+    def run_until_active(self) -> None:
+        for _ in range(500):
+            self.period()
+            if self.core.state is DaemonState.ACTIVE:
+                for _ in range(20):
+                    self.period()
+                return
+        raise AssertionError("never ACTIVE")
+
+    def commands_in(self, k: int) -> list[ValveCommandFrame]:
+        return [command for index, command in self.commands if index == k]
+
+
+@pytest.mark.parametrize("missing", [1, 2])
+def test_one_or_two_missing_frames_are_bridged_on_the_held_estimate(missing: int) -> None:
+    bench = Bench()
+    bench.run_until_active()
+    steps = bench.core.counters.control_steps
+    first_missing = bench.k
+    for _ in range(missing):
+        bench.period(send=False)
+    bench.period()
+    assert set(bench.states[-missing - 1:]) == {DaemonState.ACTIVE}
+    for k in range(first_missing, first_missing + missing):
+        (held,) = bench.commands_in(k)  # 1.5 periods after the frame before it
+        assert held.daemon_state is DaemonState.ACTIVE and held.sensor_counter == 0
+    assert bench.core.counters.held_periods == missing
+    assert bench.core.counters.control_steps == steps + missing + 1  # one step per period
+    counts = bench.core.monitor.counts(SensorFrame)
+    assert counts.sequence == 0  # the frame after the gap is accepted:
+    if missing == 1:
+        assert counts.lost_frames == 1
+    else:  # 3 periods after the last one is also the timeout; which one counts is rounding
+        assert (counts.lost_frames, counts.timeout) in ((2, 0), (0, 1))
+
+
+def test_a_third_missing_frame_is_the_timeout_and_safe_with_zero_volts() -> None:
+    bench = Bench()
+    bench.run_until_active()
+    for _ in range(4):
+        bench.period(send=False)
+    assert bench.core.state is DaemonState.SAFE
+    assert bench.core.counters.held_periods == 2
+    safe = [command for _, command in bench.commands if command.daemon_state is DaemonState.SAFE]
+    assert safe and all(command.valve_voltage_v == 0.0 for command in safe)
+
+
+def test_without_the_hold_a_missing_frame_sends_nothing_and_a_gap_of_two_is_rejected() -> None:
+    bench = Bench(hold_missing_periods=0)
+    bench.run_until_active()
+    k = bench.k
+    bench.period(send=False)
+    bench.period(send=False)
+    assert bench.commands_in(k) == [] and bench.commands_in(k + 1) == []
+    bench.period()  # 3 periods after the last frame: rejected as a jump, or the timeout
+    counts = bench.core.monitor.counts(SensorFrame)
+    assert (counts.sequence, counts.timeout) in ((1, 0), (0, 1))
+    assert counts.lost_frames == 0 and bench.core.counters.held_periods == 0
+    with pytest.raises(ValueError):
+        Bench(hold_missing_periods=3)
+
+
+def test_the_hold_is_only_for_an_engaged_daemon() -> None:
+    bench = Bench()
+    for _ in range(5):
+        bench.period()
+    assert bench.core.state is DaemonState.INIT
+    bench.period(send=False)
+    assert bench.core.counters.held_periods == 0
+
+
+def test_the_held_estimate_follows_the_estimated_velocity() -> None:
+    bench = Bench()
+    bench.run_until_active()
+    for _ in range(60):  # the body rises at 0.05 m/s
+        bench.period(body_height_m=0.01 + 0.05 * PERIOD_S * (bench.k - 60))
+    before = bench.core.last_output.signals["tracking_error_m"]
+    bench.period(send=False)  # its held period runs 1.75 periods after the last frame
+    first = bench.core.last_output.signals["tracking_error_m"]
+    assert first == pytest.approx(before + 0.05 * PERIOD_S, abs=2e-5)
+    bench.period(send=False)
+    second = bench.core.last_output.signals["tracking_error_m"]
+    assert second == pytest.approx(before + 2 * 0.05 * PERIOD_S, abs=2e-5)
+
+
+def _ramp_out_of_the_funnel(bench: Bench, periods: int = 300) -> None:
+    for index in range(periods):  # 0.25 m/s: out of the funnel after about 0.1 s
+        bench.period(body_height_m=min(0.01 + 0.25 * PERIOD_S * index, 0.15))
+
+
+def test_leaving_the_funnel_stops_a_ppf_controller_and_it_re_engages_fresh() -> None:
+    bench = Bench()
+    bench.run_until_active()
+    engagements = bench.core.counters.engagements
+    _ramp_out_of_the_funnel(bench)
+    assert bench.core.counters.funnel_losses >= 1
+    assert DaemonState.SAFE in bench.states
+    assert bench.core.counters.engagements > engagements  # it re-engaged with rho_0
+    assert bench.core.state_machine.safe_entries >= 1
+
+
+def test_funnel_supervision_can_be_switched_off_and_ignores_non_ppf_controllers() -> None:
+    for settings in ({"funnel_loss_periods": 0}, {"controller": "cfc"}):
+        bench = Bench(**settings)
+        bench.run_until_active()
+        _ramp_out_of_the_funnel(bench)
+        assert bench.core.counters.funnel_losses == 0
+        assert bench.core.state is DaemonState.ACTIVE
+
+
+def test_a_reading_at_its_range_limit_is_flagged_not_safe() -> None:
+    bench = Bench()
+    bench.run_until_active()
+    bench.period(pressure_pa=400_000.0)
+    assert bench.core.fault_flags & FaultFlag.MEASUREMENT_RANGE
+    assert bench.core.counters.range_periods == 1
+    assert bench.core.state is DaemonState.ACTIVE
+    bench.period()
+    assert not bench.core.fault_flags & FaultFlag.MEASUREMENT_RANGE
