@@ -42,7 +42,8 @@ PINK: Color = (227, 119, 194)
 GREY: Color = (127, 127, 127)
 OLIVE: Color = (188, 189, 34)
 CYAN: Color = (23, 190, 207)
-BLACK: Color = (30, 30, 30)
+LIGHT: Color = (225, 225, 225)
+"""Light grey: visible on the viewer's dark theme."""
 
 
 @dataclass(frozen=True)
@@ -161,7 +162,7 @@ DAEMON_LAYOUT = Layout(
               "sequence failures", "out of range", "lost frames"),
              (RED, ORANGE, BROWN, PURPLE, PINK, OLIVE, CYAN)),
         Plot("daemon_state/daemon", ("daemon_state",),
-             ("state (0 INIT, 1 STANDBY, 2 ACTIVE, 3 SAFE)",), (BLACK,)),
+             ("state (0 INIT, 1 STANDBY, 2 ACTIVE, 3 SAFE)",), (LIGHT,)),
     ),
 )
 
@@ -204,7 +205,7 @@ EMULATOR_LAYOUT = Layout(
              ("missed_period_count", "invalid_command_count", "unanswered_command_count"),
              ("emulator: periods without a command", "emulator: invalid commands",
               "emulator: unanswered commands"),
-             (GREY, BLACK, BROWN)),
+             (GREY, PINK, BROWN)),
     ),
 )
 

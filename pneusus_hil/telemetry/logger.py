@@ -21,11 +21,11 @@ import rerun as rr
 from pneusus_hil.telemetry import quarter_car
 from pneusus_hil.telemetry.channel import StreamSettings
 from pneusus_hil.telemetry.layout import (
-    BLACK,
     BLUE,
     DAEMON_TIMELINE,
     GREY,
     LAYOUTS,
+    LIGHT,
     PLANT_TIMELINE,
     QUARTER_CAR_ENTITY,
     STATE_EVENTS_ENTITY,
@@ -263,10 +263,10 @@ class RecordingWriter:
         base = QUARTER_CAR_ENTITY
         recording.log(f"{base}/road", rr.LineStrips2D([_flip(drawing.road)], colors=[GREY],
                                                       radii=0.012))
-        recording.log(f"{base}/wheel", rr.LineStrips2D([_flip(drawing.wheel)], colors=[BLACK],
+        recording.log(f"{base}/wheel", rr.LineStrips2D([_flip(drawing.wheel)], colors=[LIGHT],
                                                        radii=0.02))
         recording.log(f"{base}/bellow", rr.LineStrips2D(
             [_flip(drawing.bellow)], colors=[drawing.bellow_color], radii=0.015))
         recording.log(f"{base}/body", rr.Boxes2D(
             centers=[_flip(drawing.body_center)], half_sizes=[drawing.body_half_size],
-            colors=[BLUE], radii=0.01, labels=["body"]))
+            colors=[BLUE], radii=0.01))

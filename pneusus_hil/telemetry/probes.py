@@ -18,24 +18,47 @@ from pneusus_hil.telemetry.channel import StreamSettings, TelemetryChannel, Tele
 from pneusus_hil.telemetry.sink import SinkSettings
 
 NAN = math.nan
+GAP_PERIODS = 10
+"""A wall-clock interval between control periods of this many periods or more is a gap (the
+sensor frames stopped), shown as a timeout in bus health, not as period jitter (NaN)."""
 _NO_SIGNALS: dict[str, float] = {}
 
 
-def _estimate_of(core: Any) -> tuple[float, float, float]:
-    """Body velocity, wheel velocity (m/s) and body acceleration (m/s²) the estimator holds.
+class EstimateTap:
+    """Keeps the latest estimate the core's estimator returned.
 
-    Reads ``core.last_estimate`` when the core has one, else the estimator's axis filters
-    (the estimator keeps its state there; there is no public accessor yet).
+    The core has no accessor for the estimate its controller used (it is a local of the control
+    period), so the estimator's ``update`` and ``restart`` are wrapped on this one instance; each
+    returns a :class:`~pneusus_hil.estimation.velocity.VelocityEstimate` (both the kinematic and
+    the model-based estimator). One extra function call per period.
     """
+
+    def __init__(self, estimator: Any) -> None:
+        self.latest: Any = None
+        for name in ("update", "restart"):
+            method = getattr(estimator, name, None)
+            if callable(method):
+                setattr(estimator, name, self._wrapped(method))
+
+    def _wrapped(self, method: Any) -> Any:
+        def wrapped(*arguments: Any, **keywords: Any) -> Any:
+            estimate = method(*arguments, **keywords)
+            self.latest = estimate
+            return estimate
+
+        return wrapped
+
+
+def _estimate_of(core: Any, tap: EstimateTap | None) -> tuple[float, float, float]:
+    """Body velocity, wheel velocity (m/s) and body acceleration (m/s²) of the latest estimate
+    (``core.last_estimate`` if the core has one, else the tap's); NaN before the first."""
     estimate = getattr(core, "last_estimate", None)
-    if estimate is not None:
-        return (estimate.body_velocity_m_s, estimate.wheel_velocity_m_s,
-                estimate.body_acceleration_m_s2)
-    body = getattr(core.estimator, "_body", None)
-    wheel = getattr(core.estimator, "_wheel", None)
-    if body is None or wheel is None:
+    if estimate is None and tap is not None:
+        estimate = tap.latest
+    if estimate is None:
         return NAN, NAN, NAN
-    return body.velocity_m_s, wheel.velocity_m_s, body.acceleration_m_s2
+    return (estimate.body_velocity_m_s, estimate.wheel_velocity_m_s,
+            estimate.body_acceleration_m_s2)
 
 
 class DaemonProbe:
@@ -55,6 +78,8 @@ class DaemonProbe:
         self._engaged_at_s: float | None = None
         self._control_steps = 0
         self._previous_start_s: float | None = None
+        self._tap: EstimateTap | None = None
+        self._tapped: Any = None
 
     @classmethod
     def open(cls, sink: SinkSettings, recording_id: str, send_blueprint: bool, rate_hz: float,
@@ -74,13 +99,20 @@ class DaemonProbe:
         ``handling_started_s`` is the ``time.perf_counter()`` at which the iteration's handling
         began; latency is measured up to this call, jitter between successive periods.
         """
+        if self._tapped is not core:  # first call: from now on the estimates are kept
+            self._tapped = core
+            if not hasattr(core, "last_estimate"):
+                self._tap = EstimateTap(core.estimator)
         if not out or type(out[0]) is not ValveCommandFrame:
             return
         latency_s = time.perf_counter() - handling_started_s
         previous_start_s = self._previous_start_s
         self._previous_start_s = handling_started_s
-        jitter_s = (NAN if previous_start_s is None
-                    else handling_started_s - previous_start_s - self.period_s)
+        jitter_s = NAN
+        if previous_start_s is not None:
+            interval_s = handling_started_s - previous_start_s
+            if interval_s < GAP_PERIODS * self.period_s:  # a longer gap is a timeout, not jitter
+                jitter_s = interval_s - self.period_s
         counters = core.counters
         ran_controller = counters.control_steps != self._control_steps
         self._control_steps = counters.control_steps
@@ -93,7 +125,7 @@ class DaemonProbe:
         upper_m = get("funnel_upper_m", NAN)
         lower_m = get("funnel_lower_m", NAN)
         sensor = core.monitor.latest(SensorFrame)
-        body_velocity, wheel_velocity, body_acceleration = _estimate_of(core)
+        body_velocity, wheel_velocity, body_acceleration = _estimate_of(core, self._tap)
         counts = core.monitor.counts(SensorFrame)
         desired_m = self.desired_height_m
         self.channel.append((

@@ -110,10 +110,13 @@ def test_daemon_has_one_row_per_control_step_aligned_with_the_plant(
     _, state = scalars["/daemon_state/daemon"].on(PLANT_TIMELINE)
     assert np.all(state[in_run, 0] == STATE_ACTIVE)
     for entity in ("/tracking_error/daemon", "/nussbaum/daemon", "/theta/daemon",
-                   "/loop_timing/daemon", "/bus_health/daemon"):
-        entity_times, _ = scalars[entity].on(PLANT_TIMELINE)
-        np.testing.assert_array_equal(entity_times[(entity_times >= 0)
-                                                   & (entity_times <= plant_ns[-1])], plant_ns)
+                   "/loop_timing/daemon", "/bus_health/daemon", "/body_acceleration/daemon",
+                   "/estimator/body_velocity/daemon", "/estimator/wheel_velocity/daemon"):
+        entity_times, values = scalars[entity].on(PLANT_TIMELINE)
+        running = (entity_times >= 0) & (entity_times <= plant_ns[-1])
+        np.testing.assert_array_equal(entity_times[running], plant_ns, err_msg=entity)
+        finite = values[running][1:]  # the first period has no previous one for the jitter
+        assert np.all(np.isfinite(finite)), entity
 
 
 def test_pre_engagement_rows_are_on_the_daemon_time_line_only(scalars: dict) -> None:
@@ -132,8 +135,10 @@ def test_estimator_error_is_estimate_minus_truth(scalars: dict,
     assert set(plant_ns) <= set(times)
     at = np.searchsorted(times, plant_ns)
     from_daemon = estimate[np.searchsorted(estimate_times, plant_ns), 0]
+    assert np.all(np.isfinite(from_daemon)) and np.all(np.isfinite(error[at]))
     np.testing.assert_allclose(error[at, 0], from_daemon - csv["body_velocity_m_s"],
-                               rtol=0, atol=1e-15)
+                               rtol=0, atol=1e-15, equal_nan=False)
+    assert np.max(np.abs(error[at, 0])) < 0.5, "an estimate, not noise"
 
 
 def test_quarter_car_is_drawn_at_the_display_rate(demo: DemoRun) -> None:
