@@ -356,3 +356,25 @@ def test_requests_within_the_limits_pass_unchanged_when_the_step_allows(
     gate = SafetyGate()
     gate.step(-math.copysign(LIMIT_V, request_v), 1.0, True)  # start at the opposite limit
     assert gate.step(request_v, dt_s, True) == GateResult(request_v + 0.0)
+
+
+@pytest.mark.parametrize(
+    ("previous_v", "request_v", "expected_v", "clamped", "rate_limited"),
+    [
+        (4.0, 4.0 - STEP_V, -5.765625, False, False),  # at the step, downwards
+        (4.0, math.nextafter(4.0 - STEP_V, DOWN), -5.765625, False, True),  # one ulp beyond
+        (-4.0, math.nextafter(-4.0 + STEP_V, UP), 5.765625, False, True),  # one ulp beyond, up
+        (9.0, LIMIT_V, LIMIT_V, False, False),  # at the limit within the step
+        (9.0, math.nextafter(LIMIT_V, UP), LIMIT_V, True, False),  # one ulp beyond the limit
+        (-9.0, math.nextafter(-LIMIT_V, DOWN), -LIMIT_V, True, False),
+        (LIMIT_V, -LIMIT_V, LIMIT_V - STEP_V, False, True),  # full swing, one step per period
+    ],
+)
+def test_rate_limit_and_clamp_from_a_nonzero_previous_output_one_ulp_around(
+    previous_v: float, request_v: float, expected_v: float, clamped: bool, rate_limited: bool
+) -> None:
+    gate = SafetyGate()
+    gate.step(previous_v, LONG_DT_S, True)
+    assert gate.previous_voltage_v == previous_v
+    result = gate.step(request_v, DT_S, True)
+    assert result == GateResult(expected_v, clamped=clamped, rate_limited=rate_limited)
