@@ -103,8 +103,21 @@ def display_missing_reason() -> str:
 
 
 def viewer_executable() -> Path:
-    """The ``rerun`` viewer shipped with rerun-sdk, beside this Python."""
+    """The ``rerun`` command of the installed rerun-sdk (a script beside this Python)."""
     return Path(sys.executable).parent / "rerun"
+
+
+def viewer_binary() -> Path:
+    """The viewer binary itself (``rerun_cli/rerun``): the ``rerun`` script runs it as a child
+    and does not pass signals on, so a process to be stopped later must be the binary."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        binary = Path(spec.origin).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+        if binary.exists():
+            return binary
+    return viewer_executable()
 
 
 def spawn_viewer(memory_limit: str, port: int = DEFAULT_VIEWER_PORT,
@@ -120,7 +133,7 @@ def spawn_viewer(memory_limit: str, port: int = DEFAULT_VIEWER_PORT,
         return url, reason
     if not unreachable_reason("127.0.0.1", port):
         return url, ""  # a viewer already listens there: use it
-    executable = viewer_executable()
+    executable = viewer_binary()
     if not executable.exists():
         return url, f"no viewer executable at {executable}"
     try:
