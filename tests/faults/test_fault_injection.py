@@ -118,10 +118,17 @@ def test_every_kind_has_a_valid_minimal_spec() -> None:
         channel = "body_height_m" if kind in ("stuck_sensor", "offset", "gain", "noise",
                                               "quantisation") else None
         assert FaultSpec(kind, 0.0, 1.0, channel, required.get(kind, {})).kind == kind
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="start_s < end_s"):
         FaultSpec("drop", 1.0, 1.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="needs gain"):
         FaultSpec("gain", 0.0, 1.0, "body_height_m")
+    with pytest.raises(ValueError, match="unknown fault kind"):
+        FaultSpec("explode")
+    with pytest.raises(ValueError, match="channel"):
+        FaultSpec("drop", channel="body_height_m")
+    assert injector(spec("drop")).has_bus_faults
+    assert not injector(spec("valve_stuck"), spec("noise", channel="body_height_m",
+                                                  std=1.0)).has_bus_faults
 
 
 def test_unknown_table_fields_still_fail_and_faults_is_a_known_top_level_key(
@@ -223,6 +230,13 @@ def test_crc_corruption_flips_one_bit_of_the_crc() -> None:
         assert out.data[1:] == data[1:]
         assert bin(out.data[0] ^ data[0]).count("1") == 1
         assert not PROFILE.crc_is_valid(out.data)
+
+
+def test_crc_corruption_with_a_probability_spares_some_frames() -> None:
+    faults = injector(spec("crc_corruption", probability=0.5, seed=3))
+    intact = [PROFILE.crc_is_valid(faults.transmit(1.5, 0x100, data)[0].data)
+              for data in frames(400)]
+    assert 150 < sum(intact) < 250
 
 
 def test_counter_freeze_holds_the_counter_with_a_valid_crc_then_resumes() -> None:

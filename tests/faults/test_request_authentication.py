@@ -150,6 +150,7 @@ def test_replayed_requests_are_stale_and_never_accepted() -> None:
     outcomes = [verifier.verify(data, _decode(data)) for data in recorded]
     assert Verdict.ACCEPTED not in outcomes
     assert outcomes[-256:] == [Verdict.STALE] * 256  # recent replays are recognised as such
+    assert verifier.counts.rejected == 600 and verifier.counts.accepted == 600
     assert verifier.latest_freshness_value == 600
     fresh = _data(sender.pack(True, PROPOSED))
     assert verifier.verify(fresh, _decode(fresh)) is Verdict.ACCEPTED
