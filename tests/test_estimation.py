@@ -1,4 +1,6 @@
-"""Velocity estimator: acceptance on the paper scenario, reference gains, invalid input.
+"""Estimators: the kinematic velocity estimator (acceptance on the paper scenario, reference
+gains, invalid input) and the model-based estimator (design, smoothness, identification,
+restarts, invalid input; its closed-loop acceptance is in ``tests/test_sensor_path.py``).
 
 The acceptance runs simulate the plant in open loop (no closed-loop controller yet) from the
 paper's initial state, x1(0) = 0.05 m and P_as(0) = 0.5e5 Pa, over the 0.02 m / 1 Hz sine road
@@ -14,6 +16,7 @@ and compare the estimated velocities with the true ones. Measured with the defau
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import random
@@ -26,15 +29,19 @@ from hypothesis import strategies as st
 from plant_emulator.integrator import rk4_hold, substeps_for
 from plant_emulator.model import QuarterCar
 from plant_emulator.parameters import PlantParameters
-from plant_emulator.profiles import SineMass
+from plant_emulator.profiles import ConstantMass, MassProfile, SineMass
 from plant_emulator.road import SineRoad
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation import (
+    ModelBasedEstimator,
+    ModelBasedEstimatorSettings,
     VelocityEstimate,
     VelocityEstimator,
     VelocityEstimatorSettings,
+    design_filter,
     steady_state_gain,
 )
+from pneusus_hil.estimation.model_based import DESIGN_CACHE_SIZE
 from pneusus_hil.estimation.velocity import GAIN_CACHE_SIZE
 
 RESOLUTION_M = 1e-4
@@ -349,3 +356,252 @@ def test_settings_from_table_and_errors() -> None:
 def test_settings_reject_inconsistent_values(arguments: dict[str, float]) -> None:
     with pytest.raises(ValueError):
         VelocityEstimatorSettings(**arguments)
+
+
+# --- model-based estimator ---------------------------------------------------------------
+WIRE_HEIGHT_M = 1e-5
+WIRE_PRESSURE_PA = 10.0
+
+
+@functools.cache
+def _open_loop_with_pressure(
+    rate_hz: int, voltage_name: str, stiffness_n_m: float = 3000.0, mass_kg: float | None = None
+) -> tuple[tuple[float, ...], ...]:
+    """Full states (z_s, z_s', z_u, z_u', P) of the open-loop paper run (see the module doc)."""
+    mass: MassProfile = SineMass() if mass_kg is None else ConstantMass(mass_kg)
+    plant = QuarterCar(PlantParameters(pneumatic_stiffness_n_m=stiffness_n_m),
+                       SineRoad(0.02, 1.0), mass)
+    voltage = VOLTAGES[voltage_name]
+    period_s = 1.0 / rate_hz
+    substeps = substeps_for(period_s, 1e-3)
+    state = (0.05, 0.0, 0.0, 0.0, 0.5e5)
+    rows = []
+    for index in range(round(DURATION_S * rate_hz) + 1):
+        t_s = index * period_s
+        rows.append(state)
+        state = rk4_hold(plant.derivative, t_s, state, voltage(t_s), period_s, substeps)
+    return tuple(rows)
+
+
+def _wire(value: float, step: float) -> float:
+    return round(value / step) * step
+
+
+def _feed(estimator: ModelBasedEstimator, rows, dt_s: float) -> list[VelocityEstimate]:
+    return [
+        estimator.update(_wire(row[0], WIRE_HEIGHT_M), _wire(row[2], WIRE_HEIGHT_M), dt_s,
+                         bellow_pressure_pa=_wire(row[4], WIRE_PRESSURE_PA))
+        for row in rows
+    ]
+
+
+@pytest.mark.parametrize("rate_hz", [1000, 500, 200])
+def test_design_is_the_fixed_point_of_the_riccati_recursion_and_stable(rate_hz: int) -> None:
+    settings_ = ModelBasedEstimatorSettings()
+    design = design_filter(settings_, 1.0 / rate_hz)
+    transition, output = design.transition, design.filtered_output
+    size = len(transition)
+    noise = np.zeros((size, size))
+    # Independent of the DARE: iterate the Riccati recursion from a diffuse start.
+    _, noise_model = _van_loan_reference(settings_, 1.0 / rate_hz)
+    noise[: len(noise_model), : len(noise_model)] = noise_model
+    variance = np.diag([settings_.body_filtered_height_variance_m2,
+                        settings_.wheel_filtered_height_variance_m2])
+    covariance = np.eye(size) * 1e-6
+    for _ in range(round(6.0 * rate_hz)):  # 6 s: the slowest pole is at 16 rad/s
+        prior = transition @ covariance @ transition.T + noise
+        gain = prior @ output.T @ np.linalg.inv(output @ prior @ output.T + variance)
+        covariance = prior - gain @ output @ prior
+    np.testing.assert_allclose(design.filtered_gain, gain, rtol=1e-5, atol=1e-9)
+    assert design.spectral_radius < 1.0
+    assert 10.0 < design.slowest_error_pole_rad_s < 30.0
+    assert len(design.acquisition_gains) == round(settings_.acquisition_time_s * rate_hz)
+
+
+def _van_loan_reference(settings_: ModelBasedEstimatorSettings, dt_s: float):
+    """Transition and process noise by a fine Riemann sum of the continuous model."""
+    from scipy.linalg import expm
+
+    from pneusus_hil.estimation.model_based import continuous_model
+
+    a, _, q, _ = continuous_model(settings_)
+    steps = 200
+    transition = expm(a * dt_s)
+    noise = np.zeros_like(a)
+    for index in range(steps):
+        phi = expm(a * (index + 0.5) * dt_s / steps)
+        noise += phi @ q @ phi.T * dt_s / steps
+    return transition, noise
+
+
+def test_filter_lags_take_the_new_value_of_the_lag_before() -> None:
+    """A height step reaches the correction in the same sample (no pure delay)."""
+    settings_ = ModelBasedEstimatorSettings(acquisition_time_s=0.0)
+    steady = ModelBasedEstimator(settings_)
+    stepped = ModelBasedEstimator(settings_)
+    for _ in range(100):
+        steady.update(0.0, 0.0, 2e-3, bellow_pressure_pa=0.0)
+        stepped.update(0.0, 0.0, 2e-3, bellow_pressure_pa=0.0)
+    quiet = steady.update(0.0, 0.0, 2e-3, bellow_pressure_pa=0.0)
+    moved = stepped.update(1e-3, 0.0, 2e-3, bellow_pressure_pa=0.0)
+    assert moved.body_velocity_m_s > quiet.body_velocity_m_s + 1e-6
+
+
+@pytest.mark.parametrize("voltage_name", sorted(VOLTAGES))
+@pytest.mark.parametrize("rate_hz", [1000, 500, 200])
+def test_open_loop_error_and_the_noise_the_controller_differentiates(
+    rate_hz: int, voltage_name: str
+) -> None:
+    """Against the kinematic filter on the same 10 um heights: the second difference of the
+    height error and the first difference of the velocity error, after 2 s. Measured ratios
+    0.02-0.16 and 0.10-0.24; velocity error 1.3-1.7 % (kinematic 0.2-0.4 %)."""
+    rows = _open_loop_with_pressure(rate_hz, voltage_name)
+    dt_s = 1.0 / rate_hz
+    model = _feed(ModelBasedEstimator(), rows, dt_s)
+    kinematic_estimator = VelocityEstimator(VelocityEstimatorSettings(height_resolution_m=1e-5))
+    kinematic = [kinematic_estimator.update(_wire(r[0], WIRE_HEIGHT_M), _wire(r[2], WIRE_HEIGHT_M),
+                                            dt_s) for r in rows]
+    true_height = np.array([row[0] for row in rows])
+    true_velocity = np.array([row[1] for row in rows])
+    after = slice(round(2.0 * rate_hz), None)
+
+    def noise(estimates: list[VelocityEstimate]) -> tuple[float, float]:
+        height = np.array([e.body_height_m for e in estimates]) - true_height
+        velocity = np.array([e.body_velocity_m_s for e in estimates]) - true_velocity
+        return (float(np.std(np.diff(height[after], 2))) / dt_s**2,
+                float(np.std(np.diff(velocity[after]))) / dt_s)
+
+    (model_h, model_v), (kinematic_h, kinematic_v) = noise(model), noise(kinematic)
+    assert model_h < 0.2 * kinematic_h
+    assert model_v < 0.3 * kinematic_v
+    velocity = np.array([e.body_velocity_m_s for e in model])
+    error = math.sqrt(np.mean((velocity - true_velocity) ** 2) / np.mean(true_velocity**2))
+    assert error <= 0.05
+
+
+@pytest.mark.parametrize("stiffness_n_m", [0.0, 3000.0, 6000.0])
+def test_pneumatic_stiffness_is_identified_at_the_nominal_mass(stiffness_n_m: float) -> None:
+    rows = _open_loop_with_pressure(500, "0V", stiffness_n_m, 550.0)
+    estimator = ModelBasedEstimator()
+    _feed(estimator, rows, 2e-3)
+    assert estimator.stiffness_n_m == pytest.approx(stiffness_n_m, abs=0.02 * 3000.0)
+
+
+def test_restart_after_a_frozen_pre_roll_equals_a_fresh_start() -> None:
+    """The lock-step property the daemon relies on: the emulator repeats the t = 0 frame
+    until the daemon engages; restart() then makes the model start as the offline run's."""
+    rows = _open_loop_with_pressure(500, "3sin")
+    dt_s = 2e-3
+    fresh = _feed(ModelBasedEstimator(), rows[:300], dt_s)
+    daemon = ModelBasedEstimator()
+    frozen = _feed(daemon, [rows[0]] * 80, dt_s)
+    assert frozen[-1].settled
+    assert frozen[-1].body_velocity_m_s != 0.0  # the frozen plant confused the model
+    restarted = daemon.restart()
+    assert restarted == dataclasses.replace(fresh[0], settled=True)
+    later = _feed(daemon, rows[1:300], dt_s)
+    for ours, theirs in zip(later, fresh[1:], strict=True):
+        assert dataclasses.replace(ours, settled=False) == dataclasses.replace(
+            theirs, settled=False)
+
+
+def test_lost_frames_hold_the_estimate_and_the_next_sample_predicts_over_the_gap() -> None:
+    rows = _open_loop_with_pressure(500, "3sin")
+    dt_s = 2e-3
+    reference = _feed(ModelBasedEstimator(), rows[:1200], dt_s)
+    estimator = ModelBasedEstimator()
+    before = _feed(estimator, rows[:1000], dt_s)[-1]
+    held = [estimator.update(math.nan, math.nan, dt_s) for _ in range(2)]  # the daemon's hold
+    assert all(not e.body_sample_accepted and not e.wheel_sample_accepted for e in held)
+    assert all(dataclasses.replace(e, body_sample_accepted=True, wheel_sample_accepted=True)
+               == before for e in held)
+    resumed = _feed(estimator, rows[1002:1200], dt_s)
+    assert resumed[0].body_velocity_m_s == pytest.approx(reference[1002].body_velocity_m_s,
+                                                         abs=2e-3)
+    assert resumed[-1].body_velocity_m_s == pytest.approx(reference[-1].body_velocity_m_s,
+                                                          abs=2e-4)
+    assert estimator.rejected_body_samples == 2
+
+
+def test_a_kinematic_restart_restarts_the_model() -> None:
+    rows = _open_loop_with_pressure(500, "3sin")
+    estimator = ModelBasedEstimator()
+    _feed(estimator, rows[:500], 2e-3)
+    for _ in range(30):  # 60 ms without samples: longer than the kinematic maximum_gap_s
+        estimator.update(math.nan, math.nan, 2e-3)
+    restarted = _feed(estimator, rows[530:531], 2e-3)[0]
+    assert (restarted.body_velocity_m_s, restarted.wheel_velocity_m_s) == (0.0, 0.0)
+    assert restarted.body_height_m == _wire(rows[530][0], WIRE_HEIGHT_M)
+    assert estimator.stiffness_n_m == 0.0 and not restarted.settled
+
+
+def test_non_finite_pressure_holds_the_last_pressure() -> None:
+    rows = _open_loop_with_pressure(500, "3sin")[:400]
+    held = ModelBasedEstimator()
+    repeated = ModelBasedEstimator()
+    _feed(held, rows, 2e-3)
+    _feed(repeated, rows, 2e-3)
+    last_pa = _wire(rows[-1][4], WIRE_PRESSURE_PA)
+    for pressure_pa, row in zip((math.nan, math.inf, last_pa), rows[-3:], strict=True):
+        heights = (_wire(row[0], WIRE_HEIGHT_M), _wire(row[2], WIRE_HEIGHT_M))
+        assert held.update(*heights, 2e-3, bellow_pressure_pa=pressure_pa) == repeated.update(
+            *heights, 2e-3, bellow_pressure_pa=last_pa)
+
+
+def test_before_any_valid_sample_the_kinematic_estimate_is_returned() -> None:
+    estimator = ModelBasedEstimator()
+    nothing = estimator.update(math.nan, 0.0, 2e-3, bellow_pressure_pa=1e4)
+    assert not nothing.body_sample_accepted and nothing.body_velocity_m_s == 0.0
+    assert estimator.restart() == estimator.kinematic.update(math.nan, 0.0, 2e-3)
+    assert estimator.stiffness_n_m == 0.0 and estimator.road_height_m == 0.0
+
+
+def test_design_cache_stays_bounded() -> None:
+    estimator = ModelBasedEstimator()
+    estimator.update(0.0, 0.0, 2e-3, bellow_pressure_pa=0.0)
+    for index in range(2 * DESIGN_CACHE_SIZE):
+        assert estimator.update(0.0, 0.0, 2e-3 + index * 1e-4).body_sample_accepted
+    assert len(estimator._designs) == DESIGN_CACHE_SIZE
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.one_of(_ANY_FLOAT, st.floats(-0.2, 0.2)),
+            st.one_of(_ANY_FLOAT, st.floats(-0.2, 0.2)),
+            st.one_of(_ANY_FLOAT, st.floats(-2e5, 4e5)),
+            st.one_of(_ANY_FLOAT, st.just(2e-3)),
+        ),
+        max_size=40,
+    )
+)
+def test_model_based_estimate_is_always_finite(
+    samples: list[tuple[float, float, float, float]],
+) -> None:
+    estimator = ModelBasedEstimator()
+    for body_m, wheel_m, pressure_pa, dt_s in samples:
+        estimate = estimator.update(body_m, wheel_m, dt_s, bellow_pressure_pa=pressure_pa)
+        values = (
+            estimate.body_velocity_m_s, estimate.wheel_velocity_m_s, estimate.body_height_m,
+            estimate.wheel_height_m, estimate.body_acceleration_m_s2,
+            estimate.wheel_acceleration_m_s2,
+        )
+        assert all(math.isfinite(value) for value in values)
+
+
+@pytest.mark.parametrize(
+    "arguments",
+    [
+        {"sprung_mass_kg": 0.0},
+        {"body_filter_bandwidth_rad_s": -1.0},
+        {"body_filtered_height_variance_m2": 0.0},
+        {"acquisition_time_s": -0.1},
+        {"height_resolution_m": 0.0},
+        {"filter_order": 7},
+        {"minimum_stiffness_n_m": 100.0},
+    ],
+)
+def test_model_based_settings_reject_inconsistent_values(arguments: dict[str, float]) -> None:
+    with pytest.raises(ValueError):
+        ModelBasedEstimatorSettings(**arguments)

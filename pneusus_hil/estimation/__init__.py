@@ -1,5 +1,16 @@
-"""Pure estimators of what the sensors do not measure (body and wheel velocity)."""
+"""Pure estimators of what the sensors do not measure (velocities, road, disturbance).
 
+:class:`ModelBasedEstimator` (heights and bellow pressure, the daemon's estimator) and the
+kinematic :class:`VelocityEstimator` (heights only, which it uses to validate its inputs).
+"""
+
+from pneusus_hil.estimation.model_based import (
+    FilterDesign,
+    ModelBasedEstimator,
+    ModelBasedEstimatorSettings,
+    design_filter,
+    estimator_for,
+)
 from pneusus_hil.estimation.velocity import (
     VelocityEstimate,
     VelocityEstimator,
@@ -8,8 +19,13 @@ from pneusus_hil.estimation.velocity import (
 )
 
 __all__ = [
+    "FilterDesign",
+    "ModelBasedEstimator",
+    "ModelBasedEstimatorSettings",
     "VelocityEstimate",
     "VelocityEstimator",
     "VelocityEstimatorSettings",
+    "design_filter",
+    "estimator_for",
     "steady_state_gain",
 ]

@@ -177,6 +177,7 @@ class _AxisFilter:
         self.initialised = False
         self.gap_s = 0.0
         self.time_since_start_s = 0.0
+        self.starts = 0
 
     def gain(self, dt_s: float) -> tuple[float, float, float]:
         key = round(dt_s * 1e6)
@@ -230,6 +231,7 @@ class _AxisFilter:
         self.initialised = True
         self.gap_s = 0.0
         self.time_since_start_s = 0.0
+        self.starts += 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -276,6 +278,16 @@ class VelocityEstimator:
         self._wheel.reset()
         self.rejected_body_samples = 0
         self.rejected_wheel_samples = 0
+
+    @property
+    def initialised(self) -> bool:
+        """Both axes have started on an accepted sample since the last reset."""
+        return self._body.initialised and self._wheel.initialised
+
+    @property
+    def starts(self) -> int:
+        """How many times an axis (re)started since the last reset (both axes counted)."""
+        return self._body.starts + self._wheel.starts
 
     def update(self, body_height_m: float, wheel_height_m: float, dt_s: float) -> VelocityEstimate:
         """Take one sample of both heights (m), ``dt_s`` seconds after the previous one."""

@@ -1,0 +1,625 @@
+"""Body and wheel state from both heights and the bellow pressure: a model-based Kalman filter.
+
+Why a model and why this structure
+----------------------------------
+The command-filtered controllers (CFC, proposed) differentiate their virtual controls twice, so
+what they do with an estimate depends on the *second derivative of the height* and the *first
+derivative of the velocity* they are given: a 10 um quantisation step must not reach them as a
+step. A kinematic filter (:mod:`pneusus_hil.estimation.velocity`) or any Kalman filter that
+corrects the heights with the raw innovation passes a share K of every quantisation step
+straight into the estimate (K about 0.1 to 0.5 at useful bandwidths), and the valve command
+chatters. This filter keeps the estimate smooth and still without lag by
+
+1. **knowing the force that moves the body**: the measured bellow pressure enters the nominal
+   linear quarter-car model as the input A_as P, so the estimate follows the fast transients
+   (valve at its limit, initial release) by prediction, not by correction;
+2. **correcting through low-passed heights**: each measured height passes through
+   ``filter_order`` cascaded first-order lags (bandwidths ``body_filter_bandwidth_rad_s`` and
+   ``wheel_filter_bandwidth_rad_s``); the model is augmented with the same lags and the
+   steady-state Kalman gain is designed for the *filtered* heights, each with the (design)
+   variance ``*_filtered_height_variance_m2``. The corrections then roll off with the filter
+   order above its bandwidth instead of passing white quantisation noise through; the filter's
+   delay is part of the model, so it is compensated, not added;
+3. **acquiring fast after a (re)start**: for ``acquisition_time_s`` the raw heights are used as
+   well, with the quantisation variance growing linearly in 1/w to infinity; the gains of this
+   phase come from the Riccati recursion started at the steady-state covariance plus the
+   initial uncertainty of the body disturbance and of the road velocity and acceleration (the
+   paper's plant starts at rest on a moving road, 0.27 m/s^2 of unknown k_a force);
+4. **identifying the pneumatic stiffness**: k_a (unknown to the controllers, about 19 % of k_s)
+   is the largest model error in steady state. A scalar recursive least-squares estimate with
+   forgetting time ``stiffness_forgetting_time_s`` regresses the body disturbance estimate on
+   -(z_s - z_u)/m_s and feeds k_a (z_s - z_u) back as a known force (body -, wheel +);
+5. **conditioning the body height**: the height given to the controller is
+   h' = v + a (z_s - h), the integral of the estimated velocity pulled towards the estimated
+   height at ``height_blend_bandwidth_rad_s``, so its second difference is the velocity's first
+   difference (half the noise of the filter's own height in closed loop, measured).
+
+Model (SI, nominal values of the controllers' :class:`NominalModel` plus the tire of Table 2)::
+
+    z_s'' = (A P - k_s (z_s - z_u) - c_a (z_s' - z_u') - F_k) / m_s + d
+    z_u'' = (k_s (z_s - z_u) + c_a (z_s' - z_u') - A P + F_k - k_t (z_u - z_r)
+             - c_t (z_u' - z_r')) / m_u
+    d'   = w_d            (body disturbance: mass ratio, k_a residual, p(t) has no effect)
+    z_r''' = w_r          (road: constant acceleration between white jerks)
+
+with F_k = k_a_hat (z_s - z_u). States (z_s, z_s', z_u, z_u', d, z_r, z_r', z_r''), white
+noises of power spectral densities ``body_disturbance_rate_psd_m2_s5`` and
+``road_jerk_psd_m2_s5``. Discretised exactly (zero-order hold on the inputs via
+``scipy.signal.cont2discrete``, process noise by Van Loan's method); the bellow force over a
+period is the mean of the two pressure samples. The mass is *not* estimated: in the release
+transient its effect cannot be separated from k_a (a two-parameter fit converged to
+m = 790 kg, k_a = 5500 N/m), and the disturbance d carries it.
+
+Defaults: tuned on the paper scenario through the daemon's measurement path (10 um heights,
+10 Pa pressure), proposed controller and CFC at 1000, 500 and 200 Hz, by varying each knob by
+factors of 2 to 10 around the values below (``tests/test_sensor_path.py`` asserts the
+acceptance numbers). Measured at 500 Hz, proposed controller (valve total variation relative
+to the full-state run; body-velocity error relative to the RMS true velocity): the defaults
+give 1.15x and 1.9 %, the slowest error pole is at 16 rad/s. A body filter at 100 rad/s: 1.29x
+and 11 % more saturated samples; a wheel filter at 300 rad/s: 1.52x (the wheel height reaches
+the body velocity with the gain c_a / m_s); no height conditioning: 1.43x. The road jerk PSD
+trades the wheel-height error (21 um RMS after 2 s with 50 m^2/s^5, 47 um with 5) against
+noise (1.21x with 500); 30 and 100 left CFC at 200 Hz with 12 to 23 % fewer saturated samples
+than its full-state run, 50 within 6 %. The design variances are per sample, so the filter
+becomes slower at lower rates, as the quantisation noise per unit bandwidth grows.
+
+Limits: the tuning is for a smooth road. On the ISO 8608 class C road at 20 m/s the wheel
+filter cannot follow the broadband wheel motion (wheel velocity error above 100 %, body 27 %
+with CFC at 500 Hz, where the kinematic filter has 6.7 % and 3.7 %): raise
+``wheel_filter_bandwidth_rad_s`` and ``road_jerk_psd_m2_s5`` there, at the price of chatter.
+
+Validity and restarts
+---------------------
+The heights are also run through a :class:`VelocityEstimator` (its settings:
+``kinematic``): it decides whether a sample is accepted (plausibility, innovation, gaps) and
+when the estimate is settled, and it initialises this filter. A rejected height is replaced by
+the model's prediction in its filter chain and gets no correction; a pressure that is not
+finite or beyond ``maximum_abs_pressure_pa`` holds the last one. Whenever the kinematic filter
+restarts an axis, this filter restarts from the kinematic estimate (heights, velocities;
+disturbance, road offset and k_a at their initial values). :meth:`ModelBasedEstimator.restart`
+does the same on request: the daemon calls it when the controller engages, because a plant
+emulator that is frozen during its pre-roll (or any plant not moving as the model says) leaves
+a disturbance estimate that is wrong for the run.
+
+The class is pure: no clock, no I/O; the gains are designed once per distinct sample period
+(cached per microsecond, at most ``DESIGN_CACHE_SIZE`` entries), each step runs on floats.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm, solve_discrete_are
+from scipy.signal import cont2discrete
+
+from pneusus_hil.control.parameters import ControllerParameters, NominalModel
+from pneusus_hil.estimation.velocity import (
+    VelocityEstimate,
+    VelocityEstimator,
+    VelocityEstimatorSettings,
+)
+
+DESIGN_CACHE_SIZE = 4
+"""Most distinct sample periods whose designs are kept."""
+
+#: Indices of the model states.
+BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY, DISTURBANCE = 0, 1, 2, 3, 4
+ROAD_HEIGHT, ROAD_VELOCITY, ROAD_ACCELERATION = 5, 6, 7
+MODEL_STATES = 8
+
+
+@dataclass(frozen=True)
+class ModelBasedEstimatorSettings:
+    """Model, sensor and tuning of :class:`ModelBasedEstimator`, all SI.
+
+    Attributes:
+        sprung_mass_kg: nominal m_s (the controllers' nominal mass).
+        unsprung_mass_kg: m_u.
+        suspension_stiffness_n_m: k_s (mechanical spring; k_a is identified).
+        suspension_damping_n_s_m: c_a.
+        tire_stiffness_n_m: k_t (paper Table 2).
+        tire_damping_n_s_m: c_t (paper Table 2).
+        bellow_area_m2: A_as.
+        height_resolution_m: quantisation step of the heights on the bus (the DBC factor).
+        height_noise_m: standard deviation of white sensor noise on top of it.
+        body_disturbance_rate_psd_m2_s5: PSD of the white rate of the body disturbance d.
+        road_jerk_psd_m2_s5: PSD of the road's white jerk.
+        body_filter_bandwidth_rad_s: bandwidth of each lag of the body height's filter.
+        wheel_filter_bandwidth_rad_s: the same for the wheel height.
+        filter_order: number of cascaded first-order lags per height (0: raw heights).
+        body_filtered_height_variance_m2: design variance of the filtered body height.
+        wheel_filtered_height_variance_m2: design variance of the filtered wheel height.
+        acquisition_time_s: time after a (re)start in which the raw heights are used too.
+        initial_disturbance_std_m_s2: initial uncertainty of d (acquisition design).
+        initial_road_velocity_std_m_s: initial uncertainty of the road velocity.
+        initial_road_acceleration_std_m_s2: initial uncertainty of the road acceleration.
+        stiffness_forgetting_time_s: forgetting time of the k_a estimate.
+        stiffness_minimum_deflection_m: deflection amplitude below which the k_a estimate
+            adapts more slowly (regularises the least-squares information).
+        minimum_stiffness_n_m: lower bound of the k_a estimate.
+        maximum_stiffness_n_m: upper bound of the k_a estimate.
+        height_blend_bandwidth_rad_s: a of the output height h' = v + a (z_s - h).
+        maximum_abs_pressure_pa: a pressure further from 0 than this is not plausible and
+            holds the last one (the DBC range is -2e5..4e5 Pa).
+    """
+
+    sprung_mass_kg: float = 550.0
+    unsprung_mass_kg: float = 60.0
+    suspension_stiffness_n_m: float = 16000.0
+    suspension_damping_n_s_m: float = 2300.0
+    tire_stiffness_n_m: float = 145000.0
+    tire_damping_n_s_m: float = 1100.0
+    bellow_area_m2: float = 0.0047
+    height_resolution_m: float = 1e-5
+    height_noise_m: float = 0.0
+    body_disturbance_rate_psd_m2_s5: float = 1.0
+    road_jerk_psd_m2_s5: float = 50.0
+    body_filter_bandwidth_rad_s: float = 50.0
+    wheel_filter_bandwidth_rad_s: float = 100.0
+    filter_order: int = 3
+    body_filtered_height_variance_m2: float = 1e-8
+    wheel_filtered_height_variance_m2: float = 1e-8
+    acquisition_time_s: float = 0.05
+    initial_disturbance_std_m_s2: float = 0.3
+    initial_road_velocity_std_m_s: float = 0.15
+    initial_road_acceleration_std_m_s2: float = 1.0
+    stiffness_forgetting_time_s: float = 1.0
+    stiffness_minimum_deflection_m: float = 1e-3
+    minimum_stiffness_n_m: float = -8000.0
+    maximum_stiffness_n_m: float = 16000.0
+    height_blend_bandwidth_rad_s: float = 5.0
+    maximum_abs_pressure_pa: float = 1e6
+
+    def __post_init__(self) -> None:
+        positive = (
+            "sprung_mass_kg", "unsprung_mass_kg", "suspension_stiffness_n_m",
+            "tire_stiffness_n_m", "bellow_area_m2", "body_disturbance_rate_psd_m2_s5",
+            "road_jerk_psd_m2_s5", "body_filter_bandwidth_rad_s", "wheel_filter_bandwidth_rad_s",
+            "body_filtered_height_variance_m2", "wheel_filtered_height_variance_m2",
+            "stiffness_forgetting_time_s", "stiffness_minimum_deflection_m",
+            "maximum_abs_pressure_pa",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be positive")
+        non_negative = (
+            "suspension_damping_n_s_m", "tire_damping_n_s_m", "height_noise_m",
+            "acquisition_time_s", "initial_disturbance_std_m_s2",
+            "initial_road_velocity_std_m_s", "initial_road_acceleration_std_m_s2",
+            "height_blend_bandwidth_rad_s",
+        )
+        for name in non_negative:
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must not be negative")
+        if not self.measurement_variance_m2 > 0.0:
+            raise ValueError("the height resolution or the height noise must be positive")
+        if not 0 <= self.filter_order <= 6:
+            raise ValueError("filter_order must be 0..6")
+        if not self.minimum_stiffness_n_m <= 0.0 <= self.maximum_stiffness_n_m:
+            raise ValueError("the k_a bounds must enclose 0")
+
+    @property
+    def measurement_variance_m2(self) -> float:
+        """Variance of one raw height sample's error in m^2 (quantisation plus noise)."""
+        return self.height_resolution_m**2 / 12.0 + self.height_noise_m**2
+
+    @classmethod
+    def from_nominal(cls, nominal: NominalModel, **changes: float) -> ModelBasedEstimatorSettings:
+        """The defaults with the controllers' nominal model (mass, springs, area)."""
+        return cls(
+            sprung_mass_kg=nominal.sprung_mass_kg,
+            unsprung_mass_kg=nominal.unsprung_mass_kg,
+            suspension_stiffness_n_m=nominal.suspension_stiffness_n_m,
+            suspension_damping_n_s_m=nominal.suspension_damping_n_s_m,
+            bellow_area_m2=nominal.bellow_area_m2,
+            **changes,
+        )
+
+
+def continuous_model(
+    settings: ModelBasedEstimatorSettings,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, Q, C) of the quarter-car model of the module docstring, continuous time.
+
+    B has two columns, the bellow force A P and the identified stiffness force F_k (N); Q is
+    the process-noise spectral density; C picks the two heights.
+    """
+    s = settings
+    ms, mu = s.sprung_mass_kg, s.unsprung_mass_kg
+    ks, ca, kt, ct = (
+        s.suspension_stiffness_n_m, s.suspension_damping_n_s_m,
+        s.tire_stiffness_n_m, s.tire_damping_n_s_m,
+    )
+    a = np.zeros((MODEL_STATES, MODEL_STATES))
+    a[BODY_HEIGHT, BODY_VELOCITY] = 1.0
+    a[BODY_VELOCITY, [BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY]] = (
+        -ks / ms, -ca / ms, ks / ms, ca / ms,
+    )
+    a[BODY_VELOCITY, DISTURBANCE] = 1.0
+    a[WHEEL_HEIGHT, WHEEL_VELOCITY] = 1.0
+    a[WHEEL_VELOCITY, [BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY]] = (
+        ks / mu, ca / mu, -(ks + kt) / mu, -(ca + ct) / mu,
+    )
+    a[WHEEL_VELOCITY, [ROAD_HEIGHT, ROAD_VELOCITY]] = kt / mu, ct / mu
+    a[ROAD_HEIGHT, ROAD_VELOCITY] = 1.0
+    a[ROAD_VELOCITY, ROAD_ACCELERATION] = 1.0
+    b = np.zeros((MODEL_STATES, 2))
+    b[BODY_VELOCITY] = 1.0 / ms, -1.0 / ms
+    b[WHEEL_VELOCITY] = -1.0 / mu, 1.0 / mu
+    q = np.zeros((MODEL_STATES, MODEL_STATES))
+    q[DISTURBANCE, DISTURBANCE] = s.body_disturbance_rate_psd_m2_s5
+    q[ROAD_ACCELERATION, ROAD_ACCELERATION] = s.road_jerk_psd_m2_s5
+    c = np.zeros((2, MODEL_STATES))
+    c[0, BODY_HEIGHT] = 1.0
+    c[1, WHEEL_HEIGHT] = 1.0
+    return a, b, q, c
+
+
+@dataclass(frozen=True)
+class FilterDesign:
+    """The discrete filter for one sample period (numpy arrays, for inspection and tests).
+
+    The augmented state is the model state followed by the model's copy of each height's
+    filter chain (body chain, then wheel chain). ``transition`` and ``input`` advance it by one
+    period; ``filtered_gain`` (N x 2) multiplies the innovations of the filtered heights and
+    ``acquisition_gains`` holds, per step after a (re)start, the pair (filtered gain, raw gain).
+    ``lag_coefficient`` is exp(-bandwidth dt) of the body and wheel lags.
+    """
+
+    dt_s: float
+    transition: np.ndarray
+    input: np.ndarray
+    filtered_output: np.ndarray
+    filtered_gain: np.ndarray
+    acquisition_gains: tuple[tuple[np.ndarray, np.ndarray], ...]
+    lag_coefficient: tuple[float, float]
+    spectral_radius: float
+
+    @property
+    def slowest_error_pole_rad_s(self) -> float:
+        """-ln(spectral radius) / dt of the steady-state error dynamics, rad/s."""
+        return -math.log(self.spectral_radius) / self.dt_s
+
+
+def design_filter(settings: ModelBasedEstimatorSettings, dt_s: float) -> FilterDesign:
+    """Discretise the model for ``dt_s``, augment it with the height filters, design the gains."""
+    s = settings
+    a_c, b_c, q_c, c = continuous_model(s)
+    n = MODEL_STATES
+    transition, process = _van_loan(a_c, q_c, dt_s)
+    _, input_d, *_ = cont2discrete((a_c, b_c, np.eye(n), np.zeros((n, 2))), dt_s, method="zoh")
+    order = s.filter_order
+    size = n + 2 * order
+    aug = np.zeros((size, size))
+    aug[:n, :n] = transition
+    aug_input = np.zeros((size, 2))
+    aug_input[:n] = input_d
+    output = np.zeros((2, size))
+    lags = (
+        math.exp(-s.body_filter_bandwidth_rad_s * dt_s),
+        math.exp(-s.wheel_filter_bandwidth_rad_s * dt_s),
+    )
+    for channel in range(2):
+        lag = lags[channel]
+        base = n + channel * order
+        # Each lag takes the new value of the one before it: g_i(k+1) = lag g_i(k)
+        # + (1 - lag) g_{i-1}(k+1), with g_{-1}(k+1) = C x(k+1) = C (A x(k) + B u(k)).
+        feed_row = np.zeros(size)
+        feed_row[:n] = c[channel] @ transition
+        feed_input = c[channel] @ input_d
+        for stage in range(order):
+            row = (1.0 - lag) * feed_row
+            row[base + stage] += lag
+            aug[base + stage] = row
+            aug_input[base + stage] = (1.0 - lag) * feed_input
+            feed_row, feed_input = row, aug_input[base + stage]
+        if order:
+            output[channel, base + order - 1] = 1.0
+        else:
+            output[channel, :n] = c[channel]
+    noise = np.zeros((size, size))
+    noise[:n, :n] = process
+    filtered_variance = np.diag(
+        [s.body_filtered_height_variance_m2, s.wheel_filtered_height_variance_m2]
+    )
+    covariance = solve_discrete_are(aug.T, output.T, noise + 1e-30 * np.eye(size),
+                                    filtered_variance)
+    gain = covariance @ output.T @ np.linalg.inv(output @ covariance @ output.T
+                                                 + filtered_variance)
+    radius = float(max(abs(np.linalg.eigvals(aug - gain @ output @ aug))))
+    raw_output = np.zeros((2, size))
+    raw_output[:, :n] = c
+    covariance = covariance.copy()
+    covariance[DISTURBANCE, DISTURBANCE] += s.initial_disturbance_std_m_s2**2
+    covariance[ROAD_VELOCITY, ROAD_VELOCITY] += s.initial_road_velocity_std_m_s**2
+    covariance[ROAD_ACCELERATION, ROAD_ACCELERATION] += s.initial_road_acceleration_std_m_s2**2
+    steps = round(s.acquisition_time_s / dt_s)
+    both = np.vstack([output, raw_output])
+    acquisition = []
+    for step in range(steps):
+        covariance = aug @ covariance @ aug.T + noise
+        weight = 1.0 - step / steps
+        variance = np.diag([*np.diag(filtered_variance), *[s.measurement_variance_m2 / weight] * 2])
+        step_gain = covariance @ both.T @ np.linalg.inv(both @ covariance @ both.T + variance)
+        covariance = (np.eye(size) - step_gain @ both) @ covariance
+        covariance = 0.5 * (covariance + covariance.T)
+        acquisition.append((step_gain[:, :2], step_gain[:, 2:]))
+    return FilterDesign(dt_s, aug, aug_input, output, gain, tuple(acquisition), lags, radius)
+
+
+def _van_loan(a: np.ndarray, q: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discrete transition and process-noise covariance of x' = A x + w, E[w w'] = Q."""
+    n = len(a)
+    block = np.zeros((2 * n, 2 * n))
+    block[:n, :n] = -a
+    block[:n, n:] = q
+    block[n:, n:] = a.T
+    exponential = expm(block * dt_s)
+    transition = exponential[n:, n:].T
+    process = transition @ exponential[:n, n:]
+    return transition, 0.5 * (process + process.T)
+
+
+def _rows(matrix: np.ndarray) -> tuple[tuple[tuple[int, float], ...], ...]:
+    """Per row the (column, value) pairs of the non-zero entries, as floats."""
+    return tuple(
+        tuple((int(j), float(row[j])) for j in np.flatnonzero(row)) for row in matrix
+    )
+
+
+class _StepTables:
+    """A :class:`FilterDesign` as plain tuples of floats for the per-step loop."""
+
+    def __init__(self, design: FilterDesign) -> None:
+        self.design = design
+        self.transition = _rows(design.transition)
+        self.bellow_input = tuple(float(v) for v in design.input[:, 0])
+        self.stiffness_input = tuple(float(v) for v in design.input[:, 1])
+        self.filtered_gain = _gain_columns(design.filtered_gain)
+        self.acquisition = tuple(
+            (_gain_columns(filtered), _gain_columns(raw))
+            for filtered, raw in design.acquisition_gains
+        )
+        self.output_index = tuple(int(np.flatnonzero(row)[-1]) for row in design.filtered_output)
+
+
+def _gain_columns(gain: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    return tuple(float(v) for v in gain[:, 0]), tuple(float(v) for v in gain[:, 1])
+
+
+class ModelBasedEstimator:
+    """Heights, velocities and more from both heights and the bellow pressure (module doc).
+
+    Args:
+        settings: model and tuning; default :class:`ModelBasedEstimatorSettings`.
+        kinematic: settings of the kinematic filter that validates the heights and says when
+            the estimate is settled (:class:`VelocityEstimatorSettings`).
+    """
+
+    def __init__(
+        self,
+        settings: ModelBasedEstimatorSettings | None = None,
+        kinematic: VelocityEstimatorSettings | None = None,
+    ) -> None:
+        self.settings = settings if settings is not None else ModelBasedEstimatorSettings()
+        self.kinematic = VelocityEstimator(kinematic)
+        self._designs: dict[int, _StepTables] = {}
+        self.reset()
+
+    # --- public API ----------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget everything; the next valid samples start both filters again."""
+        self.kinematic.reset()
+        self._state: list[float] = []
+        self._measured_chains: list[list[float]] = [[], []]
+        self._started = False
+        self._kinematic_starts = 0
+        self._last_kinematic = VelocityEstimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False)
+        self._pressure_pa = 0.0
+
+    @property
+    def rejected_body_samples(self) -> int:
+        """Body heights the kinematic filter rejected since the last reset."""
+        return self.kinematic.rejected_body_samples
+
+    @property
+    def rejected_wheel_samples(self) -> int:
+        """Wheel heights the kinematic filter rejected since the last reset."""
+        return self.kinematic.rejected_wheel_samples
+
+    @property
+    def stiffness_n_m(self) -> float:
+        """The identified pneumatic stiffness k_a in N/m (0 before the first start)."""
+        return self._stiffness_n_m if self._started else 0.0
+
+    @property
+    def body_disturbance_m_s2(self) -> float:
+        """The body disturbance estimate d in m/s^2."""
+        return self._state[DISTURBANCE] if self._started else 0.0
+
+    @property
+    def road_height_m(self) -> float:
+        """The road height estimate z_r in m (relative to the static tire deflection)."""
+        return self._state[ROAD_HEIGHT] if self._started else 0.0
+
+    def design(self, dt_s: float) -> FilterDesign:
+        """The filter design for the sample period ``dt_s`` (computed once, cached)."""
+        return self._tables(dt_s).design
+
+    def update(
+        self, body_height_m: float, wheel_height_m: float, dt_s: float,
+        bellow_pressure_pa: float = math.nan,
+    ) -> VelocityEstimate:
+        """Take one sample (heights in m, pressure in Pa), ``dt_s`` seconds after the previous.
+
+        The argument order extends :meth:`VelocityEstimator.update`. A period in which the
+        kinematic filter rejects both heights (NaN for a lost frame) holds the estimate and
+        accumulates the time, as that filter does; the next accepted sample predicts over the
+        whole gap, one design period at a time. An implausible pressure holds the last one.
+        """
+        kinematic = self.kinematic.update(body_height_m, wheel_height_m, dt_s)
+        self._last_kinematic = kinematic
+        plausible = abs(bellow_pressure_pa) <= self.settings.maximum_abs_pressure_pa
+        pressure_pa = bellow_pressure_pa if plausible else self._pressure_pa
+        if self.kinematic.initialised and self.kinematic.starts != self._kinematic_starts:
+            self._start(kinematic, pressure_pa)
+        elif self._started and math.isfinite(dt_s) and dt_s >= self.kinematic.settings.minimum_dt_s:
+            if kinematic.body_sample_accepted or kinematic.wheel_sample_accepted:
+                heights = (
+                    body_height_m if kinematic.body_sample_accepted else None,
+                    wheel_height_m if kinematic.wheel_sample_accepted else None,
+                )
+                periods = max(1, round((self._gap_s + dt_s) / dt_s))
+                self._gap_s = 0.0
+                for _ in range(periods - 1):
+                    self._step((None, None), self._pressure_pa, dt_s)
+                self._step(heights, pressure_pa, dt_s)
+            else:
+                self._gap_s += dt_s
+        return self._estimate(kinematic)
+
+    def restart(self) -> VelocityEstimate:
+        """Restart the model part from the kinematic estimate of the latest sample.
+
+        The flags (accepted, settled) stay those of that sample. Before both heights have
+        been accepted once, nothing restarts and the kinematic estimate is returned.
+        """
+        if self.kinematic.initialised:
+            self._start(self._last_kinematic, self._pressure_pa)
+        return self._estimate(self._last_kinematic)
+
+    # --- internals -----------------------------------------------------------------------
+    def _tables(self, dt_s: float) -> _StepTables:
+        key = round(dt_s * 1e6)
+        tables = self._designs.get(key)
+        if tables is None:
+            if len(self._designs) >= DESIGN_CACHE_SIZE:
+                del self._designs[next(iter(self._designs))]
+            tables = _StepTables(design_filter(self.settings, dt_s))
+            self._designs[key] = tables
+        return tables
+
+    def _start(self, kinematic: VelocityEstimate, pressure_pa: float) -> None:
+        order = self.settings.filter_order
+        body, wheel = kinematic.body_height_m, kinematic.wheel_height_m
+        state = [0.0] * MODEL_STATES
+        state[BODY_HEIGHT] = body
+        state[BODY_VELOCITY] = kinematic.body_velocity_m_s
+        state[WHEEL_HEIGHT] = wheel
+        state[WHEEL_VELOCITY] = kinematic.wheel_velocity_m_s
+        state[ROAD_HEIGHT] = wheel
+        state[ROAD_VELOCITY] = kinematic.wheel_velocity_m_s
+        self._state = state + [body] * order + [wheel] * order
+        self._measured_chains = [[body] * order, [wheel] * order]
+        self._pressure_pa = pressure_pa
+        self._stiffness_n_m = 0.0
+        self._stiffness_information = 0.0
+        self._output_height_m = body
+        self._steps_since_start = 0
+        self._gap_s = 0.0
+        self._started = True
+        self._kinematic_starts = self.kinematic.starts
+
+    def _step(self, heights: tuple[float | None, float | None], pressure_pa: float,
+              dt_s: float) -> None:
+        s = self.settings
+        tables = self._tables(dt_s)
+        x = self._state
+        deflection_m = x[BODY_HEIGHT] - x[WHEEL_HEIGHT]
+        bellow_n = s.bellow_area_m2 * 0.5 * (self._pressure_pa + pressure_pa)
+        stiffness_n = self._stiffness_n_m * deflection_m
+        predicted = [
+            sum(value * x[j] for j, value in row) + bellow * bellow_n + stiff * stiffness_n
+            for row, bellow, stiff in zip(
+                tables.transition, tables.bellow_input, tables.stiffness_input, strict=True
+            )
+        ]
+        if self._steps_since_start < len(tables.acquisition):
+            filtered_gain, raw_gain = tables.acquisition[self._steps_since_start]
+        else:
+            filtered_gain, raw_gain = tables.filtered_gain, None
+        lags = tables.design.lag_coefficient
+        corrections: list[tuple[tuple[float, ...], float]] = []
+        for channel, position in enumerate((BODY_HEIGHT, WHEEL_HEIGHT)):
+            height = heights[channel]
+            sample = predicted[position] if height is None else height
+            chain = self._measured_chains[channel]
+            lag = lags[channel]
+            filtered = sample
+            for stage, value in enumerate(chain):
+                filtered = chain[stage] = lag * value + (1.0 - lag) * filtered
+            corrections.append(
+                (filtered_gain[channel], filtered - predicted[tables.output_index[channel]])
+            )
+            if raw_gain is not None and height is not None:
+                corrections.append((raw_gain[channel], height - predicted[position]))
+        for column, innovation in corrections:
+            for index, value in enumerate(column):
+                predicted[index] += value * innovation
+        if not all(math.isfinite(value) for value in predicted):
+            self._start(self._last_kinematic, pressure_pa)  # defensive: bounded inputs
+            return
+        previous_velocity = x[BODY_VELOCITY]
+        self._state = predicted
+        self._pressure_pa = pressure_pa
+        self._steps_since_start += 1
+        self._identify_stiffness(dt_s)
+        blend = 1.0 - math.exp(-s.height_blend_bandwidth_rad_s * dt_s)
+        self._output_height_m += 0.5 * dt_s * (previous_velocity + predicted[BODY_VELOCITY])
+        self._output_height_m += blend * (predicted[BODY_HEIGHT] - self._output_height_m)
+
+    def _identify_stiffness(self, dt_s: float) -> None:
+        """One recursive least-squares step of k_a on d ~ -(k_a - k_a_hat) (z_s - z_u) / m_s."""
+        s = self.settings
+        forgetting = math.exp(-dt_s / s.stiffness_forgetting_time_s)
+        regressor = -(self._state[BODY_HEIGHT] - self._state[WHEEL_HEIGHT]) / s.sprung_mass_kg
+        self._stiffness_information = forgetting * self._stiffness_information + regressor**2
+        floor = (s.stiffness_minimum_deflection_m / s.sprung_mass_kg) ** 2 * (1.0 - forgetting)
+        step = regressor * self._state[DISTURBANCE] / max(self._stiffness_information, floor)
+        self._stiffness_n_m = min(
+            max(self._stiffness_n_m + step, s.minimum_stiffness_n_m), s.maximum_stiffness_n_m
+        )
+
+    def _estimate(self, kinematic: VelocityEstimate) -> VelocityEstimate:
+        s = self.settings
+        if not self._started:
+            return kinematic
+        x = self._state
+        deflection_m = x[BODY_HEIGHT] - x[WHEEL_HEIGHT]
+        deflection_rate_m_s = x[BODY_VELOCITY] - x[WHEEL_VELOCITY]
+        suspension_n = (
+            (s.suspension_stiffness_n_m + self._stiffness_n_m) * deflection_m
+            + s.suspension_damping_n_s_m * deflection_rate_m_s
+        )
+        bellow_n = s.bellow_area_m2 * self._pressure_pa
+        tire_n = s.tire_stiffness_n_m * (x[WHEEL_HEIGHT] - x[ROAD_HEIGHT])
+        tire_n += s.tire_damping_n_s_m * (x[WHEEL_VELOCITY] - x[ROAD_VELOCITY])
+        return VelocityEstimate(
+            body_velocity_m_s=x[BODY_VELOCITY],
+            wheel_velocity_m_s=x[WHEEL_VELOCITY],
+            body_height_m=self._output_height_m,
+            wheel_height_m=x[WHEEL_HEIGHT],
+            body_acceleration_m_s2=(bellow_n - suspension_n) / s.sprung_mass_kg
+            + x[DISTURBANCE],
+            wheel_acceleration_m_s2=(suspension_n - bellow_n - tire_n) / s.unsprung_mass_kg,
+            body_sample_accepted=kinematic.body_sample_accepted,
+            wheel_sample_accepted=kinematic.wheel_sample_accepted,
+            settled=kinematic.settled,
+        )
+
+
+def estimator_for(
+    parameters: ControllerParameters,
+    kinematic: VelocityEstimatorSettings | None = None,
+    settings: ModelBasedEstimatorSettings | None = None,
+) -> ModelBasedEstimator:
+    """The daemon's estimator for a controller: its nominal model, default tuning.
+
+    ``settings`` (if given) replaces the tuning entirely; the daemon and the offline HIL
+    reference both build their estimator here, so they run the same filter.
+    """
+    if settings is None:
+        settings = ModelBasedEstimatorSettings.from_nominal(parameters.nominal)
+    return ModelBasedEstimator(settings, kinematic)
