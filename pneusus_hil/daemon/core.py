@@ -58,7 +58,8 @@ from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
-from pneusus_hil.estimation.velocity import VelocityEstimator, VelocityEstimatorSettings
+from pneusus_hil.estimation.model_based import estimator_for
+from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.measurement import measurement_from_estimate
 
 
@@ -129,7 +130,7 @@ class DaemonCore:
                 max_delta_counter=settings.hold_missing_periods + 1,
             ),
         )
-        self.estimator = VelocityEstimator(settings.estimator)
+        self.estimator = estimator_for(settings.controller_parameters, settings.estimator)
         self.state_machine = StateMachine(settings.state_machine)
         self.gate = SafetyGate(settings.safety)
         self.selection = ControllerSelection.from_config_name(settings.controller)
@@ -223,7 +224,8 @@ class DaemonCore:
         measurement = None
         if frame is not None:
             estimate = self.estimator.update(
-                frame.body_height_m, frame.wheel_height_m, self.period_s
+                frame.body_height_m, frame.wheel_height_m, self.period_s,
+                bellow_pressure_pa=frame.bellow_pressure_pa,
             )
             estimate_ok = estimate.settled and estimate.body_sample_accepted
             measurement = measurement_from_estimate(estimate, frame.bellow_pressure_pa)
@@ -243,6 +245,10 @@ class DaemonCore:
         self._previous_output_finite = True
         if decision.reset_controller:
             self.controller.reset()
+            if frame is not None:  # the estimator's model starts with the controller
+                measurement = measurement_from_estimate(
+                    self.estimator.restart(), frame.bellow_pressure_pa
+                )
             self._engaged_steps = 0
             self._touches = self._touch_run = 0
             self.counters.engagements += 1

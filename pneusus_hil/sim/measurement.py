@@ -4,6 +4,10 @@ A real corner measures the two heights and the bellow pressure; the velocities c
 estimator and the sprung mass is unknown (the controller uses its nominal mass for x5). The
 offline closed loop can apply exactly this path, so a lock-step HIL run over CAN and an offline
 run of the same scenario see the same numbers.
+
+Two estimators can sit in the path: the daemon's :class:`ModelBasedEstimator` (heights and
+pressure; :func:`pneusus_hil.sim.hil_reference.run_hil_reference` uses it), or, when none is
+given, the kinematic :class:`VelocityEstimator` (heights only), kept for comparisons.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from collections.abc import Callable
 
 from plant_emulator.model import QuarterCar, State
 from pneusus_hil.control.base import Measurement
+from pneusus_hil.estimation.model_based import ModelBasedEstimator
 from pneusus_hil.estimation.velocity import (
     VelocityEstimate,
     VelocityEstimator,
@@ -27,13 +32,16 @@ def _identity(value: float) -> float:
 
 class SensorMeasurement:
     """Heights and pressure through ``quantize_*`` (the codec's quantisation), velocities
-    estimated from the quantised heights, the sprung mass left unknown.
+    estimated from them, the sprung mass left unknown.
 
     Args:
         period_s: sample period of the measurements (the control period).
         quantize_height: maps a true height in m to what the bus delivers.
         quantize_pressure: maps a true pressure in Pa to what the bus delivers.
-        estimator_settings: tuning of the velocity estimator.
+        estimator_settings: tuning of the kinematic velocity estimator (used when
+            ``estimator`` is None).
+        estimator: the model-based estimator to run instead (it gets the quantised pressure
+            too); the daemon's is :func:`pneusus_hil.estimation.estimator_for`.
     """
 
     def __init__(
@@ -42,11 +50,14 @@ class SensorMeasurement:
         quantize_height: Quantizer = _identity,
         quantize_pressure: Quantizer = _identity,
         estimator_settings: VelocityEstimatorSettings | None = None,
+        estimator: ModelBasedEstimator | None = None,
     ) -> None:
         self.period_s = period_s
         self.quantize_height = quantize_height
         self.quantize_pressure = quantize_pressure
-        self.estimator = VelocityEstimator(estimator_settings)
+        self.estimator: ModelBasedEstimator | VelocityEstimator = (
+            estimator if estimator is not None else VelocityEstimator(estimator_settings)
+        )
 
     def reset(self) -> None:
         """Restart the estimator."""
@@ -56,17 +67,24 @@ class SensorMeasurement:
         """Quantised heights and pressure, estimated velocities, unknown mass."""
         body_m = self.quantize_height(state[0])
         wheel_m = self.quantize_height(state[2])
-        estimate = self.estimator.update(body_m, wheel_m, self.period_s)
-        return measurement_from_estimate(estimate, self.quantize_pressure(state[4]))
+        pressure_pa = self.quantize_pressure(state[4])
+        if isinstance(self.estimator, ModelBasedEstimator):
+            estimate = self.estimator.update(
+                body_m, wheel_m, self.period_s, bellow_pressure_pa=pressure_pa
+            )
+        else:
+            estimate = self.estimator.update(body_m, wheel_m, self.period_s)
+        return measurement_from_estimate(estimate, pressure_pa)
 
 
 def measurement_from_estimate(estimate: VelocityEstimate, bellow_pressure_pa: float) -> Measurement:
     """The controller's measurement: filtered heights and estimated velocities, mass unknown.
 
     The estimator's filtered heights are used rather than the raw quantised ones: the
-    command-filtered controllers differentiate their virtual controls twice, and a raw 0.1 mm
-    quantisation step in x1 becomes a spike in x3c'. The daemon builds its measurement with
-    this same function.
+    command-filtered controllers differentiate their virtual controls twice, and a raw
+    quantisation step in x1 becomes a spike in x3c' (the model-based estimator's body height
+    is moreover conditioned so that its second difference is the velocity's first difference).
+    The daemon builds its measurement with this same function.
     """
     return Measurement(
         body_height_m=estimate.body_height_m,
