@@ -1,0 +1,153 @@
+"""Issue 4 acceptance "Estimator": the daemon's measurement path against the full-state run.
+
+The paper scenario (10 s) through :func:`run_hil_reference`: heights quantised to 10 um and the
+pressure to 10 Pa by the CAN codec, the model-based estimator, the nominal sprung mass in the
+controller, the safety gate and the 1 mV command quantisation. The reference is the offline
+full-state run (true states and true mass, :func:`run_comparison`). Measured with the defaults
+(sensor path / full state):
+
+    controller  rate     ISO-Wk   TV     RMS u  saturated  velocity error
+    proposed    1000 Hz  0.995    1.16   1.02   1.03       1.8 %
+    proposed     500 Hz  1.003    1.15   1.02   1.04       1.9 %
+    proposed     200 Hz  1.042    1.27   1.03   1.09       2.2 %
+    cfc         1000 Hz  0.992    1.27   1.00   0.93       1.1 %
+    cfc          500 Hz  0.960    1.18   1.00   0.95       1.2 %
+    cfc          200 Hz  1.008    1.15   1.00   0.94       1.4 %
+
+(The kinematic estimator gave TV 75x and ISO-Wk 1.21 for the proposed controller at 500 Hz.)
+The settling time of the proposed controller is the exception: with the true states but the
+nominal mass it is already 17-20 % shorter than with the true mass (its second overshoot stays
+below rho_inf), so it is compared with that run, the one with the same knowledge of the mass.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from plant_emulator.model import QuarterCar, State
+from pneusus_hil.analysis.kpi import compute_kpis
+from pneusus_hil.can.codec import Codec
+from pneusus_hil.control.base import Measurement
+from pneusus_hil.control.registry import make_controller
+from pneusus_hil.sim.closed_loop import run_closed_loop
+from pneusus_hil.sim.comparison import kpi_settings_for, run_comparison
+from pneusus_hil.sim.hil_reference import run_hil_reference
+from pneusus_hil.sim.scenario import paper_scenario
+
+RATES_HZ = (1000.0, 500.0, 200.0)
+SETTLING_KEY = "settling_time_s"
+TOTAL_VARIATION_KEY = "total_variation_valve_voltage_v"
+WITHIN_TEN_PERCENT = (
+    "rms_acceleration_iso_wk_m_s2",
+    "rms_acceleration_paper_w_m_s2",
+    "rms_body_displacement_m",
+    "peak_body_displacement_m",
+    "max_abs_rsd",
+    "max_abs_rsd_after_skip",
+    "max_abs_rtf",
+    "ppf_min_margin_m",
+    "rms_valve_voltage_v",
+    "saturated_fraction",
+)
+
+
+@functools.cache
+def _full_state(controller: str, rate_hz: float) -> dict[str, float]:
+    return run_comparison(paper_scenario(), [controller], rate_hz).kpis[controller]
+
+
+class _NominalMassFullState:
+    """True states, but the mass left to the controller's nominal value."""
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def measure(self, t_s: float, state: State, plant: QuarterCar) -> Measurement:
+        return Measurement(*state, sprung_mass_kg=None)
+
+
+@functools.cache
+def _nominal_mass(controller: str, rate_hz: float) -> dict[str, float]:
+    scenario = paper_scenario()
+    run = run_closed_loop(scenario, make_controller(controller, scenario.controller, rate_hz),
+                          rate_hz, _NominalMassFullState())
+    return compute_kpis(run.series, kpi_settings_for(scenario), run.divergence_time_s)
+
+
+@functools.cache
+def _sensor_path(controller: str, rate_hz: float) -> tuple[dict[str, float], float]:
+    """KPIs of the HIL reference run and its RMS body-velocity error / RMS true velocity."""
+    scenario = paper_scenario()
+    true_velocity: list[float] = []
+    estimated_velocity: list[float] = []
+
+    def observe(t_s: float, state: State, measurement: Measurement) -> None:
+        true_velocity.append(state[1])
+        estimated_velocity.append(measurement.body_velocity_m_s)
+
+    run = run_hil_reference(scenario, controller, rate_hz, Codec.from_dbc(), observer=observe)
+    assert run.divergence_time_s is None
+    truth, estimate = np.array(true_velocity), np.array(estimated_velocity)
+    ratio = math.sqrt(np.mean((estimate - truth) ** 2) / np.mean(truth**2))
+    return compute_kpis(run.series, kpi_settings_for(scenario), None), ratio
+
+
+CASES = [("proposed", rate) for rate in RATES_HZ] + [("cfc", 1000.0), ("cfc", 500.0)]
+
+
+@pytest.mark.parametrize(("controller", "rate_hz"), CASES)
+def test_every_kpi_within_ten_percent_of_the_full_state_run(
+    controller: str, rate_hz: float
+) -> None:
+    sensor, _ = _sensor_path(controller, rate_hz)
+    full = _full_state(controller, rate_hz)
+    for key in WITHIN_TEN_PERCENT:
+        assert sensor[key] == pytest.approx(full[key], rel=0.10), key
+    assert sensor["ppf_violation_samples"] == full["ppf_violation_samples"] == 0.0
+    assert sensor[TOTAL_VARIATION_KEY] <= 2.0 * full[TOTAL_VARIATION_KEY]
+    assert sensor[SETTLING_KEY] <= 1.5
+    assert math.isnan(sensor["divergence_time_s"]) and sensor["duration_s"] == full["duration_s"]
+    if controller == "cfc":
+        assert sensor[SETTLING_KEY] == pytest.approx(full[SETTLING_KEY], rel=0.10)
+
+
+@pytest.mark.parametrize(("controller", "rate_hz"), CASES)
+def test_body_velocity_error_within_five_percent(controller: str, rate_hz: float) -> None:
+    _, ratio = _sensor_path(controller, rate_hz)
+    assert ratio <= 0.05
+
+
+@pytest.mark.parametrize("rate_hz", RATES_HZ)
+def test_settling_is_set_by_the_unknown_mass_not_by_the_estimator(rate_hz: float) -> None:
+    sensor, _ = _sensor_path("proposed", rate_hz)
+    nominal = _nominal_mass("proposed", rate_hz)
+    full = _full_state("proposed", rate_hz)
+    assert nominal[SETTLING_KEY] < 0.9 * full[SETTLING_KEY]  # the mass alone: 17-20 % shorter
+    assert sensor[SETTLING_KEY] == pytest.approx(nominal[SETTLING_KEY], rel=0.10)
+
+
+def test_the_comparison_is_about_a_real_improvement() -> None:
+    """With the kinematic estimator instead (its defaults), the valve chatters: TV 75x."""
+    from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
+    from pneusus_hil.daemon.safety_gate import SafetyGate
+    from pneusus_hil.sim.measurement import SensorMeasurement
+
+    scenario, codec, rate_hz = paper_scenario(), Codec.from_dbc(), 500.0
+    gate = SafetyGate()
+    path = SensorMeasurement(
+        1.0 / rate_hz,
+        lambda value: codec.quantize(SensorFrame, "body_height_m", value),
+        lambda value: codec.quantize(SensorFrame, "bellow_pressure_pa", value),
+    )
+    run = run_closed_loop(
+        scenario, make_controller("proposed", scenario.controller, rate_hz), rate_hz, path,
+        actuator=lambda v: codec.quantize(ValveCommandFrame, "valve_voltage_v",
+                                          gate.step(v, 1.0 / rate_hz, True).voltage_v),
+    )
+    kinematic = compute_kpis(run.series, kpi_settings_for(scenario), run.divergence_time_s)
+    full = _full_state("proposed", rate_hz)
+    assert kinematic[TOTAL_VARIATION_KEY] > 50.0 * full[TOTAL_VARIATION_KEY]
