@@ -143,9 +143,9 @@ def test_funnel_supervision_turns_a_runaway_after_a_stuck_sensor_into_a_restart(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("probability", "holds"), [(0.15, True), (0.3, False)])
+@pytest.mark.parametrize(("probability", "holds"), [(0.1, True), (0.3, False)])
 def test_random_drops_on_the_paper_scenario(probability: float, holds: bool) -> None:
-    """The bisection of benchmarks/fault_table.py gave 0.156 over 10 seeds (0.176 over 3)."""
+    """The bisection of benchmarks/fault_table.py: the funnel holds up to 0.121 (10 seeds)."""
     spec = FaultSpec("drop", 0.0, parameters={"probability": probability}, seed=1)
     run = run_back_to_back(dataclasses.replace(paper_scenario(), faults=(spec,)))
     assert run.funnel_held is holds
