@@ -342,3 +342,14 @@ def test_lockstep_refuses_bus_faults_in_one_line(tmp_path: Path) -> None:
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "--mode realtime" in lines[0]
+
+
+def test_the_example_fault_scenario_loads_and_runs_on_the_bench() -> None:
+    from pneusus_hil.faults.bench import run_back_to_back
+
+    scenario = load_scenario(REPO / "scenarios" / "faults.toml")
+    assert [fault.kind for fault in scenario.faults] == [
+        "drop", "drop", "noise", "babbling", "valve_reduced_flow"]
+    run = run_back_to_back(scenario, duration_s=4.1)
+    assert run.core.counters.held_periods > 0
+    assert run.core.state_machine.safe_entries >= 1  # the 20 ms outage
