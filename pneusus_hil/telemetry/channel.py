@@ -2,14 +2,15 @@
 
 :class:`TelemetryChannel` starts the logger (:mod:`pneusus_hil.telemetry.logger`) with the
 multiprocessing context ``"spawn"`` (``fork`` with Rerun is known to hang) and hands it blocks
-through a bounded queue with ``put_nowait``: a full queue or a dead logger drops the block and
-counts it. This process never imports Rerun and never waits for the logger while running; only
-:meth:`TelemetryChannel.close` waits, for at most ``close_timeout_s``, then stops the logger.
+through a bounded buffer without waiting: a pipe written non-blocking, one atomic write per
+block (:mod:`pneusus_hil.telemetry.pipe`; no thread in this process, so no GIL to wait for).
+A full pipe or a dead logger drops the block and counts it. This process never imports Rerun
+and never waits for the logger while running; only :meth:`TelemetryChannel.wait_ready` (at
+start-up) and :meth:`TelemetryChannel.close` wait, bounded, then the logger is stopped.
 """
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
 import os
 import queue
@@ -20,8 +21,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.telemetry.batcher import (
     DEFAULT_BLOCK_ROWS,
@@ -29,10 +28,12 @@ from pneusus_hil.telemetry.batcher import (
     BlockBatcher,
 )
 from pneusus_hil.telemetry.layout import APPLICATION_ID, LAYOUTS
+from pneusus_hil.telemetry.pipe import MESSAGE_BYTES, BlockWriter, grow_pipe, rows_per_message
 from pneusus_hil.telemetry.sink import SinkSettings
 
 DEFAULT_QUEUE_BLOCKS = 256
-"""Blocks the queue holds (about 10 s of rows at 40 ms per block) before blocks are dropped."""
+"""Blocks the pipe holds (1 MiB, the usual pipe-max-size; 4.6 s of daemon rows at 1 kHz)
+before blocks are dropped."""
 CLOSE_TIMEOUT_S = 15.0
 READY_TIMEOUT_S = 15.0
 """Longest start-up wait for the logger (a spawned viewer may take 10 s to listen)."""
@@ -99,7 +100,7 @@ class TelemetryReport:
         if self.problem:
             reasons.append(self.problem)
         if self.rows_dropped_in_loop:
-            reasons.append(f"{self.rows_dropped_in_loop} dropped at the full queue")
+            reasons.append(f"{self.rows_dropped_in_loop} dropped at the full pipe")
         why = "; ".join(reasons) or "the logger did not finish"
         return (f"telemetry: {self.rows_lost} of {self.rows_recorded} rows lost ({self.sink}: "
                 f"{why}); the control loop was not held up")
@@ -115,18 +116,22 @@ class TelemetryChannel:
         self.sink = sink
         self.stream = stream
         context = multiprocessing.get_context("spawn")
-        self._blocks: Any = context.Queue(maxsize=queue_blocks)
-        self._results: Any = context.Queue()
+        column_count = len(LAYOUTS[stream.source].columns)
+        reader, self._pipe = context.Pipe(duplex=False)
+        self.pipe_capacity_bytes = grow_pipe(self._pipe.fileno(), queue_blocks * MESSAGE_BYTES)
+        self._writer = BlockWriter(self._pipe.fileno())
+        self._results: Any = context.Queue()  # only the logger puts: no thread here
         self._process = context.Process(
-            target=_logger_main, args=(sink, stream, self._blocks, self._results),
+            target=_logger_main, args=(sink, stream, reader, self._results),
             name=f"pneusus-telemetry-{stream.source}", daemon=True,
         )
         self._process.start()
-        self._logger_alive = True
+        reader.close()  # the logger's copy is the only reader: its end means EPIPE here
         self._ready = False
         self._final: dict[str, Any] | None = None
-        self._batcher = BlockBatcher(len(LAYOUTS[stream.source].columns), self._send,
-                                     block_rows, flush_interval_s)
+        self._batcher = BlockBatcher(column_count, self._writer.send,
+                                     min(block_rows, rows_per_message(column_count)),
+                                     flush_interval_s)
         self._closed: TelemetryReport | None = None
 
     def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
@@ -134,7 +139,7 @@ class TelemetryChannel:
 
         Called before the loop starts, so the logger's heavy start does not compete with the
         first control periods for the CPU. Returns False after ``timeout_s`` or if the logger
-        ended; the channel works either way (rows wait in the queue or are dropped).
+        ended; the channel works either way (rows wait in the pipe or are dropped).
         """
         deadline = time.monotonic() + timeout_s
         while not self._ready and self._final is None:
@@ -162,30 +167,15 @@ class TelemetryChannel:
         """Rows appended so far."""
         return self._batcher.rows_appended
 
-    def _send(self, block: np.ndarray) -> bool:
-        if not self._logger_alive:
-            return False
-        if not self._process.is_alive():
-            self._logger_alive = False
-            return False
-        try:
-            self._blocks.put_nowait(block)
-        except queue.Full:
-            return False
-        return True
-
     def close(self, close_timeout_s: float = CLOSE_TIMEOUT_S) -> TelemetryReport:
         """Send what is left, let the logger finish its sink, and report (idempotent)."""
         if self._closed is not None:
             return self._closed
         self._batcher.flush()
+        self._pipe.close()  # end of data: the logger writes what it has and reports
         result: dict[str, Any] = {}
         if self._process.is_alive():
-            started = time.monotonic()
-            with contextlib.suppress(queue.Full):  # a working logger makes room
-                self._blocks.put(None, timeout=close_timeout_s)
-            remaining_s = max(close_timeout_s - (time.monotonic() - started), 0.1)
-            result = self._final_report(remaining_s) or {
+            result = self._final_report(close_timeout_s) or {
                 "problem": f"the logger did not finish within {close_timeout_s:g} s"}
         else:
             result = self._final_report(0.1) or {}
@@ -193,8 +183,6 @@ class TelemetryChannel:
         if self._process.is_alive():
             self._process.terminate()
             self._process.join(timeout=1.0)
-        self._blocks.cancel_join_thread()
-        self._blocks.close()
         self._results.close()
         problem = result.get("problem", "")
         if not result and not problem:

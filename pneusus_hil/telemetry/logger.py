@@ -10,7 +10,6 @@ noticed by a TCP check once a second; from then on rows are counted as lost, not
 from __future__ import annotations
 
 import os
-import queue
 import signal
 import time
 from typing import Any
@@ -30,6 +29,7 @@ from pneusus_hil.telemetry.layout import (
     QUARTER_CAR_ENTITY,
     STATE_EVENTS_ENTITY,
 )
+from pneusus_hil.telemetry.pipe import block_of
 from pneusus_hil.telemetry.sink import (
     SinkSettings,
     spawn_viewer,
@@ -43,24 +43,26 @@ _STATE_NAMES = {0: "INIT", 1: "STANDBY", 2: "ACTIVE", 3: "SAFE"}
 
 
 def run_logger(sink: SinkSettings, stream: StreamSettings, blocks: Any, results: Any) -> None:
-    """Consume blocks until ``None`` (or the parent is gone); put the final counts."""
+    """Read blocks from ``blocks`` (the pipe's reading ``Connection``) until its end (or the
+    parent is gone); put "ready" on ``results`` once the sink is open, the counts at the end."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent closes us in order
     parent_pid = os.getppid()
     writer = RecordingWriter(sink, stream)
     results.put({"ready": True})
+    column_count = len(writer.layout.columns)
     try:
         while True:
-            try:
-                block = blocks.get(timeout=_POLL_S)
-            except queue.Empty:
+            if not blocks.poll(_POLL_S):
                 if os.getppid() != parent_pid:
                     writer.problem = writer.problem or "the run's process went away"
                     break
                 writer.check_viewer()
                 continue
-            if block is None:
+            try:
+                payload = blocks.recv_bytes()
+            except EOFError:  # the loop closed its end: every block has been read
                 break
-            writer.write(block)
+            writer.write(block_of(payload, column_count))
             writer.check_viewer()
     finally:
         writer.close()

@@ -84,7 +84,7 @@ def test_a_full_queue_drops_and_counts_instead_of_waiting(tmp_path: Path) -> Non
     assert appending_s < 1.0
     assert report.rows_dropped_in_loop > 0
     assert report.rows_written + report.rows_dropped_in_loop == 5000
-    assert f"{report.rows_dropped_in_loop} dropped at the full queue" in report.line()
+    assert f"{report.rows_dropped_in_loop} dropped at the full pipe" in report.line()
 
 
 def test_viewer_urls_and_reachability() -> None:
