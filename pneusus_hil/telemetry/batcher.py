@@ -3,7 +3,7 @@
 :meth:`BlockBatcher.append` copies one row into the current block; when the block is full or
 its first row is older than ``flush_interval_s`` (wall clock), the block is handed to ``send``
 and a fresh block is allocated. ``send`` returns False when it could not take the block (the
-bounded queue is full, the logger is gone): the block's rows are dropped and counted, never
+bounded pipe is full, the logger is gone): the block's rows are dropped and counted, never
 waited for.
 """
 

@@ -120,7 +120,8 @@ class TelemetryChannel:
         reader, self._pipe = context.Pipe(duplex=False)
         self.pipe_capacity_bytes = grow_pipe(self._pipe.fileno(), queue_blocks * MESSAGE_BYTES)
         self._writer = BlockWriter(self._pipe.fileno())
-        self._results: Any = context.Queue()  # only the logger puts: no thread here
+        # Only the logger puts (start-up "ready", final counts): no feeder thread in this process.
+        self._results: Any = context.Queue()
         self._process = context.Process(
             target=_logger_main, args=(sink, stream, reader, self._results),
             name=f"pneusus-telemetry-{stream.source}", daemon=True,
