@@ -38,6 +38,7 @@ from pneusus_hil.telemetry.sink import (
 )
 
 _POLL_S = 0.25
+_MAXIMUM_MERGED_ROWS = 4096
 _VIEWER_CHECK_INTERVAL_S = 1.0
 _STATE_NAMES = {0: "INIT", 1: "STANDBY", 2: "ACTIVE", 3: "SAFE"}
 
@@ -58,15 +59,32 @@ def run_logger(sink: SinkSettings, stream: StreamSettings, blocks: Any, results:
                     break
                 writer.check_viewer()
                 continue
-            try:
-                payload = blocks.recv_bytes()
-            except EOFError:  # the loop closed its end: every block has been read
-                break
-            writer.write(block_of(payload, column_count))
+            pieces, ended = _drain(blocks, column_count)
+            if pieces:
+                writer.write(np.concatenate(pieces) if len(pieces) > 1 else pieces[0])
             writer.check_viewer()
+            if ended:  # the loop closed its end: every block has been read
+                break
     finally:
         writer.close()
         results.put({"rows_written": writer.rows_written, "problem": writer.problem})
+
+
+def _drain(blocks: Any, column_count: int) -> tuple[list[np.ndarray], bool]:
+    """Every block waiting in the pipe now (up to :data:`_MAXIMUM_MERGED_ROWS` rows), so a
+    backlog is sent in few large ``send_columns``; and whether the pipe has ended."""
+    pieces: list[np.ndarray] = []
+    rows = 0
+    while rows < _MAXIMUM_MERGED_ROWS:
+        try:
+            piece = block_of(blocks.recv_bytes(), column_count)
+        except EOFError:
+            return pieces, True
+        pieces.append(piece)
+        rows += len(piece)
+        if not blocks.poll(0):
+            break
+    return pieces, False
 
 
 def seconds_to_durations(times_s: np.ndarray) -> np.ndarray:
