@@ -37,7 +37,7 @@ from pneusus_hil.telemetry.sink import SinkSettings
 
 _MAXIMUM_WAIT_S = 0.05
 #: Lock-step: wall-clock silence after which the frame time advances (the watchdog still works).
-LOCKSTEP_SILENCE_S = 0.5
+LOCKSTEP_SILENCE_S = 2.0
 
 
 @dataclass
