@@ -18,9 +18,6 @@ from pneusus_hil.telemetry.channel import StreamSettings, TelemetryChannel, Tele
 from pneusus_hil.telemetry.sink import SinkSettings
 
 NAN = math.nan
-GAP_PERIODS = 10
-"""A wall-clock interval between control periods of this many periods or more is a gap (the
-sensor frames stopped), shown as a timeout in bus health, not as period jitter (NaN)."""
 _NO_SIGNALS: dict[str, float] = {}
 
 
@@ -79,6 +76,8 @@ class DaemonProbe:
         self._control_steps = 0
         self._previous_start_s: float | None = None
         self._tap: EstimateTap | None = None
+        self._watchdog_periods = 0
+        self._previous_without_frame = False
         self._tapped: Any = None
 
     @classmethod
@@ -97,7 +96,8 @@ class DaemonProbe:
         """One loop iteration at core time ``now_s`` (s) produced ``out`` (frames).
 
         ``handling_started_s`` is the ``time.perf_counter()`` at which the iteration's handling
-        began; latency is measured up to this call, jitter between successive periods.
+        began; latency is measured up to this call, jitter between successive periods (none
+        around a watchdog period, which is a timeout).
         """
         if self._tapped is not core:  # first call: from now on the estimates are kept
             self._tapped = core
@@ -108,12 +108,14 @@ class DaemonProbe:
         latency_s = time.perf_counter() - handling_started_s
         previous_start_s = self._previous_start_s
         self._previous_start_s = handling_started_s
-        jitter_s = NAN
-        if previous_start_s is not None:
-            interval_s = handling_started_s - previous_start_s
-            if interval_s < GAP_PERIODS * self.period_s:  # a longer gap is a timeout, not jitter
-                jitter_s = interval_s - self.period_s
         counters = core.counters
+        watchdog_periods = getattr(counters, "watchdog_periods", 0)
+        without_frame = watchdog_periods != self._watchdog_periods  # no sensor frame came
+        after_gap = without_frame or self._previous_without_frame
+        self._watchdog_periods, self._previous_without_frame = watchdog_periods, without_frame
+        jitter_s = NAN  # a watchdog period is a timeout (bus health), not jitter
+        if previous_start_s is not None and not after_gap:
+            jitter_s = handling_started_s - previous_start_s - self.period_s
         ran_controller = counters.control_steps != self._control_steps
         self._control_steps = counters.control_steps
         if self._engaged_at_s is None and counters.engagements > 0:
