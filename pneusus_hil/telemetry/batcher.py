@@ -15,7 +15,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 DEFAULT_BLOCK_ROWS = 256
-"""Rows per block; at 1 kHz a 40 ms block holds 40 rows, so the interval decides."""
+"""Rows per block at most. The channel caps it to one atomic pipe write (18 daemon rows, 34
+emulator rows), so a daemon block leaves every 18-36 ms at 1000-500 Hz."""
 DEFAULT_FLUSH_INTERVAL_S = 0.04
 """A block leaves at most this long (wall clock) after its first row (20-50 ms is the aim)."""
 

@@ -107,7 +107,15 @@ class TelemetryReport:
 
 
 class TelemetryChannel:
-    """Batches rows of ``stream.source``'s layout and ships them to a logger process."""
+    """Batches rows of ``stream.source``'s layout and ships them to a logger process.
+
+    Args:
+        sink: where the logger sends the rows.
+        stream: what it logs, into which recording.
+        block_rows: most rows per block (capped to one atomic pipe write).
+        flush_interval_s: a block leaves at most this long after its first row (s).
+        queue_blocks: blocks the pipe holds before new blocks are dropped.
+    """
 
     def __init__(self, sink: SinkSettings, stream: StreamSettings,
                  block_rows: int = DEFAULT_BLOCK_ROWS,
