@@ -220,13 +220,14 @@ _LOOP = re.compile(r"loop timing: handling p50 (\d+) us, p99 (\d+) us")
 
 
 def demo_table(runs: int, directory: Path) -> list[str]:
-    lines = ["| telemetry | runs | daemon handling p50 (median of runs) | "
-             "daemon handling p99 (median of runs) |", "|---|---:|---:|---:|"]
-    for variant, extra in (("off", ["--telemetry", "off"]), ("file", []),
-                           ("absent viewer", ["--telemetry", "url", "--telemetry-url",
-                                              viewer_url("127.0.0.1", _free_port())])):
-        p50s, p99s = [], []
-        for run in range(runs):
+    """``pneusus-hil demo`` per sink, the sinks interleaved run by run; medians of the runs."""
+    variants = {"off": ["--telemetry", "off"], "file": [],
+                "absent viewer": ["--telemetry", "url", "--telemetry-url",
+                                  viewer_url("127.0.0.1", _free_port())]}
+    p50s: dict[str, list[float]] = {variant: [] for variant in variants}
+    p99s: dict[str, list[float]] = {variant: [] for variant in variants}
+    for run in range(runs):
+        for variant, extra in variants.items():
             out = directory / f"demo-{variant.replace(' ', '-')}-{run}"
             completed = subprocess.run(
                 [sys.executable, "-m", "pneusus_hil.cli", "demo", "--duration-s", "2",
@@ -234,10 +235,13 @@ def demo_table(runs: int, directory: Path) -> list[str]:
             match = _LOOP.search(completed.stdout)
             if completed.returncode != 0 or match is None:
                 raise SystemExit(f"demo failed: {completed.stderr.strip()[-300:]}")
-            p50s.append(float(match.group(1)))
-            p99s.append(float(match.group(2)))
-        lines.append(f"| {variant} | {runs} | {statistics.median(p50s):.0f} | "
-                     f"{statistics.median(p99s):.0f} |")
+            p50s[variant].append(float(match.group(1)))
+            p99s[variant].append(float(match.group(2)))
+    lines = ["| telemetry | runs | daemon handling p50 (median of runs) | "
+             "daemon handling p99 (median of runs) |", "|---|---:|---:|---:|"]
+    for variant in variants:
+        lines.append(f"| {variant} | {runs} | {statistics.median(p50s[variant]):.0f} | "
+                     f"{statistics.median(p99s[variant]):.0f} |")
     return lines
 
 
