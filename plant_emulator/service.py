@@ -173,10 +173,17 @@ def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
     _drain(bus)
     if settings.preroll_timeout_s > 0.0:
         deadline = clock() + settings.preroll_timeout_s
+        was_alive = False
         while True:
+            alive = core.monitor_counts().accepted > 0
+            if alive and not was_alive:
+                # A daemon that started slowly may still be answering a backlog of pre-roll
+                # frames; answers are matched by a 4-bit counter, so a backlog of 16 would
+                # alias. Let it drain before the next frame.
+                _drain_until_quiet(core, bus, clock, max(5.0 * core.period_s, 0.02), deadline)
+            was_alive = alive
             _publish(core, bus, packer, report, expect=True)
             report.preroll_frames += 1
-            alive = core.monitor_counts().accepted > 0
             wait_s = settings.command_timeout_s if alive else core.period_s
             answer = _await_answer(core, bus, clock, min(wait_s, max(0.0, deadline - clock())))
             if answer is not None and answer.daemon_state == DaemonState.ACTIVE:
@@ -338,6 +345,18 @@ def _await_answer(core: EmulatorCore, bus: can.BusABC, clock: Clock,
                                       is_extended_id=message.is_extended_id)
         if answer is not None:
             return answer
+
+
+def _drain_until_quiet(core: EmulatorCore, bus: can.BusABC, clock: Clock, quiet_s: float,
+                       deadline_s: float) -> None:
+    """Feed received frames to the core until none came for ``quiet_s`` (or the deadline)."""
+    while clock() < deadline_s:
+        message = bus.recv(timeout=quiet_s)
+        if message is None:
+            return
+        if not (message.is_error_frame or message.is_remote_frame):
+            core.on_command_data(core.t_s, message.arbitration_id, message.data,
+                                 is_extended_id=message.is_extended_id)
 
 
 def _receive_until(core: EmulatorCore, bus: can.BusABC, clock: Clock, deadline_s: float,
