@@ -83,6 +83,7 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
     latencies_s: list[float] = []
     jitters_s: list[float] = []
     missed = 0
+    plant_restarts = 0
     time.sleep(1.0)  # let the daemon connect to the broker
     start = time.monotonic()
     deadline = start
@@ -107,6 +108,9 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
                 answered = True
         missed += not answered
         core.advance()
+        if core.finished:  # the plant diverged (after a SAFE episode): start a fresh one
+            plant_restarts += 1
+            core = EmulatorCore(paper_scenario(), period_s, codec, duration_s=duration_s + 5.0)
         deadline = next_deadline
     bus.shutdown()
     daemon.terminate()
@@ -115,6 +119,7 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
         "periods": periods,
         "answered": len(latencies_s),
         "missed": missed,
+        "plant_restarts": plant_restarts,
         "latency": percentiles_ms(latencies_s),
         "period_jitter": percentiles_ms([abs(j) for j in jitters_s]),
         "daemon": daemon_out.strip(),
