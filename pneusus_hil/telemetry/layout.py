@@ -24,6 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pneusus_hil.sim.closed_loop import PLANT_COLUMNS
+
 APPLICATION_ID = "pneusus-hil"
 """Rerun application id of every pneusus-hil process (daemon and emulator share it)."""
 
@@ -167,18 +169,7 @@ DAEMON_LAYOUT = Layout(
 )
 
 EMULATOR_COLUMNS: tuple[str, ...] = (
-    "time_s",
-    "body_height_m",
-    "body_velocity_m_s",
-    "wheel_height_m",
-    "wheel_velocity_m_s",
-    "bellow_pressure_pa",
-    "road_height_m",
-    "sprung_mass_kg",
-    "body_acceleration_m_s2",
-    "relative_suspension_deflection",
-    "relative_tire_force",
-    "valve_voltage_v",
+    *PLANT_COLUMNS,
     "missed_period_count",
     "invalid_command_count",
     "unanswered_command_count",
