@@ -183,8 +183,8 @@ def main() -> int:
     ):
         print(f"| {label} | {row['p50_ms']:.3f} | {row['p99_ms']:.3f} | {row['max_ms']:.3f} |")
     print(
-        f"periods {loop['periods']}, answered {loop['answered']}, missed {loop['missed']}; "
-        f"echo answered {echo['answered']}/{echo['pings']}"
+        f"periods {loop['periods']}, answered {loop['answered']}, missed {loop['missed']}, "
+        f"plant restarts {loop['plant_restarts']}; echo answered {echo['answered']}/{echo['pings']}"
     )
     print(f"daemon: {loop['daemon']}")
     return 0
