@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from pneusus_hil.daemon.config import load_daemon_config
 from pneusus_hil.errors import ConfigError
@@ -41,9 +40,7 @@ def run(arguments: argparse.Namespace) -> int:
     from pneusus_hil.daemon.service import run_daemon
 
     config = load_daemon_config(arguments.config)
-    dbc_path = config.daemon.dbc_path
-    if dbc_path is not None and not Path(dbc_path).is_file():
-        raise ConfigError("daemon.dbc", str(dbc_path), "no such file", config.source)
+    config.check_paths()
     duration_s = None
     if arguments.duration_s is not None:
         try:

@@ -145,6 +145,7 @@ class DaemonCore:
         self._engaged_steps = 0
         self._previous_output_finite = True
         self._last_sensor_t_s: float | None = None
+        self._last_tick_t_s = -math.inf
         self._next_status_t_s: float | None = None
         request_spec = codec.spec(SupervisorRequest)
         self._request_id = request_spec.arbitration_id
@@ -185,6 +186,7 @@ class DaemonCore:
     def on_tick(self, t_s: float) -> list[Frame]:
         """Watchdog and schedule at ``t_s``: a safe period if sensors are late, status if due."""
         out: list[Frame] = []
+        self._last_tick_t_s = t_s
         late = self._last_sensor_t_s is None or t_s - self._last_sensor_t_s > 1.5 * self.period_s
         if late and not self.monitor.check(t_s):
             out.append(self._control_period(t_s, None))
@@ -204,6 +206,9 @@ class DaemonCore:
     def next_deadline_s(self) -> float:
         """The time by which :meth:`on_tick` must be called next (watchdog or status)."""
         watchdog = (self._last_sensor_t_s or 0.0) + 1.5 * self.period_s
+        # A late frame whose message has not timed out yet changes nothing until the monitor's
+        # timeout: look again a quarter period later instead of spinning on recv(timeout=0).
+        watchdog = max(watchdog, self._last_tick_t_s + 0.25 * self.period_s)
         status = self._next_status_t_s if self._next_status_t_s is not None else 0.0
         return min(watchdog, status)
 
