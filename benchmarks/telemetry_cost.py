@@ -40,6 +40,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import can
 import numpy as np
 
 from plant_emulator.core import EmulatorCore
@@ -49,9 +50,9 @@ from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.sim.scenario import paper_scenario
-from pneusus_hil.telemetry.channel import new_recording_id
 from pneusus_hil.telemetry.probes import DaemonProbe
 from pneusus_hil.telemetry.sink import SinkSettings, viewer_url
+from pneusus_hil.telemetry.stream import new_recording_id
 
 VARIANTS = ("off", "file", "absent viewer")
 
@@ -79,7 +80,7 @@ def record_frames(rate_hz: float, duration_s: float, codec: Codec) -> Frames:
         t_s = (len(times) + 1) * period_s
         times.append(t_s)
         payloads.append(bytes(message.data))
-        out = core.on_frame(t_s, sensor_id, bytes(message.data)) + core.on_tick(t_s)
+        out = core.iterate(t_s, message)
         for frame in out:
             if isinstance(frame, ValveCommandFrame):
                 packed = command_packer.pack(frame)
@@ -126,8 +127,9 @@ def _run_steps(frames: Frames, rate_hz: float, probe: DaemonProbe | None,
     for index, (t_s, payload) in enumerate(zip(frames.times_s, frames.payloads, strict=True)):
         if pace is not None:
             timings["late"].append(pace(index))
+        message = can.Message(arbitration_id=frames.sensor_id, data=payload)
         started = time.perf_counter()
-        out = core.on_frame(t_s, frames.sensor_id, payload) + core.on_tick(t_s)
+        out = core.iterate(t_s, message)
         stepped = time.perf_counter()
         if probe is not None:
             probe.after_iteration(t_s, core, out, started)

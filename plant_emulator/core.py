@@ -18,34 +18,27 @@ Hold rule: the latest valid command is held (zero-order hold); after more than
 the command of period j is held through periods j+1..j+3 and 0 V is applied from period j+4.
 Before the first valid command the valve is closed.
 
-The recorded series has exactly the columns :data:`PLANT_COLUMNS` of the offline loop, so its
-KPIs (:func:`plant_kpis`) compare one to one with an offline run.
+The plant is a :class:`plant_emulator.stepper.PlantStepper`, the same as the offline loop's, so
+the recorded series has exactly the offline loop's columns and compares one to one with it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from plant_emulator.faults import FaultInjector, injector_for
-from plant_emulator.integrator import rk4_hold, substeps_for
-from plant_emulator.model import QuarterCar, State
-from pneusus_hil.analysis.kpi import compute_kpis
+from plant_emulator.model import State
+from plant_emulator.scenario import PlantScenario
+from plant_emulator.stepper import PlantStepper
 from pneusus_hil.can.codec import Codec, CodecError
-from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
+from pneusus_hil.can.frames import DaemonState, SensorFrame, ValveCommandFrame
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
-from pneusus_hil.sim.closed_loop import PLANT_COLUMNS
-from pneusus_hil.sim.comparison import kpi_settings_for
-from pneusus_hil.sim.scenario import Scenario
 
 HOLD_PERIODS = 3
 """A valid command is held for at most this many further periods; then the valve closes."""
-
-#: Same divergence limits as the offline loop (m, m/s, m, m/s, Pa).
-RUNAWAY_LIMITS: tuple[float, ...] = (1.0, 50.0, 1.0, 50.0, 1e8)
 
 
 @dataclass(frozen=True)
@@ -96,26 +89,23 @@ class EmulatorCore:
 
     def __init__(
         self,
-        scenario: Scenario,
+        scenario: PlantScenario,
         period_s: float,
         codec: Codec | None = None,
         noise: SensorNoise | None = None,
         duration_s: float | None = None,
         faults: FaultInjector | None = None,
     ) -> None:
-        if not (math.isfinite(period_s) and 0.0 < period_s <= 1.0):
-            raise ValueError(f"the period must be in (0, 1] s, not {period_s!r}")
+        self.stepper = PlantStepper(scenario, period_s, duration_s)
         self.scenario = scenario
         self.period_s = period_s
         self.codec = codec if codec is not None else Codec.from_dbc()
         self.noise = noise if noise is not None else SensorNoise()
         self.faults = faults if faults is not None else injector_for(scenario.faults, self.codec)
         self._rng = np.random.default_rng(self.noise.seed)
-        duration = scenario.duration_s if duration_s is None else duration_s
-        self.duration_s = duration
-        self.step_count = round(duration / period_s) + 1
-        self.substeps = substeps_for(period_s, scenario.maximum_plant_step_s)
-        self.plant = QuarterCar(scenario.plant, scenario.road, scenario.mass)
+        self.duration_s = self.stepper.duration_s
+        self.step_count = self.stepper.step_count
+        self.plant = self.stepper.plant
         self.monitor = ReceiveMonitor(
             self.codec, [ValveCommandFrame], MonitorSettings(control_period_s=period_s)
         )
@@ -123,9 +113,6 @@ class EmulatorCore:
             name: self.codec.limits(SensorFrame, name)
             for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
         }
-        self._state: State = scenario.initial_state
-        self._index = 0
-        self._columns = {name: np.full(self.step_count, np.nan) for name in PLANT_COLUMNS}
         self._ages = np.zeros(self.step_count, dtype=int)
         self._pending: ValveCommandFrame | None = None
         self._held_v: float | None = None
@@ -137,30 +124,38 @@ class EmulatorCore:
         self.closed_periods = 0
         self.unanswered_commands = 0
         self.invalid_commands = 0
-        self.divergence_time_s: float | None = None
-        self.divergence_reason = ""
 
     # -- state ---------------------------------------------------------------------------------
 
     @property
     def index(self) -> int:
         """Index k of the current period (rows recorded so far)."""
-        return self._index
+        return self.stepper.index
 
     @property
     def t_s(self) -> float:
         """Plant time t_k = k * period_s in s of the current state."""
-        return self._index * self.period_s
+        return self.stepper.t_s
 
     @property
     def state(self) -> State:
         """True plant state at :attr:`t_s` (m, m/s, m, m/s, Pa)."""
-        return self._state
+        return self.stepper.state
 
     @property
     def finished(self) -> bool:
         """True when every row is recorded or the plant diverged."""
-        return self._index >= self.step_count or self.divergence_time_s is not None
+        return self.stepper.finished
+
+    @property
+    def divergence_time_s(self) -> float | None:
+        """Plant time in s at which the plant diverged (``None``: it did not)."""
+        return self.stepper.divergence_time_s
+
+    @property
+    def divergence_reason(self) -> str:
+        """Why the plant diverged ("" if it did not)."""
+        return self.stepper.divergence_reason
 
     # -- sensors -------------------------------------------------------------------------------
 
@@ -171,7 +166,7 @@ class EmulatorCore:
         active sensor faults, clipped to the DBC ranges (a real sensor saturates); the codec
         quantises on the wire.
         """
-        body_m, _, wheel_m, _, pressure_pa = self._state
+        body_m, _, wheel_m, _, pressure_pa = self.stepper.state
         noise = self.noise
         if noise.is_active:
             draw = self._rng.standard_normal(3)
@@ -254,6 +249,11 @@ class EmulatorCore:
         """The valid command received for the current period, not yet applied."""
         return self._pending
 
+    @property
+    def engaged_answer_pending(self) -> bool:
+        """The pending command says the daemon is ACTIVE (the end of a pre-roll)."""
+        return self._pending is not None and self._pending.daemon_state == DaemonState.ACTIVE
+
     def discard_pending(self) -> None:
         """Forget the pending command (pre-roll: the plant stays frozen at t = 0)."""
         self._pending = None
@@ -274,12 +274,10 @@ class EmulatorCore:
 
     def advance(self) -> float:
         """Record row k, integrate one period under the held command; return the voltage (V)."""
-        if self.finished:
+        stepper = self.stepper
+        if stepper.finished:
             raise RuntimeError("the run is finished; no further period to advance")
-        t_s = self.t_s
-        state = self._state
-        if not _state_is_sane(state):
-            self._diverge(t_s, "plant state non-finite or runaway")
+        if not stepper.check():
             return 0.0
         voltage = self.next_voltage_v()
         if self._pending is not None:
@@ -293,68 +291,25 @@ class EmulatorCore:
                 self._held_v = None
                 self.closed_periods += 1
         self._pending = None
-        derived = self.plant.outputs(t_s, state)
-        row = (
-            t_s, *state, derived.road_height_m, derived.sprung_mass_kg,
-            derived.body_acceleration_m_s2, derived.relative_suspension_deflection,
-            derived.relative_tire_force, voltage,
-        )
-        for name, value in zip(PLANT_COLUMNS, row, strict=True):
-            self._columns[name][self._index] = value
-        self._ages[self._index] = self._missed
-        self._index += 1
+        self._ages[stepper.index] = self._missed
         executed_v = voltage
         if self.faults is not None:  # a faulty valve executes another voltage than commanded
-            executed_v = self.faults.valve_voltage_v(t_s, voltage)
-        try:
-            self._state = rk4_hold(
-                self.plant.derivative, t_s, state, executed_v, self.period_s, self.substeps
-            )
-        except (ArithmeticError, ValueError):
-            self._diverge(t_s + self.period_s, "plant integration overflowed")
+            executed_v = self.faults.valve_voltage_v(stepper.t_s, voltage)
+        stepper.advance(voltage, executed_v)
         return voltage
-
-    def _diverge(self, t_s: float, reason: str) -> None:
-        self.divergence_time_s = t_s
-        self.divergence_reason = reason
 
     # -- results -------------------------------------------------------------------------------
 
     def series(self) -> dict[str, np.ndarray]:
-        """Recorded true-state series, columns :data:`PLANT_COLUMNS` (copies, SI units)."""
-        return {name: values[: self._index].copy() for name, values in self._columns.items()}
+        """Recorded true-state series, columns :data:`plant_emulator.stepper.PLANT_COLUMNS`
+        (copies, SI units)."""
+        return self.stepper.series()
 
     def command_ages(self) -> np.ndarray:
         """Per recorded period: 0 if a fresh valid command was applied, else the number of
         consecutive periods without one (1..3: held, > 3: valve closed)."""
-        return self._ages[: self._index].copy()
-
-    def kpis(self) -> dict[str, float]:
-        """KPIs of the true states (:func:`plant_kpis` of :meth:`series`)."""
-        return plant_kpis(self.series(), self.scenario, self.divergence_time_s)
-
-
-def plant_kpis(
-    series: Mapping[str, np.ndarray], scenario: Scenario, divergence_time_s: float | None = None
-) -> dict[str, float]:
-    """``compute_kpis`` of true-state series, with the true tracking error x1 - x_d (m).
-
-    Use it on an offline run's series too, so both sides are measured the same way (the
-    offline run's own ``tracking_error_m`` is the controller's, from its measurement).
-    """
-    columns = dict(series)
-    columns["tracking_error_m"] = (
-        np.asarray(series["body_height_m"], dtype=float) - scenario.controller.desired_height_m
-    )
-    return compute_kpis(columns, kpi_settings_for(scenario), divergence_time_s)
+        return self._ages[: self.stepper.index].copy()
 
 
 def _step(value: float, step: float) -> float:
     return value if step <= 0.0 else round(value / step) * step
-
-
-def _state_is_sane(state: State) -> bool:
-    return all(
-        math.isfinite(value) and abs(value) < limit
-        for value, limit in zip(state, RUNAWAY_LIMITS, strict=True)
-    )

@@ -53,9 +53,11 @@ has its own ``random.Random(seed)`` (default seed: 1 + its index), so a run is r
 from __future__ import annotations
 
 import dataclasses
+import heapq
+import itertools
 import math
 import random
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -180,6 +182,37 @@ class Delivery:
     delay_s: float
     arbitration_id: int
     data: bytes
+
+
+class DeliveryQueue:
+    """Frames waiting for their delivery time (s, any clock): popped in time order, frames due
+    at the same time in the order they were pushed."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, Delivery]] = []
+        self._sequence = itertools.count()
+
+    def push(self, due_s: float, delivery: Delivery) -> None:
+        """Deliver ``delivery`` at ``due_s``."""
+        heapq.heappush(self._heap, (due_s, next(self._sequence), delivery))
+
+    def push_period(self, origin_s: float, frames: Sequence[tuple[float, Delivery]]) -> None:
+        """Deliver each ``(offset_s, frame)`` of :meth:`FaultInjector.period_frames` at
+        ``origin_s + offset_s``."""
+        for offset_s, delivery in frames:
+            self.push(origin_s + offset_s, delivery)
+
+    def next_due_s(self) -> float | None:
+        """Time of the next delivery (``None`` when empty)."""
+        return self._heap[0][0] if self._heap else None
+
+    def pop_due(self, until_s: float, inclusive: bool = True) -> Iterator[tuple[float, Delivery]]:
+        """Every ``(due_s, frame)`` due at or before ``until_s`` (before it if not
+        ``inclusive``), in delivery order; frames pushed meanwhile are included."""
+        heap = self._heap
+        while heap and (heap[0][0] <= until_s if inclusive else heap[0][0] < until_s):
+            due_s, _, delivery = heapq.heappop(heap)
+            yield due_s, delivery
 
 
 @dataclass
@@ -323,6 +356,16 @@ class FaultInjector:
                 delay_s += spec["delay_s"] + rng.uniform(0.0, spec["jitter_s"])
                 state.counts += 1
         return [Delivery(delay_s, arbitration_id, data)]
+
+    def period_frames(self, t_s: float, period_s: float, arbitration_id: int,
+                      data: bytes) -> list[tuple[float, Delivery]]:
+        """What goes on the bus in the period starting at plant time ``t_s``: the sensor frame
+        as the bus faults let it through and the babbling node's frames, as ``(offset_s,
+        frame)`` pairs, offsets in s from the start of the period."""
+        frames = [(delivery.delay_s, delivery)
+                  for delivery in self.transmit(t_s, arbitration_id, data)]
+        frames += [(at_s - t_s, delivery) for at_s, delivery in self.babble(t_s, t_s + period_s)]
+        return frames
 
     def babble(self, t0_s: float, t1_s: float) -> list[tuple[float, Delivery]]:
         """Frames of active babbling nodes sent in ``[t0_s, t1_s)``: ``(t_s, frame)`` pairs."""

@@ -37,13 +37,11 @@ run report (JSON) to an output directory.
 from __future__ import annotations
 
 import dataclasses
-import heapq
-import itertools
 import json
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -52,11 +50,10 @@ import can
 import numpy as np
 
 from plant_emulator.core import EmulatorCore
-from plant_emulator.faults import Delivery
+from plant_emulator.faults import DeliveryQueue
 from pneusus_hil.can import e2e
 from pneusus_hil.can.codec import FramePacker
-from pneusus_hil.can.frames import DaemonState, ValveCommandFrame
-from pneusus_hil.can.transport import TransportConfig, open_bus
+from pneusus_hil.can.frames import ValveCommandFrame
 from pneusus_hil.errors import ConfigError
 
 MODES: tuple[str, ...] = ("lockstep", "realtime")
@@ -144,11 +141,6 @@ class RunReport:
         return {key: _json_value(value) for key, value in dataclasses.asdict(self).items()}
 
 
-def open_emulator_bus(config: TransportConfig) -> can.BusABC:
-    """The emulator's bus (the project transport factory)."""
-    return open_bus(config)
-
-
 def run_emulator(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
                  clock: Clock = time.monotonic, stop: threading.Event | None = None,
                  probe: PeriodProbe | None = None) -> RunReport:
@@ -185,8 +177,8 @@ def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
             _publish(core, bus, packer, report, expect=True)
             report.preroll_frames += 1
             wait_s = settings.command_timeout_s if alive else core.period_s
-            answer = _await_answer(core, bus, clock, min(wait_s, max(0.0, deadline - clock())))
-            if answer is not None and answer.daemon_state == DaemonState.ACTIVE:
+            _await_answer(core, bus, clock, min(wait_s, max(0.0, deadline - clock())))
+            if core.engaged_answer_pending:
                 report.engaged = True
                 break
             if clock() >= deadline or stop.is_set():
@@ -225,8 +217,7 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
     while not stop.is_set():
         if slot > 0:
             if preroll:
-                pending = core.pending_command
-                if pending is not None and pending.daemon_state == DaemonState.ACTIVE:
+                if core.engaged_answer_pending:
                     report.engaged, preroll = True, False
                 elif start + slot * period_s >= preroll_deadline:
                     preroll = False
@@ -257,12 +248,14 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
     return _finish(core, report, clock() - start)
 
 
-def write_results(core: EmulatorCore, report: RunReport, out_dir: Path) -> list[Path]:
-    """Write the KPIs, the true-state series and the run report; return the paths."""
+def write_results(core: EmulatorCore, report: RunReport, out_dir: Path,
+                  kpis: Mapping[str, float]) -> list[Path]:
+    """Write ``kpis`` (computed by the caller from :meth:`EmulatorCore.series`), the
+    true-state series and the run report; return the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
     kpi_path = out_dir / KPI_FILE
-    kpis = {key: _json_value(value) for key, value in core.kpis().items()}
-    kpi_path.write_text(json.dumps(kpis, indent=2, allow_nan=False) + "\n")
+    kpi_values = {key: _json_value(value) for key, value in kpis.items()}
+    kpi_path.write_text(json.dumps(kpi_values, indent=2, allow_nan=False) + "\n")
     series = core.series()
     series_path = out_dir / SERIES_FILE
     matrix = np.column_stack([series[name] for name in series]) if series else np.empty((0, 0))
@@ -303,27 +296,19 @@ class _Outbox:
 
     def __init__(self, clock: Clock) -> None:
         self._clock = clock
-        self._queue: list[tuple[float, int, Delivery]] = []
-        self._sequence = itertools.count()
+        self._queue = DeliveryQueue()
 
     def schedule(self, core: EmulatorCore, message: can.Message) -> None:
         faults = core.faults
         assert faults is not None
-        now_s = self._clock()
-        for delivery in faults.transmit(core.t_s, message.arbitration_id, bytes(message.data)):
-            self._push(now_s + delivery.delay_s, delivery)
-        for t_s, delivery in faults.babble(core.t_s, core.t_s + core.period_s):
-            self._push(now_s + t_s - core.t_s, delivery)
-
-    def _push(self, due_s: float, delivery: Delivery) -> None:
-        heapq.heappush(self._queue, (due_s, next(self._sequence), delivery))
+        self._queue.push_period(self._clock(), faults.period_frames(
+            core.t_s, core.period_s, message.arbitration_id, bytes(message.data)))
 
     def next_due_s(self) -> float | None:
-        return self._queue[0][0] if self._queue else None
+        return self._queue.next_due_s()
 
     def flush(self, bus: can.BusABC) -> None:
-        while self._queue and self._queue[0][0] <= self._clock():
-            _, _, delivery = heapq.heappop(self._queue)
+        for _, delivery in self._queue.pop_due(self._clock()):
             bus.send(can.Message(arbitration_id=delivery.arbitration_id, data=delivery.data,
                                  is_extended_id=False))
 

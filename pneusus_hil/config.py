@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -111,6 +112,21 @@ def reject_unknown_keys(
             raise ConfigError(
                 f"{prefix}{key}", values[key], f"unknown field; known: {allowed}", source
             )
+
+
+def path_field(
+    values: Mapping[str, Any], key: str, prefix: str, source: str | None, directory: Path
+) -> Path | None:
+    """The path in ``values[key]``, absolute or taken relative to ``directory`` (normalised);
+    absent or "" is ``None``."""
+    if key not in values:
+        return None
+    value = text(values[key], f"{prefix}{key}", source)
+    if not value:
+        return None
+    if "\x00" in value:
+        raise ConfigError(f"{prefix}{key}", value, "a file path (no NUL characters)", source)
+    return Path(os.path.normpath(directory / value))
 
 
 def replace_numbers(

@@ -169,14 +169,12 @@ class _Replay:
             t_s = float(message.timestamp)
             if message.is_rx:
                 self._close_iteration()
-                out: list[Frame] = []
-                if not message.is_error_frame:
-                    out = self.core.on_frame(t_s, message.arbitration_id, bytes(message.data))
-                self._open_iteration(t_s, out + self.core.on_tick(t_s))
+                received = None if message.is_error_frame else message
+                self._open_iteration(t_s, self.core.iterate(t_s, received))
                 continue
             if self._time_s is None or t_s != self._time_s:
                 self._close_iteration()
-                self._open_iteration(t_s, self.core.on_tick(t_s))
+                self._open_iteration(t_s, self.core.iterate(t_s))
             if message.arbitration_id == self.command_id and not message.is_error_frame:
                 self._recorded.append(self._decode(message))
         self._close_iteration()

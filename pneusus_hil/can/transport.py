@@ -70,6 +70,8 @@ class TransportConfig:
             raise ConfigError("can.channel", channel, "a multicast group (224.0.0.0/4, ff00::/8)")
         if self.interface == "loopback" and not is_loopback_host(channel):
             raise ConfigError("can.channel", channel, "a loopback host (127.0.0.1, ::1, localhost)")
+        if self.interface == "virtual" and not channel:
+            raise ConfigError("can.channel", channel, "a non-empty channel name")
 
     @property
     def resolved_channel(self) -> str:
@@ -104,15 +106,20 @@ class TransportConfig:
             arguments["port"] = config_helpers.integer(
                 table["port"], f"{prefix}port", low=1, high=65535, source=source)
         if "bitrate_bit_s" in table:
-            arguments["bitrate_bit_s"] = config_helpers.integer(
-                table["bitrate_bit_s"], f"{prefix}bitrate_bit_s", source=source)
+            bitrate = table["bitrate_bit_s"]
+            if isinstance(bitrate, bool) or bitrate not in BITRATES_BIT_S:
+                allowed = ", ".join(str(rate) for rate in BITRATES_BIT_S)
+                raise ConfigError(f"{prefix}bitrate_bit_s", bitrate, f"allowed: {allowed}",
+                                  source)
+            arguments["bitrate_bit_s"] = int(bitrate)
         if "receive_own_messages" in table:
             arguments["receive_own_messages"] = config_helpers.boolean(
                 table["receive_own_messages"], f"{prefix}receive_own_messages", source)
         try:
             return cls(**arguments)
         except ConfigError as error:
-            raise ConfigError(error.field, error.value, error.allowed, source) from None
+            field = prefix + error.field.removeprefix("can.")
+            raise ConfigError(field, error.value, error.allowed, source) from None
 
 
 def open_bus(config: TransportConfig) -> can.BusABC:

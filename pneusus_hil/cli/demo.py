@@ -87,7 +87,7 @@ def run(arguments: argparse.Namespace) -> int:
             text=True,
         )
         emulator_command = [
-            sys.executable, "-m", "plant_emulator",
+            sys.executable, "-m", "pneusus_hil.cli.emulator",
             "--scenario", arguments.scenario, "--rate-hz", str(rate_hz),
             "--mode", "realtime" if arguments.realtime else "lockstep",
             "--interface", "loopback", "--channel", "127.0.0.1", "--port", str(broker.port),

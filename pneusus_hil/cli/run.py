@@ -51,7 +51,7 @@ def run(arguments: argparse.Namespace) -> int:
             raise ConfigError("--duration-s", arguments.duration_s, "must be > 0")
     recording_id = None
     if arguments.recording_id is not None:
-        from pneusus_hil.telemetry.channel import checked_recording_id
+        from pneusus_hil.telemetry.stream import checked_recording_id
 
         recording_id = checked_recording_id("--recording-id", arguments.recording_id)
     summary = run_daemon(config, duration_s=duration_s, lockstep=arguments.lockstep,
@@ -61,12 +61,11 @@ def run(arguments: argparse.Namespace) -> int:
         f"daemon stopped: {summary.control_steps} control steps, {summary.engagements} "
         f"engagements, {summary.overruns} overruns, {summary.bus_errors} bus errors"
     )
-    if summary.handling_times_s:
-        handling_us = sorted(1e6 * value for value in summary.handling_times_s)
-        p50 = handling_us[len(handling_us) // 2]
-        p99 = handling_us[min(len(handling_us) - 1, (99 * len(handling_us)) // 100)]
-        print(f"loop timing: handling p50 {p50:.0f} us, p99 {p99:.0f} us, max "
-              f"{handling_us[-1]:.0f} us over {len(handling_us)} periods")
+    handling = summary.handling_times_s
+    if handling.count:
+        print(f"loop timing: handling p50 {1e6 * handling.quantile_s(0.5):.0f} us, p99 "
+              f"{1e6 * handling.quantile_s(0.99):.0f} us, max {1e6 * handling.maximum_s:.0f} us "
+              f"over {handling.count} periods")
     if summary.telemetry:
         print(summary.telemetry)
     return 0

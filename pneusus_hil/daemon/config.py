@@ -43,9 +43,6 @@ and what is allowed.
 
 from __future__ import annotations
 
-import ipaddress
-import os
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,39 +55,14 @@ from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
+from pneusus_hil.telemetry.sink import SinkSettings
 
-INTERFACES: tuple[str, ...] = ("socketcan", "udp_multicast", "loopback", "virtual")
-BITRATES_BIT_S: tuple[int, ...] = (125_000, 250_000, 500_000, 1_000_000)
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
-TELEMETRY_SINKS: tuple[str, ...] = ("off", "file", "url", "spawn")
 TABLES: tuple[str, ...] = (
     "bus", "daemon", "safety", "security", "estimator", "telemetry", "log", "emulator"
 )
 MAXIMUM_VOLTAGE_LIMIT_V = 10.0
 MAXIMUM_RATE_LIMIT_V_S = 1e6
-
-_SOCKETCAN_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_.-]{0,14}$")
-_TELEMETRY_URL = re.compile(r"^rerun(\+https?)?://[^\s/]+(/\S*)?$")
-_MEMORY_LIMIT = re.compile(r"^[0-9]+(\.[0-9]+)?(%|B|[KMGT]i?B)$")
-
-
-@dataclass(frozen=True)
-class BusSettings:
-    """Which CAN bus to open (``None`` channel or port: the interface's default)."""
-
-    interface: str = "loopback"
-    channel: str | None = None
-    port: int | None = None
-    bitrate_bit_s: int = 500_000
-
-    def transport_config(self) -> TransportConfig:
-        """This bus as the CAN layer describes it (for ``pneusus_hil.can.transport.open_bus``)."""
-        return TransportConfig(
-            interface=self.interface,
-            channel=self.channel,
-            port=self.port,
-            bitrate_bit_s=self.bitrate_bit_s,
-        )
 
 
 @dataclass(frozen=True)
@@ -135,16 +107,6 @@ class SecuritySettings:
 
 
 @dataclass(frozen=True)
-class TelemetrySettings:
-    """Where telemetry goes; only the field of the chosen sink is used."""
-
-    sink: str = "off"
-    path: Path | None = None
-    url: str | None = None
-    memory_limit: str = "1GB"
-
-
-@dataclass(frozen=True)
 class LogSettings:
     """Recording of the bus traffic (``None``: no recording)."""
 
@@ -155,12 +117,12 @@ class LogSettings:
 class DaemonConfig:
     """Everything ``pneusus-hil run`` needs; ``source`` is the file it came from."""
 
-    bus: BusSettings = field(default_factory=BusSettings)
+    bus: TransportConfig = field(default_factory=TransportConfig)
     daemon: DaemonSettings = field(default_factory=DaemonSettings)
     safety: SafetyGateSettings = field(default_factory=SafetyGateSettings)
     security: SecuritySettings = field(default_factory=SecuritySettings)
     estimator: VelocityEstimatorSettings = field(default_factory=VelocityEstimatorSettings)
-    telemetry: TelemetrySettings = field(default_factory=TelemetrySettings)
+    telemetry: SinkSettings = field(default_factory=SinkSettings)
     log: LogSettings = field(default_factory=LogSettings)
     source: str | None = None
 
@@ -199,56 +161,15 @@ def daemon_config_from_mapping(
         dict(tables["estimator"]), "estimator.", source
     )
     return DaemonConfig(
-        bus=_bus(tables["bus"], source),
+        bus=TransportConfig.from_table(tables["bus"], "bus.", source),
         daemon=_daemon(tables["daemon"], source, directory),
         safety=_safety(tables["safety"], source),
         security=_security(tables["security"], source, directory),
         estimator=estimator,
-        telemetry=_telemetry(tables["telemetry"], source, directory),
+        telemetry=SinkSettings.from_table(tables["telemetry"], "telemetry.", source, directory),
         log=_log(tables["log"], source, directory),
         source=source,
     )
-
-
-def _bus(values: Mapping[str, Any], source: str | None) -> BusSettings:
-    helpers.reject_unknown_keys(values, ("interface", "channel", "port", "bitrate_bit_s"), "bus.",
-                                source)
-    interface = helpers.choice(values.get("interface", "loopback"), "bus.interface", INTERFACES,
-                               source)
-    channel = None
-    if "channel" in values:
-        channel = helpers.text(values["channel"], "bus.channel", source)
-        _check_channel(interface, channel, source)
-    port = None
-    if "port" in values:
-        port = helpers.integer(values["port"], "bus.port", low=1, high=65535, source=source)
-    bitrate = values.get("bitrate_bit_s", 500_000)
-    if isinstance(bitrate, bool) or bitrate not in BITRATES_BIT_S:
-        allowed = ", ".join(str(rate) for rate in BITRATES_BIT_S)
-        raise ConfigError("bus.bitrate_bit_s", bitrate, f"allowed: {allowed}", source)
-    return BusSettings(interface, channel, port, int(bitrate))
-
-
-def _check_channel(interface: str, channel: str, source: str | None) -> None:
-    if interface == "socketcan" and not _SOCKETCAN_NAME.match(channel):
-        allowed = "a network device name such as can0 or vcan0"
-    elif interface == "udp_multicast" and not _is_address(channel, multicast=True):
-        allowed = "a multicast group in 224.0.0.0/4 or ff00::/8"
-    elif interface == "loopback" and not (channel == "localhost" or _is_address(channel)):
-        allowed = "a loopback host (127.0.0.1, ::1, localhost)"
-    elif interface == "virtual" and not channel:
-        allowed = "a non-empty channel name"
-    else:
-        return
-    raise ConfigError("bus.channel", channel, f"for interface {interface}: {allowed}", source)
-
-
-def _is_address(text: str, multicast: bool = False) -> bool:
-    try:
-        address = ipaddress.ip_address(text)
-    except ValueError:
-        return False
-    return address.is_multicast if multicast else address.is_loopback
 
 
 def _daemon(values: Mapping[str, Any], source: str | None, directory: Path) -> DaemonSettings:
@@ -261,7 +182,7 @@ def _daemon(values: Mapping[str, Any], source: str | None, directory: Path) -> D
         allowed = ", ".join(str(value) for value in CONTROL_RATES_HZ)
         raise ConfigError("daemon.rate_hz", rate, f"allowed: {allowed} (Hz)", source)
     return DaemonSettings(
-        dbc_path=_path(values, "dbc", "daemon.", source, directory),
+        dbc_path=helpers.path_field(values, "dbc", "daemon.", source, directory),
         rate_hz=int(rate),
         controller=helpers.choice(values.get("controller", defaults.controller),
                                   "daemon.controller", CONTROLLER_NAMES, source),
@@ -292,8 +213,8 @@ def _safety(values: Mapping[str, Any], source: str | None) -> SafetyGateSettings
 def _security(values: Mapping[str, Any], source: str | None, directory: Path) -> SecuritySettings:
     helpers.reject_unknown_keys(values, ("key_path", "freshness_path", "verify_attempts"),
                                 "security.", source)
-    key_path = _path(values, "key_path", "security.", source, directory)
-    freshness_path = _path(values, "freshness_path", "security.", source, directory)
+    key_path = helpers.path_field(values, "key_path", "security.", source, directory)
+    freshness_path = helpers.path_field(values, "freshness_path", "security.", source, directory)
     if key_path is not None and freshness_path is None:
         raise ConfigError("security.freshness_path", values.get("freshness_path", ""),
                           "required with security.key_path (freshness survives a restart)",
@@ -307,52 +228,9 @@ def _security(values: Mapping[str, Any], source: str | None, directory: Path) ->
                             verify_attempts=attempts)
 
 
-def _telemetry(
-    values: Mapping[str, Any], source: str | None, directory: Path
-) -> TelemetrySettings:
-    helpers.reject_unknown_keys(values, ("sink", "path", "url", "memory_limit"), "telemetry.",
-                                source)
-    sink = helpers.choice(values.get("sink", "off"), "telemetry.sink", TELEMETRY_SINKS, source)
-    path = _path(values, "path", "telemetry.", source, directory)
-    if path is not None and path.suffix != ".rrd":
-        raise ConfigError("telemetry.path", str(path), "a Rerun recording file ending in .rrd",
-                          source)
-    if sink == "file" and path is None:
-        raise ConfigError("telemetry.path", values.get("path", ""),
-                          'required when telemetry.sink = "file"', source)
-    url = helpers.text(values["url"], "telemetry.url", source) if "url" in values else ""
-    if url and not _TELEMETRY_URL.match(url):
-        raise ConfigError("telemetry.url", url,
-                          "a Rerun gRPC URL such as rerun+http://127.0.0.1:9876/proxy", source)
-    if sink == "url" and not url:
-        raise ConfigError("telemetry.url", values.get("url", ""),
-                          'required when telemetry.sink = "url"', source)
-    memory_limit = helpers.text(values.get("memory_limit", "1GB"), "telemetry.memory_limit",
-                                source)
-    if not _MEMORY_LIMIT.match(memory_limit):
-        raise ConfigError("telemetry.memory_limit", memory_limit,
-                          "a size such as 512MB, 2GB or a share such as 25%", source)
-    return TelemetrySettings(sink=sink, path=path, url=url or None, memory_limit=memory_limit)
-
-
 def _log(values: Mapping[str, Any], source: str | None, directory: Path) -> LogSettings:
     helpers.reject_unknown_keys(values, ("candump",), "log.", source)
-    path = _path(values, "candump", "log.", source, directory)
+    path = helpers.path_field(values, "candump", "log.", source, directory)
     if path is not None and path.suffix != ".log":
         raise ConfigError("log.candump", str(path), "a candump file ending in .log", source)
     return LogSettings(candump_path=path)
-
-
-def _path(
-    values: Mapping[str, Any], key: str, prefix: str, source: str | None, directory: Path
-) -> Path | None:
-    """The path in ``values[key]``, absolute or taken relative to ``directory`` (normalised);
-    absent or "" is ``None``."""
-    if key not in values:
-        return None
-    text = helpers.text(values[key], f"{prefix}{key}", source)
-    if not text:
-        return None
-    if "\x00" in text:
-        raise ConfigError(f"{prefix}{key}", text, "a file path (no NUL characters)", source)
-    return Path(os.path.normpath(directory / text))

@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from pneusus_hil.can.codec import Codec, CodecError
 from pneusus_hil.can.frames import (
@@ -58,9 +59,16 @@ from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
+from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.model_based import estimator_for
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
-from pneusus_hil.sim.measurement import measurement_from_estimate
+
+
+class ReceivedFrame(Protocol):
+    """A frame as it came off the bus (a ``can.Message`` is one)."""
+
+    arbitration_id: int
+    data: bytes | bytearray
 
 
 @dataclass(frozen=True)
@@ -170,6 +178,15 @@ class DaemonCore:
         return self.state_machine.state
 
     # --- inputs --------------------------------------------------------------------------
+    def iterate(self, t_s: float, message: ReceivedFrame | None = None) -> list[Frame]:
+        """One loop iteration at monotonic time ``t_s``: the received ``message`` (if any),
+        then the watchdog and status schedule. Returns every frame to send now. This is the
+        one driver of the core: the service, replay, the fault bench and the benchmarks call
+        it exactly like this."""
+        out = [] if message is None else self.on_frame(t_s, message.arbitration_id,
+                                                       bytes(message.data))
+        return out + self.on_tick(t_s)
+
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes) -> list[Frame]:
         """One received frame at monotonic time ``t_s``; returns the frames to send now."""
         if arbitration_id == self._request_id:

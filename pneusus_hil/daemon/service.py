@@ -19,6 +19,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import FrameType
 
@@ -27,13 +28,13 @@ import can
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec, FramePacker
 from pneusus_hil.can.frames import SensorFrame
 from pneusus_hil.can.recording import FrameRecorder
-from pneusus_hil.can.transport import TransportConfig, open_bus
+from pneusus_hil.can.transport import open_bus
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.authentication import open_request_verifier
 from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+from pneusus_hil.daemon.timing import DurationHistogram
 from pneusus_hil.telemetry.probes import DaemonProbe
-from pneusus_hil.telemetry.sink import SinkSettings
 
 _MAXIMUM_WAIT_S = 0.05
 #: Lock-step: wall-clock silence after which the frame time advances (the watchdog still works).
@@ -50,7 +51,8 @@ class DaemonSummary:
     overruns: int = 0
     control_steps: int = 0
     engagements: int = 0
-    handling_times_s: list[float] = field(default_factory=list)
+    handling_times_s: DurationHistogram = field(default_factory=DurationHistogram)
+    """Time spent handling each sensor frame (bounded: a histogram, not a list)."""
     telemetry: str = ""
     """The telemetry's one-line report (rows written or lost); "" when it is off."""
 
@@ -68,16 +70,6 @@ def core_settings_from(config: DaemonConfig) -> CoreSettings:
     )
 
 
-def transport_from(config: DaemonConfig) -> TransportConfig:
-    """The bus to open, from the ``[bus]`` table."""
-    return TransportConfig(
-        interface=config.bus.interface,
-        channel=config.bus.channel,
-        port=config.bus.port,
-        bitrate_bit_s=config.bus.bitrate_bit_s,
-    )
-
-
 def run_daemon(
     config: DaemonConfig,
     stop: threading.Event | None = None,
@@ -85,6 +77,7 @@ def run_daemon(
     lockstep: bool = False,
     recording_id: str | None = None,
     send_blueprint: bool = True,
+    clock: Callable[[], float] = time.monotonic,
 ) -> DaemonSummary:
     """Run until ``stop`` is set, SIGTERM/SIGINT arrives or ``duration_s`` has passed.
 
@@ -96,6 +89,7 @@ def run_daemon(
     Telemetry (``[telemetry]``): one probe call per iteration copies a row into a block for
     a separate logger process; ``recording_id`` joins the emulator's recording,
     ``send_blueprint`` sends the viewer layout (one process per recording does).
+    ``clock`` is the monotonic clock in s (injected, as the emulator's).
     """
     codec = Codec.from_dbc(config.daemon.dbc_path or DEFAULT_DBC_PATH)
     verifier, freshness = open_request_verifier(config.security, codec, config.source)
@@ -106,7 +100,7 @@ def run_daemon(
     # Before joining the bus: frames queued while the logger process starts would be a backlog.
     telemetry = _open_telemetry(config, recording_id, send_blueprint)
     try:
-        bus = open_bus(transport_from(config))
+        bus = open_bus(config.bus)
     except BaseException:
         if telemetry is not None:
             telemetry.close()
@@ -116,13 +110,13 @@ def run_daemon(
               "rejected, so the daemon never engages", file=sys.stderr, flush=True)
     recorder = FrameRecorder.open([config.log.candump_path]) if config.log.candump_path else None
     summary = DaemonSummary()
-    start_s = time.monotonic()
+    start_s = clock()
     sensor_id = codec.spec(SensorFrame).arbitration_id
     frame_time_s = 0.0
     last_activity_s = 0.0
     try:
         while not stop.is_set():
-            now_s = time.monotonic() - start_s
+            now_s = clock() - start_s
             if duration_s is not None and now_s >= duration_s:
                 break
             wait_s = min(max(core.next_deadline_s() - now_s, 0.0), _MAXIMUM_WAIT_S)
@@ -134,7 +128,7 @@ def run_daemon(
                 summary.bus_errors += 1
                 message = None
             handling_started = time.perf_counter()
-            now_s = time.monotonic() - start_s
+            now_s = clock() - start_s
             if lockstep:
                 wall_s = now_s
                 if message is not None and message.arbitration_id == sensor_id:
@@ -144,15 +138,15 @@ def run_daemon(
                     frame_time_s += wall_s - last_activity_s
                     last_activity_s = wall_s
                 now_s = frame_time_s
-            out = []
-            if message is not None and not message.is_error_frame:
+            if message is not None and message.is_error_frame:
+                message = None
+            if message is not None:
                 summary.received_frames += 1
                 if recorder is not None:
                     recorder.record(message, now_s)
-                out = core.on_frame(now_s, message.arbitration_id, bytes(message.data))
-                if freshness is not None and verifier is not None:
-                    freshness.save(verifier.latest_freshness_value)
-            out += core.on_tick(now_s)
+            out = core.iterate(now_s, message)
+            if message is not None and freshness is not None and verifier is not None:
+                freshness.save(verifier.latest_freshness_value)
             for frame in out:
                 packed = packer.pack(frame, now_s)
                 try:
@@ -164,7 +158,7 @@ def run_daemon(
                     recorder.record(packed, now_s)
             if out and message is not None:
                 handling_s = time.perf_counter() - handling_started
-                summary.handling_times_s.append(handling_s)
+                summary.handling_times_s.add(handling_s)
                 if handling_s > core.period_s:
                     core.counters.overruns += 1
             if telemetry is not None:
@@ -184,12 +178,9 @@ def run_daemon(
 def _open_telemetry(config: DaemonConfig, recording_id: str | None,
                     send_blueprint: bool) -> DaemonProbe | None:
     """The telemetry probe of ``[telemetry]`` (``None`` when the sink is off)."""
-    from pneusus_hil.telemetry.channel import new_recording_id
+    from pneusus_hil.telemetry.stream import new_recording_id
 
-    settings = config.telemetry
-    sink = SinkSettings(kind=settings.sink, path=settings.path, url=settings.url,
-                        memory_limit=settings.memory_limit)
-    return DaemonProbe.open(sink, recording_id or new_recording_id(), send_blueprint,
+    return DaemonProbe.open(config.telemetry, recording_id or new_recording_id(), send_blueprint,
                             float(config.daemon.rate_hz),
                             ControllerParameters().desired_height_m)
 

@@ -11,8 +11,9 @@ Per control period k (period ``T``), in bench time ``[tau_k, tau_k + T)``:
 1. the sensor frame of the plant state at t_k is packed (E2E counter and CRC), passed through
    the bus faults and scheduled for delivery ``tau_k + delay``; babbling frames of the period
    are scheduled at their own times;
-2. the daemon core gets every delivery at its time (``on_frame``) and a watchdog tick
-   (``on_tick``) at ``ticks_per_period`` evenly spaced times (deliveries first at equal times);
+2. the daemon core iterates (:meth:`DaemonCore.iterate`, as in the service) on every delivery
+   at its time and, without a frame, at ``ticks_per_period`` evenly spaced times (deliveries
+   first at equal times);
 3. every command it returns reaches the emulator at the same bench time; the emulator applies
    the latest valid one of the period and holds it by its hold rule (real-time semantics: any
    valid command counts, not only the answer to this period's frame);
@@ -24,17 +25,16 @@ frames and do not delay them. The command path has no faults.
 
 from __future__ import annotations
 
-import heapq
-import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant_emulator.core import EmulatorCore, plant_kpis
-from plant_emulator.faults import Delivery, FaultInjector, injector_for
+from plant_emulator.core import EmulatorCore
+from plant_emulator.faults import Delivery, DeliveryQueue, FaultInjector, injector_for
 from pneusus_hil.can.codec import Codec, FramePacker
-from pneusus_hil.can.frames import DaemonState, SensorFrame, ValveCommandFrame
+from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+from pneusus_hil.sim.comparison import plant_kpis
 from pneusus_hil.sim.scenario import Scenario
 
 
@@ -100,8 +100,7 @@ class BackToBackBench:
         self._sensor_packer = FramePacker(self.codec)
         self._command_packer = FramePacker(self.codec)
         self._sensor_id = self.codec.spec(SensorFrame).arbitration_id
-        self._queue: list[tuple[float, int, Delivery]] = []
-        self._sequence = itertools.count()
+        self._queue = DeliveryQueue()
         self._states = np.zeros(self.emulator.step_count, dtype=int)
 
     def run(self) -> BenchRun:
@@ -110,8 +109,7 @@ class BackToBackBench:
         while True:
             self._exchange(tau_s, None)
             tau_s += self.period_s
-            pending = self.emulator.pending_command
-            if pending is not None and pending.daemon_state is DaemonState.ACTIVE:
+            if self.emulator.engaged_answer_pending:
                 break
             self.emulator.discard_pending()
             if tau_s > self.settings.preroll_limit_s:
@@ -134,28 +132,19 @@ class BackToBackBench:
         message = self._sensor_packer.pack(self.emulator.sensor_frame())
         data = bytes(message.data)
         if self.injector is None or plant_t_s is None:
-            deliveries = [Delivery(0.0, self._sensor_id, data)]
+            frames = [(0.0, Delivery(0.0, self._sensor_id, data))]
         else:
-            deliveries = self.injector.transmit(plant_t_s, self._sensor_id, data)
-            for t_s, frame in self.injector.babble(plant_t_s, plant_t_s + self.period_s):
-                self._schedule(tau_s + (t_s - plant_t_s), frame)
-        for delivery in deliveries:
-            self._schedule(tau_s + delivery.delay_s, delivery)
+            frames = self.injector.period_frames(plant_t_s, self.period_s, self._sensor_id, data)
+        self._queue.push_period(tau_s, frames)
         ticks = self.settings.ticks_per_period
         for index in range(ticks):
             tick_s = tau_s + index * self.period_s / ticks
-            while self._queue and self._queue[0][0] <= tick_s:
-                at_s, _, delivery = heapq.heappop(self._queue)
-                self._route(at_s, self.core.on_frame(at_s, delivery.arbitration_id,
-                                                     delivery.data))
-            self._route(tick_s, self.core.on_tick(tick_s))
+            for at_s, delivery in self._queue.pop_due(tick_s):
+                self._route(at_s, self.core.iterate(at_s, delivery))
+            self._route(tick_s, self.core.iterate(tick_s))
         end_s = tau_s + self.period_s
-        while self._queue and self._queue[0][0] < end_s:
-            at_s, _, delivery = heapq.heappop(self._queue)
-            self._route(at_s, self.core.on_frame(at_s, delivery.arbitration_id, delivery.data))
-
-    def _schedule(self, at_s: float, delivery: Delivery) -> None:
-        heapq.heappush(self._queue, (at_s, next(self._sequence), delivery))
+        for at_s, delivery in self._queue.pop_due(end_s, inclusive=False):
+            self._route(at_s, self.core.iterate(at_s, delivery))
 
     def _route(self, tau_s: float, frames: list) -> None:
         for frame in frames:

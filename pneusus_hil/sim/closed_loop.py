@@ -15,29 +15,10 @@ from typing import Protocol
 
 import numpy as np
 
-from plant_emulator.integrator import rk4_hold, substeps_for
 from plant_emulator.model import QuarterCar, State
+from plant_emulator.stepper import PlantStepper
 from pneusus_hil.control.base import Controller, Measurement
 from pneusus_hil.sim.scenario import Scenario
-
-#: Columns every run records, in SI units.
-PLANT_COLUMNS: tuple[str, ...] = (
-    "time_s",
-    "body_height_m",
-    "body_velocity_m_s",
-    "wheel_height_m",
-    "wheel_velocity_m_s",
-    "bellow_pressure_pa",
-    "road_height_m",
-    "sprung_mass_kg",
-    "body_acceleration_m_s2",
-    "relative_suspension_deflection",
-    "relative_tire_force",
-    "valve_voltage_v",
-)
-
-#: A state beyond these magnitudes counts as divergence (m, m/s, m, m/s, Pa).
-_RUNAWAY_LIMITS = (1.0, 50.0, 1.0, 50.0, 1e8)
 
 
 class MeasurementPath(Protocol):
@@ -95,58 +76,32 @@ def run_closed_loop(
     daemon's safety gate and the command's wire quantisation, so the offline loop can reproduce
     the HIL command path exactly.
     """
-    duration = scenario.duration_s if duration_s is None else duration_s
-    period_s = 1.0 / rate_hz
-    step_count = round(duration * rate_hz) + 1
-    substeps = substeps_for(period_s, scenario.maximum_plant_step_s)
-    plant = QuarterCar(scenario.plant, scenario.road, scenario.mass)
+    stepper = PlantStepper(scenario, 1.0 / rate_hz, duration_s)
+    plant = stepper.plant
     path = measurement_path or FullStateMeasurement()
     path.reset()
     controller.reset()
-    columns: dict[str, np.ndarray] = {name: np.full(step_count, np.nan) for name in PLANT_COLUMNS}
+    step_count = stepper.step_count
     signal_columns: dict[str, np.ndarray] = {}
-    state: State = scenario.initial_state
-    divergence_time: float | None = None
-    reason = ""
     report_every = max(1, step_count // 20)
-    recorded = 0
-    for index in range(step_count):
-        t_s = index * period_s
-        if not _state_is_sane(state):
-            divergence_time, reason = t_s, "plant state non-finite or runaway"
-            break
-        output = controller.step(t_s, path.measure(t_s, state, plant))
+    while not stepper.finished and stepper.check():
+        index, t_s = stepper.index, stepper.t_s
+        output = controller.step(t_s, path.measure(t_s, stepper.state, plant))
         if not output.valid or not math.isfinite(output.valve_voltage_v):
-            divergence_time, reason = t_s, "controller computation non-finite"
+            stepper.diverge(t_s, "controller computation non-finite")
             break
         voltage = output.valve_voltage_v if actuator is None else actuator(output.valve_voltage_v)
-        derived = plant.outputs(t_s, state)
-        row = (
-            t_s,
-            *state,
-            derived.road_height_m,
-            derived.sprung_mass_kg,
-            derived.body_acceleration_m_s2,
-            derived.relative_suspension_deflection,
-            derived.relative_tire_force,
-            voltage,
-        )
-        for name, value in zip(PLANT_COLUMNS, row, strict=True):
-            columns[name][index] = value
         for name, value in output.signals.items():
             column = signal_columns.get(name)
             if column is None:
                 column = signal_columns[name] = np.full(step_count, np.nan)
             column[index] = value
-        recorded = index + 1
-        try:
-            state = rk4_hold(plant.derivative, t_s, state, voltage, period_s, substeps)
-        except (ArithmeticError, ValueError):
-            divergence_time, reason = t_s + period_s, "plant integration overflowed"
-            break
+        stepper.advance(voltage)
         if progress is not None and index % report_every == 0:
             progress(index / step_count)
-    series = {name: values[:recorded] for name, values in {**columns, **signal_columns}.items()}
+    recorded = stepper.index
+    series = {**stepper.series(),
+              **{name: values[:recorded] for name, values in signal_columns.items()}}
     # KPIs judge the plant, not what the controller believed: the controller's own e1 (from its
     # measurement path) is kept as measured_tracking_error_m, tracking_error_m is the true one.
     if "tracking_error_m" in series:
@@ -157,14 +112,7 @@ def run_closed_loop(
         scenario=scenario.name,
         rate_hz=rate_hz,
         series=series,
-        divergence_time_s=divergence_time,
-        divergence_reason=reason,
-        metadata={"plant_substeps": float(substeps), "duration_s": duration},
-    )
-
-
-def _state_is_sane(state: State) -> bool:
-    return all(
-        math.isfinite(value) and abs(value) < limit
-        for value, limit in zip(state, _RUNAWAY_LIMITS, strict=True)
+        divergence_time_s=stepper.divergence_time_s,
+        divergence_reason=stepper.divergence_reason,
+        metadata={"plant_substeps": float(stepper.substeps), "duration_s": stepper.duration_s},
     )

@@ -53,6 +53,18 @@ def kpi_settings_for(scenario: Scenario) -> KpiSettings:
     )
 
 
+def plant_kpis(
+    series: Mapping[str, np.ndarray], scenario: Scenario, divergence_time_s: float | None = None
+) -> dict[str, float]:
+    """``compute_kpis`` of true-state series (an emulator's or a bench's), with the true
+    tracking error x1 - x_d (m), so they are measured as an offline run is."""
+    columns = dict(series)
+    columns["tracking_error_m"] = (
+        np.asarray(series["body_height_m"], dtype=float) - scenario.controller.desired_height_m
+    )
+    return compute_kpis(columns, kpi_settings_for(scenario), divergence_time_s)
+
+
 def run_comparison(
     scenario: Scenario,
     controllers: Sequence[str],

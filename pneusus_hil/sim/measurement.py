@@ -16,12 +16,9 @@ from collections.abc import Callable
 
 from plant_emulator.model import QuarterCar, State
 from pneusus_hil.control.base import Measurement
+from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.model_based import ModelBasedEstimator
-from pneusus_hil.estimation.velocity import (
-    VelocityEstimate,
-    VelocityEstimator,
-    VelocityEstimatorSettings,
-)
+from pneusus_hil.estimation.velocity import VelocityEstimator, VelocityEstimatorSettings
 
 Quantizer = Callable[[float], float]
 
@@ -75,22 +72,3 @@ class SensorMeasurement:
         else:
             estimate = self.estimator.update(body_m, wheel_m, self.period_s)
         return measurement_from_estimate(estimate, pressure_pa)
-
-
-def measurement_from_estimate(estimate: VelocityEstimate, bellow_pressure_pa: float) -> Measurement:
-    """The controller's measurement: filtered heights and estimated velocities, mass unknown.
-
-    The estimator's filtered heights are used rather than the raw quantised ones: the
-    command-filtered controllers differentiate their virtual controls twice, and a raw
-    quantisation step in x1 becomes a spike in x3c' (the model-based estimator's body height
-    is moreover conditioned so that its second difference is the velocity's first difference).
-    The daemon builds its measurement with this same function.
-    """
-    return Measurement(
-        body_height_m=estimate.body_height_m,
-        body_velocity_m_s=estimate.body_velocity_m_s,
-        wheel_height_m=estimate.wheel_height_m,
-        wheel_velocity_m_s=estimate.wheel_velocity_m_s,
-        bellow_pressure_pa=bellow_pressure_pa,
-        sprung_mass_kg=None,
-    )

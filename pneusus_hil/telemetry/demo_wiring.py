@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.telemetry.channel import new_recording_id
-from pneusus_hil.telemetry.sink import SINKS, spawn_viewer, viewer_executable
+from pneusus_hil.telemetry.sink import SINKS, SinkSettings, spawn_viewer, viewer_executable
+from pneusus_hil.telemetry.stream import new_recording_id
 
 RECORDING_FILE = "telemetry.rrd"
 PARTS_DIRECTORY = "telemetry"
@@ -105,13 +105,11 @@ class DemoTelemetry:
 
 
 def _validate(sink: str, url: str | None, memory_limit: str) -> None:
-    from pneusus_hil.daemon.config import daemon_config_from_mapping
-
     table = {"sink": "url" if sink == "url" else "off", "memory_limit": memory_limit}
     if url is not None:
         table["url"] = url
     try:
-        daemon_config_from_mapping({"telemetry": table})
+        SinkSettings.from_table(table)
     except ConfigError as error:
         option = "--telemetry-url" if error.field == "telemetry.url" else (
             "--telemetry-memory-limit")

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pneusus_hil.sim.closed_loop import PLANT_COLUMNS
-
 APPLICATION_ID = "pneusus-hil"
 """Rerun application id of every pneusus-hil process (daemon and emulator share it)."""
 
@@ -168,14 +166,29 @@ DAEMON_LAYOUT = Layout(
     ),
 )
 
+EMULATOR_PLANT_COLUMNS: tuple[str, ...] = (
+    "time_s",
+    "body_height_m",
+    "body_velocity_m_s",
+    "wheel_height_m",
+    "wheel_velocity_m_s",
+    "bellow_pressure_pa",
+    "road_height_m",
+    "body_acceleration_m_s2",
+    "relative_suspension_deflection",
+    "relative_tire_force",
+    "valve_voltage_v",
+)
+"""The columns of the emulator's recorded rows (``emulator_series.csv``, named as the plant
+stepper's columns, the voltage as applied) that its telemetry shows."""
+
 EMULATOR_COLUMNS: tuple[str, ...] = (
-    *PLANT_COLUMNS,
+    *EMULATOR_PLANT_COLUMNS,
     "missed_period_count",
     "invalid_command_count",
     "unanswered_command_count",
 )
-"""One plant period: the emulator's recorded row (the columns of ``emulator_series.csv``, the
-voltage as applied) and its command counters."""
+"""One plant period: the shown plant columns and the emulator's command counters."""
 
 EMULATOR_LAYOUT = Layout(
     source="emulator",

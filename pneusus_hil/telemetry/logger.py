@@ -18,7 +18,6 @@ import numpy as np
 import rerun as rr
 
 from pneusus_hil.telemetry import quarter_car
-from pneusus_hil.telemetry.channel import StreamSettings
 from pneusus_hil.telemetry.layout import (
     BLUE,
     DAEMON_TIMELINE,
@@ -36,6 +35,7 @@ from pneusus_hil.telemetry.sink import (
     unreachable_reason,
     viewer_address,
 )
+from pneusus_hil.telemetry.stream import StreamSettings
 
 _POLL_S = 0.25
 _MAXIMUM_MERGED_ROWS = 4096

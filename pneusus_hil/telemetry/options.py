@@ -1,8 +1,8 @@
 """Telemetry options of ``pneusus-emulator`` (the daemon takes the same from ``[telemetry]``).
 
-Validation is the daemon configuration's own (:func:`pneusus_hil.daemon.config
-.daemon_config_from_mapping`), so both processes accept exactly the same sinks, paths, URLs and
-memory limits; an error names the option.
+Validation is :meth:`SinkSettings.from_table`, the daemon configuration's own, so both
+processes accept exactly the same sinks, paths, URLs and memory limits; an error names the
+option.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import argparse
 from pathlib import Path
 
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.telemetry.channel import checked_recording_id, new_recording_id
 from pneusus_hil.telemetry.sink import SINKS, SinkSettings
+from pneusus_hil.telemetry.stream import checked_recording_id, new_recording_id
 
 _OPTION_OF_FIELD = {
     "telemetry.sink": "--telemetry",
@@ -40,8 +40,6 @@ def add_telemetry_options(parser: argparse.ArgumentParser) -> None:
 
 def telemetry_from_options(arguments: argparse.Namespace) -> tuple[SinkSettings, str, bool]:
     """The sink, the recording id and whether to send the blueprint; ConfigError if invalid."""
-    from pneusus_hil.daemon.config import daemon_config_from_mapping
-
     table: dict[str, str] = {"sink": arguments.telemetry,
                              "memory_limit": arguments.telemetry_memory_limit}
     if arguments.telemetry_path is not None:
@@ -49,12 +47,10 @@ def telemetry_from_options(arguments: argparse.Namespace) -> tuple[SinkSettings,
     if arguments.telemetry_url is not None:
         table["url"] = arguments.telemetry_url
     try:
-        settings = daemon_config_from_mapping({"telemetry": table}, base=Path.cwd()).telemetry
+        sink = SinkSettings.from_table(table, directory=Path.cwd())
     except ConfigError as error:
         option = _OPTION_OF_FIELD.get(error.field, error.field)
         raise ConfigError(option, error.value, error.allowed) from None
     recording_id = (new_recording_id() if arguments.recording_id is None
                     else checked_recording_id("--recording-id", arguments.recording_id))
-    sink = SinkSettings(kind=settings.sink, path=settings.path, url=settings.url,
-                        memory_limit=settings.memory_limit)
     return sink, recording_id, bool(arguments.telemetry_blueprint)

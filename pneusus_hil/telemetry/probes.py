@@ -14,8 +14,10 @@ import time
 from typing import Any
 
 from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
-from pneusus_hil.telemetry.channel import StreamSettings, TelemetryChannel, TelemetryReport
+from pneusus_hil.telemetry.channel import TelemetryChannel, TelemetryReport
+from pneusus_hil.telemetry.layout import EMULATOR_PLANT_COLUMNS
 from pneusus_hil.telemetry.sink import SinkSettings
+from pneusus_hil.telemetry.stream import StreamSettings
 
 NAN = math.nan
 _NO_SIGNALS: dict[str, float] = {}
@@ -191,10 +193,8 @@ class EmulatorProbe:
             return  # diverged: nothing recorded
         self._last_index = index
         if self._columns is None:
-            from pneusus_hil.sim.closed_loop import PLANT_COLUMNS
-
-            # The core's recorded series (one array per column, allocated once per run).
-            self._columns = [core._columns[name] for name in PLANT_COLUMNS]
+            # The core's recorded columns (one array per column, allocated once per run).
+            self._columns = [core.stepper.column_buffer(name) for name in EMULATOR_PLANT_COLUMNS]
         row = [column[index - 1] for column in self._columns]
         row += (core.missed_periods, core.invalid_commands, core.unanswered_commands)
         self.channel.append(row)

@@ -11,19 +11,28 @@ off with a reason, and the rows are counted as lost instead of buffered.
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlsplit
+
+from pneusus_hil import config as helpers
+from pneusus_hil.errors import ConfigError
 
 SINKS: tuple[str, ...] = ("off", "file", "url", "spawn")
 DEFAULT_VIEWER_PORT = 9876
 REACHABILITY_TIMEOUT_S = 0.3
 """One TCP connect attempt; a refused loopback port answers at once."""
 SPAWN_READY_TIMEOUT_S = 10.0
+
+_TELEMETRY_URL = re.compile(r"^rerun(\+https?)?://[^\s/]+(/\S*)?$")
+_MEMORY_LIMIT = re.compile(r"^[0-9]+(\.[0-9]+)?(%|B|[KMGT]i?B)$")
 
 
 @dataclass(frozen=True)
@@ -51,6 +60,36 @@ class SinkSettings:
             raise ValueError("telemetry sink file needs a path")
         if self.kind == "url" and not self.url:
             raise ValueError("telemetry sink url needs a URL")
+
+    @classmethod
+    def from_table(cls, values: Mapping[str, Any], prefix: str = "telemetry.",
+                   source: str | None = None, directory: Path | None = None) -> SinkSettings:
+        """Validate a ``[telemetry]`` table (``sink``, ``path``, ``url``, ``memory_limit``);
+        relative paths are taken relative to ``directory`` (default: the working directory).
+        Errors are :class:`~pneusus_hil.errors.ConfigError` naming ``prefix + key``."""
+        helpers.reject_unknown_keys(values, ("sink", "path", "url", "memory_limit"), prefix,
+                                    source)
+        kind = helpers.choice(values.get("sink", "off"), f"{prefix}sink", SINKS, source)
+        path = helpers.path_field(values, "path", prefix, source, directory or Path.cwd())
+        if path is not None and path.suffix != ".rrd":
+            raise ConfigError(f"{prefix}path", str(path), "a Rerun recording file ending in .rrd",
+                              source)
+        if kind == "file" and path is None:
+            raise ConfigError(f"{prefix}path", values.get("path", ""),
+                              'required when telemetry.sink = "file"', source)
+        url = helpers.text(values["url"], f"{prefix}url", source) if "url" in values else ""
+        if url and not _TELEMETRY_URL.match(url):
+            raise ConfigError(f"{prefix}url", url,
+                              "a Rerun gRPC URL such as rerun+http://127.0.0.1:9876/proxy", source)
+        if kind == "url" and not url:
+            raise ConfigError(f"{prefix}url", values.get("url", ""),
+                              'required when telemetry.sink = "url"', source)
+        memory_limit = helpers.text(values.get("memory_limit", "1GB"), f"{prefix}memory_limit",
+                                    source)
+        if not _MEMORY_LIMIT.match(memory_limit):
+            raise ConfigError(f"{prefix}memory_limit", memory_limit,
+                              "a size such as 512MB, 2GB or a share such as 25%", source)
+        return cls(kind=kind, path=path, url=url or None, memory_limit=memory_limit)
 
     @property
     def enabled(self) -> bool:

@@ -35,14 +35,14 @@ def test_ecu_example() -> None:
     assert config.daemon.rate_hz == 500 and config.daemon.controller == "proposed"
     assert not config.daemon.auto_engage
     assert config.daemon.valid_periods_to_recover == 50
-    assert config.telemetry.sink == "off" and config.log.candump_path is None
+    assert config.telemetry.kind == "off" and config.log.candump_path is None
     assert config.source == str(EXAMPLES / "ecu.toml")
 
 
 def test_hil_bench_example() -> None:
     config = load_daemon_config(EXAMPLES / "hil-bench.toml")
     assert config.bus.interface == "socketcan" and config.daemon.auto_engage
-    assert config.telemetry.sink == "file"
+    assert config.telemetry.kind == "file"
     assert config.telemetry.path == Path("/var/lib/pneusus-hil/bench.rrd")
     assert config.log.candump_path == Path("/var/log/pneusus-hil/bench-candump.log")
 
@@ -55,7 +55,7 @@ def test_ci_example_points_at_the_repository_dbc() -> None:
     assert config.daemon.dbc_path == REPOSITORY / "dbc" / "pneusus.dbc"
     assert config.log.candump_path == REPOSITORY / "out" / "ci" / "candump.log"
     config.check_paths()  # the DBC exists
-    assert config.bus.transport_config().description == "udp_multicast 239.74.163.2:43113"
+    assert config.bus.description == "udp_multicast 239.74.163.2:43113"
 
 
 def test_empty_file_gives_the_documented_defaults(tmp_path: Path) -> None:
@@ -69,7 +69,7 @@ def test_empty_file_gives_the_documented_defaults(tmp_path: Path) -> None:
     assert config.daemon.sensor_timeout_periods == 3.0
     assert config.safety == SafetyGateSettings(10.0, 5000.0)
     assert config.estimator == VelocityEstimatorSettings()
-    assert config.telemetry.sink == "off" and config.telemetry.memory_limit == "1GB"
+    assert config.telemetry.kind == "off" and config.telemetry.memory_limit == "1GB"
     assert config.state_machine.valid_periods_to_recover == 10
     config.check_paths()  # nothing to check: the shipped DBC is the CAN layer's default
 
@@ -109,7 +109,7 @@ def test_controller_names_are_the_issue_list() -> None:
 def test_valid_channels(interface: str, channel: str) -> None:
     config = daemon_config_from_mapping({"bus": {"interface": interface, "channel": channel}})
     assert config.bus.channel == channel
-    assert config.bus.transport_config().resolved_channel == channel
+    assert config.bus.resolved_channel == channel
 
 
 def test_state_machine_settings_follow_the_daemon_table() -> None:

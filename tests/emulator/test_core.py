@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from plant_emulator.core import HOLD_PERIODS, EmulatorCore, SensorNoise, plant_kpis
+from plant_emulator.core import HOLD_PERIODS, EmulatorCore, SensorNoise
+from plant_emulator.stepper import PLANT_COLUMNS
 from pneusus_hil.can import e2e
 from pneusus_hil.can.codec import Codec, FramePacker
 from pneusus_hil.can.frames import (
@@ -19,10 +20,13 @@ from pneusus_hil.can.frames import (
 )
 from pneusus_hil.control.base import Controller, ControlOutput, Measurement
 from pneusus_hil.control.registry import make_controller
+from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.velocity import VelocityEstimator
-from pneusus_hil.sim.closed_loop import PLANT_COLUMNS, run_closed_loop
-from pneusus_hil.sim.measurement import SensorMeasurement, measurement_from_estimate
+from pneusus_hil.sim.closed_loop import run_closed_loop
+from pneusus_hil.sim.comparison import plant_kpis
+from pneusus_hil.sim.measurement import SensorMeasurement
 from pneusus_hil.sim.scenario import paper_scenario
+from tests.emulator.conftest import kpis_of
 
 RATE_HZ = 500.0
 PERIOD_S = 1.0 / RATE_HZ
@@ -97,7 +101,7 @@ def test_core_through_frames_reproduces_the_offline_run(codec: Codec) -> None:
     assert tuple(series) == PLANT_COLUMNS
     for name in PLANT_COLUMNS:
         np.testing.assert_allclose(series[name], offline.series[name], rtol=1e-12, atol=0.0)
-    ours, theirs = core.kpis(), plant_kpis(offline.series, scenario)
+    ours, theirs = kpis_of(core), plant_kpis(offline.series, scenario)
     assert ours.keys() == theirs.keys()
     for key, value in theirs.items():
         if math.isnan(value):
@@ -191,6 +195,6 @@ def test_divergence_ends_the_run(codec: Codec) -> None:
     core = EmulatorCore(scenario, PERIOD_S, codec, duration_s=0.1)
     core.advance()
     assert core.finished and core.divergence_time_s == 0.0
-    assert math.isnan(core.kpis()["duration_s"]) and core.kpis()["divergence_time_s"] == 0.0
+    assert math.isnan(kpis_of(core)["duration_s"]) and kpis_of(core)["divergence_time_s"] == 0.0
     with pytest.raises(RuntimeError):
         core.advance()

@@ -21,7 +21,6 @@ import can
 import numpy as np
 import pytest
 
-from plant_emulator import cli
 from plant_emulator.core import HOLD_PERIODS, EmulatorCore
 from plant_emulator.service import (
     KPI_FILE,
@@ -31,13 +30,15 @@ from plant_emulator.service import (
     run_emulator,
     write_results,
 )
+from plant_emulator.stepper import PLANT_COLUMNS
 from pneusus_hil.can.codec import Codec, FramePacker
 from pneusus_hil.can.frames import ControllerSelection, DaemonState, SensorFrame, ValveCommandFrame
+from pneusus_hil.cli import emulator as cli
 from pneusus_hil.control.registry import make_controller
+from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.velocity import VelocityEstimator
-from pneusus_hil.sim.closed_loop import PLANT_COLUMNS
-from pneusus_hil.sim.measurement import measurement_from_estimate
 from pneusus_hil.sim.scenario import paper_scenario
+from tests.emulator.conftest import kpis_of
 from tests.emulator.test_core import PERIOD_S, RATE_HZ, run_through_frames
 
 _channels = itertools.count()
@@ -137,11 +138,11 @@ def test_lockstep_over_the_bus_equals_the_in_process_frame_run(codec: Codec,
     assert report.periods == core.step_count == reference.step_count
     for name in PLANT_COLUMNS:
         np.testing.assert_array_equal(core.series()[name], reference.series()[name])
-    ours, theirs = core.kpis(), reference.kpis()
+    ours, theirs = kpis_of(core), kpis_of(reference)
     assert all(ours[k] == theirs[k] or (math.isnan(ours[k]) and math.isnan(theirs[k]))
                for k in theirs)
 
-    paths = write_results(core, report, tmp_path)
+    paths = write_results(core, report, tmp_path, kpis_of(core))
     assert [p.name for p in paths] == [KPI_FILE, SERIES_FILE, REPORT_FILE]
     kpis = json.loads((tmp_path / KPI_FILE).read_text())
     assert kpis["divergence_time_s"] is None
@@ -242,13 +243,13 @@ def test_a_stop_request_ends_the_run_with_partial_results(codec: Codec) -> None:
         daemon.join(timeout=5.0)
         bus.shutdown()
     assert report.stopped_early and 20 <= report.periods < core.step_count
-    assert core.kpis()["duration_s"] == pytest.approx((report.periods - 1) * PERIOD_S)
+    assert kpis_of(core)["duration_s"] == pytest.approx((report.periods - 1) * PERIOD_S)
 
 
 def test_sigint_stops_the_emulator_process_which_still_writes_its_results(tmp_path: Path) -> None:
     process = subprocess.Popen(
-        [sys.executable, "-m", "plant_emulator", "--interface", "virtual", "--out", str(tmp_path),
-         "--preroll-timeout-s", "30"],
+        [sys.executable, "-m", "pneusus_hil.cli.emulator", "--interface", "virtual",
+         "--out", str(tmp_path), "--preroll-timeout-s", "30"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:

@@ -335,8 +335,8 @@ def test_lockstep_refuses_bus_faults_in_one_line(tmp_path: Path) -> None:
     path = tmp_path / "drops.toml"
     path.write_text('[[faults]]\nkind = "drop"\nprobability = 0.1\n')
     result = subprocess.run(
-        [sys.executable, "-m", "plant_emulator", "--scenario", str(path), "--mode", "lockstep",
-         "--interface", "virtual"],
+        [sys.executable, "-m", "pneusus_hil.cli.emulator", "--scenario", str(path),
+         "--mode", "lockstep", "--interface", "virtual"],
         capture_output=True, text=True, cwd=REPO, timeout=60,
     )
     assert result.returncode == 2

@@ -12,12 +12,7 @@ import numpy as np
 import pytest
 
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.telemetry.channel import (
-    StreamSettings,
-    TelemetryChannel,
-    checked_recording_id,
-    new_recording_id,
-)
+from pneusus_hil.telemetry.channel import TelemetryChannel
 from pneusus_hil.telemetry.layout import DAEMON_COLUMNS, EMULATOR_COLUMNS, PLANT_TIMELINE
 from pneusus_hil.telemetry.readback import read_scalars
 from pneusus_hil.telemetry.sink import (
@@ -28,6 +23,7 @@ from pneusus_hil.telemetry.sink import (
     viewer_address,
     viewer_url,
 )
+from pneusus_hil.telemetry.stream import StreamSettings, checked_recording_id, new_recording_id
 from tests.telemetry.demo_run import free_loopback_port
 
 RATE_HZ = 500.0
@@ -51,7 +47,9 @@ def test_rows_reach_the_file_unchanged(tmp_path: Path) -> None:
     assert report.line() == f"telemetry: 300 rows to file {path}, none lost"
     times, values = read_scalars(path)["/suspension/emulator"].on(PLANT_TIMELINE)
     np.testing.assert_array_equal(times, np.rint(rows[:, 0] * 1e9).astype(np.int64))
-    np.testing.assert_array_equal(values, rows[:, [9, 10]])
+    suspension = [EMULATOR_COLUMNS.index(name)
+                  for name in ("relative_suspension_deflection", "relative_tire_force")]
+    np.testing.assert_array_equal(values, rows[:, suspension])
 
 
 def test_a_viewer_nobody_listens_on_loses_the_rows_in_one_line() -> None:

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from pneusus_hil.telemetry.channel import StreamSettings, TelemetryChannel, new_recording_id
+from pneusus_hil.telemetry.channel import TelemetryChannel
 from pneusus_hil.telemetry.layout import DAEMON_COLUMNS
 from pneusus_hil.telemetry.sink import (
     SinkSettings,
@@ -18,6 +18,7 @@ from pneusus_hil.telemetry.sink import (
     viewer_binary,
     viewer_url,
 )
+from pneusus_hil.telemetry.stream import StreamSettings, new_recording_id
 from tests.telemetry.demo_run import free_loopback_port
 
 START_TIMEOUT_S = 20.0

@@ -1,5 +1,9 @@
 """Command line of the plant emulator process, ``pneusus-emulator``.
 
+The emulator's composition root: it wires the plant emulator (:mod:`plant_emulator`, which
+knows only the plant, the CAN layer and the configuration helpers) to the scenario files, the
+KPIs and the telemetry. ``python -m pneusus_hil.cli.emulator`` runs it too.
+
 Example (lock-step, paper scenario, 10 s at 500 Hz on the loopback broker)::
 
     pneusus-emulator --scenario paper --rate-hz 500 --duration-s 10 --mode lockstep \\
@@ -22,17 +26,12 @@ from typing import NoReturn, TypeVar
 import can
 
 from plant_emulator.core import EmulatorCore, SensorNoise
-from plant_emulator.service import (
-    MODES,
-    ServiceSettings,
-    open_emulator_bus,
-    run_emulator,
-    write_results,
-)
+from plant_emulator.service import MODES, ServiceSettings, run_emulator, write_results
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
-from pneusus_hil.can.transport import TransportConfig
+from pneusus_hil.can.transport import INTERFACES, TransportConfig, open_bus
 from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
 from pneusus_hil.errors import ConfigError, PneususError
+from pneusus_hil.sim.comparison import plant_kpis
 from pneusus_hil.sim.scenario import resolve_scenario
 from pneusus_hil.telemetry.options import add_telemetry_options, telemetry_from_options
 from pneusus_hil.telemetry.probes import EmulatorProbe
@@ -40,7 +39,6 @@ from pneusus_hil.telemetry.probes import EmulatorProbe
 T = TypeVar("T")
 
 PROG = "pneusus-emulator"
-INTERFACES: tuple[str, ...] = ("loopback", "udp_multicast", "virtual", "socketcan")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -125,7 +123,7 @@ def _run(arguments: argparse.Namespace) -> int:
                           "counter, length, Data ID, babbling) need --mode realtime")
     sink, recording_id, send_blueprint = telemetry_from_options(arguments)
     probe = EmulatorProbe.open(sink, recording_id, send_blueprint, rate_hz)
-    bus = open_emulator_bus(transport)
+    bus = open_bus(transport)
     stop = threading.Event()
     restore = _stop_on_signals(stop)
     try:
@@ -141,7 +139,8 @@ def _run(arguments: argparse.Namespace) -> int:
     if settings.preroll_timeout_s > 0 and not report.engaged:
         print(f"{PROG}: warning: no ACTIVE command within {settings.preroll_timeout_s:g} s "
               "of pre-roll; the run started anyway", file=sys.stderr)
-    paths = write_results(core, report, out_dir)
+    kpis = plant_kpis(core.series(), scenario, core.divergence_time_s)
+    paths = write_results(core, report, out_dir, kpis)
     print(f"{PROG}: {report.periods} periods in {report.wall_time_s:.2f} s, "
           f"{report.applied_commands} commands applied, {report.missed_periods} periods "
           f"without a command, {report.late_periods} late", file=sys.stderr)
@@ -201,3 +200,7 @@ def _number(option: str, text: str, low: float, high: float, integer: bool = Fal
     if integer and not value.is_integer():
         raise ConfigError(option, text, "must be an integer")
     return value
+
+
+if __name__ == "__main__":
+    sys.exit(main())

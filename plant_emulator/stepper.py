@@ -1,0 +1,151 @@
+"""The one plant stepper: state, RK4 under a held command, divergence guard and recorded rows.
+
+Both the offline closed loop (:func:`pneusus_hil.sim.closed_loop.run_closed_loop`) and the
+emulator process (:class:`plant_emulator.core.EmulatorCore`) advance the plant through a
+:class:`PlantStepper`, so they integrate, record and detect divergence in exactly the same way.
+
+Per period k (plant time t_k = k * period_s): :meth:`PlantStepper.check` tells whether the state
+at t_k is still sane (finite and inside :data:`RUNAWAY_LIMITS`); :meth:`PlantStepper.advance`
+records row k (the true state at t_k and the voltage as commanded) and integrates the plant over
+[t_k, t_k+1] with ``substeps`` RK4 steps under the voltage the valve executes (a faulty valve may
+execute another one). An overflow during integration ends the run with its time, never an
+exception.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from plant_emulator.integrator import rk4_hold, substeps_for
+from plant_emulator.model import QuarterCar, State
+from plant_emulator.scenario import PlantScenario
+
+#: Columns every run records, in SI units, in this order.
+PLANT_COLUMNS: tuple[str, ...] = (
+    "time_s",
+    "body_height_m",
+    "body_velocity_m_s",
+    "wheel_height_m",
+    "wheel_velocity_m_s",
+    "bellow_pressure_pa",
+    "road_height_m",
+    "sprung_mass_kg",
+    "body_acceleration_m_s2",
+    "relative_suspension_deflection",
+    "relative_tire_force",
+    "valve_voltage_v",
+)
+
+#: A state beyond these magnitudes counts as divergence (m, m/s, m, m/s, Pa).
+RUNAWAY_LIMITS: tuple[float, ...] = (1.0, 50.0, 1.0, 50.0, 1e8)
+
+
+def state_is_sane(state: State) -> bool:
+    """True when every state is finite and inside :data:`RUNAWAY_LIMITS`."""
+    return all(
+        math.isfinite(value) and abs(value) < limit
+        for value, limit in zip(state, RUNAWAY_LIMITS, strict=True)
+    )
+
+
+class PlantStepper:
+    """The plant of ``scenario`` advanced one control period of ``period_s`` (s) at a time.
+
+    Args:
+        scenario: plant, road, load profile, initial state, duration and maximum RK4 step.
+        period_s: control period in s; the command is held over each period.
+        duration_s: simulated time in s (default: the scenario's); the run has
+            ``round(duration_s / period_s) + 1`` rows, the last one at t = duration_s.
+    """
+
+    def __init__(
+        self, scenario: PlantScenario, period_s: float, duration_s: float | None = None
+    ) -> None:
+        if not (math.isfinite(period_s) and 0.0 < period_s <= 1.0):
+            raise ValueError(f"the period must be in (0, 1] s, not {period_s!r}")
+        self.scenario = scenario
+        self.period_s = period_s
+        self.duration_s = scenario.duration_s if duration_s is None else duration_s
+        self.step_count = round(self.duration_s / period_s) + 1
+        self.substeps = substeps_for(period_s, scenario.maximum_plant_step_s)
+        self.plant = QuarterCar(scenario.plant, scenario.road, scenario.mass)
+        self.state: State = scenario.initial_state
+        self.index = 0
+        self.divergence_time_s: float | None = None
+        self.divergence_reason = ""
+        self._columns = {name: np.full(self.step_count, np.nan) for name in PLANT_COLUMNS}
+
+    @property
+    def t_s(self) -> float:
+        """Plant time t_k = k * period_s in s of the current state."""
+        return self.index * self.period_s
+
+    @property
+    def finished(self) -> bool:
+        """True when every row is recorded or the plant diverged."""
+        return self.index >= self.step_count or self.divergence_time_s is not None
+
+    def check(self) -> bool:
+        """False (and the divergence recorded) when the current state is not sane."""
+        if self.divergence_time_s is None and not state_is_sane(self.state):
+            self.diverge(self.t_s, "plant state non-finite or runaway")
+        return self.divergence_time_s is None
+
+    def diverge(self, t_s: float, reason: str) -> None:
+        """End the run at ``t_s`` for ``reason`` (the first divergence is kept)."""
+        if self.divergence_time_s is None:
+            self.divergence_time_s = t_s
+            self.divergence_reason = reason
+
+    def advance(self, voltage_v: float, executed_voltage_v: float | None = None) -> None:
+        """Record row k with ``voltage_v`` and integrate one period under the executed voltage
+        (default: ``voltage_v``)."""
+        if self.finished:
+            raise RuntimeError("the run is finished; no further period to advance")
+        t_s = self.t_s
+        state = self.state
+        derived = self.plant.outputs(t_s, state)
+        row = (
+            t_s,
+            *state,
+            derived.road_height_m,
+            derived.sprung_mass_kg,
+            derived.body_acceleration_m_s2,
+            derived.relative_suspension_deflection,
+            derived.relative_tire_force,
+            voltage_v,
+        )
+        index = self.index
+        for column, value in zip(self._columns.values(), row, strict=True):
+            column[index] = value
+        self.index = index + 1
+        executed = voltage_v if executed_voltage_v is None else executed_voltage_v
+        try:
+            self.state = rk4_hold(
+                self.plant.derivative, t_s, state, executed, self.period_s, self.substeps
+            )
+        except (ArithmeticError, ValueError):
+            self.diverge(t_s + self.period_s, "plant integration overflowed")
+
+    def latest_row(self) -> dict[str, float]:
+        """The last recorded row by column name (NaN before the first one)."""
+        index = self.index - 1
+        return {
+            name: (float(values[index]) if index >= 0 else math.nan)
+            for name, values in self._columns.items()
+        }
+
+    def column_buffer(self, name: str) -> np.ndarray:
+        """The whole preallocated array of one column (rows from :attr:`index` on are NaN):
+        a reader that keeps it sees every later row without another look-up."""
+        return self._columns[name]
+
+    def column(self, name: str) -> np.ndarray:
+        """The recorded values of one column so far (a view, SI units)."""
+        return self._columns[name][: self.index]
+
+    def series(self) -> dict[str, np.ndarray]:
+        """Every recorded column so far (copies), in :data:`PLANT_COLUMNS` order."""
+        return {name: values[: self.index].copy() for name, values in self._columns.items()}
