@@ -341,8 +341,8 @@ class DaemonCore:
         self._touch_run = 0
         return True
 
-    def _fault_flags(self, machine_flags: int, saturated: bool) -> FaultFlag:
-        flags = FaultFlag(int(machine_flags) & 0xFF)
+    def _fault_flags(self, machine_flags: FaultFlag, saturated: bool) -> FaultFlag:
+        flags = machine_flags
         if saturated or abs(self.last_voltage_v) >= self.settings.safety.voltage_limit_v:
             flags |= FaultFlag.VALVE_SATURATED
         if self.counters.overruns:

@@ -8,7 +8,7 @@ States (numbered as ``CommandDaemonState`` / ``StatusDaemonState`` on the bus)::
     SAFE    3  a fault: valve 0 V (holds the bellow pressure) until inputs recover
 
 Per period the daemon passes the :class:`PeriodEvents` and applies the :class:`Decision`. The
-inputs are *good* when they are fresh and valid and no peer restart was detected. One
+inputs are *good* when they are fresh and valid. One
 transition per period, decided in this order of priority:
 
 =========  ======================================================  ==========================
@@ -34,17 +34,11 @@ STANDBY, so SAFE -> STANDBY -> ACTIVE takes at least ``valid_periods_to_recover 
 daemon learns it only after stepping the controller; the safety gate already sent 0 V for that
 output) and counts only in ACTIVE. A disable request never overrides a fault: a fault wins.
 
-Fault flags (:class:`FaultFlag`, an int bitmask): the bits of this period's conditions, aligned
-with the ``ControllerStatus`` fault bits of the DBC where the meaning is the same:
-
-=====  =====================  ==========================================================
-bit    flag                   meaning
-=====  =====================  ==========================================================
-0      INPUTS_STALE           a control-relevant frame timed out (StatusFaultSensorTimeout)
-1      INPUTS_INVALID         a control-relevant frame failed its checks (StatusFaultSensorInvalid)
-4      CONTROLLER_NON_FINITE  the controller produced a non-finite output (StatusFaultNonFinite)
-8      PEER_RESTART           the peer (corner / plant emulator) restarted
-=====  =====================  ==========================================================
+Fault flags: the :class:`~pneusus_hil.can.frames.FaultFlag` bits of the ``ControllerStatus``
+frame that the state machine decides: ``SENSOR_TIMEOUT`` (a control-relevant frame timed out),
+``SENSOR_INVALID`` (a control-relevant frame failed its checks, or the estimate built from it is
+unusable) and ``NON_FINITE`` (the controller produced a non-finite or invalid output). The daemon
+core adds the other bits of the frame.
 
 ``safe_reason`` holds the flags that caused the last entry into SAFE, kept while in SAFE and
 cleared when SAFE is left.
@@ -52,29 +46,17 @@ cleared when SAFE is left.
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
-from pneusus_hil.can.frames import DaemonState
+from pneusus_hil.can.frames import DaemonState, FaultFlag
 
 __all__ = [
     "DaemonState",
     "Decision",
-    "FaultFlag",
     "PeriodEvents",
     "StateMachine",
     "StateMachineSettings",
 ]
-
-
-class FaultFlag(enum.IntFlag):
-    """Fault bits (see the module docstring for their alignment with the status frame)."""
-
-    NONE = 0
-    INPUTS_STALE = 1 << 0
-    INPUTS_INVALID = 1 << 1
-    CONTROLLER_NON_FINITE = 1 << 4
-    PEER_RESTART = 1 << 8
 
 
 @dataclass(frozen=True)
@@ -111,7 +93,6 @@ class PeriodEvents:
         disable_requested: an explicit request to stand by; overrides ``auto_engage``.
         controller_output_finite: the previous period's controller output was finite and valid
             (pass True when the controller did not run).
-        peer_restart_detected: the peer restarted (for example its counter or boot count reset).
     """
 
     inputs_valid: bool
@@ -119,7 +100,6 @@ class PeriodEvents:
     inputs_fresh: bool = True
     disable_requested: bool = False
     controller_output_finite: bool = True
-    peer_restart_detected: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,14 +150,12 @@ class StateMachine:
         previous = self._state
         input_faults = FaultFlag.NONE
         if not events.inputs_fresh:
-            input_faults |= FaultFlag.INPUTS_STALE
+            input_faults |= FaultFlag.SENSOR_TIMEOUT
         if not events.inputs_valid:
-            input_faults |= FaultFlag.INPUTS_INVALID
-        if events.peer_restart_detected:
-            input_faults |= FaultFlag.PEER_RESTART
+            input_faults |= FaultFlag.SENSOR_INVALID
         flags = input_faults
         if not events.controller_output_finite:
-            flags |= FaultFlag.CONTROLLER_NON_FINITE
+            flags |= FaultFlag.NON_FINITE
         good = input_faults == FaultFlag.NONE
         wanted = not events.disable_requested and (
             events.enable_requested or self.settings.auto_engage

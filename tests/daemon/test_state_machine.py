@@ -13,10 +13,10 @@ import itertools
 
 import pytest
 
+from pneusus_hil.can.frames import FaultFlag
 from pneusus_hil.daemon.state_machine import (
     DaemonState,
     Decision,
-    FaultFlag,
     PeriodEvents,
     StateMachine,
     StateMachineSettings,
@@ -75,7 +75,6 @@ FIELDS = (
     "inputs_fresh",
     "disable_requested",
     "controller_output_finite",
-    "peer_restart_detected",
 )
 
 
@@ -104,13 +103,11 @@ def _machine_in(state: DaemonState, auto_engage: bool) -> StateMachine:
 def _expected_flags(events: PeriodEvents) -> FaultFlag:
     flags = FaultFlag.NONE
     if not events.inputs_fresh:
-        flags |= FaultFlag.INPUTS_STALE
+        flags |= FaultFlag.SENSOR_TIMEOUT
     if not events.inputs_valid:
-        flags |= FaultFlag.INPUTS_INVALID
+        flags |= FaultFlag.SENSOR_INVALID
     if not events.controller_output_finite:
-        flags |= FaultFlag.CONTROLLER_NON_FINITE
-    if events.peer_restart_detected:
-        flags |= FaultFlag.PEER_RESTART
+        flags |= FaultFlag.NON_FINITE
     return flags
 
 
@@ -123,9 +120,7 @@ def test_the_table_has_every_row() -> None:
 def test_every_state_and_event_combination(state: DaemonState, auto_engage: bool) -> None:
     for events in _all_events():
         machine = _machine_in(state, auto_engage)
-        inputs_good = (
-            events.inputs_valid and events.inputs_fresh and not events.peer_restart_detected
-        )
+        inputs_good = events.inputs_valid and events.inputs_fresh
         wanted = not events.disable_requested and (events.enable_requested or auto_engage)
         expected_state, expected_reset = TRANSITIONS[
             (state, inputs_good, events.controller_output_finite, wanted)
@@ -145,10 +140,10 @@ def test_every_state_and_event_combination(state: DaemonState, auto_engage: bool
 def test_safe_reason_names_the_fault_that_caused_safe_and_is_kept_while_safe() -> None:
     machine = _machine_in(ACTIVE, auto_engage=False)
     first = machine.step(dataclasses.replace(GOOD_ENABLED, controller_output_finite=False))
-    assert first.state is SAFE and first.safe_reason == FaultFlag.CONTROLLER_NON_FINITE
+    assert first.state is SAFE and first.safe_reason == FaultFlag.NON_FINITE
     held = machine.step(STALE)
-    assert held.safe_reason == FaultFlag.CONTROLLER_NON_FINITE
-    assert held.fault_flags == FaultFlag.INPUTS_STALE
+    assert held.safe_reason == FaultFlag.NON_FINITE
+    assert held.fault_flags == FaultFlag.SENSOR_TIMEOUT
     left = machine.step(GOOD_ENABLED)
     assert left.state is STANDBY and left.safe_reason == FaultFlag.NONE
 
@@ -156,15 +151,11 @@ def test_safe_reason_names_the_fault_that_caused_safe_and_is_kept_while_safe() -
 @pytest.mark.parametrize(
     ("events", "reason"),
     [
-        (STALE, FaultFlag.INPUTS_STALE),
-        (INVALID, FaultFlag.INPUTS_INVALID),
-        (
-            dataclasses.replace(GOOD_ENABLED, peer_restart_detected=True),
-            FaultFlag.PEER_RESTART,
-        ),
+        (STALE, FaultFlag.SENSOR_TIMEOUT),
+        (INVALID, FaultFlag.SENSOR_INVALID),
         (
             PeriodEvents(inputs_valid=False, inputs_fresh=False, controller_output_finite=False),
-            FaultFlag.INPUTS_STALE | FaultFlag.INPUTS_INVALID | FaultFlag.CONTROLLER_NON_FINITE,
+            FaultFlag.SENSOR_TIMEOUT | FaultFlag.SENSOR_INVALID | FaultFlag.NON_FINITE,
         ),
     ],
 )
@@ -177,7 +168,7 @@ def test_safe_reason_from_active(events: PeriodEvents, reason: FaultFlag) -> Non
 def test_safe_reason_from_standby_ignores_the_idle_controller() -> None:
     machine = _machine_in(STANDBY, auto_engage=False)
     decision = machine.step(dataclasses.replace(INVALID, controller_output_finite=False))
-    assert decision.safe_reason == FaultFlag.INPUTS_INVALID
+    assert decision.safe_reason == FaultFlag.SENSOR_INVALID
 
 
 def test_recovery_needs_the_configured_consecutive_good_periods() -> None:
@@ -198,13 +189,6 @@ def test_recovery_needs_the_configured_consecutive_good_periods() -> None:
     assert machine.engagements == 2 and machine.safe_entries == 1
 
 
-def test_peer_restart_restarts_the_recovery_count() -> None:
-    machine = StateMachine(StateMachineSettings(valid_periods_to_recover=2))
-    machine.step(GOOD)
-    restart = dataclasses.replace(GOOD, peer_restart_detected=True)
-    assert [machine.step(e).state for e in (restart, GOOD, GOOD)] == [INIT, INIT, STANDBY]
-
-
 def test_sensor_frames_stop_safe_at_once_with_the_controller_disengaged() -> None:
     machine = _machine_in(ACTIVE, auto_engage=False)
     decision = machine.step(STALE)
@@ -213,8 +197,8 @@ def test_sensor_frames_stop_safe_at_once_with_the_controller_disengaged() -> Non
         previous_state=ACTIVE,
         engaged=False,
         reset_controller=False,
-        fault_flags=FaultFlag.INPUTS_STALE,
-        safe_reason=FaultFlag.INPUTS_STALE,
+        fault_flags=FaultFlag.SENSOR_TIMEOUT,
+        safe_reason=FaultFlag.SENSOR_TIMEOUT,
     )
 
 
@@ -243,10 +227,9 @@ def test_reset_returns_to_init_and_clears_counts() -> None:
 
 def test_wire_numbering_and_flag_bits() -> None:
     assert [int(state) for state in (INIT, STANDBY, ACTIVE, SAFE)] == [0, 1, 2, 3]
-    assert FaultFlag.INPUTS_STALE == 1
-    assert FaultFlag.INPUTS_INVALID == 2
-    assert FaultFlag.CONTROLLER_NON_FINITE == 16
-    assert FaultFlag.PEER_RESTART == 256
+    assert FaultFlag.SENSOR_TIMEOUT == 1
+    assert FaultFlag.SENSOR_INVALID == 2
+    assert FaultFlag.NON_FINITE == 16
 
 
 def test_events_and_decisions_are_frozen() -> None:
