@@ -4,4 +4,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 .venv/bin/ruff check pneusus_hil plant_emulator tests benchmarks
+.venv/bin/lint-imports --no-cache
 .venv/bin/python -m pytest "$@"
