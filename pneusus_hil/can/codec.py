@@ -38,10 +38,11 @@ from pneusus_hil.can.frames import (
     SupervisorRequest,
     ValveCommandFrame,
 )
+from pneusus_hil.data import dbc_path as shipped_dbc_path
 from pneusus_hil.errors import ConfigError, PneususError
 
-DEFAULT_DBC_PATH = Path(__file__).resolve().parents[2] / "dbc" / "pneusus.dbc"
-"""The project's CAN matrix (``dbc/pneusus.dbc`` at the repository root)."""
+DEFAULT_DBC_PATH = shipped_dbc_path()
+"""The project's CAN matrix as shipped in the package (``dbc/pneusus.dbc`` of the repository)."""
 
 
 class CodecError(PneususError, ValueError):
