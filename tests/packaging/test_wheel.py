@@ -58,6 +58,11 @@ def test_the_wheel_runs_its_commands_outside_the_checkout(tmp_path: Path) -> Non
     report = _run([str(environment / "bin" / "pneusus-hil"), "dbc-report"], outside, 120)
     assert report.returncode == 0, report.stderr
     assert "CornerSensor" in report.stdout and str(environment) in report.stdout
+    copied = _run([str(environment / "bin" / "pneusus-hil"), "examples", "all", "--out", "x"],
+                  outside, 60)
+    assert copied.returncode == 0, copied.stderr
+    assert (outside / "x" / "deploy" / "config" / "ecu.toml").is_file()
+    assert (outside / "x" / "scenarios" / "example.toml").is_file()
     helped = _run([str(environment / "bin" / "pneusus-emulator"), "--help"], outside, 60)
     assert helped.returncode == 0 and "--scenario" in helped.stdout
     demo = _run([str(environment / "bin" / "pneusus-hil"), "demo", "--duration-s", "1",
