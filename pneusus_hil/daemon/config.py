@@ -25,7 +25,11 @@ Schema (every table and field is optional; the defaults are shown)::
                                   # key: every supervisor request is rejected
     freshness_path = ""           # latest accepted freshness value; required with key_path
     verify_attempts = 4           # 1..256 freshness candidates per request (gap 256 each)
-    [estimator]                   # VelocityEstimatorSettings, see pneusus_hil.estimation
+    [estimator]                   # the model-based Kalman filter that runs (ModelBasedEstimator-
+                                  # Settings, pneusus_hil.estimation.model_based); defaults: the
+                                  # controllers' nominal model
+    [validator]                   # the kinematic filter that validates and starts it
+                                  # (VelocityEstimatorSettings, pneusus_hil.estimation.velocity)
     [telemetry]
     sink = "off"                  # off | file | url | spawn
     path = ""                     # sink = "file": the .rrd file to write
@@ -50,16 +54,19 @@ from typing import Any
 
 from pneusus_hil import config as helpers
 from pneusus_hil.can.transport import TransportConfig
+from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.control.registry import CONTROLLER_NAMES
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.telemetry.sink import SinkSettings
 
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
 TABLES: tuple[str, ...] = (
-    "bus", "daemon", "safety", "security", "estimator", "telemetry", "log", "emulator"
+    "bus", "daemon", "safety", "security", "estimator", "validator", "telemetry", "log",
+    "emulator",
 )
 MAXIMUM_VOLTAGE_LIMIT_V = 10.0
 MAXIMUM_RATE_LIMIT_V_S = 1e6
@@ -121,7 +128,9 @@ class DaemonConfig:
     daemon: DaemonSettings = field(default_factory=DaemonSettings)
     safety: SafetyGateSettings = field(default_factory=SafetyGateSettings)
     security: SecuritySettings = field(default_factory=SecuritySettings)
-    estimator: VelocityEstimatorSettings = field(default_factory=VelocityEstimatorSettings)
+    estimator: ModelBasedEstimatorSettings = field(
+        default_factory=lambda: ModelBasedEstimatorSettings.from_nominal(NominalModel()))
+    validator: VelocityEstimatorSettings = field(default_factory=VelocityEstimatorSettings)
     telemetry: SinkSettings = field(default_factory=SinkSettings)
     log: LogSettings = field(default_factory=LogSettings)
     source: str | None = None
@@ -157,8 +166,11 @@ def daemon_config_from_mapping(
     helpers.reject_unknown_keys(values, TABLES, "", source)
     tables = {name: helpers.table(values.get(name, {}), name, source) for name in TABLES}
     directory = base if base is not None else Path.cwd()
-    estimator = VelocityEstimatorSettings.from_table(
-        dict(tables["estimator"]), "estimator.", source
+    estimator = ModelBasedEstimatorSettings.from_table(
+        dict(tables["estimator"]), NominalModel(), "estimator.", source
+    )
+    validator = VelocityEstimatorSettings.from_table(
+        dict(tables["validator"]), "validator.", source
     )
     return DaemonConfig(
         bus=TransportConfig.from_table(tables["bus"], "bus.", source),
@@ -166,6 +178,7 @@ def daemon_config_from_mapping(
         safety=_safety(tables["safety"], source),
         security=_security(tables["security"], source, directory),
         estimator=estimator,
+        validator=validator,
         telemetry=SinkSettings.from_table(tables["telemetry"], "telemetry.", source, directory),
         log=_log(tables["log"], source, directory),
         source=source,

@@ -60,7 +60,7 @@ from pneusus_hil.control.registry import make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
 from pneusus_hil.estimation.measurement import measurement_from_estimate
-from pneusus_hil.estimation.model_based import estimator_for
+from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings, estimator_for
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 
 
@@ -82,7 +82,10 @@ class CoreSettings:
         default_factory=lambda: StateMachineSettings(auto_engage=True)
     )
     safety: SafetyGateSettings = field(default_factory=SafetyGateSettings)
-    estimator: VelocityEstimatorSettings | None = None
+    estimator: ModelBasedEstimatorSettings | None = None
+    """The model-based filter's model and tuning (``None``: the controllers' nominal model)."""
+    validator: VelocityEstimatorSettings | None = None
+    """The kinematic filter that validates the heights and starts the model-based one."""
     sensor_timeout_periods: float = 3.0
     status_period_s: float = 0.02
     hold_missing_periods: int = 2
@@ -138,7 +141,8 @@ class DaemonCore:
                 max_delta_counter=settings.hold_missing_periods + 1,
             ),
         )
-        self.estimator = estimator_for(settings.controller_parameters, settings.estimator)
+        self.estimator = estimator_for(settings.controller_parameters, settings.validator,
+                                       settings.estimator)
         self.state_machine = StateMachine(settings.state_machine)
         self.gate = SafetyGate(settings.safety)
         self.selection = ControllerSelection.from_config_name(settings.controller)

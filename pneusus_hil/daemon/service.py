@@ -66,6 +66,7 @@ def core_settings_from(config: DaemonConfig) -> CoreSettings:
         state_machine=config.state_machine,
         safety=config.safety,
         estimator=config.estimator,
+        validator=config.validator,
         sensor_timeout_periods=config.daemon.sensor_timeout_periods,
     )
 

@@ -88,13 +88,17 @@ The class is pure: no clock, no I/O; the gains are designed once per distinct sa
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 from scipy.signal import cont2discrete
 
+from pneusus_hil.config import replace_numbers
 from pneusus_hil.control.parameters import ControllerParameters, NominalModel
+from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation.velocity import (
     VelocityEstimate,
     VelocityEstimator,
@@ -108,6 +112,37 @@ DESIGN_CACHE_SIZE = 4
 BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY, DISTURBANCE = 0, 1, 2, 3, 4
 ROAD_HEIGHT, ROAD_VELOCITY, ROAD_ACCELERATION = 5, 6, 7
 MODEL_STATES = 8
+
+
+#: Allowed range of every ``[estimator]`` field (SI units, as in the field names).
+_TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "sprung_mass_kg": (50.0, 5000.0),
+    "unsprung_mass_kg": (1.0, 1000.0),
+    "suspension_stiffness_n_m": (1.0, 1e7),
+    "suspension_damping_n_s_m": (0.0, 1e6),
+    "tire_stiffness_n_m": (1.0, 1e8),
+    "tire_damping_n_s_m": (0.0, 1e6),
+    "bellow_area_m2": (1e-5, 1.0),
+    "height_resolution_m": (0.0, 0.01),
+    "height_noise_m": (0.0, 0.01),
+    "body_disturbance_rate_psd_m2_s5": (1e-9, 1e9),
+    "road_jerk_psd_m2_s5": (1e-9, 1e9),
+    "body_filter_bandwidth_rad_s": (1e-3, 1e5),
+    "wheel_filter_bandwidth_rad_s": (1e-3, 1e5),
+    "filter_order": (0, 6),
+    "body_filtered_height_variance_m2": (1e-20, 1.0),
+    "wheel_filtered_height_variance_m2": (1e-20, 1.0),
+    "acquisition_time_s": (0.0, 10.0),
+    "initial_disturbance_std_m_s2": (0.0, 1e3),
+    "initial_road_velocity_std_m_s": (0.0, 100.0),
+    "initial_road_acceleration_std_m_s2": (0.0, 1e4),
+    "stiffness_forgetting_time_s": (1e-3, 1e4),
+    "stiffness_minimum_deflection_m": (1e-9, 1.0),
+    "minimum_stiffness_n_m": (-1e7, 0.0),
+    "maximum_stiffness_n_m": (0.0, 1e7),
+    "height_blend_bandwidth_rad_s": (0.0, 1e4),
+    "maximum_abs_pressure_pa": (1.0, 1e8),
+}
 
 
 @dataclass(frozen=True)
@@ -204,6 +239,20 @@ class ModelBasedEstimatorSettings:
     def measurement_variance_m2(self) -> float:
         """Variance of one raw height sample's error in m^2 (quantisation plus noise)."""
         return self.height_resolution_m**2 / 12.0 + self.height_noise_m**2
+
+    @classmethod
+    def from_table(cls, values: Mapping[str, Any], nominal: NominalModel,
+                   prefix: str = "estimator.",
+                   source: str | None = None) -> ModelBasedEstimatorSettings:
+        """The daemon's ``[estimator]`` table: changes to :meth:`from_nominal` of ``nominal``;
+        unknown fields and out-of-range values are ConfigErrors naming the field."""
+        try:
+            return replace_numbers(cls.from_nominal(nominal), values, prefix, source,
+                                   _TABLE_BOUNDS)
+        except ConfigError:
+            raise
+        except ValueError as error:  # a combination rejected by __post_init__
+            raise ConfigError(prefix.rstrip("."), dict(values), str(error), source) from None
 
     @classmethod
     def from_nominal(cls, nominal: NominalModel, **changes: float) -> ModelBasedEstimatorSettings:

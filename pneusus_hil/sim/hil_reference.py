@@ -30,15 +30,16 @@ def run_hil_reference(
     codec: Codec,
     duration_s: float | None = None,
     safety: SafetyGateSettings | None = None,
-    estimator: VelocityEstimatorSettings | None = None,
-    model: ModelBasedEstimatorSettings | None = None,
+    validator: VelocityEstimatorSettings | None = None,
+    estimator: ModelBasedEstimatorSettings | None = None,
     observer: Callable[[float, State, Measurement], None] | None = None,
 ) -> RunResult:
     """Offline closed loop through exactly the daemon's measurement and command paths.
 
-    ``estimator`` configures the kinematic filter that validates the heights (the daemon's
-    ``[estimator]`` table), ``model`` replaces the model-based filter's tuning (default: the
-    scenario controller's nominal model with the default tuning, as in the daemon).
+    ``validator`` configures the kinematic filter that validates the heights (the daemon's
+    ``[validator]`` table), ``estimator`` replaces the model-based filter's model and tuning
+    (the daemon's ``[estimator]``; default: the scenario controller's nominal model with the
+    default tuning, as in the daemon).
     ``observer`` (if given) is called with the time, the true state and the controller's
     measurement of every period, for example to measure the estimation error.
     """
@@ -47,7 +48,7 @@ def run_hil_reference(
         period_s,
         lambda value: _sensor(codec, "body_height_m", value),
         lambda value: _sensor(codec, "bellow_pressure_pa", value),
-        estimator=estimator_for(scenario.controller, estimator, model),
+        estimator=estimator_for(scenario.controller, validator, estimator),
     )
     gate = SafetyGate(safety)
 

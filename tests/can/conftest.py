@@ -16,7 +16,7 @@ REPOSITORY = Path(__file__).resolve().parents[2]
 def dbc_path() -> Path:
     """Absolute path of dbc/pneusus.dbc."""
     path = REPOSITORY / "dbc" / "pneusus.dbc"
-    assert path == DEFAULT_DBC_PATH
+    assert path.resolve() == DEFAULT_DBC_PATH.resolve()  # the packaged DBC is this file
     return path
 
 

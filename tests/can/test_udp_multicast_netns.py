@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
+
 SCRIPT = Path(__file__).with_name("udp_netns_pair.py")
 REPOSITORY = Path(__file__).resolve().parents[2]
 FRAME_COUNT = 40

@@ -19,6 +19,8 @@ from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for, run_comparison
 from pneusus_hil.sim.scenario import paper_scenario
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
+
 SCENARIO = paper_scenario()
 
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.control.registry import CONTROLLER_NAMES
 from pneusus_hil.daemon.config import (
     DaemonConfig,
@@ -15,6 +16,7 @@ from pneusus_hil.daemon.config import (
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation import VelocityEstimatorSettings
+from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 EXAMPLES = REPOSITORY / "deploy" / "config"
@@ -68,7 +70,8 @@ def test_empty_file_gives_the_documented_defaults(tmp_path: Path) -> None:
     assert config.daemon.valid_periods_to_recover == 10
     assert config.daemon.sensor_timeout_periods == 3.0
     assert config.safety == SafetyGateSettings(10.0, 5000.0)
-    assert config.estimator == VelocityEstimatorSettings()
+    assert config.validator == VelocityEstimatorSettings()
+    assert config.estimator == ModelBasedEstimatorSettings.from_nominal(NominalModel())
     assert config.telemetry.kind == "off" and config.telemetry.memory_limit == "1GB"
     assert config.state_machine.valid_periods_to_recover == 10
     config.check_paths()  # nothing to check: the shipped DBC is the CAN layer's default
@@ -212,8 +215,11 @@ BAD_VALUES = [
     ("[safety]\nrate_limit_v_s = 0", "safety.rate_limit_v_s", "> 0"),
     ("[safety]\nrate_limit_v_s = 1.1e6", "safety.rate_limit_v_s", "<= 1e+06"),
     ("[safety]\nclamp_v = 5", "safety.clamp_v", "unknown field"),
-    ("[estimator]\nbody_jerk_psd_m2_s5 = 0", "estimator.body_jerk_psd_m2_s5", ">= 1e-06"),
-    ("[estimator]\nbody_jerk = 1", "estimator.body_jerk", "unknown field"),
+    ("[validator]\nbody_jerk_psd_m2_s5 = 0", "validator.body_jerk_psd_m2_s5", ">= 1e-06"),
+    ("[validator]\nbody_jerk = 1", "validator.body_jerk", "unknown field"),
+    ("[estimator]\nsprung_mass_kg = 10", "estimator.sprung_mass_kg", ">= 50"),
+    ("[estimator]\nfilter_order = 9", "estimator.filter_order", "integer in [0, 6]"),
+    ("[estimator]\nbody_jerk_psd_m2_s5 = 1", "estimator.body_jerk_psd_m2_s5", "unknown field"),
     ('[telemetry]\nsink = "grpc"', "telemetry.sink", "off, file, url, spawn"),
     ('[telemetry]\nsink = "file"', "telemetry.path", "required"),
     ('[telemetry]\nsink = "file"\npath = ""', "telemetry.path", "required"),

@@ -7,6 +7,7 @@ import random
 
 import pytest
 
+from plant_emulator.faults import Delivery
 from pneusus_hil.can.codec import Codec, FramePacker
 from pneusus_hil.can.frames import DaemonState, SensorFrame, ValveCommandFrame
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
@@ -31,13 +32,13 @@ class Bench:
     def period(
         self, send: bool = True, data: bytes | None = None, body_height_m: float = 0.01
     ) -> list:
-        out = []
+        received = None
         if send:
             if data is None:
                 message = self.packer.pack(SensorFrame(body_height_m, 0.0, 2000.0))
                 data = bytes(message.data)
-            out = self.core.on_frame(self.t_s, 0x100, data)
-        out += self.core.on_tick(self.t_s)
+            received = Delivery(0.0, 0x100, data)
+        out = self.core.iterate(self.t_s, received)
         for frame in out:
             if isinstance(frame, ValveCommandFrame):
                 self.commands.append((self.k, frame))

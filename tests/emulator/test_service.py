@@ -246,6 +246,7 @@ def test_a_stop_request_ends_the_run_with_partial_results(codec: Codec) -> None:
     assert kpis_of(core)["duration_s"] == pytest.approx((report.periods - 1) * PERIOD_S)
 
 
+@pytest.mark.slow
 def test_sigint_stops_the_emulator_process_which_still_writes_its_results(tmp_path: Path) -> None:
     process = subprocess.Popen(
         [sys.executable, "-m", "pneusus_hil.cli.emulator", "--interface", "virtual",

@@ -28,9 +28,9 @@ class Bench:
                pressure_pa: float = 2000.0) -> None:
         t_s = self.k * PERIOD_S
         frame = self.packer.pack(SensorFrame(body_height_m, 0.0, pressure_pa))  # counter runs on
-        out = self.core.on_frame(t_s, 0x100, bytes(frame.data)) if send else []
-        for quarter in range(4):
-            out += self.core.on_tick(t_s + quarter * PERIOD_S / 4)
+        out = self.core.iterate(t_s, frame if send else None)
+        for quarter in range(1, 4):
+            out += self.core.iterate(t_s + quarter * PERIOD_S / 4)
         for item in out:
             if isinstance(item, ValveCommandFrame):
                 self.commands.append((self.k, item))

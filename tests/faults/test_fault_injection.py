@@ -331,6 +331,7 @@ def test_realtime_outbox_sends_each_frame_when_it_is_due() -> None:
         receiver.shutdown()
 
 
+@pytest.mark.slow
 def test_lockstep_refuses_bus_faults_in_one_line(tmp_path: Path) -> None:
     path = tmp_path / "drops.toml"
     path.write_text('[[faults]]\nkind = "drop"\nprobability = 0.1\n')
@@ -344,6 +345,7 @@ def test_lockstep_refuses_bus_faults_in_one_line(tmp_path: Path) -> None:
     assert len(lines) == 1 and "--mode realtime" in lines[0]
 
 
+@pytest.mark.slow
 def test_the_example_fault_scenario_loads_and_runs_on_the_bench() -> None:
     from pneusus_hil.faults.bench import run_back_to_back
 

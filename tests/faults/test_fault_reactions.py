@@ -22,6 +22,8 @@ from pneusus_hil.faults.reactions import (
 from pneusus_hil.sim.hil_reference import run_hil_reference
 from pneusus_hil.sim.scenario import paper_scenario
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
+
 DURATION_S = 2.5
 START_S, END_S = 1.5, 1.7
 CASES = {case.name: case for case in default_cases(START_S, END_S)}

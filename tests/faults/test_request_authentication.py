@@ -16,6 +16,7 @@ from cantools.database.can import Message
 from cantools.database.can.formats.arxml.message_specifics import AutosarMessageSpecifics
 from cantools.database.can.formats.arxml.secoc_properties import AutosarSecOCProperties
 
+from plant_emulator.faults import Delivery
 from pneusus_hil.can.codec import Codec, FramePacker
 from pneusus_hil.can.frames import (
     ControllerSelection,
@@ -113,6 +114,7 @@ def test_authenticator_data_is_data_id_payload_and_full_freshness() -> None:
 # --- forged, replayed, stale -------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_forged_requests_are_never_accepted() -> None:
     rng = random.Random(6)
     verifier = RequestVerifier(CODEC, KEY)
@@ -211,10 +213,8 @@ class Daemon:
     def run(self, periods: int, request: bytes | None = None, every: int = 50) -> None:
         for k in range(periods):
             if request is not None and k % every == 0:
-                self.core.on_frame(self.t_s, REQUEST_ID, request)
-            data = _data(self.sensors.pack(SensorFrame(0.01, 0.0, 2000.0)))
-            self.core.on_frame(self.t_s, 0x100, data)
-            self.core.on_tick(self.t_s)
+                self.core.iterate(self.t_s, Delivery(0.0, REQUEST_ID, request))
+            self.core.iterate(self.t_s, self.sensors.pack(SensorFrame(0.01, 0.0, 2000.0)))
             self.t_s += 0.002
 
 
@@ -269,6 +269,7 @@ def test_bad_request_frames_are_counted_in_the_receive_diagnostics() -> None:
     assert diagnostics.crc_failure_count == 1 and diagnostics.length_failure_count == 1
 
 
+@pytest.mark.slow
 def test_a_valid_request_after_a_daemon_restart_is_accepted(tmp_path: Path) -> None:
     """The documented resynchronisation: the stored freshness survives, replays stay stale."""
     store_path = tmp_path / "freshness.json"
@@ -407,6 +408,7 @@ def test_the_daemon_refuses_to_start_with_a_world_readable_key(tmp_path: Path) -
         run_daemon(config, duration_s=0.1)
 
 
+@pytest.mark.slow
 def test_run_prints_one_line_and_exits_2_for_a_world_readable_key(tmp_path: Path) -> None:
     _key_file(tmp_path, b"00" * 16, 0o644)
     config = tmp_path / "daemon.toml"

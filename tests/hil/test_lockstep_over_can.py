@@ -22,6 +22,8 @@ from pneusus_hil.sim.comparison import kpi_settings_for
 from pneusus_hil.sim.hil_reference import run_hil_reference
 from pneusus_hil.sim.scenario import paper_scenario
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
+
 DURATION_S = 3.0
 RATE_HZ = 500.0
 NAMESPACE_SETUP = (

@@ -35,6 +35,7 @@ def _rows(count: int) -> np.ndarray:
     return rows
 
 
+@pytest.mark.slow
 def test_rows_reach_the_file_unchanged(tmp_path: Path) -> None:
     path = tmp_path / "part.rrd"
     channel = TelemetryChannel(SinkSettings("file", path=path),
@@ -52,6 +53,7 @@ def test_rows_reach_the_file_unchanged(tmp_path: Path) -> None:
     np.testing.assert_array_equal(values, rows[:, suspension])
 
 
+@pytest.mark.slow
 def test_a_viewer_nobody_listens_on_loses_the_rows_in_one_line() -> None:
     url = viewer_url("127.0.0.1", free_loopback_port())
     channel = TelemetryChannel(SinkSettings("url", url=url),
@@ -70,6 +72,7 @@ def test_a_viewer_nobody_listens_on_loses_the_rows_in_one_line() -> None:
     assert line.endswith("the control loop was not held up")
 
 
+@pytest.mark.slow
 def test_a_full_queue_drops_and_counts_instead_of_waiting(tmp_path: Path) -> None:
     channel = TelemetryChannel(SinkSettings("file", path=tmp_path / "part.rrd"),
                                StreamSettings("emulator", RATE_HZ, new_recording_id()),

@@ -21,6 +21,8 @@ from pneusus_hil.telemetry.sink import (
 from pneusus_hil.telemetry.stream import StreamSettings, new_recording_id
 from tests.telemetry.demo_run import free_loopback_port
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
+
 START_TIMEOUT_S = 20.0
 RATE_HZ = 1000.0
 

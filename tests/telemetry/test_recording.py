@@ -23,6 +23,8 @@ from pneusus_hil.telemetry.layout import (
 from pneusus_hil.telemetry.readback import entity_paths, read_scalars, static_entities
 from tests.telemetry.demo_run import DURATION_S, RATE_HZ, DemoRun, shared_demo
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
+
 STATE_ACTIVE = 2.0
 HALF_VOLTAGE_STEP_V = 0.0005 + 1e-12
 HALF_HEIGHT_STEP_M = 5e-6 + 1e-12

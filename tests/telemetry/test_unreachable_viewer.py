@@ -14,6 +14,8 @@ import pytest
 
 from tests.telemetry.demo_run import free_loopback_port, run_demo
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
+
 LOOP_TIMING = re.compile(r"loop timing: handling p50 (\d+) us")
 
 

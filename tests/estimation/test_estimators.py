@@ -99,6 +99,7 @@ def _error_ratios(
     return math.sqrt(body_error2 / body_true2), math.sqrt(wheel_error2 / wheel_true2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("voltage_name", sorted(VOLTAGES))
 @pytest.mark.parametrize("rate_hz", [1000, 500, 200])
 def test_paper_scenario_body_velocity_error_within_five_percent(
@@ -277,6 +278,7 @@ def test_huge_sample_period_restarts_instead_of_predicting() -> None:
     assert after.body_velocity_m_s == 0.0 and not after.settled
 
 
+@pytest.mark.slow
 def test_minimum_sample_period_is_accepted_and_gain_cache_stays_bounded() -> None:
     estimator = VelocityEstimator()
     estimator.update(0.0, 0.0, 1e-4)
@@ -300,6 +302,7 @@ def test_reset_forgets_state_and_counters() -> None:
 _ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(
     st.lists(
@@ -395,6 +398,7 @@ def _feed(estimator: ModelBasedEstimator, rows, dt_s: float) -> list[VelocityEst
     ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rate_hz", [1000, 500, 200])
 def test_design_is_the_fixed_point_of_the_riccati_recursion_and_stable(rate_hz: int) -> None:
     settings_ = ModelBasedEstimatorSettings()
@@ -447,6 +451,7 @@ def test_filter_lags_take_the_new_value_of_the_lag_before() -> None:
     assert moved.body_velocity_m_s > quiet.body_velocity_m_s + 1e-6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("voltage_name", sorted(VOLTAGES))
 @pytest.mark.parametrize("rate_hz", [1000, 500, 200])
 def test_open_loop_error_and_the_noise_the_controller_differentiates(
@@ -479,6 +484,7 @@ def test_open_loop_error_and_the_noise_the_controller_differentiates(
     assert error <= 0.05
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stiffness_n_m", [0.0, 3000.0, 6000.0])
 def test_pneumatic_stiffness_is_identified_at_the_nominal_mass(stiffness_n_m: float) -> None:
     rows = _open_loop_with_pressure(500, "0V", stiffness_n_m, 550.0)
@@ -556,6 +562,7 @@ def test_before_any_valid_sample_the_kinematic_estimate_is_returned() -> None:
     assert estimator.stiffness_n_m == 0.0 and estimator.road_height_m == 0.0
 
 
+@pytest.mark.slow
 def test_design_cache_stays_bounded() -> None:
     estimator = ModelBasedEstimator()
     estimator.update(0.0, 0.0, 2e-3, bellow_pressure_pa=0.0)
@@ -564,6 +571,7 @@ def test_design_cache_stays_bounded() -> None:
     assert len(estimator._designs) == DESIGN_CACHE_SIZE
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(
     st.lists(

@@ -25,6 +25,7 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> DemoRun:
     return shared_demo(tmp_path_factory)
 
 
+@pytest.mark.slow
 def test_report_writes_the_figures_and_the_kpi_table_of_the_run(
         demo: DemoRun, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out_dir = tmp_path / "report"
@@ -42,6 +43,7 @@ def test_report_writes_the_figures_and_the_kpi_table_of_the_run(
     assert (out_dir / "kpis.md").read_text().count("| rms_body_displacement_m |") == 1
 
 
+@pytest.mark.slow
 def test_report_of_the_emulator_directory_alone(demo: DemoRun, tmp_path: Path) -> None:
     out_dir = tmp_path / "emulator-report"
     assert main(["report", str(demo.out_dir / "emulator"), "--out", str(out_dir)]) == 0

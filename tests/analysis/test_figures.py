@@ -27,6 +27,7 @@ def synthetic_run(decay_1_s: float, nussbaum: bool = False) -> dict[str, np.ndar
     return run
 
 
+@pytest.mark.slow
 def test_all_figures_with_a_nussbaum_controller(tmp_path: Path) -> None:
     diverged = synthetic_run(0.5)
     diverged["body_acceleration_m_s2"][1500:] = 1e12  # off scale
@@ -46,6 +47,7 @@ def test_all_figures_with_a_nussbaum_controller(tmp_path: Path) -> None:
         assert len(data) > 10_000  # lines, labels and legend, not an empty canvas
 
 
+@pytest.mark.slow
 def test_nussbaum_figures_only_when_a_run_has_them(tmp_path: Path) -> None:
     runs = {"passive": synthetic_run(0.3), "cfc": synthetic_run(2.0)}
     paths = write_figures(runs, KpiSettings(), tmp_path)

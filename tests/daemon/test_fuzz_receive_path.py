@@ -13,9 +13,11 @@ import dataclasses
 import math
 import random
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from plant_emulator.faults import Delivery
 from pneusus_hil.can.codec import Codec, CodecError, FramePacker
 from pneusus_hil.can.frames import (
     ControllerSelection,
@@ -47,8 +49,7 @@ class Harness:
 
     def feed(self, arbitration_id: int, data: bytes, advance_s: float) -> None:
         self.t_s += advance_s
-        out = self.core.on_frame(self.t_s, arbitration_id, data)
-        out += self.core.on_tick(self.t_s)
+        out = self.core.iterate(self.t_s, Delivery(0.0, arbitration_id, data))
         self.fed += 1
         for frame in out:
             CODEC.encode(frame)  # strict: raises for any out-of-range or non-finite value
@@ -125,6 +126,7 @@ def stream(rng: random.Random):
                 yield arbitration_id, data, advance_s
 
 
+@pytest.mark.slow
 def test_ninety_thousand_seeded_random_frames_into_the_receive_path() -> None:
     rng = random.Random(2024)
     harness = Harness()
@@ -153,6 +155,7 @@ frames = st.tuples(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=HYPOTHESIS_EXAMPLES, deadline=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(frames, min_size=FRAMES_PER_EXAMPLE, max_size=FRAMES_PER_EXAMPLE),
@@ -169,6 +172,7 @@ def test_hypothesis_frames_are_all_counted_and_never_crash(
     assert harness.counted() == harness.fed
 
 
+@pytest.mark.slow
 @settings(max_examples=2000, deadline=None)
 @given(st.one_of(st.sampled_from(DBC_IDS), st.integers(0, 0x7FF)),
        st.binary(min_size=0, max_size=64), st.booleans(), st.booleans())

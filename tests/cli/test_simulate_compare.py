@@ -3,25 +3,14 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from pneusus_hil.cli import main
+from tests.cli.conftest import Completed, run_in_process
 
-REPOSITORY = Path(__file__).resolve().parents[1]
-
-
-def run_cli(*arguments: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pneusus_hil.cli", *arguments],
-        capture_output=True,
-        text=True,
-        cwd=REPOSITORY,
-        timeout=120,
-    )
+REPOSITORY = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize(
@@ -36,8 +25,10 @@ def run_cli(*arguments: str) -> subprocess.CompletedProcess[str]:
         (["simulate", "--duration-s", "0"], "--duration-s = '0'"),
     ],
 )
-def test_bad_arguments_give_one_line_and_exit_code_2(arguments: list[str], expected: str) -> None:
-    completed = run_cli(*arguments)
+def test_bad_arguments_give_one_line_and_exit_code_2(
+    arguments: list[str], expected: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    completed = run_in_process(capsys, *arguments)
     assert completed.returncode == 2
     lines = completed.stderr.strip().splitlines()
     assert len(lines) == 1, completed.stderr
@@ -59,11 +50,12 @@ def test_bad_arguments_give_one_line_and_exit_code_2(arguments: list[str], expec
     ],
 )
 def test_bad_scenario_files_name_the_file_field_value_and_range(
-    tmp_path: Path, content: str, expected: str
+    tmp_path: Path, content: str, expected: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(content)
-    completed = run_cli("simulate", "--scenario", str(path), "--duration-s", "0.1")
+    completed: Completed = run_in_process(capsys, "simulate", "--scenario", str(path),
+                                          "--duration-s", "0.1")
     assert completed.returncode == 2, completed.stderr
     lines = completed.stderr.strip().splitlines()
     assert len(lines) == 1, completed.stderr
@@ -128,6 +120,7 @@ def test_example_scenario_file_runs(tmp_path: Path) -> None:
     assert code == 0
 
 
+@pytest.mark.slow
 def test_compare_writes_table_json_and_figures(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

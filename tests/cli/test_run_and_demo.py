@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.cli.conftest import run_in_process
+
 REPOSITORY = Path(__file__).resolve().parents[2]
 
 
@@ -35,12 +37,12 @@ def run_cli(*arguments: str, timeout_s: float = 60.0) -> subprocess.CompletedPro
     ],
 )
 def test_run_with_bad_input_prints_one_line_and_exits_non_zero(
-    tmp_path: Path, content: str | None, expected: str
+    tmp_path: Path, content: str | None, expected: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     config = tmp_path / "daemon.toml"
     if content is not None:
         config.write_text(content)
-    completed = run_cli("run", "--config", str(config), "--duration-s", "0.2")
+    completed = run_in_process(capsys, "run", "--config", str(config), "--duration-s", "0.2")
     assert completed.returncode == 2
     lines = completed.stderr.strip().splitlines()
     assert len(lines) == 1, completed.stderr
@@ -48,6 +50,7 @@ def test_run_with_bad_input_prints_one_line_and_exits_non_zero(
     assert "Traceback" not in completed.stderr
 
 
+@pytest.mark.slow
 def test_demo_runs_broker_emulator_and_daemon_as_processes(tmp_path: Path) -> None:
     completed = run_cli("demo", "--duration-s", "1", "--out", str(tmp_path), timeout_s=120.0)
     assert completed.returncode == 0, completed.stderr

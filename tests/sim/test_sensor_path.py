@@ -38,6 +38,8 @@ from pneusus_hil.sim.comparison import kpi_settings_for, run_comparison
 from pneusus_hil.sim.hil_reference import run_hil_reference
 from pneusus_hil.sim.scenario import paper_scenario
 
+pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
+
 RATES_HZ = (1000.0, 500.0, 200.0)
 SETTLING_KEY = "settling_time_s"
 TOTAL_VARIATION_KEY = "total_variation_valve_voltage_v"
