@@ -6,8 +6,6 @@ import dataclasses
 import os
 import random
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -39,6 +37,7 @@ from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.daemon.service import run_daemon
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.errors import ConfigError
+from tests.cli.conftest import run_in_process
 
 CODEC = Codec.from_dbc()
 KEY = SecOcKey(bytes.fromhex("2b7e151628aed2a6abf7158809cf4f3c"))
@@ -409,16 +408,13 @@ def test_the_daemon_refuses_to_start_with_a_world_readable_key(tmp_path: Path) -
 
 
 @pytest.mark.slow
-def test_run_prints_one_line_and_exits_2_for_a_world_readable_key(tmp_path: Path) -> None:
+def test_run_prints_one_line_and_exits_2_for_a_world_readable_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _key_file(tmp_path, b"00" * 16, 0o644)
     config = tmp_path / "daemon.toml"
     config.write_text('[bus]\ninterface = "virtual"\n[security]\nkey_path = "request.key"\n'
                       'freshness_path = "freshness.json"\n')
-    result = subprocess.run(
-        [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config),
-         "--duration-s", "1"],
-        capture_output=True, text=True, cwd=REPO, timeout=60,
-    )
+    result = run_in_process(capsys, "run", "--config", str(config), "--duration-s", "1")
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1

@@ -1,30 +1,21 @@
 """A viewer URL nobody listens on (a free loopback port): the demo run completes as usual,
-each process reports its loss in one line, and the loop is not slowed down.
+each process reports its loss in one line, and the ride is the same as without telemetry.
 
-The strict timing comparison (within 10 %) is measured by ``benchmarks/telemetry_cost.py``;
-here the bound is loose because one short run on a shared CI machine is noisy.
+What the probe costs in time is measured by ``benchmarks/telemetry_cost.py``, not asserted here.
 """
 
 from __future__ import annotations
 
-import re
+import json
 from pathlib import Path
 
 import pytest
 
+from tests.cli.conftest import run_in_process
 from tests.telemetry.demo_run import free_loopback_port, run_demo
 
-pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
 
-LOOP_TIMING = re.compile(r"loop timing: handling p50 (\d+) us")
-
-
-def _p50_us(stdout: str) -> float:
-    match = LOOP_TIMING.search(stdout)
-    assert match, stdout
-    return float(match.group(1))
-
-
+@pytest.mark.slow
 def test_an_absent_viewer_costs_the_rows_not_the_run(tmp_path: Path) -> None:
     url = f"rerun+http://127.0.0.1:{free_loopback_port()}/proxy"
     absent = run_demo(tmp_path / "absent", "--telemetry", "url", "--telemetry-url", url)
@@ -38,14 +29,19 @@ def test_an_absent_viewer_costs_the_rows_not_the_run(tmp_path: Path) -> None:
     off = run_demo(tmp_path / "off", "--telemetry", "off")
     assert off.returncode == 0, off.stderr
     assert "telemetry:" not in off.stdout
-    assert _p50_us(absent.stdout) <= 1.5 * _p50_us(off.stdout) + 50.0
+    # Lock-step is deterministic: a loop that had been held up by the absent viewer would have
+    # missed answers and changed the ride. Both runs give the same plant, KPI for KPI.
+    results = [json.loads((tmp_path / run / "emulator" / "emulator_kpis.json").read_text())
+               for run in ("absent", "off")]
+    assert results[0] == results[1]
 
 
 @pytest.mark.parametrize("option, value", [("--telemetry", "carrier-pigeon"),
                                            ("--telemetry-url", "http://127.0.0.1:1")])
-def test_bad_telemetry_options_are_one_line(tmp_path: Path, option: str, value: str) -> None:
+def test_bad_telemetry_options_are_one_line(tmp_path: Path, option: str, value: str,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
     extra = [option, value] if option == "--telemetry" else ["--telemetry", "url", option, value]
-    completed = run_demo(tmp_path, *extra)
+    completed = run_in_process(capsys, "demo", "--out", str(tmp_path), *extra)
     assert completed.returncode == 2
     assert completed.stderr.strip().startswith(f"pneusus-hil: error: {option} = ")
     assert len(completed.stderr.strip().splitlines()) == 1
