@@ -19,7 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
+from pneusus_hil.control.lqr import LqrSettings
 from pneusus_hil.control.ppf import PerformanceFunction
+from pneusus_hil.control.skyhook import SkyhookSettings
 from pneusus_hil.errors import ConfigError
 
 
@@ -103,6 +105,8 @@ class ControllerParameters:
         desired_height_m: x_d, constant body-height set point.
         performance: the prescribed performance funnel (PPF and proposed controllers).
         nominal: the nominal plant model the controllers use.
+        skyhook, lqr: settings of the sky-hook and LQR controllers (sub-tables
+            ``[controller.skyhook]``, ``[controller.lqr]``; see their modules).
     """
 
     k1: float = 35.0
@@ -123,6 +127,8 @@ class ControllerParameters:
     desired_height_m: float = 0.0
     performance: PerformanceFunction = field(default_factory=PerformanceFunction)
     nominal: NominalModel = field(default_factory=NominalModel)
+    skyhook: SkyhookSettings = field(default_factory=SkyhookSettings)
+    lqr: LqrSettings = field(default_factory=LqrSettings)
 
     @classmethod
     def from_table(
@@ -131,7 +137,13 @@ class ControllerParameters:
         """Build from a TOML table (gains at the top level, ``performance`` as a sub-table)."""
         values = dict(table(values, prefix.rstrip("."), source))
         performance_values = values.pop("performance", {})
+        sub_settings = {
+            name: kind.from_table(values.pop(name), f"{prefix}{name}.", source)
+            for name, kind in (("skyhook", SkyhookSettings), ("lqr", LqrSettings))
+            if name in values
+        }
         result = replace_numbers(cls(), values, prefix, source, _GAIN_BOUNDS)
+        result = cls(**{**result.__dict__, **sub_settings})
         if performance_values:
             performance_values = table(performance_values, f"{prefix}performance", source)
             reject_unknown_keys(
