@@ -23,6 +23,8 @@ class ControllerSelection(enum.IntEnum):
     PPF = 3
     PROPOSED = 4
     PROPOSED_PAPER_LITERAL = 5
+    SKYHOOK = 6
+    LQR = 7
 
     @property
     def config_name(self) -> str:

@@ -7,9 +7,11 @@ from collections.abc import Callable
 from pneusus_hil.control.backstepping import Backstepping, PpfBackstepping
 from pneusus_hil.control.base import Controller
 from pneusus_hil.control.cfc import CommandFilteredController
+from pneusus_hil.control.lqr import LqrController
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.passive import PassiveController
 from pneusus_hil.control.proposed import PAPER_LITERAL_VARIANT, ProposedController
+from pneusus_hil.control.skyhook import SkyhookController
 from pneusus_hil.errors import ConfigError
 
 _FACTORIES: dict[str, Callable[[ControllerParameters, float], Controller]] = {
@@ -19,6 +21,8 @@ _FACTORIES: dict[str, Callable[[ControllerParameters, float], Controller]] = {
     "ppf": PpfBackstepping,
     "proposed": ProposedController,
     "proposed_paper_literal": lambda p, dt: ProposedController(p, dt, PAPER_LITERAL_VARIANT),
+    "skyhook": SkyhookController,
+    "lqr": LqrController,
 }
 
 #: Every selectable controller, in the order of the comparison tables.

@@ -131,7 +131,7 @@ def test_out_of_range_encode_names_field_signal_bound_and_value(codec: Codec) ->
     (StatusFrame(D.ACTIVE, F.NONE, 0.0, 0.0, 256), "overrun_count = 256 is above the maximum 255"),
     (AdaptationFrame(64.002, 0.0), "nussbaum_gain = 64.002 is above the maximum 64"),
     (AdaptationFrame(0.0, 1.00002), "theta = 1.00002 is above the maximum 1"),
-    (ValveCommandFrame(0.0, 6, D.INIT), "controller = 6: not one of PASSIVE"),
+    (ValveCommandFrame(0.0, 15, D.INIT), "controller = 15: not one of PASSIVE"),
     (ValveCommandFrame(0.0, C.PPF, 4), "daemon_state = 4: not one of INIT"),
     (SupervisorRequest(1, C.PPF), "enable_requested = 1: must be True or False"),
     (ReceiveDiagnosticsFrame(256, 0, 0, 0, 0, 0, 0, 0), "timeout_count = 256 is above the max"),

@@ -82,7 +82,8 @@ def test_enum_signals_have_value_tables(database) -> None:
     command = database.get_message_by_name("ValveCommand")
     choices = command.get_signal_by_name("CommandController").choices
     assert [str(choices[value]) for value in sorted(choices)] == [
-        "passive", "backstepping", "cfc", "ppf", "proposed", "proposed_paper_literal"]
+        "passive", "backstepping", "cfc", "ppf", "proposed", "proposed_paper_literal", "skyhook",
+        "lqr"]
 
 
 def test_e2e_layout_and_unique_data_ids(codec: Codec) -> None:
