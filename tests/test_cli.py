@@ -32,7 +32,7 @@ def run_cli(*arguments: str) -> subprocess.CompletedProcess[str]:
         (["simulate", "--rate-hz", "0"], "--rate-hz = '0': allowed: 50 to 20000 Hz"),
         (["simulate", "--rate-hz", "-500"], "--rate-hz = '-500'"),
         (["simulate", "--rate-hz", "fast"], "--rate-hz = 'fast': must be a number"),
-        (["compare", "--controllers", "passive,lqr"], "--controllers = 'lqr'"),
+        (["compare", "--controllers", "passive,hinf"], "--controllers = 'hinf'"),
         (["simulate", "--duration-s", "0"], "--duration-s = '0'"),
     ],
 )

@@ -21,6 +21,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "demo",
     "replay",
     "report",
+    "suite",
 )
 
 

@@ -111,8 +111,12 @@ _TOP_LEVEL = (
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file; every field is validated and unknown fields are rejected."""
-    source = str(path)
-    values = load_toml(path)
+    return scenario_from_mapping(load_toml(path), str(path), Path(path).stem)
+
+
+def scenario_from_mapping(values: Any, source: str | None, default_name: str) -> Scenario:
+    """A scenario from a table of the scenario-file schema (``source`` names it in errors)."""
+    values = table(values, "scenario", source)
     reject_unknown_keys(values, _TOP_LEVEL, "", source)
     base_name = choice(values.get("base", "paper"), "base", tuple(BUILTIN_SCENARIOS), source)
     base = BUILTIN_SCENARIOS[base_name]()
@@ -138,7 +142,7 @@ def load_scenario(path: str | Path) -> Scenario:
         initial = _initial_state_from_table(values["initial_state"], initial, source)
     faults = faults_from_toml(values["faults"], source) if "faults" in values else base.faults
     return Scenario(
-        name=text(values.get("name", Path(path).stem), "name", source),
+        name=text(values.get("name", default_name), "name", source),
         plant=plant,
         road=road,
         mass=mass,

@@ -1,0 +1,151 @@
+"""``pneusus-hil suite``: every road of a suite x every controller x every rate.
+
+Writes ``suite.json``, ``suite.csv`` (one row per road x controller x rate), ``summary.md`` and
+one heat map ``heatmap-<rate>hz.png`` per rate to ``--out``; progress (runs done/total, ETA)
+goes to stderr, the summary and the wall time to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from pneusus_hil.cli.options import parse_rate_hz
+from pneusus_hil.control.registry import CONTROLLER_NAMES
+from pneusus_hil.errors import ConfigError
+from pneusus_hil.sim.comparison import print_stderr
+
+#: Every registered controller except the one that is known to diverge.
+DEFAULT_CONTROLLERS: tuple[str, ...] = tuple(
+    name for name in CONTROLLER_NAMES if name != "proposed_paper_literal"
+)
+DEFAULT_RATE_HZ = 500.0
+MAXIMUM_WORKERS = 64
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``suite`` parser."""
+    parser = subparsers.add_parser(
+        "suite",
+        help="run the road suite (roads x controllers x rates) and write a report",
+        description="Run every road of the built-in suite (or of --suite FILE.toml) with every "
+        "controller at every rate, in simulated time; write suite.json, suite.csv, summary.md "
+        "and a heat map per rate to --out.",
+    )
+    parser.add_argument(
+        "--controllers",
+        default=None,
+        help="comma-separated controllers (default: the suite file's, else every registered "
+        "controller but proposed_paper_literal); passive always runs as the reference",
+    )
+    parser.add_argument(
+        "--rate-hz",
+        nargs="+",
+        default=None,
+        help="one or more control rates in Hz, space or comma separated (default: the suite "
+        f"file's, else {DEFAULT_RATE_HZ:g})",
+    )
+    parser.add_argument("--out", default=None, help="output directory (default: out/suite-NAME)")
+    parser.add_argument(
+        "--quick", action="store_true", help="a small subset: one short road of every kind"
+    )
+    parser.add_argument("--suite", default=None, help="a suite TOML file instead of the built-in")
+    parser.add_argument(
+        "--jobs", default="1", help="worker processes (default 1; the runs are independent)"
+    )
+    parser.set_defaults(func=run)
+
+
+def _controllers(text: str | None, default: tuple[str, ...] | None) -> list[str]:
+    if text is None:
+        return list(default or DEFAULT_CONTROLLERS)
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise ConfigError("--controllers", text, "name at least one controller")
+    for name in names:
+        if name not in CONTROLLER_NAMES:
+            raise ConfigError("--controllers", name, f"allowed: {', '.join(CONTROLLER_NAMES)}")
+    return names
+
+
+def _rates(texts: list[str] | None, default: tuple[float, ...] | None) -> list[float]:
+    if texts is None:
+        return list(default or (DEFAULT_RATE_HZ,))
+    parts = [part for text in texts for part in text.split(",") if part.strip()]
+    if not parts:
+        raise ConfigError("--rate-hz", " ".join(texts), "name at least one rate")
+    return list(dict.fromkeys(parse_rate_hz(part.strip()) for part in parts))
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise ConfigError("--jobs", text, "must be an integer") from None
+    if not 1 <= value <= MAXIMUM_WORKERS:
+        raise ConfigError("--jobs", text, f"allowed: 1 to {MAXIMUM_WORKERS}")
+    return value
+
+
+def run(arguments: argparse.Namespace) -> int:
+    """Plan, run and report the suite; returns the exit code."""
+    from pneusus_hil.suite.definition import builtin_suite, load_suite, quick_suite
+    from pneusus_hil.suite.report import markdown_summary, write_csv, write_heatmap, write_json
+    from pneusus_hil.suite.runner import format_progress, plan_jobs, run_jobs, suite_rows
+
+    started = time.perf_counter()
+    if arguments.suite is not None and arguments.quick:
+        raise ConfigError("--quick", True, "not with --suite (a suite file says its own roads)")
+    if arguments.suite is not None:
+        definition = load_suite(arguments.suite)
+    else:
+        definition = quick_suite() if arguments.quick else builtin_suite()
+    controllers = _controllers(arguments.controllers, definition.controllers)
+    rates = _rates(arguments.rate_hz, definition.rates_hz)
+    workers = _workers(arguments.jobs)
+    out_dir = Path(arguments.out or f"out/suite-{definition.name}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jobs = plan_jobs(definition, controllers, rates)
+    print_stderr(
+        f"suite {definition.name}: {len(definition.cases)} roads x "
+        f"{len(jobs) // max(1, len(definition.cases) * len(rates))} controllers x "
+        f"{len(rates)} rate(s) = {len(jobs)} runs, {workers} worker(s)"
+    )
+
+    def progress(done: int, total: int, result) -> None:
+        print_stderr(format_progress(done, total, time.perf_counter() - started, result))
+
+    results = run_jobs(jobs, workers, progress)
+    rows = suite_rows(results)
+    wall_time_s = time.perf_counter() - started
+    metadata = {
+        "suite": definition.name,
+        "roads": [case.name for case in definition.cases],
+        "controllers": _ordered_controllers(rows),
+        "rates_hz": rates,
+        "runs": len(rows),
+        "workers": workers,
+        "wall_time_s": wall_time_s,
+    }
+    title = f"Road suite `{definition.name}`"
+    summary = markdown_summary(rows, title, wall_time_s)
+    written = [
+        write_json(rows, out_dir / "suite.json", metadata),
+        write_csv(rows, out_dir / "suite.csv"),
+    ]
+    summary_path = out_dir / "summary.md"
+    summary_path.write_text(summary)
+    written.append(summary_path)
+    for rate in rates:
+        written.append(
+            write_heatmap(rows, rate, out_dir / f"heatmap-{rate:g}hz.png", title.replace("`", ""))
+        )
+    print(summary)
+    print(f"wrote {len(written)} files to {out_dir}/: " + ", ".join(p.name for p in written))
+    print(f"wall time {time.perf_counter() - started:.1f} s")
+    return 0
+
+
+def _ordered_controllers(rows: list[dict]) -> list[str]:
+    return list(dict.fromkeys(row["controller"] for row in rows))

@@ -1,0 +1,232 @@
+"""Suite outputs: JSON, CSV (one row per road x controller x rate), Markdown summary, heat map.
+
+Every function takes the flat rows of :func:`pneusus_hil.suite.runner.suite_rows`. A road
+"counts against" a controller when it diverged there, or when its Wk is above passive's;
+"RSD > 1" is ``max_abs_rsd_after_skip`` > 1 (the suspension used more than its rattle space
+after the first 0.1 s).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pneusus_hil.analysis.kpi import KPI_DESCRIPTIONS
+from pneusus_hil.suite.runner import REFERENCE_CONTROLLER
+
+Row = Mapping[str, Any]
+RSD_KPI = "max_abs_rsd_after_skip"
+_IDENTITY_COLUMNS = (
+    "case", "group", "rate_hz", "controller", "wk_change_vs_passive", "funnel_replans",
+    "diverged", "divergence_reason", "wall_time_s",
+)
+_COLOUR_LIMIT = 1.0
+"""The heat map's colour saturates at +-100 % Wk change (the cell text shows the value)."""
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)
+
+
+def _json_value(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(rows: Sequence[Row], path: Path, metadata: Mapping[str, Any]) -> Path:
+    """``{"metadata": {...}, "kpi_descriptions": {...}, "rows": [...]}``; NaN is null."""
+    document = {
+        "metadata": dict(metadata),
+        "kpi_descriptions": KPI_DESCRIPTIONS,
+        "rows": [{key: _json_value(value) for key, value in row.items()} for row in rows],
+    }
+    path.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")
+    return path
+
+
+def csv_columns(rows: Sequence[Row]) -> list[str]:
+    """Identity columns first, then every KPI in the order the rows first name them."""
+    columns = list(_IDENTITY_COLUMNS)
+    for row in rows:
+        columns.extend(key for key in row if key not in columns)
+    return columns
+
+
+def write_csv(rows: Sequence[Row], path: Path) -> Path:
+    """One row per road x controller x rate; NaN is an empty cell."""
+    columns = csv_columns(rows)
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({key: _csv_value(row.get(key, "")) for key in columns})
+    return path
+
+
+def _csv_value(value: Any) -> Any:
+    return "" if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def _percent(value: float) -> str:
+    return f"{100.0 * value:+.0f} %" if _finite(value) else "-"
+
+
+def _ordered(values: Sequence[Any]) -> list[Any]:
+    return list(dict.fromkeys(values))
+
+
+def _select(rows: Sequence[Row], **match: Any) -> list[Row]:
+    return [row for row in rows if all(row[key] == value for key, value in match.items())]
+
+
+def markdown_summary(rows: Sequence[Row], title: str, wall_time_s: float | None = None) -> str:
+    """Per rate: Wk change per road group and controller (mean [min, max] over the roads that
+    did not diverge), divergence, RSD > 1 and re-plan counts, and one wins/losses line per
+    controller."""
+    lines = [f"# {title}", ""]
+    controllers = _ordered([row["controller"] for row in rows])
+    if wall_time_s is not None:
+        lines += [f"{len(rows)} runs, wall time {wall_time_s:.1f} s.", ""]
+    lines += [
+        "Wk change = ISO 2631-1 Wk weighted RMS body acceleration / passive's on the same road "
+        "and rate - 1 (negative is better). Cells: mean over the group's roads that did not "
+        "diverge, [min, max]. A diverged run's KPIs cover only the time before it diverged.",
+        "",
+    ]
+    for rate in _ordered([row["rate_hz"] for row in rows]):
+        at_rate = _select(rows, rate_hz=rate)
+        groups = _ordered([row["group"] for row in at_rate])
+        lines += [f"## {rate:g} Hz", "", "### Wk change against passive", ""]
+        lines += _table_header(controllers)
+        for group in groups:
+            cells = [_group_cell(_select(at_rate, group=group, controller=c)) for c in controllers]
+            count = len(_select(at_rate, group=group, controller=controllers[0]))
+            lines.append(f"| {group} ({count}) | " + " | ".join(cells) + " |")
+        lines += ["", "### Divergences / max|RSD| > 1 / funnel re-plans (runs, runs, total)", ""]
+        lines += _table_header(controllers)
+        for group in groups:
+            cells = [_count_cell(_select(at_rate, group=group, controller=c)) for c in controllers]
+            lines.append(f"| {group} | " + " | ".join(cells) + " |")
+        lines += ["", "### Wins and losses against passive", ""]
+        lines += [_wins_line(at_rate, name) for name in controllers
+                  if name != REFERENCE_CONTROLLER]
+        lines.append("")
+    lines += [
+        "Re-plans: `-` means the KPIs do not report `funnel_replans` (controllers without a "
+        "re-planning funnel, or a KPI set that predates it).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _table_header(controllers: Sequence[str]) -> list[str]:
+    return ["| group (roads) | " + " | ".join(controllers) + " |",
+            "|---|" + "---:|" * len(controllers)]
+
+
+def _group_cell(rows: Sequence[Row]) -> str:
+    values = [row["wk_change_vs_passive"] for row in rows
+              if not row["diverged"] and _finite(row["wk_change_vs_passive"])]
+    if not values:
+        return "-"
+    if len(values) == 1:
+        return _percent(values[0])
+    return f"{_percent(float(np.mean(values)))} [{_percent(min(values))}, {_percent(max(values))}]"
+
+
+def _count_cell(rows: Sequence[Row]) -> str:
+    diverged = sum(1 for row in rows if row["diverged"])
+    rsd = sum(1 for row in rows if _finite(row.get(RSD_KPI)) and row[RSD_KPI] > 1.0)
+    replans = [row["funnel_replans"] for row in rows if _finite(row["funnel_replans"])]
+    replan_text = f"{sum(replans):g}" if replans else "-"
+    return f"{diverged} / {rsd} / {replan_text}"
+
+
+def _wins_line(rows: Sequence[Row], name: str) -> str:
+    own = _select(rows, controller=name)
+    wins = [row for row in own if not row["diverged"] and _finite(row["wk_change_vs_passive"])
+            and row["wk_change_vs_passive"] < 0.0]
+    diverged = [row for row in own if row["diverged"]]
+    losses = [row for row in own if row not in wins]
+    best = 0
+    for case in _ordered([row["case"] for row in own]):
+        candidates = [row for row in _select(rows, case=case)
+                      if not row["diverged"] and _finite(row["wk_change_vs_passive"])]
+        if candidates and min(candidates, key=lambda r: r["wk_change_vs_passive"]) in own:
+            best += 1
+    worst = max((row for row in own if not row["diverged"]
+                 and _finite(row["wk_change_vs_passive"])),
+                key=lambda r: r["wk_change_vs_passive"], default=None)
+    worst_text = (f"; worst {_percent(worst['wk_change_vs_passive'])} on {worst['case']}"
+                  if worst is not None else "")
+    return (f"- **{name}**: better than passive on {len(wins)}/{len(own)} roads, worse or "
+            f"diverged on {len(losses)} ({len(diverged)} diverged); best of all on {best}"
+            f"{worst_text}.")
+
+
+def write_heatmap(rows: Sequence[Row], rate_hz: float, path: Path, title: str) -> Path:
+    """Roads (rows) x controllers (columns); colour = Wk change vs passive on a diverging map
+    centred on 0 (clipped at +-100 %, the text gives the value); diverged runs are grey with
+    "DIV", a black triangle marks max|RSD| > 1 and a ring marks funnel re-plans."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    at_rate = _select(rows, rate_hz=rate_hz)
+    cases = _ordered([row["case"] for row in at_rate])
+    controllers = _ordered([row["controller"] for row in at_rate])
+    index = {(row["case"], row["controller"]): row for row in at_rate}
+    values = np.full((len(cases), len(controllers)), np.nan)
+    for i, case in enumerate(cases):
+        for j, name in enumerate(controllers):
+            row = index.get((case, name))
+            if row is not None and not row["diverged"] and _finite(row["wk_change_vs_passive"]):
+                values[i, j] = row["wk_change_vs_passive"]
+    figure = Figure(figsize=(2.6 + 1.05 * len(controllers), 1.6 + 0.24 * len(cases)), dpi=110)
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot(1, 1, 1)
+    axes.set_facecolor("0.75")
+    norm = TwoSlopeNorm(vcenter=0.0, vmin=-_COLOUR_LIMIT, vmax=_COLOUR_LIMIT)
+    image = axes.imshow(np.clip(values, -_COLOUR_LIMIT, _COLOUR_LIMIT), cmap="RdBu_r", norm=norm,
+                        aspect="auto", interpolation="nearest")
+    for i, case in enumerate(cases):
+        for j, name in enumerate(controllers):
+            row = index.get((case, name))
+            if row is None:
+                continue
+            if row["diverged"]:
+                label, colour = "DIV", "black"
+            else:
+                value = values[i, j]
+                label = _percent(value).replace(" ", "")
+                colour = "white" if _finite(value) and abs(value) > 0.6 else "black"
+            axes.text(j, i, label, ha="center", va="center", fontsize=7, color=colour)
+            if _finite(row.get(RSD_KPI)) and row[RSD_KPI] > 1.0:
+                axes.plot(j + 0.36, i - 0.2, marker="^", markersize=4, color="black")
+            if _finite(row["funnel_replans"]) and row["funnel_replans"] > 0:
+                axes.plot(j - 0.36, i - 0.2, marker="o", markersize=4, markerfacecolor="none",
+                          markeredgecolor="black")
+    axes.set_xticks(range(len(controllers)), controllers, rotation=30, ha="right", fontsize=8)
+    axes.set_yticks(range(len(cases)), cases, fontsize=7)
+    axes.set_title(f"{title}: Wk change against passive, {rate_hz:g} Hz", fontsize=10)
+    colourbar = figure.colorbar(image, ax=axes, extend="max", fraction=0.04, pad=0.02)
+    colourbar.set_label("Wk / Wk_passive - 1", fontsize=8)
+    colourbar.ax.tick_params(labelsize=7)
+    legend = [
+        Line2D([], [], marker="^", linestyle="", color="black", label="max|RSD| > 1"),
+        Line2D([], [], marker="o", linestyle="", markerfacecolor="none", color="black",
+               label="funnel re-plans > 0"),
+        Line2D([], [], marker="s", linestyle="", color="0.75", label="DIV: diverged"),
+    ]
+    figure.legend(handles=legend, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    figure.tight_layout(rect=(0.0, 0.03, 1.0, 1.0))
+    figure.savefig(path)
+    return path
