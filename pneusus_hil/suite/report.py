@@ -174,7 +174,8 @@ def _wins_line(rows: Sequence[Row], name: str) -> str:
 def write_heatmap(rows: Sequence[Row], rate_hz: float, path: Path, title: str) -> Path:
     """Roads (rows) x controllers (columns); colour = Wk change vs passive on a diverging map
     centred on 0 (clipped at +-100 %, the text gives the value); diverged runs are grey with
-    "DIV", a black triangle marks max|RSD| > 1 and a ring marks funnel re-plans."""
+    "DIV", a black triangle marks max|RSD| > 1, a ring marks funnel re-plans and black lines
+    separate the road groups."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import TwoSlopeNorm
     from matplotlib.figure import Figure
@@ -214,6 +215,10 @@ def write_heatmap(rows: Sequence[Row], rate_hz: float, path: Path, title: str) -
             if _finite(row["funnel_replans"]) and row["funnel_replans"] > 0:
                 axes.plot(j - 0.36, i - 0.2, marker="o", markersize=4, markerfacecolor="none",
                           markeredgecolor="black")
+    groups = [next(row["group"] for row in at_rate if row["case"] == case) for case in cases]
+    for i in range(1, len(cases)):
+        if groups[i] != groups[i - 1]:
+            axes.axhline(i - 0.5, color="black", linewidth=0.8)
     axes.set_xticks(range(len(controllers)), controllers, rotation=30, ha="right", fontsize=8)
     axes.set_yticks(range(len(cases)), cases, fontsize=7)
     axes.set_title(f"{title}: Wk change against passive, {rate_hz:g} Hz", fontsize=10)

@@ -144,12 +144,14 @@ def _duration(seconds: float) -> str:
 def suite_rows(results: Iterable[JobResult]) -> list[dict[str, Any]]:
     """One flat row per result: what was run, the comparison with passive and every KPI.
 
-    ``wk_change_vs_passive`` is NaN when passive's Wk on that road and rate is missing or 0;
+    ``wk_change_vs_passive`` is NaN when passive's Wk on that road and rate is missing or 0, or
+    when passive itself diverged there (its Wk then covers a different time span);
     ``diverged`` is 1.0 or 0.0; ``funnel_replans`` is the KPI of that name or NaN.
     """
     results = list(results)
     reference = {
         (r.case, r.rate_hz): r.kpis.get(COMFORT_KPI, math.nan)
+        if r.divergence_time_s is None else math.nan
         for r in results
         if r.controller == REFERENCE_CONTROLLER
     }

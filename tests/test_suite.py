@@ -1,0 +1,288 @@
+"""The road suite: definition, jobs, comparison with passive, reports and the CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import pickle
+from pathlib import Path
+
+import pytest
+
+from pneusus_hil.cli import main
+from pneusus_hil.control.registry import CONTROLLER_NAMES
+from pneusus_hil.suite.definition import (
+    RoadCase,
+    builtin_suite,
+    bump_case,
+    iso8608_case,
+    load_suite,
+    quick_suite,
+)
+from pneusus_hil.suite.report import markdown_summary, write_heatmap
+from pneusus_hil.suite.runner import (
+    JobResult,
+    SuiteJob,
+    format_progress,
+    plan_jobs,
+    run_job,
+    run_jobs,
+    suite_rows,
+)
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+DEFAULT_CONTROLLERS = [name for name in CONTROLLER_NAMES if name != "proposed_paper_literal"]
+
+
+def test_builtin_suite_is_the_issue_list() -> None:
+    suite = builtin_suite()
+    names = [case.name for case in suite.cases]
+    assert len(names) == len(set(names)) == 3 + 27 + 36
+    assert names[:3] == ["paper", "mass-step", "weak-valve"]
+    assert "bump-8cm-10m-5ms" in names and "iso8608-D-30ms-s3" in names
+    weak = suite.cases[2].scenario()
+    assert weak.plant.valve_flow_gain_kg_s_v == pytest.approx(0.00105)
+    assert weak.controller.nominal.valve_flow_gain_kg_s_v == 0.0015
+    step = suite.cases[1].scenario()
+    assert (step.mass.mass_kg(0.99), step.mass.mass_kg(1.0)) == (550.0, 700.0)
+    bump = bump_case(0.05, 10.0, 5.0).scenario()
+    assert bump.initial_state == (0.0, 0.0, 0.0, 0.0, 0.0)
+    assert bump.duration_s == pytest.approx(1.0 + 2.0 + 3.0)
+    assert bump.road.height_m(1.0 + 1.0) == pytest.approx(0.05)
+    road = iso8608_case("B", 30.0, 2).scenario()
+    assert (road.road.road_class, road.road.speed_m_s, road.road.seed) == ("B", 30.0, 2)
+    assert road.mass.mass_kg(5.0) == 550.0 and road.duration_s == 10.0
+
+
+def test_quick_suite_covers_every_road_kind() -> None:
+    groups = {case.group.split("-")[0] for case in quick_suite().cases}
+    full = {case.group.split("-")[0] for case in builtin_suite().cases}
+    assert groups == full == {"paper", "mass", "weak", "bump", "iso8608"}
+
+
+def test_jobs_are_picklable_and_run_the_same_anywhere() -> None:
+    case = bump_case(0.02, 2.0, 10.0, start_time_s=0.05, duration_s=0.3)
+    job = SuiteJob(case, "skyhook", 500.0)
+    copy = pickle.loads(pickle.dumps(job))
+    assert copy == job
+    direct, again = run_job(job), run_job(copy)
+    assert _same(direct.kpis, again.kpis)
+    assert direct.divergence_time_s is None
+    in_workers = run_jobs([job, SuiteJob(case, "passive", 500.0)], workers=2)
+    assert [r.controller for r in in_workers] == ["skyhook", "passive"]
+    assert _same(in_workers[0].kpis, direct.kpis)
+
+
+def _same(first: dict[str, float], second: dict[str, float]) -> bool:
+    """Equal KPI dictionaries, NaN equal to NaN."""
+    return first.keys() == second.keys() and all(
+        first[key] == second[key] or (math.isnan(first[key]) and math.isnan(second[key]))
+        for key in first
+    )
+
+
+def test_plan_always_includes_passive_first() -> None:
+    suite = quick_suite()
+    jobs = plan_jobs(suite, ["lqr", "skyhook"], [500.0, 200.0])
+    assert len(jobs) == 2 * len(suite.cases) * 3
+    assert [job.controller for job in jobs[:3]] == ["passive", "lqr", "skyhook"]
+    assert {job.rate_hz for job in jobs} == {500.0, 200.0}
+
+
+def _result(case: str, controller: str, wk: float, diverged: bool = False, **kpis) -> JobResult:
+    return JobResult(
+        case=case, group=case.split("-")[0], controller=controller, rate_hz=500.0,
+        kpis={"rms_acceleration_iso_wk_m_s2": wk, "max_abs_rsd_after_skip": 0.5, **kpis},
+        divergence_time_s=1.0 if diverged else None,
+        divergence_reason="plant state non-finite or runaway" if diverged else "",
+    )
+
+
+def test_rows_compare_with_passive_on_the_same_road() -> None:
+    rows = suite_rows([
+        _result("a-1", "passive", 2.0),
+        _result("a-1", "x", 1.5, funnel_replans=3.0),
+        _result("b-1", "passive", 1.0, diverged=True),
+        _result("b-1", "x", 0.5),
+    ])
+    assert [row["wk_change_vs_passive"] for row in rows[:2]] == [0.0, -0.25]
+    assert rows[1]["funnel_replans"] == 3.0
+    assert math.isnan(rows[0]["funnel_replans"])  # the KPIs do not provide it
+    assert math.isnan(rows[3]["wk_change_vs_passive"])  # passive diverged on b-1
+    assert rows[2]["diverged"] == 1.0
+
+
+def test_summary_counts_wins_losses_divergences_and_rsd() -> None:
+    rows = suite_rows([
+        _result("a-1", "passive", 2.0),
+        _result("a-1", "x", 1.0),
+        _result("a-2", "passive", 2.0),
+        _result("a-2", "x", 3.0, max_abs_rsd_after_skip=1.2),
+        _result("a-3", "passive", 2.0),
+        _result("a-3", "x", 0.1, diverged=True),
+    ])
+    text = markdown_summary(rows, "t")
+    assert "| a (3) | +0 % [+0 %, +0 %] | +0 % [-50 %, +50 %] |" in text
+    assert "| a | 0 / 0 / - | 1 / 1 / - |" in text
+    assert ("- **x**: better than passive on 1/3 roads, worse or diverged on 2 (1 diverged); "
+            "best of all on 1; worst +50 % on a-2.") in text
+
+
+def test_heatmap_is_a_png(tmp_path: Path) -> None:
+    rows = suite_rows([
+        _result("a-1", "passive", 2.0), _result("a-1", "x", 5.0, funnel_replans=2.0),
+        _result("b-1", "passive", 2.0), _result("b-1", "x", 1.0, diverged=True),
+    ])
+    path = write_heatmap(rows, 500.0, tmp_path / "h.png", "t")
+    assert path.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_progress_line_has_count_and_eta() -> None:
+    line = format_progress(10, 40, 20.0, _result("a-1", "lqr", 1.0))
+    assert line.startswith("[10/40] lqr on a-1 @ 500 Hz")
+    assert line.endswith("elapsed 20 s, ETA 1 min 00 s")
+
+
+SUITE_TOML = """
+name = "mine"
+controllers = ["passive", "skyhook"]
+rates_hz = [250]
+[defaults]
+duration_s = 0.5
+[defaults.mass]
+kind = "constant"
+value_kg = 600.0
+[[case]]
+name = "flat"
+group = "flat"
+road = { kind = "flat" }
+[[bump_grid]]
+heights_m = [0.01, 0.02]
+lengths_m = [1.0]
+speeds_m_s = [10.0]
+start_time_s = 0.1
+duration_s = 0.4
+[[iso8608_grid]]
+classes = ["A"]
+speeds_m_s = [15.0]
+seeds = [4]
+duration_s = 0.3
+"""
+
+
+def test_a_suite_file_defines_roads_controllers_and_rates(tmp_path: Path) -> None:
+    path = tmp_path / "mine.toml"
+    path.write_text(SUITE_TOML)
+    suite = load_suite(path)
+    assert suite.name == "mine"
+    assert suite.controllers == ("passive", "skyhook") and suite.rates_hz == (250.0,)
+    assert [case.name for case in suite.cases] == [
+        "flat", "bump-1cm-1m-10ms", "bump-2cm-1m-10ms", "iso8608-A-15ms-s4"]
+    flat = suite.cases[0].scenario()
+    assert flat.duration_s == 0.5 and flat.mass.mass_kg(0.0) == 600.0
+    assert suite.cases[1].scenario().duration_s == 0.4
+
+
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        ("[[case]]\nname = 'x'\nroad = { kind = 'moon' }\n",
+         "case 'x': road.kind = 'moon': allowed: sine, flat, bump, iso8608"),
+        ("[[case]]\nroad = { kind = 'flat' }\n", "case[0].name = None: must be a string"),
+        ("[[bump_grid]]\nheights_m = [0.9]\nlengths_m = [2.0]\nspeeds_m_s = [5.0]\n",
+         "bump_grid[0].heights_m = 0.9: allowed: >= 0 and <= 0.5"),
+        ("[[iso8608_grid]]\nclasses = ['F']\nspeeds_m_s = [5.0]\nseeds = [1]\n",
+         "iso8608_grid[0].classes = 'F': allowed: A, B, C, D, E"),
+        ("[[iso8608_grid]]\nclasses = ['A']\nspeeds_m_s = [5.0]\nseeds = [1.5]\n",
+         "iso8608_grid[0].seeds = 1.5: must be an integer"),
+        ("rates_hz = [10]\n[[case]]\nname = 'x'\n", "rates_hz = 10: allowed: >= 50"),
+        ("controllers = ['fuzzy']\n[[case]]\nname = 'x'\n", "controllers = 'fuzzy': allowed:"),
+        ("roads = 3\n", "roads = 3: unknown field"),
+        ("name = 'empty'\n", "a suite needs at least one"),
+        ("[[case]]\nname = 'x'\n[[case]]\nname = 'x'\n", "case.name = 'x': must be unique"),
+        ("[[case]]\nname = 'x'\n[case.controller.skyhook]\ndamper_share = -1\n",
+         "case 'x': controller.skyhook.damper_share = -1"),
+        ("this = = not toml", "not valid TOML"),
+    ],
+)
+def test_bad_suite_file_is_one_line_and_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], content: str, expected: str
+) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(content)
+    code = main(["suite", "--suite", str(path), "--out", str(tmp_path / "out")])
+    captured = capsys.readouterr()
+    assert code == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert expected in lines[0]
+    assert "Traceback" not in captured.err
+    if "TOML" not in expected:
+        assert str(path) in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("arguments", "expected"),
+    [
+        (["--controllers", "passive,hinf"], "--controllers = 'hinf': allowed: passive"),
+        (["--rate-hz", "500", "10"], "--rate-hz = '10': allowed: 50 to 20000 Hz"),
+        (["--jobs", "0"], "--jobs = '0': allowed: 1 to 64"),
+        (["--quick", "--suite", "x.toml"], "--quick = True: not with --suite"),
+    ],
+)
+def test_bad_suite_options_are_one_line_and_exit_code_2(
+    capsys: pytest.CaptureFixture[str], arguments: list[str], expected: str
+) -> None:
+    assert main(["suite", *arguments]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0]
+
+
+def test_a_small_suite_file_runs_with_its_own_controllers_and_rate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "mine.toml"
+    path.write_text(SUITE_TOML)
+    assert main(["suite", "--suite", str(path), "--out", str(tmp_path / "o")]) == 0
+    document = json.loads((tmp_path / "o" / "suite.json").read_text())
+    assert document["metadata"]["rates_hz"] == [250.0]
+    assert {row["controller"] for row in document["rows"]} == {"passive", "skyhook"}
+    assert (tmp_path / "o" / "heatmap-250hz.png").exists()
+
+
+@pytest.mark.slow
+def test_quick_suite_writes_json_csv_markdown_and_png(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "quick"
+    assert main(["suite", "--quick", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "wall time" in captured.out.splitlines()[-1]
+    assert "[35/35]" in captured.err and "ETA" in captured.err
+    document = json.loads((out / "suite.json").read_text())
+    rows = document["rows"]
+    cases = [case.name for case in quick_suite().cases]
+    assert document["metadata"]["controllers"] == DEFAULT_CONTROLLERS
+    assert len(rows) == len(cases) * len(DEFAULT_CONTROLLERS)
+    for row in rows:
+        assert "rms_acceleration_iso_wk_m_s2" in row and "funnel_replans" in row
+        if row["controller"] == "passive":
+            assert row["wk_change_vs_passive"] == 0.0
+    by_key = {(row["case"], row["controller"]): row for row in rows}
+    assert by_key[("paper", "skyhook")]["wk_change_vs_passive"] < -0.5
+    with (out / "suite.csv").open() as handle:
+        table = list(csv.DictReader(handle))
+    assert len(table) == len(rows)
+    assert table[0]["case"] == "paper" and "wk_change_vs_passive" in table[0]
+    summary = (out / "summary.md").read_text()
+    for case in quick_suite().cases:
+        assert f"| {case.group} (1) |" in summary
+    assert "- **lqr**:" in summary
+    assert (out / "heatmap-500hz.png").read_bytes()[:8] == PNG_MAGIC
+
+
+def test_road_case_errors_name_the_case() -> None:
+    case = RoadCase("odd", "x", {"road": {"kind": "bump", "length_m": -1.0}})
+    with pytest.raises(Exception, match=r"case 'odd': road\.length_m = -1\.0"):
+        case.scenario()
