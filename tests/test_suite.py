@@ -286,3 +286,11 @@ def test_road_case_errors_name_the_case() -> None:
     case = RoadCase("odd", "x", {"road": {"kind": "bump", "length_m": -1.0}})
     with pytest.raises(Exception, match=r"case 'odd': road\.length_m = -1\.0"):
         case.scenario()
+
+
+def test_the_shipped_example_suite_loads() -> None:
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "suite-example.toml"
+    suite = load_suite(path)
+    assert len(suite.cases) == 6 and suite.controllers == ("passive", "cfc", "skyhook", "lqr")
+    heavy = next(case for case in suite.cases if case.name == "paper-heavy").scenario()
+    assert heavy.mass.mass_kg(0.0) == 650.0 and heavy.controller.skyhook.damper_share == 0.3

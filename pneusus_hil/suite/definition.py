@@ -229,8 +229,13 @@ _ISO_GRID = ("classes", "speeds_m_s", "seeds", "duration_s")
 
 
 def load_suite(path: str | Path) -> SuiteDefinition:
-    """Read a suite TOML file (schema in ``scenarios/suite-example.toml``); every case is built
-    once here so that any bad field is reported now, as one ConfigError."""
+    """Read a suite TOML file (schema in ``scenarios/suite-example.toml``).
+
+    ``[defaults]`` is merged under every ``[[case]]`` (see :func:`_merged`); ``[[bump_grid]]``
+    and ``[[iso8608_grid]]`` expand to the built-in suite's bump and ISO cases. Every case is
+    built once here so that any bad field is reported now, as one ConfigError naming the file,
+    the case, the field, the value and what is allowed.
+    """
     source = str(path)
     values = load_toml(path)
     reject_unknown_keys(values, _TOP_LEVEL, "", source)
@@ -273,11 +278,17 @@ def _array_of_tables(values: Mapping[str, Any], key: str, source: str) -> list[M
 
 
 def _merged(defaults: Mapping[str, Any], case: Mapping[str, Any]) -> dict[str, Any]:
-    """``defaults`` under ``case``; tables present in both are merged one level deep."""
+    """``defaults`` under ``case``; tables present in both are merged one level deep, except
+    that a table with a different ``kind`` (another road or mass profile) replaces it."""
     result = dict(defaults)
     for key, value in case.items():
-        if isinstance(value, Mapping) and isinstance(result.get(key), Mapping):
-            result[key] = {**result[key], **value}
+        default = result.get(key)
+        if (
+            isinstance(value, Mapping)
+            and isinstance(default, Mapping)
+            and value.get("kind", default.get("kind")) == default.get("kind")
+        ):
+            result[key] = {**default, **value}
         else:
             result[key] = value
     return result
