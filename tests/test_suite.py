@@ -294,3 +294,11 @@ def test_the_shipped_example_suite_loads() -> None:
     assert len(suite.cases) == 6 and suite.controllers == ("passive", "cfc", "skyhook", "lqr")
     heavy = next(case for case in suite.cases if case.name == "paper-heavy").scenario()
     assert heavy.mass.mass_kg(0.0) == 650.0 and heavy.controller.skyhook.damper_share == 0.3
+
+
+def test_several_rates_in_one_option() -> None:
+    from pneusus_hil.cli.suite import _rates
+
+    assert _rates(["500,1000", "200", "500"], None) == [500.0, 1000.0, 200.0]
+    assert _rates(None, (250.0,)) == [250.0]
+    assert _rates(None, None) == [500.0]

@@ -57,6 +57,7 @@ import numpy as np
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
 from pneusus_hil.control.base import ControlOutput, GuardedStep, Measurement, diverged_output
 from pneusus_hil.control.saturation import saturate
+from pneusus_hil.errors import ConfigError
 
 if TYPE_CHECKING:
     from pneusus_hil.control.parameters import ControllerParameters, NominalModel
@@ -327,7 +328,12 @@ class LqrController(GuardedStep):
         self.parameters = parameters
         self.period_s = period_s
         self.settings = settings or _settings_of(parameters)
-        self.design = design_lqr(parameters.nominal, self.settings, period_s)
+        try:
+            self.design = design_lqr(parameters.nominal, self.settings, period_s)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as error:
+            raise ConfigError(
+                "controller.lqr", self.settings, f"the LQR design failed ({error})"
+            ) from None
         self._gain = tuple(float(value) for value in self.design.used_gain[0])
         self._estimate_tire = self.settings.tire_deflection_estimate == "wheel_force"
         self._previous_wheel_velocity_m_s: float | None = None
