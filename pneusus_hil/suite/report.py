@@ -75,7 +75,10 @@ def _csv_value(value: Any) -> Any:
 
 
 def _percent(value: float) -> str:
-    return f"{100.0 * value:+.0f} %" if _finite(value) else "-"
+    if not _finite(value):
+        return "-"
+    rounded = round(100.0 * value) + 0  # + 0 turns -0 into 0
+    return f"{rounded:+d} %"
 
 
 def _ordered(values: Sequence[Any]) -> list[Any]:
