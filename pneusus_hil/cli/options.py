@@ -6,9 +6,7 @@ import argparse
 import math
 
 from pneusus_hil.errors import ConfigError
-
-MINIMUM_RATE_HZ = 50.0
-MAXIMUM_RATE_HZ = 20000.0
+from pneusus_hil.sim.closed_loop import MAXIMUM_RATE_HZ, MINIMUM_RATE_HZ
 
 
 def add_simulation_options(parser: argparse.ArgumentParser) -> None:

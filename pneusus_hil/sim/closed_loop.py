@@ -20,6 +20,11 @@ from plant_emulator.stepper import PlantStepper
 from pneusus_hil.control.base import Controller, Measurement
 from pneusus_hil.sim.scenario import Scenario
 
+MINIMUM_RATE_HZ = 50.0
+"""Lowest control rate of an offline run, in Hz."""
+MAXIMUM_RATE_HZ = 20000.0
+"""Highest control rate of an offline run, in Hz."""
+
 
 class MeasurementPath(Protocol):
     """Turns the true plant state into what the controller is told (sensors, estimator)."""

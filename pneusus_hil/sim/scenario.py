@@ -9,8 +9,10 @@ built-in scenario to start from), ``duration_s``, the plant-side tables of
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from plant_emulator.profiles import ConstantMass
 from plant_emulator.road import BumpRoad, Iso8608Road
@@ -81,8 +83,13 @@ _TOP_LEVEL = ("name", "base", "duration_s", "controller", *PLANT_TABLES)
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file; every field is validated and unknown fields are rejected."""
-    source = str(path)
-    values = load_toml(path)
+    return scenario_from_mapping(load_toml(path), str(path), Path(path).stem)
+
+
+def scenario_from_mapping(values: Mapping[str, Any], source: str | None,
+                          default_name: str) -> Scenario:
+    """A scenario from already parsed TOML ``values`` (the schema of a scenario file);
+    ``source`` names the file in errors, ``default_name`` is the name when none is given."""
     reject_unknown_keys(values, _TOP_LEVEL, "", source)
     base_name = choice(values.get("base", "paper"), "base", tuple(BUILTIN_SCENARIOS), source)
     base = BUILTIN_SCENARIOS[base_name]()
@@ -97,7 +104,7 @@ def load_scenario(path: str | Path) -> Scenario:
         )
     return dataclasses.replace(
         base,
-        name=text(values.get("name", Path(path).stem), "name", source),
+        name=text(values.get("name", default_name), "name", source),
         duration_s=duration_s,
         **changes,
     )
