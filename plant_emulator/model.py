@@ -10,9 +10,15 @@ State vector (SI), in this order::
 
 The bellow pressure is integrated (eq. 8, plus the modelling error p(t) of eq. 11 mapped to the
 pressure); the controller's x5 = A_as P_as / m_s(t) is derived from it, never integrated. The
-pneumatic stiffness k_a acts on both masses as the disturbance d(t) of eq. (10). The tire
-follows the lift-off rule of eq. (2): when the dynamic tire force reaches the static load
-(m_s + m_u) g, the wheel leaves the road and the force is zero.
+pneumatic stiffness k_a acts on both masses as the disturbance d(t) of eq. (10).
+
+Tire lift-off (a departure from eq. 2): the states are deviations from the static equilibrium,
+so the tire force F_t = k_t (z_u - z_r) + c_t (z_u' - z_r') is the *dynamic* force, and the
+contact force is (m_s + m_u) g - F_t. A tire can only push: when F_t reaches the static load,
+the wheel leaves the road and F_t stays at the static load (zero contact force; the wheel feels
+its weight and falls back). Eq. (2) sets F_t to 0 instead, which in these deviation coordinates
+removes the load at lift-off and pushes the wheel up: after any lift-off the quarter car would
+float away (measured: every controller and passive "diverge" on an 8 cm x 2 m bump at 20 m/s).
 """
 
 from __future__ import annotations
@@ -78,8 +84,9 @@ class QuarterCar:
         tire_n = p.tire_stiffness_n_m * (z_u - self.road.height_m(t_s)) + p.tire_damping_n_s_m * (
             v_u - self.road.velocity_m_s(t_s)
         )
-        if tire_n >= (mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2:
-            tire_n = 0.0
+        static_load_n = (mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2
+        if tire_n > static_load_n:
+            tire_n = static_load_n  # lifted: no contact force, the wheel carries its weight
         return suspension_n, tire_n, p.bellow_area_m2 * pressure_pa
 
     def derivative(self, t_s: float, state: State, valve_voltage_v: float) -> State:
