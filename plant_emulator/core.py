@@ -113,7 +113,7 @@ class EmulatorCore:
             name: self.codec.limits(SensorFrame, name)
             for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
         }
-        self._ages = np.zeros(self.step_count, dtype=int)
+        self._ages = np.full(self.step_count, 0, dtype=int)  # touched now: RSS flat in the run
         self._pending: ValveCommandFrame | None = None
         self._held_v: float | None = None
         self._missed = 0
