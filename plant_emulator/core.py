@@ -34,7 +34,13 @@ from plant_emulator.model import State
 from plant_emulator.scenario import PlantScenario
 from plant_emulator.stepper import PlantStepper
 from pneusus_hil.can.codec import Codec, CodecError
-from pneusus_hil.can.frames import DaemonState, SensorFrame, ValveCommandFrame
+from pneusus_hil.can.frames import (
+    ControllerLayoutFrame,
+    CornerLayoutFrame,
+    DaemonState,
+    SensorFrame,
+    ValveCommandFrame,
+)
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
 
 HOLD_PERIODS = 3
@@ -124,6 +130,9 @@ class EmulatorCore:
         self.closed_periods = 0
         self.unanswered_commands = 0
         self.invalid_commands = 0
+        self.peer_fingerprint: int | None = None
+        """The controller's wire-layout fingerprint as last received (``None``: not yet)."""
+        self._layout_every = max(1, round(1.0 / period_s))
 
     # -- state ---------------------------------------------------------------------------------
 
@@ -217,6 +226,9 @@ class EmulatorCore:
         answer to another sensor frame). Other identifiers are ignored.
         """
         spec = self.codec.spec_for_id(arbitration_id, is_extended_id)
+        if spec is not None and spec.frame_type is ControllerLayoutFrame:
+            self._on_controller_layout(arbitration_id, data)
+            return None
         watched = spec is not None and spec.frame_type is ValveCommandFrame
         frame = self.monitor.on_frame(t_s, arbitration_id, data, is_extended_id=is_extended_id)
         if not watched:
@@ -230,6 +242,25 @@ class EmulatorCore:
         self._pending = frame
         self.latest_command = frame
         return frame
+
+    def _on_controller_layout(self, arbitration_id: int, data: bytes | bytearray) -> None:
+        try:
+            frame = self.codec.decode(arbitration_id, data)
+        except CodecError:
+            return
+        assert isinstance(frame, ControllerLayoutFrame)
+        self.peer_fingerprint = frame.fingerprint
+
+    @property
+    def peer_layout_differs(self) -> bool:
+        """The controller reported a wire layout other than ours (it decodes otherwise)."""
+        return self.peer_fingerprint is not None and self.peer_fingerprint != self.codec.fingerprint
+
+    def layout_frame_due(self) -> CornerLayoutFrame | None:
+        """Our wire-layout fingerprint, once a second of plant time (at t = 0, 1 s, ...)."""
+        if self.index % self._layout_every:
+            return None
+        return CornerLayoutFrame(fingerprint=self.codec.fingerprint)
 
     def on_command(self, t_s: float, frame: ValveCommandFrame) -> ValveCommandFrame | None:
         """:meth:`on_command_data` for a decoded frame (re-encoded with its own counter).

@@ -53,7 +53,7 @@ from plant_emulator.core import EmulatorCore
 from plant_emulator.faults import DeliveryQueue
 from pneusus_hil.can import e2e
 from pneusus_hil.can.codec import FramePacker
-from pneusus_hil.can.frames import ValveCommandFrame
+from pneusus_hil.can.frames import ControllerLayoutFrame, ValveCommandFrame
 from pneusus_hil.errors import ConfigError
 
 MODES: tuple[str, ...] = ("lockstep", "realtime")
@@ -82,12 +82,15 @@ class ServiceSettings:
         preroll_timeout_s: longest pre-roll before the run starts anyway (s); 0 disables it.
         late_threshold_periods: real time: a frame sent more than this fraction of a period
             after its deadline counts as late.
+        peer_timeout_s: after the pre-roll, a controller that sends no valid command for this
+            long (wall-clock s) is gone: the run ends and the report says so (0: wait forever).
     """
 
     mode: str = "lockstep"
     command_timeout_s: float = 1.0
     preroll_timeout_s: float = 10.0
     late_threshold_periods: float = 0.1
+    peer_timeout_s: float = 3.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -101,6 +104,9 @@ class ServiceSettings:
         if not (math.isfinite(self.late_threshold_periods) and self.late_threshold_periods > 0):
             raise ConfigError("late_threshold_periods", self.late_threshold_periods,
                               "allowed: > 0")
+        if not (math.isfinite(self.peer_timeout_s) and 0.0 <= self.peer_timeout_s <= 3600):
+            raise ConfigError("--peer-timeout-s", self.peer_timeout_s,
+                              "allowed: 0 (wait forever) to 3600 s")
 
 
 @dataclass
@@ -132,6 +138,10 @@ class RunReport:
     divergence_reason: str = ""
     stopped_early: bool = False
     """The run was stopped (signal) before its end; the results cover the periods run."""
+    peer_lost: bool = False
+    """The controller sent no valid command for ``peer_timeout_s``: the run ended early."""
+    peer_fingerprint: int | None = None
+    """Set when the controller's wire layout differs from ours: the run ended at once."""
     monitor: dict[str, int] = field(default_factory=dict)
     faults: dict[str, int] = field(default_factory=dict)
     """Per scheduled fault (``"index:kind"``): frames or periods it acted on."""
@@ -162,11 +172,11 @@ def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
     report = _new_report(core, "lockstep")
     packer = FramePacker(core.codec)
     started = clock()
-    _drain(bus)
+    _drain(bus, core)
     if settings.preroll_timeout_s > 0.0:
         deadline = clock() + settings.preroll_timeout_s
         was_alive = False
-        while True:
+        while not core.peer_layout_differs:
             alive = core.monitor_counts().accepted > 0
             if alive and not was_alive:
                 # A daemon that started slowly may still be answering a backlog of pre-roll
@@ -183,14 +193,23 @@ def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
                 break
             if clock() >= deadline or stop.is_set():
                 break
-        if not stop.is_set():
+        if not stop.is_set() and not core.peer_layout_differs:
             core.advance()
             if probe is not None:
                 probe.after_advance(core)
+    last_answer_s = clock()
     while not core.finished and not stop.is_set():
+        if core.peer_layout_differs:
+            report.peer_fingerprint = core.peer_fingerprint
+            break
         _publish(core, bus, packer, report, expect=True)
         if _await_answer(core, bus, clock, settings.command_timeout_s) is None:
             report.missed_answers += 1
+            if _peer_gone(settings, clock() - last_answer_s):
+                report.peer_lost = True
+                break
+        else:
+            last_answer_s = clock()
         core.advance()
         if probe is not None:
             probe.after_advance(core)
@@ -208,14 +227,23 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
     period_s = core.period_s
     lateness = np.full(core.step_count, np.nan)
     outbox = _Outbox(clock) if core.faults is not None and core.faults.has_bus_faults else None
-    _drain(bus)
+    _drain(bus, core)
     core.expect_answer_to(None)
     start = clock()
     preroll_deadline = start + settings.preroll_timeout_s
     preroll = settings.preroll_timeout_s > 0.0
     slot = 0
+    last_command_s = start
     while not stop.is_set():
+        if core.peer_layout_differs:
+            report.peer_fingerprint = core.peer_fingerprint
+            break
         if slot > 0:
+            if core.pending_command is not None:
+                last_command_s = clock()
+            elif not preroll and _peer_gone(settings, clock() - last_command_s):
+                report.peer_lost = True
+                break
             if preroll:
                 if core.engaged_answer_pending:
                     report.engaged, preroll = True, False
@@ -248,6 +276,11 @@ def run_realtime(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
     return _finish(core, report, clock() - start)
 
 
+def _peer_gone(settings: ServiceSettings, silent_s: float) -> bool:
+    """No valid command for longer than the peer timeout (never, when it is 0)."""
+    return settings.peer_timeout_s > 0.0 and silent_s >= settings.peer_timeout_s
+
+
 def write_results(core: EmulatorCore, report: RunReport, out_dir: Path,
                   kpis: Mapping[str, float]) -> list[Path]:
     """Write ``kpis`` (computed by the caller from :meth:`EmulatorCore.series`), the
@@ -277,6 +310,9 @@ def _publish(core: EmulatorCore, bus: can.BusABC, packer: FramePacker, report: R
              expect: bool, outbox: _Outbox | None = None) -> int:
     """Send the sensor frame of the current state (through the bus faults when ``outbox`` is
     given); return its E2E counter."""
+    layout = core.layout_frame_due()
+    if layout is not None:
+        bus.send(packer.pack(layout))
     message = packer.pack(core.sensor_frame())
     counter = e2e.counter_of(message.data)
     if expect:
@@ -364,11 +400,16 @@ def _receive_until(core: EmulatorCore, bus: can.BusABC, clock: Clock, deadline_s
                              is_extended_id=message.is_extended_id)
 
 
-def _drain(bus: can.BusABC) -> None:
-    """Drop frames queued before the run (stale answers of an earlier run)."""
+def _drain(bus: can.BusABC, core: EmulatorCore) -> None:
+    """Drop frames queued before the run (stale answers of an earlier run); a controller's
+    wire-layout frame among them still counts."""
     for _ in range(100_000):
-        if bus.recv(timeout=0.0) is None:
+        message = bus.recv(timeout=0.0)
+        if message is None:
             return
+        spec = core.codec.spec_for_id(message.arbitration_id, message.is_extended_id)
+        if spec is not None and spec.frame_type is ControllerLayoutFrame:
+            core.on_command_data(core.t_s, message.arbitration_id, message.data)
 
 
 def _finish(core: EmulatorCore, report: RunReport, wall_time_s: float) -> RunReport:

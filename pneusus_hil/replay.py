@@ -4,12 +4,14 @@ The daemon records every frame it receives (``R``) and sends (``T``) with the ti
 (frame time in lock-step, monotonic time in real time), one time per loop iteration. Replay
 rebuilds those iterations from the log, in order:
 
-* a received frame at t starts an iteration: ``on_frame(t, ...)`` then ``on_tick(t)``, as the
-  loop does;
+* a received frame at t starts an iteration: ``iterate(t, frame)``, as the loop does;
 * a sent frame at a time that differs from the current iteration's is a watchdog or status
-  iteration without a received frame: ``on_tick(t)``;
+  iteration without a received frame: ``iterate(t)``;
 * the sent ValveCommand frames of an iteration are the recorded commands; the replayed core's
-  commands of the same iteration are paired with them in order.
+  commands of the same iteration are paired with them in order;
+* a daemon that stopped in order sent a last 0 V SAFE command (``DaemonCore.fail_safe``) after
+  its last iteration: when the log's last iteration holds one command more than the replay and
+  it is a 0 V SAFE command, the replayed core stops the same way and the two are compared.
 
 So decoder, receive monitor, estimator, state machine, controller and safety gate run on the
 recorded inputs at the recorded times. A lock-step log reproduces its commands exactly (to the
@@ -32,7 +34,7 @@ from pathlib import Path
 import can
 
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec, CodecError
-from pneusus_hil.can.frames import Frame, ValveCommandFrame
+from pneusus_hil.can.frames import DaemonState, Frame, ValveCommandFrame
 from pneusus_hil.can.recording import LOG_SUFFIXES
 from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import DaemonCore
@@ -177,7 +179,18 @@ class _Replay:
                 self._open_iteration(t_s, self.core.iterate(t_s))
             if message.arbitration_id == self.command_id and not message.is_error_frame:
                 self._recorded.append(self._decode(message))
+        if self._ends_with_a_stop():
+            self._replayed += [frame for frame in self.core.fail_safe()
+                               if isinstance(frame, ValveCommandFrame)]
         self._close_iteration()
+
+    def _ends_with_a_stop(self) -> bool:
+        """The last iteration holds the daemon's final 0 V SAFE command (an orderly stop)."""
+        if len(self._recorded) != len(self._replayed) + 1:
+            return False
+        last = self._recorded[-1]
+        return (last is not None and last.valve_voltage_v == 0.0
+                and last.daemon_state == DaemonState.SAFE)
 
     def _decode(self, message: can.Message) -> ValveCommandFrame | None:
         try:

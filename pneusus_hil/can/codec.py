@@ -28,7 +28,9 @@ from cantools.database.can.signal import Signal
 from pneusus_hil.can import e2e
 from pneusus_hil.can.frames import (
     AdaptationFrame,
+    ControllerLayoutFrame,
     ControllerSelection,
+    CornerLayoutFrame,
     DaemonState,
     FaultFlag,
     Frame,
@@ -38,6 +40,7 @@ from pneusus_hil.can.frames import (
     SupervisorRequest,
     ValveCommandFrame,
 )
+from pneusus_hil.can.wire_layout import expected_layout, fingerprint, first_difference, layout_of
 from pneusus_hil.data import dbc_path as shipped_dbc_path
 from pneusus_hil.errors import ConfigError, PneususError
 
@@ -163,14 +166,30 @@ _BINDINGS: tuple[_Binding, ...] = (
         _Field("range_failure_count", "RxDiagRangeFailureCount", "integer"),
         _Field("unknown_id_count", "RxDiagUnknownIdCount", "integer"),
     )),
+    _Binding("ControllerWireLayout", ControllerLayoutFrame, "ControllerLayoutCrc",
+             "ControllerLayoutCounter", (
+                 _Field("fingerprint", "ControllerLayoutFingerprint", "integer"),
+             )),
+    _Binding("CornerWireLayout", CornerLayoutFrame, "CornerLayoutCrc", "CornerLayoutCounter", (
+        _Field("fingerprint", "CornerLayoutFingerprint", "integer"),
+    )),
 )
 
 
 class Codec:
     """Strict encoder/decoder between typed frames and 8-byte CAN payloads."""
 
-    def __init__(self, database: Database, source: str = "<database>") -> None:
+    def __init__(self, database: Database, source: str = "<database>",
+                 check_layout: bool = True) -> None:
         self._source = source
+        self.layout = layout_of(database)
+        self.fingerprint = fingerprint(self.layout)
+        """The 32-bit fingerprint of this DBC's wire layout (sent in the layout frames)."""
+        if check_layout:
+            difference = first_difference(expected_layout(), self.layout)
+            if difference is not None:
+                raise ConfigError("dbc", source, "the wire layout differs from the one "
+                                  f"pneusus-hil was built for: {difference}")
         self._bindings: dict[type, _Binding] = {b.frame_type: b for b in _BINDINGS}
         self._messages: dict[type, DbcMessage] = {}
         self._specs: dict[type, MessageSpec] = {}
@@ -189,8 +208,12 @@ class Codec:
             self._by_id[(spec.arbitration_id, spec.is_extended_id)] = binding.frame_type
 
     @classmethod
-    def from_dbc(cls, path: str | Path = DEFAULT_DBC_PATH) -> Codec:
-        """Load a DBC file in cantools' strict mode; errors become :class:`ConfigError`."""
+    def from_dbc(cls, path: str | Path = DEFAULT_DBC_PATH, check_layout: bool = True) -> Codec:
+        """Load a DBC file in cantools' strict mode; errors become :class:`ConfigError`.
+
+        With ``check_layout`` (the default, and what the daemon and the emulator use) a DBC
+        whose wire layout differs from :func:`~pneusus_hil.can.wire_layout.expected_layout`
+        is refused, the message naming the first difference."""
         dbc_path = Path(path)
         try:
             database = cantools.database.load_file(dbc_path, database_format="dbc", strict=True)
@@ -199,7 +222,7 @@ class Codec:
         except Exception as error:  # cantools raises several parser-specific types
             raise ConfigError("dbc", str(dbc_path), f"not a valid DBC ({error})") from None
         assert isinstance(database, Database)
-        return cls(database, str(dbc_path))
+        return cls(database, str(dbc_path), check_layout)
 
     @property
     def specs(self) -> tuple[MessageSpec, ...]:

@@ -164,6 +164,22 @@ class ReceiveDiagnosticsFrame:
         )
 
 
+@dataclass(frozen=True)
+class ControllerLayoutFrame:
+    """The daemon's wire-layout fingerprint (:mod:`pneusus_hil.can.wire_layout`), every 1 s."""
+
+    fingerprint: int
+    counter: int = 0
+
+
+@dataclass(frozen=True)
+class CornerLayoutFrame:
+    """The corner's (the emulator's) wire-layout fingerprint, every 1 s."""
+
+    fingerprint: int
+    counter: int = 0
+
+
 Frame = (
     SensorFrame
     | ValveCommandFrame
@@ -171,6 +187,8 @@ Frame = (
     | StatusFrame
     | AdaptationFrame
     | ReceiveDiagnosticsFrame
+    | ControllerLayoutFrame
+    | CornerLayoutFrame
 )
 """Any frame of the pneusus CAN matrix."""
 

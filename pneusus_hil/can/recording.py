@@ -15,6 +15,8 @@ one channel name (default ``can0``) so that stock tools such as ``cantools decod
 
 from __future__ import annotations
 
+import contextlib
+import os
 from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
@@ -35,9 +37,11 @@ class FrameRecorder:
     """Writes every frame handed to :meth:`record` to each of its log files."""
 
     def __init__(self, writers: Iterable[can.io.generic.MessageWriter],
-                 channel_name: str = "can0") -> None:
+                 channel_name: str = "can0", paths: Iterable[Path] = ()) -> None:
         self._writers = tuple(writers)
         self._channel_name = channel_name
+        self.paths = tuple(paths)
+        """The files written (for :meth:`abandon`)."""
         self.frame_count = 0
 
     @classmethod
@@ -53,7 +57,7 @@ class FrameRecorder:
                 )
             path.parent.mkdir(parents=True, exist_ok=True)
             writers.append(can.Logger(path))
-        return cls(writers, channel_name)
+        return cls(writers, channel_name, map(Path, paths))
 
     def record(self, message: can.Message, t_s: float | None = None) -> None:
         """Write ``message``; ``t_s`` (s, monotonic) replaces its timestamp when given."""
@@ -80,12 +84,46 @@ class FrameRecorder:
         for writer in self._writers:
             writer.stop()
 
+    def abandon(self) -> None:
+        """After a failed write (a full disk): close every file without raising and cut each
+        text log back to its last complete line, so no reader meets half a line."""
+        for writer in self._writers:
+            with contextlib.suppress(Exception):
+                writer.stop()
+        for path in self.paths:
+            if path.suffix.lower() == ".log":
+                with contextlib.suppress(OSError):
+                    truncate_to_last_line(path)
+
     def __enter__(self) -> FrameRecorder:
         return self
 
     def __exit__(self, kind: type[BaseException] | None, value: BaseException | None,
                  traceback: TracebackType | None) -> None:
         self.close()
+
+
+def truncate_to_last_line(path: Path, chunk_bytes: int = 4096) -> int:
+    """Cut the text file ``path`` just after its last newline; returns the new size in bytes.
+
+    Needs no free space (``os.truncate``), so it works on the full disk that cut the line.
+    """
+    size = path.stat().st_size
+    with path.open("rb") as handle:
+        end = size
+        while end > 0:
+            start = max(0, end - chunk_bytes)
+            handle.seek(start)
+            index = handle.read(end - start).rfind(b"\n")
+            if index >= 0:
+                keep = start + index + 1
+                break
+            end = start
+        else:
+            keep = 0
+    if keep != size:
+        os.truncate(path, keep)
+    return keep
 
 
 class RecordingBus:

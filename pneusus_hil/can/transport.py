@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import ipaddress
 import re
-from collections.abc import Mapping
+import threading
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -180,6 +182,12 @@ def _open_loopback(config: TransportConfig) -> can.BusABC:
             f"loopback CAN broker at {url} is not reachable ({_reason(error)}); "
             f"fix: start it with: python -m pneusus_hil.can.loopback --port {port}"
         ) from None
+    except Exception as error:  # python-can-remote asserts on a handshake it does not expect
+        raise InterfaceUnavailableError(
+            f"what listens at {url} is not a loopback CAN broker ({type(error).__name__}"
+            f"{': ' + _reason(error) if str(error) else ''}); fix: start the broker with: "
+            f"python -m pneusus_hil.can.loopback --port {port}, or choose another port"
+        ) from None
 
 
 def _open_virtual(config: TransportConfig) -> can.BusABC:
@@ -210,3 +218,58 @@ def is_loopback_host(host: str) -> bool:
 
 def _url_host(host: str) -> str:
     return f"[{host}]" if ":" in host else host
+
+
+class ConnectInterruptedError(Exception):
+    """:func:`open_bus_within` gave up because the caller asked it to stop (a signal)."""
+
+
+def open_bus_within(config: TransportConfig, timeout_s: float,
+                    stop_requested: Callable[[], bool] = lambda: False,
+                    poll_s: float = 0.05) -> can.BusABC:
+    """:func:`open_bus`, giving up after ``timeout_s`` s or as soon as ``stop_requested()``.
+
+    The connection is made in a helper thread while this thread looks at the clock and at
+    ``stop_requested`` every ``poll_s`` s, so a peer that accepts the TCP connection and then
+    never answers (a port held by something that is not a broker) cannot hang the caller, and a
+    signal is honoured while connecting. Raises :class:`InterfaceUnavailableError` on a timeout
+    or a failure (one line naming the bus), :class:`ConnectInterruptedError` when asked to stop.
+    A connection that completes after the caller gave up is closed.
+    """
+    result: dict[str, Any] = {}
+    abandoned = threading.Event()
+
+    def connect() -> None:
+        try:
+            bus = open_bus(config)
+        except BaseException as error:  # reported to the caller
+            result["error"] = error
+            return
+        result["bus"] = bus
+        if abandoned.is_set():
+            bus.shutdown()
+
+    thread = threading.Thread(target=connect, name="pneusus-bus-connect", daemon=True)
+    thread.start()
+    deadline_s = time.monotonic() + timeout_s
+    while thread.is_alive():
+        thread.join(poll_s)
+        if not thread.is_alive():
+            break
+        if stop_requested():
+            abandoned.set()
+            raise ConnectInterruptedError(f"stopped while connecting to {config.description}")
+        if time.monotonic() >= deadline_s:
+            abandoned.set()
+            raise InterfaceUnavailableError(
+                f"{config.description} did not answer within {timeout_s:g} s of connecting; "
+                "fix: check that the bus (or the loopback broker on that port) is up"
+            )
+    if "error" in result:
+        error = result["error"]
+        if isinstance(error, InterfaceUnavailableError):
+            raise error
+        raise InterfaceUnavailableError(
+            f"{config.description} cannot be opened ({type(error).__name__}: {_reason(error)})"
+        ) from None
+    return result["bus"]

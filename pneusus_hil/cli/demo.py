@@ -16,6 +16,7 @@ import math
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from pneusus_hil.can.loopback import LoopbackBroker
@@ -24,8 +25,8 @@ from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.sim.comparison import format_value
 from pneusus_hil.telemetry.demo_wiring import DemoTelemetry
 
-_DAEMON_START_TIMEOUT_S = 5.0
-_SHUTDOWN_TIMEOUT_S = 10.0
+_SHUTDOWN_TIMEOUT_S = 3.0
+_WATCH_INTERVAL_S = 0.05
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -79,13 +80,6 @@ def run(arguments: argparse.Namespace) -> int:
             f"rate_hz = {int(rate_hz)}\nauto_engage = true\n\n"
             f'[log]\ncandump = "{log_path}"\n' + telemetry.daemon_table()
         )
-        daemon = subprocess.Popen(
-            [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config_path)]
-            + ([] if arguments.realtime else ["--lockstep"]) + telemetry.daemon_arguments(),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
         emulator_command = [
             sys.executable, "-m", "pneusus_hil.cli.emulator",
             "--scenario", arguments.scenario, "--rate-hz", str(rate_hz),
@@ -96,18 +90,23 @@ def run(arguments: argparse.Namespace) -> int:
         if duration_s is not None:
             emulator_command += ["--duration-s", str(duration_s)]
         emulator_command += telemetry.emulator_arguments()
-        print(f"demo: broker on 127.0.0.1:{broker.port}, daemon pid {daemon.pid}", file=sys.stderr)
-        emulator = subprocess.run(emulator_command, capture_output=True, text=True)
-        daemon.terminate()
-        try:
-            daemon_out, daemon_err = daemon.communicate(timeout=_SHUTDOWN_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            daemon.kill()
-            daemon_out, daemon_err = daemon.communicate()
+        daemon_command = (
+            [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config_path)]
+            + ([] if arguments.realtime else ["--lockstep"]) + telemetry.daemon_arguments()
+        )
+        daemon, emulator = _run_pair(daemon_command, emulator_command, out_dir)
+    if daemon.failed_first:
+        print(f"pneusus-hil: error: the daemon stopped during the run (exit code "
+              f"{daemon.returncode}): {daemon.last_error_line()}; the emulator was stopped",
+              file=sys.stderr)
+        return 1
     if emulator.returncode != 0:
-        raise PneususError(f"the emulator failed: {emulator.stderr.strip().splitlines()[-1:]}")
-    if daemon.returncode not in (0, -15):
-        raise PneususError(f"the daemon failed: {daemon_err.strip().splitlines()[-1:]}")
+        raise PneususError(f"the emulator failed (exit code {emulator.returncode}): "
+                           f"{emulator.last_error_line()}")
+    if daemon.returncode != 0:
+        raise PneususError(f"the daemon failed (exit code {daemon.returncode}): "
+                           f"{daemon.last_error_line()}")
+    daemon_out = daemon.stdout
     sys.stderr.write(emulator.stderr)
     kpi_path = out_dir / "emulator" / "emulator_kpis.json"
     kpis = json.loads(kpi_path.read_text())
@@ -128,3 +127,68 @@ def run(arguments: argparse.Namespace) -> int:
         print(line)
     print(f"wall time {time.perf_counter() - started:.2f} s")
     return 0
+
+
+@dataclass
+class _Finished:
+    """A child process of the demo after the run: exit code and what it printed."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+    failed_first: bool = False
+    """It ended before the other process of the pair (the run could not go on)."""
+
+    def last_error_line(self) -> str:
+        lines = [line for line in self.stderr.strip().splitlines() if line.strip()]
+        return lines[-1] if lines else "(no message)"
+
+
+def _run_pair(daemon_command: list[str], emulator_command: list[str],
+              out_dir: Path) -> tuple[_Finished, _Finished]:
+    """Start the daemon, then the emulator; watch both until the emulator is done.
+
+    A daemon that ends first ends the emulator within ``_SHUTDOWN_TIMEOUT_S`` (the run cannot go
+    on without it); otherwise the daemon is asked to stop (SIGTERM) when the emulator is done.
+    Output goes to files in ``out_dir`` (a pipe nobody reads could fill and stall a child).
+    """
+    files = {name: open(out_dir / f"{name}.txt", "w+")  # noqa: SIM115 - closed below
+             for name in ("daemon-stdout", "daemon-stderr", "emulator-stdout",
+                          "emulator-stderr")}
+    try:
+        daemon = subprocess.Popen(daemon_command, stdout=files["daemon-stdout"],
+                                  stderr=files["daemon-stderr"], text=True)
+        print(f"demo: daemon pid {daemon.pid}", file=sys.stderr)
+        emulator = subprocess.Popen(emulator_command, stdout=files["emulator-stdout"],
+                                    stderr=files["emulator-stderr"], text=True)
+        daemon_first = False
+        while emulator.poll() is None:
+            if daemon.poll() is not None:
+                daemon_first = True
+                _stop(emulator)
+                break
+            time.sleep(_WATCH_INTERVAL_S)
+        _stop(daemon)
+        outputs = {}
+        for name, handle in files.items():
+            handle.seek(0)
+            outputs[name] = handle.read()
+    finally:
+        for name, handle in files.items():
+            handle.close()
+            (out_dir / f"{name}.txt").unlink(missing_ok=True)
+    return (_Finished(daemon.returncode, outputs["daemon-stdout"], outputs["daemon-stderr"],
+                      failed_first=daemon_first),
+            _Finished(emulator.returncode, outputs["emulator-stdout"],
+                      outputs["emulator-stderr"]))
+
+
+def _stop(process: subprocess.Popen[str]) -> None:
+    """SIGTERM, then SIGKILL after ``_SHUTDOWN_TIMEOUT_S``."""
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=_SHUTDOWN_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()

@@ -28,7 +28,12 @@ import can
 from plant_emulator.core import EmulatorCore, SensorNoise
 from plant_emulator.service import MODES, ServiceSettings, run_emulator, write_results
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
-from pneusus_hil.can.transport import INTERFACES, TransportConfig, open_bus
+from pneusus_hil.can.transport import (
+    INTERFACES,
+    ConnectInterruptedError,
+    TransportConfig,
+    open_bus_within,
+)
 from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
 from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.sim.comparison import plant_kpis
@@ -39,6 +44,8 @@ from pneusus_hil.telemetry.probes import EmulatorProbe
 T = TypeVar("T")
 
 PROG = "pneusus-emulator"
+CONNECT_TIMEOUT_S = 5.0
+"""Longest wait for the bus (or the loopback broker) to answer at start, in s."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="lock-step: longest wait for each command in s (default: 1)")
     add("--preroll-timeout-s", default="10.0",
         help="longest wait for an ACTIVE daemon at t = 0 in s, 0 = none (default: 10)")
+    add("--peer-timeout-s", default="3.0",
+        help="end the run when no valid command came for this long (wall-clock s; "
+        "0 = wait forever) (default: 3)")
     add_telemetry_options(parser)
     return parser
 
@@ -106,6 +116,7 @@ def _run(arguments: argparse.Namespace) -> int:
         mode=mode,
         command_timeout_s=_number("--command-timeout-s", arguments.command_timeout_s, 1e-3, 60.0),
         preroll_timeout_s=_number("--preroll-timeout-s", arguments.preroll_timeout_s, 0.0, 3600),
+        peer_timeout_s=_number("--peer-timeout-s", arguments.peer_timeout_s, 0.0, 3600),
     )
     port = None
     if arguments.port is not None:
@@ -122,10 +133,19 @@ def _run(arguments: argparse.Namespace) -> int:
         raise ConfigError("--mode", mode, "the scenario's bus faults (drop, delay, CRC, "
                           "counter, length, Data ID, babbling) need --mode realtime")
     sink, recording_id, send_blueprint = telemetry_from_options(arguments)
-    probe = EmulatorProbe.open(sink, recording_id, send_blueprint, rate_hz)
-    bus = open_bus(transport)
     stop = threading.Event()
     restore = _stop_on_signals(stop)
+    try:
+        bus = open_bus_within(transport, CONNECT_TIMEOUT_S, stop.is_set)
+    except ConnectInterruptedError:
+        restore()
+        print(f"{PROG}: interrupted while connecting to {transport.description}",
+              file=sys.stderr)
+        return 130
+    except BaseException:
+        restore()
+        raise
+    probe = EmulatorProbe.open(sink, recording_id, send_blueprint, rate_hz)
     try:
         faults = f", {len(scenario.faults)} scheduled faults" if scenario.faults else ""
         print(f"{PROG}: {scenario.name}, {rate_hz:g} Hz, {core.duration_s:g} s, {mode} on "
@@ -149,6 +169,17 @@ def _run(arguments: argparse.Namespace) -> int:
               f"({report.divergence_reason})", file=sys.stderr)
     for path in paths:
         print(path)
+    if report.peer_fingerprint is not None:
+        print(f"{PROG}: error: the controller runs a DBC with another wire layout (fingerprint "
+              f"0x{report.peer_fingerprint:08X}, ours 0x{codec.fingerprint:08X}): it would "
+              "decode our frames otherwise; the run ended", file=sys.stderr)
+        return 2
+    if report.peer_lost:
+        print(f"{PROG}: error: no valid command from the controller for "
+              f"{settings.peer_timeout_s:g} s (plant time {core.t_s:.3f} s): the controller is "
+              f"gone; the run ended early, the results cover {report.periods} periods",
+              file=sys.stderr)
+        return 1
     if report.stopped_early:
         print(f"{PROG}: interrupted after {report.periods} periods", file=sys.stderr)
         return 130

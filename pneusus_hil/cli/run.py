@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from pneusus_hil.daemon.config import load_daemon_config
 from pneusus_hil.errors import ConfigError
@@ -57,9 +58,13 @@ def run(arguments: argparse.Namespace) -> int:
     summary = run_daemon(config, duration_s=duration_s, lockstep=arguments.lockstep,
                          recording_id=recording_id,
                          send_blueprint=not arguments.no_telemetry_blueprint)
+    if summary.failure:
+        print(f"pneusus-hil: error: {summary.failure}", file=sys.stderr, flush=True)
+    reconnects = f", {summary.reconnects} reconnections" if summary.reconnects else ""
     print(
         f"daemon stopped: {summary.control_steps} control steps, {summary.engagements} "
         f"engagements, {summary.overruns} overruns, {summary.bus_errors} bus errors"
+        f"{reconnects}", flush=True
     )
     handling = summary.handling_times_s
     if handling.count:
@@ -67,5 +72,5 @@ def run(arguments: argparse.Namespace) -> int:
               f"{1e6 * handling.quantile_s(0.99):.0f} us, max {1e6 * handling.maximum_s:.0f} us "
               f"over {handling.count} periods")
     if summary.telemetry:
-        print(summary.telemetry)
-    return 0
+        print(summary.telemetry, flush=True)
+    return summary.exit_code

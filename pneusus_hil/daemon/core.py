@@ -36,13 +36,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 from pneusus_hil.can.codec import Codec, CodecError
 from pneusus_hil.can.frames import (
     AdaptationFrame,
+    ControllerLayoutFrame,
     ControllerSelection,
+    CornerLayoutFrame,
     DaemonState,
     FaultFlag,
     Frame,
@@ -121,17 +124,31 @@ class CoreCounters:
     """Authentic requests that were not fresh (replayed or delayed)."""
     requests_unauthenticated: int = 0
     """Requests received while no key is configured (all rejected)."""
+    requests_unpersisted: int = 0
+    """Authentic, fresh requests refused because their freshness value could not be stored."""
 
 
 class DaemonCore:
-    """Pure control core of the daemon (see the module docstring)."""
+    """Pure control core of the daemon (see the module docstring).
+
+    ``persist_freshness`` (if given) is called with the freshness value of every authentic,
+    fresh supervisor request before the request is acted upon; it returns whether the value was
+    stored. A request whose freshness could not be stored is refused (counted in
+    ``requests_unpersisted``): after a restart it could be replayed. The service passes the
+    freshness store's save; the core itself never touches a file.
+    """
 
     def __init__(self, settings: CoreSettings, codec: Codec,
-                 verifier: RequestVerifier | None = None) -> None:
+                 verifier: RequestVerifier | None = None,
+                 persist_freshness: Callable[[int], bool] | None = None) -> None:
         self.settings = settings
         self.codec = codec
         self.verifier = verifier
         """Authenticates supervisor requests; ``None`` (no key) rejects every request."""
+        self.persist_freshness = persist_freshness
+        self.degraded = False
+        """A degraded mode is on (set by the service: not recording, freshness store not
+        writable, bus reconnected...): reported as the INTERNAL fault bit of the status."""
         self.period_s = 1.0 / settings.rate_hz
         self.monitor = ReceiveMonitor(
             codec,
@@ -159,6 +176,11 @@ class DaemonCore:
         self._last_sensor_t_s: float | None = None
         self._last_tick_t_s = -math.inf
         self._next_status_t_s: float | None = None
+        self._status_count = 0
+        self._layout_every = max(1, round(1.0 / settings.status_period_s))
+        self._corner_layout_id = codec.spec(CornerLayoutFrame).arbitration_id
+        self.peer_fingerprint: int | None = None
+        """The corner's wire-layout fingerprint as last received (``None``: not yet)."""
         request_spec = codec.spec(SupervisorRequest)
         self._request_id = request_spec.arbitration_id
         self.request_timeout_s = 3.0 * (request_spec.cycle_time_s or 0.1)
@@ -175,6 +197,20 @@ class DaemonCore:
             name: codec.limits(SensorFrame, name)
             for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
         }
+
+    @property
+    def peer_layout_differs(self) -> bool:
+        """The corner reported a wire layout other than ours: it decodes the frames otherwise,
+        so its sensor frames count as invalid (SAFE) until it reports ours."""
+        return self.peer_fingerprint is not None and self.peer_fingerprint != self.codec.fingerprint
+
+    def _on_corner_layout(self, data: bytes) -> None:
+        try:
+            frame = self.codec.decode(self._corner_layout_id, data)
+        except CodecError:
+            return
+        assert isinstance(frame, CornerLayoutFrame)
+        self.peer_fingerprint = frame.fingerprint
 
     @property
     def state(self) -> DaemonState:
@@ -195,6 +231,9 @@ class DaemonCore:
         """One received frame at monotonic time ``t_s``; returns the frames to send now."""
         if arbitration_id == self._request_id:
             self._on_request(t_s, data)
+            return []
+        if arbitration_id == self._corner_layout_id:
+            self._on_corner_layout(data)
             return []
         frame = self.monitor.on_frame(t_s, arbitration_id, data)
         if not isinstance(frame, SensorFrame):
@@ -245,7 +284,7 @@ class DaemonCore:
         degraded period on the estimate held from the last frame (heights extrapolated with
         the estimated velocities, the last pressure)."""
         fresh = self.monitor.all_valid if held else self.monitor.check(t_s)
-        inputs_valid = fresh and (frame is not None or held)
+        inputs_valid = fresh and (frame is not None or held) and not self.peer_layout_differs
         estimate_ok = False
         measurement = None
         if frame is not None:
@@ -351,6 +390,8 @@ class DaemonCore:
             flags |= FaultFlag.VALVE_SATURATED
         if self.counters.overruns:
             flags |= FaultFlag.LOOP_OVERRUN
+        if self.degraded:
+            flags |= FaultFlag.INTERNAL
         return flags
 
     def _on_request(self, t_s: float, data: bytes) -> None:
@@ -379,6 +420,10 @@ class DaemonCore:
         if verdict is Verdict.STALE:
             self.counters.requests_stale += 1
             return
+        if self.persist_freshness is not None and not self.persist_freshness(
+                self.verifier.latest_freshness_value):
+            self.counters.requests_unpersisted += 1
+            return
         self.counters.requests_accepted += 1
         self.enable_requested = request.enable_requested and request.controller is self.selection
         self._request_t_s = t_s
@@ -390,9 +435,26 @@ class DaemonCore:
     def _request_timed_out(self, t_s: float) -> bool:
         return self._request_t_s is None or t_s - self._request_t_s > self.request_timeout_s
 
+    def fail_safe(self, reason: FaultFlag = FaultFlag.INTERNAL) -> list[Frame]:
+        """Go to SAFE now and return the frames that say so: a 0 V command (SAFE) and the
+        status frames. The service sends them before it stops or when a failure outside a
+        control period was caught; the safety gate's memory returns to 0 V."""
+        self.state_machine.force_safe(reason)
+        gated = self.gate.step(0.0, self.period_s, False)
+        self.last_voltage_v = gated.voltage_v
+        self.fault_flags = self._fault_flags(reason, False)
+        command = ValveCommandFrame(
+            valve_voltage_v=gated.voltage_v,
+            controller=self.selection,
+            daemon_state=self.state,
+            sensor_counter=self._last_frame.counter if self._last_frame is not None else 0,
+        )
+        return [command, *self.status_frames()]
+
     # --- status ----------------------------------------------------------------------------
     def status_frames(self) -> list[Frame]:
-        """Status, adaptation and receive-diagnostics frames for the current state."""
+        """Status, adaptation and receive-diagnostics frames for the current state, and once
+        a second our wire-layout fingerprint."""
         signals = self.last_output.signals
         parameters = self.settings.controller_parameters
         error_m = signals.get("tracking_error_m", 0.0)
@@ -403,6 +465,10 @@ class DaemonCore:
         bound_low, bound_high = self.codec.limits(StatusFrame, "ppf_bound_m")
         zeta_low, zeta_high = self.codec.limits(AdaptationFrame, "nussbaum_gain")
         theta_low, theta_high = self.codec.limits(AdaptationFrame, "theta")
+        self._status_count += 1
+        layout: list[Frame] = []
+        if self._status_count % self._layout_every == 1 or self._layout_every == 1:
+            layout = [ControllerLayoutFrame(fingerprint=self.codec.fingerprint)]
         return [
             StatusFrame(
                 daemon_state=self.state,
@@ -416,6 +482,7 @@ class DaemonCore:
                 theta=_clip(theta, theta_low, theta_high),
             ),
             (self.monitor.counts() + self.request_receive_counts).diagnostics_frame(),
+            *layout,
         ]
 
 

@@ -188,6 +188,11 @@ class StateMachine:
             safe_reason=self._safe_reason,
         )
 
+    def force_safe(self, reason: FaultFlag) -> None:
+        """Go to SAFE now for ``reason``, whatever the state (the process is stopping or a
+        failure outside the control period was caught); recovery then follows the table."""
+        self._enter_safe(reason)
+
     def _enter_safe(self, reason: FaultFlag) -> None:
         self._state = DaemonState.SAFE
         self._safe_reason = reason

@@ -25,16 +25,17 @@ def test_frame_bits_match_the_published_numbers(length: int, extended: bool, nom
 def test_default_configuration_is_at_most_half_of_500_kbit_s(codec: Codec) -> None:
     result = budget(codec.specs, 500.0)
     assert result.load(500_000) <= 0.5
-    # 2 control frames at 500 Hz + status/adaptation at 50 Hz + request/diagnostics at 10 Hz.
-    assert result.total_bits_per_s == 135 * (2 * 500 + 2 * 50 + 2 * 10)
-    assert result.load(500_000) == pytest.approx(0.3024)
+    # 2 control frames at 500 Hz + status/adaptation at 50 Hz + request/diagnostics at 10 Hz
+    # + the two wire-layout frames at 1 Hz.
+    assert result.total_bits_per_s == 135 * (2 * 500 + 2 * 50 + 2 * 10 + 2 * 1)
+    assert result.load(500_000) == pytest.approx(0.30294)
 
 
 def test_highest_control_rates_under_half_load(codec: Codec) -> None:
     result = budget(codec.specs, 500.0)
-    assert result.max_control_rate_hz(500_000) == 865
-    assert result.max_control_rate_hz(1_000_000) == 1791
-    assert budget(codec.specs, 865.0).load(500_000) <= 0.5
+    assert result.max_control_rate_hz(500_000) == 864
+    assert result.max_control_rate_hz(1_000_000) == 1790
+    assert budget(codec.specs, 864.0).load(500_000) <= 0.5
     assert budget(codec.specs, 866.0).load(500_000) > 0.5
     assert budget(codec.specs, 1000.0).load(500_000) > 0.5  # 1 kHz needs 1 Mbit/s
     assert budget(codec.specs, 1000.0).load(1_000_000) <= 0.5
@@ -44,10 +45,10 @@ def test_report_lists_every_frame_and_the_totals(codec: Codec) -> None:
     text = format_report(codec.specs, 500.0)
     for spec in codec.specs:
         assert spec.name in text
-    assert "load at 500 kbit/s: 30.24 % (within the 50 % budget)" in text
-    assert "highest control rate under 50 % load at 500 kbit/s: 865 Hz" in text
-    assert "highest control rate under 50 % load at 1 Mbit/s: 1791 Hz" in text
-    assert "1000 Hz: 57.24 % at 500 kbit/s (over budget)" in text
+    assert "load at 500 kbit/s: 30.29 % (within the 50 % budget)" in text
+    assert "highest control rate under 50 % load at 500 kbit/s: 864 Hz" in text
+    assert "highest control rate under 50 % load at 1 Mbit/s: 1790 Hz" in text
+    assert "1000 Hz: 57.29 % at 500 kbit/s (over budget)" in text
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -61,13 +62,13 @@ def test_dbc_report_command_runs(capsys: pytest.CaptureFixture[str]) -> None:
     assert arguments.func(arguments) == 0
     output = capsys.readouterr().out
     assert "CornerSensor" in output and "ReceiveDiagnostics" in output
-    assert "load at 500 kbit/s: 30.24 %" in output
+    assert "load at 500 kbit/s: 30.29 %" in output
 
 
 def test_dbc_report_with_rate_and_dbc_options(dbc_path, capsys: pytest.CaptureFixture[str]) -> None:
     arguments = _parser().parse_args(["dbc-report", "--dbc", str(dbc_path), "--rate-hz", "1000"])
     assert arguments.func(arguments) == 0
-    assert "load at 500 kbit/s: 57.24 % (OVER the 50 % budget)" in capsys.readouterr().out
+    assert "load at 500 kbit/s: 57.29 % (OVER the 50 % budget)" in capsys.readouterr().out
 
 
 def test_dbc_report_is_registered_in_the_command_line() -> None:

@@ -19,6 +19,8 @@ EXPECTED_FRAMES = {
     "ControllerStatus": 0x300,
     "ControllerAdaptation": 0x310,
     "ReceiveDiagnostics": 0x320,
+    "ControllerWireLayout": 0x330,
+    "CornerWireLayout": 0x331,
 }
 ENUM_SIGNALS = {
     "CommandDaemonState", "CommandController", "RequestEnable", "RequestController",
@@ -91,7 +93,7 @@ def test_e2e_layout_and_unique_data_ids(codec: Codec) -> None:
     protected = [spec for spec in codec.specs if spec.e2e is not None]
     assert [spec.name for spec in protected] == [
         "CornerSensor", "ValveCommand", "SupervisorRequest", "ControllerStatus",
-        "ControllerAdaptation"]
+        "ControllerAdaptation", "ControllerWireLayout", "CornerWireLayout"]
     for index, spec in enumerate(protected, start=1):
         assert spec.e2e is not None
         assert spec.e2e.data_id_list == tuple(range(16 * index, 16 * index + 16))

@@ -13,7 +13,12 @@ import pytest
 from pneusus_hil.can.codec import Codec, FramePacker
 from pneusus_hil.can.frames import ControllerSelection, DaemonState, SensorFrame, ValveCommandFrame
 from pneusus_hil.can.loopback import LoopbackBroker
-from pneusus_hil.can.transport import TransportConfig, open_bus
+from pneusus_hil.can.transport import (
+    ConnectInterruptedError,
+    TransportConfig,
+    open_bus,
+    open_bus_within,
+)
 from pneusus_hil.errors import ConfigError, InterfaceUnavailableError
 
 RECEIVE_TIMEOUT_S = 2.0
@@ -170,3 +175,37 @@ def test_loopback_broker_refuses_non_loopback_addresses_and_busy_ports() -> None
         LoopbackBroker.start("127.0.0.1", broker.port)
 
 
+
+
+class _SilentListener:
+    """A TCP port that accepts connections and never answers: not a broker."""
+
+    def __init__(self) -> None:
+        self.socket = socket.socket()
+        self.socket.bind(("127.0.0.1", 0))
+        self.socket.listen(8)
+        self.port = self.socket.getsockname()[1]
+
+    def close(self) -> None:
+        self.socket.close()
+
+
+def test_a_port_that_never_answers_gives_up_in_time_with_one_line() -> None:
+    silent = _SilentListener()
+    try:
+        with pytest.raises(InterfaceUnavailableError) as error:
+            open_bus_within(TransportConfig(interface="loopback", port=silent.port), 0.3)
+    finally:
+        silent.close()
+    message = str(error.value)
+    assert "did not answer within 0.3 s" in message and "\n" not in message
+
+
+def test_a_stop_request_ends_the_wait_for_a_connection() -> None:
+    silent = _SilentListener()
+    try:
+        with pytest.raises(ConnectInterruptedError):
+            open_bus_within(TransportConfig(interface="loopback", port=silent.port), 30.0,
+                            stop_requested=lambda: True)
+    finally:
+        silent.close()

@@ -62,3 +62,29 @@ def test_demo_runs_broker_emulator_and_daemon_as_processes(tmp_path: Path) -> No
     log_lines = (tmp_path / "bus.log").read_text().splitlines()
     assert sum(" 100#" in line for line in log_lines) >= 500  # every sensor frame recorded
     assert sum(" 110#" in line for line in log_lines) >= 500  # and every command
+
+
+@pytest.mark.slow
+def test_a_demo_whose_daemon_dies_ends_at_once_with_its_last_line(tmp_path: Path) -> None:
+    import os
+    import signal
+    import time
+
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "pneusus_hil.cli", "demo", "--out", str(tmp_path),
+         "--telemetry", "off"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPOSITORY)
+    assert demo.stderr is not None
+    line = ""
+    while "daemon pid" not in line:
+        line = demo.stderr.readline()
+        assert line, "the demo ended before it started the daemon"
+    daemon_pid = int(line.split("daemon pid")[1].split()[0])
+    time.sleep(2.0)  # mid-run: the 10 s scenario takes longer than this
+    os.kill(daemon_pid, signal.SIGKILL)
+    killed_at = time.monotonic()
+    _, rest = demo.communicate(timeout=60)
+    ended_after_s = time.monotonic() - killed_at
+    assert demo.returncode == 1
+    assert "the daemon stopped during the run (exit code -9)" in rest
+    assert ended_after_s < 5.0
