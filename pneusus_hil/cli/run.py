@@ -66,6 +66,9 @@ def run(arguments: argparse.Namespace) -> int:
         f"engagements, {summary.overruns} overruns, {summary.bus_errors} bus errors"
         f"{reconnects}", flush=True
     )
+    if summary.safe_episodes:
+        causes = ", ".join(f"{count} {cause}" for cause, count in summary.safe_episodes.items())
+        print(f"SAFE episodes: {sum(summary.safe_episodes.values())} ({causes})", flush=True)
     handling = summary.handling_times_s
     if handling.count:
         print(f"loop timing: handling p50 {1e6 * handling.quantile_s(0.5):.0f} us, p99 "

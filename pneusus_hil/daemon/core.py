@@ -109,6 +109,8 @@ class CoreCounters:
     control_steps: int = 0
     watchdog_periods: int = 0
     engagements: int = 0
+    safe_episodes: dict[str, int] = field(default_factory=dict)
+    """Entries into SAFE while running, by cause (see :func:`safe_cause`)."""
     non_finite_outputs: int = 0
     overruns: int = 0
     held_periods: int = 0
@@ -308,6 +310,9 @@ class DaemonCore:
             )
         )
         self._previous_output_finite = True
+        if decision.state is DaemonState.SAFE and decision.previous_state is not DaemonState.SAFE:
+            cause = safe_cause(decision.safe_reason)
+            self.counters.safe_episodes[cause] = self.counters.safe_episodes.get(cause, 0) + 1
         if decision.reset_controller:
             self.controller.reset()
             if frame is not None:  # the estimator's model starts with the controller
@@ -484,6 +489,17 @@ class DaemonCore:
             (self.monitor.counts() + self.request_receive_counts).diagnostics_frame(),
             *layout,
         ]
+
+
+def safe_cause(reason: FaultFlag) -> str:
+    """A few words for why the daemon went SAFE (the most specific of the fault bits)."""
+    if reason & FaultFlag.SENSOR_TIMEOUT:
+        return "sensor frames late or missing"
+    if reason & FaultFlag.SENSOR_INVALID:
+        return "sensor frames invalid"
+    if reason & FaultFlag.NON_FINITE:
+        return "controller output invalid or funnel lost"
+    return "other"
 
 
 def _clip(value: float, low: float, high: float) -> float:

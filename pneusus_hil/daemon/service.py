@@ -72,6 +72,8 @@ class DaemonSummary:
     overruns: int = 0
     control_steps: int = 0
     engagements: int = 0
+    safe_episodes: dict[str, int] = field(default_factory=dict)
+    """Entries into SAFE while running, by cause."""
     handling_times_s: DurationHistogram = field(default_factory=DurationHistogram)
     """Time spent handling each sensor frame (bounded: a histogram, not a list)."""
     telemetry: str = ""
@@ -309,6 +311,7 @@ class _Loop:
         summary.overruns = core.counters.overruns
         summary.control_steps = core.counters.control_steps
         summary.engagements = core.counters.engagements
+        summary.safe_episodes = dict(core.counters.safe_episodes)
 
 
 def _open_telemetry(config: DaemonConfig, recording_id: str | None,
