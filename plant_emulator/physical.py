@@ -7,21 +7,23 @@ so that controllers can be validated against something they were not designed on
 
 State (SI), :data:`STATE_NAMES`::
 
-    0 body_height_m       z_s, from the rest position at the reference load, up positive
-    1 body_velocity_m_s   z_s'
-    2 wheel_height_m      z_u, likewise
-    3 wheel_velocity_m_s  z_u'
-    4 air_mass_kg         m_a, air in bellow (and reservoir): the integrated pneumatic state
-    5 spool_position      s, normalised spool travel -1..1 (+1: supply -> bellow)
+    0 body_height_m           z_s, from the rest position at the reference load, up positive
+    1 body_velocity_m_s       z_s'
+    2 wheel_height_m          z_u, likewise
+    3 wheel_velocity_m_s      z_u'
+    4 air_mass_kg             m_a, air in bellow (and reservoir): the integrated pneumatic state
+    5 spool_position          s, normalised spool travel -1..1 (+1: supply -> bellow)
+    6 air_polytropic_constant K = P / rho^n of the air, Pa (m^3/kg)^n (its thermal state)
 
 The reference load is ``mass.mass_kg(0)``; at rest under it every coordinate reads 0 (as the
 paper's plant) and the bellow is at its design height z_as0. Equations (d = z_s - z_u)::
 
     h   = max(z_as0 + d, h_min)                     bellow height
     V   = V_b(h) + V_res,  V_b(h) = int_0^h A       (A constant: V_b = A h)
-    P   = K (m_a / V)^n                             polytropic air, ABSOLUTE pressure
-    F_b = (P - P_atm) A(h)                          bellow force (dF_b/dV = -(P-P_atm) dA/dh
-                                                    ignored as for any effective-area model)
+    rho = m_a / V
+    P   = K rho^n                                   polytropic air, ABSOLUTE pressure
+    K'  = (R T rho^(1-n) - K) / tau_th              heat exchange: back to T at rest
+    F_b = (P - P_atm) A(h)                          bellow force
     F_k = F_0 - k_s d                               coil spring, F_0 at ride height
     F_c = -c_a d'                                   damper
     F_e = (k e_c + k3 e_c^3) - (k e_r + k3 e_r^3)   stops, e_c = max(-d - g_c, 0),
@@ -34,12 +36,16 @@ paper's plant) and the bellow is at its design height z_as0. Equations (d = z_s 
     m_a'  = q_supply - q_exhaust                    ISO 6358 (plant_emulator.pneumatics)
     s'    = (clamp(u / u_max, -1, 1) - s) / tau     spool lag; ports open beyond the dead band
 
-K = p_0^(1-n) (R T)^n makes the air exactly at T at the reference rest state (pressure p_0).
-Away from it the air follows P / rho^n = const, the polytropic closure: heat exchange with the
-walls is represented by n alone, so a bellow refilled to a heavier load keeps a gas temperature
-T (rho / rho_0)^(n - 1) (about +5 % at 700 kg against 550 kg with n = 1.4) instead of cooling
-back to T. The supply air is at T; the exhaust flow uses the bellow air's temperature
-P / (rho R). The small-signal stiffness at constant air mass is exactly n P A^2 / V.
+Air. Mass is the integrated state, so the air balance is exact. Faster than the thermal time
+constant tau_th (default 3 s, against a 1.1 Hz body mode) the air is polytropic with index n:
+P / rho^n = K is frozen and the small-signal stiffness at constant air mass is exactly
+n P A^2 / V. Slower than tau_th the heat exchange with the walls moves the gas temperature
+T_g = P / (rho R) = K rho^(n-1) / R back to the ambient T (K relaxes to R T rho^(1-n), which is
+T_g -> T at the current density), so every rest state, at any load and after any drain or
+fill, is ideal gas at T: m_a = P V / (R T). A very large tau_th gives the pure polytropic
+closure; n = 1 is isothermal throughout. Inflowing supply air (at T) is not mixed in with its
+own enthalpy: the polytropic closure stands in for the energy balance. The exhaust flow uses
+the bellow air's temperature T_g.
 
 Evaluation. The right-hand side :func:`physical_rhs` is written against an injectable math
 namespace (:mod:`plant_emulator.ops`): floats (the fast default, no numpy) or CasADi symbols.
@@ -69,6 +75,7 @@ STATE_NAMES: tuple[str, ...] = (
     "wheel_velocity_m_s",
     "air_mass_kg",
     "spool_position",
+    "air_polytropic_constant",
 )
 
 _MINIMUM_DENSITY_KG_M3 = 1e-6
@@ -152,13 +159,8 @@ class PhysicalQuarterCar:
         self.static_tire_compression_m = (
             (self.reference_mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2 / p.tire_stiffness_n_m
         )
-        reference_pa = self.static_pressure_pa(self.reference_mass_kg)
-        self._check_static(self.reference_mass_kg, reference_pa)
-        r_t = p.gas_constant_j_kg_k * p.air_temperature_k
-        # P = K rho^n with the air at T at the reference rest state.
-        self.polytropic_constant = reference_pa ** (1.0 - p.polytropic_index) * r_t ** (
-            p.polytropic_index
-        )
+        self._check_static(self.reference_mass_kg, self.static_pressure_pa(self.reference_mass_kg))
+        self.ambient_r_t = p.gas_constant_j_kg_k * p.air_temperature_k
         self.dead_band = p.valve_dead_band_v / p.valve_voltage_limit_v
 
     # -- rest state ---------------------------------------------------------------------------
@@ -187,27 +189,39 @@ class PhysicalQuarterCar:
         """Rest state carrying ``mass_kg`` at the design ride height, valve closed.
 
         The tire is compressed by (m + m_u) g / k_t, so for a load other than the reference one
-        both heights sit at -(m - m_0) g / k_t; the air mass is the one that holds the load:
-        rho = (P_static / K)^(1/n), m_a = rho V(z_as0).
+        both heights sit at -(m - m_0) g / k_t; the air that holds the load is at the ambient
+        temperature T: rho = P_static / (R T), m_a = rho V(z_as0), K = R T rho^(1-n).
         """
-        p = self.parameters
         pressure_pa = self.static_pressure_pa(mass_kg)
         self._check_static(mass_kg, pressure_pa)
+        p = self.parameters
         height_m = -(mass_kg - self.reference_mass_kg) * p.gravity_m_s2 / p.tire_stiffness_n_m
-        density = (pressure_pa / self.polytropic_constant) ** (1.0 / p.polytropic_index)
-        return (height_m, 0.0, height_m, 0.0, density * self.ride_volume_m3, 0.0)
+        air_mass_kg, constant = self.air_at(pressure_pa, p.bellow_initial_height_m)
+        return (height_m, 0.0, height_m, 0.0, air_mass_kg, 0.0, constant)
+
+    def air_at(
+        self, pressure_pa: float, height_m: float, temperature_k: float | None = None
+    ) -> tuple[float, float]:
+        """(air mass kg, polytropic constant K) of air at ``pressure_pa`` absolute and
+        ``temperature_k`` (default: ambient T) in the bellow at ``height_m``."""
+        p = self.parameters
+        r_t = p.gas_constant_j_kg_k * (p.air_temperature_k if temperature_k is None
+                                       else temperature_k)
+        density = pressure_pa / r_t
+        volume_m3 = self.bellow.volume_m3(SCALAR_OPS, height_m)
+        return density * volume_m3, pressure_pa / density**p.polytropic_index
 
     # -- the ODE ------------------------------------------------------------------------------
 
     def _air(self, ops: MathOps, state: Sequence[Any]) -> tuple[Any, Any, Any, Any]:
-        """(absolute pressure Pa, effective area m^2, density kg/m^3, height m) of the air."""
+        """(absolute pressure Pa, effective area m^2, density kg/m^3, rho^n) of the air."""
         p = self.parameters
         height_m = ops.fmax(p.bellow_initial_height_m + state[0] - state[2],
                             p.minimum_bellow_height_m)
         volume_m3 = self.bellow.volume_m3(ops, height_m)
         density = ops.fmax(state[4] / volume_m3, _MINIMUM_DENSITY_KG_M3)
-        pressure_pa = self.polytropic_constant * density**p.polytropic_index
-        return pressure_pa, self.bellow.area_m2(ops, height_m), density, height_m
+        density_n = density**p.polytropic_index
+        return state[6] * density_n, self.bellow.area_m2(ops, height_m), density, density_n
 
     def _flow(self, ops: MathOps, spool_position: Any, pressure_pa: Any, density: Any) -> Any:
         """Net valve mass flow into the bellow, kg/s (ISO 6358 on each side of the spool)."""
@@ -224,10 +238,11 @@ class PhysicalQuarterCar:
 
     def _forces(
         self, ops: MathOps, state: Sequence[Any], road_height_m: Any, road_velocity_m_s: Any
-    ) -> tuple[Any, Any, Any, Any, Any]:
-        """(suspension force up on body N, tire force N, bellow force N, pressure Pa, density)."""
+    ) -> tuple[Any, Any, Any, Any, Any, Any]:
+        """(suspension force up on body N, tire force N, bellow force N, pressure Pa, density,
+        density^n)."""
         p = self.parameters
-        pressure_pa, area_m2, density, _ = self._air(ops, state)
+        pressure_pa, area_m2, density, density_n = self._air(ops, state)
         deflection_m = state[0] - state[2]
         bellow_n = (pressure_pa - p.atmospheric_pressure_pa) * area_m2
         compression_m = ops.fmax(-deflection_m - p.compression_stop_gap_m, 0.0)
@@ -246,7 +261,7 @@ class PhysicalQuarterCar:
             road_velocity_m_s - state[3]
         )
         tire_n = ops.if_else(tire_compression_m > 0.0, ops.fmax(tire_push_n, 0.0), 0.0)
-        return suspension_n, tire_n, bellow_n, pressure_pa, density
+        return suspension_n, tire_n, bellow_n, pressure_pa, density, density_n
 
     def rhs(
         self,
@@ -259,7 +274,7 @@ class PhysicalQuarterCar:
     ) -> tuple[Any, ...]:
         """State derivative with road and load given as inputs (floats or symbols)."""
         p = self.parameters
-        suspension_n, tire_n, _, pressure_pa, density = self._forces(
+        suspension_n, tire_n, _, pressure_pa, density, density_n = self._forces(
             ops, state, road_height_m, road_velocity_m_s
         )
         command = ops.fmin(ops.fmax(valve_voltage_v / p.valve_voltage_limit_v, -1.0), 1.0)
@@ -270,6 +285,7 @@ class PhysicalQuarterCar:
             (tire_n - suspension_n) / p.unsprung_mass_kg - p.gravity_m_s2,
             self._flow(ops, state[5], pressure_pa, density),
             (command - state[5]) / p.valve_time_constant_s,
+            (self.ambient_r_t * density / density_n - state[6]) / p.thermal_time_constant_s,
         )
 
     def derivative(
@@ -290,6 +306,11 @@ class PhysicalQuarterCar:
     def pressure_pa(self, state: Sequence[float]) -> float:
         """ABSOLUTE bellow pressure in Pa."""
         return self._air(SCALAR_OPS, state)[0]
+
+    def air_temperature_k(self, state: Sequence[float]) -> float:
+        """Temperature of the bellow air, T_g = P / (rho R), in K."""
+        pressure_pa, _, density, _ = self._air(SCALAR_OPS, state)
+        return pressure_pa / (density * self.parameters.gas_constant_j_kg_k)
 
     def valve_mass_flow_kg_s(self, state: Sequence[float]) -> float:
         """Net mass flow through the valve into the bellow, kg/s (= d air_mass_kg / dt)."""
@@ -319,7 +340,7 @@ class PhysicalQuarterCar:
         p = self.parameters
         mass_kg = self.mass.mass_kg(t_s)
         road_m = self.road.height_m(t_s)
-        suspension_n, tire_n, bellow_n, _, _ = self._forces(
+        suspension_n, tire_n, bellow_n, _, _, _ = self._forces(
             SCALAR_OPS, state, road_m, self.road.velocity_m_s(t_s)
         )
         static_load_n = (mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2

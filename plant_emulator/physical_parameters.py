@@ -28,6 +28,9 @@ Why these defaults (the computation is repeated in the tests):
   420 l/min. Exhausting the same bellow (choked, r = 0.25 < b) gives 0.0078 kg/s: a real valve
   empties a low-pressure bellow more slowly than it fills it. Dead band +-0.2 V of a 10 V range,
   spool lag 5 ms (a fast proportional spool valve).
+* Air: n = 1.4 (the paper's gamma) for ride-frequency motion, with a 3 s thermal time constant
+  (the order of a 1 L bellow's wall heat exchange) that returns the air to T at rest, so every
+  rest state is ideal gas at T.
 * Bump stops: 40 mm free travel (= z_R) each way, then F = k e + k3 e^3 with k = 50 kN/m and
   k3 = 2e9 N/m^3 (polyurethane jounce bumper: 2.5 kN at 10 mm, 17 kN at 20 mm).
 * Sensors: 100 Hz first-order height sensors with 0.1 mm noise; 200 Hz pressure sensor with
@@ -73,7 +76,10 @@ class PhysicalParameters:
         reservoir_volume_m3: auxiliary volume connected to the bellow without restriction.
         minimum_bellow_height_m: numerical floor of the bellow height (never reached with stops).
         gas_constant_j_kg_k: R of air (Table 2).
-        polytropic_index: n of P / rho^n = const, 1.0 (isothermal) to 1.4 (adiabatic).
+        polytropic_index: n of P / rho^n = const faster than the thermal time constant,
+            1.0 (isothermal) to 1.4 (adiabatic).
+        thermal_time_constant_s: time constant of the heat exchange that brings the air back
+            to ``air_temperature_k`` at rest.
         air_temperature_k: T of the supply and of the bellow air at the reference rest state.
         atmospheric_pressure_pa: exhaust pressure, absolute.
         supply_pressure_pa: supply (tank or compressor line) pressure, absolute.
@@ -105,6 +111,7 @@ class PhysicalParameters:
     minimum_bellow_height_m: float = 0.01
     gas_constant_j_kg_k: float = 287.5
     polytropic_index: float = 1.4
+    thermal_time_constant_s: float = 3.0
     air_temperature_k: float = 293.15
     atmospheric_pressure_pa: float = 101_325.0
     supply_pressure_pa: float = 8e5
@@ -190,6 +197,7 @@ class PhysicalParameters:
             "minimum_bellow_height_m": (1e-4, 1.0),
             "gas_constant_j_kg_k": positive,
             "polytropic_index": (1.0, 1.4),
+            "thermal_time_constant_s": (0.01, 1e6),
             "air_temperature_k": (150.0, 500.0),
             "atmospheric_pressure_pa": (1e4, 2e5),
             "supply_pressure_pa": (1e4, 5e6),

@@ -46,10 +46,17 @@ def simulate(car, state, voltage_of_t, duration_s, step_s=STEP_S, derivative=Non
     return states
 
 
-def air_state(car: PhysicalQuarterCar, pressure_pa: float, spool: float) -> tuple[float, ...]:
-    """Rest geometry with the bellow at ``pressure_pa`` absolute and the spool at ``spool``."""
-    density = (pressure_pa / car.polytropic_constant) ** (1.0 / car.parameters.polytropic_index)
-    return (0.0, 0.0, 0.0, 0.0, density * car.ride_volume_m3, spool)
+def air_state(
+    car: PhysicalQuarterCar, pressure_pa: float, spool: float, temperature_k: float | None = None
+) -> tuple[float, ...]:
+    """Rest geometry, the bellow at ``pressure_pa`` absolute (and ``temperature_k``), spool."""
+    air_kg, constant = car.air_at(pressure_pa, car.parameters.bellow_initial_height_m,
+                                  temperature_k)
+    return (0.0, 0.0, 0.0, 0.0, air_kg, spool, constant)
+
+
+def with_spool(state: tuple[float, ...], spool: float) -> tuple[float, ...]:
+    return (*state[:5], spool, *state[6:])
 
 
 def test_interface_and_static_operating_point():
@@ -97,7 +104,7 @@ def test_air_mass_changes_by_exactly_the_integrated_valve_flow():
         return sequence_v[min(int(t_s / 0.25), len(sequence_v) - 1)]
 
     def augmented(t_s, x, u):  # extra state: the time integral of the reported valve flow
-        return (*car.derivative(t_s, x[:6], u), car.valve_mass_flow_kg_s(x[:6]))
+        return (*car.derivative(t_s, x[:7], u), car.valve_mass_flow_kg_s(x[:7]))
 
     start = (*car.static_state(550.0), 0.0)
     states = simulate(car, start, voltage, 2.0, derivative=augmented)
@@ -105,7 +112,7 @@ def test_air_mass_changes_by_exactly_the_integrated_valve_flow():
     assert sum(abs(c) for c in changes) > 3e-3  # a real exchange of air, both ways
     assert max(changes) > 0.0 > min(changes)
     net_kg = states[-1][4] - start[4]
-    integrated_kg = states[-1][6]
+    integrated_kg = states[-1][7]
     assert abs(net_kg - integrated_kg) < 1e-6 * sum(abs(c) for c in changes)
 
 
@@ -154,13 +161,12 @@ def test_valve_flow_follows_iso6358_when_filling(supply_pa):
     assert car.valve_mass_flow_kg_s(air_state(car, supply_pa, 1.0)) == pytest.approx(0, abs=1e-12)
 
 
-@pytest.mark.parametrize("bellow_pa", [1.5e5, 3.0e5, 8.0e5])
-def test_valve_flow_follows_iso6358_when_exhausting(bellow_pa):
+@pytest.mark.parametrize(("bellow_pa", "air_k"), [(1.5e5, 250.0), (3.0e5, 293.15), (8e5, 330.0)])
+def test_valve_flow_follows_iso6358_when_exhausting(bellow_pa, air_k):
     car = make_car()
     p = car.parameters
-    state = air_state(car, bellow_pa, -1.0)
-    volume_m3 = car.ride_volume_m3
-    air_k = bellow_pa * volume_m3 / (state[4] * p.gas_constant_j_kg_k)
+    state = air_state(car, bellow_pa, -1.0, temperature_k=air_k)
+    assert car.air_temperature_k(state) == pytest.approx(air_k, rel=1e-12)
     expected = iso6358_reference(
         p.valve_sonic_conductance_m3_s_pa, p.valve_critical_pressure_ratio, bellow_pa, air_k,
         p.atmospheric_pressure_pa,
@@ -172,13 +178,30 @@ def test_valve_dead_band_lag_and_full_opening_at_the_static_point():
     car = make_car()
     rest = car.static_state(550.0)
     for spool in (0.019, -0.019, 0.0):  # 0.19 V of 10 V: inside the +-0.2 V dead band
-        assert car.valve_mass_flow_kg_s((*rest[:5], spool)) == 0.0
-    assert car.valve_mass_flow_kg_s((*rest[:5], 0.03)) > 0.0
-    full_kg_s = car.valve_mass_flow_kg_s((*rest[:5], 1.0))
+        assert car.valve_mass_flow_kg_s(with_spool(rest, spool)) == 0.0
+    assert car.valve_mass_flow_kg_s(with_spool(rest, 0.03)) > 0.0
+    full_kg_s = car.valve_mass_flow_kg_s(with_spool(rest, 1.0))
     assert full_kg_s == pytest.approx(0.015, rel=0.02)
     # First-order spool lag: 63 % of the step after one time constant (5 ms).
     states = simulate(car, rest, lambda t: 10.0, 0.005, step_s=1e-4)
     assert states[-1][5] == pytest.approx(1.0 - math.exp(-1.0), rel=1e-4)
+
+
+def test_air_heats_in_a_fast_fill_and_returns_to_ambient_at_rest():
+    car = make_car()
+    p = car.parameters
+    rest = car.static_state(550.0)
+    assert car.air_temperature_k(rest) == pytest.approx(p.air_temperature_k, rel=1e-12)
+    states = simulate(car, rest, lambda t: 10.0 if t < 0.3 else 0.0, 15.0, step_s=2e-3)
+    filled = states[150]  # end of the fill: faster than tau_th, nearly polytropic
+    density_ratio = filled[4] / rest[4] * car.ride_volume_m3 / car.bellow.volume_m3(
+        SCALAR_OPS, p.bellow_initial_height_m + filled[0] - filled[2])
+    polytropic_k = p.air_temperature_k * density_ratio ** (p.polytropic_index - 1.0)
+    assert car.air_temperature_k(filled) > p.air_temperature_k + 10.0
+    assert car.air_temperature_k(filled) == pytest.approx(polytropic_k, rel=0.02)
+    # Five thermal time constants later the closed bellow is back at T: P V = m R T.
+    assert car.air_temperature_k(states[-1]) == pytest.approx(p.air_temperature_k, rel=0.01)
+    assert states[-1][4] == states[200][4]  # spool closed within 0.1 s: no air moved since
 
 
 def settled(states, window=500):
@@ -227,8 +250,8 @@ def test_passive_body_mode_is_plausible_and_the_casadi_jacobian_gives_it():
 
     car = make_car()
     ops = casadi_ops()
-    x = casadi.SX.sym("x", 6)
-    rhs = car.rhs(ops, [x[i] for i in range(6)], 0.0, 0.0, 0.0, 550.0)
+    x = casadi.SX.sym("x", 7)
+    rhs = car.rhs(ops, [x[i] for i in range(7)], 0.0, 0.0, 0.0, 550.0)
     jacobian = casadi.Function("body_jacobian", [x], [casadi.jacobian(casadi.vertcat(*rhs), x)])
     frequency_hz, damping = body_mode(np.array(jacobian(car.static_state(550.0))))
     assert 1.0 < frequency_hz < 1.3 and 0.15 < damping < 0.35
@@ -252,15 +275,16 @@ def test_casadi_evaluation_equals_the_float_one_at_random_states():
     ops = casadi_ops()
     generator = random.Random(7)
     for car in (make_car(), make_car(reservoir_volume_m3=0.001, **table)):
-        x = casadi.SX.sym("x", 6)
+        x = casadi.SX.sym("x", 7)
         inputs = casadi.SX.sym("w", 4)  # valve voltage, road height, road velocity, sprung mass
-        rhs = car.rhs(ops, [x[i] for i in range(6)], *[inputs[i] for i in range(4)])
+        rhs = car.rhs(ops, [x[i] for i in range(7)], *[inputs[i] for i in range(4)])
         function = casadi.Function("f", [x, inputs], [casadi.vertcat(*rhs)])
         rest = car.static_state(550.0)
         for _ in range(200):
             state = (generator.uniform(-0.08, 0.08), generator.uniform(-1, 1),
                      generator.uniform(-0.05, 0.06), generator.uniform(-2, 2),
-                     rest[4] * generator.uniform(0.25, 2.0), generator.uniform(-1.1, 1.1))
+                     rest[4] * generator.uniform(0.25, 2.0), generator.uniform(-1.1, 1.1),
+                     rest[6] * generator.uniform(0.8, 1.25))
             w = (generator.uniform(-12, 12), generator.uniform(-0.05, 0.05),
                  generator.uniform(-1, 1), generator.uniform(450, 700))
             scalar = car.rhs(SCALAR_OPS, state, *w)
