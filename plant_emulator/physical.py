@@ -47,13 +47,27 @@ closure; n = 1 is isothermal throughout. Inflowing supply air (at T) is not mixe
 own enthalpy: the polytropic closure stands in for the energy balance. The exhaust flow uses
 the bellow air's temperature T_g.
 
-Evaluation. The right-hand side :func:`physical_rhs` is written against an injectable math
-namespace (:mod:`plant_emulator.ops`): floats (the fast default, no numpy) or CasADi symbols.
-The road and the load are plain functions of time, so they are evaluated outside and enter
-as inputs (road height, road velocity, sprung mass). The sensor lag and noise are not in the
-ODE: :class:`~plant_emulator.physical_sensors.SensorModel` is stepped once per sample on
-:meth:`PhysicalQuarterCar.sensor_values`, which keeps the ODE at six states and the noise
-out of the integrator.
+Evaluation. The right-hand side :meth:`PhysicalQuarterCar.rhs` is written against an
+injectable math namespace (:mod:`plant_emulator.ops`): floats (the fast default, no numpy, about
+9 us per call) or CasADi symbols. The road and the load are plain functions of time, so they
+are evaluated outside and enter as inputs (road height, road velocity, sprung mass);
+:meth:`PhysicalQuarterCar.derivative` does that for the integrator. Symbolically::
+
+    x = casadi.SX.sym("x", 7); w = casadi.SX.sym("w", 4)   # u, z_r, z_r', m_s
+    f = casadi.Function("f", [x, w], [casadi.vertcat(*car.rhs(casadi_ops(), [x[i] for i in
+                        range(7)], w[0], w[1], w[2], w[3]))])
+
+The sensor lag and noise are not in the ODE: :class:`~plant_emulator.physical_sensors.
+SensorModel` is stepped once per sample on :meth:`PhysicalQuarterCar.sensor_values`, which
+keeps the ODE noise free and at seven states.
+
+Integration notes. The state has seven entries and no pressure: record
+:meth:`~PhysicalQuarterCar.bellow_pressure_deviation_pa` (or the gauge pressure) for the
+paper's ``bellow_pressure_pa`` column, and give divergence limits for seven states. RK4 with
+1 ms steps is accurate to better than 0.1 mm even with the wheel in the air and 23 mm of stop
+penetration; 10 ms is the stability edge (``benchmarks/physical_plant.py``). Resting on a stop
+(stuck valve) the body and wheel bounce together on the tire at about 2 Hz with a damping
+ratio near 0.05: the elastic stop bypasses the damper, only c_t damps.
 """
 
 from __future__ import annotations
