@@ -235,8 +235,7 @@ class DaemonCore:
             self._on_request(t_s, data)
             return []
         if arbitration_id == self._corner_layout_id:
-            self._on_corner_layout(data)
-            return []
+            self._on_corner_layout(data)  # and the monitor counts it as every other frame
         frame = self.monitor.on_frame(t_s, arbitration_id, data)
         if not isinstance(frame, SensorFrame):
             return []
