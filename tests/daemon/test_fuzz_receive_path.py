@@ -21,6 +21,7 @@ from plant_emulator.faults import Delivery
 from pneusus_hil.can.codec import Codec, CodecError, FramePacker
 from pneusus_hil.can.frames import (
     ControllerSelection,
+    CornerLayoutFrame,
     SensorFrame,
     SupervisorRequest,
     ValveCommandFrame,
@@ -78,7 +79,10 @@ def random_frame(rng: random.Random, packer: FramePacker, sender: RequestSender,
     if kind < 0.3:  # anything
         return arbitration_id, rng.randbytes(rng.randrange(9))
     if kind < 0.5:  # a correct CRC around random bytes, on a protected identifier
-        spec = rng.choice([spec for spec in CODEC.specs if spec.e2e is not None])
+        # (not the corner's wire-layout frame: a valid one with another fingerprint keeps the
+        # daemon from engaging at all, by design, tested in tests/can/test_wire_layout.py)
+        spec = rng.choice([spec for spec in CODEC.specs if spec.e2e is not None
+                           and spec.frame_type is not CornerLayoutFrame])
         return spec.arbitration_id, spec.e2e.protect(rng.randbytes(8), rng.randrange(16))
     if kind < 0.9:  # a valid sensor frame with random in-range values, sometimes replayed
         frame = SensorFrame(rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2),
