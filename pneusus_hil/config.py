@@ -21,15 +21,27 @@ T = TypeVar("T")
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; a missing or malformed file is a :class:`ConfigError`."""
+    """Read a TOML file; a file that is missing, not a file, unreadable, not UTF-8, malformed
+    or nested too deeply for the parser is a one-line :class:`ConfigError` naming it."""
     file_path = Path(path)
+    name = str(file_path)
+    if file_path.is_dir():
+        raise ConfigError("file", name, "a directory, not a TOML file")
     try:
         with file_path.open("rb") as handle:
             return tomllib.load(handle)
     except FileNotFoundError:
-        raise ConfigError("file", str(file_path), "no such file") from None
+        raise ConfigError("file", name, "no such file") from None
+    except UnicodeDecodeError as error:
+        raise ConfigError("file", name, f"not UTF-8 text (byte 0x{error.object[error.start]:02x} "
+                          f"at offset {error.start}); TOML files are UTF-8") from None
     except tomllib.TOMLDecodeError as error:
-        raise ConfigError("file", str(file_path), f"not valid TOML ({error})") from None
+        raise ConfigError("file", name, f"not valid TOML ({error})") from None
+    except RecursionError:
+        raise ConfigError("file", name, "nested too deeply to read (arrays or inline tables "
+                          "inside each other)") from None
+    except OSError as error:
+        raise ConfigError("file", name, f"cannot read it ({error.strerror or error})") from None
 
 
 def number(
@@ -163,7 +175,14 @@ def _range_text(low: float | None, high: float | None) -> str:
     if low is None and high is None:
         return ""
     if low is None:
-        return f" <= {high:g}"
+        return f" <= {_bound(high)}"
     if high is None:
-        return f" >= {low:g}"
-    return f" in [{low:g}, {high:g}]"
+        return f" >= {_bound(low)}"
+    return f" in [{_bound(low)}, {_bound(high)}]"
+
+
+def _bound(value: float | None) -> str:
+    """An integer bound exactly (``2147483648``, not ``2.14748e+09``); a float as ``%g``."""
+    if isinstance(value, int):
+        return str(value)
+    return f"{value:g}"

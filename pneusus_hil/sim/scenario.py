@@ -72,9 +72,12 @@ def resolve_scenario(name_or_path: str) -> Scenario:
     if name_or_path in BUILTIN_SCENARIOS:
         return BUILTIN_SCENARIOS[name_or_path]()
     path = Path(name_or_path)
+    allowed = ", ".join(BUILTIN_SCENARIOS)
+    if path.is_dir():
+        raise ConfigError("scenario", name_or_path,
+                          f"a directory; give a scenario .toml file or one of {allowed}")
     if path.suffix == ".toml" or path.exists():
         return load_scenario(path)
-    allowed = ", ".join(BUILTIN_SCENARIOS)
     raise ConfigError("scenario", name_or_path, f"allowed: {allowed}, or a path to a .toml file")
 
 
