@@ -10,8 +10,8 @@ Key file (``[security] key_path``): the 16-byte AES-128 key, either as 32 hexade
     chmod 600 /etc/pneusus-hil/request.key
 
 The daemon refuses to start, with one line naming the file, when the key file is not a regular
-file, grants any permission to other users, or is writable by its group (someone else could
-read or replace the key).
+file or grants any permission to its group or to other users (mode bits 0o077: someone else
+could read or replace the key); 0600 and 0400 are accepted.
 
 Freshness file (``[security] freshness_path``): the latest accepted freshness value and the
 fingerprint of the key it belongs to, as JSON, rewritten atomically (temporary file and
@@ -66,14 +66,10 @@ def _check_permissions(path: Path, status: os.stat_result, source: str | None) -
     mode = stat.S_IMODE(status.st_mode)
     if not stat.S_ISREG(status.st_mode):
         raise ConfigError(KEY_FIELD, str(path), "the key must be a regular file", source)
-    if mode & 0o007:
+    if mode & 0o077:
         raise ConfigError(KEY_FIELD, str(path),
-                          f"the key file is accessible to other users (mode {mode:04o}); "
-                          f"run chmod 600 on it", source)
-    if mode & 0o020:
-        raise ConfigError(KEY_FIELD, str(path),
-                          f"the key file is writable by its group (mode {mode:04o}); "
-                          f"run chmod 600 on it", source)
+                          f"the key file is accessible to its group or to other users (mode "
+                          f"{mode:04o}); run chmod 600 on it", source)
 
 
 def _key_material(path: Path, raw: bytes, source: str | None) -> bytes:

@@ -316,19 +316,23 @@ def _key_file(tmp_path: Path, content: bytes, mode: int) -> Path:
 @pytest.mark.parametrize("content", [b"2b7e151628aed2a6abf7158809cf4f3c\n",
                                      b"  2B7E151628AED2A6ABF7158809CF4F3C  ",
                                      bytes.fromhex("2b7e151628aed2a6abf7158809cf4f3c")])
-@pytest.mark.parametrize("mode", [0o600, 0o400, 0o640])
+@pytest.mark.parametrize("mode", [0o600, 0o400, 0o700])
 def test_a_private_key_file_loads(tmp_path: Path, content: bytes, mode: int) -> None:
     assert load_key(_key_file(tmp_path, content, mode)).key_id == KEY.key_id
 
 
 @pytest.mark.parametrize(("mode", "message"), [
-    (0o644, "accessible to other users (mode 0644); run chmod 600"),
-    (0o604, "accessible to other users"),
-    (0o602, "accessible to other users"),
-    (0o601, "accessible to other users"),
-    (0o660, "writable by its group (mode 0660)"),
+    (0o644, "accessible to its group or to other users (mode 0644); run chmod 600"),
+    (0o640, "accessible to its group or to other users (mode 0640); run chmod 600"),
+    (0o604, "(mode 0604)"),
+    (0o602, "(mode 0602)"),
+    (0o601, "(mode 0601)"),
+    (0o660, "(mode 0660)"),
+    (0o620, "(mode 0620)"),
+    (0o610, "(mode 0610)"),
 ])
 def test_a_key_file_others_can_reach_is_refused(tmp_path: Path, mode: int, message: str) -> None:
+    """Any group or other permission bit refuses the key (README: not readable by others)."""
     with pytest.raises(ConfigError, match=re.escape(message)):
         load_key(_key_file(tmp_path, b"00" * 16, mode))
 
@@ -403,7 +407,7 @@ def test_the_daemon_refuses_to_start_with_a_world_readable_key(tmp_path: Path) -
          "security": {"key_path": str(key_path), "freshness_path": "f.json"}},
         source="daemon.toml", base=tmp_path,
     )
-    with pytest.raises(ConfigError, match="accessible to other users"):
+    with pytest.raises(ConfigError, match="accessible to its group or to other users"):
         run_daemon(config, duration_s=0.1)
 
 
