@@ -4,6 +4,10 @@ At each control period k (t = k dt): measure the plant, step the controller with
 engagement, hold its valve command for one period (zero-order hold) while the plant is
 integrated with RK4 substeps. Divergence (a non-finite or runaway state, or a controller that
 reports ``valid=False``) ends the run early and is reported with its time, never raised.
+
+Before the first step a run is checked: it must cover at least :data:`MINIMUM_CONTROL_PERIODS`
+control periods (:func:`check_duration`), and its rows must fit in memory
+(:mod:`pneusus_hil.sim.memory`); both are one-line errors.
 """
 
 from __future__ import annotations
@@ -18,12 +22,44 @@ import numpy as np
 from plant_emulator.model import QuarterCar, State
 from plant_emulator.stepper import PlantStepper
 from pneusus_hil.control.base import Controller, Measurement
+from pneusus_hil.errors import ConfigError
+from pneusus_hil.sim.memory import (
+    check_memory,
+    count_signal_columns,
+    estimate_memory,
+    run_rows,
+)
 from pneusus_hil.sim.scenario import Scenario
 
 MINIMUM_RATE_HZ = 50.0
 """Lowest control rate of an offline run, in Hz."""
 MAXIMUM_RATE_HZ = 20000.0
 """Highest control rate of an offline run, in Hz."""
+MINIMUM_CONTROL_PERIODS = 10
+"""Shortest offline run in control periods: fewer give KPIs of next to no samples."""
+
+
+def check_duration(
+    duration_s: float,
+    rate_hz: float,
+    duration_field: str = "duration_s",
+    rate_field: str = "rate_hz",
+    source: str | None = None,
+) -> None:
+    """Raise a ConfigError naming both fields when ``duration_s`` (s) is shorter than
+    :data:`MINIMUM_CONTROL_PERIODS` periods of ``rate_hz`` (Hz)."""
+    minimum_s = MINIMUM_CONTROL_PERIODS / rate_hz
+    if duration_s < minimum_s * (1.0 - 1e-9):
+        raise ConfigError(
+            duration_field, duration_s,
+            f"at least {MINIMUM_CONTROL_PERIODS} control periods at {rate_field} {rate_hz:g} Hz, "
+            f"i.e. >= {minimum_s:g} s", source)
+
+
+def initial_measurement(scenario: Scenario) -> Measurement:
+    """The full-state measurement of ``scenario`` at t = 0 (to try a controller's first
+    step)."""
+    return Measurement(*scenario.initial_state, sprung_mass_kg=scenario.mass.mass_kg(0.0))
 
 
 class MeasurementPath(Protocol):
@@ -80,7 +116,17 @@ def run_closed_loop(
     ``actuator`` (if given) maps the controller's voltage to the one applied to the valve: the
     daemon's safety gate and the command's wire quantisation, so the offline loop can reproduce
     the HIL command path exactly.
+
+    Raises a ConfigError for a run shorter than :data:`MINIMUM_CONTROL_PERIODS` periods and
+    :class:`~pneusus_hil.sim.memory.RunTooLargeError` for one whose rows would not fit in
+    memory, before anything is allocated.
     """
+    length_s = scenario.duration_s if duration_s is None else duration_s
+    check_duration(length_s, rate_hz)
+    rows = run_rows(length_s, rate_hz)
+    check_memory(
+        estimate_memory(rows, [count_signal_columns(controller, initial_measurement(scenario))]),
+        f"the run of {controller.name} ({length_s:g} s at {rate_hz:g} Hz)")
     stepper = PlantStepper(scenario, 1.0 / rate_hz, duration_s)
     plant = stepper.plant
     path = measurement_path or FullStateMeasurement()
