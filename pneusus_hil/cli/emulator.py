@@ -9,7 +9,11 @@ Example (lock-step, paper scenario, 10 s at 500 Hz on the loopback broker)::
     pneusus-emulator --scenario paper --rate-hz 500 --duration-s 10 --mode lockstep \\
         --interface loopback --out out/hil
 
-Bad input prints one line naming the option, its value and what is allowed, and exits 2.
+Bad input prints one line naming the option, its value and what is allowed, and exits 2. Before
+the bus is opened the run length (at least a few control periods), its memory
+(:mod:`pneusus_hil.sim.memory`) and ``--out`` (created, a probe file written) are checked; the
+results are written all or none through a staging directory, so a failure while writing them
+(a full disk) is one line, exit code 2, and leaves none of them.
 """
 
 from __future__ import annotations
@@ -20,7 +24,6 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
-from pathlib import Path
 from typing import NoReturn, TypeVar
 
 import can
@@ -29,9 +32,16 @@ from plant_emulator.core import EmulatorCore, SensorNoise
 from plant_emulator.service import MODES, ServiceSettings, run_emulator, write_results
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
 from pneusus_hil.can.transport import INTERFACES, TransportConfig, open_bus
-from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
+from pneusus_hil.cli.options import (
+    check_output_directory,
+    check_run_length,
+    parse_duration_s,
+    parse_rate_hz,
+)
 from pneusus_hil.errors import ConfigError, PneususError
+from pneusus_hil.files import final_paths, staged_directory, writing_outputs
 from pneusus_hil.sim.comparison import plant_kpis
+from pneusus_hil.sim.memory import check_memory, estimate_memory, run_rows
 from pneusus_hil.sim.scenario import resolve_scenario
 from pneusus_hil.telemetry.options import add_telemetry_options, telemetry_from_options
 from pneusus_hil.telemetry.probes import EmulatorProbe
@@ -39,6 +49,9 @@ from pneusus_hil.telemetry.probes import EmulatorProbe
 T = TypeVar("T")
 
 PROG = "pneusus-emulator"
+_EXTRA_COLUMNS = 13
+"""Columns of the emulator's run besides the plant's: its command ages (1) and the table it
+builds to write the series CSV (12)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -116,11 +129,14 @@ def _run(arguments: argparse.Namespace) -> int:
         raise ConfigError(f"--{error.field.removeprefix('can.')}", error.value,
                           error.allowed) from None
     codec = _as_option("dbc", lambda: Codec.from_dbc(arguments.dbc))
-    out_dir = Path(arguments.out or f"out/emulator-{scenario.name}")
+    length_s = check_run_length(duration_s, scenario, rate_hz)
+    check_memory(estimate_memory(run_rows(length_s, rate_hz), [_EXTRA_COLUMNS]),
+                 f"the emulator run ({length_s:g} s at {rate_hz:g} Hz)")
     core = EmulatorCore(scenario, 1.0 / rate_hz, codec, noise, duration_s)
     if mode == "lockstep" and core.faults is not None and core.faults.has_bus_faults:
         raise ConfigError("--mode", mode, "the scenario's bus faults (drop, delay, CRC, "
                           "counter, length, Data ID, babbling) need --mode realtime")
+    out_dir = check_output_directory("--out", arguments.out or f"out/emulator-{scenario.name}")
     sink, recording_id, send_blueprint = telemetry_from_options(arguments)
     probe = EmulatorProbe.open(sink, recording_id, send_blueprint, rate_hz)
     bus = open_bus(transport)
@@ -140,7 +156,9 @@ def _run(arguments: argparse.Namespace) -> int:
         print(f"{PROG}: warning: no ACTIVE command within {settings.preroll_timeout_s:g} s "
               "of pre-roll; the run started anyway", file=sys.stderr)
     kpis = plant_kpis(core.series(), scenario, core.divergence_time_s)
-    paths = write_results(core, report, out_dir, kpis)
+    with writing_outputs("--out", out_dir), staged_directory(out_dir) as staging:
+        paths = write_results(core, report, staging, kpis)
+    paths = final_paths(paths, staging, out_dir)
     print(f"{PROG}: {report.periods} periods in {report.wall_time_s:.2f} s, "
           f"{report.applied_commands} commands applied, {report.missed_periods} periods "
           f"without a command, {report.late_periods} late", file=sys.stderr)

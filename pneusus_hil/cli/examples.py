@@ -13,8 +13,10 @@ import shutil
 import sys
 from pathlib import Path
 
+from pneusus_hil.cli.options import check_output_directory
 from pneusus_hil.data import data_path
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.files import atomic_file, writing_outputs
 
 _GROUPS = ("pneusus.dbc", "scenarios", "deploy")
 
@@ -66,10 +68,12 @@ def run(arguments: argparse.Namespace) -> int:
             raise ConfigError("--out", None, "required to copy more than one file")
         sys.stdout.write(files[names[0]].read_text())
         return 0
-    out_dir = Path(arguments.out)
-    for name in names:
-        target = out_dir / name
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(files[name], target)
-        print(target)
+    out_dir = check_output_directory("--out", arguments.out)
+    with writing_outputs("--out", out_dir):
+        for name in names:
+            target = out_dir / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_file(target) as temporary:
+                shutil.copyfile(files[name], temporary)
+            print(target)
     return 0

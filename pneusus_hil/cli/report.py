@@ -5,7 +5,9 @@
 from the emulator's true-state series; the tracking error is x1 - x_d of the scenario. When
 the run has a Rerun recording (``telemetry.rrd``) the daemon's Nussbaum ζ and N(ζ) are taken
 from it on the plant time line, so Fig. 9 is drawn too. Writes ``kpis.md`` and the PNGs to
-``--out`` (default ``RUN/report``) and prints the KPI table.
+``--out`` (default ``RUN/report``) and prints the KPI table. ``--out`` is checked before
+anything is read; the files are written all or none (a staging directory), so a failure (a full
+disk) is one line, exit code 2, and leaves none of them.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pneusus_hil.cli.options import check_output_directory
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.files import final_paths, staged_directory, writing_outputs
 
 SERIES_FILE = "emulator_series.csv"
 KPI_FILE = "emulator_kpis.json"
@@ -40,8 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(arguments: argparse.Namespace) -> int:
     """Write the report and print the KPI table."""
     run_dir = Path(arguments.run)
-    out_dir = Path(arguments.out) if arguments.out else run_dir / "report"
-    table, written = write_report(run_dir, out_dir)
+    find_results(run_dir)
+    out_dir = check_output_directory("--out", arguments.out or run_dir / "report")
+    with writing_outputs("--out", out_dir):
+        table, written = write_report(run_dir, out_dir)
     print(table)
     print(f"\nwrote {len(written)} files to {out_dir}/ (kpis.md, figures)")
     return 0
@@ -57,7 +63,8 @@ def find_results(run_dir: Path) -> Path:
 
 
 def write_report(run_dir: Path, out_dir: Path) -> tuple[str, list[Path]]:
-    """The KPI table (Markdown) and the files written (kpis.md first, then the PNGs)."""
+    """The KPI table (Markdown) and the files written (kpis.md first, then the PNGs), all or
+    none (a staging directory inside ``out_dir``)."""
     from pneusus_hil.analysis.figures import write_figures
     from pneusus_hil.analysis.kpi import KPI_DESCRIPTIONS
     from pneusus_hil.sim.comparison import TABLE_KPIS, markdown_table
@@ -73,14 +80,14 @@ def write_report(run_dir: Path, out_dir: Path) -> tuple[str, list[Path]]:
     if recording.is_file():
         series.update(_nussbaum_series(recording, series["time_s"]))
     table = markdown_table({name: kpis})
-    out_dir.mkdir(parents=True, exist_ok=True)
     legend = "\n".join(f"- `{key}`: {KPI_DESCRIPTIONS[key]}" for key in TABLE_KPIS
                        if key in KPI_DESCRIPTIONS)
-    markdown = out_dir / "kpis.md"
-    markdown.write_text(f"KPIs of the recorded run {run_dir} (scenario `{scenario_name}`, true "
-                        f"plant states)\n\n{table}\n\n{legend}\n")
-    figures = write_figures({name: series}, settings, out_dir)
-    return table, [markdown, *figures]
+    with staged_directory(out_dir) as staging:
+        markdown = staging / "kpis.md"
+        markdown.write_text(f"KPIs of the recorded run {run_dir} (scenario `{scenario_name}`, "
+                            f"true plant states)\n\n{table}\n\n{legend}\n")
+        figures = write_figures({name: series}, settings, staging)
+    return table, final_paths([markdown, *figures], staging, out_dir)
 
 
 def _read_series(path: Path) -> dict[str, np.ndarray]:

@@ -1,20 +1,32 @@
-"""``pneusus-hil simulate``: one controller on one scenario; writes the time series as CSV."""
+"""``pneusus-hil simulate``: one controller on one scenario; writes the time series as CSV.
+
+``--out`` is checked (created, a probe file written) before the run; the CSV and the KPI JSON
+are written together through a staging directory, so a failure (a full disk) is one line,
+exit code 2, and leaves neither file. The KPIs are printed before the files are written.
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 from pneusus_hil.analysis.kpi import compute_kpis
-from pneusus_hil.cli.options import add_simulation_options, parse_duration_s, parse_rate_hz
+from pneusus_hil.cli.options import (
+    add_simulation_options,
+    check_output_directory,
+    check_run_length,
+    parse_duration_s,
+    parse_rate_hz,
+)
 from pneusus_hil.control.registry import make_controller
+from pneusus_hil.files import final_paths, staged_directory, writing_outputs
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import (
+    check_comparison,
     format_value,
     kpi_settings_for,
     print_stderr,
+    write_kpis_json,
     write_series_csv,
 )
 from pneusus_hil.sim.scenario import resolve_scenario
@@ -42,7 +54,10 @@ def run(arguments: argparse.Namespace) -> int:
     duration_s = parse_duration_s(arguments.duration_s)
     scenario = resolve_scenario(arguments.scenario)
     controller = make_controller(arguments.controller, scenario.controller, rate_hz)
-    steps = (duration_s or scenario.duration_s) * rate_hz
+    steps = check_run_length(duration_s, scenario, rate_hz) * rate_hz
+    check_comparison(scenario, [controller.name], rate_hz, duration_s)
+    option_out = arguments.out or f"out/simulate-{scenario.name}-{controller.name}"
+    out_dir = check_output_directory("--out", option_out)
 
     def progress(fraction: float) -> None:
         print_stderr(f"  {100.0 * fraction:5.1f} %")
@@ -54,12 +69,7 @@ def run(arguments: argparse.Namespace) -> int:
         duration_s=duration_s,
         progress=progress if steps > _PROGRESS_ABOVE_STEPS else None,
     )
-    out_dir = Path(arguments.out or f"out/simulate-{scenario.name}-{controller.name}")
-    csv_path = write_series_csv(result, out_dir / f"{controller.name}.csv")
     kpis = compute_kpis(result.series, kpi_settings_for(scenario), result.divergence_time_s)
-    (out_dir / f"{controller.name}-kpis.json").write_text(
-        json.dumps({k: (None if v != v else v) for k, v in kpis.items()}, indent=2) + "\n"
-    )
     if result.divergence_time_s is not None:
         print(
             f"{controller.name} diverged at t = {result.divergence_time_s:.4f} s "
@@ -67,7 +77,10 @@ def run(arguments: argparse.Namespace) -> int:
         )
     width = max(len(key) for key in kpis)
     for key, value in kpis.items():
-        print(f"{key:<{width}}  {format_value(value)}")
-    print(f"wrote {csv_path}")
+        print(f"{key:<{width}}  {format_value(value)}", flush=True)
+    with writing_outputs("--out", out_dir), staged_directory(out_dir) as staging:
+        csv_path = write_series_csv(result, staging / f"{controller.name}.csv")
+        write_kpis_json(kpis, staging / f"{controller.name}-kpis.json")
+    print(f"wrote {final_paths([csv_path], staging, out_dir)[0]}")
     print(f"wall time {time.perf_counter() - started:.2f} s")
     return 0

@@ -3,18 +3,36 @@
 Writes ``suite.json``, ``suite.csv`` (one row per road x controller x rate), ``summary.md`` and
 one heat map ``heatmap-<rate>hz.png`` per rate to ``--out``; progress (runs done/total, ETA)
 goes to stderr, the summary and the wall time to stdout.
+
+Before the first run every job's length is checked (at least a few control periods), the
+memory of the largest job times the parallel workers (:mod:`pneusus_hil.sim.memory`) and
+``--out`` (created, a probe file written). The files are written all or none through a
+staging directory: a failure (a full disk) is one line, exit code 2, and leaves none of them.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
+from typing import TYPE_CHECKING
 
-from pneusus_hil.cli.options import parse_rate_hz
-from pneusus_hil.control.registry import CONTROLLER_NAMES
+from pneusus_hil.cli.options import check_output_directory, parse_rate_hz
+from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.files import final_paths, staged_directory, writing_outputs
+from pneusus_hil.sim.closed_loop import check_duration, initial_measurement
 from pneusus_hil.sim.comparison import print_stderr
+from pneusus_hil.sim.memory import (
+    MemoryEstimate,
+    check_memory,
+    count_signal_columns,
+    estimate_memory,
+    run_rows,
+)
+from pneusus_hil.sim.scenario import Scenario
+
+if TYPE_CHECKING:
+    from pneusus_hil.suite.runner import SuiteJob
 
 #: Every registered controller except the one that is known to diverge.
 DEFAULT_CONTROLLERS: tuple[str, ...] = tuple(
@@ -104,9 +122,9 @@ def run(arguments: argparse.Namespace) -> int:
     controllers = _controllers(arguments.controllers, definition.controllers)
     rates = _rates(arguments.rate_hz, definition.rates_hz)
     workers = _workers(arguments.jobs)
-    out_dir = Path(arguments.out or f"out/suite-{definition.name}")
-    out_dir.mkdir(parents=True, exist_ok=True)
     jobs = plan_jobs(definition, controllers, rates)
+    _check_jobs(jobs, workers)
+    out_dir = check_output_directory("--out", arguments.out or f"out/suite-{definition.name}")
     print_stderr(
         f"suite {definition.name}: {len(definition.cases)} roads x "
         f"{len(jobs) // max(1, len(definition.cases) * len(rates))} controllers x "
@@ -130,21 +148,47 @@ def run(arguments: argparse.Namespace) -> int:
     }
     title = f"Road suite `{definition.name}`"
     summary = markdown_summary(rows, title, wall_time_s)
-    written = [
-        write_json(rows, out_dir / "suite.json", metadata),
-        write_csv(rows, out_dir / "suite.csv"),
-    ]
-    summary_path = out_dir / "summary.md"
-    summary_path.write_text(summary)
-    written.append(summary_path)
-    for rate in rates:
-        written.append(
-            write_heatmap(rows, rate, out_dir / f"heatmap-{rate:g}hz.png", title.replace("`", ""))
-        )
-    print(summary)
+    print(summary, flush=True)
+    with writing_outputs("--out", out_dir), staged_directory(out_dir) as staging:
+        written = [
+            write_json(rows, staging / "suite.json", metadata),
+            write_csv(rows, staging / "suite.csv"),
+        ]
+        summary_path = staging / "summary.md"
+        summary_path.write_text(summary)
+        written.append(summary_path)
+        for rate in rates:
+            written.append(write_heatmap(rows, rate, staging / f"heatmap-{rate:g}hz.png",
+                                         title.replace("`", "")))
+    written = final_paths(written, staging, out_dir)
     print(f"wrote {len(written)} files to {out_dir}/: " + ", ".join(p.name for p in written))
     print(f"wall time {time.perf_counter() - started:.1f} s")
     return 0
+
+
+def _check_jobs(jobs: list[SuiteJob], workers: int) -> None:
+    """Every job covers a few control periods; the largest job, once per parallel worker, fits
+    in memory. One line naming the road otherwise, before any job runs."""
+    largest: tuple[int, int] = (0, 0)
+    signals: dict[tuple[str, float], int] = {}
+    scenarios: dict[str, Scenario] = {}
+    for job in jobs:
+        scenario = scenarios.get(job.case.name)
+        if scenario is None:
+            scenario = scenarios[job.case.name] = job.case.scenario()
+        check_duration(scenario.duration_s, job.rate_hz, f"case {job.case.name!r}: duration_s",
+                       "--rate-hz")
+        key = (job.controller, job.rate_hz)
+        if key not in signals:
+            controller = make_controller(job.controller, scenario.controller, job.rate_hz)
+            signals[key] = count_signal_columns(controller, initial_measurement(scenario))
+        largest = max(largest, (run_rows(scenario.duration_s, job.rate_hz), signals[key]))
+    if not jobs:
+        return
+    together = min(workers, len(jobs))
+    one = estimate_memory(largest[0], [largest[1]])
+    check_memory(MemoryEstimate(one.rows, one.columns * together, together),
+                 f"the suite's largest run on {together} worker(s)")
 
 
 def _ordered_controllers(rows: list[dict]) -> list[str]:

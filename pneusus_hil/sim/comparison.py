@@ -1,4 +1,9 @@
-"""Run several controllers on one scenario and tabulate their KPIs (the paper's comparison)."""
+"""Run several controllers on one scenario and tabulate their KPIs (the paper's comparison).
+
+Outputs are written atomically (:mod:`pneusus_hil.files`): a CSV through a temporary file, the
+comparison's set of files through a staging directory, so a failure (a full disk) leaves no
+half-written file and none of the set.
+"""
 
 from __future__ import annotations
 
@@ -14,8 +19,19 @@ import numpy as np
 
 from pneusus_hil.analysis.kpi import KPI_DESCRIPTIONS, KpiSettings, compute_kpis
 from pneusus_hil.control.registry import make_controller
-from pneusus_hil.sim.closed_loop import MeasurementPath, RunResult, run_closed_loop
+from pneusus_hil.files import atomic_file, final_paths, staged_directory, write_text_atomically
+from pneusus_hil.sim.closed_loop import (
+    MeasurementPath,
+    RunResult,
+    check_duration,
+    initial_measurement,
+    run_closed_loop,
+)
+from pneusus_hil.sim.memory import check_memory, count_signal_columns, estimate_memory, run_rows
 from pneusus_hil.sim.scenario import Scenario
+
+_CSV_ROWS_PER_BLOCK = 65536
+"""Rows formatted at a time when a CSV is written (the whole table is never copied at once)."""
 
 #: KPIs shown in the printed table, in this order (all are in the JSON).
 TABLE_KPIS: tuple[str, ...] = (
@@ -73,7 +89,12 @@ def run_comparison(
     measurement_path_factory: Callable[[], MeasurementPath] | None = None,
     report: Callable[[str], None] | None = None,
 ) -> Comparison:
-    """Simulate every controller in ``controllers`` and compute its KPIs."""
+    """Simulate every controller in ``controllers`` and compute its KPIs.
+
+    The runs are checked together first (:func:`check_comparison`): a comparison whose runs
+    would not fit in memory side by side is refused before the first one starts.
+    """
+    check_comparison(scenario, controllers, rate_hz, duration_s)
     settings = kpi_settings_for(scenario)
     runs: dict[str, RunResult] = {}
     kpis: dict[str, dict[str, float]] = {}
@@ -95,6 +116,29 @@ def run_comparison(
                 f"{time.perf_counter() - started:.2f} s{note}"
             )
     return Comparison(scenario.name, rate_hz, runs, kpis)
+
+
+def check_comparison(
+    scenario: Scenario,
+    controllers: Sequence[str],
+    rate_hz: float,
+    duration_s: float | None = None,
+    figures: bool = False,
+) -> None:
+    """Raise (one line) when the runs of a comparison are too short
+    (:func:`~pneusus_hil.sim.closed_loop.check_duration`) or, kept side by side (and drawn,
+    with ``figures``), would not fit in memory (:mod:`pneusus_hil.sim.memory`)."""
+    length_s = scenario.duration_s if duration_s is None else duration_s
+    check_duration(length_s, rate_hz)
+    measurement = initial_measurement(scenario)
+    signals = [
+        count_signal_columns(make_controller(name, scenario.controller, rate_hz), measurement)
+        for name in controllers
+    ]
+    what = (f"the run of {controllers[0]}" if len(controllers) == 1
+            else f"the comparison of {len(controllers)} controllers")
+    check_memory(estimate_memory(run_rows(length_s, rate_hz), signals, figures),
+                 f"{what} ({length_s:g} s at {rate_hz:g} Hz)")
 
 
 def format_value(value: float) -> str:
@@ -122,27 +166,44 @@ def markdown_table(
 
 
 def write_comparison(comparison: Comparison, out_dir: Path, settings: KpiSettings) -> list[Path]:
-    """Write kpis.md, kpis.json and the figures; return the paths written."""
+    """Write kpis.md, kpis.json and the figures, all or none (a staging directory inside
+    ``out_dir``); return the paths written."""
     from pneusus_hil.analysis.figures import write_figures
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    markdown_path = out_dir / "kpis.md"
     header = f"KPIs, scenario `{comparison.scenario}`, control rate {comparison.rate_hz:g} Hz\n\n"
     legend = "\n".join(f"- `{key}`: {KPI_DESCRIPTIONS[key]}" for key in TABLE_KPIS)
-    markdown_path.write_text(header + markdown_table(comparison.kpis) + "\n\n" + legend + "\n")
-    json_path = out_dir / "kpis.json"
-    json_path.write_text(json.dumps(_json_ready(comparison.kpis), indent=2, allow_nan=False) + "\n")
-    figures = write_figures({n: r.series for n, r in comparison.runs.items()}, settings, out_dir)
-    return [markdown_path, json_path, *figures]
+    with staged_directory(out_dir) as staging:
+        markdown_path = staging / "kpis.md"
+        markdown_path.write_text(header + markdown_table(comparison.kpis) + "\n\n" + legend + "\n")
+        json_path = staging / "kpis.json"
+        json_path.write_text(
+            json.dumps(_json_ready(comparison.kpis), indent=2, allow_nan=False) + "\n")
+        figures = write_figures({n: r.series for n, r in comparison.runs.items()}, settings,
+                                staging)
+        written = [markdown_path, json_path, *figures]
+    return final_paths(written, staging, out_dir)
 
 
 def write_series_csv(result: RunResult, path: Path) -> Path:
-    """Write every recorded series of a run as CSV with a header row (SI units in the names)."""
+    """Write every recorded series of a run as CSV with a header row (SI units in the names),
+    atomically (a temporary file renamed onto ``path``), a block of rows at a time."""
     path.parent.mkdir(parents=True, exist_ok=True)
     names = list(result.series)
-    matrix = np.column_stack([result.series[name] for name in names])
-    np.savetxt(path, matrix, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
+    columns = [np.asarray(result.series[name]) for name in names]
+    rows = len(columns[0]) if columns else 0
+    with atomic_file(path) as temporary, temporary.open("w", encoding="utf-8") as handle:
+        handle.write(",".join(names) + "\n")
+        for start in range(0, rows, _CSV_ROWS_PER_BLOCK):
+            block = np.column_stack([column[start:start + _CSV_ROWS_PER_BLOCK]
+                                     for column in columns])
+            np.savetxt(handle, block, delimiter=",", fmt="%.9g")
     return path
+
+
+def write_kpis_json(kpis: Mapping[str, float], path: Path) -> Path:
+    """Write one run's KPIs as JSON (NaN as null), atomically."""
+    document = {key: (None if math.isnan(value) else value) for key, value in kpis.items()}
+    return write_text_atomically(path, json.dumps(document, indent=2) + "\n")
 
 
 def _json_ready(kpis: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, float | None]]:
