@@ -1,11 +1,19 @@
-"""``pneusus-hil run --config FILE``: the controller daemon."""
+"""``pneusus-hil run --config FILE``: the controller daemon.
+
+Before the daemon starts, every file it will write is checked (:func:`check_written_paths`):
+the candump log (``[log] candump``), the telemetry recording (``[telemetry] path`` with
+``sink = "file"``) and the freshness file (``[security] freshness_path``, with a key) must not be
+directories, and their directories are created and proven writable; a path that cannot be
+created is one line naming the file and the field, exit code 2.
+"""
 
 from __future__ import annotations
 
 import argparse
 
-from pneusus_hil.daemon.config import load_daemon_config
+from pneusus_hil.daemon.config import DaemonConfig, load_daemon_config
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.files import check_output_file
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,6 +49,7 @@ def run(arguments: argparse.Namespace) -> int:
 
     config = load_daemon_config(arguments.config)
     config.check_paths()
+    check_written_paths(config)
     duration_s = None
     if arguments.duration_s is not None:
         try:
@@ -69,3 +78,17 @@ def run(arguments: argparse.Namespace) -> int:
     if summary.telemetry:
         print(summary.telemetry)
     return 0
+
+
+def check_written_paths(config: DaemonConfig) -> None:
+    """Raise a one-line ConfigError (file, field, path, why) when a file the daemon writes
+    cannot be created; creates the directories it needs."""
+    written = {
+        "log.candump": config.log.candump_path,
+        "telemetry.path": config.telemetry.path if config.telemetry.kind == "file" else None,
+        "security.freshness_path": (config.security.freshness_path
+                                    if config.security.key_path is not None else None),
+    }
+    for field, path in written.items():
+        if path is not None:
+            check_output_file(field, path, config.source)
