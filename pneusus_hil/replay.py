@@ -20,16 +20,29 @@ state or its sensor counter differs, or it is missing on either side.
 
 With supervisor-request authentication (``[security] key_path``) requests are verified from
 freshness 0; the freshness file is neither read nor written.
+
+A log that cannot be trusted is refused with one line (:class:`ReplayError`, exit code 2)
+instead of being reported as a pass or a divergence: an empty log, one without recorded valve
+commands (nothing to compare with), a candump ``.log`` whose last line has no line end (cut
+off while written) or with a line that is not a candump frame, a ``.blf`` that is not BLF or
+whose size differs from the one in its header (truncated, or never closed by its writer). A
+log that ends after a received frame whose answer it does not hold (the recording stopped
+inside a loop iteration) is replayed; the commands of that last iteration are not compared,
+and a note says so.
 """
 
 from __future__ import annotations
 
 import math
+import re
+import struct
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+from can.io.blf import FILE_HEADER_STRUCT, BLFParseError
 
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec, CodecError
 from pneusus_hil.can.frames import Frame, ValveCommandFrame
@@ -41,8 +54,21 @@ from pneusus_hil.errors import PneususError
 DEFAULT_TOLERANCE_V = 0.001
 
 
+_CANDUMP_LINE = re.compile(
+    rb"\(\d+(?:\.\d+)?\) \S+ "                          # (timestamp) channel
+    rb"(?:[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})#"                # standard or extended identifier
+    rb"(?:R\d?|#[0-9A-Fa-f](?:[0-9A-Fa-f]{2})*|(?:[0-9A-Fa-f]{2})*)"  # remote, FD or data
+    rb"(?: [RTrt])?\s*"                                   # direction
+)
+"""One frame line as python-can's candump writer (and ``candump -l``) writes it."""
+_BLF_FILE_SIZE_OFFSET = 16
+"""Offset of the 64-bit file size in a BLF file header (after signature, header size,
+application and version bytes)."""
+
+
 class ReplayError(PneususError):
-    """The log cannot be replayed (missing, unsupported suffix, unreadable)."""
+    """The log cannot be replayed (missing, unsupported suffix, unreadable, empty, truncated,
+    nothing to compare)."""
 
 
 @dataclass(frozen=True)
@@ -128,14 +154,59 @@ def replay_log(log_path: str | Path, config: DaemonConfig,
                           f"{', '.join(LOG_SUFFIXES)}")
     if not path.is_file():
         raise ReplayError(f"cannot replay {path}: no such file")
+    if path.stat().st_size == 0:
+        raise ReplayError(f"cannot replay {path}: the log is empty (no frames)")
+    if path.suffix.lower() == ".blf":
+        _check_blf(path)
+    else:
+        _check_candump(path)
     codec = Codec.from_dbc(config.daemon.dbc_path or DEFAULT_DBC_PATH)
     core = _fresh_core(config, codec)
     replay = _Replay(core, codec, ReplayResult(path, tolerance_v))
     try:
         replay.run(can.LogReader(str(path)))
-    except (OSError, ValueError) as error:
-        raise ReplayError(f"cannot read {path}: {error}") from None
-    return replay.result
+    except (OSError, ValueError, EOFError, struct.error, zlib.error, BLFParseError) as error:
+        reason = " ".join(str(error).split()) or type(error).__name__
+        raise ReplayError(f"cannot read {path}: {reason}") from None
+    result = replay.result
+    if result.frames_read == 0:
+        raise ReplayError(f"cannot replay {path}: the log holds no frames")
+    if result.recorded_commands == 0:
+        raise ReplayError(f"cannot replay {path}: the log holds no recorded valve commands "
+                          f"(ValveCommand, 0x{replay.command_id:X}, sent), nothing to compare "
+                          "with (the daemon records its commands as T frames)")
+    return result
+
+
+def _check_candump(path: Path) -> None:
+    """Raise when a candump log was cut off while written (its last line has no line end) or
+    holds a line that is not a frame."""
+    with path.open("rb") as handle:
+        for number, line in enumerate(handle, start=1):
+            if not line.endswith(b"\n"):
+                raise ReplayError(f"cannot replay {path}: its last line ({number}) is "
+                                  "incomplete (no line end): the log was cut off while it was "
+                                  "written")
+            if line.strip() and not _CANDUMP_LINE.fullmatch(line):
+                shown = line.decode("ascii", "replace").strip()[:80]
+                raise ReplayError(f"cannot replay {path}: line {number} is not a candump frame "
+                                  f"({shown!r})")
+
+
+def _check_blf(path: Path) -> None:
+    """Raise when a ``.blf`` is not BLF or its size differs from the one in its header."""
+    size = path.stat().st_size
+    header_size = FILE_HEADER_STRUCT.size
+    with path.open("rb") as handle:
+        header = handle.read(header_size)
+    if len(header) < header_size or not header.startswith(b"LOGG"):
+        raise ReplayError(f"cannot replay {path}: not a BLF file (no BLF file header)")
+    (recorded_size,) = struct.unpack_from("<Q", header, _BLF_FILE_SIZE_OFFSET)
+    if recorded_size != size:
+        state = ("truncated" if recorded_size > size
+                 else "not closed by its writer, or changed after")
+        raise ReplayError(f"cannot replay {path}: the file has {size} bytes, its header says "
+                          f"{recorded_size}: {state}")
 
 
 def _fresh_core(config: DaemonConfig, codec: Codec) -> DaemonCore:
@@ -177,6 +248,18 @@ class _Replay:
                 self._open_iteration(t_s, self.core.iterate(t_s))
             if message.arbitration_id == self.command_id and not message.is_error_frame:
                 self._recorded.append(self._decode(message))
+        self._close_last_iteration()
+
+    def _close_last_iteration(self) -> None:
+        """The log may stop inside its last iteration (after the received frame, before the
+        answer was recorded): its replayed commands are then left out, with a note."""
+        if self._time_s is not None and not self._recorded and self._replayed:
+            self.result.notes.append(
+                f"the log ends at {self._time_s:.6f} s after a received frame without its "
+                f"recorded answer: the {len(self._replayed)} replayed command(s) of that last "
+                "iteration are not compared")
+            self._time_s = None
+            return
         self._close_iteration()
 
     def _decode(self, message: can.Message) -> ValveCommandFrame | None:
