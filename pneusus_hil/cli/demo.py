@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pneusus_hil.can.loopback import LoopbackBroker
-from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
+from pneusus_hil.cli.options import check_output_directory, parse_duration_s, parse_rate_hz
 from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.sim.comparison import format_value
 from pneusus_hil.telemetry.demo_wiring import DemoTelemetry
@@ -64,8 +64,7 @@ def run(arguments: argparse.Namespace) -> int:
         raise ConfigError(
             "--controller", arguments.controller, f"allowed: {', '.join(CONTROLLER_NAMES)}"
         )
-    out_dir = Path(arguments.out).resolve()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = check_output_directory("--out", arguments.out).resolve()
     log_path = out_dir / "bus.log"
     telemetry = DemoTelemetry.prepare(arguments.telemetry, out_dir, arguments.telemetry_url,
                                       arguments.telemetry_memory_limit)
