@@ -22,6 +22,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "replay",
     "report",
     "suite",
+    "sweep",
     "examples",
 )
 
