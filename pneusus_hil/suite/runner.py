@@ -1,10 +1,13 @@
-"""Running a suite: independent, picklable jobs executed by one function.
+"""Running a suite: independent, picklable jobs executed by the sweep engine.
 
-A :class:`SuiteJob` is a road case (a scenario spec), a controller name and a rate; :func:`run_job`
-builds the scenario and the controller, runs the closed loop in simulated time and returns the
-KPIs as a :class:`JobResult`. Nothing is shared between jobs, so they can run in any order, in
-this process or in worker processes (``workers > 1`` uses :mod:`concurrent.futures`), or later on
-a cluster scheduler with the same two objects.
+A :class:`SuiteJob` is a road case (a scenario spec), a controller name and a rate. Every job
+becomes a :class:`~pneusus_hil.sweep.run.RunSpec` keyed by the content hash of its resolved
+scenario, controller, rate and code version, and :func:`run_jobs` executes them through
+:func:`pneusus_hil.sweep.engine.execute`, the one code path of sweeps and suites: in this
+process (``workers == 1`` or a tiny suite) or on a Dask ``LocalCluster`` of ``workers``
+processes on 127.0.0.1. Given a store (:class:`~pneusus_hil.sweep.store.DirectoryStore`), a
+suite started again reuses every run it already has. A run that raises is a result with
+``error`` set (NaN KPIs), not a failed suite. :func:`run_job` runs one job in this process.
 
 After the runs, :func:`suite_rows` adds the comparison with passive on the same road and rate:
 ``wk_change_vs_passive`` = Wk / Wk_passive - 1 (the ISO 2631-1 Wk weighted RMS body
@@ -14,17 +17,26 @@ acceleration), and ``funnel_replans`` if the KPIs provide it (NaN otherwise).
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from pneusus_hil.analysis.kpi import compute_kpis
-from pneusus_hil.control.registry import make_controller
-from pneusus_hil.sim.closed_loop import run_closed_loop
-from pneusus_hil.sim.comparison import kpi_settings_for
+from pneusus_hil.analysis.kpi import KPI_DESCRIPTIONS
 from pneusus_hil.suite.definition import RoadCase, SuiteDefinition
+from pneusus_hil.sweep.engine import (
+    DaskExecutor,
+    Executor,
+    SerialExecutor,
+    estimate_run_s,
+    execute,
+)
+from pneusus_hil.sweep.identity import code_version, flatten_scenario, run_key
+from pneusus_hil.sweep.run import STATUS_ERROR, STATUS_LOST, RunRecord, RunSpec, run_one
+from pneusus_hil.sweep.store import MemoryStore, ResultStore
+
+TINY_SUITE_S = 15.0
+"""Estimated work (s) below which a suite runs in this process whatever ``workers`` says
+(starting a local cluster and importing the code in its workers costs 5-10 s here)."""
 
 REFERENCE_CONTROLLER = "passive"
 COMFORT_KPI = "rms_acceleration_iso_wk_m_s2"
@@ -50,6 +62,8 @@ class JobResult:
         divergence_time_s: when the run diverged, None if it did not.
         divergence_reason: why (empty if it did not).
         wall_time_s: how long the run took on this machine.
+        error: the exception of a run that raised (or whose task was lost), in one line;
+            empty otherwise.
     """
 
     case: str
@@ -60,25 +74,41 @@ class JobResult:
     divergence_time_s: float | None = None
     divergence_reason: str = ""
     wall_time_s: float = 0.0
+    error: str = ""
 
 
-def run_job(job: SuiteJob) -> JobResult:
-    """Run one job in simulated time (pure apart from the wall time it reports)."""
-    started = time.perf_counter()
+def job_spec(job: SuiteJob, version: Mapping[str, str] | None = None) -> RunSpec:
+    """The engine's :class:`RunSpec` of ``job`` (the case is built and validated here)."""
     scenario = job.case.scenario()
-    controller = make_controller(job.controller, scenario.controller, job.rate_hz)
-    result = run_closed_loop(scenario, controller, job.rate_hz)
-    kpis = compute_kpis(result.series, kpi_settings_for(scenario), result.divergence_time_s)
+    key = run_key(flatten_scenario(scenario), job.controller, job.rate_hz,
+                  code_version() if version is None else version)
+    return RunSpec(key=key, scenario=dict(job.case.spec), controller=job.controller,
+                   rate_hz=job.rate_hz, name=job.case.name,
+                   estimated_s=estimate_run_s(scenario.duration_s, job.rate_hz))
+
+
+def job_result(job: SuiteJob, record: RunRecord) -> JobResult:
+    """A :class:`JobResult` from the engine's record of ``job``."""
+    kpis = dict(record.kpis)
+    if record.status in (STATUS_ERROR, STATUS_LOST):
+        kpis = {name: math.nan for name in KPI_DESCRIPTIONS}
     return JobResult(
         case=job.case.name,
         group=job.case.group,
         controller=job.controller,
         rate_hz=job.rate_hz,
         kpis=kpis,
-        divergence_time_s=result.divergence_time_s,
-        divergence_reason=result.divergence_reason,
-        wall_time_s=time.perf_counter() - started,
+        divergence_time_s=record.divergence_time_s,
+        divergence_reason=record.divergence_reason,
+        wall_time_s=record.wall_time_s,
+        error=record.error,
     )
+
+
+def run_job(job: SuiteJob) -> JobResult:
+    """Run one job in this process, in simulated time (pure apart from the wall time it
+    reports)."""
+    return job_result(job, run_one(job_spec(job)))
 
 
 def plan_jobs(
@@ -99,33 +129,52 @@ ProgressReport = Callable[[int, int, JobResult], None]
 
 
 def run_jobs(
-    jobs: Sequence[SuiteJob], workers: int = 1, progress: ProgressReport | None = None
+    jobs: Sequence[SuiteJob],
+    workers: int = 1,
+    progress: ProgressReport | None = None,
+    store: ResultStore | None = None,
 ) -> list[JobResult]:
-    """Run ``jobs`` (in ``workers`` processes if > 1); results in the order of ``jobs``."""
+    """Run ``jobs`` through the sweep engine; results in the order of ``jobs``.
+
+    ``workers > 1`` uses a Dask ``LocalCluster`` of that many processes unless the work not
+    yet in ``store`` is tiny (:data:`TINY_SUITE_S`); ``store`` (default: this call only) keeps
+    every finished run and supplies the ones it already has.
+    """
     if workers < 1:
         raise ValueError(f"the number of workers must be at least 1, not {workers!r}")
+    version = code_version()
+    specs = [job_spec(job, version) for job in jobs]
+    jobs_by_key: dict[str, list[int]] = {}
+    for index, spec in enumerate(specs):
+        jobs_by_key.setdefault(spec.key, []).append(index)
     total = len(jobs)
-    if workers == 1 or total <= 1:
-        results = []
-        for done, job in enumerate(jobs, start=1):
-            results.append(run_job(job))
+    done = 0
+
+    def on_record(record: RunRecord, spec: RunSpec, reused: bool) -> None:
+        nonlocal done
+        for index in jobs_by_key[spec.key]:
+            done += 1
             if progress is not None:
-                progress(done, total, results[-1])
-        return results
-    ordered: list[JobResult | None] = [None] * total
-    with ProcessPoolExecutor(max_workers=workers) as executor:
-        futures = {executor.submit(run_job, job): index for index, job in enumerate(jobs)}
-        for done, future in enumerate(as_completed(futures), start=1):
-            ordered[futures[future]] = future.result()
-            if progress is not None:
-                progress(done, total, ordered[futures[future]])  # type: ignore[arg-type]
-    return [result for result in ordered if result is not None]
+                progress(done, total, job_result(jobs[index], record))
+
+    def executor(pending: Sequence[RunSpec]) -> Executor:
+        estimate_s = sum(spec.estimated_s for spec in pending)
+        if workers == 1 or len(pending) <= 1 or estimate_s < TINY_SUITE_S:
+            return SerialExecutor()
+        return DaskExecutor(workers=workers)
+
+    report = execute(specs, store if store is not None else MemoryStore(), executor, version,
+                     on_record=on_record)
+    return [job_result(job, report.records[spec.key]) for job, spec in zip(jobs, specs,
+                                                                           strict=True)]
 
 
 def format_progress(done: int, total: int, elapsed_s: float, result: JobResult) -> str:
     """``[done/total] controller on road @ rate: run time, elapsed, ETA`` (one stderr line)."""
     remaining_s = elapsed_s / done * (total - done) if done else math.nan
     note = f", diverged at {result.divergence_time_s:.3f} s" if result.divergence_time_s else ""
+    if result.error:
+        note = f", failed: {result.error}"
     return (
         f"[{done}/{total}] {result.controller} on {result.case} @ {result.rate_hz:g} Hz: "
         f"{result.wall_time_s:.2f} s{note}; elapsed {_duration(elapsed_s)}, "
@@ -171,6 +220,7 @@ def suite_rows(results: Iterable[JobResult]) -> list[dict[str, Any]]:
                 "diverged": 0.0 if result.divergence_time_s is None else 1.0,
                 "divergence_reason": result.divergence_reason,
                 "wall_time_s": result.wall_time_s,
+                **({"error": result.error} if result.error else {}),
                 **result.kpis,
             }
         )

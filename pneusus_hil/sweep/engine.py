@@ -432,14 +432,14 @@ def choose_executor(
     scheduler: str | None,
     workers: int | None,
     *,
-    tiny_s: float = 4.0,
+    tiny_s: float = 15.0,
 ) -> ExecutorFactory:
     """The executor factory of the command line.
 
     ``scheduler`` given: that cluster. Otherwise a ``LocalCluster`` of ``workers`` processes
     (default: every core), except in this process when ``workers`` is 1 or, with ``workers``
-    not given, when the pending work is estimated below ``tiny_s`` (starting a cluster costs
-    about 3 s here).
+    not given, when the pending work is estimated below ``tiny_s`` (starting a cluster
+    and importing the code in its workers costs 5-10 s here).
     """
 
     def factory(pending: Sequence[RunSpec]) -> Executor:
