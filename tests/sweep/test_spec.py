@@ -1,0 +1,191 @@
+"""Sweep specs: axes over dotted scenario paths, ranges, distributions, validation, the plan."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pneusus_hil.cli import main
+from pneusus_hil.sweep.identity import code_version
+from pneusus_hil.sweep.spec import load_sweep, plan_sweep, run_count
+from tests.sweep.conftest import BASE_SCENARIO, write_spec
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+
+MIXED = """
+name = "mixed"
+controllers = ["skyhook"]
+rates_hz = [200.0, 500.0]
+""" + BASE_SCENARIO.format(duration=0.5) + """
+[grid]
+road.speed_m_s = [5.0, 20.0]
+"controller.skyhook.damper_share" = { start = 0.2, stop = 0.6, step = 0.2 }
+mass = [
+    { kind = "constant", value_kg = 500.0 },
+    { kind = "step", initial_kg = 550.0, final_kg = 700.0, step_time_s = 0.2 },
+]
+
+[monte_carlo]
+samples = 3
+seed = 11
+[monte_carlo.axes]
+"plant.valve_flow_gain_kg_s_v" = { distribution = "uniform", relative = 0.2 }
+plant.pneumatic_stiffness_n_m = { distribution = "normal", std = 100.0 }
+"initial_state.body_height_m" = { distribution = "choice", values = [0.0, 0.01] }
+"controller.k1" = { distribution = "integers", low = 30, high = 40 }
+"""
+
+
+def test_grid_times_samples_times_rates_times_controllers(tmp_path: Path) -> None:
+    spec = load_sweep(write_spec(tmp_path, MIXED))
+    assert spec.controllers == ("passive", "skyhook")
+    assert [axis.path for axis in spec.grid] == [
+        "road.speed_m_s", "controller.skyhook.damper_share", "mass"]
+    assert spec.grid[1].values == pytest.approx((0.2, 0.4, 0.6))
+    assert run_count(spec) == 2 * 3 * 2 * 3 * 2 * 2
+    runs = plan_sweep(spec, code_version())
+    assert len(runs) == run_count(spec)
+    assert len({run.spec.key for run in runs}) == len(runs)
+    first = runs[0]
+    assert first.label == "p00-s0" and first.spec.controller == "passive"
+    assert first.resolved["road.speed_m_s"] == 5.0
+    assert first.resolved["mass.kind"] == "constant" and first.resolved["mass.value_kg"] == 500.0
+    # every sample of a grid point has its own passive run on the same resolved scenario
+    for run in runs:
+        partner = [other for other in runs if other.scenario_key == run.scenario_key]
+        assert [other.spec.controller for other in partner] == ["passive", "skyhook"]
+        assert all(other.resolved == run.resolved for other in partner)
+
+
+def test_relative_uniform_is_around_the_base_value_and_seeded(tmp_path: Path) -> None:
+    spec = load_sweep(write_spec(tmp_path, MIXED))
+    gains = [draw["plant.valve_flow_gain_kg_s_v"] for draw in spec.monte_carlo.draws()]
+    assert all(0.0015 * 0.8 <= gain <= 0.0015 * 1.2 for gain in gains)
+    assert len(set(gains)) == 3
+    assert spec.monte_carlo.draws() == load_sweep(tmp_path / "spec.toml").monte_carlo.draws()
+    stiffness = [d["plant.pneumatic_stiffness_n_m"] for d in spec.monte_carlo.draws()]
+    assert all(2500.0 < value < 3500.0 for value in stiffness)  # normal around 3000, std 100
+    assert {type(d["controller.k1"]) for d in spec.monte_carlo.draws()} == {int}
+    runs = plan_sweep(spec, code_version())
+    # the same samples at every grid point (common random numbers)
+    by_sample = {}
+    for run in runs:
+        value = run.resolved["plant.valve_flow_gain_kg_s_v"]
+        assert by_sample.setdefault(run.sample, value) == value
+
+
+def test_an_integer_range_stays_integer_and_a_scenario_file_can_be_the_base(
+    tmp_path: Path,
+) -> None:
+    (tmp_path / "base.toml").write_text('base = "iso8608-c"\nduration_s = 0.5\n'
+                                        '[road]\nkind = "iso8608"\nroad_class = "B"\n')
+    spec = load_sweep(write_spec(tmp_path, """
+controllers = ["lqr"]
+scenario = "base.toml"
+[grid]
+"road.seed" = { start = 1, stop = 7, step = 3 }
+"""))
+    assert spec.grid[0].values == (1, 4, 7)
+    runs = plan_sweep(spec, code_version())
+    assert [run.resolved["road.seed"] for run in runs[::2]] == [1, 4, 7]
+    assert runs[0].resolved["road.road_class"] == "B"
+    assert spec.rates_hz == (500.0,)
+
+
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        ("controllers = ['fuzzy']\n", "controllers = 'fuzzy': allowed: passive"),
+        ("controllers = []\n", "controllers = []: must be a non-empty array"),
+        ("controllers = ['lqr']\nrates_hz = [10.0]\n", "rates_hz = 10.0: allowed: >= 50"),
+        ("controllers = ['lqr']\nsweep = 1\n", "sweep = 1: unknown field"),
+        ("controllers = ['lqr']\nscenario = 'moon'\n", "scenario = 'moon': a built-in scenario"),
+        ("controllers = ['lqr']\n[scenario]\nduration_s = -1.0\n",
+         "scenario.duration_s = -1.0: allowed: >= 0.01"),
+        ("controllers = ['lqr']\n[grid]\n'plant.valve_gain' = [1.0]\n",
+         "plant.valve_gain = 1.0: unknown field; known:"),
+        ("controllers = ['lqr']\n[grid]\n'plant.valve_flow_gain_kg_s_v' = [0.001, 2.0]\n",
+         "grid.plant.valve_flow_gain_kg_s_v: plant.valve_flow_gain_kg_s_v = 2.0: allowed: "
+         ">= 0 and <= 1"),
+        ("controllers = ['lqr']\n[grid]\n'road.speed_m_s' = [5.0]\n",
+         "grid.road.speed_m_s = 5.0: the base [scenario] has no road table"),
+        ("controllers = ['lqr']\n[grid]\n'duration_s' = 3\n",
+         "grid.duration_s = 3: must be an array of values or a range"),
+        ("controllers = ['lqr']\n[grid]\n'duration_s' = { start = 1.0, stop = 2.0 }\n",
+         "exactly one of count or step"),
+        ("controllers = ['lqr']\n[monte_carlo]\nsamples = 0\nseed = 1\n",
+         "monte_carlo.samples = 0: allowed: integer in [1, 1e+06]"),
+        ("controllers = ['lqr']\n[monte_carlo]\nsamples = 2\nseed = 1\n[monte_carlo.axes]\n"
+         "'plant.valve_flow_gain_kg_s_v' = { distribution = 'beta' }\n",
+         "distribution = 'beta': allowed: uniform, normal"),
+        ("controllers = ['lqr']\n" + BASE_SCENARIO.format(duration=0.5)
+         + "[monte_carlo]\nsamples = 2\nseed = 1\n[monte_carlo.axes]\n"
+         "'mass.value_kg' = { distribution = 'uniform', low = 10.0, high = 600.0 }\n",
+         "monte_carlo.axes.mass.value_kg: mass.value_kg = 10.0: allowed: >= 50"),
+        ("controllers = ['lqr']\n[monte_carlo]\nsamples = 2\nseed = 1\n[monte_carlo.axes]\n"
+         "'road.speed_m_s' = { distribution = 'normal', std = 1.0 }\n",
+         "monte_carlo.axes.road.speed_m_s.mean = None: give it"),
+        ("controllers = ['lqr']\n[monte_carlo]\nsamples = 2\nseed = 1\n",
+         "monte_carlo.axes = {}: name at least one axis"),
+        ("this = = not toml", "not valid TOML"),
+    ],
+)
+def test_a_bad_spec_is_one_line_and_exit_code_2_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], content: str, expected: str
+) -> None:
+    path = write_spec(tmp_path, content)
+    code = main(["sweep", str(path), "--out", str(tmp_path / "out")])
+    captured = capsys.readouterr()
+    assert code == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert expected in lines[0]
+    assert "Traceback" not in captured.err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_sample_outside_the_schema_names_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A normal distribution can leave the allowed range: every resolved run is validated."""
+    path = write_spec(tmp_path, "controllers = ['lqr']\n" + BASE_SCENARIO.format(duration=0.5) +
+                      "[monte_carlo]\nsamples = 200\nseed = 3\n[monte_carlo.axes]\n"
+                      "'mass.value_kg' = { distribution = 'normal', mean = 60.0, std = 30.0 }\n")
+    assert main(["sweep", str(path), "--dry-run"]) == 2
+    line = capsys.readouterr().err.strip()
+    assert "run s" in line and ": mass.value_kg = " in line and "allowed: >= 50" in line
+
+
+@pytest.mark.parametrize(
+    ("arguments", "expected"),
+    [
+        (["--workers", "0"], "--workers = '0': allowed: 1 to 256"),
+        (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "not with --scheduler"),
+        (["--scheduler", "somewhere"], "--scheduler = 'somewhere': a scheduler address"),
+        (["--batch-s", "x"], "--batch-s = 'x': must be a number"),
+        (["--max-runs", "-1"], "--max-runs = '-1': allowed"),
+    ],
+)
+def test_bad_options_are_one_line_and_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], arguments: list[str], expected: str
+) -> None:
+    path = write_spec(tmp_path, "controllers = ['lqr']\n")
+    assert main(["sweep", str(path), *arguments]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0]
+
+
+def test_the_shipped_example_plans_and_fits_in_five_minutes_on_two_workers(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    path = REPOSITORY / "scenarios" / "sweep-example.toml"
+    assert "sweep" in path.name
+    spec = load_sweep(path)
+    runs = plan_sweep(spec, code_version())
+    assert len(runs) == run_count(spec) > 100
+    assert spec.monte_carlo is not None and spec.grid
+    estimate_s = sum(run.spec.estimated_s for run in runs)
+    assert estimate_s / 2 < 120.0  # measured: 38 s with 2 workers on this machine
+    assert main(["sweep", str(path), "--dry-run"]) == 0
+    assert "every scenario is valid" in capsys.readouterr().out
