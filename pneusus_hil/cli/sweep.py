@@ -199,10 +199,9 @@ def run(arguments: argparse.Namespace) -> int:
                      f"{store.directory}/; the same command continues where it stopped")
         raise
     rows = sweep_rows(runs, report.records)
-    counts = status_counts({run.spec.key: report.records[run.spec.key] for run in runs
-                            if run.spec.key in report.records})
-    missing = unique - len({key for key in report.records if key in
-                            {run.spec.key for run in runs}})
+    keys = {run.spec.key for run in runs}
+    counts = status_counts({key: report.records[key] for key in keys if key in report.records})
+    missing = unique - sum(1 for key in keys if key in report.records)
     if missing:
         counts["pending"] = missing
     wall_time_s = time.perf_counter() - started

@@ -47,13 +47,14 @@ WORKER_WAIT_S = 60.0
 """How long a sweep on ``--scheduler`` waits for its first worker."""
 LOCAL_HOST = "127.0.0.1"
 
-_SECONDS_PER_SIMULATED_S = 0.1
-_SECONDS_PER_CONTROL_STEP = 1.5e-4
+_SECONDS_PER_SIMULATED_S = 0.05
+_SECONDS_PER_CONTROL_STEP = 4e-5
 
 
 def estimate_run_s(duration_s: float, rate_hz: float) -> float:
-    """A rough wall time of one run on this machine (batch sizing only): the plant's RK4
-    substeps cost ~0.1 s per simulated second, each control step ~0.15 ms more."""
+    """A rough wall time of one run on this machine (batch sizing only): measured 0.03-0.17 s
+    per simulated second over the built-in scenarios, controllers and 200-1000 Hz, so the
+    plant's RK4 substeps ~0.05 s per simulated second plus ~0.04 ms per control step."""
     return duration_s * (_SECONDS_PER_SIMULATED_S + _SECONDS_PER_CONTROL_STEP * rate_hz)
 
 
@@ -211,16 +212,19 @@ class DaskExecutor:
             )
             futures[future] = index
         try:
-            for future in as_completed(futures):
-                index = futures[future]
+            for future in as_completed(list(futures)):
+                index = futures.pop(future)  # released: the worker may forget the result
                 try:
-                    yield index, future.result()
+                    outcome: list[RunRecord] | BaseException = future.result()
                 except CodeVersionMismatchError:
                     raise
                 except Exception as error:
-                    yield index, error
+                    outcome = error
+                del future
+                yield index, outcome
         finally:
-            self._client.cancel(list(futures))
+            if futures:
+                self._client.cancel(list(futures))
 
     def close(self) -> None:
         """Close the client and, for the local default, the cluster."""
