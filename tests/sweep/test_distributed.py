@@ -181,3 +181,17 @@ def test_a_sweep_runs_on_a_scheduler_and_two_workers_started_apart(
     assert failed.status == "error"
     assert failed.error.startswith("ConfigError: controller = 'no-such-controller'")
     assert int(failed.host.rsplit(":", 1)[1]) in {worker.pid for worker in workers}
+
+
+def test_the_local_cluster_listens_on_loopback_only() -> None:
+    executor = DaskExecutor(workers=1)
+    try:
+        info = executor._client.scheduler_info()
+        addresses = [info["address"], *info["workers"],
+                     *(worker["nanny"] for worker in info["workers"].values())]
+        assert executor.dashboard_link is not None
+        addresses.append(executor.dashboard_link)
+    finally:
+        executor.close()
+    assert len(addresses) == 4
+    assert all(re.match(r"(tcp|http)://127\.0\.0\.1:\d+", address) for address in addresses)
