@@ -115,7 +115,7 @@ scenario = "base.toml"
         ("controllers = ['lqr']\n[grid]\n'duration_s' = { start = 1.0, stop = 2.0 }\n",
          "exactly one of count or step"),
         ("controllers = ['lqr']\n[monte_carlo]\nsamples = 0\nseed = 1\n",
-         "monte_carlo.samples = 0: allowed: integer in [1, 1e+06]"),
+         "monte_carlo.samples = 0: allowed: integer in [1, 1000000]"),
         ("controllers = ['lqr']\n[monte_carlo]\nsamples = 2\nseed = 1\n[monte_carlo.axes]\n"
          "'plant.valve_flow_gain_kg_s_v' = { distribution = 'beta' }\n",
          "distribution = 'beta': allowed: uniform, normal"),
