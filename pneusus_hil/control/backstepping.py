@@ -7,12 +7,20 @@ derivatives by hand, each virtual control is written once as a closed-form funct
 (t, x) and its time derivative along the nominal dynamics is the directional derivative
 d alpha/dt = d alpha/dt|_x + grad_x alpha . x', taken by one central difference of the
 closed-form function (no measured signal is differentiated). The wheel acceleration x4' is
-unknown to the controller (it needs the road) and taken as 0 in the feed-forward.
+unknown to the controller (it needs the road) and taken as 0 in the feed-forward. The
+reference x_d(t) (:mod:`pneusus_hil.control.reference`) enters through its exact derivatives:
+within a step it is the cubic x_d + x_d' s + x_d'' s^2/2 + x_d''' s^3/6 in s = t - t_k, so the
+feed-forwards contain x_d'' (in d alpha1/dt) and x_d''' (in d alpha2/dt).
 
-* Traditional backstepping: alpha1 = x_d - k1 e1, coupling term e1 (V1 = e1^2/2).
-* PPF backstepping: alpha1 = e1 rho'/rho - k1 z1 / varsigma on the transformed error z1 of
-  eq. (33), limited to |alpha1| <= velocity_command_limit_m_s, with the unit-consistent weight
-  V1 = rho^2 z1^2 / 2 so the coupling term is rho^2 varsigma z1 (CONTROL_NOTES change 2).
+* Traditional backstepping: alpha1 = x_d' - k1 e1 with e1 = x1 - x_d, coupling term e1
+  (V1 = e1^2/2). (An earlier version formed x_d - k1 e1, adding metres to m/s; with the paper's
+  x_d = 0 both agree.)
+* PPF backstepping: alpha1 = x_d' + sat(e1 rho'/rho - k1 z1 / varsigma, limit) on the transformed
+  error z1 of eq. (33) (the shared :class:`~pneusus_hil.control.funnel.PpfFrontEnd`), with the
+  unit-consistent weight V1 = rho^2 z1^2 / 2 so the coupling term is rho^2 varsigma z1
+  (CONTROL_NOTES change 2). The magnitude limit acts on the feedback part only, so the body
+  may move with the reference. The funnel re-plans by default instead of breaking (a departure
+  from the paper, see :mod:`pneusus_hil.control.funnel`; ``funnel.mode = "paper"`` restores it).
 """
 
 from __future__ import annotations
@@ -26,12 +34,15 @@ from pneusus_hil.control.base import (
     diverged_output,
     measured_states,
 )
+from pneusus_hil.control.funnel import PpfFrontEnd
 from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.control.reference import ReferenceSample, make_reference
 from pneusus_hil.control.saturation import saturate
 
 _DERIVATIVE_STEP_S = 1e-5
 _SIGNALS = (
     "tracking_error_m",
+    "reference_height_m",
     "funnel_upper_m",
     "funnel_lower_m",
     "virtual_velocity_m_s",
@@ -50,21 +61,44 @@ class Backstepping(GuardedStep):
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         self.parameters = parameters
         self.period_s = period_s
-        self.funnel_touches = 0
+        self.reference = make_reference(
+            parameters.reference, parameters.desired_height_m, period_s
+        )
+        self._sample = ReferenceSample(parameters.desired_height_m)
+        self._sample_time_s = 0.0
 
     def reset(self) -> None:
-        """Stateless apart from the funnel-touch count."""
-        self.funnel_touches = 0
+        """The reference restarts; the law itself is stateless."""
+        self.reference.reset()
+        self._sample = ReferenceSample(self.parameters.desired_height_m)
+        self._sample_time_s = 0.0
 
-    # The two hooks a variant overrides -----------------------------------------------------
+    def reference_at(self, t_s: float) -> ReferenceSample:
+        """x_d and its derivatives at ``t_s`` near the current step (exact cubic)."""
+        return self._sample.at(t_s - self._sample_time_s)
+
+    # The hooks a variant overrides ---------------------------------------------------------
     def virtual_velocity(self, t_s: float, x1: float) -> float:
-        """alpha1(t, x1) in m/s."""
-        p = self.parameters
-        return p.desired_height_m - p.k1 * (x1 - p.desired_height_m)
+        """alpha1(t, x1) = x_d' - k1 (x1 - x_d) in m/s."""
+        reference = self.reference_at(t_s)
+        return reference.velocity_m_s - self.parameters.k1 * (x1 - reference.height_m)
 
     def coupling(self, t_s: float, x1: float) -> float:
         """dV1/dx1-shaped term that couples step 1 into alpha2 (here e1, in m)."""
-        return x1 - self.parameters.desired_height_m
+        return x1 - self.reference_at(t_s).height_m
+
+    def funnel_signals(self, t_s: float, x1: float) -> dict[str, float]:
+        """e1 and the funnel edges the run is judged against (here the paper's, fixed)."""
+        performance = self.parameters.performance
+        return {
+            "tracking_error_m": x1 - self._sample.height_m,
+            "reference_height_m": self._sample.height_m,
+            "funnel_upper_m": performance.upper_m(t_s),
+            "funnel_lower_m": performance.lower_m(t_s),
+        }
+
+    def observe_command(self, voltage_v: float, x1: float, x2: float) -> None:
+        """Called with the unsaturated command after each step (a funnel's saturation timer)."""
 
     # ---------------------------------------------------------------------------------------
     def virtual_x5(self, t_s: float, x1: float, x2: float, x3: float, x4: float) -> float:
@@ -85,6 +119,9 @@ class Backstepping(GuardedStep):
         x1, x2, x3, x4, x5 = measured_states(
             measurement, model.sprung_mass_kg, model.bellow_area_m2
         )
+        self._sample = self.reference.step(t_s, x3, x4)
+        self._sample_time_s = t_s
+        funnel = self.funnel_signals(t_s, x1)
         alpha1 = self.virtual_velocity(t_s, x1)
         alpha2 = self.virtual_x5(t_s, x1, x2, x3, x4)
         h = _DERIVATIVE_STEP_S
@@ -97,14 +134,12 @@ class Backstepping(GuardedStep):
         e3 = x5 - alpha2
         voltage = (-model.f3(x1, x2, x3, x4, x5) + alpha2_rate - e2 - p.k3 * e3) / model.g3(x1, x3)
         if not math.isfinite(voltage):
-            return diverged_output(_SIGNALS)
-        performance = p.performance
+            return diverged_output(self.signal_names)
+        self.observe_command(voltage, x1, x2)
         return ControlOutput(
             saturate(voltage, p.saturation_bound_v),
             {
-                "tracking_error_m": x1 - p.desired_height_m,
-                "funnel_upper_m": performance.upper_m(t_s),
-                "funnel_lower_m": performance.lower_m(t_s),
+                **funnel,
                 "virtual_velocity_m_s": alpha1,
                 "virtual_x5_m_s2": alpha2,
                 "x5_m_s2": x5,
@@ -117,31 +152,57 @@ class PpfBackstepping(Backstepping):
     """Backstepping on the PPF-transformed error (the paper's "PPF" baseline)."""
 
     name = "ppf"
+    signal_names = (*_SIGNALS, "funnel_replans")
 
-    def _transformed(self, t_s: float, x1: float) -> tuple[float, float, float, float]:
-        """(e1, rho, z1, varsigma) with beta clamped just inside the funnel."""
-        performance = self.parameters.performance
-        error_m = x1 - self.parameters.desired_height_m
-        rho_m = performance.rho_m(t_s)
-        beta, _ = performance.clamp_beta(error_m / rho_m)
-        return error_m, rho_m, performance.transform(beta), performance.transform_gain(beta, rho_m)
+    def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
+        super().__init__(parameters, period_s)
+        self.front_end = PpfFrontEnd(parameters.performance, parameters.funnel, period_s)
+
+    def reset(self) -> None:
+        """Reference and funnel back to their designed start; counts to zero."""
+        super().reset()
+        self.front_end.reset()
+
+    @property
+    def funnel_touches(self) -> int:  # type: ignore[override]
+        """Samples with e1 on or outside the funnel since the last reset."""
+        return self.front_end.funnel_touches
+
+    @property
+    def funnel_replans(self) -> int:  # type: ignore[override]
+        """Re-plans of the funnel since the last reset."""
+        return self.front_end.funnel_replans
 
     def virtual_velocity(self, t_s: float, x1: float) -> float:
-        """alpha1 = e1 rho'/rho - k1 z1 / varsigma, limited in magnitude (m/s)."""
+        """alpha1 = x_d' + sat(e1 rho'/rho - k1 z1 / varsigma, limit) in m/s."""
         p = self.parameters
-        error_m, rho_m, z1, gain = self._transformed(t_s, x1)
-        alpha1 = error_m * p.performance.rho_rate_m_s(t_s) / rho_m - p.k1 * z1 / gain
-        return saturate(alpha1, p.velocity_command_limit_m_s)
+        reference = self.reference_at(t_s)
+        point = self.front_end.evaluate(t_s, x1 - reference.height_m)
+        feedback = point.velocity_feedback_m_s(p.k1)
+        return reference.velocity_m_s + saturate(feedback, p.velocity_command_limit_m_s)
 
     def coupling(self, t_s: float, x1: float) -> float:
         """rho^2 varsigma z1 in m (the unit-consistent weight V1 = rho^2 z1^2 / 2)."""
-        _, rho_m, z1, gain = self._transformed(t_s, x1)
-        return rho_m * rho_m * gain * z1
+        reference = self.reference_at(t_s)
+        return self.front_end.evaluate(t_s, x1 - reference.height_m).coupling_m
 
-    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
-        """One control period; counts the samples where e1 touched the funnel."""
-        performance = self.parameters.performance
-        error_m = measurement.body_height_m - self.parameters.desired_height_m
-        _, touched = performance.clamp_beta(error_m / performance.rho_m(t_s))
-        self.funnel_touches += touched
-        return super().step(t_s, measurement)
+    def funnel_signals(self, t_s: float, x1: float) -> dict[str, float]:
+        """Re-plans the funnel if needed, counts a touch and reports the funnel it used."""
+        point = self.front_end.update(t_s, x1 - self._sample.height_m)
+        return {
+            "tracking_error_m": point.error_m,
+            "reference_height_m": self._sample.height_m,
+            "funnel_upper_m": point.upper_m,
+            "funnel_lower_m": point.lower_m,
+            "funnel_replans": float(self.front_end.funnel_replans),
+        }
+
+    def observe_command(self, voltage_v: float, x1: float, x2: float) -> None:
+        """The funnel's saturation timer: saturated while |e1| grows."""
+        sample = self._sample
+        self.front_end.observe_command(
+            voltage_v,
+            self.parameters.saturation_bound_v,
+            x1 - sample.height_m,
+            x2 - sample.velocity_m_s,
+        )

@@ -53,10 +53,23 @@ class ControlOutput:
 
 
 class Controller(Protocol):
-    """A discrete-time suspension controller stepped at a fixed period."""
+    """A discrete-time suspension controller stepped at a fixed period.
+
+    Attributes:
+        name: the registry name.
+        period_s: the control period in s.
+        signal_names: the keys of every ``ControlOutput.signals`` this controller returns.
+        funnel_touches: samples since ``reset`` in which e1 was on or outside the controller's
+            own funnel (0 for a controller without one); the daemon supervises it.
+        funnel_replans: times the controller's funnel re-planned since ``reset`` (0 without a
+            re-planning funnel).
+    """
 
     name: str
     period_s: float
+    signal_names: tuple[str, ...]
+    funnel_touches: int
+    funnel_replans: int
 
     def reset(self) -> None:
         """Return to the initial state (time since engagement restarts at zero)."""
@@ -93,9 +106,14 @@ def measured_states(
 
 class GuardedStep:
     """Mixin: ``step`` runs the subclass' ``_step`` and turns an overflow or a math domain
-    error (a diverging controller) into :func:`diverged_output` instead of raising."""
+    error (a diverging controller) into :func:`diverged_output` instead of raising.
+
+    Its class attributes are the protocol's defaults for a controller without a funnel:
+    no touches, no re-plans."""
 
     signal_names: tuple[str, ...] = ()
+    funnel_touches: int = 0
+    funnel_replans: int = 0
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         raise NotImplementedError

@@ -3,14 +3,19 @@
 Nominal model, Levant command filters (the same as the proposed controller's) and the
 compensating signals of eq. (25)::
 
-    alpha1 = x_d - k1 e1                      x2c, x2c' = filter(sat(alpha1, limit))
+    alpha1 = x_d' - k1 e1                     x2c = x_d' + L, x2c' = x_d'' + L'
+                                              with L, L' = filter(sat(-k1 e1, limit))
     alpha2 = -f2 - k2 e2 + x2c' - z1          x3c, x3c' = filter(alpha2)
     u      = sat((-f3 - k3 e3 + x3c' - z2) / g3)
     omega1' = -k1 omega1 + omega2 + (x2c - alpha1)
     omega2' = -k2 omega2 - omega1 + (x3c - alpha2)
 
-with e1 = x1 - x_d, e2 = x2 - x2c, e3 = x5 - x3c and z_i = e_i - omega_i. The compensating
-signals also absorb the magnitude limit on x2c (CONTROL_NOTES change 3). Forward Euler on omega.
+with e1 = x1 - x_d, e2 = x2 - x2c, e3 = x5 - x3c and z_i = e_i - omega_i. The reference's own
+derivatives x_d', x_d'' are exact (:mod:`pneusus_hil.control.reference`) and bypass the first
+filter, which only shapes the feedback part; with the paper's constant x_d both forms agree
+(an earlier docstring wrote alpha1 = x_d - k1 e1, which adds metres to m/s). The compensating
+signals also absorb the magnitude limit on the feedback part of x2c (CONTROL_NOTES change 3).
+Forward Euler on omega.
 """
 
 from __future__ import annotations
@@ -26,10 +31,12 @@ from pneusus_hil.control.base import (
 )
 from pneusus_hil.control.levant import LevantDifferentiator
 from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 
 _SIGNALS = (
     "tracking_error_m",
+    "reference_height_m",
     "funnel_upper_m",
     "funnel_lower_m",
     "velocity_command_m_s",
@@ -54,11 +61,15 @@ class CommandFilteredController(GuardedStep):
             parameters.levant_r1, parameters.levant_r2, period_s
         )
         self.x5_filter = LevantDifferentiator(parameters.levant_r1, parameters.levant_r2, period_s)
+        self.reference = make_reference(
+            parameters.reference, parameters.desired_height_m, period_s
+        )
         self.compensation_1_m = 0.0
         self.compensation_2_m_s = 0.0
 
     def reset(self) -> None:
-        """Filters restart on their next input; compensating signals back to zero."""
+        """Filters and reference restart on their next input; compensating signals to zero."""
+        self.reference.reset()
         self.velocity_filter.reset()
         self.x5_filter.reset()
         self.compensation_1_m = 0.0
@@ -71,9 +82,15 @@ class CommandFilteredController(GuardedStep):
         x1, x2, x3, x4, x5 = measured_states(
             measurement, model.sprung_mass_kg, model.bellow_area_m2
         )
-        e1 = x1 - p.desired_height_m
-        alpha1 = -p.k1 * e1
-        x2c, x2c_rate = self.velocity_filter.step(saturate(alpha1, p.velocity_command_limit_m_s))
+        reference = self.reference.step(t_s, x3, x4)
+        e1 = x1 - reference.height_m
+        feedback = -p.k1 * e1
+        filtered, filtered_rate = self.velocity_filter.step(
+            saturate(feedback, p.velocity_command_limit_m_s)
+        )
+        alpha1 = reference.velocity_m_s + feedback
+        x2c = reference.velocity_m_s + filtered
+        x2c_rate = reference.acceleration_m_s2 + filtered_rate
         e2 = x2 - x2c
         z1 = e1 - self.compensation_1_m
         alpha2 = -model.f2(x1, x2, x3, x4) - p.k2 * e2 + x2c_rate - z1
@@ -90,6 +107,7 @@ class CommandFilteredController(GuardedStep):
             saturate(voltage, p.saturation_bound_v),
             {
                 "tracking_error_m": e1,
+                "reference_height_m": reference.height_m,
                 "funnel_upper_m": p.performance.upper_m(t_s),
                 "funnel_lower_m": p.performance.lower_m(t_s),
                 "velocity_command_m_s": x2c,

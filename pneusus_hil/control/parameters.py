@@ -16,11 +16,17 @@ nominal mass to form x5 when the measurement path does not know the sprung mass.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from typing import TypeVar
 
-from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
+from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
+from pneusus_hil.control.funnel import FUNNEL_MODES, FunnelSettings
 from pneusus_hil.control.ppf import PerformanceFunction
+from pneusus_hil.control.reference import REFERENCE_KINDS, ReferenceSettings
 from pneusus_hil.errors import ConfigError
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -100,9 +106,13 @@ class ControllerParameters:
         saturation_bound_v: u_B of eq. (12).
         nussbaum_zeta_initial: zeta(0).
         nussbaum_adaptation_gain: gain on zeta' = gain z3 w (paper: 1).
-        desired_height_m: x_d, constant body-height set point.
+        desired_height_m: x_d, constant body-height set point (the offset of every
+            reference kind).
         performance: the prescribed performance funnel (PPF and proposed controllers).
         nominal: the nominal plant model the controllers use.
+        reference: how x_d(t) is formed (``zero``, the paper, by default).
+        funnel: what the funnel controllers do near the funnel edge (``replanning`` by
+            default; ``paper`` lets the funnel break as the paper's design does).
     """
 
     k1: float = 35.0
@@ -123,39 +133,77 @@ class ControllerParameters:
     desired_height_m: float = 0.0
     performance: PerformanceFunction = field(default_factory=PerformanceFunction)
     nominal: NominalModel = field(default_factory=NominalModel)
+    reference: ReferenceSettings = field(default_factory=ReferenceSettings)
+    funnel: FunnelSettings = field(default_factory=FunnelSettings)
 
     @classmethod
     def from_table(
         cls, values: dict, prefix: str = "controller.", source: str | None = None
     ) -> ControllerParameters:
-        """Build from a TOML table (gains at the top level, ``performance`` as a sub-table)."""
+        """Build from a TOML table: gains at the top level, ``performance``, ``reference`` and
+        ``funnel`` as sub-tables; every field is validated and unknown fields are rejected."""
         values = dict(table(values, prefix.rstrip("."), source))
-        performance_values = values.pop("performance", {})
+        sub_tables = {
+            name: values.pop(name, None) for name in ("performance", "reference", "funnel")
+        }
         result = replace_numbers(cls(), values, prefix, source, _GAIN_BOUNDS)
-        if performance_values:
-            performance_values = table(performance_values, f"{prefix}performance", source)
-            reject_unknown_keys(
-                performance_values,
-                ("rho_0_m", "rho_inf_m", "decay_rate_1_s", "kappa_lower", "kappa_upper"),
-                f"{prefix}performance.",
-                source,
+        changes = {}
+        if sub_tables["performance"] is not None:
+            changes["performance"] = _sub_table(
+                result.performance, sub_tables["performance"], f"{prefix}performance", source,
+                _PERFORMANCE_BOUNDS, {},
             )
-            bounds = {
-                "rho_0_m": (1e-6, 1.0),
-                "rho_inf_m": (1e-6, 1.0),
-                "decay_rate_1_s": (1e-6, 1e3),
-                "kappa_lower": (1e-6, 10.0),
-                "kappa_upper": (1e-6, 10.0),
-            }
-            try:
-                performance = replace_numbers(
-                    result.performance, performance_values, f"{prefix}performance.", source, bounds
-                )
-            except ValueError as error:
-                if isinstance(error, ConfigError):
-                    raise
-                raise ConfigError(
-                    f"{prefix}performance", performance_values, str(error), source
-                ) from None
-            result = cls(**{**result.__dict__, "performance": performance})
-        return result
+        if sub_tables["reference"] is not None:
+            changes["reference"] = _sub_table(
+                result.reference, sub_tables["reference"], f"{prefix}reference", source,
+                _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS},
+            )
+        if sub_tables["funnel"] is not None:
+            changes["funnel"] = _sub_table(
+                result.funnel, sub_tables["funnel"], f"{prefix}funnel", source,
+                _FUNNEL_BOUNDS, {"mode": FUNNEL_MODES},
+            )
+        return dataclasses.replace(result, **changes) if changes else result
+
+
+_PERFORMANCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "rho_0_m": (1e-6, 1.0),
+    "rho_inf_m": (1e-6, 1.0),
+    "decay_rate_1_s": (1e-6, 1e3),
+    "kappa_lower": (1e-6, 10.0),
+    "kappa_upper": (1e-6, 10.0),
+}
+_REFERENCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "cutoff_hz": (1e-3, 50.0),
+    "damping": (0.05, 10.0),
+    "sine_amplitude_m": (-0.1, 0.1),
+    "sine_frequency_hz": (0.0, 50.0),
+}
+_FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "trigger_fraction": (0.05, 0.99),
+    "restart_fraction": (0.05, 0.99),
+    "maximum_rho_0_m": (1e-4, 1.0),
+    "saturation_time_s": (1e-3, 60.0),
+}
+
+
+def _sub_table(
+    current: T,
+    raw: object,
+    name: str,
+    source: str | None,
+    bounds: dict[str, tuple[float | None, float | None]],
+    choices: dict[str, tuple[str, ...]],
+) -> T:
+    """``current`` with the fields of the TOML sub-table ``raw`` replaced, all validated."""
+    values = dict(table(raw, name, source))
+    reject_unknown_keys(values, (*bounds, *choices), f"{name}.", source)
+    picked = {key: choice(values.pop(key), f"{name}.{key}", allowed, source)
+              for key, allowed in choices.items() if key in values}
+    try:
+        result = replace_numbers(current, values, f"{name}.", source, bounds)
+        return dataclasses.replace(result, **picked)
+    except ValueError as error:
+        if isinstance(error, ConfigError):
+            raise
+        raise ConfigError(name, dict(raw), str(error), source) from None  # type: ignore[arg-type]

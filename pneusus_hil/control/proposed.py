@@ -1,11 +1,12 @@
 """The paper's adaptive neural command-filtered backstepping with PPF, Nussbaum gain and
 input saturation (Section III), in a working discrete-time form and a paper-literal form.
 
-Design, step by step (x_d constant; t is the time since engagement)::
+Design, step by step (t is the time since engagement)::
 
     e1 = x1 - x_d, beta = e1 / rho, z1 = S^-1(beta), varsigma = dz1/de1       (eqs. 27-34)
-    alpha1 = e1 rho'/rho - k1 z1 / varsigma                                   (eq. 37)
-    x2c, x2c' = Levant(sat(alpha1, limit)), e2 = x2 - x2c, z2 = e2 - omega2   (eqs. 39-40)
+    alpha1 = x_d' + e1 rho'/rho - k1 z1 / varsigma                            (eq. 37)
+    x2c = x_d' + L, x2c' = x_d'' + L', L, L' = Levant(sat(alpha1 - x_d', limit))
+    e2 = x2 - x2c, z2 = e2 - omega2                                           (eqs. 39-40)
     alpha2 = -c z1 - z2 S2'S2 theta / (2 r2^2) + x2c' - z2 - k2 e2            (eq. 46)
     x3c, x3c' = Levant(alpha2), z3 = e3 = x5 - x3c                            (eqs. 52-54)
     w = k3 z3 + z3 S3'S3 theta / (2 r3^2) [+ z2 - x3c']                       (eq. 61)
@@ -29,12 +30,21 @@ Default variant (each change from CONTROL_NOTES, each needed in discrete time):
    unknown-control-direction feature: a plant with g3 < 0 would need zeta to travel to the next
    lobe, which the small gain makes slow. A scaled Nussbaum function is an open improvement.
 
+Two further departures shared by every funnel controller: the PPF front end
+(:class:`~pneusus_hil.control.funnel.PpfFrontEnd`) re-plans the funnel instead of letting it
+break (``funnel.mode = "replanning"``, the default; it never triggers on the paper scenario),
+and x_d(t) may move (:mod:`pneusus_hil.control.reference`): its exact derivatives x_d', x_d''
+bypass the first command filter, which only shapes the feedback part of alpha1. With the
+paper's x_d = 0 both are exactly the paper's design.
+
 The ``paper_literal`` variant drops all six changes (forward-Euler filters, R1 = 40, zeta(0) =
-0, gain 1, no limits): it diverges, and the divergence is reported, not raised.
+0, gain 1, no limits) and uses the paper's funnel: it diverges, and the divergence is reported,
+not raised.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -45,10 +55,12 @@ from pneusus_hil.control.base import (
     diverged_output,
     measured_states,
 )
+from pneusus_hil.control.funnel import PpfFrontEnd
 from pneusus_hil.control.levant import LevantDifferentiator
 from pneusus_hil.control.nussbaum import nussbaum_gain
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.rbf import GaussianLayer
+from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 
 #: Operating box of the RBF inputs: x1 in m, x2 in m/s, x5 in m/s^2 (CONTROL_NOTES).
@@ -57,8 +69,10 @@ RBF_BOX_HIGH = (0.06, 0.6, 15.0)
 
 _SIGNALS = (
     "tracking_error_m",
+    "reference_height_m",
     "funnel_upper_m",
     "funnel_lower_m",
+    "funnel_replans",
     "transformed_error",
     "velocity_command_m_s",
     "x5_command_m_s2",
@@ -85,6 +99,7 @@ class ProposedVariant:
     levant_r1: float | None = None
     zeta_initial: float | None = None
     zeta_gain: float | None = None
+    funnel_mode: str | None = None
 
 
 DEFAULT_VARIANT = ProposedVariant()
@@ -98,6 +113,7 @@ PAPER_LITERAL_VARIANT = ProposedVariant(
     levant_r1=40.0,
     zeta_initial=0.0,
     zeta_gain=1.0,
+    funnel_mode="paper",
 )
 
 
@@ -120,6 +136,13 @@ class ProposedController(GuardedStep):
         implicit = variant.implicit_filters
         self.velocity_filter = LevantDifferentiator(r1, parameters.levant_r2, period_s, implicit)
         self.x5_filter = LevantDifferentiator(r1, parameters.levant_r2, period_s, implicit)
+        self.reference = make_reference(
+            parameters.reference, parameters.desired_height_m, period_s
+        )
+        funnel = parameters.funnel
+        if variant.funnel_mode is not None:
+            funnel = dataclasses.replace(funnel, mode=variant.funnel_mode)
+        self.front_end = PpfFrontEnd(parameters.performance, funnel, period_s)
         count, width = parameters.node_count, parameters.rbf_width_fraction
         self.network_2 = GaussianLayer(RBF_BOX_LOW[:2], RBF_BOX_HIGH[:2], count, width)
         self.network_3 = GaussianLayer(RBF_BOX_LOW, RBF_BOX_HIGH, count, width)
@@ -139,41 +162,51 @@ class ProposedController(GuardedStep):
         )
         self.reset()
 
+    @property
+    def funnel_touches(self) -> int:  # type: ignore[override]
+        """Samples with e1 on or outside the funnel since the last reset."""
+        return self.front_end.funnel_touches
+
+    @property
+    def funnel_replans(self) -> int:  # type: ignore[override]
+        """Re-plans of the funnel since the last reset."""
+        return self.front_end.funnel_replans
+
     def reset(self) -> None:
-        """Back to the initial state: filters, omega2 = 0, theta = 0, zeta = zeta(0)."""
+        """Back to the initial state: filters, reference and funnel, omega2 = 0, theta = 0,
+        zeta = zeta(0)."""
         self.velocity_filter.reset()
         self.x5_filter.reset()
+        self.reference.reset()
+        self.front_end.reset()
         self.compensation_2_m_s = 0.0
         self.theta = 0.0
         self.zeta = self.zeta_initial
-        self.funnel_touches = 0
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         p = self.parameters
         v = self.variant
         dt = self.period_s
-        performance = p.performance
-        x1, x2, _, _, x5 = measured_states(
+        x1, x2, x3, x4, x5 = measured_states(
             measurement, p.nominal.sprung_mass_kg, p.nominal.bellow_area_m2
         )
 
-        # Step 1-2: PPF transform and the virtual velocity.
-        e1 = x1 - p.desired_height_m
-        rho = performance.rho_m(t_s)
-        beta, touched = performance.clamp_beta(e1 / rho)
-        self.funnel_touches += touched
-        z1 = performance.transform(beta)
-        gain = performance.transform_gain(beta, rho)
-        alpha1 = e1 * performance.rho_rate_m_s(t_s) / rho - p.k1 * z1 / gain
+        # Step 1-2: reference, PPF transform (the shared front end) and the virtual velocity.
+        reference = self.reference.step(t_s, x3, x4)
+        point = self.front_end.update(t_s, x1 - reference.height_m)
+        e1, z1, gain = point.error_m, point.transformed_error, point.transform_gain_1_m
+        feedback = point.velocity_feedback_m_s(p.k1)
         if v.limit_velocity_command:
-            alpha1 = saturate(alpha1, p.velocity_command_limit_m_s)
-        x2c, x2c_rate = self.velocity_filter.step(alpha1)
+            feedback = saturate(feedback, p.velocity_command_limit_m_s)
+        filtered, filtered_rate = self.velocity_filter.step(feedback)
+        x2c = reference.velocity_m_s + filtered
+        x2c_rate = reference.acceleration_m_s2 + filtered_rate
 
         # Step 3: virtual x5 with the first network's damping term.
         e2 = x2 - x2c
         z2 = e2 - self.compensation_2_m_s
         energy_2 = self.network_2.energy((x1, x2))
-        coupling = rho * rho * gain * z1 if v.weighted_first_step else gain * z1
+        coupling = point.coupling_m if v.weighted_first_step else gain * z1
         theta = self.theta
         alpha2 = -coupling - z2 * energy_2 * theta / (2.0 * p.r2**2) + x2c_rate - z2 - p.k2 * e2
         x3c, x3c_rate = self.x5_filter.step(alpha2)
@@ -191,8 +224,10 @@ class ProposedController(GuardedStep):
         # Adaptation (forward Euler), evaluated with this step's errors.
         signals = {
             "tracking_error_m": e1,
-            "funnel_upper_m": performance.kappa_upper * rho,
-            "funnel_lower_m": -performance.kappa_lower * rho,
+            "reference_height_m": reference.height_m,
+            "funnel_upper_m": point.upper_m,
+            "funnel_lower_m": point.lower_m,
+            "funnel_replans": float(self.front_end.funnel_replans),
             "transformed_error": z1,
             "velocity_command_m_s": x2c,
             "x5_command_m_s2": x3c,
@@ -202,8 +237,11 @@ class ProposedController(GuardedStep):
             "nussbaum_gain": nussbaum,
             "x5_m_s2": x5,
             "unsaturated_voltage_v": unsaturated,
-            "funnel_touched": float(touched),
+            "funnel_touched": float(point.touched),
         }
+        self.front_end.observe_command(
+            unsaturated, p.saturation_bound_v, e1, x2 - reference.velocity_m_s
+        )
         self.compensation_2_m_s += dt * (-p.k2 * self.compensation_2_m_s + (x3c - alpha2))
         theta_rate = (
             p.adaptation_gain / (2.0 * p.r2**2) * z2 * z2 * energy_2

@@ -1,0 +1,241 @@
+"""The PPF front end shared by every funnel controller, with a funnel that re-plans.
+
+The front end turns the tracking error e1 = x1 - x_d(t) into what the first backstepping step
+needs (paper eqs. 27-34, with the unit-consistent weight of CONTROL_NOTES change 2)::
+
+    rho(t) = (rho_start - rho_inf) exp(-phi (t - t_start)) + rho_inf
+    beta = e1 / rho,  z1 = S^-1(beta),  varsigma = dz1/de1
+    velocity feedback  e1 rho'/rho - k1 z1 / varsigma   (alpha1 without x_d')
+    coupling           rho^2 varsigma z1                  (enters alpha2)
+
+and counts the samples in which e1 was on or outside the funnel (``funnel_touches``).
+
+Modes (:class:`FunnelSettings`):
+
+* ``paper``: the paper's funnel, t_start = 0 and rho_start = rho_0 for ever; beta is clamped
+  just inside the edges for numerical safety, and near them varsigma and the coupling term grow
+  without bound. On a road the valve cannot follow, e1 reaches the edge and the controller
+  diverges (README, ISO 8608 class C).
+* ``replanning`` (default; a departure from the paper): the funnel restarts around the present
+  error instead of breaking. At the start of a step the funnel re-plans when
+
+  1. e1 reaches ``trigger_fraction`` of the current bound on its side (kappa_upper rho above,
+     kappa_lower rho below), or
+  2. the valve command has been saturated while |e1| grew (whichever way it pushes, it is
+     not correcting the error) for ``saturation_time_s``.
+
+  The new plan starts now with rho_start = |e1| / (restart_fraction kappa_side), so e1 sits at
+  ``restart_fraction`` of the new bound; it is never narrower than the current rho and never
+  wider than ``maximum_rho_0_m``, and it decays again at the design rate phi to rho_inf. A plan
+  therefore only widens the funnel, and the transform sees |beta| <= trigger_fraction kappa:
+  it never sees e1 on or outside its bound. Only when the error exceeds the widest funnel is
+  beta limited to that fraction (a saturated error, bounded gains) and the sample counted as a
+  touch. Every re-plan is counted (``funnel_replans``).
+
+  Why two fractions: the paper scenario's own transient brings e1 to 0.948 of the bound at
+  t = 0.1 s (ppf and proposed, 1000/500/200 Hz, measured), because rho_0 = 0.058 m is chosen
+  just above x1(0) = 0.05 m. A 0.9 trigger re-planned there and changed the paper table by up
+  to 13 %; the trigger is therefore 0.97 and the restart 0.9 (rho_start = |e1| / 0.9 kappa).
+  The hysteresis also makes re-plans discrete events instead of one per sample. On the paper
+  scenario no re-plan happens, so both modes give the same run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pneusus_hil.control.ppf import PerformanceFunction
+
+FUNNEL_MODES: tuple[str, ...] = ("replanning", "paper")
+
+
+@dataclass(frozen=True)
+class FunnelSettings:
+    """How the funnel reacts when e1 approaches its edge (SI).
+
+    Attributes:
+        mode: ``replanning`` (default) or ``paper`` (see the module docstring).
+        trigger_fraction: fraction of the current bound at which the funnel re-plans (-), in
+            (0, 1).
+        restart_fraction: fraction of the new bound at which a re-plan puts e1 (-), in
+            (0, trigger_fraction].
+        maximum_rho_0_m: widest rho_start a re-plan may choose, m.
+        saturation_time_s: time in s the command may stay saturated while |e1| grows before
+            the funnel re-plans.
+    """
+
+    mode: str = "replanning"
+    trigger_fraction: float = 0.97
+    restart_fraction: float = 0.9
+    maximum_rho_0_m: float = 0.1
+    saturation_time_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.mode not in FUNNEL_MODES:
+            raise ValueError(
+                f"the funnel mode must be one of {', '.join(FUNNEL_MODES)}, not {self.mode!r}"
+            )
+        if not 0.0 < self.trigger_fraction < 1.0:
+            raise ValueError(
+                f"the re-plan fraction must lie in (0, 1), not {self.trigger_fraction!r}"
+            )
+        if not 0.0 < self.restart_fraction <= self.trigger_fraction:
+            raise ValueError(
+                f"the restart fraction must lie in (0, {self.trigger_fraction!r}] (the trigger), "
+                f"not {self.restart_fraction!r}"
+            )
+        if not (math.isfinite(self.maximum_rho_0_m) and self.maximum_rho_0_m > 0.0):
+            raise ValueError(f"the widest funnel must be positive, not {self.maximum_rho_0_m!r} m")
+        if not (math.isfinite(self.saturation_time_s) and self.saturation_time_s > 0.0):
+            raise ValueError(
+                f"the saturation time must be positive, not {self.saturation_time_s!r} s"
+            )
+
+
+@dataclass(frozen=True)
+class FunnelPoint:
+    """The front end's view of one error sample (SI; z1 and beta are dimensionless).
+
+    Attributes:
+        error_m: e1 = x1 - x_d.
+        rho_m: rho(t) of the current plan.
+        rho_rate_m_s: d rho / dt.
+        beta: e1 / rho as the transform saw it (clamped or limited).
+        transformed_error: z1 = S^-1(beta).
+        transform_gain_1_m: varsigma = dz1/de1 in 1/m.
+        upper_m, lower_m: the funnel edges kappa_upper rho and -kappa_lower rho.
+        touched: e1 was on or outside the funnel.
+    """
+
+    error_m: float
+    rho_m: float
+    rho_rate_m_s: float
+    beta: float
+    transformed_error: float
+    transform_gain_1_m: float
+    upper_m: float
+    lower_m: float
+    touched: bool
+
+    def velocity_feedback_m_s(self, k1: float) -> float:
+        """e1 rho'/rho - k1 z1 / varsigma in m/s: alpha1 of eq. (37) without x_d'."""
+        return (
+            self.error_m * self.rho_rate_m_s / self.rho_m
+            - k1 * self.transformed_error / self.transform_gain_1_m
+        )
+
+    @property
+    def coupling_m(self) -> float:
+        """rho^2 varsigma z1 in m (the unit-consistent V1 = rho^2 z1^2 / 2)."""
+        return self.rho_m * self.rho_m * self.transform_gain_1_m * self.transformed_error
+
+
+class PpfFrontEnd:
+    """e1 -> (rho, beta, z1, varsigma, coupling), touch and re-plan counting, re-planning.
+
+    Args:
+        performance: the designed funnel (rho_0, rho_inf, phi, kappas).
+        settings: mode and re-plan thresholds.
+        period_s: control period in s (for the saturation timer).
+
+    Use per step: :meth:`update` (may re-plan, counts a touch) with the step's error, then
+    :meth:`observe_command` with the unsaturated command. :meth:`evaluate` is pure for the
+    current plan (controllers differentiate closed-form laws with it).
+    """
+
+    def __init__(
+        self, performance: PerformanceFunction, settings: FunnelSettings, period_s: float
+    ) -> None:
+        self.performance = performance
+        self.settings = settings
+        self.period_s = period_s
+        self.replanning = settings.mode == "replanning"
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the designed funnel (t_start = 0, rho_start = rho_0); counts to zero."""
+        self.plan_start_s = 0.0
+        self.plan_rho_0_m = self.performance.rho_0_m
+        self.funnel_touches = 0
+        self.funnel_replans = 0
+        self.saturated_against_s = 0.0
+
+    # --- the current plan ------------------------------------------------------------------
+    def rho_m(self, t_s: float) -> float:
+        """rho(t) of the current plan in m."""
+        p = self.performance
+        return (self.plan_rho_0_m - p.rho_inf_m) * math.exp(
+            -p.decay_rate_1_s * (t_s - self.plan_start_s)
+        ) + p.rho_inf_m
+
+    def rho_rate_m_s(self, t_s: float) -> float:
+        """d rho / dt of the current plan in m/s."""
+        p = self.performance
+        return (
+            -p.decay_rate_1_s
+            * (self.plan_rho_0_m - p.rho_inf_m)
+            * math.exp(-p.decay_rate_1_s * (t_s - self.plan_start_s))
+        )
+
+    def evaluate(self, t_s: float, error_m: float) -> FunnelPoint:
+        """The transform of ``error_m`` at ``t_s`` for the current plan (no state change)."""
+        p = self.performance
+        rho = self.rho_m(t_s)
+        upper, lower = p.kappa_upper * rho, -p.kappa_lower * rho
+        beta = error_m / rho
+        if self.replanning:
+            touched = not lower < error_m < upper
+            fraction = self.settings.trigger_fraction
+            beta = min(max(beta, -fraction * p.kappa_lower), fraction * p.kappa_upper)
+        else:
+            beta, touched = p.clamp_beta(beta)
+        return FunnelPoint(
+            error_m=error_m,
+            rho_m=rho,
+            rho_rate_m_s=self.rho_rate_m_s(t_s),
+            beta=beta,
+            transformed_error=p.transform(beta),
+            transform_gain_1_m=p.transform_gain(beta, rho),
+            upper_m=upper,
+            lower_m=lower,
+            touched=touched,
+        )
+
+    # --- per-step state updates ------------------------------------------------------------
+    def update(self, t_s: float, error_m: float) -> FunnelPoint:
+        """Re-plan if needed (replanning mode), then evaluate and count a touch."""
+        if self.replanning:
+            self._replan_if_needed(t_s, error_m)
+        point = self.evaluate(t_s, error_m)
+        self.funnel_touches += point.touched
+        return point
+
+    def observe_command(
+        self,
+        unsaturated_voltage_v: float,
+        saturation_bound_v: float,
+        error_m: float,
+        error_rate_m_s: float,
+    ) -> None:
+        """Advance the saturation timer: saturated while |e1| grows (e1 e1' > 0)."""
+        saturated = abs(unsaturated_voltage_v) >= saturation_bound_v
+        if saturated and error_m * error_rate_m_s > 0.0:
+            self.saturated_against_s += self.period_s
+        else:
+            self.saturated_against_s = 0.0
+
+    def _replan_if_needed(self, t_s: float, error_m: float) -> None:
+        p = self.performance
+        s = self.settings
+        rho = self.rho_m(t_s)
+        kappa = p.kappa_upper if error_m >= 0.0 else p.kappa_lower
+        at_edge = abs(error_m) >= s.trigger_fraction * kappa * rho
+        saturated = self.saturated_against_s >= s.saturation_time_s - 1e-12
+        if not (at_edge or saturated):
+            return
+        wanted = min(abs(error_m) / (s.restart_fraction * kappa), s.maximum_rho_0_m)
+        self.plan_rho_0_m = max(wanted, rho, p.rho_inf_m * (1.0 + 1e-9))
+        self.plan_start_s = t_s
+        self.funnel_replans += 1
+        self.saturated_against_s = 0.0

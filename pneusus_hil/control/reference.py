@@ -1,0 +1,217 @@
+"""The desired body height x_d(t) and its derivatives, for every controller.
+
+The paper regulates the body to a constant x_d (``zero``: ``desired_height_m``, 0 m by default).
+On a real road that asks the body to stand still in space while the road moves centimetres at
+low frequency, which the valve cannot deliver (CONTROL_NOTES, rough roads). ``road_following``
+(a departure from the paper) lets the body follow the slow road undulation inside the rattle
+space and isolates it from the rest::
+
+    x_d'' = w^2 (z_u + x_d,0 - x_d) - 2 damping w x_d',   w = 2 pi cutoff_hz
+
+a second-order low-pass of the measured wheel height z_u = x3 (plus the constant offset
+``desired_height_m``). Its state (x_d, x_d') is discretised exactly for a zero-order-hold input
+(``scipy.signal.cont2discrete``, computed once at construction); x_d'' and x_d''' come from the
+filter's own state and its input (x_d''' uses the measured wheel velocity x4), so nothing is
+differentiated numerically. ``sine`` (desired_height_m + amplitude sin(2 pi f t), exact
+derivatives) is a test reference.
+
+A reference is stepped once per control period with the time since engagement and the measured
+wheel height and velocity; it returns a :class:`ReferenceSample`. Controllers that take
+derivatives of closed-form virtual controls along the dynamics extrapolate the sample in time
+(:meth:`ReferenceSample.at`), which is exact to the order of x_d'''.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy.signal import cont2discrete
+
+REFERENCE_KINDS: tuple[str, ...] = ("zero", "road_following", "sine")
+
+
+@dataclass(frozen=True)
+class ReferenceSettings:
+    """How x_d(t) is formed (SI).
+
+    Attributes:
+        kind: ``zero`` (the paper: x_d = desired_height_m, constant), ``road_following``
+            (low-pass of the measured wheel height, a departure from the paper) or ``sine``
+            (a test reference around desired_height_m).
+        cutoff_hz: natural frequency of the road-following low-pass in Hz.
+        damping: damping ratio of the road-following low-pass (-).
+        sine_amplitude_m: amplitude of the ``sine`` reference in m.
+        sine_frequency_hz: frequency of the ``sine`` reference in Hz.
+    """
+
+    kind: str = "zero"
+    cutoff_hz: float = 1.0
+    damping: float = 0.7
+    sine_amplitude_m: float = 0.01
+    sine_frequency_hz: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.kind not in REFERENCE_KINDS:
+            raise ValueError(
+                f"the reference kind must be one of {', '.join(REFERENCE_KINDS)}, not {self.kind!r}"
+            )
+        if not (math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0.0):
+            raise ValueError(f"the reference cut-off must be positive, not {self.cutoff_hz!r} Hz")
+        if not (math.isfinite(self.damping) and self.damping > 0.0):
+            raise ValueError(f"the reference damping must be positive, not {self.damping!r}")
+        if not (math.isfinite(self.sine_frequency_hz) and self.sine_frequency_hz >= 0.0):
+            raise ValueError(
+                f"the sine frequency may not be negative, not {self.sine_frequency_hz!r} Hz"
+            )
+        if not math.isfinite(self.sine_amplitude_m):
+            raise ValueError(f"the sine amplitude must be finite, not {self.sine_amplitude_m!r}")
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """x_d and its first three time derivatives at one instant (m, m/s, m/s^2, m/s^3)."""
+
+    height_m: float = 0.0
+    velocity_m_s: float = 0.0
+    acceleration_m_s2: float = 0.0
+    jerk_m_s3: float = 0.0
+
+    def at(self, offset_s: float) -> ReferenceSample:
+        """The sample ``offset_s`` later, extrapolated with constant jerk (exact for a cubic)."""
+        if offset_s == 0.0:
+            return self
+        h = offset_s
+        jerk = self.jerk_m_s3
+        acceleration = self.acceleration_m_s2 + h * jerk
+        velocity = self.velocity_m_s + h * (self.acceleration_m_s2 + 0.5 * h * jerk)
+        height = self.height_m + h * (
+            self.velocity_m_s + h * (0.5 * self.acceleration_m_s2 + h * jerk / 6.0)
+        )
+        return ReferenceSample(height, velocity, acceleration, jerk)
+
+
+class Reference(Protocol):
+    """A reference generator stepped once per control period."""
+
+    def reset(self) -> None:
+        """Forget the state; the next step starts afresh."""
+        ...
+
+    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+        """x_d at ``t_s`` (time since engagement, s) from the measured wheel height/velocity."""
+        ...
+
+
+class ConstantReference:
+    """x_d = height_m for ever (the paper's x_d = 0 by default)."""
+
+    def __init__(self, height_m: float = 0.0) -> None:
+        self.sample = ReferenceSample(height_m)
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+        """The constant sample."""
+        return self.sample
+
+
+class SineReference:
+    """x_d = offset_m + amplitude_m sin(2 pi frequency_hz t), exact derivatives (a test signal)."""
+
+    def __init__(self, offset_m: float, amplitude_m: float, frequency_hz: float) -> None:
+        self.offset_m = offset_m
+        self.amplitude_m = amplitude_m
+        self.angular_frequency_rad_s = 2.0 * math.pi * frequency_hz
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+        """The sine and its exact derivatives at ``t_s``."""
+        w = self.angular_frequency_rad_s
+        a = self.amplitude_m
+        sine, cosine = math.sin(w * t_s), math.cos(w * t_s)
+        return ReferenceSample(
+            self.offset_m + a * sine, a * w * cosine, -a * w * w * sine, -a * w * w * w * cosine
+        )
+
+
+class RoadFollowingReference:
+    """Second-order low-pass of the measured wheel height, exact ZOH discretisation.
+
+    Args:
+        cutoff_hz: natural frequency w / (2 pi) in Hz.
+        damping: damping ratio (-).
+        period_s: control period in s (the input is held over it).
+        offset_m: constant added to the filtered wheel height (``desired_height_m``), m.
+
+    The filter starts at the first measured wheel height with zero velocity, so engaging on a
+    displaced wheel gives no step in x_d.
+    """
+
+    def __init__(
+        self, cutoff_hz: float, damping: float, period_s: float, offset_m: float = 0.0
+    ) -> None:
+        if not (cutoff_hz > 0.0 and damping > 0.0 and period_s > 0.0):
+            raise ValueError("the cut-off, the damping and the period must be positive")
+        omega = 2.0 * math.pi * cutoff_hz
+        self.omega_rad_s = omega
+        self.damping = damping
+        self.offset_m = offset_m
+        a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * damping * omega]])
+        b = np.array([[0.0], [omega * omega]])
+        c = np.eye(2)
+        d = np.zeros((2, 1))
+        ad, bd, _, _, _ = cont2discrete((a, b, c, d), period_s, method="zoh")
+        self._transition = tuple(tuple(float(v) for v in row) for row in ad)
+        self._input = (float(bd[0, 0]), float(bd[1, 0]))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state; the next step starts on the measured wheel height."""
+        self._height_m = 0.0
+        self._velocity_m_s = 0.0
+        self._initialised = False
+        self._held_input_m = 0.0
+
+    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+        """Advance the filter over the last period (ZOH of the previous input) and sample it."""
+        if not self._initialised:
+            self._height_m = wheel_height_m
+            self._velocity_m_s = 0.0
+            self._initialised = True
+        else:
+            (a11, a12), (a21, a22) = self._transition
+            b1, b2 = self._input
+            height, velocity, held = self._height_m, self._velocity_m_s, self._held_input_m
+            self._height_m = a11 * height + a12 * velocity + b1 * held
+            self._velocity_m_s = a21 * height + a22 * velocity + b2 * held
+        self._held_input_m = wheel_height_m
+        omega, damping = self.omega_rad_s, self.damping
+        velocity = self._velocity_m_s
+        acceleration = omega * omega * (wheel_height_m - self._height_m) - (
+            2.0 * damping * omega * velocity
+        )
+        jerk = omega * omega * (wheel_velocity_m_s - velocity) - 2.0 * damping * omega * (
+            acceleration
+        )
+        return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+
+
+def make_reference(
+    settings: ReferenceSettings, desired_height_m: float, period_s: float
+) -> Reference:
+    """The reference generator ``settings`` describe, around ``desired_height_m`` (m)."""
+    if settings.kind == "road_following":
+        return RoadFollowingReference(
+            settings.cutoff_hz, settings.damping, period_s, desired_height_m
+        )
+    if settings.kind == "sine":
+        return SineReference(
+            desired_height_m, settings.sine_amplitude_m, settings.sine_frequency_hz
+        )
+    return ConstantReference(desired_height_m)
