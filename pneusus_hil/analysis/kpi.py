@@ -36,6 +36,13 @@ SERIES_COLUMNS: tuple[str, ...] = (
 )
 """Columns a run provides; :func:`compute_kpis` needs those in :data:`REQUIRED_COLUMNS`."""
 
+FUNNEL_COLUMNS: tuple[str, ...] = ("funnel_upper_m", "funnel_lower_m")
+"""The funnel edges a controller reports (m); when a run has both, e1 is judged against them
+(a re-planning funnel against itself), otherwise against :attr:`KpiSettings.performance`."""
+REPLAN_COLUMN = "funnel_replans"
+"""A funnel controller's cumulative re-plan count; ``funnel_replans`` is its last value (0
+when the run has no such column)."""
+
 REQUIRED_COLUMNS: tuple[str, ...] = (
     "time_s",
     "body_height_m",
@@ -60,7 +67,9 @@ KPI_DESCRIPTIONS: dict[str, str] = {
     "max_abs_rsd": "max |RSD| = |z_s - z_u| / z_R over the run (-)",
     "max_abs_rsd_after_skip": "max |RSD| after the settling skip (-)",
     "max_abs_rtf": "max |RTF| = |F_t| / ((m_s + m_u) g) (-)",
-    "ppf_violation_samples": "samples with e1 outside the open funnel (count)",
+    "ppf_violation_samples": "samples with e1 outside the open funnel the controller reported "
+    "(else the settings' funnel) (count)",
+    "funnel_replans": "times the controller's funnel re-planned (count)",
     "ppf_min_margin_m": "smallest distance of e1 to the nearer funnel edge, < 0 outside (m)",
     "settling_time_s": "time from which |e1| <= rho_inf to the end, NaN if never (s)",
     "rms_valve_voltage_v": "RMS valve command u (V)",
@@ -150,9 +159,16 @@ def compute_kpis(
 
     error = columns["tracking_error_m"]
     funnel = settings.performance
-    rho = np.array([funnel.rho_m(float(t)) for t in time_s])
-    margin = np.minimum(funnel.kappa_upper * rho - error, error + funnel.kappa_lower * rho)
+    if all(name in columns for name in FUNNEL_COLUMNS):
+        margin = np.minimum(
+            columns["funnel_upper_m"] - error, error - columns["funnel_lower_m"]
+        )
+    else:
+        rho = np.array([funnel.rho_m(float(t)) for t in time_s])
+        margin = np.minimum(funnel.kappa_upper * rho - error, error + funnel.kappa_lower * rho)
     result["ppf_violation_samples"] = float(np.count_nonzero(margin <= 0.0))
+    replans = columns.get(REPLAN_COLUMN)
+    result["funnel_replans"] = float(replans[-1]) if replans is not None else 0.0
     result["ppf_min_margin_m"] = float(np.min(margin))
     if divergence_time_s is None:
         result["settling_time_s"] = _settling_time_s(time_s, error, funnel.rho_inf_m)
@@ -166,11 +182,17 @@ def compute_kpis(
 
 
 def _checked_columns(series: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The required columns as float arrays; raise ValueError naming what is wrong."""
+    """The required columns (and the funnel and re-plan columns where present) as float
+    arrays; raise ValueError naming what is wrong."""
     missing = [name for name in REQUIRED_COLUMNS if name not in series]
     if missing:
         raise ValueError(f"the run lacks the column(s) {', '.join(missing)}")
-    columns = {name: np.asarray(series[name], dtype=float) for name in REQUIRED_COLUMNS}
+    names = list(REQUIRED_COLUMNS)
+    if all(name in series for name in FUNNEL_COLUMNS):
+        names += FUNNEL_COLUMNS
+    if REPLAN_COLUMN in series:
+        names.append(REPLAN_COLUMN)
+    columns = {name: np.asarray(series[name], dtype=float) for name in names}
     length = columns["time_s"].shape
     for name, values in columns.items():
         if values.ndim != 1 or values.shape != length:

@@ -314,8 +314,8 @@ class DaemonCore:
 
     def _funnel_lost(self) -> bool:
         """The measured e1 touched the controller's funnel for ``funnel_loss_periods``."""
-        touches = getattr(self.controller, "funnel_touches", None)
-        if touches is None or self.settings.funnel_loss_periods <= 0:
+        touches = self.controller.funnel_touches  # 0 for a controller without a funnel
+        if self.settings.funnel_loss_periods <= 0:
             return False
         self._touch_run = self._touch_run + 1 if touches > self._touches else 0
         self._touches = touches

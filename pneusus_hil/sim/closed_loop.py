@@ -151,7 +151,9 @@ def run_closed_loop(
     # measurement path) is kept as measured_tracking_error_m, tracking_error_m is the true one.
     if "tracking_error_m" in series:
         series["measured_tracking_error_m"] = series.pop("tracking_error_m")
-    series["tracking_error_m"] = series["body_height_m"] - scenario.controller.desired_height_m
+    # The reference is the controller's x_d(t) where it reports one (it may move).
+    reference_m = series.get("reference_height_m", scenario.controller.desired_height_m)
+    series["tracking_error_m"] = series["body_height_m"] - reference_m
     return RunResult(
         controller=controller.name,
         scenario=scenario.name,

@@ -8,6 +8,8 @@ import pytest
 
 from pneusus_hil.can.codec import Codec, FramePacker
 from pneusus_hil.can.frames import DaemonState, FaultFlag, SensorFrame, ValveCommandFrame
+from pneusus_hil.control.funnel import FunnelSettings
+from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 
 PERIOD_S = 0.002
@@ -110,7 +112,10 @@ def test_the_hold_is_only_for_an_engaged_daemon() -> None:
 
 
 def test_the_held_estimate_follows_the_estimated_velocity() -> None:
-    bench = Bench()
+    # The estimator converges on this synthetic ramp only after the restart that follows the
+    # paper funnel's loss (the re-planning funnel does not break, so the estimate keeps its
+    # drift); pinned to the paper funnel to keep the test's premise.
+    bench = Bench(controller_parameters=ControllerParameters(funnel=FunnelSettings(mode="paper")))
     bench.run_until_active()
     for _ in range(60):  # the body rises at 0.05 m/s
         bench.period(body_height_m=0.01 + 0.05 * PERIOD_S * (bench.k - 60))

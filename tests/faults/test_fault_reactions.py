@@ -9,6 +9,8 @@ import pytest
 
 from plant_emulator.faults import FaultSpec
 from pneusus_hil.can.codec import Codec
+from pneusus_hil.control.funnel import FunnelSettings
+from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.core import CoreSettings
 from pneusus_hil.faults.bench import BenchRun, BenchSettings, run_back_to_back
 from pneusus_hil.faults.reactions import (
@@ -127,12 +129,17 @@ def test_the_table_has_one_row_per_case(reference: BenchRun, react) -> None:
 
 @pytest.mark.slow
 def test_funnel_supervision_turns_a_runaway_after_a_stuck_sensor_into_a_restart() -> None:
-    """Without it the proposed controller drives the plant away once the sensor unsticks."""
+    """Without it the proposed controller drives the plant away once the sensor unsticks.
+
+    With the paper's funnel, which breaks; the default re-planning funnel recovers without the
+    supervision (0.70 s after the fault, measured), so it is pinned here."""
     scenario = paper_scenario()
     case = FaultCase("stuck body height", FaultSpec("stuck_sensor", 3.0, 3.5, "body_height_m"))
+    paper_funnel = ControllerParameters(funnel=FunnelSettings(mode="paper"))
     results = {}
     for periods in (0, 5):
-        settings = BenchSettings(core=CoreSettings(funnel_loss_periods=periods))
+        settings = BenchSettings(core=CoreSettings(funnel_loss_periods=periods,
+                                                   controller_parameters=paper_funnel))
         reference = run_back_to_back(scenario, settings, duration_s=6.0)
         run = run_back_to_back(dataclasses.replace(scenario, faults=(case.spec,)), settings,
                                duration_s=6.0)
