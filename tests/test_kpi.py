@@ -109,6 +109,31 @@ def test_funnel_exit_is_counted_with_its_margin() -> None:
     assert kpis["ppf_min_margin_m"] == pytest.approx(-0.22 * funnel.rho_m(1.0))
 
 
+def test_a_reported_funnel_is_judged_against_itself() -> None:
+    """A run that carries its funnel edges (a re-planned funnel) is judged against them."""
+    funnel = PerformanceFunction()
+    t = times(3.0)
+    rho = np.array([funnel.rho_m(x) for x in t])
+    error = 1.5 * rho  # outside the designed funnel everywhere
+    wide = {"funnel_upper_m": 2.0 * rho, "funnel_lower_m": -2.0 * rho}
+    kpis = compute_kpis(run(3.0, tracking_error_m=error, **wide), SETTINGS, None)
+    assert kpis["ppf_violation_samples"] == 0
+    assert kpis["ppf_min_margin_m"] == pytest.approx(float(np.min(0.5 * rho)))
+    designed = compute_kpis(run(3.0, tracking_error_m=error), SETTINGS, None)
+    assert designed["ppf_violation_samples"] == t.size
+    narrow = {"funnel_upper_m": 0.5 * rho, "funnel_lower_m": -0.5 * rho}
+    inside = compute_kpis(run(3.0, tracking_error_m=0.6 * rho, **narrow), SETTINGS, None)
+    assert inside["ppf_violation_samples"] == t.size  # 0.6 rho is inside 0.98 rho, not 0.5 rho
+
+
+def test_funnel_replans_are_the_last_cumulative_count() -> None:
+    t = times(2.0)
+    replans = np.floor(t)  # one re-plan per second: 0, 1, 2
+    kpis = compute_kpis(run(2.0, funnel_replans=replans), SETTINGS, None)
+    assert kpis["funnel_replans"] == 2.0
+    assert compute_kpis(run(2.0), SETTINGS, None)["funnel_replans"] == 0.0
+
+
 def test_settling_time_of_an_exponential() -> None:
     # |e1| = 0.05 exp(-2 t) reaches rho_inf = 0.0029 m at t = ln(0.05 / 0.0029) / 2 = 1.4237 s.
     t = times(4.0)
