@@ -135,6 +135,7 @@ class Backstepping(GuardedStep):
         voltage = (-model.f3(x1, x2, x3, x4, x5) + alpha2_rate - e2 - p.k3 * e3) / model.g3(x1, x3)
         if not math.isfinite(voltage):
             return diverged_output(self.signal_names)
+        self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         self.observe_command(voltage, x1, x2)
         return ControlOutput(
             saturate(voltage, p.saturation_bound_v),

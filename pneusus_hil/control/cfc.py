@@ -103,6 +103,7 @@ class CommandFilteredController(GuardedStep):
         self.compensation_2_m_s = omega2 + dt * (-p.k2 * omega2 - omega1 + (x3c - alpha2))
         if not (math.isfinite(voltage) and math.isfinite(self.compensation_2_m_s)):
             return diverged_output(_SIGNALS)
+        self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         return ControlOutput(
             saturate(voltage, p.saturation_bound_v),
             {

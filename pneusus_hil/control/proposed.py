@@ -242,6 +242,7 @@ class ProposedController(GuardedStep):
         self.front_end.observe_command(
             unsaturated, p.saturation_bound_v, e1, x2 - reference.velocity_m_s
         )
+        self.reference.observe_command(abs(unsaturated) >= p.saturation_bound_v)
         self.compensation_2_m_s += dt * (-p.k2 * self.compensation_2_m_s + (x3c - alpha2))
         theta_rate = (
             p.adaptation_gain / (2.0 * p.r2**2) * z2 * z2 * energy_2

@@ -15,10 +15,19 @@ filter's own state and its input (x_d''' uses the measured wheel velocity x4), s
 differentiated numerically. ``sine`` (desired_height_m + amplitude sin(2 pi f t), exact
 derivatives) is a test reference.
 
+Optionally (``high_cutoff_hz`` above ``cutoff_hz``) the road-following cut-off is scheduled on
+the valve's demand: the fraction of periods with the command at its bound, low-passed with
+``demand_time_constant_s``, moves the cut-off linearly from ``cutoff_hz`` (valve idle: the body
+is held stiller, the best isolation) to ``high_cutoff_hz`` (saturated ``demand_full_fraction``
+of the time or more: the body follows more of the road, so less is asked of the valve). The
+filter is the exact ZOH discretisation at each of 25 cut-offs on that range, one chosen per
+period; the jerk neglects the slow change of the cut-off.
+
 A reference is stepped once per control period with the time since engagement and the measured
-wheel height and velocity; it returns a :class:`ReferenceSample`. Controllers that take
-derivatives of closed-form virtual controls along the dynamics extrapolate the sample in time
-(:meth:`ReferenceSample.at`), which is exact to the order of x_d'''.
+wheel height and velocity; it returns a :class:`ReferenceSample`, and is told after the step
+whether the command saturated. Controllers that take derivatives of closed-form virtual controls
+along the dynamics extrapolate the sample in time (:meth:`ReferenceSample.at`), exact up to the
+jerk.
 """
 
 from __future__ import annotations
@@ -32,6 +41,8 @@ from scipy.signal import cont2discrete
 
 REFERENCE_KINDS: tuple[str, ...] = ("zero", "road_following", "sine")
 
+Transition = tuple[tuple[float, float], tuple[float, float]]
+
 
 @dataclass(frozen=True)
 class ReferenceSettings:
@@ -41,10 +52,17 @@ class ReferenceSettings:
         kind: ``zero`` (the paper: x_d = desired_height_m, constant), ``road_following``
             (low-pass of the measured wheel height, a departure from the paper) or ``sine``
             (a test reference around desired_height_m).
-        cutoff_hz: natural frequency of the road-following low-pass in Hz.
+        cutoff_hz: natural frequency of the road-following low-pass in Hz (its low end when
+            scheduled).
         damping: damping ratio of the road-following low-pass (-).
         sine_amplitude_m: amplitude of the ``sine`` reference in m.
         sine_frequency_hz: frequency of the ``sine`` reference in Hz.
+        high_cutoff_hz: road-following cut-off in Hz when the valve is saturated
+            ``demand_full_fraction`` of the time; 0 (or not above ``cutoff_hz``) keeps the
+            cut-off fixed.
+        demand_time_constant_s: time constant in s of the valve-demand estimate.
+        demand_full_fraction: saturated fraction (-) at which the cut-off reaches
+            ``high_cutoff_hz``.
     """
 
     kind: str = "zero"
@@ -52,6 +70,9 @@ class ReferenceSettings:
     damping: float = 0.7
     sine_amplitude_m: float = 0.01
     sine_frequency_hz: float = 0.5
+    high_cutoff_hz: float = 0.0
+    demand_time_constant_s: float = 3.0
+    demand_full_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kind not in REFERENCE_KINDS:
@@ -68,6 +89,16 @@ class ReferenceSettings:
             )
         if not math.isfinite(self.sine_amplitude_m):
             raise ValueError(f"the sine amplitude must be finite, not {self.sine_amplitude_m!r}")
+        if not (math.isfinite(self.high_cutoff_hz) and self.high_cutoff_hz >= 0.0):
+            raise ValueError(f"the high cut-off may not be negative, not {self.high_cutoff_hz!r}")
+        if not (math.isfinite(self.demand_time_constant_s) and self.demand_time_constant_s > 0):
+            raise ValueError(
+                f"the demand time constant must be positive, not {self.demand_time_constant_s!r}"
+            )
+        if not 0.0 < self.demand_full_fraction <= 1.0:
+            raise ValueError(
+                f"the full-demand fraction must lie in (0, 1], not {self.demand_full_fraction!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -104,6 +135,10 @@ class Reference(Protocol):
         """x_d at ``t_s`` (time since engagement, s) from the measured wheel height/velocity."""
         ...
 
+    def observe_command(self, saturated: bool) -> None:
+        """Told once per period, after the step, whether the valve command was at its bound."""
+        ...
+
 
 class ConstantReference:
     """x_d = height_m for ever (the paper's x_d = 0 by default)."""
@@ -117,6 +152,9 @@ class ConstantReference:
     def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
         """The constant sample."""
         return self.sample
+
+    def observe_command(self, saturated: bool) -> None:
+        """Not used."""
 
 
 class SineReference:
@@ -139,37 +177,78 @@ class SineReference:
             self.offset_m + a * sine, a * w * cosine, -a * w * w * sine, -a * w * w * w * cosine
         )
 
+    def observe_command(self, saturated: bool) -> None:
+        """Not used."""
+
+
+def zoh_second_order(
+    cutoff_hz: float, damping: float, period_s: float
+) -> tuple[Transition, tuple[float, float]]:
+    """Exact ZOH discretisation of x'' = w^2 (u - x) - 2 damping w x' with state (x, x').
+
+    Returns the transition matrix and the input vector as plain floats
+    (``scipy.signal.cont2discrete`` with ``method="zoh"``)."""
+    omega = 2.0 * math.pi * cutoff_hz
+    a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * damping * omega]])
+    b = np.array([[0.0], [omega * omega]])
+    ad, bd, _, _, _ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), period_s, method="zoh")
+    transition = ((float(ad[0, 0]), float(ad[0, 1])), (float(ad[1, 0]), float(ad[1, 1])))
+    return transition, (float(bd[0, 0]), float(bd[1, 0]))
+
 
 class RoadFollowingReference:
     """Second-order low-pass of the measured wheel height, exact ZOH discretisation.
 
     Args:
-        cutoff_hz: natural frequency w / (2 pi) in Hz.
+        cutoff_hz: natural frequency w / (2 pi) in Hz (the low end when scheduled).
         damping: damping ratio (-).
         period_s: control period in s (the input is held over it).
         offset_m: constant added to the filtered wheel height (``desired_height_m``), m.
+        high_cutoff_hz: if above ``cutoff_hz``, the cut-off follows the valve demand up to it.
+        demand_time_constant_s: time constant of the demand estimate, s.
+        demand_full_fraction: saturated fraction at which the cut-off is ``high_cutoff_hz``.
 
     The filter starts at the first measured wheel height with zero velocity, so engaging on a
     displaced wheel gives no step in x_d.
     """
 
+    SCHEDULE_POINTS = 25
+
     def __init__(
-        self, cutoff_hz: float, damping: float, period_s: float, offset_m: float = 0.0
+        self,
+        cutoff_hz: float,
+        damping: float,
+        period_s: float,
+        offset_m: float = 0.0,
+        high_cutoff_hz: float = 0.0,
+        demand_time_constant_s: float = 3.0,
+        demand_full_fraction: float = 0.5,
     ) -> None:
         if not (cutoff_hz > 0.0 and damping > 0.0 and period_s > 0.0):
             raise ValueError("the cut-off, the damping and the period must be positive")
-        omega = 2.0 * math.pi * cutoff_hz
-        self.omega_rad_s = omega
+        if not (demand_time_constant_s > 0.0 and 0.0 < demand_full_fraction <= 1.0):
+            raise ValueError("the demand time constant and full fraction must be positive")
         self.damping = damping
         self.offset_m = offset_m
-        a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * damping * omega]])
-        b = np.array([[0.0], [omega * omega]])
-        c = np.eye(2)
-        d = np.zeros((2, 1))
-        ad, bd, _, _, _ = cont2discrete((a, b, c, d), period_s, method="zoh")
-        self._transition = tuple(tuple(float(v) for v in row) for row in ad)
-        self._input = (float(bd[0, 0]), float(bd[1, 0]))
+        count = self.SCHEDULE_POINTS if high_cutoff_hz > cutoff_hz else 1
+        self.cutoffs_hz = tuple(
+            cutoff_hz + (high_cutoff_hz - cutoff_hz) * index / max(count - 1, 1)
+            for index in range(count)
+        )
+        self._tables = tuple(zoh_second_order(f, damping, period_s) for f in self.cutoffs_hz)
+        self._demand_smoothing = 1.0 - math.exp(-period_s / demand_time_constant_s)
+        self.demand_full_fraction = demand_full_fraction
         self.reset()
+
+    @property
+    def cutoff_hz(self) -> float:
+        """The cut-off in use, Hz."""
+        return self.cutoffs_hz[self._index]
+
+    @property
+    def omega_rad_s(self) -> float:
+        """The natural frequency in use, rad/s."""
+        return 2.0 * math.pi * self.cutoff_hz
 
     def reset(self) -> None:
         """Forget the state; the next step starts on the measured wheel height."""
@@ -177,6 +256,12 @@ class RoadFollowingReference:
         self._velocity_m_s = 0.0
         self._initialised = False
         self._held_input_m = 0.0
+        self.demand = 0.0
+        self._index = 0
+
+    def observe_command(self, saturated: bool) -> None:
+        """Update the valve-demand estimate (fraction of periods at the bound, low-passed)."""
+        self.demand += self._demand_smoothing * (float(saturated) - self.demand)
 
     def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
         """Advance the filter over the last period (ZOH of the previous input) and sample it."""
@@ -185,12 +270,14 @@ class RoadFollowingReference:
             self._velocity_m_s = 0.0
             self._initialised = True
         else:
-            (a11, a12), (a21, a22) = self._transition
-            b1, b2 = self._input
+            ((a11, a12), (a21, a22)), (b1, b2) = self._tables[self._index]
             height, velocity, held = self._height_m, self._velocity_m_s, self._held_input_m
             self._height_m = a11 * height + a12 * velocity + b1 * held
             self._velocity_m_s = a21 * height + a22 * velocity + b2 * held
         self._held_input_m = wheel_height_m
+        if len(self._tables) > 1:
+            level = min(1.0, self.demand / self.demand_full_fraction)
+            self._index = round(level * (len(self._tables) - 1))
         omega, damping = self.omega_rad_s, self.damping
         velocity = self._velocity_m_s
         acceleration = omega * omega * (wheel_height_m - self._height_m) - (
@@ -208,7 +295,13 @@ def make_reference(
     """The reference generator ``settings`` describe, around ``desired_height_m`` (m)."""
     if settings.kind == "road_following":
         return RoadFollowingReference(
-            settings.cutoff_hz, settings.damping, period_s, desired_height_m
+            settings.cutoff_hz,
+            settings.damping,
+            period_s,
+            desired_height_m,
+            settings.high_cutoff_hz,
+            settings.demand_time_constant_s,
+            settings.demand_full_fraction,
         )
     if settings.kind == "sine":
         return SineReference(
