@@ -23,6 +23,7 @@ class ControllerSelection(enum.IntEnum):
     PPF = 3
     PROPOSED = 4
     PROPOSED_PAPER_LITERAL = 5
+    PROPOSED_ROAD = 8  # 6 and 7 are taken by the skyhook and LQR baselines (another branch)
 
     @property
     def config_name(self) -> str:

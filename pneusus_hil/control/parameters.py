@@ -70,6 +70,31 @@ class NominalModel:
         )
 
 
+def _road_reference() -> ReferenceSettings:
+    return ReferenceSettings(
+        kind="road_following", cutoff_hz=0.5, damping=1.0, high_cutoff_hz=1.2,
+        demand_time_constant_s=3.0, demand_full_fraction=0.5,
+    )
+
+
+@dataclass(frozen=True)
+class ProposedRoadSettings:
+    """What ``proposed_road`` changes in the shared parameters (SI; see
+    :mod:`pneusus_hil.control.proposed_road` for why, with the measurements).
+
+    Attributes:
+        k1, k2, k3: its backstepping gains in 1/s (the paper's are 35, 25, 10).
+        rho_inf_m: its funnel's steady-state half-width in m (the paper's is 2.9 mm).
+        reference: its x_d(t): road-following, cut-off scheduled on the valve demand.
+    """
+
+    k1: float = 3.0
+    k2: float = 15.0
+    k3: float = 3.0
+    rho_inf_m: float = 0.01
+    reference: ReferenceSettings = field(default_factory=_road_reference)
+
+
 _GAIN_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "k1": (1e-6, 1e4),
     "k2": (1e-6, 1e4),
@@ -113,6 +138,7 @@ class ControllerParameters:
         reference: how x_d(t) is formed (``zero``, the paper, by default).
         funnel: what the funnel controllers do near the funnel edge (``replanning`` by
             default; ``paper`` lets the funnel break as the paper's design does).
+        proposed_road: what ``proposed_road`` changes (gains, funnel width, reference).
     """
 
     k1: float = 35.0
@@ -135,16 +161,19 @@ class ControllerParameters:
     nominal: NominalModel = field(default_factory=NominalModel)
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)
     funnel: FunnelSettings = field(default_factory=FunnelSettings)
+    proposed_road: ProposedRoadSettings = field(default_factory=ProposedRoadSettings)
 
     @classmethod
     def from_table(
         cls, values: dict, prefix: str = "controller.", source: str | None = None
     ) -> ControllerParameters:
-        """Build from a TOML table: gains at the top level, ``performance``, ``reference`` and
-        ``funnel`` as sub-tables; every field is validated and unknown fields are rejected."""
+        """Build from a TOML table: gains at the top level, ``performance``, ``reference``,
+        ``funnel`` and ``proposed_road`` (with its own ``reference``) as sub-tables; every
+        field is validated and unknown fields are rejected."""
         values = dict(table(values, prefix.rstrip("."), source))
         sub_tables = {
-            name: values.pop(name, None) for name in ("performance", "reference", "funnel")
+            name: values.pop(name, None)
+            for name in ("performance", "reference", "funnel", "proposed_road")
         }
         result = replace_numbers(cls(), values, prefix, source, _GAIN_BOUNDS)
         changes = {}
@@ -163,6 +192,10 @@ class ControllerParameters:
                 result.funnel, sub_tables["funnel"], f"{prefix}funnel", source,
                 _FUNNEL_BOUNDS, {"mode": FUNNEL_MODES},
             )
+        if sub_tables["proposed_road"] is not None:
+            changes["proposed_road"] = _road_table(
+                result.proposed_road, sub_tables["proposed_road"], f"{prefix}proposed_road", source
+            )
         return dataclasses.replace(result, **changes) if changes else result
 
 
@@ -178,6 +211,15 @@ _REFERENCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "damping": (0.05, 10.0),
     "sine_amplitude_m": (-0.1, 0.1),
     "sine_frequency_hz": (0.0, 50.0),
+    "high_cutoff_hz": (0.0, 50.0),
+    "demand_time_constant_s": (1e-3, 100.0),
+    "demand_full_fraction": (1e-3, 1.0),
+}
+_ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "k1": (1e-6, 1e4),
+    "k2": (1e-6, 1e4),
+    "k3": (1e-6, 1e4),
+    "rho_inf_m": (1e-6, 1.0),
 }
 _FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "trigger_fraction": (0.05, 0.99),
@@ -207,3 +249,18 @@ def _sub_table(
         if isinstance(error, ConfigError):
             raise
         raise ConfigError(name, dict(raw), str(error), source) from None  # type: ignore[arg-type]
+
+
+def _road_table(
+    current: ProposedRoadSettings, raw: object, name: str, source: str | None
+) -> ProposedRoadSettings:
+    """``[controller.proposed_road]``: gains and funnel width, its ``reference`` sub-table."""
+    values = dict(table(raw, name, source))
+    reference = values.pop("reference", None)
+    result = _sub_table(current, values, name, source, _ROAD_BOUNDS, {})
+    if reference is not None:
+        result = dataclasses.replace(result, reference=_sub_table(
+            result.reference, reference, f"{name}.reference", source,
+            _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS},
+        ))
+    return result

@@ -10,6 +10,7 @@ from pneusus_hil.control.cfc import CommandFilteredController
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.passive import PassiveController
 from pneusus_hil.control.proposed import PAPER_LITERAL_VARIANT, ProposedController
+from pneusus_hil.control.proposed_road import make_proposed_road
 from pneusus_hil.errors import ConfigError
 
 _FACTORIES: dict[str, Callable[[ControllerParameters, float], Controller]] = {
@@ -19,6 +20,7 @@ _FACTORIES: dict[str, Callable[[ControllerParameters, float], Controller]] = {
     "ppf": PpfBackstepping,
     "proposed": ProposedController,
     "proposed_paper_literal": lambda p, dt: ProposedController(p, dt, PAPER_LITERAL_VARIANT),
+    "proposed_road": make_proposed_road,
 }
 
 #: Every selectable controller, in the order of the comparison tables.

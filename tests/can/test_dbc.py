@@ -10,7 +10,7 @@ import cantools
 import pytest
 
 from pneusus_hil.can.codec import Codec
-from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
+from pneusus_hil.can.frames import ControllerSelection, SensorFrame, ValveCommandFrame
 
 EXPECTED_FRAMES = {
     "CornerSensor": 0x100,
@@ -82,7 +82,10 @@ def test_enum_signals_have_value_tables(database) -> None:
     command = database.get_message_by_name("ValveCommand")
     choices = command.get_signal_by_name("CommandController").choices
     assert [str(choices[value]) for value in sorted(choices)] == [
-        "passive", "backstepping", "cfc", "ppf", "proposed", "proposed_paper_literal"]
+        "passive", "backstepping", "cfc", "ppf", "proposed", "proposed_paper_literal",
+        "proposed_road"]
+    assert {value: str(name) for value, name in choices.items()} == {
+        member.value: member.config_name for member in ControllerSelection}
 
 
 def test_e2e_layout_and_unique_data_ids(codec: Codec) -> None:

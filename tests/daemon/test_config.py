@@ -90,6 +90,7 @@ def test_every_controller_name(controller: str) -> None:
 def test_controller_names_are_the_issue_list() -> None:
     assert set(CONTROLLER_NAMES) == {
         "passive", "backstepping", "cfc", "ppf", "proposed", "proposed_paper_literal",
+        "proposed_road",
     }
 
 

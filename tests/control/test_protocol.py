@@ -1,0 +1,112 @@
+"""Every registered controller honours the Controller protocol and its configuration tables."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pneusus_hil.control.base import Measurement
+from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.control.proposed_road import road_ready_parameters
+from pneusus_hil.control.reference import RoadFollowingReference
+from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
+from pneusus_hil.errors import ConfigError
+
+MEASUREMENT = Measurement(0.01, 0.02, 0.003, -0.1, 2.0e4, 550.0)
+FUNNEL_CONTROLLERS = ("ppf", "proposed", "proposed_paper_literal", "proposed_road")
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_signal_names_and_funnel_counts_are_part_of_every_controller(name: str) -> None:
+    controller = make_controller(name, ControllerParameters(), 500.0)
+    controller.reset()
+    assert controller.funnel_touches == 0 and controller.funnel_replans == 0
+    output = controller.step(0.0, MEASUREMENT)
+    assert set(output.signals) == set(controller.signal_names)
+    assert "tracking_error_m" in output.signals
+    assert "reference_height_m" in output.signals
+    expected_reference_m = MEASUREMENT.wheel_height_m if name == "proposed_road" else 0.0
+    assert output.signals["reference_height_m"] == pytest.approx(expected_reference_m)
+    assert isinstance(controller.funnel_touches, int)
+    assert isinstance(controller.funnel_replans, int)
+    assert ("funnel_replans" in controller.signal_names) == (name in FUNNEL_CONTROLLERS)
+
+
+@pytest.mark.parametrize("name", FUNNEL_CONTROLLERS)
+def test_funnel_controllers_count_replans_and_reset_them(name: str) -> None:
+    """e1 = 5 cm at t = 3 s is far outside the designed funnel: paper touches, others re-plan."""
+    controller = make_controller(name, ControllerParameters(), 500.0)
+    controller.step(0.0, MEASUREMENT)
+    output = controller.step(3.0, Measurement(0.05, 0.0, 0.0, 0.0, 0.0, 550.0))
+    if name == "proposed_paper_literal":
+        assert controller.funnel_touches == 1 and controller.funnel_replans == 0
+    else:
+        assert controller.funnel_replans == 1 and controller.funnel_touches == 0
+        assert output.signals["funnel_replans"] == 1.0
+        assert output.signals["funnel_lower_m"] < 0.05 < output.signals["funnel_upper_m"]
+    controller.reset()
+    assert controller.funnel_touches == 0 and controller.funnel_replans == 0
+
+
+def test_the_paper_funnel_mode_is_selectable_per_controller() -> None:
+    parameters = ControllerParameters.from_table({"funnel": {"mode": "paper"}})
+    controller = make_controller("ppf", parameters, 500.0)
+    controller.step(0.0, MEASUREMENT)
+    controller.step(3.0, Measurement(0.05, 0.0, 0.0, 0.0, 0.0, 550.0))
+    assert controller.funnel_touches == 1 and controller.funnel_replans == 0
+
+
+def test_the_new_tables_are_validated_and_reach_the_parameters() -> None:
+    parameters = ControllerParameters.from_table({
+        "reference": {"kind": "road_following", "cutoff_hz": 0.8, "damping": 0.9},
+        "funnel": {"trigger_fraction": 0.95, "restart_fraction": 0.8, "maximum_rho_0_m": 0.05,
+                   "saturation_time_s": 0.3},
+        "proposed_road": {"k1": 4.0, "rho_inf_m": 0.02, "reference": {"high_cutoff_hz": 1.5}},
+    })
+    assert parameters.reference.cutoff_hz == 0.8 and parameters.reference.damping == 0.9
+    assert parameters.funnel.maximum_rho_0_m == 0.05 and parameters.funnel.restart_fraction == 0.8
+    road = road_ready_parameters(parameters)
+    assert (road.k1, road.k2, road.k3) == (4.0, 15.0, 3.0)
+    assert road.performance.rho_inf_m == 0.02 and road.performance.rho_0_m == 0.058
+    assert road.reference.kind == "road_following" and road.reference.high_cutoff_hz == 1.5
+    for bad in (
+        {"reference": {"kind": "ramp"}},
+        {"reference": {"cutoff_hz": -1.0}},
+        {"funnel": {"mode": "breaking"}},
+        {"funnel": {"restart_fraction": 0.98}},  # above the trigger
+        {"funnel": {"unknown": 1}},
+        {"proposed_road": {"k1": 0.0}},
+        {"proposed_road": {"reference": {"demand_full_fraction": 2.0}}},
+    ):
+        with pytest.raises(ConfigError):
+            ControllerParameters.from_table(bad, source="scenario.toml")
+
+
+def test_proposed_road_follows_the_wheel_and_keeps_the_paper_controller_unchanged() -> None:
+    road = make_controller("proposed_road", ControllerParameters(), 500.0)
+    paper = make_controller("proposed", ControllerParameters(), 500.0)
+    assert isinstance(road.reference, RoadFollowingReference)  # type: ignore[attr-defined]
+    assert road.parameters.k1 == 3.0 and paper.parameters.k1 == 35.0  # type: ignore[attr-defined]
+    first = road.step(0.0, Measurement(0.0, 0.0, 0.02, 0.0, 0.0, 550.0))
+    assert first.signals["reference_height_m"] == pytest.approx(0.02)
+    assert paper.step(0.0, Measurement(0.0, 0.0, 0.02, 0.0, 0.0, 550.0)).signals[
+        "reference_height_m"] == 0.0
+
+
+def test_a_scheduled_reference_raises_its_cutoff_with_the_valve_demand() -> None:
+    reference = RoadFollowingReference(0.5, 1.0, 2e-3, high_cutoff_hz=1.2,
+                                       demand_time_constant_s=0.5, demand_full_fraction=0.5)
+    reference.step(0.0, 0.0, 0.0)
+    assert reference.cutoff_hz == 0.5
+    for index in range(1, 2000):  # 4 s always saturated: demand -> 1
+        reference.observe_command(True)
+        reference.step(index * 2e-3, 0.0, 0.0)
+    assert reference.demand > 0.99 and reference.cutoff_hz == pytest.approx(1.2)
+    for index in range(2000, 2250):  # 0.5 s idle: demand about 0.37, cut-off in between
+        reference.observe_command(False)
+        reference.step(index * 2e-3, 0.0, 0.0)
+    assert 0.5 < reference.cutoff_hz < 1.2
+    assert math.isclose(reference.demand, math.exp(-1.0), rel_tol=0.02)
+    reference.reset()
+    assert reference.demand == 0.0 and reference.cutoff_hz == 0.5
