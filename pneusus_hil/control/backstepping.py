@@ -32,6 +32,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     diverged_output,
+    keep_pressure_in_band,
     measured_states,
 )
 from pneusus_hil.control.funnel import PpfFrontEnd
@@ -138,7 +139,11 @@ class Backstepping(GuardedStep):
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         self.observe_command(voltage, x1, x2)
         return ControlOutput(
-            saturate(voltage, p.saturation_bound_v),
+            keep_pressure_in_band(
+                saturate(voltage, p.saturation_bound_v),
+                measurement.bellow_pressure_pa,
+                model.bellow_pressure_limit_pa,
+            ),
             {
                 **funnel,
                 "virtual_velocity_m_s": alpha1,

@@ -124,3 +124,22 @@ class GuardedStep:
             return self._step(t_s, measurement)
         except (ArithmeticError, ValueError):
             return diverged_output(self.signal_names)
+
+
+def keep_pressure_in_band(voltage_v: float, pressure_pa: float, limit_pa: float) -> float:
+    """The valve command (V), set to 0 V where it would push the bellow pressure deviation
+    further outside [-limit_pa, +limit_pa] (no venting below -limit, no filling above +limit).
+
+    A departure from the paper, for every active controller. The plant's air spring acts on the
+    pressure *deviation* from static (eq. 8 with the gauge P_as), so far below static its
+    stiffness turns negative and a compressed bellow collapses (README, open problems). On ISO
+    8608 class D at 30 m/s backstepping (1 kHz) and the proposed controller (200 Hz) drove the
+    deviation to -0.6 MPa and diverged; with the band at +-350 kPa (30 % of the static gauge
+    pressure m g / A = 1.15 MPa) neither does. No paper-scenario run reaches the band
+    (|P_as| <= 323 kPa, backstepping at 200 Hz), so the paper table is unchanged.
+    """
+    venting_below = pressure_pa < -limit_pa and voltage_v < 0.0
+    filling_above = pressure_pa > limit_pa and voltage_v > 0.0
+    if venting_below or filling_above:
+        return 0.0
+    return voltage_v

@@ -27,6 +27,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     diverged_output,
+    keep_pressure_in_band,
     measured_states,
 )
 from pneusus_hil.control.levant import LevantDifferentiator
@@ -105,7 +106,11 @@ class CommandFilteredController(GuardedStep):
             return diverged_output(_SIGNALS)
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         return ControlOutput(
-            saturate(voltage, p.saturation_bound_v),
+            keep_pressure_in_band(
+                saturate(voltage, p.saturation_bound_v),
+                measurement.bellow_pressure_pa,
+                model.bellow_pressure_limit_pa,
+            ),
             {
                 "tracking_error_m": e1,
                 "reference_height_m": reference.height_m,

@@ -8,6 +8,12 @@ Every departure from the paper is named here and in the README:
 * ``theta_projection``: theta is projected onto [0, theta_max] (bounded adaptation).
 * ``nussbaum_zeta_initial`` = 2.0 (N = -1.66, the stabilising lobe for g3 > 0) and a small
   ``nussbaum_adaptation_gain`` instead of zeta(0) = 0 with gain 1.
+* ``funnel``: the funnel controllers' funnel re-plans instead of breaking (``replanning``; it
+  never triggers on the paper scenario), :mod:`pneusus_hil.control.funnel`.
+* ``reference``: x_d(t) may follow the low-passed road (``road_following``); the paper's
+  constant ``zero`` is the default, :mod:`pneusus_hil.control.reference`.
+* ``proposed_road``: the gains, funnel width and reference of the road-ready proposed
+  controller, :mod:`pneusus_hil.control.proposed_road`.
 
 The controllers' knowledge of the plant is the :class:`NominalModel`: nominal mass, no k_a,
 no p(t). The baselines use it as their model; the proposed controller uses only u_B and the
@@ -44,6 +50,9 @@ class NominalModel:
     air_temperature_k: float = 293.15
     valve_flow_gain_kg_s_v: float = 0.0015
     minimum_bellow_height_m: float = 0.01
+    bellow_pressure_limit_pa: float = 3.5e5
+    """Pressure band (deviation from static, Pa) beyond which the controllers never push the
+    bellow pressure further (:func:`~pneusus_hil.control.base.keep_pressure_in_band`)."""
 
     def f2(self, x1: float, x2: float, x3: float, x4: float) -> float:
         """f2 = (-k_s (x1 - x3) - c_a (x2 - x4)) / m_s in m/s^2 (eq. 18)."""
@@ -256,6 +265,7 @@ def _road_table(
 ) -> ProposedRoadSettings:
     """``[controller.proposed_road]``: gains and funnel width, its ``reference`` sub-table."""
     values = dict(table(raw, name, source))
+    reject_unknown_keys(values, (*_ROAD_BOUNDS, "reference"), f"{name}.", source)
     reference = values.pop("reference", None)
     result = _sub_table(current, values, name, source, _ROAD_BOUNDS, {})
     if reference is not None:

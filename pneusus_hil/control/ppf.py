@@ -3,6 +3,10 @@
 rho(t) = (rho_0 - rho_inf) exp(-phi t) + rho_inf bounds the tracking error by
 -kappa_lower rho(t) < e1 < kappa_upper rho(t). The transformed error z1 = S^-1(e1 / rho) of
 eq. (33) is finite exactly while e1 is strictly inside the funnel.
+
+This is the designed funnel and its math; the stateful front end every funnel controller uses
+(current plan, re-planning, touch and re-plan counts) is
+:class:`pneusus_hil.control.funnel.PpfFrontEnd`.
 """
 
 from __future__ import annotations

@@ -53,6 +53,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     diverged_output,
+    keep_pressure_in_band,
     measured_states,
 )
 from pneusus_hil.control.funnel import PpfFrontEnd
@@ -219,7 +220,11 @@ class ProposedController(GuardedStep):
             w += z2 - x3c_rate
         nussbaum = nussbaum_gain(self.zeta)
         unsaturated = nussbaum * w
-        voltage = saturate(unsaturated, p.saturation_bound_v)
+        voltage = keep_pressure_in_band(
+            saturate(unsaturated, p.saturation_bound_v),
+            measurement.bellow_pressure_pa,
+            p.nominal.bellow_pressure_limit_pa,
+        )
 
         # Adaptation (forward Euler), evaluated with this step's errors.
         signals = {

@@ -110,3 +110,13 @@ def test_a_scheduled_reference_raises_its_cutoff_with_the_valve_demand() -> None
     assert math.isclose(reference.demand, math.exp(-1.0), rel_tol=0.02)
     reference.reset()
     assert reference.demand == 0.0 and reference.cutoff_hz == 0.5
+
+
+def test_the_pressure_band_only_stops_commands_that_push_further_out() -> None:
+    from pneusus_hil.control.base import keep_pressure_in_band
+
+    assert keep_pressure_in_band(-5.0, -4.0e5, 3.5e5) == 0.0  # no venting below the band
+    assert keep_pressure_in_band(+5.0, -4.0e5, 3.5e5) == 5.0  # filling back is allowed
+    assert keep_pressure_in_band(+5.0, +4.0e5, 3.5e5) == 0.0  # no filling above it
+    assert keep_pressure_in_band(-5.0, +4.0e5, 3.5e5) == -5.0
+    assert keep_pressure_in_band(-5.0, 1.0e5, 3.5e5) == -5.0  # inside: untouched
