@@ -32,12 +32,18 @@ Modes (:class:`FunnelSettings`):
   beta limited to that fraction (a saturated error, bounded gains) and the sample counted as a
   touch. Every re-plan is counted (``funnel_replans``).
 
-  Why two fractions: the paper scenario's own transient brings e1 to 0.948 of the bound at
-  t = 0.1 s (ppf and proposed, 1000/500/200 Hz, measured), because rho_0 = 0.058 m is chosen
-  just above x1(0) = 0.05 m. A 0.9 trigger re-planned there and changed the paper table by up
-  to 13 %; the trigger is therefore 0.97 and the restart 0.9 (rho_start = |e1| / 0.9 kappa).
-  The hysteresis also makes re-plans discrete events instead of one per sample. On the paper
-  scenario no re-plan happens, so both modes give the same run.
+  The fraction is 0.97, not 0.9: the paper scenario's own transient brings e1 to 0.948 of the
+  bound at t = 0.1 s (ppf and proposed, 1000/500/200 Hz, measured), because rho_0 = 0.058 m is
+  chosen just above x1(0) = 0.05 m; a 0.9 trigger re-planned there and changed the paper table
+  by up to 13 %. On the paper scenario no re-plan happens, so both modes give the same run.
+
+  The restart puts e1 back at the trigger fraction (``restart_fraction`` = ``trigger_fraction``
+  by default): while |e1| outgrows the decaying funnel, the funnel is re-planned at every
+  sample and widens continuously with |e1| / (0.97 kappa), so z1 and varsigma stay continuous
+  and ``funnel_replans`` counts those samples. A lower restart fraction (hysteresis, discrete
+  re-plans) makes z1 and varsigma jump at every re-plan; with 0.9 the road-ready controller
+  chattered on the 8 cm x 10 m bump at 5 m/s (200 Hz: a re-plan every 20 ms, valve total
+  variation 1,002 V, Wk +4.9 % against passive; with 0.97: 152 V, -50.9 %).
 """
 
 from __future__ import annotations
@@ -59,7 +65,7 @@ class FunnelSettings:
         trigger_fraction: fraction of the current bound at which the funnel re-plans (-), in
             (0, 1).
         restart_fraction: fraction of the new bound at which a re-plan puts e1 (-), in
-            (0, trigger_fraction].
+            (0, trigger_fraction]; equal to it by default (continuous widening).
         maximum_rho_0_m: widest rho_start a re-plan may choose, m.
         saturation_time_s: time in s the command may stay saturated while |e1| grows before
             the funnel re-plans.
@@ -67,7 +73,7 @@ class FunnelSettings:
 
     mode: str = "replanning"
     trigger_fraction: float = 0.97
-    restart_fraction: float = 0.9
+    restart_fraction: float = 0.97
     maximum_rho_0_m: float = 0.1
     saturation_time_s: float = 0.2
 

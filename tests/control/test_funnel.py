@@ -44,7 +44,7 @@ def test_the_paper_funnel_clamps_at_its_edge_and_counts_touches() -> None:
 
 
 def test_replanning_restarts_the_funnel_around_the_error() -> None:
-    front_end = _front_end()
+    front_end = _front_end(restart_fraction=0.9)
     t_s = 3.0
     error_m = 0.97 * FUNNEL.upper_m(t_s)  # reaches the trigger
     point = front_end.update(t_s, error_m)
@@ -62,9 +62,21 @@ def test_replanning_restarts_the_funnel_around_the_error() -> None:
     assert front_end.funnel_replans == 1
 
 
+def test_by_default_the_funnel_widens_continuously_with_a_growing_error() -> None:
+    """Restart at the trigger: re-planned every sample, e1 at 0.97 of the bound, z1 constant."""
+    front_end = _front_end()
+    start_m = 0.97 * FUNNEL.upper_m(3.0)
+    points = [front_end.update(3.0 + k * PERIOD_S, start_m + 1e-5 * k) for k in range(100)]
+    assert front_end.funnel_replans == 100 and front_end.funnel_touches == 0
+    ratios = [p.error_m / p.upper_m for p in points]
+    assert ratios == pytest.approx([0.97] * 100)
+    gains = [p.transform_gain_1_m * p.rho_m for p in points]
+    assert max(gains) - min(gains) < 1e-9 * max(gains)  # varsigma rho continuous (constant)
+
+
 def test_replanning_below_zero_uses_the_lower_bound() -> None:
     funnel = PerformanceFunction(kappa_lower=0.5, kappa_upper=1.0)
-    front_end = PpfFrontEnd(funnel, FunnelSettings(), PERIOD_S)
+    front_end = PpfFrontEnd(funnel, FunnelSettings(restart_fraction=0.9), PERIOD_S)
     error_m = -0.97 * 0.5 * funnel.rho_m(4.0)
     point = front_end.update(4.0, error_m)
     assert front_end.funnel_replans == 1

@@ -44,7 +44,8 @@ def test_funnel_controllers_count_replans_and_reset_them(name: str) -> None:
     else:
         assert controller.funnel_replans == 1 and controller.funnel_touches == 0
         assert output.signals["funnel_replans"] == 1.0
-        assert output.signals["funnel_lower_m"] < 0.05 < output.signals["funnel_upper_m"]
+        error_m = output.signals["tracking_error_m"]
+        assert output.signals["funnel_lower_m"] < error_m < output.signals["funnel_upper_m"]
     controller.reset()
     assert controller.funnel_touches == 0 and controller.funnel_replans == 0
 
