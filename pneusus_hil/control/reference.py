@@ -10,10 +10,10 @@ space and isolates it from the rest::
 
 a second-order low-pass of the measured wheel height z_u = x3 (plus the constant offset
 ``desired_height_m``). Its state (x_d, x_d') is discretised exactly for a zero-order-hold input
-(``scipy.signal.cont2discrete``, computed once at construction); x_d'' and x_d''' come from the
-filter's own state and its input (x_d''' uses the measured wheel velocity x4), so nothing is
-differentiated numerically. ``sine`` (desired_height_m + amplitude sin(2 pi f t), exact
-derivatives) is a test reference.
+(a closed form equal to ``scipy.signal.cont2discrete``, computed once at construction); x_d''
+and x_d''' come from the filter's own state and its input (x_d''' uses the measured wheel
+velocity x4), so nothing is differentiated numerically. ``sine`` (desired_height_m +
+amplitude sin(2 pi f t), exact derivatives) is a test reference.
 
 Optionally (``high_cutoff_hz`` above ``cutoff_hz``) the road-following cut-off is scheduled on
 the valve's demand: the fraction of periods with the command at its bound, low-passed with
@@ -32,12 +32,10 @@ jerk.
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass
 from typing import Protocol
-
-import numpy as np
-from scipy.signal import cont2discrete
 
 REFERENCE_KINDS: tuple[str, ...] = ("zero", "road_following", "sine")
 
@@ -186,14 +184,28 @@ def zoh_second_order(
 ) -> tuple[Transition, tuple[float, float]]:
     """Exact ZOH discretisation of x'' = w^2 (u - x) - 2 damping w x' with state (x, x').
 
-    Returns the transition matrix and the input vector as plain floats
-    (``scipy.signal.cont2discrete`` with ``method="zoh"``)."""
+    Closed form (the same matrices as ``scipy.signal.cont2discrete(..., method="zoh")``,
+    checked by the tests, without its 15 ms per call): with A = [[0, 1], [-w^2, -2 d w]],
+    q = w^2 (d^2 - 1) and s = sqrt(q), exp(A h) = exp(-d w h) (cosh(s h) I + sinh(s h)/s
+    (A + d w I)) and the input vector is A^-1 (exp(A h) - I) [0, w^2]. Returns the
+    transition matrix and the input vector as plain floats."""
     omega = 2.0 * math.pi * cutoff_hz
-    a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * damping * omega]])
-    b = np.array([[0.0], [omega * omega]])
-    ad, bd, _, _, _ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), period_s, method="zoh")
-    transition = ((float(ad[0, 0]), float(ad[0, 1])), (float(ad[1, 0]), float(ad[1, 1])))
-    return transition, (float(bd[0, 0]), float(bd[1, 0]))
+    h = period_s
+    q = omega * omega * (damping * damping - 1.0)
+    root = cmath.sqrt(q)
+    if abs(root) * h < 1e-6:  # (nearly) critically damped: the series of cosh and sinh / s
+        cosine, sine_over_root = 1.0 + 0.5 * q * h * h, h * (1.0 + q * h * h / 6.0)
+    else:
+        cosine = cmath.cosh(root * h).real
+        sine_over_root = (cmath.sinh(root * h) / root).real
+    decay = math.exp(-damping * omega * h)
+    a11 = decay * (cosine + sine_over_root * damping * omega)
+    a12 = decay * sine_over_root
+    a21 = -decay * sine_over_root * omega * omega
+    a22 = decay * (cosine - sine_over_root * damping * omega)
+    b1 = -2.0 * damping * omega * a12 - (a22 - 1.0)
+    b2 = omega * omega * a12
+    return ((a11, a12), (a21, a22)), (b1, b2)
 
 
 class RoadFollowingReference:

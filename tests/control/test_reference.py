@@ -116,3 +116,21 @@ def test_make_reference_builds_the_configured_kind() -> None:
 def test_reference_settings_reject_bad_values(changes: dict) -> None:
     with pytest.raises(ValueError):
         ReferenceSettings(**changes)
+
+
+@pytest.mark.parametrize("damping", [0.3, 0.7, 1.0, 1.0 + 1e-9, 1.5])
+@pytest.mark.parametrize(("cutoff_hz", "period_s"), [(0.5, 1e-3), (1.2, 5e-3), (3.0, 2e-3)])
+def test_closed_form_zoh_equals_scipy_cont2discrete(
+    cutoff_hz: float, period_s: float, damping: float
+) -> None:
+    from scipy.signal import cont2discrete
+
+    from pneusus_hil.control.reference import zoh_second_order
+
+    omega = 2.0 * math.pi * cutoff_hz
+    a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * damping * omega]])
+    b = np.array([[0.0], [omega * omega]])
+    ad, bd, *_ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), period_s, method="zoh")
+    transition, input_vector = zoh_second_order(cutoff_hz, damping, period_s)
+    assert np.allclose(transition, ad, rtol=0.0, atol=1e-12)
+    assert np.allclose(input_vector, bd[:, 0], rtol=0.0, atol=1e-12)
