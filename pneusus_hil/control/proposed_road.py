@@ -1,40 +1,42 @@
 """``proposed_road``: the proposed controller made ready for real roads.
 
 It is the paper's law (:mod:`pneusus_hil.control.proposed`) with every departure the default
-variant already has, plus what the road suite showed it needs (full state, 500 Hz, Wk RMS of
-the body acceleration against passive; measured on this plant):
+variant already has, plus what the road suite showed it needs. Measured on this plant, full
+state, 500 Hz, Wk-weighted RMS body acceleration against passive (B, C: ISO 8608 class at
+20 m/s, seeds 1-3; "bump": 5 cm x 5 m cosine bump at 10 m/s; "sharp": 2 cm x 2 m at 20 m/s):
 
 1. **The re-planning funnel** (:mod:`pneusus_hil.control.funnel`), as every funnel controller
-   has by default. With the paper's funnel the proposed controller diverged on ISO 8608 class C
-   at 20 m/s (2.9 s) and on the 5 cm x 2 m bump at 10 m/s (2.1 s).
-2. **A road-following reference** x_d(t) (:mod:`pneusus_hil.control.reference`): a
-   critically damped (damping 1.0) low-pass of the measured wheel height. With x_d = 0 and
-   the re-planning funnel the proposed controller no longer diverged but was worse than
-   passive on every ISO road of class B to D (+8 to +47 %); a 1 Hz road-following reference
-   alone brought class B at 20 m/s to -4..+1 % and class C to +9..+11 %.
+   has by default. With the paper's funnel the proposed controller diverges on class C (2.9 s)
+   and on the 5 cm x 2 m bump at 10 m/s (2.1 s).
+2. **A road-following reference** x_d(t) (:mod:`pneusus_hil.control.reference`). With x_d = 0
+   (and the re-planning funnel) the proposed controller is worse than passive on the rough
+   roads: B +19..+41 %, C +24..+27 %; with a 1 Hz road-following reference and the paper's
+   gains: B -3..+3 %, C +8..+11 %.
 3. **Gains that fit the valve**: k1 = 3, k2 = 15, k3 = 3 (paper 35, 25, 10). The valve's
-   authority is a force *rate* (about 9.8 kN/s at 10 V); the paper's gains ask the bellow to
-   cancel the suspension forces up to wheel hop. k1 = 3 (instead of 35) took class B at 20 m/s
-   from -4 % to -32 % and class C from +11 % to -20 %; k3 = 3 (instead of 10) stopped the
-   controller from being worse than passive after short sharp bumps it cannot follow (the
-   5 cm x 2 m bump at 10 m/s: +5.7 % with k3 = 10, -0.9 % with k3 = 3).
-4. **A funnel that fits the road**: rho_inf = 1 cm (paper 2.9 mm), so e1 stays in the
-   transform's near-linear part instead of re-planning near the edge: on the paper scenario the
-   valve's total variation fell from 3,015 V to 175 V, on the 8 cm x 10 m bump at 5 m/s the
-   Wk change from -10 % to -17 % with 27 -> 0 re-plans.
-5. **A cut-off scheduled on the valve's demand** (0.5 Hz when the valve is idle, rising to
-   1.2 Hz when it has been saturated half of the last ~3 s). A fixed cut-off cannot serve
-   both: perfect tracking of a 1 Hz reference alone leaves only -55 % on the 5 cm x 5 m bump at
-   10 m/s (the body follows the bump), while a 0.5 Hz reference makes the valve saturate on
-   rough roads (class C at 20 m/s: -11 % with 0.5 Hz, -20 % with 1 Hz; the bump: -75 % with
-   0.5 Hz, -51 % with 1 Hz). Scheduled: -75.5 % on the bump and -18 to -19 % on class C.
+   authority is a force *rate* (about 9.8 kN/s at 10 V) and the paper's gains ask the bellow to
+   cancel the suspension forces up to wheel hop (saturated 64-84 % of the time). With the
+   paper's gains and everything else of proposed_road: B -0..-9 %, C +6..+12 %; with these:
+   B -30 %, C -18..-19 %. k3 = 3 rather than 10 keeps the controller from fighting short sharp
+   bumps it cannot follow (the 5 cm x 2 m bump at 10 m/s: +7.2 % with k3 = 10, -0.9 % with 3).
+4. **A funnel that fits the road**: rho_inf = 1 cm (paper 2.9 mm), so e1 stays where the
+   transform is nearly linear: on the paper scenario the valve's total variation falls from
+   792 V to 175 V; the bump -73 % -> -75.5 %, C -17..-18 % -> -18..-19 %.
+5. **A cut-off scheduled on the valve's demand**: damping 1.0, 0.5 Hz while the valve is idle,
+   rising to 1.2 Hz when it has been saturated half of the last ~3 s. A fixed cut-off cannot
+   serve both: perfect tracking of a 1 Hz reference alone leaves only -55 % on the bump (the
+   body follows it), and in closed loop a fixed 1 Hz gives the bump -54 % (C -20 %); a fixed
+   0.5 Hz makes the valve saturate on rough roads (C -13..-14 %, bump -75.5 %). Scheduled:
+   bump -75.5 %, C -18..-19 %, B -30 %. The price: on the sharpest short bumps (0.1 s at
+   20 m/s) the low cut-off makes it fight a little (sharp +2.2 %, with a fixed 1 Hz -3.7 %);
+   ``[controller.proposed_road.reference] high_cutoff_hz = 0`` and ``cutoff_hz = 1.0`` select
+   that trade instead.
 
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
-command (2-10 Hz: limit cycles or class C only -5 %), a rate limit on it matched to the valve
-(the sharp bumps +12 to +20 % worse than passive), a partial feed-forward of the nominal
-spring/damper force, a rattle-space guard that blocks venting near the bump stops (bump
--75 % -> -44 % and still RSD > 1 on the sharp bump), a floor on x5 (trades one bump for
-another), N(zeta) scaled to 1/g3 (zeta(0) = 1.75: worse on every rough road).
+command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
+(the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and
+damper force, a rattle-space guard that blocks venting near the bump stops (bump -75 % ->
+-44 % and still RSD > 1 on the sharp bumps), a floor on x5 (trades one bump for another),
+N(zeta) scaled to about 1/g3 (zeta(0) = 1.75: worse on every rough road).
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m and its own ``reference``; the shared
