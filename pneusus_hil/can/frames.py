@@ -25,6 +25,7 @@ class ControllerSelection(enum.IntEnum):
     PROPOSED_PAPER_LITERAL = 5
     SKYHOOK = 6
     LQR = 7
+    PROPOSED_ROAD = 8
 
     @property
     def config_name(self) -> str:

@@ -53,10 +53,23 @@ class ControlOutput:
 
 
 class Controller(Protocol):
-    """A discrete-time suspension controller stepped at a fixed period."""
+    """A discrete-time suspension controller stepped at a fixed period.
+
+    Attributes:
+        name: the registry name.
+        period_s: the control period in s.
+        signal_names: the keys of every ``ControlOutput.signals`` this controller returns.
+        funnel_touches: samples since ``reset`` in which e1 was on or outside the controller's
+            own funnel (0 for a controller without one); the daemon supervises it.
+        funnel_replans: times the controller's funnel re-planned since ``reset`` (0 without a
+            re-planning funnel).
+    """
 
     name: str
     period_s: float
+    signal_names: tuple[str, ...]
+    funnel_touches: int
+    funnel_replans: int
 
     def reset(self) -> None:
         """Return to the initial state (time since engagement restarts at zero)."""
@@ -93,9 +106,14 @@ def measured_states(
 
 class GuardedStep:
     """Mixin: ``step`` runs the subclass' ``_step`` and turns an overflow or a math domain
-    error (a diverging controller) into :func:`diverged_output` instead of raising."""
+    error (a diverging controller) into :func:`diverged_output` instead of raising.
+
+    Its class attributes are the protocol's defaults for a controller without a funnel:
+    no touches, no re-plans."""
 
     signal_names: tuple[str, ...] = ()
+    funnel_touches: int = 0
+    funnel_replans: int = 0
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         raise NotImplementedError
@@ -106,3 +124,22 @@ class GuardedStep:
             return self._step(t_s, measurement)
         except (ArithmeticError, ValueError):
             return diverged_output(self.signal_names)
+
+
+def keep_pressure_in_band(voltage_v: float, pressure_pa: float, limit_pa: float) -> float:
+    """The valve command (V), set to 0 V where it would push the bellow pressure deviation
+    further outside [-limit_pa, +limit_pa] (no venting below -limit, no filling above +limit).
+
+    A departure from the paper, for every active controller. The plant's air spring acts on the
+    pressure *deviation* from static (eq. 8 with the gauge P_as), so far below static its
+    stiffness turns negative and a compressed bellow collapses (README, open problems). On ISO
+    8608 class D at 30 m/s backstepping (1 kHz) and the proposed controller (200 Hz) drove the
+    deviation to -0.6 MPa and diverged; with the band at +-350 kPa (30 % of the static gauge
+    pressure m g / A = 1.15 MPa) neither does. No paper-scenario run reaches the band
+    (|P_as| <= 323 kPa, backstepping at 200 Hz), so the paper table is unchanged.
+    """
+    venting_below = pressure_pa < -limit_pa and voltage_v < 0.0
+    filling_above = pressure_pa > limit_pa and voltage_v > 0.0
+    if venting_below or filling_above:
+        return 0.0
+    return voltage_v

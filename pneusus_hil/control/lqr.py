@@ -56,6 +56,7 @@ import numpy as np
 
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
 from pneusus_hil.control.base import ControlOutput, GuardedStep, Measurement, diverged_output
+from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 from pneusus_hil.errors import ConfigError
 
@@ -76,6 +77,7 @@ TIRE_DEFLECTION_ESTIMATES: tuple[str, ...] = ("none", "wheel_force")
 
 _SIGNALS = (
     "tracking_error_m",
+    "reference_height_m",
     "tire_deflection_estimate_m",
     "lqr_voltage_v",
     "volume_feedforward_v",
@@ -337,13 +339,21 @@ class LqrController(GuardedStep):
         self._gain = tuple(float(value) for value in self.design.used_gain[0])
         self._estimate_tire = self.settings.tire_deflection_estimate == "wheel_force"
         self._previous_wheel_velocity_m_s: float | None = None
+        self.reference = make_reference(parameters.reference, parameters.desired_height_m,
+                                        period_s)
 
     def reset(self) -> None:
-        """Forget the previous wheel velocity (the only state; the gain is fixed)."""
+        """Forget the previous wheel velocity and restart the reference (the gain is fixed)."""
         self._previous_wheel_velocity_m_s = None
+        self.reference.reset()
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
-        return self.command(measurement, self.parameters.desired_height_m, 0.0)
+        sample = self.reference.step(t_s, measurement.wheel_height_m,
+                                     measurement.wheel_velocity_m_s)
+        output = self.command(measurement, sample.height_m, sample.velocity_m_s)
+        self.reference.observe_command(
+            abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
+        return output
 
     def _tire_deflection_m(self, measurement: Measurement) -> float:
         """t estimated from the wheel's momentum balance (0 unless ``"wheel_force"``), m."""
@@ -403,6 +413,7 @@ class LqrController(GuardedStep):
             saturate(voltage, self.parameters.saturation_bound_v),
             {
                 "tracking_error_m": z_s - reference_height_m,
+                "reference_height_m": reference_height_m,
                 "tire_deflection_estimate_m": tire_m,
                 "lqr_voltage_v": design_v,
                 "volume_feedforward_v": feedforward_v,

@@ -8,6 +8,12 @@ Every departure from the paper is named here and in the README:
 * ``theta_projection``: theta is projected onto [0, theta_max] (bounded adaptation).
 * ``nussbaum_zeta_initial`` = 2.0 (N = -1.66, the stabilising lobe for g3 > 0) and a small
   ``nussbaum_adaptation_gain`` instead of zeta(0) = 0 with gain 1.
+* ``funnel``: the funnel controllers' funnel re-plans instead of breaking (``replanning``; it
+  never triggers on the paper scenario), :mod:`pneusus_hil.control.funnel`.
+* ``reference``: x_d(t) may follow the low-passed road (``road_following``); the paper's
+  constant ``zero`` is the default, :mod:`pneusus_hil.control.reference`.
+* ``proposed_road``: the gains, funnel width and reference of the road-ready proposed
+  controller, :mod:`pneusus_hil.control.proposed_road`.
 
 The controllers' knowledge of the plant is the :class:`NominalModel`: nominal mass, no k_a,
 no p(t). The baselines use it as their model; the proposed controller uses only u_B and the
@@ -16,13 +22,19 @@ nominal mass to form x5 when the measurement path does not know the sprung mass.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from typing import TypeVar
 
-from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
+from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
+from pneusus_hil.control.funnel import FUNNEL_MODES, FunnelSettings
 from pneusus_hil.control.lqr import LqrSettings
 from pneusus_hil.control.ppf import PerformanceFunction
+from pneusus_hil.control.reference import REFERENCE_KINDS, ReferenceSettings
 from pneusus_hil.control.skyhook import SkyhookSettings
 from pneusus_hil.errors import ConfigError
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -40,6 +52,9 @@ class NominalModel:
     air_temperature_k: float = 293.15
     valve_flow_gain_kg_s_v: float = 0.0015
     minimum_bellow_height_m: float = 0.01
+    bellow_pressure_limit_pa: float = 3.5e5
+    """Pressure band (deviation from static, Pa) beyond which the controllers never push the
+    bellow pressure further (:func:`~pneusus_hil.control.base.keep_pressure_in_band`)."""
 
     def f2(self, x1: float, x2: float, x3: float, x4: float) -> float:
         """f2 = (-k_s (x1 - x3) - c_a (x2 - x4)) / m_s in m/s^2 (eq. 18)."""
@@ -64,6 +79,31 @@ class NominalModel:
             * self.valve_flow_gain_kg_s_v
             / (self.sprung_mass_kg * self.bellow_height_m(x1, x3))
         )
+
+
+def _road_reference() -> ReferenceSettings:
+    return ReferenceSettings(
+        kind="road_following", cutoff_hz=0.5, damping=1.0, high_cutoff_hz=1.2,
+        demand_time_constant_s=3.0, demand_full_fraction=0.5,
+    )
+
+
+@dataclass(frozen=True)
+class ProposedRoadSettings:
+    """What ``proposed_road`` changes in the shared parameters (SI; see
+    :mod:`pneusus_hil.control.proposed_road` for why, with the measurements).
+
+    Attributes:
+        k1, k2, k3: its backstepping gains in 1/s (the paper's are 35, 25, 10).
+        rho_inf_m: its funnel's steady-state half-width in m (the paper's is 2.9 mm).
+        reference: its x_d(t): road-following, cut-off scheduled on the valve demand.
+    """
+
+    k1: float = 3.0
+    k2: float = 15.0
+    k3: float = 3.0
+    rho_inf_m: float = 0.01
+    reference: ReferenceSettings = field(default_factory=_road_reference)
 
 
 _GAIN_BOUNDS: dict[str, tuple[float | None, float | None]] = {
@@ -102,9 +142,14 @@ class ControllerParameters:
         saturation_bound_v: u_B of eq. (12).
         nussbaum_zeta_initial: zeta(0).
         nussbaum_adaptation_gain: gain on zeta' = gain z3 w (paper: 1).
-        desired_height_m: x_d, constant body-height set point.
+        desired_height_m: x_d, constant body-height set point (the offset of every
+            reference kind).
         performance: the prescribed performance funnel (PPF and proposed controllers).
         nominal: the nominal plant model the controllers use.
+        reference: how x_d(t) is formed (``zero``, the paper, by default).
+        funnel: what the funnel controllers do near the funnel edge (``replanning`` by
+            default; ``paper`` lets the funnel break as the paper's design does).
+        proposed_road: what ``proposed_road`` changes (gains, funnel width, reference).
         skyhook, lqr: settings of the sky-hook and LQR controllers (sub-tables
             ``[controller.skyhook]``, ``[controller.lqr]``; see their modules).
     """
@@ -127,6 +172,9 @@ class ControllerParameters:
     desired_height_m: float = 0.0
     performance: PerformanceFunction = field(default_factory=PerformanceFunction)
     nominal: NominalModel = field(default_factory=NominalModel)
+    reference: ReferenceSettings = field(default_factory=ReferenceSettings)
+    funnel: FunnelSettings = field(default_factory=FunnelSettings)
+    proposed_road: ProposedRoadSettings = field(default_factory=ProposedRoadSettings)
     skyhook: SkyhookSettings = field(default_factory=SkyhookSettings)
     lqr: LqrSettings = field(default_factory=LqrSettings)
 
@@ -134,40 +182,105 @@ class ControllerParameters:
     def from_table(
         cls, values: dict, prefix: str = "controller.", source: str | None = None
     ) -> ControllerParameters:
-        """Build from a TOML table (gains at the top level, ``performance`` as a sub-table)."""
+        """Build from a TOML table: gains at the top level, ``performance``, ``reference``,
+        ``funnel``, ``proposed_road`` (with its own ``reference``), ``skyhook`` and ``lqr`` as
+        sub-tables; every field is validated and unknown fields are rejected."""
         values = dict(table(values, prefix.rstrip("."), source))
-        performance_values = values.pop("performance", {})
-        sub_settings = {
-            name: kind.from_table(values.pop(name), f"{prefix}{name}.", source)
-            for name, kind in (("skyhook", SkyhookSettings), ("lqr", LqrSettings))
-            if name in values
+        sub_tables = {
+            name: values.pop(name, None)
+            for name in ("performance", "reference", "funnel", "proposed_road", "skyhook", "lqr")
         }
         result = replace_numbers(cls(), values, prefix, source, _GAIN_BOUNDS)
-        result = cls(**{**result.__dict__, **sub_settings})
-        if performance_values:
-            performance_values = table(performance_values, f"{prefix}performance", source)
-            reject_unknown_keys(
-                performance_values,
-                ("rho_0_m", "rho_inf_m", "decay_rate_1_s", "kappa_lower", "kappa_upper"),
-                f"{prefix}performance.",
-                source,
+        changes: dict[str, object] = {
+            name: kind.from_table(sub_tables[name], f"{prefix}{name}.", source)
+            for name, kind in (("skyhook", SkyhookSettings), ("lqr", LqrSettings))
+            if sub_tables[name] is not None
+        }
+        if sub_tables["performance"] is not None:
+            changes["performance"] = _sub_table(
+                result.performance, sub_tables["performance"], f"{prefix}performance", source,
+                _PERFORMANCE_BOUNDS, {},
             )
-            bounds = {
-                "rho_0_m": (1e-6, 1.0),
-                "rho_inf_m": (1e-6, 1.0),
-                "decay_rate_1_s": (1e-6, 1e3),
-                "kappa_lower": (1e-6, 10.0),
-                "kappa_upper": (1e-6, 10.0),
-            }
-            try:
-                performance = replace_numbers(
-                    result.performance, performance_values, f"{prefix}performance.", source, bounds
-                )
-            except ValueError as error:
-                if isinstance(error, ConfigError):
-                    raise
-                raise ConfigError(
-                    f"{prefix}performance", performance_values, str(error), source
-                ) from None
-            result = cls(**{**result.__dict__, "performance": performance})
-        return result
+        if sub_tables["reference"] is not None:
+            changes["reference"] = _sub_table(
+                result.reference, sub_tables["reference"], f"{prefix}reference", source,
+                _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS},
+            )
+        if sub_tables["funnel"] is not None:
+            changes["funnel"] = _sub_table(
+                result.funnel, sub_tables["funnel"], f"{prefix}funnel", source,
+                _FUNNEL_BOUNDS, {"mode": FUNNEL_MODES},
+            )
+        if sub_tables["proposed_road"] is not None:
+            changes["proposed_road"] = _road_table(
+                result.proposed_road, sub_tables["proposed_road"], f"{prefix}proposed_road", source
+            )
+        return dataclasses.replace(result, **changes) if changes else result
+
+
+_PERFORMANCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "rho_0_m": (1e-6, 1.0),
+    "rho_inf_m": (1e-6, 1.0),
+    "decay_rate_1_s": (1e-6, 1e3),
+    "kappa_lower": (1e-6, 10.0),
+    "kappa_upper": (1e-6, 10.0),
+}
+_REFERENCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "cutoff_hz": (1e-3, 50.0),
+    "damping": (0.05, 10.0),
+    "sine_amplitude_m": (-0.1, 0.1),
+    "sine_frequency_hz": (0.0, 50.0),
+    "high_cutoff_hz": (0.0, 50.0),
+    "demand_time_constant_s": (1e-3, 100.0),
+    "demand_full_fraction": (1e-3, 1.0),
+}
+_ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "k1": (1e-6, 1e4),
+    "k2": (1e-6, 1e4),
+    "k3": (1e-6, 1e4),
+    "rho_inf_m": (1e-6, 1.0),
+}
+_FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "trigger_fraction": (0.05, 0.99),
+    "restart_fraction": (0.05, 0.99),
+    "maximum_rho_0_m": (1e-4, 1.0),
+    "saturation_time_s": (1e-3, 60.0),
+}
+
+
+def _sub_table(
+    current: T,
+    raw: object,
+    name: str,
+    source: str | None,
+    bounds: dict[str, tuple[float | None, float | None]],
+    choices: dict[str, tuple[str, ...]],
+) -> T:
+    """``current`` with the fields of the TOML sub-table ``raw`` replaced, all validated."""
+    values = dict(table(raw, name, source))
+    reject_unknown_keys(values, (*bounds, *choices), f"{name}.", source)
+    picked = {key: choice(values.pop(key), f"{name}.{key}", allowed, source)
+              for key, allowed in choices.items() if key in values}
+    try:
+        result = replace_numbers(current, values, f"{name}.", source, bounds)
+        return dataclasses.replace(result, **picked)
+    except ValueError as error:
+        if isinstance(error, ConfigError):
+            raise
+        raise ConfigError(name, dict(raw), str(error), source) from None  # type: ignore[arg-type]
+
+
+def _road_table(
+    current: ProposedRoadSettings, raw: object, name: str, source: str | None
+) -> ProposedRoadSettings:
+    """``[controller.proposed_road]``: gains and funnel width, its ``reference`` sub-table."""
+    values = dict(table(raw, name, source))
+    reject_unknown_keys(values, (*_ROAD_BOUNDS, "reference"), f"{name}.", source)
+    reference = values.pop("reference", None)
+    result = _sub_table(current, values, name, source, _ROAD_BOUNDS, {})
+    if reference is not None:
+        result = dataclasses.replace(result, reference=_sub_table(
+            result.reference, reference, f"{name}.reference", source,
+            _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS},
+        ))
+    return result

@@ -11,6 +11,7 @@ from pneusus_hil.control.lqr import LqrController
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.passive import PassiveController
 from pneusus_hil.control.proposed import PAPER_LITERAL_VARIANT, ProposedController
+from pneusus_hil.control.proposed_road import make_proposed_road
 from pneusus_hil.control.skyhook import SkyhookController
 from pneusus_hil.errors import ConfigError
 
@@ -23,6 +24,7 @@ _FACTORIES: dict[str, Callable[[ControllerParameters, float], Controller]] = {
     "proposed_paper_literal": lambda p, dt: ProposedController(p, dt, PAPER_LITERAL_VARIANT),
     "skyhook": SkyhookController,
     "lqr": LqrController,
+    "proposed_road": make_proposed_road,
 }
 
 #: Every selectable controller, in the order of the comparison tables.

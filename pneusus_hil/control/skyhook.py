@@ -21,30 +21,30 @@ nominal model is used (550 kg, no k_a, no p(t)); the sprung mass does not appear
 load change does not detune the law. The controller is pure: it has no state, ``t_s`` only
 selects the reference.
 
-The reference (x_d in m, x_d' in m/s) is ``parameters.desired_height_m`` and 0 by default; pass
-``reference=`` (a function of t_s returning both) to the constructor, or call :meth:`command`
-with them directly, to follow a time-varying reference.
+The reference (x_d in m, x_d' in m/s) is the controllers' common x_d(t)
+(:mod:`pneusus_hil.control.reference`: ``parameters.reference``, the constant
+``desired_height_m`` by default, or the road-following low-pass of the wheel height); call
+:meth:`command` with a reference directly to follow any other.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
 from pneusus_hil.control.base import ControlOutput, GuardedStep, Measurement, diverged_output
+from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 
 if TYPE_CHECKING:
     from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 
-Reference = Callable[[float], tuple[float, float]]
-"""t_s -> (reference height x_d in m, its rate x_d' in m/s)."""
-
 _SIGNALS = (
     "tracking_error_m",
+    "reference_height_m",
     "desired_bellow_force_n",
     "desired_bellow_pressure_pa",
     "pressure_error_pa",
@@ -110,24 +110,26 @@ class SkyhookController(GuardedStep):
         parameters: ControllerParameters,
         period_s: float,
         settings: SkyhookSettings | None = None,
-        reference: Reference | None = None,
     ) -> None:
         if not period_s > 0.0:
             raise ValueError(f"the control period must be positive, not {period_s!r} s")
         self.parameters = parameters
         self.period_s = period_s
         self.settings = settings or _settings_of(parameters)
-        self.reference = reference
+        self.reference = make_reference(parameters.reference, parameters.desired_height_m,
+                                        period_s)
 
     def reset(self) -> None:
-        """Stateless: nothing to reset."""
+        """Only the reference has a state (the law itself has none)."""
+        self.reference.reset()
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
-        if self.reference is None:
-            height_m, rate_m_s = self.parameters.desired_height_m, 0.0
-        else:
-            height_m, rate_m_s = self.reference(t_s)
-        return self.command(measurement, height_m, rate_m_s)
+        sample = self.reference.step(t_s, measurement.wheel_height_m,
+                                     measurement.wheel_velocity_m_s)
+        output = self.command(measurement, sample.height_m, sample.velocity_m_s)
+        self.reference.observe_command(
+            abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
+        return output
 
     def command(
         self, measurement: Measurement, reference_height_m: float, reference_rate_m_s: float
@@ -164,6 +166,7 @@ class SkyhookController(GuardedStep):
             saturate(voltage, self.parameters.saturation_bound_v),
             {
                 "tracking_error_m": z_s - reference_height_m,
+                "reference_height_m": reference_height_m,
                 "desired_bellow_force_n": force_n,
                 "desired_bellow_pressure_pa": desired_pa,
                 "pressure_error_pa": desired_pa - pressure_pa,

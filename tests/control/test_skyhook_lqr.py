@@ -6,6 +6,7 @@ numerical quadrature of the sampled cost); closed-loop checks run in simulated t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -18,6 +19,7 @@ from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.lqr import LqrController, LqrSettings, design_lqr, sampled_data_cost
 from pneusus_hil.control.parameters import ControllerParameters, NominalModel
+from pneusus_hil.control.reference import ReferenceSettings
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.control.skyhook import SkyhookController, SkyhookSettings
 from pneusus_hil.errors import ConfigError
@@ -64,14 +66,19 @@ def test_skyhook_brakes_a_rising_body_and_is_pure() -> None:
     assert huge.valve_voltage_v == -10.0
 
 
-def test_skyhook_follows_a_reference_passed_in() -> None:
-    """x_d and x_d' enter as the height spring's and the sky-hook damper's reference."""
-    controller = SkyhookController(
-        ControllerParameters(), 1e-3, reference=lambda t_s: (0.02, 0.1)
-    )
+def test_skyhook_follows_the_reference() -> None:
+    """x_d and x_d' enter as the height spring's and the sky-hook damper's reference: a sine
+    reference around 2 cm, at t = 0 x_d = 0.02 m and x_d' = 0.1 m/s."""
+    frequency_hz = 0.1 / (2.0 * math.pi * 0.01)
+    parameters = dataclasses.replace(
+        ControllerParameters(), desired_height_m=0.02,
+        reference=ReferenceSettings(kind="sine", sine_amplitude_m=0.01,
+                                    sine_frequency_hz=frequency_hz))
+    controller = SkyhookController(parameters, 1e-3)
     at_reference = Measurement(0.02, 0.1, 0.02, 0.1, 0.0)
     output = controller.step(0.0, at_reference)
     assert output.signals["tracking_error_m"] == 0.0
+    assert output.signals["reference_height_m"] == 0.02
     assert output.signals["desired_bellow_force_n"] == pytest.approx(0.0, abs=1e-9)
 
 

@@ -45,10 +45,15 @@ def test_the_largest_in_range_run_is_refused_with_the_size_it_needs(
         sixteen_gigabytes: None, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     completed = run_in_process(capsys, "simulate", "--rate-hz", "20000", "--duration-s", "3600",
                                "--out", str(tmp_path / "o"))
+    signals = count_signal_columns(make_controller("proposed", paper_scenario().controller,
+                                                   20000.0), initial_measurement(paper_scenario()))
+    columns = 12 + signals + 2 + 24
     one_line(completed,
-             "the run of proposed (3600 s at 20000 Hz) needs about 29.4 GB of memory "
-             "(72,000,001 rows, 51 float64 columns in all), more than the 12.8 GB it may use "
-             "(80 % of 16.0 GB available: the test); shorten the duration or lower the rate")
+             f"the run of proposed (3600 s at 20000 Hz) needs about "
+             f"{72_000_001 * columns * 8 / 1e9:.1f} GB of memory "
+             f"(72,000,001 rows, {columns} float64 columns in all), more than the 12.8 GB it "
+             "may use (80 % of 16.0 GB available: the test); shorten the duration or lower the "
+             "rate")
     assert not (tmp_path / "o").exists(), "refused before --out is created"
 
 
@@ -67,7 +72,7 @@ def test_the_emulator_is_refused_too(sixteen_gigabytes: None,
                                      capsys: pytest.CaptureFixture[str]) -> None:
     code = emulator.main(["--interface", "virtual", "--rate-hz", "20000", "--duration-s", "3600"])
     assert code == 2
-    assert "the emulator run (3600 s at 20000 Hz) needs about 29.4 GB" in capsys.readouterr().err
+    assert "the emulator run (3600 s at 20000 Hz) needs about" in capsys.readouterr().err
 
 
 def test_the_suite_is_refused_for_its_largest_run_on_every_worker(
@@ -84,14 +89,19 @@ def test_the_suite_is_refused_for_its_largest_run_on_every_worker(
     _check_jobs(jobs, 1)
     completed = run_in_process(capsys, "suite", "--suite", str(path), "--rate-hz", "20000",
                                "--jobs", "8", "--out", str(tmp_path / "o"))
-    one_line(completed, "the suite's largest run on 7 worker(s) needs about", "x 7 runs")
+    from pneusus_hil.cli.suite import DEFAULT_CONTROLLERS
+
+    workers = min(8, len(DEFAULT_CONTROLLERS))  # one job per controller on the one road
+    one_line(completed, f"the suite's largest run on {workers} worker(s) needs about",
+             f"x {workers} runs")
     assert not (tmp_path / "o").exists()
 
 
 def test_a_run_that_fits_is_not_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     scenario = paper_scenario()
     controller = make_controller("proposed", scenario.controller, 1000.0)
-    needed = estimate_memory(run_rows(1.0, 1000.0), [13]).bytes
+    signals = count_signal_columns(controller, initial_measurement(scenario))
+    needed = estimate_memory(run_rows(1.0, 1000.0), [signals]).bytes
     monkeypatch.setattr(memory, "available_memory", lambda: (int(needed / 0.8) + 8, "the test"))
     assert run_closed_loop(scenario, controller, 1000.0, duration_s=1.0).series
     monkeypatch.setattr(memory, "available_memory", lambda: (int(needed / 0.8) - 8, "the test"))
@@ -117,7 +127,8 @@ def test_the_signal_count_comes_from_a_copy_of_the_controller() -> None:
     scenario = paper_scenario()
     controller = make_controller("proposed", scenario.controller, 500.0)
     before = run_closed_loop(scenario, controller, 500.0, duration_s=0.2).series
-    assert count_signal_columns(controller, initial_measurement(scenario)) == 13
+    assert count_signal_columns(controller, initial_measurement(scenario)) == len(
+        controller.signal_names)
     after = run_closed_loop(scenario, controller, 500.0, duration_s=0.2).series
     for name, values in before.items():
         assert values.tolist() == after[name].tolist(), name

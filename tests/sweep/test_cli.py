@@ -30,14 +30,16 @@ seed = 5
 
 DIVERGING = """
 name = "diverging"
-controllers = ["proposed"]
+controllers = ["proposed", "proposed_paper_literal"]
 rates_hz = [200.0]
 [scenario]
 base = "paper"
 duration_s = 1.0
 [grid]
-"plant.valve_flow_gain_kg_s_v" = [0.0015, 1.0]
+"plant.valve_flow_gain_kg_s_v" = [0.0015, 0.0012]
 """
+# proposed_paper_literal, the paper's law transcribed literally, diverges within 30 ms at 200 Hz
+# (README): a run that diverges on every point of the grid.
 
 
 def test_a_small_sweep_writes_parquet_csv_summary_and_figures_and_resumes(
@@ -102,12 +104,13 @@ def test_a_diverging_run_is_a_row_not_a_crashed_sweep(
     result = run_in_process(capsys, "sweep", str(spec), "--workers", "1", "--out", str(out))
     assert result.returncode == 0
     rows = {(row["label"], row["controller"]): row for row in read_table(out / "sweep.parquet")}
-    assert len(rows) == 4
+    assert len(rows) == 6
     assert rows[("p0", "proposed")]["status"] == "ok"
-    bad = rows[("p1", "proposed")]
-    assert bad["status"] == "diverged" and bad["scenario.plant.valve_flow_gain_kg_s_v"] == 1.0
+    assert rows[("p1", "proposed")]["status"] == "ok"
+    bad = rows[("p1", "proposed_paper_literal")]
+    assert bad["status"] == "diverged" and bad["scenario.plant.valve_flow_gain_kg_s_v"] == 0.0012
     assert 0.0 < bad["divergence_time_s"] < 1.0 and bad["divergence_reason"]
     assert math.isnan(bad["wk_change_vs_passive"])
     summary = (out / "summary.md").read_text()
-    assert "| proposed | 1 | 0 | 0 |" in summary  # diverged / error / lost
-    assert "`p1/proposed@200Hz` at" in summary
+    assert "| proposed_paper_literal | 2 | 0 | 0 |" in summary  # diverged / error / lost
+    assert "`p1/proposed_paper_literal@200Hz` at" in summary

@@ -1,0 +1,322 @@
+"""The desired body height x_d(t) and its derivatives, for every controller.
+
+The paper regulates the body to a constant x_d (``zero``: ``desired_height_m``, 0 m by default).
+On a real road that asks the body to stand still in space while the road moves centimetres at
+low frequency, which the valve cannot deliver (CONTROL_NOTES, rough roads). ``road_following``
+(a departure from the paper) lets the body follow the slow road undulation inside the rattle
+space and isolates it from the rest::
+
+    x_d'' = w^2 (z_u + x_d,0 - x_d) - 2 damping w x_d',   w = 2 pi cutoff_hz
+
+a second-order low-pass of the measured wheel height z_u = x3 (plus the constant offset
+``desired_height_m``). Its state (x_d, x_d') is discretised exactly for a zero-order-hold input
+(a closed form equal to ``scipy.signal.cont2discrete``, computed once at construction); x_d''
+and x_d''' come from the filter's own state and its input (x_d''' uses the measured wheel
+velocity x4), so nothing is differentiated numerically. ``sine`` (desired_height_m +
+amplitude sin(2 pi f t), exact derivatives) is a test reference.
+
+Optionally (``high_cutoff_hz`` above ``cutoff_hz``) the road-following cut-off is scheduled on
+the valve's demand: the fraction of periods with the command at its bound, low-passed with
+``demand_time_constant_s``, moves the cut-off linearly from ``cutoff_hz`` (valve idle: the body
+is held stiller, the best isolation) to ``high_cutoff_hz`` (saturated ``demand_full_fraction``
+of the time or more: the body follows more of the road, so less is asked of the valve). The
+filter is the exact ZOH discretisation at each of 25 cut-offs on that range, one chosen per
+period; the jerk neglects the slow change of the cut-off.
+
+A reference is stepped once per control period with the time since engagement and the measured
+wheel height and velocity; it returns a :class:`ReferenceSample`, and is told after the step
+whether the command saturated. Controllers that take derivatives of closed-form virtual controls
+along the dynamics extrapolate the sample in time (:meth:`ReferenceSample.at`), exact up to the
+jerk.
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+REFERENCE_KINDS: tuple[str, ...] = ("zero", "road_following", "sine")
+
+Transition = tuple[tuple[float, float], tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class ReferenceSettings:
+    """How x_d(t) is formed (SI).
+
+    Attributes:
+        kind: ``zero`` (the paper: x_d = desired_height_m, constant), ``road_following``
+            (low-pass of the measured wheel height, a departure from the paper) or ``sine``
+            (a test reference around desired_height_m).
+        cutoff_hz: natural frequency of the road-following low-pass in Hz (its low end when
+            scheduled).
+        damping: damping ratio of the road-following low-pass (-).
+        sine_amplitude_m: amplitude of the ``sine`` reference in m.
+        sine_frequency_hz: frequency of the ``sine`` reference in Hz.
+        high_cutoff_hz: road-following cut-off in Hz when the valve is saturated
+            ``demand_full_fraction`` of the time; 0 (or not above ``cutoff_hz``) keeps the
+            cut-off fixed.
+        demand_time_constant_s: time constant in s of the valve-demand estimate.
+        demand_full_fraction: saturated fraction (-) at which the cut-off reaches
+            ``high_cutoff_hz``.
+    """
+
+    kind: str = "zero"
+    cutoff_hz: float = 1.0
+    damping: float = 0.7
+    sine_amplitude_m: float = 0.01
+    sine_frequency_hz: float = 0.5
+    high_cutoff_hz: float = 0.0
+    demand_time_constant_s: float = 3.0
+    demand_full_fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.kind not in REFERENCE_KINDS:
+            raise ValueError(
+                f"the reference kind must be one of {', '.join(REFERENCE_KINDS)}, not {self.kind!r}"
+            )
+        if not (math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0.0):
+            raise ValueError(f"the reference cut-off must be positive, not {self.cutoff_hz!r} Hz")
+        if not (math.isfinite(self.damping) and self.damping > 0.0):
+            raise ValueError(f"the reference damping must be positive, not {self.damping!r}")
+        if not (math.isfinite(self.sine_frequency_hz) and self.sine_frequency_hz >= 0.0):
+            raise ValueError(
+                f"the sine frequency may not be negative, not {self.sine_frequency_hz!r} Hz"
+            )
+        if not math.isfinite(self.sine_amplitude_m):
+            raise ValueError(f"the sine amplitude must be finite, not {self.sine_amplitude_m!r}")
+        if not (math.isfinite(self.high_cutoff_hz) and self.high_cutoff_hz >= 0.0):
+            raise ValueError(f"the high cut-off may not be negative, not {self.high_cutoff_hz!r}")
+        if not (math.isfinite(self.demand_time_constant_s) and self.demand_time_constant_s > 0):
+            raise ValueError(
+                f"the demand time constant must be positive, not {self.demand_time_constant_s!r}"
+            )
+        if not 0.0 < self.demand_full_fraction <= 1.0:
+            raise ValueError(
+                f"the full-demand fraction must lie in (0, 1], not {self.demand_full_fraction!r}"
+            )
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """x_d and its first three time derivatives at one instant (m, m/s, m/s^2, m/s^3)."""
+
+    height_m: float = 0.0
+    velocity_m_s: float = 0.0
+    acceleration_m_s2: float = 0.0
+    jerk_m_s3: float = 0.0
+
+    def at(self, offset_s: float) -> ReferenceSample:
+        """The sample ``offset_s`` later, extrapolated with constant jerk (exact for a cubic)."""
+        if offset_s == 0.0:
+            return self
+        h = offset_s
+        jerk = self.jerk_m_s3
+        acceleration = self.acceleration_m_s2 + h * jerk
+        velocity = self.velocity_m_s + h * (self.acceleration_m_s2 + 0.5 * h * jerk)
+        height = self.height_m + h * (
+            self.velocity_m_s + h * (0.5 * self.acceleration_m_s2 + h * jerk / 6.0)
+        )
+        return ReferenceSample(height, velocity, acceleration, jerk)
+
+
+class Reference(Protocol):
+    """A reference generator stepped once per control period."""
+
+    def reset(self) -> None:
+        """Forget the state; the next step starts afresh."""
+        ...
+
+    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+        """x_d at ``t_s`` (time since engagement, s) from the measured wheel height/velocity."""
+        ...
+
+    def observe_command(self, saturated: bool) -> None:
+        """Told once per period, after the step, whether the valve command was at its bound."""
+        ...
+
+
+class ConstantReference:
+    """x_d = height_m for ever (the paper's x_d = 0 by default)."""
+
+    def __init__(self, height_m: float = 0.0) -> None:
+        self.sample = ReferenceSample(height_m)
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+        """The constant sample."""
+        return self.sample
+
+    def observe_command(self, saturated: bool) -> None:
+        """Not used."""
+
+
+class SineReference:
+    """x_d = offset_m + amplitude_m sin(2 pi frequency_hz t), exact derivatives (a test signal)."""
+
+    def __init__(self, offset_m: float, amplitude_m: float, frequency_hz: float) -> None:
+        self.offset_m = offset_m
+        self.amplitude_m = amplitude_m
+        self.angular_frequency_rad_s = 2.0 * math.pi * frequency_hz
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+        """The sine and its exact derivatives at ``t_s``."""
+        w = self.angular_frequency_rad_s
+        a = self.amplitude_m
+        sine, cosine = math.sin(w * t_s), math.cos(w * t_s)
+        return ReferenceSample(
+            self.offset_m + a * sine, a * w * cosine, -a * w * w * sine, -a * w * w * w * cosine
+        )
+
+    def observe_command(self, saturated: bool) -> None:
+        """Not used."""
+
+
+def zoh_second_order(
+    cutoff_hz: float, damping: float, period_s: float
+) -> tuple[Transition, tuple[float, float]]:
+    """Exact ZOH discretisation of x'' = w^2 (u - x) - 2 damping w x' with state (x, x').
+
+    Closed form (the same matrices as ``scipy.signal.cont2discrete(..., method="zoh")``,
+    checked by the tests, without its 15 ms per call): with A = [[0, 1], [-w^2, -2 d w]],
+    q = w^2 (d^2 - 1) and s = sqrt(q), exp(A h) = exp(-d w h) (cosh(s h) I + sinh(s h)/s
+    (A + d w I)) and the input vector is A^-1 (exp(A h) - I) [0, w^2]. Returns the
+    transition matrix and the input vector as plain floats."""
+    omega = 2.0 * math.pi * cutoff_hz
+    h = period_s
+    q = omega * omega * (damping * damping - 1.0)
+    root = cmath.sqrt(q)
+    if abs(root) * h < 1e-6:  # (nearly) critically damped: the series of cosh and sinh / s
+        cosine, sine_over_root = 1.0 + 0.5 * q * h * h, h * (1.0 + q * h * h / 6.0)
+    else:
+        cosine = cmath.cosh(root * h).real
+        sine_over_root = (cmath.sinh(root * h) / root).real
+    decay = math.exp(-damping * omega * h)
+    a11 = decay * (cosine + sine_over_root * damping * omega)
+    a12 = decay * sine_over_root
+    a21 = -decay * sine_over_root * omega * omega
+    a22 = decay * (cosine - sine_over_root * damping * omega)
+    b1 = -2.0 * damping * omega * a12 - (a22 - 1.0)
+    b2 = omega * omega * a12
+    return ((a11, a12), (a21, a22)), (b1, b2)
+
+
+class RoadFollowingReference:
+    """Second-order low-pass of the measured wheel height, exact ZOH discretisation.
+
+    Args:
+        cutoff_hz: natural frequency w / (2 pi) in Hz (the low end when scheduled).
+        damping: damping ratio (-).
+        period_s: control period in s (the input is held over it).
+        offset_m: constant added to the filtered wheel height (``desired_height_m``), m.
+        high_cutoff_hz: if above ``cutoff_hz``, the cut-off follows the valve demand up to it.
+        demand_time_constant_s: time constant of the demand estimate, s.
+        demand_full_fraction: saturated fraction at which the cut-off is ``high_cutoff_hz``.
+
+    The filter starts at the first measured wheel height with zero velocity, so engaging on a
+    displaced wheel gives no step in x_d.
+    """
+
+    SCHEDULE_POINTS = 25
+
+    def __init__(
+        self,
+        cutoff_hz: float,
+        damping: float,
+        period_s: float,
+        offset_m: float = 0.0,
+        high_cutoff_hz: float = 0.0,
+        demand_time_constant_s: float = 3.0,
+        demand_full_fraction: float = 0.5,
+    ) -> None:
+        if not (cutoff_hz > 0.0 and damping > 0.0 and period_s > 0.0):
+            raise ValueError("the cut-off, the damping and the period must be positive")
+        if not (demand_time_constant_s > 0.0 and 0.0 < demand_full_fraction <= 1.0):
+            raise ValueError("the demand time constant and full fraction must be positive")
+        self.damping = damping
+        self.offset_m = offset_m
+        count = self.SCHEDULE_POINTS if high_cutoff_hz > cutoff_hz else 1
+        self.cutoffs_hz = tuple(
+            cutoff_hz + (high_cutoff_hz - cutoff_hz) * index / max(count - 1, 1)
+            for index in range(count)
+        )
+        self._tables = tuple(zoh_second_order(f, damping, period_s) for f in self.cutoffs_hz)
+        self._demand_smoothing = 1.0 - math.exp(-period_s / demand_time_constant_s)
+        self.demand_full_fraction = demand_full_fraction
+        self.reset()
+
+    @property
+    def cutoff_hz(self) -> float:
+        """The cut-off in use, Hz."""
+        return self.cutoffs_hz[self._index]
+
+    @property
+    def omega_rad_s(self) -> float:
+        """The natural frequency in use, rad/s."""
+        return 2.0 * math.pi * self.cutoff_hz
+
+    def reset(self) -> None:
+        """Forget the state; the next step starts on the measured wheel height."""
+        self._height_m = 0.0
+        self._velocity_m_s = 0.0
+        self._initialised = False
+        self._held_input_m = 0.0
+        self.demand = 0.0
+        self._index = 0
+
+    def observe_command(self, saturated: bool) -> None:
+        """Update the valve-demand estimate (fraction of periods at the bound, low-passed)."""
+        self.demand += self._demand_smoothing * (float(saturated) - self.demand)
+
+    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+        """Advance the filter over the last period (ZOH of the previous input) and sample it."""
+        if not self._initialised:
+            self._height_m = wheel_height_m
+            self._velocity_m_s = 0.0
+            self._initialised = True
+        else:
+            ((a11, a12), (a21, a22)), (b1, b2) = self._tables[self._index]
+            height, velocity, held = self._height_m, self._velocity_m_s, self._held_input_m
+            self._height_m = a11 * height + a12 * velocity + b1 * held
+            self._velocity_m_s = a21 * height + a22 * velocity + b2 * held
+        self._held_input_m = wheel_height_m
+        if len(self._tables) > 1:
+            level = min(1.0, self.demand / self.demand_full_fraction)
+            self._index = round(level * (len(self._tables) - 1))
+        omega, damping = self.omega_rad_s, self.damping
+        velocity = self._velocity_m_s
+        acceleration = omega * omega * (wheel_height_m - self._height_m) - (
+            2.0 * damping * omega * velocity
+        )
+        jerk = omega * omega * (wheel_velocity_m_s - velocity) - 2.0 * damping * omega * (
+            acceleration
+        )
+        return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+
+
+def make_reference(
+    settings: ReferenceSettings, desired_height_m: float, period_s: float
+) -> Reference:
+    """The reference generator ``settings`` describe, around ``desired_height_m`` (m)."""
+    if settings.kind == "road_following":
+        return RoadFollowingReference(
+            settings.cutoff_hz,
+            settings.damping,
+            period_s,
+            desired_height_m,
+            settings.high_cutoff_hz,
+            settings.demand_time_constant_s,
+            settings.demand_full_fraction,
+        )
+    if settings.kind == "sine":
+        return SineReference(
+            desired_height_m, settings.sine_amplitude_m, settings.sine_frequency_hz
+        )
+    return ConstantReference(desired_height_m)
