@@ -259,10 +259,11 @@ def test_quick_suite_writes_json_csv_markdown_and_png(
     assert main(["suite", "--quick", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert "wall time" in captured.out.splitlines()[-1]
-    assert "[35/35]" in captured.err and "ETA" in captured.err
+    cases = [case.name for case in quick_suite().cases]
+    runs = len(cases) * len(DEFAULT_CONTROLLERS)
+    assert f"[{runs}/{runs}]" in captured.err and "ETA" in captured.err
     document = json.loads((out / "suite.json").read_text())
     rows = document["rows"]
-    cases = [case.name for case in quick_suite().cases]
     assert document["metadata"]["controllers"] == DEFAULT_CONTROLLERS
     assert len(rows) == len(cases) * len(DEFAULT_CONTROLLERS)
     for row in rows:
