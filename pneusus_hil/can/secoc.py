@@ -99,22 +99,44 @@ class SecOcKey:
         return context.finalize()
 
 
-def authenticator_data(data_id: int, secured: bytes, freshness_value: int) -> bytes:
-    """The bytes the MAC covers: Data ID (16 bit), the secured bytes, FV (32 bit), big-endian."""
-    if not 0 <= freshness_value <= MAXIMUM_FRESHNESS_VALUE:
-        raise ValueError(
-            f"a freshness value is 0..{MAXIMUM_FRESHNESS_VALUE}, got {freshness_value}"
-        )
-    return struct.pack(">H", data_id) + bytes(secured) + struct.pack(">I", freshness_value)
+def authenticator_data(data_id: int, secured: bytes, freshness_value: int,
+                       freshness_bits: int = FRESHNESS_BITS) -> bytes:
+    """The bytes the MAC covers: Data ID (16 bit), the secured bytes, the full FV
+    (``freshness_bits``, a multiple of 8: 32 for the request, 64 for the frame streams),
+    big-endian: cantools' ``compute_authenticator`` layout."""
+    maximum = (1 << freshness_bits) - 1
+    if not 0 <= freshness_value <= maximum:
+        raise ValueError(f"a freshness value is 0..{maximum}, got {freshness_value}")
+    return (struct.pack(">H", data_id) + bytes(secured)
+            + freshness_value.to_bytes(freshness_bits // 8, "big"))
 
 
-def authenticator(key: SecOcKey, data_id: int, secured: bytes, freshness_value: int) -> int:
-    """The truncated authenticator as the value of the DBC signal ``RequestAuthenticator``.
+def authenticator(key: SecOcKey, data_id: int, secured: bytes, freshness_value: int,
+                  freshness_bits: int = FRESHNESS_BITS) -> int:
+    """The truncated authenticator as the value of an Intel (little-endian) 32-bit signal.
 
-    The signal is Intel (little-endian) in bytes 4..7, so the first CMAC byte is byte 4.
+    The first CMAC byte is the signal's first byte (byte 4 of the request and of the
+    authentication frames), so the wire carries the first 4 CMAC bytes in order.
     """
-    mac = key.cmac(authenticator_data(data_id, secured, freshness_value))
+    mac = key.cmac(authenticator_data(data_id, secured, freshness_value, freshness_bits))
     return int.from_bytes(mac[:AUTHENTICATOR_BYTES], "little")
+
+
+def freshness_candidates(latest: int, truncated: int, tx_bits: int, attempts: int,
+                         maximum: int, lower_bound: int = 0) -> tuple[list[int], int]:
+    """Full freshness values that a received truncated value ``truncated`` can stand for.
+
+    Returns the candidates newer than ``latest`` (and at least ``lower_bound``) whose
+    ``tx_bits`` least significant bits are ``truncated``, smallest first, at most ``attempts``
+    of them and none above ``maximum``; and the one older value with those bits just below
+    the first candidate (``< 1`` when there is none), used to tell a replay (*stale*) from a
+    forgery. One implementation for the request and the frame streams.
+    """
+    modulo = 1 << tx_bits
+    base = max(latest + 1, lower_bound)
+    first = base + (truncated % modulo - base) % modulo
+    candidates = [first + attempt * modulo for attempt in range(attempts)]
+    return [value for value in candidates if value <= maximum], first - modulo
 
 
 class RequestSender:
@@ -226,19 +248,15 @@ class RequestVerifier:
     def _verdict(self, data: bytes, request: SupervisorRequest) -> Verdict:
         data_id = self._profile.data_id(request.counter)
         secured = data[_SECURED_BYTES]
-        latest = self.latest_freshness_value
-        low = request.freshness_value % _TX_MODULO
-        first = latest - latest % _TX_MODULO + low
-        if first <= latest:
-            first += _TX_MODULO
-        for attempt in range(self._attempts):
-            candidate = first + attempt * _TX_MODULO
-            if candidate > MAXIMUM_FRESHNESS_VALUE:
-                break
+        candidates, older = freshness_candidates(
+            self.latest_freshness_value, request.freshness_value, FRESHNESS_TX_BITS,
+            self._attempts, MAXIMUM_FRESHNESS_VALUE,
+        )
+        for candidate in candidates:
             if self._matches(data_id, secured, candidate, request.authenticator):
                 self.latest_freshness_value = candidate
                 return Verdict.ACCEPTED
-        older = first - _TX_MODULO  # the one value in [latest - 255, latest] with these bits
+        # older: the one value in [latest - 255, latest] with these bits
         if older >= 1 and self._matches(data_id, secured, older, request.authenticator):
             return Verdict.STALE
         return Verdict.FORGED
