@@ -8,10 +8,15 @@ bits subject to stuffing for an 11-bit identifier (54 for 29 bits):
 
 Frames that follow the control rate are counted once per control period; every other periodic
 frame at its ``GenMsgCycleTime``. Event-driven frames (no cycle time) are listed without load.
+
+The optional SecOC authentication frames (``SensorAuthentication``, ``CommandAuthentication``:
+:mod:`pneusus_hil.can.secoc`) count only for the streams that are authenticated: the default
+configuration is without them, and the report adds the load of every combination.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -49,6 +54,8 @@ class FrameLoad:
     worst_case_bits: int
     period_s: float | None
     """``None`` for event-driven frames."""
+    authenticates: str | None = None
+    """For an optional authentication frame: the name of the frame it authenticates."""
 
     @property
     def rate_hz(self) -> float:
@@ -91,12 +98,23 @@ class BusBudget:
 
 
 def budget(specs: Iterable[MessageSpec],
-           control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ) -> BusBudget:
-    """The worst-case budget of ``specs`` with control-rate frames at ``control_rate_hz``."""
+           control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
+           authenticated: Iterable[type] = ()) -> BusBudget:
+    """The worst-case budget of ``specs`` with control-rate frames at ``control_rate_hz``.
+
+    ``authenticated``: the frame types whose stream is authenticated; their authentication
+    frames count, every other authentication frame is left out (default: none, the default
+    configuration).
+    """
     if not control_rate_hz > 0:
         raise ValueError(f"the control rate must be positive, got {control_rate_hz}")
+    specs = tuple(specs)
+    names = {spec.frame_type: spec.name for spec in specs}
+    secured = set(authenticated)
     frames = []
     for spec in specs:
+        if spec.authenticates is not None and spec.authenticates not in secured:
+            continue
         period_s = 1.0 / control_rate_hz if spec.follows_control_rate else spec.cycle_time_s
         frames.append(FrameLoad(
             name=spec.name,
@@ -108,8 +126,17 @@ def budget(specs: Iterable[MessageSpec],
                                     worst_case=False),
             worst_case_bits=frame_bits(spec.length_bytes, extended_id=spec.is_extended_id),
             period_s=period_s,
+            authenticates=None if spec.authenticates is None else names.get(
+                spec.authenticates, spec.authenticates.__name__),
         ))
     return BusBudget(control_rate_hz, tuple(frames))
+
+
+def authentication_options(specs: Iterable[MessageSpec]) -> list[tuple[type, ...]]:
+    """Every non-empty combination of authenticated streams the DBC offers, smallest first."""
+    streams = [spec.authenticates for spec in specs if spec.authenticates is not None]
+    return [combination for size in range(1, len(streams) + 1)
+            for combination in itertools.combinations(streams, size)]
 
 
 def format_report(specs: Iterable[MessageSpec], control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
@@ -117,6 +144,8 @@ def format_report(specs: Iterable[MessageSpec], control_rate_hz: float = DEFAULT
     """The text of ``pneusus-hil dbc-report``."""
     specs = tuple(specs)
     result = budget(specs, control_rate_hz)
+    options = authentication_options(specs)
+    everything = budget(specs, control_rate_hz, [spec.frame_type for spec in specs])
     low, high = REPORT_BITRATES_BIT_S
     lines = [
         f"CAN bus budget of {source}: classic CAN, worst-case bit stuffing, "
@@ -125,11 +154,12 @@ def format_report(specs: Iterable[MessageSpec], control_rate_hz: float = DEFAULT
         f"{'frame':<22}{'id':>7}{'bytes':>6}{'E2E':>5}{'bits':>6}{'worst':>7}{'period ms':>11}"
         f"{'rate Hz':>9}{'bit/s':>9}{'% 500k':>8}{'% 1M':>7}",
     ]
-    for frame in result.frames:
+    for frame in everything.frames:
         period = "event" if frame.period_s is None else f"{frame.period_s * 1000:.3f}"
+        protection = "MAC" if frame.authenticates else "P2" if frame.e2e_protected else "-"
         lines.append(
             f"{frame.name:<22}{frame.arbitration_id:>#7x}{frame.length_bytes:>6}"
-            f"{'P2' if frame.e2e_protected else '-':>5}{frame.nominal_bits:>6}"
+            f"{protection:>5}{frame.nominal_bits:>6}"
             f"{frame.worst_case_bits:>7}{period:>11}{frame.rate_hz:>9.1f}"
             f"{frame.bits_per_s:>9.0f}{100 * frame.share(low):>8.2f}{100 * frame.share(high):>7.2f}"
         )
@@ -138,6 +168,8 @@ def format_report(specs: Iterable[MessageSpec], control_rate_hz: float = DEFAULT
         f"{result.total_bits_per_s:>9.0f}{100 * result.load(low):>8.2f}"
         f"{100 * result.load(high):>7.2f}"
     )
+    if options:
+        lines.append("(total: without the MAC frames, the default; with them below)")
     lines.append("")
     for bitrate in REPORT_BITRATES_BIT_S:
         load = result.load(bitrate)
@@ -152,6 +184,20 @@ def format_report(specs: Iterable[MessageSpec], control_rate_hz: float = DEFAULT
             f"highest control rate under {100 * LOAD_LIMIT:.0f} % load at "
             f"{_bitrate_text(bitrate)}: {result.max_control_rate_hz(bitrate)} Hz"
         )
+    if options:
+        lines.append("")
+        lines.append("with authenticated streams ([security] authenticate_sensor_frames / "
+                     "authenticate_valve_commands):")
+        for option in options:
+            secured = budget(specs, control_rate_hz, option)
+            added = [frame.name for frame in secured.frames if frame.authenticates]
+            lines.append(f"  + {' + '.join(added)}: {secured.total_bits_per_s:.0f} bit/s, "
+                         f"{_shares(secured)}")
+            highest = ", ".join(
+                f"{secured.max_control_rate_hz(bitrate)} Hz at {_bitrate_text(bitrate)}"
+                for bitrate in REPORT_BITRATES_BIT_S
+            )
+            lines.append(f"    highest control rate under {100 * LOAD_LIMIT:.0f} % load: {highest}")
     lines.append("")
     lines.append("configured control rates:")
     for rate in CONFIGURED_CONTROL_RATES_HZ:
@@ -162,7 +208,20 @@ def format_report(specs: Iterable[MessageSpec], control_rate_hz: float = DEFAULT
             for bitrate in REPORT_BITRATES_BIT_S
         )
         lines.append(f"  {rate:>6g} Hz: {shares}")
+    if options:
+        lines.append("configured control rates, every stream authenticated:")
+        for rate in CONFIGURED_CONTROL_RATES_HZ:
+            secured = budget(specs, rate, options[-1])
+            lines.append(f"  {rate:>6g} Hz: {_shares(secured)}")
     return "\n".join(lines)
+
+
+def _shares(result: BusBudget) -> str:
+    return ", ".join(
+        f"{100 * result.load(bitrate):.2f} % at {_bitrate_text(bitrate)}"
+        + ("" if result.load(bitrate) <= LOAD_LIMIT else " (over budget)")
+        for bitrate in REPORT_BITRATES_BIT_S
+    )
 
 
 def _bitrate_text(bitrate_bit_s: int) -> str:

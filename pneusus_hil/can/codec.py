@@ -28,11 +28,13 @@ from cantools.database.can.signal import Signal
 from pneusus_hil.can import e2e
 from pneusus_hil.can.frames import (
     AdaptationFrame,
+    CommandAuthenticationFrame,
     ControllerSelection,
     DaemonState,
     FaultFlag,
     Frame,
     ReceiveDiagnosticsFrame,
+    SensorAuthenticationFrame,
     SensorFrame,
     StatusFrame,
     SupervisorRequest,
@@ -90,6 +92,9 @@ class MessageSpec:
     """Sent once per control period (``ControlRateFrame = Yes``); the DBC period is the default."""
     e2e: e2e.Profile2 | None
     senders: tuple[str, ...]
+    authenticates: type | None = None
+    """For an optional SecOC authentication frame: the frame type it authenticates (it is
+    sent right after that frame, at the same rate); ``None`` for every other frame."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +116,7 @@ class _Binding:
     crc_signal: str | None
     counter_signal: str | None
     fields: tuple[_Field, ...]
+    authenticates: type | None = None
 
 
 _FAULT_SIGNALS: tuple[tuple[str, FaultFlag], ...] = (
@@ -163,6 +169,14 @@ _BINDINGS: tuple[_Binding, ...] = (
         _Field("range_failure_count", "RxDiagRangeFailureCount", "integer"),
         _Field("unknown_id_count", "RxDiagUnknownIdCount", "integer"),
     )),
+    _Binding("SensorAuthentication", SensorAuthenticationFrame, None, None, (
+        _Field("freshness_value", "SensorAuthFreshnessValue", "integer"),
+        _Field("authenticator", "SensorAuthAuthenticator", "integer"),
+    ), authenticates=SensorFrame),
+    _Binding("CommandAuthentication", CommandAuthenticationFrame, None, None, (
+        _Field("freshness_value", "CommandAuthFreshnessValue", "integer"),
+        _Field("authenticator", "CommandAuthAuthenticator", "integer"),
+    ), authenticates=ValveCommandFrame),
 )
 
 
@@ -217,6 +231,29 @@ class Codec:
         """The message with this identifier, or ``None`` when the DBC has none."""
         frame_type = self._by_id.get((arbitration_id, is_extended_id))
         return None if frame_type is None else self._specs[frame_type]
+
+    def can_filters(self, frame_types: Iterable[type]) -> list[dict[str, int | bool]]:
+        """python-can ``can_filters`` that pass exactly the identifiers of ``frame_types``.
+
+        One exact-match filter per message (``can_mask`` 0x7FF for 11-bit identifiers,
+        0x1FFFFFFF for 29-bit ones, ``extended`` set), in DBC order; see
+        :meth:`can.BusABC.set_filters`. An empty selection raises (an empty python-can filter
+        list would pass every frame).
+        """
+        wanted = set(frame_types)
+        filters: list[dict[str, int | bool]] = []
+        for spec in self.specs:
+            if spec.frame_type in wanted:
+                wanted.discard(spec.frame_type)
+                mask = 0x1FFFFFFF if spec.is_extended_id else 0x7FF
+                filters.append({"can_id": spec.arbitration_id, "can_mask": mask,
+                                "extended": spec.is_extended_id})
+        if wanted:
+            names = ", ".join(sorted(frame_type.__name__ for frame_type in wanted))
+            raise CodecError(f"not frame types of the pneusus DBC: {names}")
+        if not filters:
+            raise CodecError("a receive filter needs at least one frame type")
+        return filters
 
     def encode(self, frame: Frame) -> bytes:
         """Encode ``frame`` strictly (range-checked) and apply E2E Profile 2 where the DBC says."""
@@ -366,13 +403,13 @@ class Codec:
         unit_text = f" {unit}" if unit else ""
         if signal.minimum is not None and value < signal.minimum:
             raise SignalRangeError(
-                f"{owner_name}.{field} = {value:g}{unit_text} is below the minimum "
-                f"{signal.minimum:g}{unit_text} {where}"
+                f"{owner_name}.{field} = {_text(value)}{unit_text} is below the minimum "
+                f"{_text(signal.minimum)}{unit_text} {where}"
             )
         if signal.maximum is not None and value > signal.maximum:
             raise SignalRangeError(
-                f"{owner_name}.{field} = {value:g}{unit_text} is above the maximum "
-                f"{signal.maximum:g}{unit_text} {where}"
+                f"{owner_name}.{field} = {_text(value)}{unit_text} is above the maximum "
+                f"{_text(signal.maximum)}{unit_text} {where}"
             )
         if signal.scale == 1 and signal.offset == 0 and isinstance(value, float):
             if not value.is_integer():
@@ -419,7 +456,16 @@ def _spec_of(message: DbcMessage, binding: _Binding, source: str) -> MessageSpec
         follows_control_rate=control_rate in (1, "Yes"),
         e2e=protection,
         senders=tuple(message.senders),
+        authenticates=binding.authenticates,
     )
+
+
+def _text(value: float) -> str:
+    """A value for an error message: whole numbers in full (32-bit fields), others as %g."""
+    if isinstance(value, int) or (math.isfinite(value) and float(value).is_integer()
+                                  and abs(value) < 1e15):
+        return str(int(value))
+    return f"{value:g}"
 
 
 def _check_raw(signal: Signal, raw_value: float, message_name: str) -> None:

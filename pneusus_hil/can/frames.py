@@ -164,6 +164,36 @@ class ReceiveDiagnosticsFrame:
         )
 
 
+@dataclass(frozen=True)
+class SensorAuthenticationFrame:
+    """SecOC authentication of the CornerSensor frame sent just before it (optional).
+
+    Layout and freshness: :mod:`pneusus_hil.can.secoc` (frame streams).
+    """
+
+    freshness_value: int
+    """The 32 least significant bits of the 64-bit freshness value."""
+    authenticator: int
+    """The CMAC-AES-128 truncated to 32 bits, as the value of the Intel signal (first CMAC
+    byte in byte 4)."""
+
+
+@dataclass(frozen=True)
+class CommandAuthenticationFrame:
+    """SecOC authentication of the ValveCommand frame sent just before it (optional).
+
+    Layout and freshness: :mod:`pneusus_hil.can.secoc` (frame streams).
+    """
+
+    freshness_value: int
+    """The 32 least significant bits of the 64-bit freshness value."""
+    authenticator: int
+    """The CMAC-AES-128 truncated to 32 bits (first CMAC byte in byte 4)."""
+
+
+AuthenticationFrame = SensorAuthenticationFrame | CommandAuthenticationFrame
+"""An authentication frame of one of the two secured streams."""
+
 Frame = (
     SensorFrame
     | ValveCommandFrame
@@ -171,6 +201,8 @@ Frame = (
     | StatusFrame
     | AdaptationFrame
     | ReceiveDiagnosticsFrame
+    | SensorAuthenticationFrame
+    | CommandAuthenticationFrame
 )
 """Any frame of the pneusus CAN matrix."""
 
@@ -181,6 +213,8 @@ FRAME_TYPES: tuple[type, ...] = (
     StatusFrame,
     AdaptationFrame,
     ReceiveDiagnosticsFrame,
+    SensorAuthenticationFrame,
+    CommandAuthenticationFrame,
 )
 
 

@@ -8,6 +8,7 @@ import pytest
 
 from pneusus_hil.can.bus_budget import budget, format_report, frame_bits
 from pneusus_hil.can.codec import Codec
+from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
 from pneusus_hil.cli import dbc_report
 
 
@@ -48,6 +49,34 @@ def test_report_lists_every_frame_and_the_totals(codec: Codec) -> None:
     assert "highest control rate under 50 % load at 500 kbit/s: 865 Hz" in text
     assert "highest control rate under 50 % load at 1 Mbit/s: 1791 Hz" in text
     assert "1000 Hz: 57.24 % at 500 kbit/s (over budget)" in text
+
+
+def test_authentication_frames_count_only_for_the_authenticated_streams(codec: Codec) -> None:
+    default = budget(codec.specs, 500.0)
+    assert "SensorAuthentication" not in {frame.name for frame in default.frames}
+    sensor = budget(codec.specs, 500.0, [SensorFrame])
+    both = budget(codec.specs, 500.0, [SensorFrame, ValveCommandFrame])
+    assert sensor.total_bits_per_s == default.total_bits_per_s + 135 * 500
+    assert both.total_bits_per_s == default.total_bits_per_s + 2 * 135 * 500
+    assert sensor.load(500_000) == pytest.approx(0.4374)  # fits the 50 % budget at 500 Hz
+    assert both.load(500_000) == pytest.approx(0.5724) and both.load(500_000) > 0.5
+    assert both.load(1_000_000) == pytest.approx(0.2862)
+    assert both.max_control_rate_hz(500_000) == 432
+    assert both.max_control_rate_hz(1_000_000) == 895
+
+
+def test_report_lists_the_authentication_frames_and_the_load_with_and_without(
+    codec: Codec,
+) -> None:
+    text = format_report(codec.specs, 500.0)
+    assert "SensorAuthentication    0x101     8  MAC" in text
+    assert "CommandAuthentication   0x111     8  MAC" in text
+    assert "load at 500 kbit/s: 30.24 % (within the 50 % budget)" in text  # without
+    assert ("+ SensorAuthentication: 218700 bit/s, 43.74 % at 500 kbit/s, 21.87 % at 1 Mbit/s"
+            in text)
+    assert ("+ SensorAuthentication + CommandAuthentication: 286200 bit/s, 57.24 % at "
+            "500 kbit/s (over budget), 28.62 % at 1 Mbit/s") in text
+    assert "highest control rate under 50 % load: 432 Hz at 500 kbit/s, 895 Hz at 1 Mbit/s" in text
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -19,10 +19,12 @@ from pneusus_hil.can.codec import Codec, FramePacker, SignalRangeError
 from pneusus_hil.can.frames import (
     FRAME_TYPES,
     AdaptationFrame,
+    CommandAuthenticationFrame,
     ControllerSelection,
     DaemonState,
     FaultFlag,
     ReceiveDiagnosticsFrame,
+    SensorAuthenticationFrame,
     SensorFrame,
     StatusFrame,
     SupervisorRequest,
@@ -57,6 +59,9 @@ GOLDEN = [
     (ReceiveDiagnosticsFrame(0, 0, 0, 0, 0, 0, 0, 0), "00 00 00 00 00 00 00 00"),
     (ReceiveDiagnosticsFrame(1, 2, 3, 4, 5, 6, 7, 8), "01 02 03 04 05 06 07 08"),
     (ReceiveDiagnosticsFrame(255, 0, 255, 0, 255, 0, 255, 0), "FF 00 FF 00 FF 00 FF 00"),
+    (SensorAuthenticationFrame(0x04030201, 0xDEADBEEF), "01 02 03 04 EF BE AD DE"),
+    (SensorAuthenticationFrame(0, 0), "00 00 00 00 00 00 00 00"),
+    (CommandAuthenticationFrame(0xFFFFFFFF, 0x00000001), "FF FF FF FF 01 00 00 00"),
 ]
 
 
@@ -135,6 +140,8 @@ def test_out_of_range_encode_names_field_signal_bound_and_value(codec: Codec) ->
     (ValveCommandFrame(0.0, C.PPF, 4), "daemon_state = 4: not one of INIT"),
     (SupervisorRequest(1, C.PPF), "enable_requested = 1: must be True or False"),
     (ReceiveDiagnosticsFrame(256, 0, 0, 0, 0, 0, 0, 0), "timeout_count = 256 is above the max"),
+    (SensorAuthenticationFrame(2**32, 0), "freshness_value = 4294967296 is above the maximum"),
+    (CommandAuthenticationFrame(0, -1), "authenticator = -1 is below the minimum 0"),
 ])
 def test_out_of_range_values_are_rejected(codec: Codec, frame: object, text: str) -> None:
     with pytest.raises(SignalRangeError, match="DBC signal") as error:

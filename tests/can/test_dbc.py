@@ -10,7 +10,12 @@ import cantools
 import pytest
 
 from pneusus_hil.can.codec import Codec
-from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
+from pneusus_hil.can.frames import (
+    CommandAuthenticationFrame,
+    SensorAuthenticationFrame,
+    SensorFrame,
+    ValveCommandFrame,
+)
 
 EXPECTED_FRAMES = {
     "CornerSensor": 0x100,
@@ -19,6 +24,8 @@ EXPECTED_FRAMES = {
     "ControllerStatus": 0x300,
     "ControllerAdaptation": 0x310,
     "ReceiveDiagnostics": 0x320,
+    "SensorAuthentication": 0x101,
+    "CommandAuthentication": 0x111,
 }
 ENUM_SIGNALS = {
     "CommandDaemonState", "CommandController", "RequestEnable", "RequestController",
@@ -99,14 +106,30 @@ def test_e2e_layout_and_unique_data_ids(codec: Codec) -> None:
         seen |= set(spec.e2e.data_id_list)
 
 
+CONTROL_FRAMES = (SensorFrame, SensorAuthenticationFrame, ValveCommandFrame,
+                  CommandAuthenticationFrame)
+
+
 def test_control_relevant_frames_are_high_priority_and_at_the_control_rate(codec: Codec) -> None:
-    sensor, command = codec.spec(SensorFrame), codec.spec(ValveCommandFrame)
-    others = [s for s in codec.specs if s.frame_type not in (SensorFrame, ValveCommandFrame)]
-    assert max(sensor.arbitration_id, command.arbitration_id) < min(
-        s.arbitration_id for s in others)
-    assert sensor.follows_control_rate and command.follows_control_rate
-    assert sensor.cycle_time_s == command.cycle_time_s == 0.002
+    control = [codec.spec(frame_type) for frame_type in CONTROL_FRAMES]
+    others = [s for s in codec.specs if s.frame_type not in CONTROL_FRAMES]
+    assert max(s.arbitration_id for s in control) < min(s.arbitration_id for s in others)
+    assert all(s.follows_control_rate and s.cycle_time_s == 0.002 for s in control)
     assert not any(s.follows_control_rate for s in others)
+
+
+def test_each_authentication_frame_follows_its_data_frame_in_priority(codec: Codec) -> None:
+    """On a real bus a node queues data and MAC frame together; the lower identifier (the data
+    frame) wins arbitration, so the MAC frame arrives after it, before the next stream's."""
+    secured = {spec.authenticates: spec for spec in codec.specs if spec.authenticates}
+    assert set(secured) == {SensorFrame, ValveCommandFrame}
+    for data_type, authentication in secured.items():
+        data = codec.spec(data_type)
+        assert authentication.arbitration_id == data.arbitration_id + 1
+        assert authentication.senders == data.senders
+        assert authentication.e2e is None  # the MAC protects it
+    assert codec.spec(SensorAuthenticationFrame).authenticates is SensorFrame
+    assert codec.spec(CommandAuthenticationFrame).authenticates is ValveCommandFrame
 
 
 def test_a_broken_dbc_is_a_config_error(tmp_path: Path) -> None:
