@@ -33,7 +33,7 @@ from pathlib import Path
 
 from plant_emulator.core import EmulatorCore
 from pneusus_hil.can.codec import Codec, FramePacker
-from pneusus_hil.can.frames import DaemonState, ValveCommandFrame
+from pneusus_hil.can.frames import CommandAuthenticationFrame, DaemonState, ValveCommandFrame
 from pneusus_hil.can.transport import TransportConfig, open_bus
 from pneusus_hil.sim.scenario import paper_scenario
 
@@ -73,10 +73,10 @@ def rss_kib(pid: int) -> int:
     return 0
 
 
-def start_broker() -> tuple[subprocess.Popen[str], int]:
+def start_broker(options: list[str]) -> tuple[subprocess.Popen[str], int]:
     """The broker as its own process on a free port; returns it and the port."""
     broker = subprocess.Popen(
-        [sys.executable, "-m", "pneusus_hil.can.loopback", "--port", "0"],
+        [sys.executable, "-m", "pneusus_hil.can.loopback", "--port", "0", *options],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     assert broker.stdout is not None
@@ -95,7 +95,12 @@ def main() -> int:
     parser.add_argument("--sensor-share", type=float, default=0.5,
                         help="share of flood frames on the sensor identifier (default 0.5)")
     parser.add_argument("--daemon-bus", default="",
-                        help="extra TOML lines for the daemon's [bus] table")
+                        help="extra TOML lines for the daemon's [bus] table, e.g. "
+                             "'receive_filter = false'")
+    parser.add_argument("--broker", default="",
+                        help="options of the broker process, e.g. '--max-frames-per-s 4504'")
+    parser.add_argument("--no-plant-filter", action="store_true",
+                        help="the plant receives every frame (default: only valve commands)")
     parser.add_argument("--label", default="", help="a label for the JSON result")
     parser.add_argument("--out", type=Path, default=Path("out/benchmarks"))
     arguments = parser.parse_args()
@@ -103,7 +108,7 @@ def main() -> int:
     codec = Codec.from_dbc()
     sensor_id = codec.spec_for_id(0x100)
     assert sensor_id is not None
-    broker, port = start_broker()
+    broker, port = start_broker(arguments.broker.split())
     config = arguments.out / "flood_daemon.toml"
     config.write_text(
         f'[bus]\ninterface = "loopback"\nport = {port}\n{arguments.daemon_bus}\n'
@@ -134,6 +139,8 @@ def main() -> int:
     result["broker"] = broker_out.strip()
     result["label"] = arguments.label
     result["sensor_share"] = arguments.sensor_share
+    result["options"] = {"daemon_bus": arguments.daemon_bus, "broker": arguments.broker,
+                         "plant_filter": not arguments.no_plant_filter}
     (arguments.out / "flood.json").write_text(json.dumps(result, indent=2) + "\n")
     print(f"flood benchmark{' (' + arguments.label + ')' if arguments.label else ''}: "
           f"{arguments.rate_hz:g} Hz, flood {arguments.flood_s:g} s, "
@@ -163,7 +170,9 @@ def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid
     period_s = 1.0 / rate_hz
     total_s = arguments.before_s + arguments.flood_s + arguments.after_s
     core = EmulatorCore(paper_scenario(), period_s, codec, duration_s=total_s + 60.0)
-    bus = open_bus(TransportConfig(interface="loopback", port=port))
+    receive = None if arguments.no_plant_filter else (ValveCommandFrame,
+                                                       CommandAuthenticationFrame)
+    bus = open_bus(TransportConfig(interface="loopback", port=port, receive_frames=receive))
     command_id = codec.spec(ValveCommandFrame).arbitration_id
     # Warm-up: until the daemon answers ACTIVE (at most 20 s), not counted.
     origin = time.monotonic()  # the monitor's time base

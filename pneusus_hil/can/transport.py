@@ -12,20 +12,43 @@ Interfaces:
 
 An interface that cannot be opened raises :class:`~pneusus_hil.errors.InterfaceUnavailableError`
 whose one-line message names the interface and the fix.
+
+Receive filtering: a node receives only the frames it consumes when its config names them
+(:attr:`TransportConfig.receive_frames`, resolved in the DBC :attr:`TransportConfig.dbc_path`)
+or :func:`open_bus` is given ``can_filters`` (:meth:`pneusus_hil.can.codec.Codec.can_filters`).
+Where the filter acts, per interface (python-can 4.6, python-can-remote 0.3):
+
+* ``socketcan``: in the kernel (``CAN_RAW_FILTER``): other frames never reach the process;
+* ``loopback``: in the broker. python-can-remote's client ignores filters itself (its ``recv``
+  bypasses python-can's software filter, and ``set_filters`` after opening does nothing); it
+  sends the ``can_filters`` it was opened with to the server, and the
+  :class:`~pneusus_hil.can.loopback.LoopbackBroker` drops every other frame before it queues
+  it for this client, so a flood on other identifiers never reaches its socket;
+* ``udp_multicast`` and ``virtual``: python-can's software filter in ``recv`` (the process
+  still reads every datagram or queued frame, but the loop never sees them).
+
+The daemon's ``[bus]`` table turns the filter on by default (``receive_filter = true``) with the
+frames it consumes (:data:`pneusus_hil.daemon.config.DAEMON_RECEIVES`), so ``pneusus-hil run``
+filters without any change to its loop.
 """
 
 from __future__ import annotations
 
 import ipaddress
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import can
 
 from pneusus_hil import config as config_helpers
+from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
 from pneusus_hil.errors import ConfigError, InterfaceUnavailableError
+
+CanFilters = Sequence[Mapping[str, int | bool]]
+"""python-can ``can_filters``: dicts of ``can_id``, ``can_mask`` and optionally ``extended``."""
 
 INTERFACES: tuple[str, ...] = ("socketcan", "udp_multicast", "loopback", "virtual")
 BITRATES_BIT_S: tuple[int, ...] = (125_000, 250_000, 500_000, 1_000_000)
@@ -55,6 +78,12 @@ class TransportConfig:
     bitrate_bit_s: int = 500_000
     """Nominal bitrate; set on a real device with ``ip link``, used for the bus budget."""
     receive_own_messages: bool = False
+    receive_frames: tuple[type, ...] | None = None
+    """Frame types this node consumes; :func:`open_bus` filters on their identifiers (see
+    the module docstring). ``None``: every frame."""
+    dbc_path: Path | None = None
+    """The CAN matrix that gives ``receive_frames`` their identifiers (``None``: the shipped
+    one)."""
 
     def __post_init__(self) -> None:
         config_helpers.choice(self.interface, "can.interface", INTERFACES)
@@ -72,6 +101,9 @@ class TransportConfig:
             raise ConfigError("can.channel", channel, "a loopback host (127.0.0.1, ::1, localhost)")
         if self.interface == "virtual" and not channel:
             raise ConfigError("can.channel", channel, "a non-empty channel name")
+        if self.receive_frames is not None and not self.receive_frames:
+            raise ConfigError("can.receive_frames", self.receive_frames,
+                              "at least one frame type, or None for every frame")
 
     @property
     def resolved_channel(self) -> str:
@@ -89,12 +121,24 @@ class TransportConfig:
         port = self.resolved_port
         return f"{self.interface} {self.resolved_channel}" + (f":{port}" if port else "")
 
+    def can_filters(self) -> list[dict[str, int | bool]] | None:
+        """The python-can filters of :attr:`receive_frames` (``None``: no filter)."""
+        if self.receive_frames is None:
+            return None
+        return Codec.from_dbc(self.dbc_path or DEFAULT_DBC_PATH).can_filters(self.receive_frames)
+
     @classmethod
     def from_table(cls, table: Mapping[str, Any], prefix: str = "can.",
-                   source: str | None = None) -> TransportConfig:
+                   source: str | None = None, receive_frames: tuple[type, ...] | None = None,
+                   dbc_path: Path | None = None) -> TransportConfig:
         """Build from a TOML table (``interface``, ``channel``, ``port``, ``bitrate_bit_s``,
-        ``receive_own_messages``); errors name the file, field and value."""
-        known = ("interface", "channel", "port", "bitrate_bit_s", "receive_own_messages")
+        ``receive_own_messages``, ``receive_filter``); errors name the file, field and value.
+
+        ``receive_frames``: the frames the node consumes, filtered on unless the table says
+        ``receive_filter = false``; ``dbc_path`` gives their identifiers.
+        """
+        known = ("interface", "channel", "port", "bitrate_bit_s", "receive_own_messages",
+                 "receive_filter")
         config_helpers.reject_unknown_keys(table, known, prefix, source)
         arguments: dict[str, Any] = {}
         if "interface" in table:
@@ -115,6 +159,11 @@ class TransportConfig:
         if "receive_own_messages" in table:
             arguments["receive_own_messages"] = config_helpers.boolean(
                 table["receive_own_messages"], f"{prefix}receive_own_messages", source)
+        receive_filter = config_helpers.boolean(
+            table.get("receive_filter", True), f"{prefix}receive_filter", source)
+        if receive_filter and receive_frames is not None:
+            arguments["receive_frames"] = tuple(receive_frames)
+            arguments["dbc_path"] = dbc_path
         try:
             return cls(**arguments)
         except ConfigError as error:
@@ -122,15 +171,21 @@ class TransportConfig:
             raise ConfigError(field, error.value, error.allowed, source) from None
 
 
-def open_bus(config: TransportConfig) -> can.BusABC:
-    """Open the bus ``config`` describes; :class:`InterfaceUnavailableError` if it cannot."""
+def open_bus(config: TransportConfig, can_filters: CanFilters | None = None) -> can.BusABC:
+    """Open the bus ``config`` describes; :class:`InterfaceUnavailableError` if it cannot.
+
+    ``can_filters`` (python-can filters, e.g. from
+    :meth:`~pneusus_hil.can.codec.Codec.can_filters`) take the place of the config's
+    :attr:`~TransportConfig.receive_frames`; where they act is in the module docstring.
+    """
     opener = {
         "socketcan": _open_socketcan,
         "udp_multicast": _open_udp_multicast,
         "loopback": _open_loopback,
         "virtual": _open_virtual,
     }[config.interface]
-    return opener(config)
+    filters = can_filters if can_filters is not None else config.can_filters()
+    return opener(config, [dict(item) for item in filters] if filters else None)
 
 
 def socketcan_fix(channel: str, bitrate_bit_s: int) -> str:
@@ -142,11 +197,11 @@ def socketcan_fix(channel: str, bitrate_bit_s: int) -> str:
             f"&& sudo ip link set up {channel}")
 
 
-def _open_socketcan(config: TransportConfig) -> can.BusABC:
+def _open_socketcan(config: TransportConfig, filters: list[dict] | None) -> can.BusABC:
     channel = config.resolved_channel
     try:
         return can.Bus(interface="socketcan", channel=channel, fd=False,
-                       receive_own_messages=config.receive_own_messages)
+                       receive_own_messages=config.receive_own_messages, can_filters=filters)
     except (OSError, can.CanError) as error:
         raise InterfaceUnavailableError(
             f"socketcan interface {channel} cannot be opened ({_reason(error)}); "
@@ -155,12 +210,13 @@ def _open_socketcan(config: TransportConfig) -> can.BusABC:
         ) from None
 
 
-def _open_udp_multicast(config: TransportConfig) -> can.BusABC:
+def _open_udp_multicast(config: TransportConfig, filters: list[dict] | None) -> can.BusABC:
     group, port = config.resolved_channel, config.resolved_port
     try:
         # receive_own_messages is not passed: python-can refuses True, and the socket's
         # multicast loopback delivers own frames anyway.
-        return can.Bus(interface="udp_multicast", channel=group, port=port, hop_limit=1, fd=False)
+        return can.Bus(interface="udp_multicast", channel=group, port=port, hop_limit=1, fd=False,
+                       can_filters=filters)
     except (OSError, can.CanError, RuntimeError) as error:
         raise InterfaceUnavailableError(
             f"udp_multicast group {group} port {port} cannot be opened ({_reason(error)}); "
@@ -169,22 +225,24 @@ def _open_udp_multicast(config: TransportConfig) -> can.BusABC:
         ) from None
 
 
-def _open_loopback(config: TransportConfig) -> can.BusABC:
+def _open_loopback(config: TransportConfig, filters: list[dict] | None) -> can.BusABC:
     host, port = config.resolved_channel, config.resolved_port
     url = f"ws://{_url_host(host)}:{port}/"
     try:
-        return can.Bus(interface="remote", channel=url,
-                       receive_own_messages=config.receive_own_messages)
+        # The filters travel to the broker in the bus request and act there (module docstring).
+        bus = can.Bus(interface="remote", channel=url,
+                      receive_own_messages=config.receive_own_messages, can_filters=filters)
     except (OSError, can.CanError) as error:
         raise InterfaceUnavailableError(
             f"loopback CAN broker at {url} is not reachable ({_reason(error)}); "
             f"fix: start it with: python -m pneusus_hil.can.loopback --port {port}"
         ) from None
+    return bus
 
 
-def _open_virtual(config: TransportConfig) -> can.BusABC:
+def _open_virtual(config: TransportConfig, filters: list[dict] | None) -> can.BusABC:
     return can.Bus(interface="virtual", channel=config.resolved_channel,
-                   receive_own_messages=config.receive_own_messages)
+                   receive_own_messages=config.receive_own_messages, can_filters=filters)
 
 
 def _reason(error: BaseException) -> str:
