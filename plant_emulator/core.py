@@ -18,6 +18,14 @@ Hold rule: the latest valid command is held (zero-order hold); after more than
 the command of period j is held through periods j+1..j+3 and 0 V is applied from period j+4.
 Before the first valid command the valve is closed.
 
+Authenticated streams (optional; :mod:`pneusus_hil.can.secoc`,
+:mod:`plant_emulator.frame_security`): with a ``sensor_sender`` the loop sends
+:meth:`EmulatorCore.authenticate_sensor` (a SensorAuthentication frame) right after each
+sensor frame; with a ``command_verifier`` a
+ValveCommand frame only counts once the CommandAuthentication frame after it checks out
+(MAC, freshness): unauthenticated, forged and replayed commands never reach the valve or the
+receive monitor, and a failed authentication frame counts as an invalid command.
+
 The plant is a :class:`plant_emulator.stepper.PlantStepper`, the same as the offline loop's, so
 the recorded series has exactly the offline loop's columns and compares one to one with it.
 """
@@ -34,8 +42,15 @@ from plant_emulator.model import State
 from plant_emulator.scenario import PlantScenario
 from plant_emulator.stepper import PlantStepper
 from pneusus_hil.can.codec import Codec, CodecError
-from pneusus_hil.can.frames import DaemonState, SensorFrame, ValveCommandFrame
+from pneusus_hil.can.frames import (
+    AuthenticationFrame,
+    CommandAuthenticationFrame,
+    DaemonState,
+    SensorFrame,
+    ValveCommandFrame,
+)
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
+from pneusus_hil.can.secoc import StreamSender, StreamVerifier
 
 HOLD_PERIODS = 3
 """A valid command is held for at most this many further periods; then the valve closes."""
@@ -85,6 +100,8 @@ class EmulatorCore:
         faults: fault injection (default: the scenario's ``faults`` schedule, if any); its
             sensor faults act in :meth:`sensor_frame`, its valve faults in :meth:`advance`,
             its bus faults are applied by the loop that sends the frames.
+        sensor_sender: authenticates the sensor frames (``None``: E2E only, the default).
+        command_verifier: accept only authenticated commands (``None``: E2E only).
     """
 
     def __init__(
@@ -95,6 +112,8 @@ class EmulatorCore:
         noise: SensorNoise | None = None,
         duration_s: float | None = None,
         faults: FaultInjector | None = None,
+        sensor_sender: StreamSender | None = None,
+        command_verifier: StreamVerifier | None = None,
     ) -> None:
         self.stepper = PlantStepper(scenario, period_s, duration_s)
         self.scenario = scenario
@@ -109,6 +128,11 @@ class EmulatorCore:
         self.monitor = ReceiveMonitor(
             self.codec, [ValveCommandFrame], MonitorSettings(control_period_s=period_s)
         )
+        self.sensor_sender = sensor_sender
+        self.command_verifier = command_verifier
+        self._command_id = self.codec.spec(ValveCommandFrame).arbitration_id
+        self._command_authentication_id = self.codec.spec(
+            CommandAuthenticationFrame).arbitration_id
         self._limits = {
             name: self.codec.limits(SensorFrame, name)
             for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
@@ -186,6 +210,13 @@ class EmulatorCore:
             bellow_pressure_pa=self._clip("bellow_pressure_pa", pressure_pa),
         )
 
+    def authenticate_sensor(self, data: bytes | bytearray) -> AuthenticationFrame | None:
+        """The SensorAuthentication frame to send right after the sensor frame ``data`` (as
+        packed, 8 bytes); ``None`` when sensor frames are not authenticated."""
+        if self.sensor_sender is None:
+            return None
+        return self.sensor_sender.authenticate(data)
+
     def _clip(self, name: str, value: float) -> float:
         low, high = self._limits[name]
         if not math.isfinite(value):
@@ -214,8 +245,20 @@ class EmulatorCore:
 
         Returns the command if it is valid and becomes the command of the current period,
         else ``None`` (not a command, corrupted, repeated or out of order, or in lock-step an
-        answer to another sensor frame). Other identifiers are ignored.
+        answer to another sensor frame). Other identifiers are ignored. With a command
+        verifier a ValveCommand frame is only buffered, and the CommandAuthentication frame
+        after it returns the command if it authenticates it.
         """
+        if self.command_verifier is not None and not is_extended_id:
+            if arbitration_id == self._command_id:
+                self.command_verifier.on_data(data)  # unchecked until its authentication
+                return None
+            if arbitration_id == self._command_authentication_id:
+                authenticated = self._authenticated_command(data)
+                if authenticated is None:
+                    self.invalid_commands += 1
+                    return None
+                arbitration_id, data = self._command_id, authenticated
         spec = self.codec.spec_for_id(arbitration_id, is_extended_id)
         watched = spec is not None and spec.frame_type is ValveCommandFrame
         frame = self.monitor.on_frame(t_s, arbitration_id, data, is_extended_id=is_extended_id)
@@ -231,10 +274,23 @@ class EmulatorCore:
         self.latest_command = frame
         return frame
 
+    def _authenticated_command(self, data: bytes | bytearray) -> bytes | None:
+        """The command frame that the CommandAuthentication frame ``data`` vouches for."""
+        assert self.command_verifier is not None
+        try:
+            authentication = self.codec.decode(self._command_authentication_id, data)
+        except CodecError:
+            self.command_verifier.reject_malformed()
+            return None
+        assert isinstance(authentication, CommandAuthenticationFrame)
+        return self.command_verifier.verify(authentication.freshness_value,
+                                            authentication.authenticator)
+
     def on_command(self, t_s: float, frame: ValveCommandFrame) -> ValveCommandFrame | None:
         """:meth:`on_command_data` for a decoded frame (re-encoded with its own counter).
 
-        A frame that cannot be encoded (out of range, non-finite) is invalid.
+        A frame that cannot be encoded (out of range, non-finite) is invalid. With a command
+        verifier a decoded frame carries no authentication and is never accepted.
         """
         spec = self.codec.spec(ValveCommandFrame)
         try:

@@ -30,6 +30,11 @@ Data ID, babbling node) only in real time, where delayed and babbling frames are
 Lock-step refuses them (its daemon runs on frame time and would not see a lost frame as late).
 The pre-roll is free of bus faults.
 
+**Authenticated sensor frames** (the core's ``sensor_sender``): each sensor frame is followed by
+its SensorAuthentication frame; under bus faults the authentication frame shares the sensor
+frame's fate (dropped with it, delayed by the same amount, sent right after it), and babbling
+frames get none.
+
 :func:`write_results` writes the KPIs (JSON, NaN as null), the true-state series (CSV) and a
 run report (JSON) to an output directory.
 """
@@ -50,7 +55,7 @@ import can
 import numpy as np
 
 from plant_emulator.core import EmulatorCore
-from plant_emulator.faults import DeliveryQueue
+from plant_emulator.faults import Delivery, DeliveryQueue
 from pneusus_hil.can import e2e
 from pneusus_hil.can.codec import FramePacker
 from pneusus_hil.can.frames import ValveCommandFrame
@@ -275,16 +280,21 @@ def _new_report(core: EmulatorCore, mode: str) -> RunReport:
 
 def _publish(core: EmulatorCore, bus: can.BusABC, packer: FramePacker, report: RunReport,
              expect: bool, outbox: _Outbox | None = None) -> int:
-    """Send the sensor frame of the current state (through the bus faults when ``outbox`` is
-    given); return its E2E counter."""
+    """Send the sensor frame of the current state and, when sensor frames are authenticated,
+    its SensorAuthentication frame (through the bus faults when ``outbox`` is given); return
+    its E2E counter."""
     message = packer.pack(core.sensor_frame())
+    authentication = core.authenticate_sensor(message.data)
+    secured = None if authentication is None else packer.pack(authentication)
     counter = e2e.counter_of(message.data)
     if expect:
         core.expect_answer_to(counter)
     if outbox is None:
         bus.send(message)
+        if secured is not None:
+            bus.send(secured)
     else:
-        outbox.schedule(core, message)
+        outbox.schedule(core, message, secured)
         outbox.flush(bus)
     report.sensor_frames_sent += 1
     return counter
@@ -298,11 +308,21 @@ class _Outbox:
         self._clock = clock
         self._queue = DeliveryQueue()
 
-    def schedule(self, core: EmulatorCore, message: can.Message) -> None:
+    def schedule(self, core: EmulatorCore, message: can.Message,
+                 secured: can.Message | None = None) -> None:
+        """The period's frames: ``FaultInjector.period_frames``, with the authentication frame
+        ``secured`` right after each delivery of the sensor frame (none for babbling)."""
         faults = core.faults
         assert faults is not None
-        self._queue.push_period(self._clock(), faults.period_frames(
-            core.t_s, core.period_s, message.arbitration_id, bytes(message.data)))
+        frames: list[tuple[float, Delivery]] = []
+        for delivery in faults.transmit(core.t_s, message.arbitration_id, bytes(message.data)):
+            frames.append((delivery.delay_s, delivery))
+            if secured is not None:
+                frames.append((delivery.delay_s, Delivery(
+                    delivery.delay_s, secured.arbitration_id, bytes(secured.data))))
+        frames += [(at_s - core.t_s, delivery)
+                   for at_s, delivery in faults.babble(core.t_s, core.t_s + core.period_s)]
+        self._queue.push_period(self._clock(), frames)
 
     def next_due_s(self) -> float | None:
         return self._queue.next_due_s()

@@ -9,6 +9,9 @@ Schema (every table and field is optional; the defaults are shown)::
     port = <per interface>        # udp_multicast 43113, loopback 54701; 1..65535
     bitrate_bit_s = 500000        # 125000 | 250000 | 500000 | 1000000 (set on the device with
                                   # deploy/setup-can0.sh; used here for the bus budget)
+    receive_filter = true         # receive only the frames the daemon consumes
+                                  # (DAEMON_RECEIVES: sensor, its authentication, request); in
+                                  # the kernel on socketcan, in the broker on loopback
     [daemon]
     dbc = <the DBC shipped with pneusus-hil>
     rate_hz = 500                 # 200 | 500 | 1000
@@ -25,6 +28,15 @@ Schema (every table and field is optional; the defaults are shown)::
                                   # key: every supervisor request is rejected
     freshness_path = ""           # latest accepted freshness value; required with key_path
     verify_attempts = 4           # 1..256 freshness candidates per request (gap 256 each)
+    authenticate_sensor_frames = false   # accept a sensor frame only with its
+                                  # SensorAuthentication frame (MAC, freshness); needs key_path
+                                  # and frame_freshness_path. Costs 13.5 % of 500 kbit/s at
+                                  # 500 Hz (pneusus-hil dbc-report); the corner must send them
+    authenticate_valve_commands = false  # send a CommandAuthentication frame after every
+                                  # command (the corner verifies them); needs key_path. Both on
+                                  # at 500 Hz: 57 % of 500 kbit/s, over the 50 % budget: 1 Mbit/s
+    frame_freshness_path = ""     # lease of the latest accepted sensor freshness (rewritten at
+                                  # most once a second); required with authenticate_sensor_frames
     [estimator]                   # the model-based Kalman filter that runs (ModelBasedEstimator-
                                   # Settings, pneusus_hil.estimation.model_based); defaults: the
                                   # controllers' nominal model
@@ -53,6 +65,7 @@ from pathlib import Path
 from typing import Any
 
 from pneusus_hil import config as helpers
+from pneusus_hil.can.frames import SensorAuthenticationFrame, SensorFrame, SupervisorRequest
 from pneusus_hil.can.transport import TransportConfig
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.control.registry import CONTROLLER_NAMES
@@ -70,6 +83,8 @@ TABLES: tuple[str, ...] = (
 )
 MAXIMUM_VOLTAGE_LIMIT_V = 10.0
 MAXIMUM_RATE_LIMIT_V_S = 1e6
+DAEMON_RECEIVES: tuple[type, ...] = (SensorFrame, SensorAuthenticationFrame, SupervisorRequest)
+"""The frames the daemon consumes: its bus receives only these (``[bus] receive_filter``)."""
 
 
 @dataclass(frozen=True)
@@ -106,11 +121,19 @@ class SecuritySettings:
         key_path: the AES-128 key file (see :mod:`pneusus_hil.daemon.authentication`).
         freshness_path: where the latest accepted freshness value is kept across restarts.
         verify_attempts: freshness candidates tried per request (1..256).
+        authenticate_sensor_frames: accept sensor frames only with a valid
+            SensorAuthentication frame (:mod:`pneusus_hil.can.secoc`, frame streams).
+        authenticate_valve_commands: follow every valve command with its
+            CommandAuthentication frame.
+        frame_freshness_path: where the sensor stream's freshness lease is kept.
     """
 
     key_path: Path | None = None
     freshness_path: Path | None = None
     verify_attempts: int = 4
+    authenticate_sensor_frames: bool = False
+    authenticate_valve_commands: bool = False
+    frame_freshness_path: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -124,7 +147,9 @@ class LogSettings:
 class DaemonConfig:
     """Everything ``pneusus-hil run`` needs; ``source`` is the file it came from."""
 
-    bus: TransportConfig = field(default_factory=TransportConfig)
+    bus: TransportConfig = field(
+        default_factory=lambda: TransportConfig(receive_frames=DAEMON_RECEIVES))
+    """The daemon's bus: by default it receives only :data:`DAEMON_RECEIVES`."""
     daemon: DaemonSettings = field(default_factory=DaemonSettings)
     safety: SafetyGateSettings = field(default_factory=SafetyGateSettings)
     security: SecuritySettings = field(default_factory=SecuritySettings)
@@ -166,6 +191,7 @@ def daemon_config_from_mapping(
     helpers.reject_unknown_keys(values, TABLES, "", source)
     tables = {name: helpers.table(values.get(name, {}), name, source) for name in TABLES}
     directory = base if base is not None else Path.cwd()
+    daemon = _daemon(tables["daemon"], source, directory)
     estimator = ModelBasedEstimatorSettings.from_table(
         dict(tables["estimator"]), NominalModel(), "estimator.", source
     )
@@ -173,8 +199,9 @@ def daemon_config_from_mapping(
         dict(tables["validator"]), "validator.", source
     )
     return DaemonConfig(
-        bus=TransportConfig.from_table(tables["bus"], "bus.", source),
-        daemon=_daemon(tables["daemon"], source, directory),
+        bus=TransportConfig.from_table(tables["bus"], "bus.", source,
+                                       receive_frames=DAEMON_RECEIVES, dbc_path=daemon.dbc_path),
+        daemon=daemon,
         safety=_safety(tables["safety"], source),
         security=_security(tables["security"], source, directory),
         estimator=estimator,
@@ -224,7 +251,9 @@ def _safety(values: Mapping[str, Any], source: str | None) -> SafetyGateSettings
 
 
 def _security(values: Mapping[str, Any], source: str | None, directory: Path) -> SecuritySettings:
-    helpers.reject_unknown_keys(values, ("key_path", "freshness_path", "verify_attempts"),
+    helpers.reject_unknown_keys(values, ("key_path", "freshness_path", "verify_attempts",
+                                         "authenticate_sensor_frames",
+                                         "authenticate_valve_commands", "frame_freshness_path"),
                                 "security.", source)
     key_path = helpers.path_field(values, "key_path", "security.", source, directory)
     freshness_path = helpers.path_field(values, "freshness_path", "security.", source, directory)
@@ -237,8 +266,29 @@ def _security(values: Mapping[str, Any], source: str | None, directory: Path) ->
                           "must differ from security.key_path", source)
     attempts = helpers.integer(values.get("verify_attempts", 4), "security.verify_attempts",
                                low=1, high=256, source=source)
+    sensor, commands = (
+        helpers.boolean(values.get(name, False), f"security.{name}", source)
+        for name in ("authenticate_sensor_frames", "authenticate_valve_commands")
+    )
+    frame_path = helpers.path_field(values, "frame_freshness_path", "security.", source,
+                                    directory)
+    for name, enabled in (("authenticate_sensor_frames", sensor),
+                          ("authenticate_valve_commands", commands)):
+        if enabled and key_path is None:
+            raise ConfigError(f"security.{name}", True,
+                              "needs security.key_path (the key shared with the corner)", source)
+    if sensor and frame_path is None:
+        raise ConfigError("security.frame_freshness_path", values.get("frame_freshness_path", ""),
+                          "required with security.authenticate_sensor_frames (the sensor "
+                          "freshness survives a restart)", source)
+    if frame_path is not None and frame_path in (key_path, freshness_path):
+        raise ConfigError("security.frame_freshness_path", str(frame_path),
+                          "must differ from security.key_path and security.freshness_path",
+                          source)
     return SecuritySettings(key_path=key_path, freshness_path=freshness_path,
-                            verify_attempts=attempts)
+                            verify_attempts=attempts, authenticate_sensor_frames=sensor,
+                            authenticate_valve_commands=commands,
+                            frame_freshness_path=frame_path)
 
 
 def _log(values: Mapping[str, Any], source: str | None, directory: Path) -> LogSettings:

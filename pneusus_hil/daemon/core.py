@@ -10,6 +10,15 @@ sent. Status frames follow their own absolute schedule. Supervisor requests are 
 the enable request, which falls back to disabled 3 request periods (0.3 s) after the last
 accepted one; without a verifier (no key) every request is rejected and counted.
 
+Authenticated streams (optional, ``[security] authenticate_sensor_frames`` and
+``authenticate_valve_commands``; :mod:`pneusus_hil.can.secoc`): with a ``sensor_verifier`` a
+sensor frame is only buffered when it arrives; the SensorAuthentication frame that follows it
+runs the period if its MAC and freshness check out, and only then does the data frame reach
+the receive monitor. An unauthenticated, forged or replayed sensor frame never moves any
+receive state and never reaches the controller, so injected frames cannot make the sensor
+unhealthy either. With a ``command_sender`` every valve command is followed by its
+CommandAuthentication frame.
+
 Reactions to faults (measured in :mod:`pneusus_hil.faults.reactions`):
 
 * one or two missing sensor frames while ACTIVE (``hold_missing_periods``, default 2): degraded
@@ -46,6 +55,7 @@ from pneusus_hil.can.frames import (
     DaemonState,
     FaultFlag,
     Frame,
+    SensorAuthenticationFrame,
     SensorFrame,
     StatusFrame,
     SupervisorRequest,
@@ -53,7 +63,7 @@ from pneusus_hil.can.frames import (
     saturate_count,
 )
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
-from pneusus_hil.can.secoc import RequestVerifier, Verdict
+from pneusus_hil.can.secoc import RequestVerifier, StreamSender, StreamVerifier, Verdict
 from pneusus_hil.control.base import ControlOutput, Measurement
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.registry import make_controller
@@ -127,11 +137,19 @@ class DaemonCore:
     """Pure control core of the daemon (see the module docstring)."""
 
     def __init__(self, settings: CoreSettings, codec: Codec,
-                 verifier: RequestVerifier | None = None) -> None:
+                 verifier: RequestVerifier | None = None,
+                 sensor_verifier: StreamVerifier | None = None,
+                 command_sender: StreamSender | None = None) -> None:
         self.settings = settings
         self.codec = codec
         self.verifier = verifier
         """Authenticates supervisor requests; ``None`` (no key) rejects every request."""
+        self.sensor_verifier = sensor_verifier
+        """Authenticates sensor frames; ``None``: E2E only (the default)."""
+        self.command_sender = command_sender
+        """Authenticates valve commands; ``None``: no CommandAuthentication frames."""
+        self._sensor_id = codec.spec(SensorFrame).arbitration_id
+        self._sensor_authentication_id = codec.spec(SensorAuthenticationFrame).arbitration_id
         self.period_s = 1.0 / settings.rate_hz
         self.monitor = ReceiveMonitor(
             codec,
@@ -196,13 +214,22 @@ class DaemonCore:
         if arbitration_id == self._request_id:
             self._on_request(t_s, data)
             return []
+        if self.sensor_verifier is not None:
+            if arbitration_id == self._sensor_id:
+                self.sensor_verifier.on_data(data)  # unchecked until its authentication
+                return []
+            if arbitration_id == self._sensor_authentication_id:
+                authenticated = self._authenticated_sensor_data(data)
+                if authenticated is None:
+                    return []
+                arbitration_id, data = self._sensor_id, authenticated
         frame = self.monitor.on_frame(t_s, arbitration_id, data)
         if not isinstance(frame, SensorFrame):
             return []
         self._last_sensor_t_s = t_s
         self._held = 0
         self._last_frame = frame
-        return [self._control_period(t_s, frame)]
+        return self._command_frames(self._control_period(t_s, frame))
 
     def on_tick(self, t_s: float) -> list[Frame]:
         """Watchdog and schedule at ``t_s``: a safe period if sensors are late, status if due."""
@@ -210,11 +237,11 @@ class DaemonCore:
         self._last_tick_t_s = t_s
         late = self._last_sensor_t_s is None or t_s - self._last_sensor_t_s > 1.5 * self.period_s
         if late and not self.monitor.check(t_s):
-            out.append(self._control_period(t_s, None))
+            out.extend(self._command_frames(self._control_period(t_s, None)))
             self._last_sensor_t_s = t_s
         elif late and self._may_hold():
             assert self._last_sensor_t_s is not None
-            out.append(self._control_period(t_s, None, held=True))
+            out.extend(self._command_frames(self._control_period(t_s, None, held=True)))
             self._last_sensor_t_s += self.period_s  # the time the missing frame was due
         if self._next_status_t_s is None:
             self._next_status_t_s = t_s
@@ -232,6 +259,26 @@ class DaemonCore:
         watchdog = max(watchdog, self._last_tick_t_s + 0.25 * self.period_s)
         status = self._next_status_t_s if self._next_status_t_s is not None else 0.0
         return min(watchdog, status)
+
+    # --- authenticated streams -----------------------------------------------------------
+    def _authenticated_sensor_data(self, data: bytes) -> bytes | None:
+        """The sensor frame that the SensorAuthentication frame ``data`` vouches for, or None."""
+        assert self.sensor_verifier is not None
+        try:
+            authentication = self.codec.decode(self._sensor_authentication_id, data)
+        except CodecError:
+            self.sensor_verifier.reject_malformed()
+            return None
+        assert isinstance(authentication, SensorAuthenticationFrame)
+        return self.sensor_verifier.verify(authentication.freshness_value,
+                                           authentication.authenticator)
+
+    def _command_frames(self, command: ValveCommandFrame) -> list[Frame]:
+        """The command, followed by its CommandAuthentication frame when commands are secured
+        (the MAC does not cover the E2E counter and CRC the packer writes afterwards)."""
+        if self.command_sender is None:
+            return [command]
+        return [command, self.command_sender.authenticate(self.codec.encode(command))]
 
     # --- one control period --------------------------------------------------------------
     def _may_hold(self) -> bool:
