@@ -101,6 +101,46 @@ class ClientCounts:
     """Time the client's sending was held back by ``max_frames_per_s``."""
 
 
+class FrameQueue:
+    """A bounded FIFO of frames between threads: when full, the oldest frame is dropped."""
+
+    def __init__(self, capacity: int) -> None:
+        if capacity < 1:
+            raise ValueError(f"a frame queue holds at least 1 frame, got {capacity}")
+        self.capacity = capacity
+        self.dropped = 0
+        self._frames: collections.deque[can.Message] = collections.deque()
+        self._ready = threading.Condition()
+        self._closed = False
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def put(self, message: can.Message) -> None:
+        """Append ``message``; drop (and count) the oldest frame if the queue is full."""
+        with self._ready:
+            if len(self._frames) >= self.capacity:
+                self._frames.popleft()
+                self.dropped += 1
+            self._frames.append(message)
+            self._ready.notify()
+
+    def get(self, timeout_s: float) -> can.Message | None:
+        """The oldest frame, waiting at most ``timeout_s``; ``None`` on timeout or when closed."""
+        with self._ready:
+            if not self._frames and not self._closed:
+                self._ready.wait(timeout_s)
+            if self._closed or not self._frames:
+                return None
+            return self._frames.popleft()
+
+    def close(self) -> None:
+        """Wake the reader; :meth:`get` returns ``None`` from now on."""
+        with self._ready:
+            self._closed = True
+            self._ready.notify_all()
+
+
 class _Client(RemoteProtocolBase):
     """One client connection: its filters, its bounded queue, its sender thread."""
 
@@ -114,36 +154,32 @@ class _Client(RemoteProtocolBase):
         config = event.get("payload", {}).get("config", {})
         self.receive_own_messages = bool(config.get("receive_own_messages", False))
         self._filters = _filters(config.get("can_filters"))
-        self._queue: collections.deque[can.Message] = collections.deque()
-        self._capacity = broker.queue_frames
-        self._ready = threading.Condition()
+        self._queue = FrameQueue(broker.queue_frames)
+        self._counts_lock = threading.Lock()
         self.running = True
-        self.sent = self.delivered = self.filtered = self.dropped = 0
+        self.sent = self.delivered = self.filtered = 0
         self.throttled_s = 0.0
-        self.send("bus_response", {"channel_info": f"pneusus loopback broker ({name})"})
         self._sender = threading.Thread(target=self._send_to_client, daemon=True,
                                         name=f"loopback-broker-send-{name}")
 
     def counts(self) -> ClientCounts:
         """Counts so far."""
-        return ClientCounts(self.name, self.sent, self.delivered, self.filtered, self.dropped,
-                            self.throttled_s)
+        return ClientCounts(self.name, self.sent, self.delivered, self.filtered,
+                            self._queue.dropped, self.throttled_s)
 
     def offer(self, message: can.Message) -> None:
         """Queue ``message`` for this client if its filters pass it (from any thread)."""
         if self._filters is not None and not _matches(self._filters, message):
-            with self._ready:
+            with self._counts_lock:
                 self.filtered += 1
             return
-        with self._ready:
-            if len(self._queue) >= self._capacity:
-                self._queue.popleft()
-                self.dropped += 1
-            self._queue.append(message)
-            self._ready.notify()
+        self._queue.put(message)
 
     def run(self) -> None:
-        """Serve the connection until it closes (in the server's handler thread)."""
+        """Answer the bus request, then serve the connection until it closes (in the server's
+        handler thread). Attach the client to the broker first: a frame published after the
+        answer must reach it."""
+        self.send("bus_response", {"channel_info": f"pneusus loopback broker ({self.name})"})
         self._sender.start()
         try:
             self._receive_from_client()
@@ -151,8 +187,7 @@ class _Client(RemoteProtocolBase):
             logger.info("client %s: %s", self.name, error)
         finally:
             self.running = False
-            with self._ready:
-                self._ready.notify()
+            self._queue.close()
             self._sender.join(timeout=3.0)
 
     def _receive_from_client(self) -> None:
@@ -182,13 +217,10 @@ class _Client(RemoteProtocolBase):
                 self.throttled_s += pause_s
 
     def _send_to_client(self) -> None:
-        while True:
-            with self._ready:
-                while self.running and not self._queue:
-                    self._ready.wait(0.5)
-                if not self.running:
-                    return
-                message = self._queue.popleft()
+        while self.running:
+            message = self._queue.get(0.5)
+            if message is None:
+                continue
             try:
                 self.send_msg(message)
             except OSError as error:
