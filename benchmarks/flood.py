@@ -62,6 +62,16 @@ bus.shutdown()
 """
 
 
+STOCK_BROKER_SOURCE = """
+import sys
+from can_remote import RemoteServer
+server = RemoteServer(host="127.0.0.1", port=0, interface="virtual", channel="pneusus-stock")
+print(f"stock python-can-remote server (port = {server.server_address[1]})", flush=True)
+server.serve_forever()
+"""
+"""python-can-remote's own server, as the loopback broker was before (``--stock-broker``)."""
+
+
 def rss_kib(pid: int) -> int:
     """VmRSS of process ``pid`` in KiB (0 when it is gone)."""
     try:
@@ -73,10 +83,12 @@ def rss_kib(pid: int) -> int:
     return 0
 
 
-def start_broker(options: list[str]) -> tuple[subprocess.Popen[str], int]:
+def start_broker(options: list[str], stock: bool) -> tuple[subprocess.Popen[str], int]:
     """The broker as its own process on a free port; returns it and the port."""
+    command = ([sys.executable, "-c", STOCK_BROKER_SOURCE] if stock else
+               [sys.executable, "-m", "pneusus_hil.can.loopback", "--port", "0", *options])
     broker = subprocess.Popen(
-        [sys.executable, "-m", "pneusus_hil.can.loopback", "--port", "0", *options],
+        command,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     assert broker.stdout is not None
@@ -99,6 +111,8 @@ def main() -> int:
                              "'receive_filter = false'")
     parser.add_argument("--broker", default="",
                         help="options of the broker process, e.g. '--max-frames-per-s 4504'")
+    parser.add_argument("--stock-broker", action="store_true",
+                        help="python-can-remote's own server, as before this benchmark")
     parser.add_argument("--no-plant-filter", action="store_true",
                         help="the plant receives every frame (default: only valve commands)")
     parser.add_argument("--label", default="", help="a label for the JSON result")
@@ -108,7 +122,7 @@ def main() -> int:
     codec = Codec.from_dbc()
     sensor_id = codec.spec_for_id(0x100)
     assert sensor_id is not None
-    broker, port = start_broker(arguments.broker.split())
+    broker, port = start_broker(arguments.broker.split(), arguments.stock_broker)
     config = arguments.out / "flood_daemon.toml"
     config.write_text(
         f'[bus]\ninterface = "loopback"\nport = {port}\n{arguments.daemon_bus}\n'
@@ -140,8 +154,10 @@ def main() -> int:
     result["label"] = arguments.label
     result["sensor_share"] = arguments.sensor_share
     result["options"] = {"daemon_bus": arguments.daemon_bus, "broker": arguments.broker,
+                         "stock_broker": arguments.stock_broker,
                          "plant_filter": not arguments.no_plant_filter}
-    (arguments.out / "flood.json").write_text(json.dumps(result, indent=2) + "\n")
+    name = f"flood-{arguments.label or 'run'}".replace(" ", "_").replace("/", "_")
+    (arguments.out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
     print(f"flood benchmark{' (' + arguments.label + ')' if arguments.label else ''}: "
           f"{arguments.rate_hz:g} Hz, flood {arguments.flood_s:g} s, "
           f"{100 * arguments.sensor_share:g} % of the flood on the sensor identifier")

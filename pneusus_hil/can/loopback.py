@@ -70,8 +70,17 @@ a client that keeps up never has more than a few)."""
 SEND_BUFFER_BYTES = 16384
 """Kernel send buffer of each client connection (a binary frame is 25 bytes on the wire)."""
 
+RECEIVE_BUFFER_BYTES = 32768
+"""Kernel receive buffer of each client connection: what a sender held back by
+``max_frames_per_s`` can park in the broker's kernel (about 1,300 frames)."""
+
 BURST_FRAMES = 64
 """Frames a sender may send back to back above ``max_frames_per_s`` (token bucket depth)."""
+
+YIELD_FRAMES = 16
+"""A receiving thread gives up the GIL after this many frames in a row: with buffered reads it
+would otherwise keep it for a whole switch interval (5 ms, hundreds of frames) and overrun the
+other clients' queues although their sender threads could keep up."""
 
 _BUS_REQUEST_TIMEOUT_S = 5.0
 
@@ -99,6 +108,44 @@ class ClientCounts:
     """Frames dropped from the client's full queue (it did not keep up)."""
     throttled_s: float
     """Time the client's sending was held back by ``max_frames_per_s``."""
+
+
+class _BufferedWebSocket(WebSocket):
+    """python-can-remote's server-side WebSocket, reading the socket in large chunks and
+    unmasking whole payloads at once: a client frame costs about a third of the system calls
+    (its two header bytes, mask and payload used to be three or four ``recv`` calls)."""
+
+    def __init__(self, protocol: str, sock: socket.socket) -> None:
+        super().__init__(None, protocol, sock=sock)
+        self._buffer = bytearray()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return bool(self._buffer) or super().wait(timeout)
+
+    def _read_exactly(self, n: int) -> bytearray:
+        while len(self._buffer) < n:
+            chunk = self.socket.recv(65536)
+            if not chunk:
+                raise WebsocketClosed(1006, "Socket closed unexpectedly")
+            self._buffer += chunk
+        data = self._buffer[:n]
+        del self._buffer[:n]
+        return data
+
+    def read_frame(self) -> tuple[int, bytearray]:
+        first, second = self._read_exactly(2)
+        length = second & 0x7F
+        if length == 126:
+            length = int.from_bytes(self._read_exactly(2), "big")
+        elif length == 127:
+            length = int.from_bytes(self._read_exactly(8), "big")
+        mask = bytes(self._read_exactly(4)) if second & 0x80 else b""
+        data = self._read_exactly(length)
+        if mask and length:
+            key = (mask * (length // 4 + 1))[:length]
+            data = bytearray((int.from_bytes(data, "little")
+                              ^ int.from_bytes(key, "little")).to_bytes(length, "little"))
+        return first & 0xF, data
 
 
 class FrameQueue:
@@ -205,6 +252,8 @@ class _Client(RemoteProtocolBase):
                 continue
             self.sent += 1
             self._broker.publish(self, event)
+            if self.sent % YIELD_FRAMES == 0:
+                time.sleep(0)  # let the sender threads have the GIL (buffered reads rarely block)
             if rate is None:
                 continue
             now = time.monotonic()
@@ -243,8 +292,7 @@ class _Handler(ClientRequestHandler):
         protocol = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
         self.send_header("Sec-WebSocket-Protocol", protocol)
         self.end_headers()
-        self.request.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
-        websocket = WebSocket(None, protocol, sock=self.request)
+        websocket = _BufferedWebSocket(protocol, self.request)
         try:
             client = _Client(self.server, websocket, self.address_string())
         except (OSError, ConnectionError, WebsocketClosed) as error:
@@ -264,6 +312,10 @@ class _Broker(RemoteServer):
                  max_frames_per_s: float | None) -> None:
         super().__init__(host=host, port=port)
         self.RequestHandlerClass = _Handler
+        # Accepted connections inherit the listener's buffer sizes (set before any connection,
+        # so the TCP window is negotiated with them).
+        self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+        self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         self.queue_frames = queue_frames
         self.max_frames_per_s = max_frames_per_s
         self._lock = threading.Lock()
