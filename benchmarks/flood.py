@@ -12,6 +12,12 @@ Three processes and this one, all on 127.0.0.1:
   ``--flood-s`` seconds: a share ``--sensor-share`` on the sensor's identifier (random
   payloads), the rest on identifiers of its own (0x600..0x6FF).
 
+With ``--authenticate`` both streams are authenticated (``[security] authenticate_sensor_frames``
+and ``authenticate_valve_commands``, the plant sends SensorAuthentication frames and verifies the
+commands). ``pneusus-hil run`` does not pass the stream objects to its core yet (that is two lines
+in ``daemon/service.py``, see :mod:`pneusus_hil.daemon.frame_authentication`), so for this run
+the daemon process is ``pneusus-hil run`` with ``service.DaemonCore`` given them beforehand.
+
 Reported per phase (before, during, after the flood): the share of periods whose answer came in
 time and said ACTIVE; the frames flooded; the broker's RSS before, its maximum during and its
 value at the end of the after phase; the broker's drop counts when it reports them.
@@ -31,9 +37,13 @@ import sys
 import time
 from pathlib import Path
 
+import can
+
 from plant_emulator.core import EmulatorCore
+from plant_emulator.frame_security import EmulatorFrameSecurity, open_emulator_streams
 from pneusus_hil.can.codec import Codec, FramePacker
 from pneusus_hil.can.frames import CommandAuthenticationFrame, DaemonState, ValveCommandFrame
+from pneusus_hil.can.secoc import SecOcKey
 from pneusus_hil.can.transport import TransportConfig, open_bus
 from pneusus_hil.sim.scenario import paper_scenario
 
@@ -70,6 +80,27 @@ print(f"stock python-can-remote server (port = {server.server_address[1]})", flu
 server.serve_forever()
 """
 """python-can-remote's own server, as the loopback broker was before (``--stock-broker``)."""
+
+
+DAEMON_WITH_FRAME_AUTHENTICATION = """
+import functools, sys
+from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
+from pneusus_hil.cli import main
+from pneusus_hil.daemon import service
+from pneusus_hil.daemon.config import load_daemon_config
+from pneusus_hil.daemon.frame_authentication import open_frame_authentication
+config = load_daemon_config(sys.argv[1])
+codec = Codec.from_dbc(config.daemon.dbc_path or DEFAULT_DBC_PATH)
+frames = open_frame_authentication(config.security, codec, config.source)
+service.DaemonCore = functools.partial(service.DaemonCore,
+                                       sensor_verifier=frames.sensor_verifier,
+                                       command_sender=frames.command_sender)
+sys.exit(main(["run", "--config", sys.argv[1]]))
+"""
+"""``pneusus-hil run`` with the stream objects of ``[security]`` (until the service passes them)."""
+
+KEY_HEX = "8c3f0a1e5b7d92c4e6f8a0b2c4d6e8f0"
+"""The benchmark's own key (its file is written next to the results, mode 0600)."""
 
 
 def rss_kib(pid: int) -> int:
@@ -111,6 +142,8 @@ def main() -> int:
                              "'receive_filter = false'")
     parser.add_argument("--broker", default="",
                         help="options of the broker process, e.g. '--max-frames-per-s 4504'")
+    parser.add_argument("--authenticate", action="store_true",
+                        help="authenticated sensor and valve-command streams")
     parser.add_argument("--stock-broker", action="store_true",
                         help="python-can-remote's own server, as before this benchmark")
     parser.add_argument("--no-plant-filter", action="store_true",
@@ -124,14 +157,27 @@ def main() -> int:
     assert sensor_id is not None
     broker, port = start_broker(arguments.broker.split(), arguments.stock_broker)
     config = arguments.out / "flood_daemon.toml"
+    security = ""
+    key = None
+    if arguments.authenticate:
+        key = SecOcKey(bytes.fromhex(KEY_HEX))
+        key_path = arguments.out / "flood.key"
+        key_path.write_text(KEY_HEX + "\n")
+        key_path.chmod(0o600)
+        for name in ("flood_request.json", "flood_sensor.json"):
+            (arguments.out / name).unlink(missing_ok=True)
+        security = ('[security]\nkey_path = "flood.key"\nfreshness_path = "flood_request.json"\n'
+                    'frame_freshness_path = "flood_sensor.json"\n'
+                    'authenticate_sensor_frames = true\nauthenticate_valve_commands = true\n')
     config.write_text(
         f'[bus]\ninterface = "loopback"\nport = {port}\n{arguments.daemon_bus}\n'
         f'[daemon]\ncontroller = "proposed"\nrate_hz = {int(arguments.rate_hz)}\n'
-        'auto_engage = true\n'
+        f'auto_engage = true\n{security}'
     )
+    command = (["-c", DAEMON_WITH_FRAME_AUTHENTICATION, str(config)] if arguments.authenticate
+               else ["-m", "pneusus_hil.cli", "run", "--config", str(config)])
     daemon = subprocess.Popen(
-        [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [sys.executable, *command], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     flooder = subprocess.Popen(
         [sys.executable, "-c", FLOOD_SOURCE, str(port), str(arguments.flood_s),
@@ -141,7 +187,7 @@ def main() -> int:
     assert flooder.stdout is not None and flooder.stdin is not None
     assert flooder.stdout.readline().strip() == "ready"
     try:
-        result = run_plant(arguments, codec, port, broker.pid, flooder)
+        result = run_plant(arguments, codec, port, broker.pid, flooder, key)
     finally:
         daemon.terminate()
         daemon_out, daemon_err = daemon.communicate(timeout=20)
@@ -179,27 +225,42 @@ def main() -> int:
 
 
 def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid: int,
-              flooder: subprocess.Popen[str]) -> dict:
+              flooder: subprocess.Popen[str], key: SecOcKey | None) -> dict:
     """The paced plant through the three phases; the flood starts at the second."""
     packer = FramePacker(codec)
     rate_hz = arguments.rate_hz
     period_s = 1.0 / rate_hz
     total_s = arguments.before_s + arguments.flood_s + arguments.after_s
-    core = EmulatorCore(paper_scenario(), period_s, codec, duration_s=total_s + 60.0)
+
+    def new_core() -> EmulatorCore:
+        sender = verifier = None
+        if key is not None:
+            sender, verifier = open_emulator_streams(EmulatorFrameSecurity(key), codec)
+        return EmulatorCore(paper_scenario(), period_s, codec, duration_s=total_s + 60.0,
+                            sensor_sender=sender, command_verifier=verifier)
+
+    def publish() -> can.Message:
+        message = packer.pack(core.sensor_frame())
+        bus.send(message)
+        authentication = core.authenticate_sensor(message.data)
+        if authentication is not None:
+            bus.send(packer.pack(authentication))
+        return message
+
+    core = new_core()
     receive = None if arguments.no_plant_filter else (ValveCommandFrame,
                                                        CommandAuthenticationFrame)
     bus = open_bus(TransportConfig(interface="loopback", port=port, receive_frames=receive))
-    command_id = codec.spec(ValveCommandFrame).arbitration_id
     # Warm-up: until the daemon answers ACTIVE (at most 20 s), not counted.
     origin = time.monotonic()  # the monitor's time base
     warm_up_end = origin + 20.0
     engaged = False
     while not engaged and time.monotonic() < warm_up_end:
-        bus.send(packer.pack(core.sensor_frame()))
+        publish()
         reply_end = time.monotonic() + period_s
         while (remaining := reply_end - time.monotonic()) > 0:
             reply = bus.recv(timeout=remaining)
-            if reply is not None and reply.arbitration_id == command_id:
+            if reply is not None:
                 frame = core.on_command_data(time.monotonic() - origin,
                                              reply.arbitration_id, reply.data)
                 engaged = engaged or (frame is not None
@@ -230,14 +291,13 @@ def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid
                 rss["max_during"] = max(rss["max_during"], value)
         while (now := time.monotonic()) < deadline:
             time.sleep(max(0.0, min(deadline - now - 2e-4, 1e-3)))
-        message = packer.pack(core.sensor_frame())
-        bus.send(message)
+        message = publish()
         counter = message.data[1] & 0x0F
         state = None
         next_deadline = deadline + period_s
         while state is None and (remaining := next_deadline - time.monotonic()) > 0:
             reply = bus.recv(timeout=remaining)
-            if reply is None or reply.arbitration_id != command_id:
+            if reply is None:
                 continue
             frame = core.on_command_data(time.monotonic() - origin, reply.arbitration_id,
                                          reply.data)
@@ -249,7 +309,7 @@ def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid
         row["active"] += state == DaemonState.ACTIVE
         core.advance()
         if core.finished:  # the plant diverged after a SAFE episode: a fresh plant
-            core = EmulatorCore(paper_scenario(), period_s, codec, duration_s=total_s + 60.0)
+            core = new_core()
         deadline = next_deadline
     rss["after"] = rss_kib(broker_pid)
     bus.shutdown()
@@ -257,8 +317,10 @@ def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid
     flooded, errors = (int(value) for value in flooder.stdout.readline().split())
     for row in phases.values():
         row["active_share"] = row["active"] / row["periods"] if row["periods"] else 0.0
+    verifier = core.command_verifier
     return {"rate_hz": rate_hz, "phases": phases, "flooded": flooded, "flood_errors": errors,
-            "broker_rss_kib": rss, "warm_up_engaged": engaged}
+            "broker_rss_kib": rss, "warm_up_engaged": engaged,
+            "plant_command_verifier": None if verifier is None else vars(verifier.counts)}
 
 
 if __name__ == "__main__":

@@ -16,10 +16,10 @@ its sender thread takes a frame out of that queue:
 * **a bounded queue per client** (:data:`DEFAULT_QUEUE_FRAMES`): when a client does not keep up,
   the oldest queued frame is dropped and counted (a ring buffer: the client sees the newest
   frames, its latency stays bounded, the broker's memory does not grow);
-* **a small send buffer** per connection (:data:`SEND_BUFFER_BYTES`), so that a slow client's
-  backlog stays in the queue, where it is bounded, rather than in the kernel. (The client's
-  receive buffer is left to the kernel: shrinking it after the connection is up wedged a
-  connection whose client never reads, in both directions, in a test here);
+* **small socket buffers** (:data:`SEND_BUFFER_BYTES`, :data:`RECEIVE_BUFFER_BYTES` on the
+  listening socket, and the client's receive buffer, set before it connects:
+  :mod:`pneusus_hil.can.loopback_client`), so that a slow client's backlog stays in the queue,
+  where it is bounded, rather than in the kernel;
 * **optionally, the wire's frame rate per sender** (``max_frames_per_s``; e.g.
   :func:`frame_capacity_per_s` of 500 kbit/s is 4,504 frames/s): a client that sends faster
   is not read until it is back within the rate, so a flooding client is held back by TCP

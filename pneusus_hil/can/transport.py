@@ -23,7 +23,9 @@ Where the filter acts, per interface (python-can 4.6, python-can-remote 0.3):
   bypasses python-can's software filter, and ``set_filters`` after opening does nothing); it
   sends the ``can_filters`` it was opened with to the server, and the
   :class:`~pneusus_hil.can.loopback.LoopbackBroker` drops every other frame before it queues
-  it for this client, so a flood on other identifiers never reaches its socket;
+  it for this client, so a flood on other identifiers never reaches its socket. The client's
+  receive buffer is bounded (:mod:`pneusus_hil.can.loopback_client`), so a backlog on the
+  identifiers it does consume stays in the broker's bounded queue, not in the kernel;
 * ``udp_multicast`` and ``virtual``: python-can's software filter in ``recv`` (the process
   still reads every datagram or queued frame, but the loop never sees them).
 
@@ -45,6 +47,7 @@ import can
 
 from pneusus_hil import config as config_helpers
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
+from pneusus_hil.can.loopback_client import LoopbackBus
 from pneusus_hil.errors import ConfigError, InterfaceUnavailableError
 
 CanFilters = Sequence[Mapping[str, int | bool]]
@@ -229,9 +232,10 @@ def _open_loopback(config: TransportConfig, filters: list[dict] | None) -> can.B
     host, port = config.resolved_channel, config.resolved_port
     url = f"ws://{_url_host(host)}:{port}/"
     try:
-        # The filters travel to the broker in the bus request and act there (module docstring).
-        bus = can.Bus(interface="remote", channel=url,
-                      receive_own_messages=config.receive_own_messages, can_filters=filters)
+        # The filters travel to the broker in the bus request and act there (module docstring);
+        # LoopbackBus is python-can-remote's RemoteBus with a bounded receive buffer.
+        bus = LoopbackBus(url, receive_own_messages=config.receive_own_messages,
+                          can_filters=filters)
     except (OSError, can.CanError) as error:
         raise InterfaceUnavailableError(
             f"loopback CAN broker at {url} is not reachable ({_reason(error)}); "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import time
 import uuid
 
@@ -17,6 +18,7 @@ from pneusus_hil.can.frames import (
     ValveCommandFrame,
 )
 from pneusus_hil.can.loopback import FrameQueue, LoopbackBroker, frame_capacity_per_s
+from pneusus_hil.can.loopback_client import RECEIVE_BUFFER_BYTES
 from pneusus_hil.can.transport import TransportConfig, open_bus
 from pneusus_hil.daemon.config import DAEMON_RECEIVES, daemon_config_from_mapping
 from pneusus_hil.errors import ConfigError
@@ -192,3 +194,13 @@ def test_broker_options_are_validated() -> None:
 def test_status_frames_are_not_what_the_daemon_receives() -> None:
     """The daemon's own output never comes back to it through the filter."""
     assert StatusFrame not in DAEMON_RECEIVES and ValveCommandFrame not in DAEMON_RECEIVES
+
+
+def test_a_loopback_client_has_a_bounded_receive_buffer() -> None:
+    with LoopbackBroker.start("127.0.0.1", 0) as broker:
+        bus = open_bus(TransportConfig(interface="loopback", port=broker.port))
+        try:
+            size = bus.socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)  # type: ignore
+            assert RECEIVE_BUFFER_BYTES <= size <= 2 * RECEIVE_BUFFER_BYTES  # Linux doubles it
+        finally:
+            bus.shutdown()
