@@ -91,8 +91,9 @@ class ValveCommandFrame:
 class SupervisorRequest:
     """Enable/disable and controller selection from the supervisor.
 
-    ``freshness_value`` and ``authenticator`` are the raw SecOC fields reserved for issue 6
-    (8-bit truncated freshness value, 32-bit truncated MAC); zero until then.
+    ``freshness_value`` and ``authenticator`` are the raw SecOC fields (8-bit truncated
+    freshness value, 32-bit truncated MAC), filled in by
+    :class:`~pneusus_hil.can.secoc.RequestSender`.
     """
 
     enable_requested: bool
