@@ -16,6 +16,8 @@ its sender thread takes a frame out of that queue:
 * **a bounded queue per client** (:data:`DEFAULT_QUEUE_FRAMES`): when a client does not keep up,
   the oldest queued frame is dropped and counted (a ring buffer: the client sees the newest
   frames, its latency stays bounded, the broker's memory does not grow);
+* **buffered reads** (:class:`~pneusus_hil.can.loopback_client.BufferedReading`: one
+  ``recv`` for many frames, whole payloads unmasked at once);
 * **small socket buffers** (:data:`SEND_BUFFER_BYTES`, :data:`RECEIVE_BUFFER_BYTES` on the
   listening socket, and the client's receive buffer, set before it connects:
   :mod:`pneusus_hil.can.loopback_client`), so that a slow client's backlog stays in the queue,
@@ -57,6 +59,7 @@ from can_remote.server import ClientRequestHandler
 from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
 
 from pneusus_hil.can.bus_budget import frame_bits
+from pneusus_hil.can.loopback_client import BufferedReading
 from pneusus_hil.can.transport import DEFAULT_PORTS, is_loopback_host
 from pneusus_hil.errors import ConfigError, InterfaceUnavailableError
 
@@ -110,42 +113,11 @@ class ClientCounts:
     """Time the client's sending was held back by ``max_frames_per_s``."""
 
 
-class _BufferedWebSocket(WebSocket):
-    """python-can-remote's server-side WebSocket, reading the socket in large chunks and
-    unmasking whole payloads at once: a client frame costs about a third of the system calls
-    (its two header bytes, mask and payload used to be three or four ``recv`` calls)."""
+class _BufferedWebSocket(BufferedReading, WebSocket):
+    """python-can-remote's server-side WebSocket with buffered reads."""
 
     def __init__(self, protocol: str, sock: socket.socket) -> None:
         super().__init__(None, protocol, sock=sock)
-        self._buffer = bytearray()
-
-    def wait(self, timeout: float | None = None) -> bool:
-        return bool(self._buffer) or super().wait(timeout)
-
-    def _read_exactly(self, n: int) -> bytearray:
-        while len(self._buffer) < n:
-            chunk = self.socket.recv(65536)
-            if not chunk:
-                raise WebsocketClosed(1006, "Socket closed unexpectedly")
-            self._buffer += chunk
-        data = self._buffer[:n]
-        del self._buffer[:n]
-        return data
-
-    def read_frame(self) -> tuple[int, bytearray]:
-        first, second = self._read_exactly(2)
-        length = second & 0x7F
-        if length == 126:
-            length = int.from_bytes(self._read_exactly(2), "big")
-        elif length == 127:
-            length = int.from_bytes(self._read_exactly(8), "big")
-        mask = bytes(self._read_exactly(4)) if second & 0x80 else b""
-        data = self._read_exactly(length)
-        if mask and length:
-            key = (mask * (length // 4 + 1))[:length]
-            data = bytearray((int.from_bytes(data, "little")
-                              ^ int.from_bytes(key, "little")).to_bytes(length, "little"))
-        return first & 0xF, data
 
 
 class FrameQueue:

@@ -1,5 +1,5 @@
 """The client side of the loopback broker: python-can-remote's ``RemoteBus`` with a bounded
-receive buffer.
+receive buffer and buffered reads.
 
 A stock ``RemoteBus`` lets the kernel auto-tune its socket's receive buffer up to megabytes
 (``net.ipv4.tcp_rmem``). A client that reads fast but not quite fast enough, such as the daemon
@@ -8,8 +8,9 @@ front of the newest one, hidden from the broker's bounded queue
 (:mod:`pneusus_hil.can.loopback`), and works through it long after the flood ended. Here the
 buffer is fixed at :data:`RECEIVE_BUFFER_BYTES` *before* the connection is made, so the TCP
 window is negotiated with it (shrinking it on a connected socket wedged a connection whose
-client never reads, in a test here). Everything else is python-can-remote's: the same
-handshake, protocol and ``recv``/``send``.
+client never reads, in a test here). Frames are read in chunks (:class:`BufferedReading`, also
+used by the broker): python-can-remote reads every frame with three or four ``recv`` calls.
+Everything else is python-can-remote's: the same handshake, protocol and ``recv``/``send``.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from urllib.parse import urlparse
 
 import can
 from can_remote.client import RemoteBus, RemoteClientProtocol
-from can_remote.websocket import WebSocket, get_accept_key
+from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
 
 RECEIVE_BUFFER_BYTES = 32768
 """Receive buffer of a loopback client (the kernel doubles it): about 1,300 frames of 25 bytes,
@@ -32,8 +33,54 @@ about 0.1 s of the daemon's own traffic."""
 
 PROTOCOLS = ["can.binary+json.v1", "can.json.v1"]
 
+READ_CHUNK_BYTES = 16384
+"""Bytes asked of the socket at a time (about 650 frames)."""
 
-class _BoundedWebSocket(WebSocket):
+
+class BufferedReading:
+    """Mixin for python-can-remote's ``WebSocket``: reads the socket in chunks and unmasks a
+    whole payload at once (its own reader makes a ``recv`` call per header, mask and payload
+    and unmasks byte by byte in Python)."""
+
+    socket: socket.socket
+
+    def __init__(self, *arguments: Any, **options: Any) -> None:
+        self._read_buffer = bytearray()
+        super().__init__(*arguments, **options)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """True when a frame's bytes are buffered or the socket is readable."""
+        return bool(self._read_buffer) or super().wait(timeout)  # type: ignore[misc]
+
+    def _read_exactly(self, n: int) -> bytearray:
+        buffer = self._read_buffer
+        while len(buffer) < n:
+            chunk = self.socket.recv(READ_CHUNK_BYTES)
+            if not chunk:
+                raise WebsocketClosed(1006, "Socket closed unexpectedly")
+            buffer += chunk
+        data = buffer[:n]
+        del buffer[:n]
+        return data
+
+    def read_frame(self) -> tuple[int, bytearray]:
+        """One WebSocket frame: its opcode and (unmasked) payload."""
+        first, second = self._read_exactly(2)
+        length = second & 0x7F
+        if length == 126:
+            length = int.from_bytes(self._read_exactly(2), "big")
+        elif length == 127:
+            length = int.from_bytes(self._read_exactly(8), "big")
+        mask = bytes(self._read_exactly(4)) if second & 0x80 else b""
+        data = self._read_exactly(length)
+        if mask and length:
+            key = (mask * (length // 4 + 1))[:length]
+            data = bytearray((int.from_bytes(data, "little")
+                              ^ int.from_bytes(key, "little")).to_bytes(length, "little"))
+        return first & 0xF, data
+
+
+class _BoundedWebSocket(BufferedReading, WebSocket):
     """A client WebSocket whose TCP socket is made here, its receive buffer set first."""
 
     def __init__(self, url: str, receive_buffer_bytes: int) -> None:
