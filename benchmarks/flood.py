@@ -31,7 +31,9 @@ This is a measurement, not a test: nothing here asserts a number.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
+import os
 import subprocess
 import sys
 import time
@@ -101,6 +103,22 @@ sys.exit(main(["run", "--config", sys.argv[1]]))
 
 KEY_HEX = "8c3f0a1e5b7d92c4e6f8a0b2c4d6e8f0"
 """The benchmark's own key (its file is written next to the results, mode 0600)."""
+
+
+def cpu_s(pid: int) -> float:
+    """User plus system CPU time of process ``pid`` in s (0 when it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def machine_busy_s() -> float:
+    """CPU time all processes of the machine spent busy, in s summed over cores."""
+    values = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    idle = values[3] + values[4]  # idle, iowait
+    return (sum(values[:8]) - idle) / os.sysconf("SC_CLK_TCK")
 
 
 def rss_kib(pid: int) -> int:
@@ -187,7 +205,9 @@ def main() -> int:
     assert flooder.stdout is not None and flooder.stdin is not None
     assert flooder.stdout.readline().strip() == "ready"
     try:
-        result = run_plant(arguments, codec, port, broker.pid, flooder, key)
+        processes = {"broker": broker.pid, "daemon": daemon.pid, "flooder": flooder.pid,
+                     "plant (this process)": os.getpid()}
+        result = run_plant(arguments, codec, port, broker.pid, flooder, key, processes)
     finally:
         daemon.terminate()
         daemon_out, daemon_err = daemon.communicate(timeout=20)
@@ -213,6 +233,9 @@ def main() -> int:
         row = result["phases"][phase]
         print(f"| {phase} | {row['periods']} | {row['answered']} | {row['active']} | "
               f"{100 * row['active_share']:.1f} % |")
+    print("CPU % of one core per phase: " + "; ".join(
+        f"{phase}: " + ", ".join(f"{name} {value:.0f}" for name, value in row.items())
+        for phase, row in result["cpu_percent"].items()))
     memory = result["broker_rss_kib"]
     print(f"frames flooded: {result['flooded']} ({result['flood_errors']} send errors)")
     print(f"broker RSS: before {memory['before'] / 1024:.1f} MB, max during "
@@ -225,7 +248,8 @@ def main() -> int:
 
 
 def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid: int,
-              flooder: subprocess.Popen[str], key: SecOcKey | None) -> dict:
+              flooder: subprocess.Popen[str], key: SecOcKey | None,
+              processes: dict[str, int]) -> dict:
     """The paced plant through the three phases; the flood starts at the second."""
     packer = FramePacker(codec)
     rate_hz = arguments.rate_hz
@@ -275,10 +299,21 @@ def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid
     deadline = start
     flood_started = False
     periods = round(total_s * rate_hz)
+    cpu: dict[str, dict[str, float]] = {}
+    marks: dict[str, tuple[float, dict[str, float], float]] = {}
+
+    def mark(phase: str) -> None:
+        marks[phase] = (time.monotonic(), {name: cpu_s(pid) for name, pid in processes.items()},
+                        machine_busy_s())
+
+    current = None
     for index in range(periods):
         elapsed_s = index * period_s
         phase = ("before" if elapsed_s < flood_start_s
                  else "flood" if elapsed_s < flood_end_s else "after")
+        if phase != current:
+            mark(phase)
+            current = phase
         if phase == "flood" and not flood_started:
             rss["before"] = rss_kib(broker_pid)
             assert flooder.stdin is not None
@@ -312,6 +347,13 @@ def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid
             core = new_core()
         deadline = next_deadline
     rss["after"] = rss_kib(broker_pid)
+    mark("end")
+    names = ["before", "flood", "after", "end"]
+    for phase, following in itertools.pairwise(names):
+        (t0, used0, busy0), (t1, used1, busy1) = marks[phase], marks[following]
+        wall = max(t1 - t0, 1e-9)
+        cpu[phase] = {name: 100 * (used1[name] - used0[name]) / wall for name in processes}
+        cpu[phase]["machine (of 200)"] = 100 * (busy1 - busy0) / wall
     bus.shutdown()
     assert flooder.stdout is not None
     flooded, errors = (int(value) for value in flooder.stdout.readline().split())
@@ -319,7 +361,7 @@ def run_plant(arguments: argparse.Namespace, codec: Codec, port: int, broker_pid
         row["active_share"] = row["active"] / row["periods"] if row["periods"] else 0.0
     verifier = core.command_verifier
     return {"rate_hz": rate_hz, "phases": phases, "flooded": flooded, "flood_errors": errors,
-            "broker_rss_kib": rss, "warm_up_engaged": engaged,
+            "broker_rss_kib": rss, "warm_up_engaged": engaged, "cpu_percent": cpu,
             "plant_command_verifier": None if verifier is None else vars(verifier.counts)}
 
 
