@@ -97,7 +97,9 @@ frames = open_frame_authentication(config.security, codec, config.source)
 service.DaemonCore = functools.partial(service.DaemonCore,
                                        sensor_verifier=frames.sensor_verifier,
                                        command_sender=frames.command_sender)
-sys.exit(main(["run", "--config", sys.argv[1]]))
+code = main(["run", "--config", sys.argv[1]])
+print(f"sensor stream: {frames.sensor_verifier.counts}", flush=True)
+sys.exit(code)
 """
 """``pneusus-hil run`` with the stream objects of ``[security]`` (until the service passes them)."""
 

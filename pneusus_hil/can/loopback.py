@@ -466,6 +466,10 @@ def main(argv: list[str] | None = None) -> int:
         pass
     finally:
         print(f"loopback CAN broker: {broker.summary()}", flush=True)
+        for index, counts in enumerate(broker.client_counts()):
+            print(f"  client {index}: {counts.sent} sent, {counts.delivered} delivered, "
+                  f"{counts.filtered} filtered, {counts.dropped} dropped, held back "
+                  f"{counts.throttled_s:.1f} s", flush=True)
         broker.close()
     return 0
 

@@ -73,6 +73,10 @@ from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings, estimator_for
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 
+AUTHENTICATION_WAIT_PERIODS = 0.5
+"""How long a late sensor frame waits for its authentication frame before the period is
+bridged on the held estimate (the MAC frame follows the data frame at once on the bus)."""
+
 
 class ReceivedFrame(Protocol):
     """A frame as it came off the bus (a ``can.Message`` is one)."""
@@ -150,6 +154,8 @@ class DaemonCore:
         """Authenticates valve commands; ``None``: no CommandAuthentication frames."""
         self._sensor_id = codec.spec(SensorFrame).arbitration_id
         self._sensor_authentication_id = codec.spec(SensorAuthenticationFrame).arbitration_id
+        self._buffered_sensor_t_s: float | None = None
+        """When the first sensor frame since the last period was buffered for authentication."""
         self.period_s = 1.0 / settings.rate_hz
         self.monitor = ReceiveMonitor(
             codec,
@@ -217,6 +223,8 @@ class DaemonCore:
         if self.sensor_verifier is not None:
             if arbitration_id == self._sensor_id:
                 self.sensor_verifier.on_data(data)  # unchecked until its authentication
+                if self._buffered_sensor_t_s is None:
+                    self._buffered_sensor_t_s = t_s
                 return []
             if arbitration_id == self._sensor_authentication_id:
                 authenticated = self._authenticated_sensor_data(data)
@@ -229,6 +237,7 @@ class DaemonCore:
         self._last_sensor_t_s = t_s
         self._held = 0
         self._last_frame = frame
+        self._buffered_sensor_t_s = None
         return self._command_frames(self._control_period(t_s, frame))
 
     def on_tick(self, t_s: float) -> list[Frame]:
@@ -239,7 +248,7 @@ class DaemonCore:
         if late and not self.monitor.check(t_s):
             out.extend(self._command_frames(self._control_period(t_s, None)))
             self._last_sensor_t_s = t_s
-        elif late and self._may_hold():
+        elif late and self._may_hold() and not self._awaiting_authentication(t_s):
             assert self._last_sensor_t_s is not None
             out.extend(self._command_frames(self._control_period(t_s, None, held=True)))
             self._last_sensor_t_s += self.period_s  # the time the missing frame was due
@@ -261,6 +270,19 @@ class DaemonCore:
         return min(watchdog, status)
 
     # --- authenticated streams -----------------------------------------------------------
+    def _awaiting_authentication(self, t_s: float) -> bool:
+        """A late sensor frame came and its MAC frame is due within half a period: do not
+        bridge the period on the held estimate in the meantime (the period would run twice
+        and the controller's time would run ahead of the plant). Only the hold waits; the
+        timeout to SAFE never does, so injected frames cannot postpone it."""
+        since = self._buffered_sensor_t_s
+        if since is None:
+            return False
+        if t_s - since < AUTHENTICATION_WAIT_PERIODS * self.period_s:
+            return True
+        self._buffered_sensor_t_s = None  # it never came: bridge as for a lost frame
+        return False
+
     def _authenticated_sensor_data(self, data: bytes) -> bytes | None:
         """The sensor frame that the SensorAuthentication frame ``data`` vouches for, or None."""
         assert self.sensor_verifier is not None

@@ -99,6 +99,8 @@ class Bench:
 
     def period(self, frames: list[Received]) -> list:
         out = []
+        if self.k:  # the service wakes up at the core's deadline between two frames
+            out += self.core.iterate(self.t_s - 0.25 * PERIOD_S)
         for frame in frames:
             out += self.core.iterate(self.t_s, frame)
         out += self.core.iterate(self.t_s)
@@ -225,6 +227,36 @@ def test_lost_sensor_frames_are_bridged_and_the_next_is_accepted() -> None:
         bench.period([] if index % 25 == 0 else frames)  # every 25th pair is lost
     assert set(bench.states[-600:]) == {DaemonState.ACTIVE}
     assert bench.core.counters.held_periods == 24
+
+
+def test_a_late_sensor_frame_waits_for_its_mac_frame_instead_of_a_bridged_period() -> None:
+    """Half a period for the MAC frame: a late pair runs one period, not a bridged one plus
+    the real one (which would run the controller's time ahead of the plant)."""
+    bench = Bench()
+    bench.until_active()
+    data, authentication = bench.genuine()
+    late_s = bench.t_s + 0.7 * PERIOD_S  # 1.7 periods after the last one
+    bench.core.iterate(late_s, data)
+    out = bench.core.iterate(late_s + 0.2 * PERIOD_S, authentication)
+    assert [type(frame) for frame in out].count(ValveCommandFrame) == 1
+    assert bench.core.counters.held_periods == 0
+    # A sensor frame whose MAC frame never comes: bridged once half a period has passed.
+    data, _ = bench.genuine()
+    bench.core.iterate(late_s + 1.8 * PERIOD_S, data)  # late again: 1.6 periods
+    assert bench.core.counters.held_periods == 0
+    bench.core.iterate(late_s + 2.35 * PERIOD_S)
+    assert bench.core.counters.held_periods == 1
+
+
+def test_injected_sensor_frames_cannot_postpone_the_timeout_to_safe() -> None:
+    bench = Bench()
+    bench.until_active()
+    rng = random.Random(6)
+    t_s = bench.t_s
+    for step in range(1, 20):  # the corner is gone; an attacker sends a frame every 0.4 P
+        bench.core.iterate(t_s + 0.4 * step * PERIOD_S, Received(SENSOR_ID, rng.randbytes(8)))
+    assert bench.core.state is DaemonState.SAFE
+    assert bench.core.counters.held_periods <= 2
 
 
 def test_a_malformed_mac_frame_is_counted_and_changes_nothing() -> None:
