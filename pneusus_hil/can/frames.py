@@ -92,8 +92,9 @@ class ValveCommandFrame:
 class SupervisorRequest:
     """Enable/disable and controller selection from the supervisor.
 
-    ``freshness_value`` and ``authenticator`` are the raw SecOC fields reserved for issue 6
-    (8-bit truncated freshness value, 32-bit truncated MAC); zero until then.
+    ``freshness_value`` and ``authenticator`` are the raw SecOC fields (8-bit truncated
+    freshness value, 32-bit truncated MAC), filled in by
+    :class:`~pneusus_hil.can.secoc.RequestSender`.
     """
 
     enable_requested: bool
@@ -181,6 +182,36 @@ class CornerLayoutFrame:
     counter: int = 0
 
 
+@dataclass(frozen=True)
+class SensorAuthenticationFrame:
+    """SecOC authentication of the CornerSensor frame sent just before it (optional).
+
+    Layout and freshness: :mod:`pneusus_hil.can.secoc` (frame streams).
+    """
+
+    freshness_value: int
+    """The 32 least significant bits of the 64-bit freshness value."""
+    authenticator: int
+    """The CMAC-AES-128 truncated to 32 bits, as the value of the Intel signal (first CMAC
+    byte in byte 4)."""
+
+
+@dataclass(frozen=True)
+class CommandAuthenticationFrame:
+    """SecOC authentication of the ValveCommand frame sent just before it (optional).
+
+    Layout and freshness: :mod:`pneusus_hil.can.secoc` (frame streams).
+    """
+
+    freshness_value: int
+    """The 32 least significant bits of the 64-bit freshness value."""
+    authenticator: int
+    """The CMAC-AES-128 truncated to 32 bits (first CMAC byte in byte 4)."""
+
+
+AuthenticationFrame = SensorAuthenticationFrame | CommandAuthenticationFrame
+"""An authentication frame of one of the two secured streams."""
+
 Frame = (
     SensorFrame
     | ValveCommandFrame
@@ -190,6 +221,8 @@ Frame = (
     | ReceiveDiagnosticsFrame
     | ControllerLayoutFrame
     | CornerLayoutFrame
+    | SensorAuthenticationFrame
+    | CommandAuthenticationFrame
 )
 """Any frame of the pneusus CAN matrix."""
 
@@ -200,6 +233,8 @@ FRAME_TYPES: tuple[type, ...] = (
     StatusFrame,
     AdaptationFrame,
     ReceiveDiagnosticsFrame,
+    SensorAuthenticationFrame,
+    CommandAuthenticationFrame,
 )
 
 

@@ -24,11 +24,13 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import NoReturn, TypeVar
 
 import can
 
 from plant_emulator.core import EmulatorCore, SensorNoise
+from plant_emulator.frame_security import EmulatorFrameSecurity, open_emulator_streams
 from plant_emulator.service import MODES, ServiceSettings, run_emulator, write_results
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
 from pneusus_hil.can.transport import (
@@ -90,6 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="lock-step: longest wait for each command in s (default: 1)")
     add("--preroll-timeout-s", default="10.0",
         help="longest wait for an ACTIVE daemon at t = 0 in s, 0 = none (default: 10)")
+    add("--key", default=None,
+        help="AES-128 key file shared with the daemon: sign the sensor frames and accept only "
+        "authenticated valve commands (the daemon's [security] authenticate_* options; "
+        "default: no authenticated streams)")
+    add("--command-freshness", default=None,
+        help="with --key: file that keeps the command stream's freshness lease across "
+        "restarts (default: kept in memory only)")
     add("--peer-timeout-s", default="3.0",
         help="end the run when no valid command came for this long (wall-clock s; "
         "0 = wait forever) (default: 3)")
@@ -143,7 +152,9 @@ def _run(arguments: argparse.Namespace) -> int:
     length_s = check_run_length(duration_s, scenario, rate_hz)
     check_memory(estimate_memory(run_rows(length_s, rate_hz), [_EXTRA_COLUMNS]),
                  f"the emulator run ({length_s:g} s at {rate_hz:g} Hz)")
-    core = EmulatorCore(scenario, 1.0 / rate_hz, codec, noise, duration_s)
+    sender, command_verifier = _frame_streams(arguments, codec)
+    core = EmulatorCore(scenario, 1.0 / rate_hz, codec, noise, duration_s,
+                        sensor_sender=sender, command_verifier=command_verifier)
     if mode == "lockstep" and core.faults is not None and core.faults.has_bus_faults:
         raise ConfigError("--mode", mode, "the scenario's bus faults (drop, delay, CRC, "
                           "counter, length, Data ID, babbling) need --mode realtime")
@@ -202,6 +213,24 @@ def _run(arguments: argparse.Namespace) -> int:
         print(f"{PROG}: interrupted after {report.periods} periods", file=sys.stderr)
         return 130
     return 0
+
+
+def _frame_streams(arguments: argparse.Namespace, codec: Codec) -> tuple:
+    """The sensor sender and command verifier of ``--key`` (both ``None`` without a key)."""
+    if arguments.key is None:
+        if arguments.command_freshness is not None:
+            raise ConfigError("--command-freshness", arguments.command_freshness,
+                              "needs --key")
+        return None, None
+    from pneusus_hil.daemon.authentication import load_key
+
+    try:
+        key = load_key(Path(arguments.key))
+    except ConfigError as error:
+        raise ConfigError("--key", error.value, error.allowed) from None
+    freshness = Path(arguments.command_freshness) if arguments.command_freshness else None
+    return open_emulator_streams(EmulatorFrameSecurity(key=key, freshness_path=freshness),
+                                 codec)
 
 
 def _stop_on_signals(stop: threading.Event) -> Callable[[], None]:

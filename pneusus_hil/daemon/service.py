@@ -47,6 +47,7 @@ from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.authentication import open_request_verifier
 from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+from pneusus_hil.daemon.frame_authentication import open_frame_authentication
 from pneusus_hil.daemon.resilient_io import BusLink, FreshnessPersistence, SafeRecording
 from pneusus_hil.daemon.timing import DurationHistogram
 from pneusus_hil.telemetry.probes import DaemonProbe
@@ -155,7 +156,10 @@ def run_daemon(
     codec = Codec.from_dbc(config.daemon.dbc_path or DEFAULT_DBC_PATH)
     verifier, store = open_request_verifier(config.security, codec, config.source)
     persistence = FreshnessPersistence(store, report_line) if store is not None else None
-    core = DaemonCore(core_settings_from(config), codec, verifier, persistence)
+    streams = open_frame_authentication(config.security, codec, config.source)
+    core = DaemonCore(core_settings_from(config), codec, verifier, persistence,
+                      sensor_verifier=streams.sensor_verifier,
+                      command_sender=streams.command_sender)
     stopper = _Stopper(stop)
     restore_signals = stopper.install()
     summary = DaemonSummary()

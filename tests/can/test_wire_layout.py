@@ -38,8 +38,8 @@ def test_the_expected_layout_is_the_dbc_of_the_repository() -> None:
     (" SG_ SensorBellowPressure : 48|16@1+ (10,-200000)",
      " SG_ SensorBellowPressure : 48|16@1+ (20,-200000)",
      "message CornerSensor: signal SensorBellowPressure: scale is 20, built for 10"),
-    ("BO_ 272 ValveCommand: 8 Controller", "BO_ 273 ValveCommand: 8 Controller",
-     "message ValveCommand: frame_id is 0x111, built for 0x110"),
+    ("BO_ 272 ValveCommand: 8 Controller", "BO_ 274 ValveCommand: 8 Controller",
+     "message ValveCommand: frame_id is 0x112, built for 0x110"),
 ])
 def test_a_dbc_whose_layout_differs_is_refused_naming_the_difference(
         tmp_path: Path, old: str, new: str, named: str,
@@ -48,7 +48,7 @@ def test_a_dbc_whose_layout_differs_is_refused_naming_the_difference(
     assert old in text
     changed = tmp_path / "changed.dbc"
     if old.startswith("BO_"):  # an identifier is named by every line about its message
-        changed.write_text(re.sub(r"\b272\b", "273", text))
+        changed.write_text(re.sub(r"\b272\b", "274", text))
     else:
         changed.write_text(text.replace(old, new))
     with pytest.raises(ConfigError) as error:
