@@ -19,13 +19,29 @@ the wheel leaves the road and F_t stays at the static load (zero contact force; 
 its weight and falls back). Eq. (2) sets F_t to 0 instead, which in these deviation coordinates
 removes the load at lift-off and pushes the wheel up: after any lift-off the quarter car would
 float away (measured: every controller and passive "diverge" on an 8 cm x 2 m bump at 20 m/s).
+
+One right-hand side. :meth:`QuarterCar.rhs` is written once against an injectable math
+namespace (:mod:`plant_emulator.ops`, as the physical plant is): floats with
+:data:`~plant_emulator.ops.SCALAR_OPS` or CasADi symbols with
+:func:`~plant_emulator.ops.casadi_ops` (the comfort bound's optimal control problem). The
+functions of time, the road z_r(t), z_r'(t), the load m_s(t) and the modelling error p(t), are
+evaluated outside and enter as inputs; :meth:`QuarterCar.derivative` does that for the
+integrator. The lift-off rule is a saturation, F_t = fmin(F_t, (m_s + m_u) g), and the bellow
+height floor a ``fmax``. Symbolically::
+
+    x = casadi.SX.sym("x", 5); w = casadi.SX.sym("w", 5)   # u, z_r, z_r', m_s, p
+    f = casadi.Function("f", [x, w], [casadi.vertcat(*car.rhs(casadi_ops(), [x[i] for i in
+                        range(5)], w[0], w[1], w[2], w[3], w[4]))])
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
+from plant_emulator.ops import SCALAR_OPS, MathOps
 from plant_emulator.parameters import PlantParameters
 from plant_emulator.profiles import MassProfile
 from plant_emulator.road import RoadProfile
@@ -64,6 +80,8 @@ class PlantOutputs:
 class QuarterCar:
     """The plant: parameters plus road and load profiles; ``derivative`` is pure in (t, x, u)."""
 
+    state_names: tuple[str, ...] = STATE_NAMES
+
     def __init__(self, parameters: PlantParameters, road: RoadProfile, mass: MassProfile) -> None:
         self.parameters = parameters
         self.road = road
@@ -71,56 +89,101 @@ class QuarterCar:
         p = parameters
         self._gamma_r_t = p.polytropic_index * p.gas_constant_j_kg_k * p.air_temperature_k
         self._inv_r_t = 1.0 / (p.gas_constant_j_kg_k * p.air_temperature_k)
+        self._spring_n_m = p.suspension_stiffness_n_m + p.pneumatic_stiffness_n_m
 
-    def _forces(self, t_s: float, state: State, mass_kg: float) -> tuple[float, float, float]:
-        """Return (suspension force on the body, tire force on the wheel, bellow force) in N."""
+    # -- the ODE, for any ops ------------------------------------------------------------------
+
+    def forces(
+        self,
+        ops: MathOps,
+        state: Sequence[Any],
+        road_height_m: Any,
+        road_velocity_m_s: Any,
+        sprung_mass_kg: Any,
+    ) -> tuple[Any, Any, Any]:
+        """(suspension force on the body, tire force on the wheel, bellow force) in N.
+
+        The tire force is the dynamic force k_t (z_u - z_r) + c_t (z_u' - z_r') saturated at the
+        static load (m_s + m_u) g: a lifted wheel carries its weight, no more.
+        """
         p = self.parameters
         z_s, v_s, z_u, v_u, pressure_pa = state
-        deflection_m = z_s - z_u
-        deflection_rate_m_s = v_s - v_u
-        suspension_n = (
-            p.suspension_stiffness_n_m + p.pneumatic_stiffness_n_m
-        ) * deflection_m + p.suspension_damping_n_s_m * deflection_rate_m_s
-        tire_n = p.tire_stiffness_n_m * (z_u - self.road.height_m(t_s)) + p.tire_damping_n_s_m * (
-            v_u - self.road.velocity_m_s(t_s)
+        suspension_n = self._spring_n_m * (z_s - z_u) + p.suspension_damping_n_s_m * (v_s - v_u)
+        tire_n = p.tire_stiffness_n_m * (z_u - road_height_m) + p.tire_damping_n_s_m * (
+            v_u - road_velocity_m_s
         )
-        static_load_n = (mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2
-        if tire_n > static_load_n:
-            tire_n = static_load_n  # lifted: no contact force, the wheel carries its weight
-        return suspension_n, tire_n, p.bellow_area_m2 * pressure_pa
+        static_load_n = (sprung_mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2
+        return suspension_n, ops.fmin(tire_n, static_load_n), p.bellow_area_m2 * pressure_pa
+
+    def rhs(
+        self,
+        ops: MathOps,
+        state: Sequence[Any],
+        valve_voltage_v: Any,
+        road_height_m: Any,
+        road_velocity_m_s: Any,
+        sprung_mass_kg: Any,
+        modelling_error_m_s3: Any,
+    ) -> tuple[Any, Any, Any, Any, Any]:
+        """State derivative with the functions of time given as inputs (floats or symbols):
+        z_r (m), z_r' (m/s), m_s (kg) and the modelling error p (m/s^3) of eq. (11)."""
+        p = self.parameters
+        z_s, v_s, z_u, v_u, pressure_pa = state
+        suspension_n, tire_n, bellow_n = self.forces(
+            ops, state, road_height_m, road_velocity_m_s, sprung_mass_kg
+        )
+        height_m = ops.fmax(p.bellow_initial_height_m + z_s - z_u, p.minimum_bellow_height_m)
+        pressure_rate = (
+            self._gamma_r_t
+            / (p.bellow_area_m2 * height_m)
+            * (
+                p.valve_flow_gain_kg_s_v * valve_voltage_v
+                - pressure_pa * p.bellow_area_m2 * (v_s - v_u) * self._inv_r_t
+            )
+        ) + sprung_mass_kg * modelling_error_m_s3 / p.bellow_area_m2
+        return (
+            v_s,
+            (bellow_n - suspension_n) / sprung_mass_kg,
+            v_u,
+            (suspension_n - bellow_n - tire_n) / p.unsprung_mass_kg,
+            pressure_rate,
+        )
+
+    # -- numerically, in time ------------------------------------------------------------------
+
+    def modelling_error_m_s3(self, t_s: float) -> float:
+        """p(t) = a sin(w t) of eq. (11) in m/s^3 (mapped to the pressure by m_s / A_as)."""
+        p = self.parameters
+        return p.modelling_error_amplitude_m_s3 * math.sin(p.modelling_error_frequency_rad_s * t_s)
 
     def derivative(self, t_s: float, state: State, valve_voltage_v: float) -> State:
         """Time derivative of ``state`` at ``t_s`` under the valve command ``valve_voltage_v``."""
         p = self.parameters
-        z_s, v_s, z_u, v_u, pressure_pa = state
-        mass_kg = self.mass.mass_kg(t_s)
-        suspension_n, tire_n, bellow_n = self._forces(t_s, state, mass_kg)
-        body_acceleration = (bellow_n - suspension_n) / mass_kg
-        wheel_acceleration = (suspension_n - bellow_n - tire_n) / p.unsprung_mass_kg
-        height_m = max(p.bellow_initial_height_m + z_s - z_u, p.minimum_bellow_height_m)
-        mass_flow_kg_s = p.valve_flow_gain_kg_s_v * valve_voltage_v
-        pressure_rate = (
-            self._gamma_r_t
-            / (p.bellow_area_m2 * height_m)
-            * (mass_flow_kg_s - pressure_pa * p.bellow_area_m2 * (v_s - v_u) * self._inv_r_t)
+        return self.rhs(
+            SCALAR_OPS,
+            state,
+            valve_voltage_v,
+            self.road.height_m(t_s),
+            self.road.velocity_m_s(t_s),
+            self.mass.mass_kg(t_s),
+            p.modelling_error_amplitude_m_s3 * math.sin(p.modelling_error_frequency_rad_s * t_s),
         )
-        modelling_error_m_s3 = p.modelling_error_amplitude_m_s3 * math.sin(
-            p.modelling_error_frequency_rad_s * t_s
-        )
-        pressure_rate += mass_kg * modelling_error_m_s3 / p.bellow_area_m2
-        return (v_s, body_acceleration, v_u, wheel_acceleration, pressure_rate)
 
     def outputs(self, t_s: float, state: State) -> PlantOutputs:
         """Derived quantities (accelerations, tire force, RSD, RTF, x5) of ``state`` at ``t_s``."""
         p = self.parameters
         mass_kg = self.mass.mass_kg(t_s)
-        suspension_n, tire_n, bellow_n = self._forces(t_s, state, mass_kg)
+        road_m = self.road.height_m(t_s)
+        road_velocity = self.road.velocity_m_s(t_s)
+        suspension_n, tire_n, bellow_n = self.forces(
+            SCALAR_OPS, state, road_m, road_velocity, mass_kg
+        )
         static_load_n = (mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2
-        tire_raw = p.tire_stiffness_n_m * (state[2] - self.road.height_m(t_s))
-        tire_raw += p.tire_damping_n_s_m * (state[3] - self.road.velocity_m_s(t_s))
+        tire_raw = p.tire_stiffness_n_m * (state[2] - road_m)
+        tire_raw += p.tire_damping_n_s_m * (state[3] - road_velocity)
         return PlantOutputs(
             sprung_mass_kg=mass_kg,
-            road_height_m=self.road.height_m(t_s),
+            road_height_m=road_m,
             body_acceleration_m_s2=(bellow_n - suspension_n) / mass_kg,
             wheel_acceleration_m_s2=(suspension_n - bellow_n - tire_n) / p.unsprung_mass_kg,
             tire_force_n=tire_n,
