@@ -23,6 +23,8 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "report",
     "suite",
     "examples",
+    "bound",
+    "sizing",
 )
 
 
