@@ -258,7 +258,7 @@ class LinearisedPlantModel:
         self.x_op, self.u_op, self.w_op = point
         self.f_op = values[0].ravel()
         self.a_matrix, self.b_vector, self.e_matrix = values[1], values[2].ravel(), values[3]
-        self.a_op = float(values[4])
+        self.a_op = float(values[4].item())
         self.c_acceleration, self.e_acceleration = values[5].ravel(), values[6].ravel()
 
     def cache_key(self) -> str:

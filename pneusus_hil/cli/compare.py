@@ -1,15 +1,26 @@
-"""``pneusus-hil compare``: every controller on one scenario, KPI table, JSON and figures."""
+"""``pneusus-hil compare``: every controller on one scenario, KPI table, JSON and figures.
+
+``--bound`` adds the comfort bound (column ``bound``, its files in ``--out``/bound/) and the row
+``share_of_achievable_improvement`` = (Wk_passive - Wk) / (Wk_passive - Wk_bound) per
+controller; the runs of the comparison are the bound's warm-start candidates, and controllers
+the comparison did not run are run for the warm start too. A bound that fails is one line on
+stderr and exit code 1, after the comparison is written.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 import time
 from pathlib import Path
 
+from pneusus_hil.cli.bound import add_bound_options, bound_settings
 from pneusus_hil.cli.options import add_simulation_options, parse_duration_s, parse_rate_hz
 from pneusus_hil.control.registry import COMPARISON_CONTROLLERS, CONTROLLER_NAMES
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.sim.comparison import (
+    TABLE_KPIS,
     kpi_settings_for,
     markdown_table,
     print_stderr,
@@ -33,7 +44,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=",".join(COMPARISON_CONTROLLERS),
         help="comma-separated controllers (default: the paper's five)",
     )
-    parser.set_defaults(func=run)
+    parser.add_argument(
+        "--bound", action="store_true",
+        help="add the comfort bound and each controller's share of the achievable improvement",
+    )
+    add_bound_options(parser)
+    parser.set_defaults(func=run, weighting="iso_wk")
 
 
 def run(arguments: argparse.Namespace) -> int:
@@ -46,11 +62,53 @@ def run(arguments: argparse.Namespace) -> int:
     for name in names:
         if name not in CONTROLLER_NAMES:
             raise ConfigError("--controllers", name, f"allowed: {', '.join(CONTROLLER_NAMES)}")
+    settings = bound_settings(arguments) if arguments.bound else None
     out_dir = Path(arguments.out or f"out/compare-{scenario.name}-{rate_hz:g}hz")
     comparison = run_comparison(scenario, names, rate_hz, duration_s, report=print_stderr)
+    failure, keys = "", TABLE_KPIS
+    if settings is not None:
+        failure = _add_bound(comparison, scenario, rate_hz, duration_s, settings, out_dir)
+        keys = (*TABLE_KPIS, SHARE_KEY)
     written = write_comparison(comparison, out_dir, kpi_settings_for(scenario))
+    if settings is not None and not failure:
+        with (out_dir / "kpis.md").open("a") as handle:
+            handle.write(f"\n{markdown_table(comparison.kpis, (SHARE_KEY,))}\n\n- `{SHARE_KEY}`: "
+                         "(Wk_passive - Wk) / (Wk_passive - Wk_bound), 0 passive, 1 the comfort "
+                         "bound (bound/bound.md)\n")
     print(f"scenario {scenario.name}, {rate_hz:g} Hz\n")
-    print(markdown_table(comparison.kpis))
+    print(markdown_table(comparison.kpis, keys))
     print(f"\nwrote {len(written)} files to {out_dir}/ (kpis.md, kpis.json, figures)")
     print(f"wall time {time.perf_counter() - started:.2f} s")
+    if failure:
+        print(f"pneusus-hil: bound: {failure}", file=sys.stderr)
+        return 1
     return 0
+
+
+SHARE_KEY = "share_of_achievable_improvement"
+
+
+def _add_bound(comparison, scenario, rate_hz: float, duration_s: float | None, settings,
+               out_dir: Path) -> str:
+    """Compute the bound, add its column, every controller's share and its run (figures); write
+    its files to ``out_dir``/bound/. Returns the failure message ("" on success)."""
+    from pneusus_hil.bound.problem import BoundError
+    from pneusus_hil.bound.run import compute_bound, write_bound
+    from pneusus_hil.sim.closed_loop import RunResult
+
+    shown = list(comparison.kpis)
+    try:
+        result = compute_bound(scenario, rate_hz, settings, comparison=comparison,
+                               duration_s=duration_s, report=print_stderr)
+    except BoundError as error:
+        return str(error)
+    shares = result.shares()
+    for name in shown:
+        comparison.kpis[name] = {**comparison.kpis[name], SHARE_KEY: shares.get(name, math.nan)}
+    comparison.kpis = {name: comparison.kpis[name] for name in shown}
+    comparison.runs = {name: comparison.runs[name] for name in shown}
+    comparison.kpis["bound"] = {**result.kpis, SHARE_KEY: 1.0}
+    comparison.runs["bound"] = RunResult("bound", scenario.name, rate_hz, result.series)
+    write_bound(result, out_dir / "bound")
+    print_stderr(result.note)
+    return ""

@@ -2,7 +2,9 @@
 
 Writes ``suite.json``, ``suite.csv`` (one row per road x controller x rate), ``summary.md`` and
 one heat map ``heatmap-<rate>hz.png`` per rate to ``--out``; progress (runs done/total, ETA)
-goes to stderr, the summary and the wall time to stdout.
+goes to stderr, the summary and the wall time to stdout. ``--bound`` adds the comfort bound of
+every road and rate (rows of controller ``bound``) and every row's share of the achievable
+improvement; ``--heatmap share`` colours the heat map by that share.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import argparse
 import time
 from pathlib import Path
 
+from pneusus_hil.cli.bound import add_bound_options, bound_settings
 from pneusus_hil.cli.options import parse_rate_hz
 from pneusus_hil.control.registry import CONTROLLER_NAMES
 from pneusus_hil.errors import ConfigError
@@ -54,7 +57,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--jobs", default="1", help="worker processes (default 1; the runs are independent)"
     )
-    parser.set_defaults(func=run)
+    parser.add_argument(
+        "--bound", action="store_true",
+        help="also compute the comfort bound of every road and rate (an optimal control "
+        "problem per road) and the share of the achievable improvement per controller",
+    )
+    parser.add_argument(
+        "--heatmap", default="change", choices=("change", "share"),
+        help="heat-map colour: Wk change against passive (default) or, with --bound, the share "
+        "of the achievable improvement",
+    )
+    add_bound_options(parser)
+    parser.set_defaults(func=run, weighting="iso_wk")
 
 
 def _controllers(text: str | None, default: tuple[str, ...] | None) -> list[str]:
@@ -95,6 +109,9 @@ def run(arguments: argparse.Namespace) -> int:
     from pneusus_hil.suite.runner import format_progress, plan_jobs, run_jobs, suite_rows
 
     started = time.perf_counter()
+    if arguments.heatmap == "share" and not arguments.bound:
+        raise ConfigError("--heatmap", "share", "needs --bound (the share is against the bound)")
+    settings = bound_settings(arguments) if arguments.bound else None
     if arguments.suite is not None and arguments.quick:
         raise ConfigError("--quick", True, "not with --suite (a suite file says its own roads)")
     if arguments.suite is not None:
@@ -118,6 +135,22 @@ def run(arguments: argparse.Namespace) -> int:
 
     results = run_jobs(jobs, workers, progress)
     rows = suite_rows(results)
+    if settings is not None:
+        from pneusus_hil.suite.bound_jobs import (
+            BoundJob,
+            add_bound_rows,
+            format_bound_progress,
+            run_bound_jobs,
+        )
+
+        bound_jobs = [BoundJob(case, float(rate), settings)
+                      for rate in rates for case in definition.cases]
+        print_stderr(f"comfort bound: {len(bound_jobs)} optimal control problems")
+
+        def bound_progress(done: int, total: int, result) -> None:
+            print_stderr(format_bound_progress(done, total, result))
+
+        rows = add_bound_rows(rows, run_bound_jobs(bound_jobs, workers, bound_progress))
     wall_time_s = time.perf_counter() - started
     metadata = {
         "suite": definition.name,
@@ -127,6 +160,7 @@ def run(arguments: argparse.Namespace) -> int:
         "runs": len(rows),
         "workers": workers,
         "wall_time_s": wall_time_s,
+        "bound": settings is not None,
     }
     title = f"Road suite `{definition.name}`"
     summary = markdown_summary(rows, title, wall_time_s)
@@ -139,7 +173,8 @@ def run(arguments: argparse.Namespace) -> int:
     written.append(summary_path)
     for rate in rates:
         written.append(
-            write_heatmap(rows, rate, out_dir / f"heatmap-{rate:g}hz.png", title.replace("`", ""))
+            write_heatmap(rows, rate, out_dir / f"heatmap-{rate:g}hz.png", title.replace("`", ""),
+                          arguments.heatmap)
         )
     print(summary)
     print(f"wrote {len(written)} files to {out_dir}/: " + ", ".join(p.name for p in written))

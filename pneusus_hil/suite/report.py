@@ -4,6 +4,11 @@ Every function takes the flat rows of :func:`pneusus_hil.suite.runner.suite_rows
 "counts against" a controller when it diverged there, or when its Wk is above passive's;
 "RSD > 1" is ``max_abs_rsd_after_skip`` > 1 (the suspension used more than its rattle space
 after the first 0.1 s).
+
+With ``--bound`` the rows also hold the comfort bound (controller ``"bound"``) and every row's
+``share_of_achievable`` = (Wk_passive - Wk) / (Wk_passive - Wk_bound); the summary then has a
+table of it and the heat map can show it instead of the change against passive. The bound is
+never counted as a controller in the wins and losses.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from pneusus_hil.analysis.kpi import KPI_DESCRIPTIONS
+from pneusus_hil.suite.bound_jobs import BOUND_CONTROLLER, SHARE_COLUMN
 from pneusus_hil.suite.runner import REFERENCE_CONTROLLER
 
 Row = Mapping[str, Any]
@@ -117,9 +123,11 @@ def markdown_summary(rows: Sequence[Row], title: str, wall_time_s: float | None 
         for group in groups:
             cells = [_count_cell(_select(at_rate, group=group, controller=c)) for c in controllers]
             lines.append(f"| {group} | " + " | ".join(cells) + " |")
+        if any(_finite(row.get(SHARE_COLUMN)) for row in at_rate):
+            lines += _share_section(at_rate, groups, controllers)
         lines += ["", "### Wins and losses against passive", ""]
         lines += [_wins_line(at_rate, name) for name in controllers
-                  if name != REFERENCE_CONTROLLER]
+                  if name not in (REFERENCE_CONTROLLER, BOUND_CONTROLLER)]
         lines.append("")
     lines += [
         "Re-plans: `-` means the KPIs do not report `funnel_replans` (controllers without a "
@@ -129,14 +137,38 @@ def markdown_summary(rows: Sequence[Row], title: str, wall_time_s: float | None 
     return "\n".join(lines)
 
 
+def _share_section(rows: Sequence[Row], groups: Sequence[str],
+                   controllers: Sequence[str]) -> list[str]:
+    """Share of the achievable improvement per group and controller, and failed bounds."""
+    shown = [name for name in controllers if name not in (REFERENCE_CONTROLLER,
+                                                          BOUND_CONTROLLER)]
+    lines = ["", "### Share of the achievable improvement", "",
+             "(Wk_passive - Wk) / (Wk_passive - Wk_bound) on the same road and rate: 0 % is "
+             "passive, 100 % the comfort bound (the best ride found with full preview, a local "
+             "optimum, not a proof); mean [min, max] over the roads that did not diverge.", ""]
+    lines += _table_header(shown)
+    for group in groups:
+        cells = [_group_cell(_select(rows, group=group, controller=c), SHARE_COLUMN)
+                 for c in shown]
+        lines.append(f"| {group} | " + " | ".join(cells) + " |")
+    failed = [row for row in _select(rows, controller=BOUND_CONTROLLER)
+              if not _finite(row.get("rms_acceleration_iso_wk_m_s2"))]
+    kept = [row for row in _select(rows, controller=BOUND_CONTROLLER)
+            if row.get("bound_improved") == 0.0 and row not in failed]
+    for row in failed:
+        lines.append(f"- no bound on {row['case']}: {row.get('bound_note', '')}")
+    for row in kept:
+        lines.append(f"- {row['case']}: {row.get('bound_note', '')}")
+    return lines
+
+
 def _table_header(controllers: Sequence[str]) -> list[str]:
     return ["| group (roads) | " + " | ".join(controllers) + " |",
             "|---|" + "---:|" * len(controllers)]
 
 
-def _group_cell(rows: Sequence[Row]) -> str:
-    values = [row["wk_change_vs_passive"] for row in rows
-              if not row["diverged"] and _finite(row["wk_change_vs_passive"])]
+def _group_cell(rows: Sequence[Row], key: str = "wk_change_vs_passive") -> str:
+    values = [row[key] for row in rows if not row["diverged"] and _finite(row.get(key))]
     if not values:
         return "-"
     if len(values) == 1:
@@ -161,7 +193,8 @@ def _wins_line(rows: Sequence[Row], name: str) -> str:
     best = 0
     for case in _ordered([row["case"] for row in own]):
         candidates = [row for row in _select(rows, case=case)
-                      if not row["diverged"] and _finite(row["wk_change_vs_passive"])]
+                      if not row["diverged"] and _finite(row["wk_change_vs_passive"])
+                      and row["controller"] != BOUND_CONTROLLER]
         if candidates and min(candidates, key=lambda r: r["wk_change_vs_passive"]) in own:
             best += 1
     worst = max((row for row in own if not row["diverged"]
@@ -174,16 +207,28 @@ def _wins_line(rows: Sequence[Row], name: str) -> str:
             f"{worst_text}.")
 
 
-def write_heatmap(rows: Sequence[Row], rate_hz: float, path: Path, title: str) -> Path:
-    """Roads (rows) x controllers (columns); colour = Wk change vs passive on a diverging map
-    centred on 0 (clipped at +-100 %, the text gives the value); diverged runs are grey with
-    "DIV", a black triangle marks max|RSD| > 1, a ring marks funnel re-plans and black lines
-    separate the road groups."""
+HEATMAP_METRICS: dict[str, tuple[str, str, str]] = {
+    "change": ("wk_change_vs_passive", "Wk change against passive", "Wk / Wk_passive - 1"),
+    "share": (SHARE_COLUMN, "share of the achievable improvement",
+              "(Wk_passive - Wk) /\n(Wk_passive - Wk_bound)"),
+}
+"""Heat-map metrics: name -> (row key, title, colour-bar label)."""
+
+
+def write_heatmap(rows: Sequence[Row], rate_hz: float, path: Path, title: str,
+                  metric: str = "change") -> Path:
+    """Roads (rows) x controllers (columns); colour = Wk change vs passive (``metric``
+    "change") or the share of the achievable improvement ("share", needs the bound rows) on a
+    diverging map centred on 0 (clipped at +-100 %, the text gives the value; for the share
+    blue is good, as for the change); diverged runs are grey with "DIV", a black triangle
+    marks max|RSD| > 1, a ring marks funnel re-plans and black lines separate the road
+    groups."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import TwoSlopeNorm
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
+    key, metric_title, colour_label = HEATMAP_METRICS[metric]
     at_rate = _select(rows, rate_hz=rate_hz)
     cases = _ordered([row["case"] for row in at_rate])
     controllers = _ordered([row["controller"] for row in at_rate])
@@ -192,14 +237,15 @@ def write_heatmap(rows: Sequence[Row], rate_hz: float, path: Path, title: str) -
     for i, case in enumerate(cases):
         for j, name in enumerate(controllers):
             row = index.get((case, name))
-            if row is not None and not row["diverged"] and _finite(row["wk_change_vs_passive"]):
-                values[i, j] = row["wk_change_vs_passive"]
+            if row is not None and not row["diverged"] and _finite(row.get(key)):
+                values[i, j] = row[key]
     figure = Figure(figsize=(2.6 + 1.05 * len(controllers), 1.6 + 0.24 * len(cases)), dpi=110)
     FigureCanvasAgg(figure)
     axes = figure.add_subplot(1, 1, 1)
     axes.set_facecolor("0.75")
     norm = TwoSlopeNorm(vcenter=0.0, vmin=-_COLOUR_LIMIT, vmax=_COLOUR_LIMIT)
-    image = axes.imshow(np.clip(values, -_COLOUR_LIMIT, _COLOUR_LIMIT), cmap="RdBu_r", norm=norm,
+    image = axes.imshow(np.clip(values, -_COLOUR_LIMIT, _COLOUR_LIMIT),
+                        cmap="RdBu_r" if metric == "change" else "RdBu", norm=norm,
                         aspect="auto", interpolation="nearest")
     for i, case in enumerate(cases):
         for j, name in enumerate(controllers):
@@ -224,9 +270,10 @@ def write_heatmap(rows: Sequence[Row], rate_hz: float, path: Path, title: str) -
             axes.axhline(i - 0.5, color="black", linewidth=0.8)
     axes.set_xticks(range(len(controllers)), controllers, rotation=30, ha="right", fontsize=8)
     axes.set_yticks(range(len(cases)), cases, fontsize=7)
-    axes.set_title(f"{title}: Wk change against passive, {rate_hz:g} Hz", fontsize=10)
-    colourbar = figure.colorbar(image, ax=axes, extend="max", fraction=0.04, pad=0.02)
-    colourbar.set_label("Wk / Wk_passive - 1", fontsize=8)
+    axes.set_title(f"{title}: {metric_title}, {rate_hz:g} Hz", fontsize=10)
+    colourbar = figure.colorbar(image, ax=axes, extend="max" if metric == "change" else "min",
+                                fraction=0.04, pad=0.02)
+    colourbar.set_label(colour_label, fontsize=8)
     colourbar.ax.tick_params(labelsize=7)
     legend = [
         Line2D([], [], marker="^", linestyle="", color="black", label="max|RSD| > 1"),
