@@ -29,7 +29,7 @@ import numpy as np
 
 from plant_emulator.stepper import PlantStepper
 from pneusus_hil.analysis.kpi import COMFORT_METRICS
-from pneusus_hil.bound.plant import optimisable_plant
+from pneusus_hil.bound.plant import OptimisablePlant, optimisable_plant
 from pneusus_hil.bound.problem import (
     BoundError,
     BoundSettings,
@@ -211,11 +211,16 @@ def compute_bound(
             "emulator's; no bound")
     best_wk = kpis[best][COMFORT_KPI]
     improved = replayed[COMFORT_KPI] <= best_wk
-    if improved:
+    violation = warm_start_violation(plant, warm, kpis[best], settings, scenario, period_s)
+    if improved or violation:
         result_kpis, result_series = replayed, series
         note = (f"the best ride found with full preview of road and load: a local optimum of "
                 f"a non-convex problem started from {best}, an estimate of the limit, not a "
                 "proof")
+        if not improved:
+            note += (f"; it is above its warm start {best} ({best_wk:.4g} m/s^2), which "
+                     f"violates {violation}, so it bounds only controllers that keep the "
+                     "constraints")
     else:
         result_kpis = dict(kpis[best])
         result_series = {name: np.asarray(values) for name, values in best_run.series.items()}
@@ -246,6 +251,25 @@ def compute_bound(
         active_limits=solution.active_limits,
         wall_time_s=time.perf_counter() - started,
     )
+
+
+def warm_start_violation(plant: OptimisablePlant, warm: WarmStart, kpis: Mapping[str, float],
+                         settings: BoundSettings, scenario: Scenario, period_s: float) -> str:
+    """Which constraint of the problem the warm-start run violates ("" if none): the plant's
+    physical limits, and |RSD| <= 1 after the skip or |RTF| <= 1 when they are imposed."""
+    from plant_emulator.ops import SCALAR_OPS
+
+    limits = plant.physical_limits()
+    for k in range(1, warm.states.shape[1]):
+        values = plant.path_values(SCALAR_OPS, warm.states[:, k])
+        for limit, value in zip(limits, values, strict=True):
+            if not limit.lower <= value <= limit.upper:
+                return f"{limit.name} in [{limit.lower:g}, {limit.upper:g}] at {k * period_s:g} s"
+    if settings.constrain_rsd and kpis.get("max_abs_rsd_after_skip", 0.0) > 1.0:
+        return "|RSD| <= 1"
+    if settings.constrain_rtf and kpis.get("max_abs_rtf", 0.0) >= 1.0:
+        return "|RTF| <= 1"
+    return ""
 
 
 def replay(scenario: Scenario, period_s: float, voltage_v: np.ndarray,

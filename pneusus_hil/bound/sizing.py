@@ -136,10 +136,12 @@ def _controller_wk(kpis: dict[str, dict[str, float]],
 
 
 def gain_for_change(points: Sequence[SizingPoint], voltage_limit_v: float, target: float,
-                    which: str = "best") -> float:
+                    which: str = "best") -> tuple[float, str]:
     """Smallest flow gain (kg/(s V)) at which ``which`` ("best" controller or "bound") reaches
     a Wk change against passive of ``target`` (e.g. -0.5), interpolated linearly in log gain
-    between the two grid points around the first crossing; NaN if it never does."""
+    between the two grid points around the first crossing, and how it was found:
+    ``"interpolated"``, ``"at or below"`` (already at the smallest gain of the sweep) or
+    ``"never"`` (NaN: not within the sweep)."""
     rows = sorted((p for p in points if p.voltage_limit_v == voltage_limit_v),
                   key=lambda p: p.flow_gain_kg_s_v)
     previous: tuple[float, float] | None = None
@@ -150,13 +152,13 @@ def gain_for_change(points: Sequence[SizingPoint], voltage_limit_v: float, targe
             continue
         if change <= target:
             if previous is None:
-                return point.flow_gain_kg_s_v
+                return point.flow_gain_kg_s_v, "at or below"
             gain0, change0 = previous
             fraction = (change0 - target) / (change0 - change)
             return float(math.exp(math.log(gain0) + fraction * (
-                math.log(point.flow_gain_kg_s_v) - math.log(gain0))))
+                math.log(point.flow_gain_kg_s_v) - math.log(gain0)))), "interpolated"
         previous = (point.flow_gain_kg_s_v, change)
-    return math.nan
+    return math.nan, "never"
 
 
 def sizing_table(points: Sequence[SizingPoint], controllers: Sequence[str]) -> str:
@@ -183,12 +185,13 @@ def sizing_table(points: Sequence[SizingPoint], controllers: Sequence[str]) -> s
 def write_sizing_plot(points: Sequence[SizingPoint], controllers: Sequence[str], path: Path,
                       title: str) -> Path:
     """Wk RMS against valve flow gain (log axis), one panel per voltage limit: the bound, the
-    controllers, the best controller per point, passive as a line, -50 % dotted."""
+    controllers, the best controller per point, passive as a line, -50 % dotted. The axis ends
+    at 1.5 x passive; a controller above it is marked "(partly off scale)"."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     limits = list(dict.fromkeys(p.voltage_limit_v for p in points))
-    figure = Figure(figsize=(7.5, 4.2 * len(limits)), dpi=110)
+    figure = Figure(figsize=(9.0, 4.2 * len(limits)), dpi=110)
     FigureCanvasAgg(figure)
     axes_list = figure.subplots(len(limits), 1, squeeze=False)[:, 0]
     markers = "osD^v<>ph*"
@@ -200,10 +203,13 @@ def write_sizing_plot(points: Sequence[SizingPoint], controllers: Sequence[str],
         axes.axhline(passive, color="tab:gray", linewidth=1.2, label="passive")
         axes.axhline(0.5 * passive, color="tab:gray", linewidth=0.8, linestyle=":",
                      label="-50 % against passive")
+        top = 1.5 * passive
         for index, name in enumerate(controllers):
-            values = [p.controller_wk_m_s2.get(name, math.nan) for p in rows]
-            axes.plot(gains, values, marker=markers[index % len(markers)], markersize=4,
-                      linewidth=0.8, label=name)
+            values = np.array([p.controller_wk_m_s2.get(name, math.nan) for p in rows])
+            off = bool(np.any(values[np.isfinite(values)] > top))
+            axes.plot(gains, np.minimum(values, top), marker=markers[index % len(markers)],
+                      markersize=4, linewidth=0.8,
+                      label=name + (" (partly off scale)" if off else ""))
         axes.plot(gains, [p.best_controller()[1] for p in rows], color="tab:blue",
                   linewidth=2.2, alpha=0.35, label="best controller")
         axes.plot(gains, [p.bound_wk_m_s2 for p in rows], color="black", linewidth=1.8,
@@ -211,11 +217,11 @@ def write_sizing_plot(points: Sequence[SizingPoint], controllers: Sequence[str],
         axes.set_xscale("log")
         axes.set_xlabel("valve flow gain kg/(s V)", fontsize=8)
         axes.set_ylabel("ISO 2631-1 Wk RMS m/s^2", fontsize=8)
-        axes.set_ylim(bottom=0.0)
+        axes.set_ylim(0.0, top * 1.02)
         axes.set_title(f"{title}, u_B = {limit:g} V", fontsize=9)
         axes.grid(True, which="both", linewidth=0.3)
         axes.tick_params(labelsize=7)
-        axes.legend(fontsize=7, loc="upper right")
+        axes.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     figure.tight_layout()
     figure.savefig(path)
     return path

@@ -69,6 +69,14 @@ def _numbers(option: str, text: str, low: float, high: float) -> list[float]:
     return list(dict.fromkeys(values))
 
 
+def _gain_phrase(gain: float, how: str) -> str:
+    if how == "never":
+        return "at no gain of the sweep"
+    if how == "at or below":
+        return f"already at the smallest gain of the sweep ({gain:g} kg/(s V))"
+    return f"at about {gain:.3g} kg/(s V) (log-linear between grid points)"
+
+
 def _json_ready(value: object) -> object:
     """NaN becomes null, recursively."""
     if isinstance(value, dict):
@@ -108,14 +116,10 @@ def run(arguments: argparse.Namespace) -> int:
     table = sizing_table(points, controllers)
     answers = []
     for limit in limits:
-        best = gain_for_change(points, limit, TARGET_CHANGE, "best")
-        bound = gain_for_change(points, limit, TARGET_CHANGE, "bound")
-        answers.append(
-            f"u_B {limit:g} V: -50 % against passive is reached by the best controller at "
-            + (f"about {best:.3g} kg/(s V)" if math.isfinite(best) else "no gain of the sweep")
-            + ", by the bound at "
-            + (f"about {bound:.3g} kg/(s V)" if math.isfinite(bound) else "no gain of the sweep")
-            + " (log-linear interpolation between grid points)")
+        phrases = [_gain_phrase(*gain_for_change(points, limit, TARGET_CHANGE, which))
+                   for which in ("best", "bound")]
+        answers.append(f"u_B {limit:g} V: -50 % against passive is reached by the best "
+                       f"controller {phrases[0]}, by the bound {phrases[1]}")
     failures = [f"valve {p.flow_gain_kg_s_v:g} kg/(s V), u_B {p.voltage_limit_v:g} V: "
                 f"{p.bound_note}" for p in points if not math.isfinite(p.bound_wk_m_s2)]
     title = f"Valve sizing, scenario {scenario.name}, {rate_hz:g} Hz"

@@ -147,3 +147,20 @@ def test_a_broken_compiler_falls_back_to_the_virtual_machine(monkeypatch) -> Non
         problem.solve_bound(model, scenario.initial_state, period_s, steps, 5, 10.0,
                             problem.WarmStart("passive", np.zeros(steps), states),
                             BoundSettings(compile="yes"))
+
+
+def test_a_warm_start_outside_the_constraints_is_named() -> None:
+    """The fallback to the warm start is only for a warm start the problem allows."""
+    from pneusus_hil.bound.run import warm_start_violation
+
+    scenario = paper_scenario()
+    model = PaperPlantModel(QuarterCar(scenario.plant, scenario.road, scenario.mass))
+    states = np.zeros((5, 4))
+    warm = problem.WarmStart("x", np.zeros(3), states)
+    inside = {"max_abs_rsd_after_skip": 1.5, "max_abs_rtf": 0.2}
+    assert warm_start_violation(model, warm, inside, BoundSettings(), scenario, 0.01) == ""
+    assert warm_start_violation(model, warm, inside, BoundSettings(constrain_rsd=True),
+                                scenario, 0.01) == "|RSD| <= 1"
+    states[0, 2] = 0.1  # 10 cm deflection: beyond z_as0 / 2
+    assert warm_start_violation(model, warm, inside, BoundSettings(), scenario,
+                                0.01).startswith("suspension_deflection_m")
