@@ -74,7 +74,7 @@ def test_compare_with_the_bound_adds_its_column_and_the_shares(capsys, tmp_path)
 
 
 @pytest.mark.slow
-def test_sizing_a_bigger_valve_never_lowers_the_bound(capsys, tmp_path) -> None:
+def test_sizing_a_bigger_valve_never_worsens_the_bound(capsys, tmp_path) -> None:
     """Twice the flow gain contains every flow of the smaller valve: its bound must not be
     worse (a local optimum could be; it would be a finding)."""
     completed = run_in_process(capsys, "sizing", "--scenario", "bump", "--duration-s", "2",
