@@ -24,6 +24,8 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "suite",
     "sweep",
     "examples",
+    "bound",
+    "sizing",
 )
 
 
