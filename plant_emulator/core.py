@@ -38,7 +38,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant_emulator.faults import FaultInjector, injector_for
-from plant_emulator.model import State
 from plant_emulator.scenario import PlantScenario
 from plant_emulator.stepper import PlantStepper
 from pneusus_hil.can.codec import Codec, CodecError
@@ -167,8 +166,9 @@ class EmulatorCore:
         return self.stepper.t_s
 
     @property
-    def state(self) -> State:
-        """True plant state at :attr:`t_s` (m, m/s, m, m/s, Pa)."""
+    def state(self) -> tuple[float, ...]:
+        """True plant state at :attr:`t_s` (the plant's ``state_names``; the paper plant's is
+        m, m/s, m, m/s, Pa)."""
         return self.stepper.state
 
     @property
@@ -191,11 +191,13 @@ class EmulatorCore:
     def sensor_frame(self) -> SensorFrame:
         """Sensor sample of the state at :attr:`t_s` (counter 0; the packer sets it).
 
-        True heights and pressure, plus the configured noise and extra quantisation and the
-        active sensor faults, clipped to the DBC ranges (a real sensor saturates); the codec
-        quantises on the wire.
+        What the plant's sensors read (:meth:`PlantStepper.sensor_reading`: the paper plant's
+        true heights and P_as, the physical corner's heights and GAUGE pressure through its
+        sensor model's lag and noise), plus the configured noise and extra quantisation and
+        the active sensor faults, clipped to the DBC ranges (a real sensor saturates); the
+        codec quantises on the wire.
         """
-        body_m, _, wheel_m, _, pressure_pa = self.stepper.state
+        body_m, wheel_m, pressure_pa = self.stepper.sensor_reading()
         noise = self.noise
         if noise.is_active:
             draw = self._rng.standard_normal(3)
@@ -384,7 +386,7 @@ class EmulatorCore:
 
     def series(self) -> dict[str, np.ndarray]:
         """Recorded true-state series, columns :data:`plant_emulator.stepper.PLANT_COLUMNS`
-        (copies, SI units)."""
+        and the plant's extra ones (copies, SI units)."""
         return self.stepper.series()
 
     def command_ages(self) -> np.ndarray:

@@ -78,9 +78,22 @@ class PlantOutputs:
 
 
 class QuarterCar:
-    """The plant: parameters plus road and load profiles; ``derivative`` is pure in (t, x, u)."""
+    """The plant: parameters plus road and load profiles; ``derivative`` is pure in (t, x, u).
 
+    Besides the ODE it implements the stepper's plant interface
+    (:class:`plant_emulator.plants.SteppedPlant`): its state already *is* the controllers'
+    design-model state, so :meth:`design_state` and :meth:`initial_state` return it unchanged;
+    it records no extra columns; its sensors are exact (the codec quantises on the wire), and
+    its gauge pressure on the wire is P_as itself: a deviation model without gravity has no
+    static pressure to add (the paper's "bellow pressure" is measured from the static one).
+    """
+
+    model: str = "paper"
     state_names: tuple[str, ...] = STATE_NAMES
+    runaway_limits: tuple[float, ...] = (1.0, 50.0, 1.0, 50.0, 1e8)
+    """A state beyond these magnitudes counts as divergence (m, m/s, m, m/s, Pa)."""
+    extra_columns: tuple[str, ...] = ()
+    """Recorded columns besides :data:`plant_emulator.stepper.PLANT_COLUMNS`: none."""
 
     def __init__(self, parameters: PlantParameters, road: RoadProfile, mass: MassProfile) -> None:
         self.parameters = parameters
@@ -168,6 +181,29 @@ class QuarterCar:
             self.mass.mass_kg(t_s),
             p.modelling_error_amplitude_m_s3 * math.sin(p.modelling_error_frequency_rad_s * t_s),
         )
+
+    # -- the stepper's plant interface --------------------------------------------------------
+
+    def initial_state(self, design_state: Sequence[float]) -> State:
+        """The integrated state for the scenario's initial (design-model) state: itself."""
+        return tuple(design_state)  # type: ignore[return-value]
+
+    def design_state(self, t_s: float, state: State) -> State:
+        """The controllers' design-model state (z_s, z_s', z_u, z_u', P_as): the state."""
+        return state
+
+    def extra_values(self, t_s: float, state: State) -> tuple[float, ...]:
+        """Values of :attr:`extra_columns` (none)."""
+        return ()
+
+    def sensor_values(self, t_s: float, state: State) -> tuple[float, float, float]:
+        """True (body height m, wheel height m, bellow gauge pressure Pa): the gauge pressure of
+        this deviation model is P_as (its static pressure is 0 by construction)."""
+        return state[0], state[2], state[4]
+
+    def sensor_reading(self, t_s: float, state: State) -> tuple[float, float, float]:
+        """What the corner's sensors read at ``t_s``: exactly :meth:`sensor_values`."""
+        return state[0], state[2], state[4]
 
     def outputs(self, t_s: float, state: State) -> PlantOutputs:
         """Derived quantities (accelerations, tire force, RSD, RTF, x5) of ``state`` at ``t_s``."""

@@ -5,6 +5,18 @@
 describe the plant side (``[plant]``, ``[road]``, ``[mass]``, ``[initial_state]``,
 ``[[faults]]``) are read here by :func:`plant_fields_from_toml`, with every field validated so
 an error names the file, the field, the value and the allowed range.
+
+``[plant] model`` chooses the plant (:data:`PLANT_MODELS`, default: the base scenario's, which
+is ``paper`` for every built-in one): ``paper`` reads the other ``[plant]`` fields as
+:class:`~plant_emulator.parameters.PlantParameters`, ``physical`` as
+:class:`~plant_emulator.physical_parameters.PhysicalParameters` plus an optional
+``[plant.sensors]`` table (:class:`~plant_emulator.physical_parameters.SensorParameters`: lag
+and noise of the corner's sensors; the physical corner always has them, with those defaults
+unless changed). Either way the fields are changes to the model's defaults.
+``[initial_state]`` is in the controllers' design coordinates for both plants: heights and
+velocities, and ``bellow_pressure_pa`` as the deviation from the static pressure of the load at
+t = 0 (the paper plant integrates exactly that; the physical corner starts with the air that
+gives it, :meth:`plant_emulator.physical_corner.PhysicalCorner.initial_state`).
 """
 
 from __future__ import annotations
@@ -15,13 +27,20 @@ from typing import Any
 
 from plant_emulator.faults import FaultSpec, faults_from_toml
 from plant_emulator.model import State
+from plant_emulator.ops import SCALAR_OPS
 from plant_emulator.parameters import PlantParameters
+from plant_emulator.physical import Bellow
+from plant_emulator.physical_parameters import PhysicalParameters, SensorParameters
 from plant_emulator.profiles import ConstantMass, MassProfile, SineMass, StepMass
 from plant_emulator.road import BumpRoad, FlatRoad, Iso8608Road, RoadProfile, SineRoad
 from pneusus_hil.config import choice, integer, number, reject_unknown_keys, table
+from pneusus_hil.errors import ConfigError
 
 #: Scenario TOML tables that describe the plant side.
 PLANT_TABLES: tuple[str, ...] = ("plant", "road", "mass", "initial_state", "faults")
+
+#: The plants a scenario can choose with ``[plant] model``.
+PLANT_MODELS: tuple[str, ...] = ("paper", "physical")
 
 #: Initial-state fields of a scenario TOML with their allowed ranges (SI).
 INITIAL_STATE_LIMITS: dict[str, tuple[float, float]] = {
@@ -39,24 +58,40 @@ class PlantScenario:
 
     Attributes:
         name: short identifier used in file names and tables.
-        plant: physical parameters of the quarter car.
+        plant: parameters of the plant; their type chooses it (:attr:`plant_model`):
+            :class:`PlantParameters` the paper plant, :class:`PhysicalParameters` the physical
+            corner.
         road: road profile z_r(t).
         mass: sprung-mass profile m_s(t).
-        initial_state: (z_s m, z_s' m/s, z_u m, z_u' m/s, P_as Pa) at t = 0.
+        initial_state: (z_s m, z_s' m/s, z_u m, z_u' m/s, P_as Pa) at t = 0, in the
+            controllers' design coordinates (P_as: deviation from the static pressure).
         duration_s: simulated time in s.
         maximum_plant_step_s: longest RK4 substep of the plant integration in s.
         faults: the fault schedule of the plant emulator (``[[faults]]``, see
             :mod:`plant_emulator.faults`); the offline loop ignores it.
+        sensors: lag and noise of the physical corner's sensors (``None``: exact readings;
+            the paper plant's are always exact).
     """
 
     name: str
-    plant: PlantParameters = field(default_factory=PlantParameters)
+    plant: PlantParameters | PhysicalParameters = field(default_factory=PlantParameters)
     road: RoadProfile = field(default_factory=SineRoad)
     mass: MassProfile = field(default_factory=SineMass)
     initial_state: State = (0.05, 0.0, 0.0, 0.0, 0.5e5)
     duration_s: float = 10.0
     maximum_plant_step_s: float = 1e-3
     faults: tuple[FaultSpec, ...] = ()
+    sensors: SensorParameters | None = None
+
+    @property
+    def plant_model(self) -> str:
+        """``paper`` or ``physical`` (:data:`PLANT_MODELS`)."""
+        return plant_model_of(self.plant)
+
+
+def plant_model_of(parameters: PlantParameters | PhysicalParameters) -> str:
+    """The ``plant.model`` name of a plant's parameters."""
+    return "physical" if isinstance(parameters, PhysicalParameters) else "paper"
 
 
 def plant_fields_from_toml(
@@ -69,9 +104,7 @@ def plant_fields_from_toml(
     """
     changes: dict[str, Any] = {}
     if "plant" in values:
-        changes["plant"] = PlantParameters.from_table(
-            table(values["plant"], "plant", source), "plant.", source
-        )
+        changes.update(_plant_from_table(values["plant"], base, source))
     if "road" in values:
         changes["road"] = _road_from_table(values["road"], source, duration_s)
     if "mass" in values:
@@ -81,7 +114,54 @@ def plant_fields_from_toml(
                                                   source)
     if "faults" in values:
         changes["faults"] = faults_from_toml(values["faults"], source)
+    plant = changes.get("plant", base.plant)
+    if isinstance(plant, PhysicalParameters):
+        check_physical_start(plant, changes.get("mass", base.mass),
+                             changes.get("initial_state", base.initial_state), source)
     return changes
+
+
+def _plant_from_table(values: Any, base: PlantScenario, source: str | None) -> dict[str, Any]:
+    """``plant`` (and ``sensors``) of a ``[plant]`` table: its ``model`` chooses the plant."""
+    values = dict(table(values, "plant", source))
+    model = choice(values.pop("model", base.plant_model), "plant.model", PLANT_MODELS, source)
+    sensors = values.pop("sensors", None)
+    if model == "paper":
+        if sensors is not None:
+            raise ConfigError("plant.sensors", sensors,
+                              'only with plant.model = "physical" (the paper plant\'s sensors '
+                              "are exact)", source)
+        return {"plant": PlantParameters.from_table(values, "plant.", source), "sensors": None}
+    return {
+        "plant": PhysicalParameters.from_table(values, "plant.", source),
+        "sensors": SensorParameters.from_table(
+            table(sensors if sensors is not None else {}, "plant.sensors", source),
+            "plant.sensors.", source),
+    }
+
+
+def check_physical_start(
+    plant: PhysicalParameters, mass: MassProfile, initial_state: State, source: str | None
+) -> None:
+    """A ConfigError unless the physical corner can carry the load at t = 0 at ride height
+    (static pressure between the atmosphere and the supply) and the initial pressure deviation
+    leaves the bellow above vacuum."""
+    mass_kg = float(mass.mass_kg(0.0))
+    area_m2 = Bellow(plant).area_m2(SCALAR_OPS, plant.bellow_initial_height_m)
+    static_pa = plant.atmospheric_pressure_pa + (
+        mass_kg * plant.gravity_m_s2 - plant.spring_force_at_ride_height_n) / area_m2
+    if not plant.atmospheric_pressure_pa < static_pa < plant.supply_pressure_pa:
+        gauge_pa = static_pa - plant.atmospheric_pressure_pa
+        raise ConfigError(
+            "mass", f"{mass_kg:g} kg at t = 0",
+            f"the physical corner needs {gauge_pa:.6g} Pa gauge to carry it at ride height; "
+            f"it must lie between 0 and the supply's "
+            f"{plant.supply_pressure_pa - plant.atmospheric_pressure_pa:g} Pa gauge", source)
+    if not static_pa + initial_state[4] > 0.0:
+        raise ConfigError(
+            "initial_state.bellow_pressure_pa", initial_state[4],
+            f"> {-static_pa:g} on the physical corner at {mass_kg:g} kg (the bellow's "
+            "absolute pressure must stay above vacuum)", source)
 
 
 def _field(values: Mapping[str, Any], key: str, default: float, low: float, high: float,

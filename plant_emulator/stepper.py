@@ -3,26 +3,37 @@
 Both the offline closed loop (:func:`pneusus_hil.sim.closed_loop.run_closed_loop`) and the
 emulator process (:class:`plant_emulator.core.EmulatorCore`) advance the plant through a
 :class:`PlantStepper`, so they integrate, record and detect divergence in exactly the same way.
+The plant is the scenario's (:func:`plant_emulator.plants.make_plant`: the paper plant or the
+physical corner), used only through :class:`plant_emulator.plants.SteppedPlant`.
 
 Per period k (plant time t_k = k * period_s): :meth:`PlantStepper.check` tells whether the state
-at t_k is still sane (finite and inside :data:`RUNAWAY_LIMITS`); :meth:`PlantStepper.advance`
-records row k (the true state at t_k and the voltage as commanded) and integrates the plant over
-[t_k, t_k+1] with ``substeps`` RK4 steps under the voltage the valve executes (a faulty valve may
-execute another one). An overflow during integration ends the run with its time, never an
-exception.
+at t_k is still sane (finite and inside the plant's ``runaway_limits``); :meth:`PlantStepper.
+advance` records row k and integrates the plant over [t_k, t_k+1] with ``substeps`` RK4 steps
+under the voltage the valve executes (a faulty valve may execute another one). An overflow
+during integration ends the run with its time, never an exception.
+
+Row k holds :data:`PLANT_COLUMNS` for every plant: the time, the controllers' *design-model
+state* of the true state at t_k (heights, velocities and ``bellow_pressure_pa``, the bellow
+pressure's deviation from the static pressure of the true load m_s(t_k): the paper plant's
+P_as; for the physical corner P - P_static(m_s(t_k)) at the design ride height), the derived
+quantities and the voltage as commanded; then the plant's ``extra_columns`` (the physical
+corner: gauge pressure, air mass, spool position, polytropic constant, so the row holds its
+whole state). For the paper plant the row is the state itself, as before.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from plant_emulator.integrator import rk4_hold, substeps_for
-from plant_emulator.model import QuarterCar, State
+from plant_emulator.model import QuarterCar
+from plant_emulator.plants import make_plant
 from plant_emulator.scenario import PlantScenario
 
-#: Columns every run records, in SI units, in this order.
+#: Columns every run records, in SI units, in this order (then the plant's extra columns).
 PLANT_COLUMNS: tuple[str, ...] = (
     "time_s",
     "body_height_m",
@@ -38,15 +49,16 @@ PLANT_COLUMNS: tuple[str, ...] = (
     "valve_voltage_v",
 )
 
-#: A state beyond these magnitudes counts as divergence (m, m/s, m, m/s, Pa).
-RUNAWAY_LIMITS: tuple[float, ...] = (1.0, 50.0, 1.0, 50.0, 1e8)
+#: The paper plant's divergence limits (m, m/s, m, m/s, Pa); every plant has its own
+#: ``runaway_limits``.
+RUNAWAY_LIMITS: tuple[float, ...] = QuarterCar.runaway_limits
 
 
-def state_is_sane(state: State) -> bool:
-    """True when every state is finite and inside :data:`RUNAWAY_LIMITS`."""
+def state_is_sane(state: Sequence[float], limits: Sequence[float] = RUNAWAY_LIMITS) -> bool:
+    """True when every state is finite and inside ``limits`` (default: the paper plant's)."""
     return all(
         math.isfinite(value) and abs(value) < limit
-        for value, limit in zip(state, RUNAWAY_LIMITS, strict=True)
+        for value, limit in zip(state, limits, strict=True)
     )
 
 
@@ -70,12 +82,14 @@ class PlantStepper:
         self.duration_s = scenario.duration_s if duration_s is None else duration_s
         self.step_count = round(self.duration_s / period_s) + 1
         self.substeps = substeps_for(period_s, scenario.maximum_plant_step_s)
-        self.plant = QuarterCar(scenario.plant, scenario.road, scenario.mass)
-        self.state: State = scenario.initial_state
+        self.plant = make_plant(scenario, period_s)
+        self.state: tuple[float, ...] = self.plant.initial_state(scenario.initial_state)
         self.index = 0
         self.divergence_time_s: float | None = None
         self.divergence_reason = ""
-        self._columns = {name: np.full(self.step_count, np.nan) for name in PLANT_COLUMNS}
+        self.columns: tuple[str, ...] = (*PLANT_COLUMNS, *self.plant.extra_columns)
+        """The recorded columns: :data:`PLANT_COLUMNS`, then the plant's extra ones."""
+        self._columns = {name: np.full(self.step_count, np.nan) for name in self.columns}
 
     @property
     def t_s(self) -> float:
@@ -89,7 +103,8 @@ class PlantStepper:
 
     def check(self) -> bool:
         """False (and the divergence recorded) when the current state is not sane."""
-        if self.divergence_time_s is None and not state_is_sane(self.state):
+        if self.divergence_time_s is None and not state_is_sane(self.state,
+                                                                 self.plant.runaway_limits):
             self.diverge(self.t_s, "plant state non-finite or runaway")
         return self.divergence_time_s is None
 
@@ -106,16 +121,18 @@ class PlantStepper:
             raise RuntimeError("the run is finished; no further period to advance")
         t_s = self.t_s
         state = self.state
-        derived = self.plant.outputs(t_s, state)
+        plant = self.plant
+        derived = plant.outputs(t_s, state)
         row = (
             t_s,
-            *state,
+            *plant.design_state(t_s, state),
             derived.road_height_m,
             derived.sprung_mass_kg,
             derived.body_acceleration_m_s2,
             derived.relative_suspension_deflection,
             derived.relative_tire_force,
             voltage_v,
+            *plant.extra_values(t_s, state),
         )
         index = self.index
         for column, value in zip(self._columns.values(), row, strict=True):
@@ -146,6 +163,12 @@ class PlantStepper:
         """The recorded values of one column so far (a view, SI units)."""
         return self._columns[name][: self.index]
 
+    def sensor_reading(self) -> tuple[float, float, float]:
+        """What the corner's sensors read at :attr:`t_s` (body height m, wheel height m, bellow
+        gauge pressure Pa): the plant's :meth:`~plant_emulator.plants.SteppedPlant.
+        sensor_reading` of the current state."""
+        return self.plant.sensor_reading(self.t_s, self.state)
+
     def series(self) -> dict[str, np.ndarray]:
-        """Every recorded column so far (copies), in :data:`PLANT_COLUMNS` order."""
+        """Every recorded column so far (copies), in :attr:`columns` order."""
         return {name: values[: self.index].copy() for name, values in self._columns.items()}

@@ -81,8 +81,9 @@ class FullStateMeasurement:
         """Stateless."""
 
     def measure(self, t_s: float, state: State, plant: QuarterCar) -> Measurement:
-        """Exact states and the plant's mass."""
-        return Measurement(*state, sprung_mass_kg=plant.mass.mass_kg(t_s))
+        """Exact design-model states (the paper plant's state itself; the physical corner's
+        pressure as the deviation from the true load's static pressure) and the plant's mass."""
+        return Measurement(*plant.design_state(t_s, state), sprung_mass_kg=plant.mass.mass_kg(t_s))
 
 
 @dataclass

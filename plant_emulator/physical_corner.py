@@ -1,0 +1,120 @@
+"""The physical corner as the stepper runs it: the physical plant plus its sensors.
+
+:class:`PhysicalCorner` is a :class:`~plant_emulator.physical.PhysicalQuarterCar` (same ODE,
+same seven states, so the comfort bound's adapter applies unchanged) that also implements the
+stepper's plant interface (:class:`plant_emulator.plants.SteppedPlant`):
+
+* **Design state.** The controllers were designed on the paper's deviation model; what they are
+  told under full state (the paper's assumption of perfect knowledge) is
+  :meth:`design_state`: the heights and velocities, and the bellow pressure as the deviation
+  from the static pressure of the *true* load m_s(t) at the design ride height,
+  P - P_static(m_s(t)) (:meth:`~plant_emulator.physical.PhysicalQuarterCar.
+  bellow_pressure_deviation_pa`). That is also what the recorded row's ``bellow_pressure_pa``
+  column holds, so the paper plant's and the physical plant's rows mean the same thing.
+* **Initial state.** A scenario's ``initial_state`` is given in those design coordinates
+  (z_s, z_s', z_u, z_u', P_as): the corner starts with the heights and velocities given and with
+  air at the ambient temperature at the absolute pressure P_static(m_s(0)) + P_as in the bellow
+  at its height z_as0 + z_s - z_u, the spool centred. All zero is the rest state
+  :meth:`~plant_emulator.physical.PhysicalQuarterCar.static_state` of the reference load.
+* **Extra columns.** The gauge pressure P - P_atm and the three states that are not in the
+  design state (air mass, spool position, polytropic constant), so a recorded run holds the
+  whole state (the bound's warm start and replay need it).
+* **Sensors.** :meth:`sensor_reading` is the true :meth:`sensor_values` (heights, GAUGE
+  pressure) through :class:`~plant_emulator.physical_sensors.SensorModel` (lag and noise),
+  stepped once per sample time: asking again at the same time (the emulator's pre-roll repeats
+  the t = 0 frame) returns the same reading, so the emulator and the offline sensor path read
+  the same numbers. Without sensor parameters the readings are the true values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from plant_emulator.physical import PhysicalQuarterCar
+from plant_emulator.physical_parameters import PhysicalParameters, SensorParameters
+from plant_emulator.physical_sensors import SensorModel
+from plant_emulator.profiles import MassProfile
+from plant_emulator.road import RoadProfile
+
+PHYSICAL_EXTRA_COLUMNS: tuple[str, ...] = (
+    "bellow_gauge_pressure_pa",
+    "air_mass_kg",
+    "spool_position",
+    "air_polytropic_constant",
+)
+"""Columns the physical corner records besides :data:`plant_emulator.stepper.PLANT_COLUMNS`
+(Pa, kg, -, Pa (m^3/kg)^n)."""
+
+
+class PhysicalCorner(PhysicalQuarterCar):
+    """The physical plant of ``parameters`` with sensors (``None``: exact readings).
+
+    ``sample_period_s`` is the sensor model's sample period in s (the control period); without
+    it the time since the previous reading is used.
+    """
+
+    model: str = "physical"
+    runaway_limits: tuple[float, ...] = (1.0, 50.0, 1.0, 50.0, 1.0, 10.0, 1e12)
+    """A state beyond these magnitudes counts as divergence: heights 1 m, velocities 50 m/s
+    (as the paper plant's), air mass 1 kg (the bellow holds about 0.01 kg at 7 bar), spool
+    position 10 (the lag keeps it within +-1), polytropic constant 1e12 Pa (m^3/kg)^n (about
+    1e5 at rest)."""
+    extra_columns: tuple[str, ...] = PHYSICAL_EXTRA_COLUMNS
+
+    def __init__(
+        self,
+        parameters: PhysicalParameters,
+        road: RoadProfile,
+        mass: MassProfile,
+        sensors: SensorParameters | None = None,
+        sample_period_s: float | None = None,
+    ) -> None:
+        super().__init__(parameters, road, mass)
+        self.sensors = sensors
+        self.sample_period_s = sample_period_s
+        self.sensor_model = SensorModel(sensors) if sensors is not None else None
+        self._reading_t_s: float | None = None
+        self._reading: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def initial_state(self, design_state: Sequence[float]) -> tuple[float, ...]:
+        """The seven-state start for the design-model start ``design_state`` (see the module
+        docstring); raises ValueError when the pressure it asks for is not above vacuum."""
+        z_s, v_s, z_u, v_u, deviation_pa = (float(value) for value in design_state)
+        p = self.parameters
+        pressure_pa = self.static_pressure_pa(self.reference_mass_kg) + deviation_pa
+        if not pressure_pa > 0.0:
+            raise ValueError(
+                f"an initial bellow pressure deviation of {deviation_pa:g} Pa asks for "
+                f"{pressure_pa:g} Pa absolute: it must stay above vacuum (above "
+                f"{-self.static_pressure_pa(self.reference_mass_kg):g} Pa at this load)"
+            )
+        height_m = max(p.bellow_initial_height_m + z_s - z_u, p.minimum_bellow_height_m)
+        air_mass_kg, constant = self.air_at(pressure_pa, height_m)
+        return (z_s, v_s, z_u, v_u, air_mass_kg, 0.0, constant)
+
+    def design_state(
+        self, t_s: float, state: Sequence[float]
+    ) -> tuple[float, float, float, float, float]:
+        """(z_s m, z_s' m/s, z_u m, z_u' m/s, P - P_static(m_s(t)) Pa) with the true load."""
+        return (state[0], state[1], state[2], state[3],
+                self.bellow_pressure_deviation_pa(t_s, state))
+
+    def extra_values(self, t_s: float, state: Sequence[float]) -> tuple[float, ...]:
+        """(gauge pressure Pa, air mass kg, spool position, polytropic constant)."""
+        gauge_pa = self.pressure_pa(state) - self.parameters.atmospheric_pressure_pa
+        return (gauge_pa, state[4], state[5], state[6])
+
+    def sensor_reading(self, t_s: float, state: Sequence[float]) -> tuple[float, float, float]:
+        """(body height m, wheel height m, gauge pressure Pa) as the sensors read them at
+        ``t_s``: lagged and noisy, one sample per distinct time (see the module docstring)."""
+        if self.sensor_model is None:
+            return self.sensor_values(t_s, state)
+        if self._reading_t_s is not None and t_s == self._reading_t_s:
+            return self._reading
+        if self.sample_period_s is not None:
+            period_s = self.sample_period_s
+        else:
+            period_s = 0.0 if self._reading_t_s is None else t_s - self._reading_t_s
+        self._reading = self.sensor_model.sample(self.sensor_values(t_s, state), period_s)
+        self._reading_t_s = t_s
+        return self._reading
