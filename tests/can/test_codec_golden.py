@@ -34,10 +34,10 @@ from pneusus_hil.can.frames import (
 C, D, F = ControllerSelection, DaemonState, FaultFlag
 
 GOLDEN = [
-    (SensorFrame(0.0, 0.0, 0.0, counter=1), "12 01 00 00 00 00 20 4E"),
-    (SensorFrame(0.01234, -0.05, 123450.0, counter=3), "E3 03 D2 04 78 EC 59 7E"),
-    (SensorFrame(0.2, -0.2, 400000.0, counter=15), "2B 0F 20 4E E0 B1 60 EA"),
-    (SensorFrame(-0.2, 0.2, -200000.0, counter=0), "D5 00 E0 B1 20 4E 00 00"),
+    (SensorFrame(0.0, 0.0, 0.0, counter=1), "50 01 00 00 00 00 34 21"),
+    (SensorFrame(0.01234, -0.05, 123456.0, counter=3), "30 03 D2 04 78 EC 4C 35"),
+    (SensorFrame(0.2, -0.2, 1368000.0, counter=15), "B8 0F 20 4E E0 B1 DC FF"),
+    (SensorFrame(-0.2, 0.2, -204000.0, counter=0), "D5 00 E0 B1 20 4E 00 00"),
     (ValveCommandFrame(0.0, C.PASSIVE, D.INIT, 0, counter=1), "19 01 00 00 00 00 00 00"),
     (ValveCommandFrame(2.5, C.PROPOSED, D.ACTIVE, 7, counter=5), "EA 25 C4 09 74 00 00 00"),
     (ValveCommandFrame(-10.0, C.PROPOSED_PAPER_LITERAL, D.SAFE, 15, counter=15),
@@ -127,7 +127,8 @@ def test_out_of_range_encode_names_field_signal_bound_and_value(codec: Codec) ->
 
 
 @pytest.mark.parametrize(("frame", "text"), [
-    (SensorFrame(0.0, 0.0, 400010.0), "bellow_pressure_pa = 400010 Pa is above the maximum 400000"),
+    (SensorFrame(0.0, 0.0, 1368024.0),
+     "bellow_pressure_pa = 1368024 Pa is above the maximum 1368000"),
     (SensorFrame(0.0, -0.20001, 0.0), "wheel_height_m = -0.20001 m is below the minimum -0.2 m"),
     (SensorFrame(math.nan, 0.0, 0.0), "body_height_m = nan: must be finite"),
     (SensorFrame(0.0, math.inf, 0.0), "wheel_height_m = inf: must be finite"),
@@ -150,11 +151,12 @@ def test_out_of_range_values_are_rejected(codec: Codec, frame: object, text: str
 
 
 def test_received_raw_value_outside_the_dbc_range_is_rejected(codec: Codec) -> None:
-    # Raw pressure 0xFFFF decodes to 455350 Pa, above the 400000 Pa maximum.
+    # Raw pressure 0xFFFF decodes to 1368840 Pa, above the 1368000 Pa maximum.
     protection = codec.spec(SensorFrame).e2e
     assert protection is not None
     frame = protection.protect(bytes.fromhex("00 00 00 00 00 00 FF FF"), counter=1)
-    with pytest.raises(SignalRangeError, match=r"SensorBellowPressure = 455350 Pa is outside"):
+    with pytest.raises(SignalRangeError,
+                       match=r"SensorBellowPressure = 1\.36884e\+06 Pa is outside"):
         codec.decode(0x100, frame)
 
 
@@ -170,9 +172,9 @@ def test_packer_counts_1_to_15_then_0_per_message(codec: Codec) -> None:
 
 def test_resolution_and_limits_are_the_dbc_values(codec: Codec) -> None:
     assert codec.resolution(SensorFrame, "body_height_m") == 1e-5
-    assert codec.resolution(SensorFrame, "bellow_pressure_pa") == 10.0
+    assert codec.resolution(SensorFrame, "bellow_pressure_pa") == 24.0
     assert codec.resolution(ValveCommandFrame, "valve_voltage_v") == 0.001
-    assert codec.limits(SensorFrame, "bellow_pressure_pa") == (-200000.0, 400000.0)
+    assert codec.limits(SensorFrame, "bellow_pressure_pa") == (-204000.0, 1368000.0)
     assert codec.limits(StatusFrame, "ppf_bound_m") == (0.0, 0.1)
     with pytest.raises(ValueError, match="no numeric field 'controller'"):
         codec.resolution(ValveCommandFrame, "controller")
@@ -180,7 +182,8 @@ def test_resolution_and_limits_are_the_dbc_values(codec: Codec) -> None:
 
 def test_quantize_rounds_like_the_wire(codec: Codec) -> None:
     assert codec.quantize(SensorFrame, "body_height_m", 0.0123456) == pytest.approx(0.01235)
-    assert codec.quantize(SensorFrame, "bellow_pressure_pa", 1234.0) == 1230.0
+    assert codec.quantize(SensorFrame, "bellow_pressure_pa", 1234.0) == 1224.0
+    assert codec.quantize(SensorFrame, "bellow_pressure_pa", 296609.0) == 296616.0
     values = codec.quantize_array(ValveCommandFrame, "valve_voltage_v", [0.00049, 0.0015, -9.9996])
     assert values.tolist() == pytest.approx([0.0, 0.002, -10.0])
     with pytest.raises(SignalRangeError, match="above the maximum 10 V"):

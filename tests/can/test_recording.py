@@ -26,7 +26,7 @@ from pneusus_hil.can.recording import FrameRecorder, RecordingBus, RecordingErro
 from pneusus_hil.can.transport import TransportConfig, open_bus
 
 FRAMES = [
-    SensorFrame(0.01234, -0.05, 123450.0),
+    SensorFrame(0.01234, -0.05, 123456.0),
     ValveCommandFrame(2.5, ControllerSelection.PROPOSED, DaemonState.ACTIVE, sensor_counter=1),
     SupervisorRequest(True, ControllerSelection.PROPOSED),
     StatusFrame(DaemonState.ACTIVE, FaultFlag.VALVE_SATURATED, -0.00123, 0.05, 3),
@@ -79,7 +79,7 @@ def test_candump_log_decodes_with_stock_cantools(tmp_path: Path, codec: Codec, d
     for line, text in zip(decoded, expected, strict=True):
         assert " :: " in line
         assert text.split("SensorCrc")[0] in line
-    assert "SensorBellowPressure: 123450 Pa" in decoded[0]
+    assert "SensorBellowPressure: 123456 Pa" in decoded[0]
     assert "CommandValveVoltage: 2.5 V" in decoded[1]
     assert "CommandController: proposed" in decoded[1]
     assert "CommandDaemonState: ACTIVE" in decoded[1]

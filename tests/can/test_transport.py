@@ -92,11 +92,11 @@ def test_virtual_bus_carries_codec_frames_in_one_process(codec: Codec) -> None:
     config = TransportConfig(interface="virtual", channel=f"test-{uuid.uuid4().hex}")
     sender, receiver = open_bus(config), open_bus(config)
     try:
-        frame = SensorFrame(0.01, -0.02, 5000.0)
+        frame = SensorFrame(0.01, -0.02, 4992.0)  # on the 24 Pa grid
         sender.send(FramePacker(codec).pack(frame))
         message = receiver.recv(RECEIVE_TIMEOUT_S)
         assert message is not None
-        assert codec.decode_message(message) == SensorFrame(0.01, -0.02, 5000.0, counter=1)
+        assert codec.decode_message(message) == SensorFrame(0.01, -0.02, 4992.0, counter=1)
     finally:
         sender.shutdown()
         receiver.shutdown()
@@ -130,7 +130,7 @@ def test_loopback_works_across_processes_without_root(codec: Codec) -> None:
         try:
             packer = FramePacker(codec)
             for _ in range(50):  # bounded: wait at most 50 x 0.1 s for the parent's command
-                bus.send(packer.pack(SensorFrame(0.001, 0.0, 100.0)))
+                bus.send(packer.pack(SensorFrame(0.001, 0.0, 96.0)))
                 message = bus.recv(0.1)
                 if message is not None and message.arbitration_id == 0x110:
                     print("command", codec.decode_message(message).valve_voltage_v)
@@ -145,7 +145,7 @@ def test_loopback_works_across_processes_without_root(codec: Codec) -> None:
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             message = bus.recv(30.0)
             assert message is not None, process.communicate(timeout=10)
-            assert codec.decode_message(message).bellow_pressure_pa == 100.0  # type: ignore[union-attr]
+            assert codec.decode_message(message).bellow_pressure_pa == 96.0  # type: ignore[union-attr]
             bus.send(FramePacker(codec).pack(
                 ValveCommandFrame(-2.0, ControllerSelection.PROPOSED, DaemonState.ACTIVE)))
             stdout, stderr = process.communicate(timeout=30)

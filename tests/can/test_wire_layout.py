@@ -35,9 +35,9 @@ def test_the_expected_layout_is_the_dbc_of_the_repository() -> None:
 @pytest.mark.parametrize(("old", "new", "named"), [
     (" SG_ SensorBodyHeight : 16|16@1- (0.00001,0)", " SG_ SensorBodyHeight : 16|12@1- (0.00001,0)",
      "message CornerSensor: signal SensorBodyHeight: length is 12, built for 16"),
-    (" SG_ SensorBellowPressure : 48|16@1+ (10,-200000)",
-     " SG_ SensorBellowPressure : 48|16@1+ (20,-200000)",
-     "message CornerSensor: signal SensorBellowPressure: scale is 20, built for 10"),
+    (" SG_ SensorBellowPressure : 48|16@1+ (24,-204000)",
+     " SG_ SensorBellowPressure : 48|16@1+ (10,-204000)",
+     "message CornerSensor: signal SensorBellowPressure: scale is 10, built for 24"),
     ("BO_ 272 ValveCommand: 8 Controller", "BO_ 274 ValveCommand: 8 Controller",
      "message ValveCommand: frame_id is 0x112, built for 0x110"),
 ])

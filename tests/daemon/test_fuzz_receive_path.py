@@ -86,7 +86,7 @@ def random_frame(rng: random.Random, packer: FramePacker, sender: RequestSender,
         return spec.arbitration_id, spec.e2e.protect(rng.randbytes(8), rng.randrange(16))
     if kind < 0.9:  # a valid sensor frame with random in-range values, sometimes replayed
         frame = SensorFrame(rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2),
-                            rng.uniform(-2e5, 4e5))
+                            rng.uniform(-204000.0, 1.368e6))
         if rng.random() < 0.6:
             frame = SensorFrame(rng.gauss(0.0, 0.005), rng.gauss(0.0, 0.005),
                                 rng.gauss(0.0, 5e3))

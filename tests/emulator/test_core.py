@@ -86,8 +86,9 @@ def test_core_through_frames_reproduces_the_offline_run(codec: Codec) -> None:
     def quantize_height(value: float) -> float:
         return codec.quantize(SensorFrame, "body_height_m", value)
 
-    def quantize_pressure(value: float) -> float:
-        return codec.quantize(SensorFrame, "bellow_pressure_pa", value)
+    def quantize_pressure(value: float) -> float:  # the sensor saturates as the emulator's
+        low, high = codec.limits(SensorFrame, "bellow_pressure_pa")
+        return codec.quantize(SensorFrame, "bellow_pressure_pa", min(max(value, low), high))
 
     controller = WireQuantizedController(
         make_controller("proposed", scenario.controller, RATE_HZ), codec

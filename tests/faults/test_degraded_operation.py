@@ -156,7 +156,7 @@ def test_funnel_supervision_can_be_switched_off_and_ignores_non_ppf_controllers(
 def test_a_reading_at_its_range_limit_is_flagged_not_safe() -> None:
     bench = Bench()
     bench.run_until_active()
-    bench.period(pressure_pa=400_000.0)
+    bench.period(pressure_pa=1_368_000.0)
     assert bench.core.fault_flags & FaultFlag.MEASUREMENT_RANGE
     assert bench.core.counters.range_periods == 1
     assert bench.core.state is DaemonState.ACTIVE
