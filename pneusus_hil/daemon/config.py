@@ -42,6 +42,17 @@ Schema (every table and field is optional; the defaults are shown)::
                                   # controllers' nominal model
     [validator]                   # the kinematic filter that validates and starts it
                                   # (VelocityEstimatorSettings, pneusus_hil.estimation.velocity)
+    [static_pressure]             # the reference the controllers' pressure deviation is taken
+                                  # from; the wire carries the gauge pressure (StaticPressure-
+                                  # Settings, pneusus_hil.estimation.static_pressure)
+    mode = "zero"                 # zero: the paper corner (its gauge pressure is P_as) |
+                                  # estimated: a physical corner, from its force balance with
+                                  # the corner data below (defaults: the physical corner's)
+    bellow_area_m2 = 0.0047       # and spring_force_at_ride_height_n, suspension_stiffness_n_m,
+                                  # suspension_damping_n_s_m, compression_stop_gap_m,
+                                  # rebound_stop_gap_m, bump_stop_stiffness_n_m,
+                                  # bump_stop_cubic_stiffness_n_m3, gravity_m_s2,
+                                  # time_constant_s = 0.05 (each of three lag stages)
     [telemetry]
     sink = "off"                  # off | file | url | spawn
     path = ""                     # sink = "file": the .rrd file to write
@@ -73,13 +84,14 @@ from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings
+from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.telemetry.sink import SinkSettings
 
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
 TABLES: tuple[str, ...] = (
-    "bus", "daemon", "safety", "security", "estimator", "validator", "telemetry", "log",
-    "emulator",
+    "bus", "daemon", "safety", "security", "estimator", "validator", "static_pressure",
+    "telemetry", "log", "emulator",
 )
 MAXIMUM_VOLTAGE_LIMIT_V = 10.0
 MAXIMUM_RATE_LIMIT_V_S = 1e6
@@ -156,6 +168,7 @@ class DaemonConfig:
     estimator: ModelBasedEstimatorSettings = field(
         default_factory=lambda: ModelBasedEstimatorSettings.from_nominal(NominalModel()))
     validator: VelocityEstimatorSettings = field(default_factory=VelocityEstimatorSettings)
+    static_pressure: StaticPressureSettings = field(default_factory=StaticPressureSettings)
     telemetry: SinkSettings = field(default_factory=SinkSettings)
     log: LogSettings = field(default_factory=LogSettings)
     source: str | None = None
@@ -206,6 +219,8 @@ def daemon_config_from_mapping(
         security=_security(tables["security"], source, directory),
         estimator=estimator,
         validator=validator,
+        static_pressure=StaticPressureSettings.from_table(
+            tables["static_pressure"], "static_pressure.", source),
         telemetry=SinkSettings.from_table(tables["telemetry"], "telemetry.", source, directory),
         log=_log(tables["log"], source, directory),
         source=source,

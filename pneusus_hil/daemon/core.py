@@ -74,6 +74,7 @@ from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
 from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings, estimator_for
+from pneusus_hil.estimation.static_pressure import StaticPressureEstimator, StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 
 AUTHENTICATION_WAIT_PERIODS = 0.5
@@ -103,6 +104,9 @@ class CoreSettings:
     """The model-based filter's model and tuning (``None``: the controllers' nominal model)."""
     validator: VelocityEstimatorSettings | None = None
     """The kinematic filter that validates the heights and starts the model-based one."""
+    static_pressure: StaticPressureSettings = field(default_factory=StaticPressureSettings)
+    """The static-pressure reference the controllers' pressure deviation is taken from (the
+    wire carries the gauge pressure; ``zero``, the default, passes it on: the paper corner)."""
     sensor_timeout_periods: float = 3.0
     status_period_s: float = 0.02
     hold_missing_periods: int = 2
@@ -186,6 +190,7 @@ class DaemonCore:
         )
         self.estimator = estimator_for(settings.controller_parameters, settings.validator,
                                        settings.estimator)
+        self.static_pressure = StaticPressureEstimator(settings.static_pressure)
         self.state_machine = StateMachine(settings.state_machine)
         self.gate = SafetyGate(settings.safety)
         self.selection = ControllerSelection.from_config_name(settings.controller)
@@ -358,12 +363,15 @@ class DaemonCore:
         estimate_ok = False
         measurement = None
         if frame is not None:
+            pressure_pa = self.static_pressure.update(  # gauge -> deviation from static
+                frame.bellow_pressure_pa, frame.body_height_m, frame.wheel_height_m,
+                self.period_s)
             estimate = self.estimator.update(
                 frame.body_height_m, frame.wheel_height_m, self.period_s,
-                bellow_pressure_pa=frame.bellow_pressure_pa,
+                bellow_pressure_pa=pressure_pa,
             )
             estimate_ok = estimate.settled and estimate.body_sample_accepted
-            measurement = measurement_from_estimate(estimate, frame.bellow_pressure_pa)
+            measurement = measurement_from_estimate(estimate, pressure_pa)
         elif held:
             measurement, estimate_ok = self._held_measurement()
         else:
@@ -385,7 +393,7 @@ class DaemonCore:
             self.controller.reset()
             if frame is not None:  # the estimator's model starts with the controller
                 measurement = measurement_from_estimate(
-                    self.estimator.restart(), frame.bellow_pressure_pa
+                    self.estimator.restart(), self.static_pressure.deviation_pa
                 )
             self._engaged_steps = 0
             self._touches = self._touch_run = 0
@@ -430,7 +438,7 @@ class DaemonCore:
             body_height_m=estimate.body_height_m + gap_s * estimate.body_velocity_m_s,
             wheel_height_m=estimate.wheel_height_m + gap_s * estimate.wheel_velocity_m_s,
         )
-        measurement = measurement_from_estimate(extrapolated, self._last_frame.bellow_pressure_pa)
+        measurement = measurement_from_estimate(extrapolated, self.static_pressure.deviation_pa)
         return measurement, estimate.settled
 
     def _at_sensor_limit(self, frame: SensorFrame | None) -> bool:

@@ -94,6 +94,7 @@ def core_settings_from(config: DaemonConfig) -> CoreSettings:
         safety=config.safety,
         estimator=config.estimator,
         validator=config.validator,
+        static_pressure=config.static_pressure,
         sensor_timeout_periods=config.daemon.sensor_timeout_periods,
     )
 

@@ -17,10 +17,11 @@ from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings, estimator_for
+from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.closed_loop import RunResult, run_closed_loop
 from pneusus_hil.sim.measurement import SensorMeasurement
-from pneusus_hil.sim.scenario import Scenario
+from pneusus_hil.sim.scenario import Scenario, daemon_static_pressure
 
 
 def run_hil_reference(
@@ -33,6 +34,7 @@ def run_hil_reference(
     validator: VelocityEstimatorSettings | None = None,
     estimator: ModelBasedEstimatorSettings | None = None,
     observer: Callable[[float, State, Measurement], None] | None = None,
+    static_pressure: StaticPressureSettings | None = None,
 ) -> RunResult:
     """Offline closed loop through exactly the daemon's measurement and command paths.
 
@@ -40,6 +42,9 @@ def run_hil_reference(
     ``[validator]`` table), ``estimator`` replaces the model-based filter's model and tuning
     (the daemon's ``[estimator]``; default: the scenario controller's nominal model with the
     default tuning, as in the daemon).
+    ``static_pressure`` is the daemon's ``[static_pressure]`` (default: what a daemon on the
+    scenario's corner is configured with, :func:`~pneusus_hil.sim.scenario.
+    daemon_static_pressure`).
     ``observer`` (if given) is called with the time, the true state and the controller's
     measurement of every period, for example to measure the estimation error.
     """
@@ -49,6 +54,7 @@ def run_hil_reference(
         lambda value: _sensor(codec, "body_height_m", value),
         lambda value: _sensor(codec, "bellow_pressure_pa", value),
         estimator=estimator_for(scenario.controller, validator, estimator),
+        static_pressure=static_pressure or daemon_static_pressure(scenario),
     )
     gate = SafetyGate(safety)
 

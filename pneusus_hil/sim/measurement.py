@@ -18,6 +18,7 @@ from plant_emulator.model import QuarterCar, State
 from pneusus_hil.control.base import Measurement
 from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.model_based import ModelBasedEstimator
+from pneusus_hil.estimation.static_pressure import StaticPressureEstimator, StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimator, VelocityEstimatorSettings
 
 Quantizer = Callable[[float], float]
@@ -39,6 +40,9 @@ class SensorMeasurement:
             ``estimator`` is None).
         estimator: the model-based estimator to run instead (it gets the quantised pressure
             too); the daemon's is :func:`pneusus_hil.estimation.estimator_for`.
+        static_pressure: the daemon's static-pressure reference: the quantised gauge
+            pressure minus it is the controllers' pressure (default ``zero``: the paper
+            plant, whose gauge pressure is P_as).
     """
 
     def __init__(
@@ -48,6 +52,7 @@ class SensorMeasurement:
         quantize_pressure: Quantizer = _identity,
         estimator_settings: VelocityEstimatorSettings | None = None,
         estimator: ModelBasedEstimator | None = None,
+        static_pressure: StaticPressureSettings | None = None,
     ) -> None:
         self.period_s = period_s
         self.quantize_height = quantize_height
@@ -55,16 +60,20 @@ class SensorMeasurement:
         self.estimator: ModelBasedEstimator | VelocityEstimator = (
             estimator if estimator is not None else VelocityEstimator(estimator_settings)
         )
+        self.static_pressure = StaticPressureEstimator(static_pressure)
 
     def reset(self) -> None:
-        """Restart the estimator."""
+        """Restart the estimator and the static-pressure reference."""
         self.estimator.reset()
+        self.static_pressure.reset()
 
     def measure(self, t_s: float, state: State, plant: QuarterCar) -> Measurement:
         """Quantised heights and pressure, estimated velocities, unknown mass."""
-        body_m = self.quantize_height(state[0])
-        wheel_m = self.quantize_height(state[2])
-        pressure_pa = self.quantize_pressure(state[4])
+        body_read_m, wheel_read_m, gauge_read_pa = plant.sensor_reading(t_s, state)
+        body_m = self.quantize_height(body_read_m)
+        wheel_m = self.quantize_height(wheel_read_m)
+        pressure_pa = self.static_pressure.update(  # gauge -> deviation from static
+            self.quantize_pressure(gauge_read_pa), body_m, wheel_m, self.period_s)
         if isinstance(self.estimator, ModelBasedEstimator):
             estimate = self.estimator.update(
                 body_m, wheel_m, self.period_s, bellow_pressure_pa=pressure_pa

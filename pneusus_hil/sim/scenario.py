@@ -3,7 +3,11 @@
 Built-in scenarios are available by name (``paper``, ``iso8608-c``, ``bump``); a TOML file
 describes others with validated fields (see ``scenarios/example.toml``): ``name``, ``base`` (a
 built-in scenario to start from), ``duration_s``, the plant-side tables of
-:func:`plant_emulator.scenario.plant_fields_from_toml` and ``[controller]``.
+:func:`plant_emulator.scenario.plant_fields_from_toml` (``[plant] model = "paper" |
+"physical"`` chooses the plant) and ``[controller]``. Every built-in scenario runs on the paper
+plant; :func:`with_plant_model` puts any scenario on the other plant (``pneusus-emulator
+--plant``), and :func:`daemon_static_pressure` is the ``[static_pressure]`` a daemon on the
+scenario's corner is configured with.
 """
 
 from __future__ import annotations
@@ -14,12 +18,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from plant_emulator.parameters import PlantParameters
+from plant_emulator.physical_parameters import PhysicalParameters, SensorParameters
 from plant_emulator.profiles import ConstantMass
 from plant_emulator.road import BumpRoad, Iso8608Road
-from plant_emulator.scenario import PLANT_TABLES, PlantScenario, plant_fields_from_toml
+from plant_emulator.scenario import (
+    PLANT_MODELS,
+    PLANT_TABLES,
+    PlantScenario,
+    check_physical_start,
+    plant_fields_from_toml,
+)
 from pneusus_hil.config import choice, load_toml, number, reject_unknown_keys, text
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 
 
 @dataclass(frozen=True)
@@ -110,4 +123,48 @@ def scenario_from_mapping(values: Mapping[str, Any], source: str | None,
         name=text(values.get("name", default_name), "name", source),
         duration_s=duration_s,
         **changes,
+    )
+
+
+def with_plant_model(scenario: Scenario, model: str, field: str = "plant.model") -> Scenario:
+    """``scenario`` on the plant ``model`` (:data:`~plant_emulator.scenario.PLANT_MODELS`):
+    unchanged when it is on that plant already, else with that plant's default parameters (and
+    the physical corner's default sensors); road, load, start and controller stay. A ConfigError
+    naming ``field`` when the model is unknown or the physical corner cannot carry the load."""
+    choice(model, field, PLANT_MODELS)
+    if scenario.plant_model == model:
+        return scenario
+    if model == "paper":
+        return dataclasses.replace(scenario, plant=PlantParameters(), sensors=None)
+    plant = PhysicalParameters()
+    check_physical_start(plant, scenario.mass, scenario.initial_state, None)
+    return dataclasses.replace(scenario, plant=plant, sensors=SensorParameters())
+
+
+def daemon_static_pressure(scenario: Scenario) -> StaticPressureSettings:
+    """The daemon's ``[static_pressure]`` for the scenario's corner: ``zero`` on the paper plant
+    (its gauge pressure is P_as); on the physical corner ``estimated`` with the corner's data
+    (area, spring, damper, stops, g: a corner's data sheet, not its load), the default time
+    constant."""
+    plant = scenario.plant
+    if not isinstance(plant, PhysicalParameters):
+        return StaticPressureSettings()
+    if plant.has_area_table:
+        from plant_emulator.ops import SCALAR_OPS
+        from plant_emulator.physical import Bellow
+
+        area_m2 = Bellow(plant).area_m2(SCALAR_OPS, plant.bellow_initial_height_m)
+    else:
+        area_m2 = plant.bellow_area_m2
+    return StaticPressureSettings(
+        mode="estimated",
+        bellow_area_m2=area_m2,
+        spring_force_at_ride_height_n=plant.spring_force_at_ride_height_n,
+        suspension_stiffness_n_m=plant.suspension_stiffness_n_m,
+        suspension_damping_n_s_m=plant.suspension_damping_n_s_m,
+        compression_stop_gap_m=plant.compression_stop_gap_m,
+        rebound_stop_gap_m=plant.rebound_stop_gap_m,
+        bump_stop_stiffness_n_m=plant.bump_stop_stiffness_n_m,
+        bump_stop_cubic_stiffness_n_m3=plant.bump_stop_cubic_stiffness_n_m3,
+        gravity_m_s2=plant.gravity_m_s2,
     )

@@ -17,6 +17,7 @@ from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation import VelocityEstimatorSettings
 from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings
+from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 EXAMPLES = REPOSITORY / "deploy" / "config"
@@ -72,6 +73,8 @@ def test_empty_file_gives_the_documented_defaults(tmp_path: Path) -> None:
     assert config.safety == SafetyGateSettings(10.0, 5000.0)
     assert config.validator == VelocityEstimatorSettings()
     assert config.estimator == ModelBasedEstimatorSettings.from_nominal(NominalModel())
+    assert config.static_pressure == StaticPressureSettings()  # zero: the paper corner
+    assert config.static_pressure.mode == "zero"
     assert config.telemetry.kind == "off" and config.telemetry.memory_limit == "1GB"
     assert config.state_machine.valid_periods_to_recover == 10
     config.check_paths()  # nothing to check: the shipped DBC is the CAN layer's default
@@ -221,6 +224,9 @@ BAD_VALUES = [
     ("[estimator]\nsprung_mass_kg = 10", "estimator.sprung_mass_kg", ">= 50"),
     ("[estimator]\nfilter_order = 9", "estimator.filter_order", "integer in [0, 6]"),
     ("[estimator]\nbody_jerk_psd_m2_s5 = 1", "estimator.body_jerk_psd_m2_s5", "unknown field"),
+    ('[static_pressure]\nmode = "guess"', "static_pressure.mode", "zero, estimated"),
+    ("[static_pressure]\ntime_constant_s = 0", "static_pressure.time_constant_s", ">= 0.001"),
+    ("[static_pressure]\nmass_kg = 550", "static_pressure.mass_kg", "unknown field"),
     ('[telemetry]\nsink = "grpc"', "telemetry.sink", "off, file, url, spawn"),
     ('[telemetry]\nsink = "file"', "telemetry.path", "required"),
     ('[telemetry]\nsink = "file"\npath = ""', "telemetry.path", "required"),
@@ -250,6 +256,18 @@ def test_bad_values_name_file_field_value_and_allowed(
     message = str(error.value)
     assert message.startswith(f"{path}: {field} = ")
     assert allowed_part in message
+
+
+def test_static_pressure_table_reaches_the_core(tmp_path: Path) -> None:
+    from pneusus_hil.daemon.service import core_settings_from
+
+    config = load_daemon_config(_write(tmp_path, (
+        '[static_pressure]\nmode = "estimated"\nbellow_area_m2 = 0.005\n'
+        "spring_force_at_ride_height_n = 3500\ntime_constant_s = 0.1\n")))
+    assert config.static_pressure == StaticPressureSettings(
+        mode="estimated", bellow_area_m2=0.005, spring_force_at_ride_height_n=3500.0,
+        time_constant_s=0.1)
+    assert core_settings_from(config).static_pressure == config.static_pressure
 
 
 def test_emulator_table_is_reserved_not_validated() -> None:

@@ -133,3 +133,46 @@ def test_garbage_on_the_bus_never_produces_an_out_of_range_or_non_finite_command
             if isinstance(frame, ValveCommandFrame):
                 assert math.isfinite(frame.valve_voltage_v)
                 assert abs(frame.valve_voltage_v) <= 10.0
+
+
+class _RecordingController:
+    """Passes every step to ``inner`` and keeps the measurements it was given."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.measurements: list = []
+
+    def __getattr__(self, name: str):
+        return getattr(self.inner, name)
+
+    def step(self, t_s: float, measurement):
+        self.measurements.append(measurement)
+        return self.inner.step(t_s, measurement)
+
+
+@pytest.mark.parametrize("mode", ["zero", "estimated"])
+def test_the_controller_gets_the_gauge_pressure_minus_the_static_reference(mode: str) -> None:
+    """A physical corner at rest under 700 kg: heights 10 mm down (tire), 6.1 bar gauge on the
+    wire. ``estimated`` gives the controller the deviation from its estimate of the static
+    pressure (0 at rest, also in a bridged period); ``zero`` the reading itself (the paper)."""
+    from pneusus_hil.estimation.static_pressure import StaticPressureSettings
+
+    settings = StaticPressureSettings(mode=mode)
+    gauge_pa = (700.0 * settings.gravity_m_s2 - settings.spring_force_at_ride_height_n) / (
+        settings.bellow_area_m2)
+    frame = SensorFrame(-0.01, -0.01, CODEC.quantize(SensorFrame, "bellow_pressure_pa", gauge_pa))
+    core = DaemonCore(CoreSettings(controller="passive", rate_hz=1.0 / PERIOD_S,
+                                   static_pressure=settings), CODEC)
+    recorder = _RecordingController(core.controller)
+    core.controller = recorder
+    packer = FramePacker(CODEC)
+    k = 0
+    while len(recorder.measurements) < 30 and k < 1000:
+        core.iterate(k * PERIOD_S, Delivery(0.0, 0x100, bytes(packer.pack(frame).data)))
+        k += 1
+    core.iterate((k + 0.6) * PERIOD_S)  # a missing frame: bridged on the held estimate
+    assert core.state is DaemonState.ACTIVE and core.counters.held_periods == 1
+    pressures = [m.bellow_pressure_pa for m in recorder.measurements]
+    assert len(pressures) == 31
+    expected = frame.bellow_pressure_pa if mode == "zero" else 0.0
+    assert pressures == pytest.approx([expected] * len(pressures), abs=1.0)
