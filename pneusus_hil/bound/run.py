@@ -58,6 +58,8 @@ STATE_COLUMNS: tuple[str, ...] = (
     "body_height_m", "body_velocity_m_s", "wheel_height_m", "wheel_velocity_m_s",
     "bellow_pressure_pa",
 )
+"""The paper plant's state columns; every plant's are its ``state_names`` (the physical
+corner records its seven states among its run's columns)."""
 
 #: Controllers never used as warm starts (known to diverge at once).
 EXCLUDED_CONTROLLERS: tuple[str, ...] = ("proposed_paper_literal",)
@@ -184,9 +186,10 @@ def compute_bound(
         raise BoundError("every controller diverged on this scenario: no warm start")
     best = ranked[0]
     best_run = runs[best]
-    warm = WarmStart(best, np.asarray(best_run.series["valve_voltage_v"], dtype=float),
-                     np.array([best_run.series[name] for name in STATE_COLUMNS], dtype=float))
     stepper = PlantStepper(scenario, period_s, duration_s)
+    warm = WarmStart(best, np.asarray(best_run.series["valve_voltage_v"], dtype=float),
+                     np.array([best_run.series[name] for name in stepper.plant.state_names],
+                              dtype=float))
     steps = stepper.step_count - 1
     if warm.states.shape[1] != steps + 1:
         raise BoundError(f"the warm-start run of {best} has {warm.states.shape[1]} rows, "
@@ -195,7 +198,7 @@ def compute_bound(
         report(f"warm start: {best} (Wk RMS {kpis[best][COMFORT_KPI]:.4g} m/s^2); "
                f"{steps} intervals of {period_s * 1e3:g} ms, {stepper.substeps} RK4 substeps each")
     plant = optimisable_plant(stepper.plant)
-    solution = solve_bound(plant, scenario.initial_state, period_s, steps, stepper.substeps,
+    solution = solve_bound(plant, stepper.state, period_s, steps, stepper.substeps,
                            scenario.controller.saturation_bound_v, warm, settings, report)
     series, divergence_time_s = replay(scenario, period_s, solution.voltage_v, duration_s)
     if divergence_time_s is not None:

@@ -49,7 +49,7 @@ from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.files import final_paths, staged_directory, writing_outputs
 from pneusus_hil.sim.comparison import plant_kpis
 from pneusus_hil.sim.memory import check_memory, estimate_memory, run_rows
-from pneusus_hil.sim.scenario import resolve_scenario
+from pneusus_hil.sim.scenario import resolve_scenario, with_plant_model
 from pneusus_hil.telemetry.options import add_telemetry_options, telemetry_from_options
 from pneusus_hil.telemetry.probes import EmulatorProbe
 
@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     add = parser.add_argument
     add("--scenario", default="paper",
         help="built-in scenario (paper, iso8608-c, bump) or a scenario TOML file (default: paper)")
+    add("--plant", default=None,
+        help="plant model, paper or physical: the scenario on that plant with its default "
+        "parameters (default: the scenario's plant.model)")
     add("--rate-hz", default="500", help="control / sensor rate in Hz (default: 500)")
     add("--duration-s", default=None, help="simulated time in s (default: the scenario's)")
     add("--mode", default="lockstep", help=f"{' or '.join(MODES)} (default: lockstep)")
@@ -125,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(arguments: argparse.Namespace) -> int:
     scenario = _as_option("scenario", lambda: resolve_scenario(arguments.scenario))
+    if arguments.plant is not None:
+        scenario = with_plant_model(scenario, arguments.plant, "--plant")
     rate_hz = parse_rate_hz(arguments.rate_hz)
     duration_s = parse_duration_s(arguments.duration_s)
     mode = _choice("--mode", arguments.mode, MODES)

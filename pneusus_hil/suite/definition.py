@@ -23,6 +23,19 @@ The built-in suite (:func:`builtin_suite`):
   10 s, constant 550 kg, static equilibrium start. Groups ``iso8608-<class>``.
 
 ``--quick`` (:func:`quick_suite`) keeps one road of every kind with short durations.
+
+**The plant** (``plant``: ``paper``, the default, or ``physical``; :data:`PLANT_MODELS`). Every
+built-in suite exists on both plants: :data:`BUILTIN_SUITES` names ``builtin`` and ``quick``
+(the paper plant, the reference) and ``builtin-physical`` and ``quick-physical`` (the same
+roads, names and groups on the physical corner: ``pneusus-hil suite --suite builtin-physical``).
+On the physical corner the roads, loads and starts mean the same in the controllers' design
+coordinates (the static equilibrium start is the corner at rest under 550 kg), but the physics
+differ: ``mass-step`` is a real static load step there (150 kg more need 3.1 bar more to hold
+the ride height, so the body sags until the valve has filled the bellow), and ``weak-valve`` is
+a valve of 30 % less sonic conductance (``valve_sonic_conductance_m3_s_pa``, 30 % less flow).
+A suite file chooses the plant with a top-level ``plant = "physical"`` (every case and grid),
+``plant`` in a ``[[bump_grid]]`` / ``[[iso8608_grid]]``, or per case through the scenario schema
+(``plant = { model = "physical" }``).
 """
 
 from __future__ import annotations
@@ -33,7 +46,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from plant_emulator.scenario import PLANT_MODELS
 from pneusus_hil.config import (
+    choice,
     integer,
     load_toml,
     number,
@@ -46,6 +61,9 @@ from pneusus_hil.sim.scenario import Scenario, scenario_from_mapping
 
 PAPER_VALVE_FLOW_GAIN_KG_S_V = 0.0015
 WEAK_VALVE_FLOW_GAIN_KG_S_V = 0.7 * PAPER_VALVE_FLOW_GAIN_KG_S_V
+PHYSICAL_VALVE_SONIC_CONDUCTANCE_M3_S_PA = 1.65e-8
+"""The physical corner's valve (ISO 6358 C of each path, its default)."""
+WEAK_VALVE_SONIC_CONDUCTANCE_M3_S_PA = 0.7 * PHYSICAL_VALVE_SONIC_CONDUCTANCE_M3_S_PA
 BUMP_HEIGHTS_M: tuple[float, ...] = (0.02, 0.05, 0.08)
 BUMP_LENGTHS_M: tuple[float, ...] = (2.0, 5.0, 10.0)
 BUMP_SPEEDS_M_S: tuple[float, ...] = (5.0, 10.0, 20.0)
@@ -113,14 +131,28 @@ def _length_text(value_m: float) -> str:
     return f"{value_m:g}"
 
 
+def _plant_table(plant: str, **fields: float) -> dict[str, Any]:
+    """The ``plant`` table of a case on ``plant`` (empty on the paper plant without fields)."""
+    if plant not in PLANT_MODELS:
+        raise ValueError(f"plant must be one of {', '.join(PLANT_MODELS)}, not {plant!r}")
+    return {**({"model": plant} if plant != "paper" else {}), **fields}
+
+
+def _with_plant(spec: dict[str, Any], plant: str) -> dict[str, Any]:
+    table = _plant_table(plant)
+    return {**spec, "plant": table} if table else spec
+
+
 def bump_case(
     height_m: float,
     length_m: float,
     speed_m_s: float,
     start_time_s: float = _BUMP_START_S,
     duration_s: float | None = None,
+    plant: str = "paper",
 ) -> RoadCase:
-    """A cosine bump on a constant 550 kg car that starts at the static equilibrium."""
+    """A cosine bump on a constant 550 kg car that starts at the static equilibrium, on
+    ``plant``."""
     if duration_s is None:
         duration_s = max(
             _BUMP_MINIMUM_DURATION_S, start_time_s + length_m / speed_m_s + _BUMP_SETTLE_S
@@ -129,7 +161,7 @@ def bump_case(
     return RoadCase(
         name=f"bump-{centimetres}cm-{_length_text(length_m)}m-{_length_text(speed_m_s)}ms",
         group=f"bump-{centimetres}cm",
-        spec={
+        spec=_with_plant({
             "base": "bump",
             "duration_s": duration_s,
             "road": {
@@ -141,18 +173,20 @@ def bump_case(
             },
             "mass": dict(_CONSTANT_MASS),
             "initial_state": dict(_STATIC_EQUILIBRIUM),
-        },
+        }, plant),
     )
 
 
 def iso8608_case(
-    road_class: str, speed_m_s: float, seed: int, duration_s: float = _ISO_DURATION_S
+    road_class: str, speed_m_s: float, seed: int, duration_s: float = _ISO_DURATION_S,
+    plant: str = "paper",
 ) -> RoadCase:
-    """An ISO 8608 road on a constant 550 kg car that starts at the static equilibrium."""
+    """An ISO 8608 road on a constant 550 kg car that starts at the static equilibrium, on
+    ``plant``."""
     return RoadCase(
         name=f"iso8608-{road_class}-{_length_text(speed_m_s)}ms-s{seed}",
         group=f"iso8608-{road_class}",
-        spec={
+        spec=_with_plant({
             "base": "iso8608-c",
             "duration_s": duration_s,
             "road": {
@@ -163,23 +197,27 @@ def iso8608_case(
             },
             "mass": dict(_CONSTANT_MASS),
             "initial_state": dict(_STATIC_EQUILIBRIUM),
-        },
+        }, plant),
     )
 
 
-def paper_cases(duration_s: float = 10.0) -> tuple[RoadCase, ...]:
-    """The paper scenario, its +150 kg mass step and its 30 %-weaker valve."""
+def paper_cases(duration_s: float = 10.0, plant: str = "paper") -> tuple[RoadCase, ...]:
+    """The paper scenario, its +150 kg mass step and its 30 %-weaker valve, on ``plant``."""
+    weak = (_plant_table(plant, valve_sonic_conductance_m3_s_pa=
+                         WEAK_VALVE_SONIC_CONDUCTANCE_M3_S_PA) if plant == "physical"
+            else _plant_table(plant, valve_flow_gain_kg_s_v=WEAK_VALVE_FLOW_GAIN_KG_S_V))
     return (
-        RoadCase("paper", "paper", {"base": "paper", "duration_s": duration_s}),
+        RoadCase("paper", "paper", _with_plant({"base": "paper", "duration_s": duration_s},
+                                               plant)),
         RoadCase(
             "mass-step",
             "mass-step",
-            {
+            _with_plant({
                 "base": "paper",
                 "duration_s": duration_s,
                 "mass": {"kind": "step", "initial_kg": 550.0, "final_kg": 700.0,
                          "step_time_s": 1.0},
-            },
+            }, plant),
         ),
         RoadCase(
             "weak-valve",
@@ -187,59 +225,80 @@ def paper_cases(duration_s: float = 10.0) -> tuple[RoadCase, ...]:
             {
                 "base": "paper",
                 "duration_s": duration_s,
-                "plant": {"valve_flow_gain_kg_s_v": WEAK_VALVE_FLOW_GAIN_KG_S_V},
+                "plant": weak,
             },
         ),
     )
 
 
-def builtin_suite() -> SuiteDefinition:
-    """The full road suite of the module docstring (66 roads)."""
+def builtin_suite(plant: str = "paper") -> SuiteDefinition:
+    """The full road suite of the module docstring (66 roads) on ``plant``."""
     bumps = tuple(
-        bump_case(height, length, speed)
+        bump_case(height, length, speed, plant=plant)
         for height, length, speed in itertools.product(
             BUMP_HEIGHTS_M, BUMP_LENGTHS_M, BUMP_SPEEDS_M_S
         )
     )
     roads = tuple(
-        iso8608_case(road_class, speed, seed)
+        iso8608_case(road_class, speed, seed, plant=plant)
         for road_class, speed, seed in itertools.product(ISO_CLASSES, ISO_SPEEDS_M_S, ISO_SEEDS)
     )
-    return SuiteDefinition("builtin", (*paper_cases(), *bumps, *roads))
+    return SuiteDefinition(_suite_name("builtin", plant),
+                           (*paper_cases(plant=plant), *bumps, *roads))
 
 
-def quick_suite() -> SuiteDefinition:
+def quick_suite(plant: str = "paper") -> SuiteDefinition:
     """One road of every kind, short: paper, mass step, weak valve (2 s), a 5 cm x 5 m bump
-    at 10 m/s (3 s) and ISO class C at 20 m/s (2 s)."""
+    at 10 m/s (3 s) and ISO class C at 20 m/s (2 s), on ``plant``."""
     return SuiteDefinition(
-        "quick",
+        _suite_name("quick", plant),
         (
-            *paper_cases(duration_s=2.0),
-            bump_case(0.05, 5.0, 10.0, duration_s=3.0),
-            iso8608_case("C", 20.0, 1, duration_s=2.0),
+            *paper_cases(duration_s=2.0, plant=plant),
+            bump_case(0.05, 5.0, 10.0, duration_s=3.0, plant=plant),
+            iso8608_case("C", 20.0, 1, duration_s=2.0, plant=plant),
         ),
     )
 
 
+def _suite_name(name: str, plant: str) -> str:
+    return name if plant == "paper" else f"{name}-{plant}"
+
+
+BUILTIN_SUITES = {
+    "builtin": builtin_suite,
+    "quick": quick_suite,
+    "builtin-physical": lambda: builtin_suite("physical"),
+    "quick-physical": lambda: quick_suite("physical"),
+}
+"""Built-in suites by name; :func:`load_suite` takes these names as well as a file."""
+
+
 # --- TOML -----------------------------------------------------------------------------------
 
-_TOP_LEVEL = ("name", "controllers", "rates_hz", "defaults", "case", "bump_grid", "iso8608_grid")
-_BUMP_GRID = ("heights_m", "lengths_m", "speeds_m_s", "start_time_s", "duration_s")
-_ISO_GRID = ("classes", "speeds_m_s", "seeds", "duration_s")
+_TOP_LEVEL = ("name", "controllers", "rates_hz", "plant", "defaults", "case", "bump_grid",
+              "iso8608_grid")
+_BUMP_GRID = ("heights_m", "lengths_m", "speeds_m_s", "start_time_s", "duration_s", "plant")
+_ISO_GRID = ("classes", "speeds_m_s", "seeds", "duration_s", "plant")
 
 
 def load_suite(path: str | Path) -> SuiteDefinition:
-    """Read a suite TOML file (schema in ``scenarios/suite-example.toml``).
+    """A built-in suite by name (:data:`BUILTIN_SUITES`), or read a suite TOML file (schema in
+    ``scenarios/suite-example.toml``).
 
     ``[defaults]`` is merged under every ``[[case]]`` (see :func:`_merged`); ``[[bump_grid]]``
-    and ``[[iso8608_grid]]`` expand to the built-in suite's bump and ISO cases. Every case is
-    built once here so that any bad field is reported now, as one ConfigError naming the file,
-    the case, the field, the value and what is allowed.
+    and ``[[iso8608_grid]]`` expand to the built-in suite's bump and ISO cases. A top-level
+    ``plant`` (``paper`` or ``physical``) is the plant of every case that does not name its
+    own ``plant.model`` and of every grid without its own ``plant``. Every case is built once
+    here so that any bad field is reported now, as one ConfigError naming the file, the case,
+    the field, the value and what is allowed.
     """
+    if str(path) in BUILTIN_SUITES:
+        return BUILTIN_SUITES[str(path)]()
     source = str(path)
     values = load_toml(path)
     reject_unknown_keys(values, _TOP_LEVEL, "", source)
     name = text(values.get("name", Path(path).stem), "name", source)
+    plant = choice(values.get("plant", "paper"), "plant", PLANT_MODELS, source)
     defaults = dict(table(values.get("defaults", {}), "defaults", source))
     cases: list[RoadCase] = []
     for index, raw in enumerate(_array_of_tables(values, "case", source)):
@@ -248,11 +307,11 @@ def load_suite(path: str | Path) -> SuiteDefinition:
         case_name = text(raw.pop("name", None), f"{prefix}name", source)
         group = text(raw.pop("group", "custom"), f"{prefix}group", source)
         raw["name"] = case_name
-        cases.append(RoadCase(case_name, group, _merged(defaults, raw)))
+        cases.append(RoadCase(case_name, group, _on_plant(_merged(defaults, raw), plant)))
     for index, raw in enumerate(_array_of_tables(values, "bump_grid", source)):
-        cases.extend(_bump_grid(raw, f"bump_grid[{index}].", source))
+        cases.extend(_bump_grid(raw, f"bump_grid[{index}].", source, plant))
     for index, raw in enumerate(_array_of_tables(values, "iso8608_grid", source)):
-        cases.extend(_iso_grid(raw, f"iso8608_grid[{index}].", source))
+        cases.extend(_iso_grid(raw, f"iso8608_grid[{index}].", source, plant))
     if not cases:
         raise ConfigError("case", [], "a suite needs at least one [[case]], [[bump_grid]] or "
                           "[[iso8608_grid]]", source)
@@ -275,6 +334,17 @@ def _array_of_tables(values: Mapping[str, Any], key: str, source: str) -> list[M
     if not isinstance(raw, list):
         raise ConfigError(key, raw, f"must be an array of tables ([[{key}]])", source)
     return [table(item, f"{key}[{index}]", source) for index, item in enumerate(raw)]
+
+
+def _on_plant(spec: dict[str, Any], plant: str) -> dict[str, Any]:
+    """``spec`` with ``plant.model`` = ``plant`` unless it names its own (or the plant is the
+    paper's, the scenario schema's default)."""
+    if plant == "paper":
+        return spec
+    current = spec.get("plant", {})
+    if isinstance(current, Mapping) and "model" not in current:
+        return {**spec, "plant": {"model": plant, **current}}
+    return spec
 
 
 def _merged(defaults: Mapping[str, Any], case: Mapping[str, Any]) -> dict[str, Any]:
@@ -301,8 +371,14 @@ def _list(values: Mapping[str, Any], key: str, prefix: str, source: str) -> list
     return raw
 
 
-def _bump_grid(values: Mapping[str, Any], prefix: str, source: str) -> list[RoadCase]:
+def _grid_plant(values: Mapping[str, Any], prefix: str, source: str, plant: str) -> str:
+    return choice(values.get("plant", plant), f"{prefix}plant", PLANT_MODELS, source)
+
+
+def _bump_grid(values: Mapping[str, Any], prefix: str, source: str,
+               plant: str = "paper") -> list[RoadCase]:
     reject_unknown_keys(values, _BUMP_GRID, prefix, source)
+    plant = _grid_plant(values, prefix, source, plant)
     heights = [number(v, f"{prefix}heights_m", low=0.0, high=0.5, source=source)
                for v in _list(values, "heights_m", prefix, source)]
     lengths = [number(v, f"{prefix}lengths_m", low=0.01, high=100.0, source=source)
@@ -315,12 +391,14 @@ def _bump_grid(values: Mapping[str, Any], prefix: str, source: str) -> list[Road
     if "duration_s" in values:
         duration = number(values["duration_s"], f"{prefix}duration_s", low=0.01, high=3600.0,
                           source=source)
-    return [bump_case(h, length, v, start, duration)
+    return [bump_case(h, length, v, start, duration, plant)
             for h, length, v in itertools.product(heights, lengths, speeds)]
 
 
-def _iso_grid(values: Mapping[str, Any], prefix: str, source: str) -> list[RoadCase]:
+def _iso_grid(values: Mapping[str, Any], prefix: str, source: str,
+              plant: str = "paper") -> list[RoadCase]:
     reject_unknown_keys(values, _ISO_GRID, prefix, source)
+    plant = _grid_plant(values, prefix, source, plant)
     classes = _list(values, "classes", prefix, source)
     for road_class in classes:
         if road_class not in ("A", "B", "C", "D", "E"):
@@ -332,7 +410,8 @@ def _iso_grid(values: Mapping[str, Any], prefix: str, source: str) -> list[RoadC
     duration = number(values.get("duration_s", _ISO_DURATION_S), f"{prefix}duration_s",
                       low=0.01, high=3600.0, source=source)
     return [
-        iso8608_case(c, v, s, duration) for c, v, s in itertools.product(classes, speeds, seeds)
+        iso8608_case(c, v, s, duration, plant)
+        for c, v, s in itertools.product(classes, speeds, seeds)
     ]
 
 

@@ -352,3 +352,18 @@ def test_a_group_readable_key_stops_the_daemon_before_it_starts(
     completed = run_in_process(capsys, "run", "--config", str(config), "--duration-s", "0.1")
     one_line(completed, "security.key_path", "accessible to its group or to other users "
              "(mode 0640); run chmod 600 on it")
+
+
+def test_emulator_plant_option_is_checked_before_the_bus(tmp_path) -> None:
+    import contextlib
+    import io
+
+    from pneusus_hil.cli.emulator import main as emulator_main
+
+    stderr = io.StringIO()
+    with contextlib.redirect_stderr(stderr):
+        code = emulator_main(["--plant", "steam", "--interface", "virtual",
+                              "--out", str(tmp_path / "o")])
+    lines = stderr.getvalue().strip().splitlines()
+    assert code == 2 and len(lines) == 1
+    assert "--plant = 'steam': allowed: paper, physical" in lines[0]

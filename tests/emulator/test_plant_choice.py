@@ -172,3 +172,21 @@ def test_a_valve_stuck_at_minus_ten_volts_rests_on_the_stop_and_stays_finite() -
     assert deflection.min() < -gap_m and deflection[-1] > -gap_m - 0.03
     assert series["bellow_gauge_pressure_pa"][-1] < 5e3
     assert np.all(np.isfinite(np.array([series[name] for name in stepper.columns])))
+
+
+def test_with_plant_model_moves_a_scenario_to_the_other_plant() -> None:
+    from pneusus_hil.sim.scenario import paper_scenario, with_plant_model
+
+    paper = paper_scenario()
+    assert with_plant_model(paper, "paper") is paper
+    corner = with_plant_model(paper, "physical")
+    assert corner.plant == PhysicalParameters() and corner.sensors == SensorParameters()
+    for field in ("road", "mass", "initial_state", "duration_s", "controller", "name"):
+        assert getattr(corner, field) == getattr(paper, field)
+    back = with_plant_model(corner, "paper")
+    assert back == paper
+    heavy = scenario_from_mapping({"mass": {"kind": "constant", "value_kg": 900.0}}, None, "h")
+    with pytest.raises(ConfigError, match="between 0 and the supply"):
+        with_plant_model(heavy, "physical", "--plant")
+    with pytest.raises(ConfigError, match="--plant = 'x'"):
+        with_plant_model(paper, "x", "--plant")

@@ -12,6 +12,7 @@ import pytest
 
 from pneusus_hil.cli import main
 from pneusus_hil.control.registry import CONTROLLER_NAMES
+from pneusus_hil.errors import ConfigError
 from pneusus_hil.suite.definition import (
     RoadCase,
     builtin_suite,
@@ -303,3 +304,60 @@ def test_several_rates_in_one_option() -> None:
     assert _rates(["500,1000", "200", "500"], None) == [500.0, 1000.0, 200.0]
     assert _rates(None, (250.0,)) == [250.0]
     assert _rates(None, None) == [500.0]
+
+
+def test_every_builtin_suite_exists_on_the_physical_plant_with_the_same_roads() -> None:
+    for name in ("builtin", "quick"):
+        paper, physical = load_suite(name), load_suite(f"{name}-physical")
+        assert physical.name == f"{name}-physical" and paper.name == name
+        assert [(c.name, c.group) for c in physical.cases] == [
+            (c.name, c.group) for c in paper.cases]
+        for paper_case, physical_case in zip(paper.cases, physical.cases, strict=True):
+            paper_scenario, physical_scenario = paper_case.scenario(), physical_case.scenario()
+            assert paper_scenario.plant_model == "paper"
+            assert physical_scenario.plant_model == "physical"
+            for field in ("road", "mass", "initial_state", "duration_s", "controller"):
+                assert getattr(paper_scenario, field) == getattr(physical_scenario, field)
+    weak = {case.name: case.scenario() for case in load_suite("quick-physical").cases}[
+        "weak-valve"]
+    assert weak.plant.valve_sonic_conductance_m3_s_pa == pytest.approx(0.7 * 1.65e-8)
+    assert builtin_suite() == load_suite("builtin")  # the paper suite is the one it was
+
+
+def test_a_suite_file_chooses_the_plant_for_cases_and_grids(tmp_path: Path) -> None:
+    path = tmp_path / "plants.toml"
+    path.write_text(
+        'plant = "physical"\n'
+        "[[case]]\nname = 'flat'\nroad = { kind = 'flat' }\nduration_s = 0.5\n"
+        "[[case]]\nname = 'paper-flat'\nroad = { kind = 'flat' }\nduration_s = 0.5\n"
+        "plant = { model = 'paper' }\n"
+        "[[case]]\nname = 'stiff'\nroad = { kind = 'flat' }\nduration_s = 0.5\n"
+        "plant = { suspension_stiffness_n_m = 18000.0 }\n"
+        "[[bump_grid]]\nheights_m = [0.01]\nlengths_m = [1.0]\nspeeds_m_s = [10.0]\n"
+        "[[iso8608_grid]]\nclasses = ['A']\nspeeds_m_s = [15.0]\nseeds = [4]\nplant = 'paper'\n")
+    models = {case.name: case.scenario().plant_model for case in load_suite(path).cases}
+    assert models == {"flat": "physical", "paper-flat": "paper", "stiff": "physical",
+                      "bump-1cm-1m-10ms": "physical", "iso8608-A-15ms-s4": "paper"}
+    stiff = {case.name: case for case in load_suite(path).cases}["stiff"].scenario()
+    assert stiff.plant.suspension_stiffness_n_m == 18000.0
+    for content, field in (('plant = "steam"\n[[case]]\nname = "x"\n', "plant"),
+                           ("[[bump_grid]]\nheights_m = [0.01]\nlengths_m = [1.0]\n"
+                            "speeds_m_s = [10.0]\nplant = 'x'\n", "bump_grid[0].plant")):
+        path.write_text(content)
+        with pytest.raises(ConfigError) as error:
+            load_suite(path)
+        assert error.value.field == field and "allowed: paper, physical" in str(error.value)
+
+
+@pytest.mark.slow
+def test_the_quick_suite_runs_on_the_physical_plant(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "quick-physical"
+    assert main(["suite", "--suite", "quick-physical", "--controllers", "passive,skyhook,lqr",
+                 "--out", str(out)]) == 0
+    rows = json.loads((out / "suite.json").read_text())["rows"]
+    assert len(rows) == 5 * 3
+    assert all(row["divergence_time_s"] is None for row in rows)
+    by_key = {(row["case"], row["controller"]): row for row in rows}
+    assert by_key[("paper", "skyhook")]["wk_change_vs_passive"] < -0.3
