@@ -93,10 +93,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import expm, solve_discrete_are, solve_discrete_lyapunov
 from scipy.signal import cont2discrete
 
-from pneusus_hil.config import replace_numbers
+from pneusus_hil.config import choice, replace_numbers
 from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation.velocity import (
@@ -111,10 +111,44 @@ DESIGN_CACHE_SIZE = 4
 #: Indices of the model states.
 BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY, DISTURBANCE = 0, 1, 2, 3, 4
 ROAD_HEIGHT, ROAD_VELOCITY, ROAD_ACCELERATION = 5, 6, 7
-MODEL_STATES = 8
+ROUGH_HEIGHT, ROUGH_VELOCITY = 8, 9
+MODEL_STATES = 10
+_SMOOTH_STATES = tuple(i for i in range(MODEL_STATES) if i not in (ROUGH_HEIGHT, ROUGH_VELOCITY))
+
+REFERENCE_SPATIAL_FREQUENCY_CYCLES_M = 0.1
+"""n0 of ISO 8608, in cycles/m."""
+
+ISO_8608_CLASS_PSD_M3: dict[str, float] = {
+    "A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6,
+}
+"""Geometric-mean displacement PSD G_d(n0) of each ISO 8608 class in m^3 (the same numbers as
+the plant emulator's roads; the estimator may not import them)."""
+
+ADAPTIVE, SMOOTH = "adaptive", "smooth"
+ROAD_CLASSES: tuple[str, ...] = (ADAPTIVE, SMOOTH, *ISO_8608_CLASS_PSD_M3)
+"""Values of ``road_class``: adapt online, the smooth-road filter only, or one ISO class."""
+
+LEVEL_STEP = 2.0
+"""Ratio of the road intensities of neighbouring levels (half an ISO class)."""
 
 
-#: Allowed range of every ``[estimator]`` field (SI units, as in the field names).
+def iso8608_road_intensity_m2_s(road_class: str, speed_m_s: float) -> float:
+    """Two-sided PSD q = 2 pi^2 G_d(n0) n0^2 V of the white road velocity, in m^2/s.
+
+    ISO 8608's one-sided displacement PSD G_d(n) = G_d(n0) (n / n0)^-2 over the spatial
+    frequency n (cycles/m), driven at V, is G_z(f) = G_d(n0) n0^2 V / f^2 over the temporal
+    frequency f = V n (one-sided, m^2/Hz); the road velocity's one-sided PSD (2 pi f)^2 G_z(f)
+    = 4 pi^2 G_d(n0) n0^2 V is white, and a white noise w with E[w(t) w(t + tau)] =
+    q delta(tau) has the one-sided PSD 2 q.
+    """
+    if road_class not in ISO_8608_CLASS_PSD_M3:
+        raise ValueError(f"the ISO 8608 road class must be one of "
+                         f"{', '.join(ISO_8608_CLASS_PSD_M3)}, not {road_class!r}")
+    n0 = REFERENCE_SPATIAL_FREQUENCY_CYCLES_M
+    return 2.0 * math.pi**2 * ISO_8608_CLASS_PSD_M3[road_class] * n0**2 * speed_m_s
+
+
+#: Allowed range of every numeric ``[estimator]`` field (SI units, as in the field names).
 _TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "sprung_mass_kg": (50.0, 5000.0),
     "unsprung_mass_kg": (1.0, 1000.0),
@@ -142,7 +176,16 @@ _TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "maximum_stiffness_n_m": (0.0, 1e7),
     "height_blend_bandwidth_rad_s": (0.0, 1e4),
     "maximum_abs_pressure_pa": (1.0, 1e8),
+    "speed_m_s": (0.5, 100.0),
+    "road_lowest_spatial_frequency_cycles_m": (1e-4, 10.0),
+    "road_highest_spatial_frequency_cycles_m": (1e-3, 100.0),
+    "rough_wheel_height_variance_m2": (1e-20, 1.0),
+    "road_levels_below_class_a": (0, 20),
+    "road_levels_above_class_e": (0, 20),
+    "road_adaptation_time_s": (1e-3, 100.0),
+    "road_level_hysteresis": (0.0, 4.0),
 }
+_TEXT_FIELDS = ("road_class",)
 
 
 @dataclass(frozen=True)
@@ -160,12 +203,13 @@ class ModelBasedEstimatorSettings:
         height_resolution_m: quantisation step of the heights on the bus (the DBC factor).
         height_noise_m: standard deviation of white sensor noise on top of it.
         body_disturbance_rate_psd_m2_s5: PSD of the white rate of the body disturbance d.
-        road_jerk_psd_m2_s5: PSD of the road's white jerk.
+        road_jerk_psd_m2_s5: PSD of the smooth road's white jerk.
         body_filter_bandwidth_rad_s: bandwidth of each lag of the body height's filter.
         wheel_filter_bandwidth_rad_s: the same for the wheel height.
         filter_order: number of cascaded first-order lags per height (0: raw heights).
         body_filtered_height_variance_m2: design variance of the filtered body height.
-        wheel_filtered_height_variance_m2: design variance of the filtered wheel height.
+        wheel_filtered_height_variance_m2: design variance of the filtered wheel height (on the
+            smooth-road level).
         acquisition_time_s: time after a (re)start in which the raw heights are used too.
         initial_disturbance_std_m_s2: initial uncertainty of d (acquisition design).
         initial_road_velocity_std_m_s: initial uncertainty of the road velocity.
@@ -178,6 +222,19 @@ class ModelBasedEstimatorSettings:
         height_blend_bandwidth_rad_s: a of the output height h' = v + a (z_s - h).
         maximum_abs_pressure_pa: a pressure further from 0 than this is not plausible and
             holds the last one (the DBC range is -2e5..4e5 Pa).
+        road_class: ``"adaptive"`` (the road level follows the innovation), ``"smooth"`` (the
+            smooth-road filter only) or an ISO 8608 class ``"A"`` .. ``"E"`` at ``speed_m_s``.
+        speed_m_s: vehicle speed V: sets the rough road's band edges 2 pi n V and, with a fixed
+            class, its intensity; the adaptive levels are half classes at this speed.
+        road_lowest_spatial_frequency_cycles_m: lower band edge n_l of the rough road.
+        road_highest_spatial_frequency_cycles_m: upper band edge n_h of the rough road.
+        rough_wheel_height_variance_m2: design variance of the raw wheel height on the rough
+            levels (the wheel is corrected with its raw height there, the body keeps its lags).
+        road_levels_below_class_a: adaptive levels below class A (half classes; 6: A / 8).
+        road_levels_above_class_e: adaptive levels above class E (1: 2 E).
+        road_adaptation_time_s: time constant of the innovation power the level follows.
+        road_level_hysteresis: how far (in level steps, beyond half a step) the estimated
+            intensity must leave the current level before the level changes.
     """
 
     sprung_mass_kg: float = 550.0
@@ -206,6 +263,15 @@ class ModelBasedEstimatorSettings:
     maximum_stiffness_n_m: float = 16000.0
     height_blend_bandwidth_rad_s: float = 5.0
     maximum_abs_pressure_pa: float = 1e6
+    road_class: str = ADAPTIVE
+    speed_m_s: float = 20.0
+    road_lowest_spatial_frequency_cycles_m: float = 0.011
+    road_highest_spatial_frequency_cycles_m: float = 2.83
+    rough_wheel_height_variance_m2: float = 1e-10
+    road_levels_below_class_a: int = 6
+    road_levels_above_class_e: int = 1
+    road_adaptation_time_s: float = 0.1
+    road_level_hysteresis: float = 0.25
 
     def __post_init__(self) -> None:
         positive = (
@@ -214,7 +280,8 @@ class ModelBasedEstimatorSettings:
             "road_jerk_psd_m2_s5", "body_filter_bandwidth_rad_s", "wheel_filter_bandwidth_rad_s",
             "body_filtered_height_variance_m2", "wheel_filtered_height_variance_m2",
             "stiffness_forgetting_time_s", "stiffness_minimum_deflection_m",
-            "maximum_abs_pressure_pa",
+            "maximum_abs_pressure_pa", "speed_m_s", "road_lowest_spatial_frequency_cycles_m",
+            "rough_wheel_height_variance_m2", "road_adaptation_time_s",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -223,7 +290,8 @@ class ModelBasedEstimatorSettings:
             "suspension_damping_n_s_m", "tire_damping_n_s_m", "height_noise_m",
             "acquisition_time_s", "initial_disturbance_std_m_s2",
             "initial_road_velocity_std_m_s", "initial_road_acceleration_std_m_s2",
-            "height_blend_bandwidth_rad_s",
+            "height_blend_bandwidth_rad_s", "road_levels_below_class_a",
+            "road_levels_above_class_e", "road_level_hysteresis",
         )
         for name in non_negative:
             if not getattr(self, name) >= 0.0:
@@ -234,11 +302,38 @@ class ModelBasedEstimatorSettings:
             raise ValueError("filter_order must be 0..6")
         if not self.minimum_stiffness_n_m <= 0.0 <= self.maximum_stiffness_n_m:
             raise ValueError("the k_a bounds must enclose 0")
+        if self.road_class not in ROAD_CLASSES:
+            raise ValueError(f"road_class must be one of {', '.join(ROAD_CLASSES)}")
+        if not (self.road_highest_spatial_frequency_cycles_m
+                > self.road_lowest_spatial_frequency_cycles_m):
+            raise ValueError("the rough road's band needs lowest < highest spatial frequency")
 
     @property
     def measurement_variance_m2(self) -> float:
         """Variance of one raw height sample's error in m^2 (quantisation plus noise)."""
         return self.height_resolution_m**2 / 12.0 + self.height_noise_m**2
+
+    @property
+    def road_intensities_m2_s(self) -> tuple[float, ...]:
+        """The road intensity q (m^2/s) of every level the filter may run at: 0 (the smooth
+        road) first, then, for ``road_class = "adaptive"``, half ISO classes at ``speed_m_s``
+        from ``road_levels_below_class_a`` below class A to ``road_levels_above_class_e``
+        above class E; a fixed class has only its own level besides 0, ``"smooth"`` none."""
+        if self.road_class == SMOOTH:
+            return (0.0,)
+        if self.road_class != ADAPTIVE:
+            return (0.0, iso8608_road_intensity_m2_s(self.road_class, self.speed_m_s))
+        class_a = iso8608_road_intensity_m2_s("A", self.speed_m_s)
+        steps_a_to_e = round(math.log(ISO_8608_CLASS_PSD_M3["E"] / ISO_8608_CLASS_PSD_M3["A"])
+                             / math.log(LEVEL_STEP))
+        exponents = range(-self.road_levels_below_class_a,
+                          steps_a_to_e + self.road_levels_above_class_e + 1)
+        return (0.0, *(class_a * LEVEL_STEP**k for k in exponents))
+
+    @property
+    def start_level(self) -> int:
+        """The level a (re)start begins with: the fixed class's, else the smooth road's."""
+        return 1 if self.road_class in ISO_8608_CLASS_PSD_M3 else 0
 
     @classmethod
     def from_table(cls, values: Mapping[str, Any], nominal: NominalModel,
@@ -246,16 +341,23 @@ class ModelBasedEstimatorSettings:
                    source: str | None = None) -> ModelBasedEstimatorSettings:
         """The daemon's ``[estimator]`` table: changes to :meth:`from_nominal` of ``nominal``;
         unknown fields and out-of-range values are ConfigErrors naming the field."""
+        numbers = {key: value for key, value in values.items() if key not in _TEXT_FIELDS}
+        texts: dict[str, str] = {}
+        if "road_class" in values:
+            texts["road_class"] = choice(values["road_class"], f"{prefix}road_class",
+                                         ROAD_CLASSES, source)
         try:
-            return replace_numbers(cls.from_nominal(nominal), values, prefix, source,
-                                   _TABLE_BOUNDS)
+            base = cls.from_nominal(nominal)
+            if texts:
+                base = cls(**{**_fields(base), **texts})
+            return replace_numbers(base, numbers, prefix, source, _TABLE_BOUNDS)
         except ConfigError:
             raise
         except ValueError as error:  # a combination rejected by __post_init__
             raise ConfigError(prefix.rstrip("."), dict(values), str(error), source) from None
 
     @classmethod
-    def from_nominal(cls, nominal: NominalModel, **changes: float) -> ModelBasedEstimatorSettings:
+    def from_nominal(cls, nominal: NominalModel, **changes: Any) -> ModelBasedEstimatorSettings:
         """The defaults with the controllers' nominal model (mass, springs, area)."""
         return cls(
             sprung_mass_kg=nominal.sprung_mass_kg,
@@ -267,13 +369,25 @@ class ModelBasedEstimatorSettings:
         )
 
 
+def _fields(settings: ModelBasedEstimatorSettings) -> dict[str, Any]:
+    return {name: getattr(settings, name) for name in settings.__dataclass_fields__}
+
+
+def road_band_rad_s(settings: ModelBasedEstimatorSettings) -> tuple[float, float]:
+    """The rough road's band edges (omega_l, omega_h) = 2 pi V (n_l, n_h) in rad/s."""
+    s = settings
+    return (2.0 * math.pi * s.speed_m_s * s.road_lowest_spatial_frequency_cycles_m,
+            2.0 * math.pi * s.speed_m_s * s.road_highest_spatial_frequency_cycles_m)
+
+
 def continuous_model(
-    settings: ModelBasedEstimatorSettings,
+    settings: ModelBasedEstimatorSettings, road_intensity_m2_s: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, Q, C) of the quarter-car model of the module docstring, continuous time.
 
     B has two columns, the bellow force A P and the identified stiffness force F_k (N); Q is
-    the process-noise spectral density; C picks the two heights.
+    the process-noise spectral density with the rough road's white velocity of two-sided PSD
+    ``road_intensity_m2_s``; C picks the two heights.
     """
     s = settings
     ms, mu = s.sprung_mass_kg, s.unsprung_mass_kg
@@ -281,6 +395,7 @@ def continuous_model(
         s.suspension_stiffness_n_m, s.suspension_damping_n_s_m,
         s.tire_stiffness_n_m, s.tire_damping_n_s_m,
     )
+    low, high = road_band_rad_s(s)
     a = np.zeros((MODEL_STATES, MODEL_STATES))
     a[BODY_HEIGHT, BODY_VELOCITY] = 1.0
     a[BODY_VELOCITY, [BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY]] = (
@@ -292,39 +407,60 @@ def continuous_model(
         ks / mu, ca / mu, -(ks + kt) / mu, -(ca + ct) / mu,
     )
     a[WHEEL_VELOCITY, [ROAD_HEIGHT, ROAD_VELOCITY]] = kt / mu, ct / mu
+    a[WHEEL_VELOCITY, [ROUGH_HEIGHT, ROUGH_VELOCITY]] = kt / mu, ct / mu
     a[ROAD_HEIGHT, ROAD_VELOCITY] = 1.0
     a[ROAD_VELOCITY, ROAD_ACCELERATION] = 1.0
+    a[ROUGH_HEIGHT, ROUGH_VELOCITY] = 1.0
+    a[ROUGH_VELOCITY, [ROUGH_HEIGHT, ROUGH_VELOCITY]] = -low * high, -(low + high)
     b = np.zeros((MODEL_STATES, 2))
     b[BODY_VELOCITY] = 1.0 / ms, -1.0 / ms
     b[WHEEL_VELOCITY] = -1.0 / mu, 1.0 / mu
     q = np.zeros((MODEL_STATES, MODEL_STATES))
     q[DISTURBANCE, DISTURBANCE] = s.body_disturbance_rate_psd_m2_s5
     q[ROAD_ACCELERATION, ROAD_ACCELERATION] = s.road_jerk_psd_m2_s5
+    q[ROUGH_VELOCITY, ROUGH_VELOCITY] = high**2 * road_intensity_m2_s
     c = np.zeros((2, MODEL_STATES))
     c[0, BODY_HEIGHT] = 1.0
     c[1, WHEEL_HEIGHT] = 1.0
     return a, b, q, c
 
 
+#: Columns of a gain: the innovations of the filtered body and wheel heights, then of the raw
+#: body and wheel heights.
+FILTERED_BODY, FILTERED_WHEEL, RAW_BODY, RAW_WHEEL = 0, 1, 2, 3
+
+
 @dataclass(frozen=True)
 class FilterDesign:
-    """The discrete filter for one sample period (numpy arrays, for inspection and tests).
+    """The discrete filter of one road level for one sample period (numpy arrays).
 
     The augmented state is the model state followed by the model's copy of each height's
     filter chain (body chain, then wheel chain). ``transition`` and ``input`` advance it by one
-    period; ``filtered_gain`` (N x 2) multiplies the innovations of the filtered heights and
-    ``acquisition_gains`` holds, per step after a (re)start, the pair (filtered gain, raw gain).
-    ``lag_coefficient`` is exp(-bandwidth dt) of the body and wheel lags.
+    period. ``gain`` (N x 4) multiplies the innovations of the filtered body and wheel heights
+    and of the raw body and wheel heights (columns :data:`FILTERED_BODY` .. :data:`RAW_WHEEL`;
+    the smooth level uses the filtered heights, a rough level the filtered body and the raw
+    wheel height); ``filtered_gain`` is its first two columns. ``acquisition_gains`` holds, per
+    step after a (re)start at this level, the N x 4 gain. ``lag_coefficient`` is
+    exp(-bandwidth dt) of the body and wheel lags. ``wheel_innovation_sensitivity_s`` (smooth
+    level only, else NaN) is d E[nu^2] / d q of the raw wheel height's one-step prediction
+    error nu under this level's gains: how much a rough road of intensity q adds to it.
     """
 
     dt_s: float
+    road_intensity_m2_s: float
     transition: np.ndarray
     input: np.ndarray
     filtered_output: np.ndarray
-    filtered_gain: np.ndarray
-    acquisition_gains: tuple[tuple[np.ndarray, np.ndarray], ...]
+    gain: np.ndarray
+    acquisition_gains: tuple[np.ndarray, ...]
     lag_coefficient: tuple[float, float]
     spectral_radius: float
+    wheel_innovation_sensitivity_s: float
+
+    @property
+    def filtered_gain(self) -> np.ndarray:
+        """The steady-state gain of the filtered heights' innovations (N x 2)."""
+        return self.gain[:, :2]
 
     @property
     def slowest_error_pole_rad_s(self) -> float:
@@ -332,10 +468,14 @@ class FilterDesign:
         return -math.log(self.spectral_radius) / self.dt_s
 
 
-def design_filter(settings: ModelBasedEstimatorSettings, dt_s: float) -> FilterDesign:
-    """Discretise the model for ``dt_s``, augment it with the height filters, design the gains."""
+def design_filter(settings: ModelBasedEstimatorSettings, dt_s: float,
+                  road_intensity_m2_s: float = 0.0, acquisition: bool = True) -> FilterDesign:
+    """Discretise the model for ``dt_s``, augment it with the height filters, design the gains
+    of the road level of intensity ``road_intensity_m2_s`` (0: the smooth road) and, with
+    ``acquisition``, the gains of a (re)start at that level."""
     s = settings
-    a_c, b_c, q_c, c = continuous_model(s)
+    smooth = road_intensity_m2_s == 0.0
+    a_c, b_c, q_c, c = continuous_model(s, road_intensity_m2_s)
     n = MODEL_STATES
     transition, process = _van_loan(a_c, q_c, dt_s)
     _, input_d, *_ = cont2discrete((a_c, b_c, np.eye(n), np.zeros((n, 2))), dt_s, method="zoh")
@@ -370,32 +510,73 @@ def design_filter(settings: ModelBasedEstimatorSettings, dt_s: float) -> FilterD
             output[channel, :n] = c[channel]
     noise = np.zeros((size, size))
     noise[:n, :n] = process
-    filtered_variance = np.diag(
-        [s.body_filtered_height_variance_m2, s.wheel_filtered_height_variance_m2]
-    )
-    covariance = solve_discrete_are(aug.T, output.T, noise + 1e-30 * np.eye(size),
-                                    filtered_variance)
-    gain = covariance @ output.T @ np.linalg.inv(output @ covariance @ output.T
-                                                 + filtered_variance)
-    radius = float(max(abs(np.linalg.eigvals(aug - gain @ output @ aug))))
     raw_output = np.zeros((2, size))
     raw_output[:, :n] = c
-    covariance = covariance.copy()
+    every_output = np.vstack([output, raw_output])
+    if smooth:
+        # The rough road stays 0 on this level (no noise, no gain): design without it.
+        used = [FILTERED_BODY, FILTERED_WHEEL]
+        variances = [s.body_filtered_height_variance_m2, s.wheel_filtered_height_variance_m2]
+        states = [*_SMOOTH_STATES, *range(n, size)]
+    else:
+        used = [FILTERED_BODY, RAW_WHEEL]
+        variances = [s.body_filtered_height_variance_m2, s.rough_wheel_height_variance_m2]
+        states = list(range(size))
+    sub = np.ix_(states, states)
+    h = every_output[np.ix_(used, states)]
+    r = np.diag(variances)
+    covariance = solve_discrete_are(aug[sub].T, h.T, noise[sub] + 1e-30 * np.eye(len(states)),
+                                    r)
+    sub_gain = covariance @ h.T @ np.linalg.inv(h @ covariance @ h.T + r)
+    radius = float(max(abs(np.linalg.eigvals(aug[sub] - sub_gain @ h @ aug[sub]))))
+    gain = np.zeros((size, 4))
+    gain[np.ix_(states, used)] = sub_gain
+    full_covariance = np.zeros((size, size))
+    full_covariance[sub] = covariance
+    sensitivity = math.nan
+    if smooth:
+        sensitivity = _wheel_innovation_sensitivity_s(s, dt_s, aug, gain, every_output)
+    acquisition_gains: list[np.ndarray] = []
+    steps = round(s.acquisition_time_s / dt_s) if acquisition else 0
+    covariance = full_covariance
     covariance[DISTURBANCE, DISTURBANCE] += s.initial_disturbance_std_m_s2**2
     covariance[ROAD_VELOCITY, ROAD_VELOCITY] += s.initial_road_velocity_std_m_s**2
     covariance[ROAD_ACCELERATION, ROAD_ACCELERATION] += s.initial_road_acceleration_std_m_s2**2
-    steps = round(s.acquisition_time_s / dt_s)
-    both = np.vstack([output, raw_output])
-    acquisition = []
+    filtered_variances = [s.body_filtered_height_variance_m2, s.wheel_filtered_height_variance_m2]
     for step in range(steps):
         covariance = aug @ covariance @ aug.T + noise
         weight = 1.0 - step / steps
-        variance = np.diag([*np.diag(filtered_variance), *[s.measurement_variance_m2 / weight] * 2])
-        step_gain = covariance @ both.T @ np.linalg.inv(both @ covariance @ both.T + variance)
-        covariance = (np.eye(size) - step_gain @ both) @ covariance
+        variance = np.diag([*filtered_variances, *[s.measurement_variance_m2 / weight] * 2])
+        step_gain = covariance @ every_output.T @ np.linalg.inv(
+            every_output @ covariance @ every_output.T + variance)
+        covariance = (np.eye(size) - step_gain @ every_output) @ covariance
         covariance = 0.5 * (covariance + covariance.T)
-        acquisition.append((step_gain[:, :2], step_gain[:, 2:]))
-    return FilterDesign(dt_s, aug, aug_input, output, gain, tuple(acquisition), lags, radius)
+        acquisition_gains.append(step_gain)
+    return FilterDesign(dt_s, road_intensity_m2_s, aug, aug_input, output, gain,
+                        tuple(acquisition_gains), lags, radius, sensitivity)
+
+
+def _wheel_innovation_sensitivity_s(settings: ModelBasedEstimatorSettings, dt_s: float,
+                                    aug: np.ndarray, gain: np.ndarray,
+                                    every_output: np.ndarray) -> float:
+    """d E[nu^2] / d q for the raw wheel height's prediction error nu under ``gain``.
+
+    The prediction error e of a filter with a fixed gain K obeys e(k+1) = A (I - K H) e(k)
+    + w(k) (plus measurement-noise terms that do not depend on q), so its covariance is
+    linear in the process noise: the part a rough road of unit intensity adds solves the
+    discrete Lyapunov equation P1 = F P1 F' + Q1 with F = A (I - K H); nu = z_u - z_u^-
+    adds P1[z_u, z_u] per unit q.
+    """
+    n = MODEL_STATES
+    size = len(aug)
+    a_c, _, q_c, _ = continuous_model(settings, 1.0)
+    q_c[DISTURBANCE, DISTURBANCE] = q_c[ROAD_ACCELERATION, ROAD_ACCELERATION] = 0.0
+    _, unit_process = _van_loan(a_c, q_c, dt_s)
+    unit_noise = np.zeros((size, size))
+    unit_noise[:n, :n] = unit_process
+    closed = aug @ (np.eye(size) - gain @ every_output)
+    prior = solve_discrete_lyapunov(closed, unit_noise)
+    return float(prior[WHEEL_HEIGHT, WHEEL_HEIGHT])
 
 
 def _van_loan(a: np.ndarray, q: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -411,31 +592,63 @@ def _van_loan(a: np.ndarray, q: np.ndarray, dt_s: float) -> tuple[np.ndarray, np
     return transition, 0.5 * (process + process.T)
 
 
-def _rows(matrix: np.ndarray) -> tuple[tuple[tuple[int, float], ...], ...]:
-    """Per row the (column, value) pairs of the non-zero entries, as floats."""
-    return tuple(
-        tuple((int(j), float(row[j])) for j in np.flatnonzero(row)) for row in matrix
-    )
-
-
 class _StepTables:
-    """A :class:`FilterDesign` as plain tuples of floats for the per-step loop."""
+    """Every level's :class:`FilterDesign` for one sample period, in the form the step uses."""
 
-    def __init__(self, design: FilterDesign) -> None:
-        self.design = design
-        self.transition = _rows(design.transition)
-        self.bellow_input = tuple(float(v) for v in design.input[:, 0])
-        self.stiffness_input = tuple(float(v) for v in design.input[:, 1])
-        self.filtered_gain = _gain_columns(design.filtered_gain)
-        self.acquisition = tuple(
-            (_gain_columns(filtered), _gain_columns(raw))
-            for filtered, raw in design.acquisition_gains
+    def __init__(self, settings: ModelBasedEstimatorSettings, dt_s: float) -> None:
+        start = settings.start_level
+        self.designs = tuple(
+            design_filter(settings, dt_s, intensity, acquisition=level == start)
+            for level, intensity in enumerate(settings.road_intensities_m2_s)
         )
-        self.output_index = tuple(int(np.flatnonzero(row)[-1]) for row in design.filtered_output)
+        first = self.designs[0]
+        #: [transition | input]: advances (state, bellow force, stiffness force).
+        self.step_matrix = np.hstack([first.transition, first.input])
+        self.gains = tuple(design.gain for design in self.designs)
+        self.acquisition = self.designs[start].acquisition_gains
+        self.output_index = tuple(int(np.flatnonzero(row)[-1]) for row in first.filtered_output)
+        self.lags = first.lag_coefficient
+        self.sensitivity_s = first.wheel_innovation_sensitivity_s
+        self.adaptation_weight = 1.0 - math.exp(-dt_s / settings.road_adaptation_time_s)
 
 
-def _gain_columns(gain: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    return tuple(float(v) for v in gain[:, 0]), tuple(float(v) for v in gain[:, 1])
+class _Filter:
+    """One filter's state: the augmented state (plus two input slots) and the measured
+    heights' lag chains."""
+
+    __slots__ = ("chains", "extended")
+
+    def __init__(self, extended: np.ndarray, chains: list[list[float]]) -> None:
+        self.extended = extended
+        self.chains = chains
+
+    def copy(self) -> _Filter:
+        return _Filter(self.extended.copy(), [list(chain) for chain in self.chains])
+
+    def step(self, tables: _StepTables, gain: np.ndarray,
+             heights: tuple[float | None, float | None], bellow_n: float,
+             stiffness_n_m: float) -> tuple[np.ndarray, float | None]:
+        """Predict one period and correct; returns the corrected state and the raw wheel
+        height's prediction error (None without a wheel sample)."""
+        extended = self.extended
+        extended[-2] = bellow_n
+        extended[-1] = stiffness_n_m * (extended[BODY_HEIGHT] - extended[WHEEL_HEIGHT])
+        predicted = tables.step_matrix @ extended
+        lags = tables.lags
+        innovations = [0.0, 0.0, 0.0, 0.0]
+        for channel, position in enumerate((BODY_HEIGHT, WHEEL_HEIGHT)):
+            height = heights[channel]
+            prediction = float(predicted[position])
+            filtered = prediction if height is None else height
+            lag = lags[channel]
+            chain = self.chains[channel]
+            for stage, value in enumerate(chain):
+                filtered = chain[stage] = lag * value + (1.0 - lag) * filtered
+            innovations[channel] = filtered - float(predicted[tables.output_index[channel]])
+            if height is not None:
+                innovations[RAW_BODY + channel] = height - prediction
+        corrected = predicted + gain @ innovations
+        return corrected, None if heights[1] is None else innovations[RAW_WHEEL]
 
 
 class ModelBasedEstimator:
@@ -455,18 +668,23 @@ class ModelBasedEstimator:
         self.settings = settings if settings is not None else ModelBasedEstimatorSettings()
         self.kinematic = VelocityEstimator(kinematic)
         self._designs: dict[int, _StepTables] = {}
+        self._current_tables: _StepTables | None = None
+        self._intensities = self.settings.road_intensities_m2_s
+        self._adaptive = self.settings.road_class == ADAPTIVE
         self.reset()
 
     # --- public API ----------------------------------------------------------------------
     def reset(self) -> None:
         """Forget everything; the next valid samples start both filters again."""
         self.kinematic.reset()
-        self._state: list[float] = []
-        self._measured_chains: list[list[float]] = [[], []]
+        self._filter: _Filter | None = None
+        self._detector: _Filter | None = None
         self._started = False
         self._kinematic_starts = 0
         self._last_kinematic = VelocityEstimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False)
         self._pressure_pa = 0.0
+        self._level = self.settings.start_level
+        self._innovation_power_m2 = 0.0
 
     @property
     def rejected_body_samples(self) -> int:
@@ -491,11 +709,30 @@ class ModelBasedEstimator:
     @property
     def road_height_m(self) -> float:
         """The road height estimate z_r in m (relative to the static tire deflection)."""
-        return self._state[ROAD_HEIGHT] if self._started else 0.0
+        return self._state[ROAD_HEIGHT] + self._state[ROUGH_HEIGHT] if self._started else 0.0
 
-    def design(self, dt_s: float) -> FilterDesign:
-        """The filter design for the sample period ``dt_s`` (computed once, cached)."""
-        return self._tables(dt_s).design
+    @property
+    def road_level(self) -> int:
+        """The road level the filter runs at (0: the smooth road)."""
+        return self._level
+
+    @property
+    def road_intensity_m2_s(self) -> float:
+        """The rough-road intensity q (m^2/s) of the level the filter runs at."""
+        return self._intensities[self._level]
+
+    @property
+    def estimated_road_intensity_m2_s(self) -> float:
+        """The road intensity q (m^2/s) the innovation indicates (0 before it has data)."""
+        tables = self._current_tables
+        if tables is None or not self._adaptive:
+            return 0.0
+        excess = self._innovation_power_m2 - self.settings.measurement_variance_m2
+        return max(0.0, excess / tables.sensitivity_s)
+
+    def design(self, dt_s: float, level: int = 0) -> FilterDesign:
+        """The filter design of road ``level`` for the sample period ``dt_s`` (cached)."""
+        return self._tables(dt_s).designs[level]
 
     def update(
         self, body_height_m: float, wheel_height_m: float, dt_s: float,
@@ -546,8 +783,9 @@ class ModelBasedEstimator:
         if tables is None:
             if len(self._designs) >= DESIGN_CACHE_SIZE:
                 del self._designs[next(iter(self._designs))]
-            tables = _StepTables(design_filter(self.settings, dt_s))
+            tables = _StepTables(self.settings, dt_s)
             self._designs[key] = tables
+        self._current_tables = tables
         return tables
 
     def _start(self, kinematic: VelocityEstimate, pressure_pa: float) -> None:
@@ -561,7 +799,11 @@ class ModelBasedEstimator:
         state[ROAD_HEIGHT] = wheel
         state[ROAD_VELOCITY] = kinematic.wheel_velocity_m_s
         self._state = state + [body] * order + [wheel] * order
-        self._measured_chains = [[body] * order, [wheel] * order]
+        self._filter = _Filter(np.array([*self._state, 0.0, 0.0]),
+                               [[body] * order, [wheel] * order])
+        self._detector = None
+        self._level = self.settings.start_level
+        self._innovation_power_m2 = 0.0
         self._pressure_pa = pressure_pa
         self._stiffness_n_m = 0.0
         self._stiffness_information = 0.0
@@ -575,49 +817,25 @@ class ModelBasedEstimator:
               dt_s: float) -> None:
         s = self.settings
         tables = self._tables(dt_s)
-        x = self._state
-        deflection_m = x[BODY_HEIGHT] - x[WHEEL_HEIGHT]
+        main = self._filter
+        assert main is not None
         bellow_n = s.bellow_area_m2 * 0.5 * (self._pressure_pa + pressure_pa)
-        stiffness_n = self._stiffness_n_m * deflection_m
-        predicted = [
-            sum(value * x[j] for j, value in row) + bellow * bellow_n + stiff * stiffness_n
-            for row, bellow, stiff in zip(
-                tables.transition, tables.bellow_input, tables.stiffness_input, strict=True
-            )
-        ]
-        if self._steps_since_start < len(tables.acquisition):
-            filtered_gain, raw_gain = tables.acquisition[self._steps_since_start]
-        else:
-            filtered_gain, raw_gain = tables.filtered_gain, None
-        lags = tables.design.lag_coefficient
-        corrections: list[tuple[tuple[float, ...], float]] = []
-        for channel, position in enumerate((BODY_HEIGHT, WHEEL_HEIGHT)):
-            height = heights[channel]
-            sample = predicted[position] if height is None else height
-            chain = self._measured_chains[channel]
-            lag = lags[channel]
-            filtered = sample
-            for stage, value in enumerate(chain):
-                filtered = chain[stage] = lag * value + (1.0 - lag) * filtered
-            corrections.append(
-                (filtered_gain[channel], filtered - predicted[tables.output_index[channel]])
-            )
-            if raw_gain is not None and height is not None:
-                corrections.append((raw_gain[channel], height - predicted[position]))
-        for column, innovation in corrections:
-            for index, value in enumerate(column):
-                predicted[index] += value * innovation
-        if not all(math.isfinite(value) for value in predicted):
+        acquiring = self._steps_since_start < len(tables.acquisition)
+        gain = (tables.acquisition[self._steps_since_start] if acquiring
+                else tables.gains[self._level])
+        corrected, _innovation = main.step(tables, gain, heights, bellow_n, self._stiffness_n_m)
+        if not math.isfinite(float(corrected.sum())):
             self._start(self._last_kinematic, pressure_pa)  # defensive: bounded inputs
             return
-        previous_velocity = x[BODY_VELOCITY]
-        self._state = predicted
+        previous_velocity = self._state[BODY_VELOCITY]
+        main.extended[:-2] = corrected
+        self._state = corrected.tolist()
         self._pressure_pa = pressure_pa
         self._steps_since_start += 1
         self._identify_stiffness(dt_s)
         blend = 1.0 - math.exp(-s.height_blend_bandwidth_rad_s * dt_s)
-        self._output_height_m += 0.5 * dt_s * (previous_velocity + predicted[BODY_VELOCITY])
-        self._output_height_m += blend * (predicted[BODY_HEIGHT] - self._output_height_m)
+        self._output_height_m += 0.5 * dt_s * (previous_velocity + self._state[BODY_VELOCITY])
+        self._output_height_m += blend * (self._state[BODY_HEIGHT] - self._output_height_m)
 
     def _identify_stiffness(self, dt_s: float) -> None:
         """One recursive least-squares step of k_a on d ~ -(k_a - k_a_hat) (z_s - z_u) / m_s."""
@@ -643,8 +861,9 @@ class ModelBasedEstimator:
             + s.suspension_damping_n_s_m * deflection_rate_m_s
         )
         bellow_n = s.bellow_area_m2 * self._pressure_pa
-        tire_n = s.tire_stiffness_n_m * (x[WHEEL_HEIGHT] - x[ROAD_HEIGHT])
-        tire_n += s.tire_damping_n_s_m * (x[WHEEL_VELOCITY] - x[ROAD_VELOCITY])
+        tire_n = s.tire_stiffness_n_m * (x[WHEEL_HEIGHT] - x[ROAD_HEIGHT] - x[ROUGH_HEIGHT])
+        tire_n += s.tire_damping_n_s_m * (x[WHEEL_VELOCITY] - x[ROAD_VELOCITY]
+                                          - x[ROUGH_VELOCITY])
         return VelocityEstimate(
             body_velocity_m_s=x[BODY_VELOCITY],
             wheel_velocity_m_s=x[WHEEL_VELOCITY],
