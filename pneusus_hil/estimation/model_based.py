@@ -843,7 +843,7 @@ class ModelBasedEstimator:
         forgetting = math.exp(-dt_s / s.stiffness_forgetting_time_s)
         regressor = -(self._state[BODY_HEIGHT] - self._state[WHEEL_HEIGHT]) / s.sprung_mass_kg
         self._stiffness_information = forgetting * self._stiffness_information + regressor**2
-        floor = (s.stiffness_minimum_deflection_m / s.sprung_mass_kg) ** 2 * (1.0 - forgetting)
+        floor = (s.stiffness_minimum_deflection_m / s.sprung_mass_kg) ** 2 / (1.0 - forgetting)
         step = regressor * self._state[DISTURBANCE] / max(self._stiffness_information, floor)
         self._stiffness_n_m = min(
             max(self._stiffness_n_m + step, s.minimum_stiffness_n_m), s.maximum_stiffness_n_m
