@@ -36,37 +36,141 @@ chatters. This filter keeps the estimate smooth and still without lag by
 
 Model (SI, nominal values of the controllers' :class:`NominalModel` plus the tire of Table 2)::
 
-    z_s'' = (A P - k_s (z_s - z_u) - c_a (z_s' - z_u') - F_k) / m_s + d
-    z_u'' = (k_s (z_s - z_u) + c_a (z_s' - z_u') - A P + F_k - k_t (z_u - z_r)
+    z_s'' = (A P + F_x - k_s (z_s - z_u) - c_a (z_s' - z_u') - F_k) / m_s + d
+    z_u'' = (k_s (z_s - z_u) + c_a (z_s' - z_u') - A P - F_x + F_k - k_t (z_u - z_r)
              - c_t (z_u' - z_r')) / m_u
     d'   = w_d            (body disturbance: mass ratio, k_a residual, p(t) has no effect)
-    z_r''' = w_r          (road: constant acceleration between white jerks)
+    z_r  = y + rho        (road: a smooth part and an ISO 8608 rough part)
+    y''' = w_j            (smooth road: constant acceleration between white jerks)
+    rho'' = -w_l w_h rho - (w_l + w_h) rho' + w_h w_r     (rough road, below)
+    F_x' = w_f            (bellow force beyond a saturated pressure sensor, below)
 
-with F_k = k_a_hat (z_s - z_u). States (z_s, z_s', z_u, z_u', d, z_r, z_r', z_r''), white
-noises of power spectral densities ``body_disturbance_rate_psd_m2_s5`` and
-``road_jerk_psd_m2_s5``. Discretised exactly (zero-order hold on the inputs via
-``scipy.signal.cont2discrete``, process noise by Van Loan's method); the bellow force over a
-period is the mean of the two pressure samples. The mass is *not* estimated: in the release
-transient its effect cannot be separated from k_a (a two-parameter fit converged to
-m = 790 kg, k_a = 5500 N/m), and the disturbance d carries it.
+with F_k = k_a_hat (z_s - z_u). States (z_s, z_s', z_u, z_u', d, y, y', y'', rho, rho', F_x),
+white noises of power spectral densities ``body_disturbance_rate_psd_m2_s5``,
+``road_jerk_psd_m2_s5``, the road intensity q of the level the filter runs at, and
+``saturated_force_rate_psd_n2_s``. Discretised exactly (zero-order hold on the inputs via
+``scipy.signal.cont2discrete``, process noise by Van Loan's method, once per sample period for
+every level: it is linear in the PSDs); the bellow force over a period is the mean of the two
+pressure samples. The mass is *not* estimated: in the release transient its effect cannot be
+separated from k_a (a two-parameter fit converged to m = 790 kg, k_a = 5500 N/m), and the
+disturbance d carries it.
 
-Defaults: tuned on the paper scenario through the daemon's measurement path (10 um heights,
-10 Pa pressure), proposed controller and CFC at 1000, 500 and 200 Hz, by varying each knob by
-factors of 2 to 10 around the values below (``tests/test_sensor_path.py`` asserts the
-acceptance numbers). Measured at 500 Hz, proposed controller (valve total variation relative
-to the full-state run; body-velocity error relative to the RMS true velocity): the defaults
-give 1.15x and 1.9 %, the slowest error pole is at 16 rad/s. A body filter at 100 rad/s: 1.29x
-and 11 % more saturated samples; a wheel filter at 300 rad/s: 1.52x (the wheel height reaches
-the body velocity with the gain c_a / m_s); no height conditioning: 1.43x. The road jerk PSD
-trades the wheel-height error (21 um RMS after 2 s with 50 m^2/s^5, 47 um with 5) against
-noise (1.21x with 500); 30 and 100 left CFC at 200 Hz with 12 to 23 % fewer saturated samples
-than its full-state run, 50 within 6 %. The design variances are per sample, so the filter
-becomes slower at lower rates, as the quantisation noise per unit bandwidth grows.
+Defaults (smooth road): tuned on the paper scenario through the daemon's measurement path
+(10 um heights, 10 Pa pressure), proposed controller and CFC at 1000, 500 and 200 Hz, by
+varying each knob by factors of 2 to 10 around the values below (``tests/sim/
+test_sensor_path.py`` asserts the acceptance numbers). Measured at 500 Hz, proposed controller
+(valve total variation relative to the full-state run; body-velocity error relative to the RMS
+true velocity): the defaults give 1.15x and 1.9 %, the slowest error pole is at 16 rad/s. A
+body filter at 100 rad/s: 1.29x and 11 % more saturated samples; a wheel filter at 300 rad/s:
+1.52x (the wheel height reaches the body velocity with the gain c_a / m_s); no height
+conditioning: 1.43x. The road jerk PSD trades the wheel-height error (21 um RMS after 2 s with
+50 m^2/s^5, 47 um with 5) against noise (1.21x with 500); 30 and 100 left CFC at 200 Hz with
+12 to 23 % fewer saturated samples than its full-state run, 50 within 6 %. The design
+variances are per sample, so the filter becomes slower at lower rates, as the quantisation
+noise per unit bandwidth grows. These values make the smooth level (level 0) below, which is
+exactly this filter.
 
-Limits: the tuning is for a smooth road. On the ISO 8608 class C road at 20 m/s the wheel
-filter cannot follow the broadband wheel motion (wheel velocity error above 100 %, body 27 %
-with CFC at 500 Hz, where the kinematic filter has 6.7 % and 3.7 %): raise
-``wheel_filter_bandwidth_rad_s`` and ``road_jerk_psd_m2_s5`` there, at the price of chatter.
+Rough roads: the road model
+---------------------------
+ISO 8608 gives the one-sided displacement PSD over the spatial frequency n (cycles/m) as
+G_d(n) = G_d(n0) (n / n0)^-2, n0 = 0.1 cycles/m, G_d(n0) = 16e-6 m^3 (class A) times 4 per
+class. Driven at V, the temporal frequency is f = V n and the one-sided PSD over f is
+G_z(f) = G_d(f / V) / V = G_d(n0) n0^2 V / f^2 (m^2/Hz). The road *velocity* then has the
+one-sided PSD (2 pi f)^2 G_z(f) = 4 pi^2 G_d(n0) n0^2 V: white. A white noise w with
+E[w(t) w(t + tau)] = q delta(tau) has the one-sided PSD 2 q, so the rough road's velocity is
+white with the intensity (two-sided PSD)
+
+    q = 2 pi^2 G_d(n0) n0^2 V            (:func:`iso8608_road_intensity_m2_s`)
+
+(class A at 20 m/s: 6.3e-5 m^2/s; C: 1.0e-3). The standard's band is n_l = 0.011 to n_h = 2.83
+cycles/m (the tire envelops shorter waves); the shaping filter
+rho / w_r = w_h / ((s + w_l)(s + w_h)) with w_l,h = 2 pi V n_l,h has |rho|^2 = q / w^2 between
+them (the ISO slope), is flat below w_l (a bounded road height) and falls with w^-4 above w_h
+(the road velocity is not white up to the sample rate: at 500 Hz a white road velocity moves
+the road 250 um per sample on class A at 10 m/s where the band-limited road moves 84 um).
+``speed_m_s`` sets the band edges; configured at 20 m/s they cost nothing measurable on roads
+driven at 10 or 30 m/s (class C at 10 and 30 m/s: wheel error 2.4 / 3.7 % against 2.3 / 3.5 %
+with the true speed).
+
+The road levels
+---------------
+The filter runs at one of the levels of :attr:`ModelBasedEstimatorSettings.
+road_intensities_m2_s`: level 0 is the smooth road (q = 0, the tuning above), the others the
+rough road with q in half ISO classes (factor 2) at ``speed_m_s``, from class A / 64 to 2 E by
+default (class A is level 7, C level 11), so a fixed class (``road_class = "C"``) is exactly
+one of them. A rough level corrects the wheel with its *raw* height, with the design variance
+``rough_wheel_height_variance_m2`` plus the sensor's: through the lags the wheel hop is not
+visible (class C at 20 m/s with the class's q, proposed_road at 500 Hz: wheel error 60 % with
+the lagged wheel height, 14 % with a 300 rad/s lag and 1e-10 m^2, 3 % raw). 1e-10 m^2 rather
+than 1e-9 (wheel error 6 %) or the quantisation's 8e-12 (valve total variation 1.9x the
+full-state run's on class C, 14x on class A at 10 m/s, against 1.0x and 1.3x). The body keeps
+its lags: corrected with its raw height too, the valve's total variation was 7.3x the
+full-state run's on class A at 10 m/s. On the paper's sine road the raw wheel height costs the
+proposed controller 10-15x total variation, which is why the smooth level stays the default and
+the level is chosen online.
+
+Adapting the level to the road
+------------------------------
+With ``road_class = "adaptive"`` (default) the level follows the road by covariance matching.
+Under a fixed gain K the smooth level's prediction error e obeys e(k+1) = A (I - K H) e(k)
++ w(k), so its covariance is linear in the process noise: a rough road of intensity q adds
+q P1 with P1 = F P1 F' + Q1 (F = A (I - K H), Q1 the discretised rough road of unit
+intensity), and the one-step prediction error of the raw wheel height, nu = z_u - z_u^-, has
+E[nu^2] = sigma^2 + q P1[z_u, z_u] (sigma^2: the sensor's variance;
+``FilterDesign.wheel_innovation_sensitivity_s``). So q_hat = (<nu^2> - sigma^2) / P1[z_u, z_u],
+with <nu^2> an exponential average over ``road_adaptation_time_s`` (started as a running mean).
+Measured through the sensor path (proposed_road, 500 Hz, after 2 s) the prediction is within
+2-5 % of the measured E[nu^2] on classes A-C, and the median q_hat is 0.96x (A at 10 m/s) and
+0.95x (C at 20 m/s) of the road's q; on the paper road it is 1/1000 of class A at 20 m/s. The
+level is the one nearest q_hat (in log2), changed only when q_hat leaves the current level's
+half step by more than ``road_level_hysteresis`` steps.
+
+Only the smooth level's error says this: a rough level tracks the wheel, and its own
+prediction error sits at a floor (8 um RMS on the paper road, 8 um on class A at 10 m/s,
+22 um on class C at 20 m/s) that cannot tell a class A road from the paper's sine road. So
+while a rough level runs, a copy of the smooth-level filter (started from the estimate when
+the level left 0) runs beside it only to produce nu; on the way back to level 0 the rough
+road's height and velocity are folded into the smooth road's.
+
+Bumps: on a flat road a bump starts from level 0, and the 0.2 s average needs 20-30 ms to
+leave it while the smooth level lags the wheel. A second average over ``road_onset_time_s``
+(5 ms) that rises above ``road_onset_ratio`` (16) times the slow one and asks for a higher
+level takes the slow one there at once (for a narrow-band Gaussian nu the fast power exceeds
+16x its mean with a probability of about e^-16: stationary roads do not trigger it). 8 cm x
+2 m bump at 5 m/s, proposed_road at 500 Hz, Wk of the sensor path over the full-state run's:
+1.142 with the 0.2 s average alone, 1.075 with the onset rule; 5 cm x 2 m: 1.192 -> 0.980.
+
+Adaptation starts ``road_adaptation_delay_s`` (0.25 s) after a (re)start: until the filter
+has forgotten its start, its own convergence looks like a rough road (the paper's release at
+0.07-0.19 s took it to level 1 and raised the valve's total variation from 1.15x to 1.6x the
+full-state run's). The smooth level's sensitivity P1 has reached its steady state by then
+(0.98 of it after 0.2 s from a zero error at 1000, 500 and 200 Hz).
+
+A saturated pressure sensor
+---------------------------
+The pressure sensor reports ``pressure_sensor_minimum_pa`` .. ``pressure_sensor_maximum_pa``
+(the DBC's -2e5 .. 4e5 Pa). On the 5 and 8 cm bumps the controllers vent the bellow to
+-2.8e5 .. -5.4e5 Pa; taking the clipped value for the force left 400-1000 N unexplained, and
+the body velocity error reached 30-60 % (d and k_a absorbed the force and were wrong after
+the bump). A sample at a range limit now switches to gains (designed per level) in which the
+force beyond the limit F_x is a random walk acting on body and wheel, d holds (a constant
+F_x, d and road offset could not be told apart) and the raw body height is used as well
+(design variance ``saturated_body_height_variance_m2`` plus the sensor's: through the body's
+lags F_x came out with the wrong sign); k_a is not identified and the level is not adapted
+meanwhile (the force is not known). Back in range, F_x is 0 again. 5 cm x 2 m bump at 5 m/s:
+body error 29 % -> 3 %, Wk ratio 2.17 -> 0.98.
+
+Cost
+----
+Per sample period 17 levels x (in range, saturated) are designed: one discretisation, the
+Riccati equations by the structure-preserving doubling algorithm (:func:`prior_covariance`,
+under a millisecond each, where ``scipy.linalg.solve_discrete_are`` took 2-50 ms) and the
+Lyapunov equation by Smith's doubling: 40-100 ms on this machine (the smooth-road filter alone
+took 5-10 ms), at the first sample with a new period unless :meth:`ModelBasedEstimator.
+prepare` did it before. Each update is one matrix-vector product of the augmented state, plus
+one more for the smooth-level copy on a rough level: 24 us (smooth level) and 31 us (rough)
+per update at 500 Hz here, against 28 us for the smooth-road filter before
+(``benchmarks/estimator_roads.py timing``).
 
 Validity and restarts
 ---------------------
@@ -82,7 +186,7 @@ emulator that is frozen during its pre-roll (or any plant not moving as the mode
 a disturbance estimate that is wrong for the run.
 
 The class is pure: no clock, no I/O; the gains are designed once per distinct sample period
-(cached per microsecond, at most ``DESIGN_CACHE_SIZE`` entries), each step runs on floats.
+(cached per microsecond, at most ``DESIGN_CACHE_SIZE`` entries).
 """
 
 from __future__ import annotations
@@ -602,10 +706,11 @@ def design_filter(settings: ModelBasedEstimatorSettings, dt_s: float,
         variances = [s.body_filtered_height_variance_m2, s.wheel_filtered_height_variance_m2]
     else:
         used = [FILTERED_BODY, RAW_WHEEL]
-        variances = [s.body_filtered_height_variance_m2, s.rough_wheel_height_variance_m2]
+        variances = [s.body_filtered_height_variance_m2,
+                     s.measurement_variance_m2 + s.rough_wheel_height_variance_m2]
     if saturated:
         used.append(RAW_BODY)
-        variances.append(s.saturated_body_height_variance_m2)
+        variances.append(s.measurement_variance_m2 + s.saturated_body_height_variance_m2)
     sub = np.ix_(states, states)
     h = every_output[np.ix_(used, states)]
     r = np.diag(variances)
@@ -816,6 +921,7 @@ class ModelBasedEstimator:
         self._level = self.settings.start_level
         self._innovation_power_m2 = 0.0
         self._onset_power_m2 = 0.0
+        self._innovation_samples = 0
 
     @property
     def rejected_body_samples(self) -> int:
@@ -864,6 +970,12 @@ class ModelBasedEstimator:
     def design(self, dt_s: float, level: int = 0) -> FilterDesign:
         """The filter design of road ``level`` for the sample period ``dt_s`` (cached)."""
         return self._tables(dt_s).designs[level]
+
+    def prepare(self, dt_s: float) -> None:
+        """Design every level for the sample period ``dt_s`` now (30-100 ms here), so that
+        the first :meth:`update` with it does not (a real-time loop calls this before it
+        starts)."""
+        self._tables(dt_s)
 
     def update(
         self, body_height_m: float, wheel_height_m: float, dt_s: float,
@@ -936,6 +1048,7 @@ class ModelBasedEstimator:
         self._level = self.settings.start_level
         self._innovation_power_m2 = 0.0
         self._onset_power_m2 = 0.0
+        self._innovation_samples = 0
         self._pressure_pa = pressure_pa
         self._stiffness_n_m = 0.0
         self._stiffness_information = 0.0
@@ -999,9 +1112,12 @@ class ModelBasedEstimator:
         if innovation is None or saturated:
             return False
         power = innovation * innovation
-        self._innovation_power_m2 += tables.adaptation_weight * (
+        # Exponential averages that start as running means (no bias towards the initial 0).
+        self._innovation_samples += 1
+        start = 1.0 / self._innovation_samples
+        self._innovation_power_m2 += max(tables.adaptation_weight, start) * (
             power - self._innovation_power_m2)
-        self._onset_power_m2 += tables.onset_weight * (power - self._onset_power_m2)
+        self._onset_power_m2 += max(tables.onset_weight, start) * (power - self._onset_power_m2)
         level = self._selected_level(tables, self._innovation_power_m2)
         if self._onset_power_m2 > self.settings.road_onset_ratio * self._innovation_power_m2:
             onset = self._selected_level(tables, self._onset_power_m2)
@@ -1097,12 +1213,18 @@ def estimator_for(
     parameters: ControllerParameters,
     kinematic: VelocityEstimatorSettings | None = None,
     settings: ModelBasedEstimatorSettings | None = None,
+    period_s: float | None = None,
 ) -> ModelBasedEstimator:
     """The daemon's estimator for a controller: its nominal model, default tuning.
 
     ``settings`` (if given) replaces the tuning entirely; the daemon and the offline HIL
-    reference both build their estimator here, so they run the same filter.
+    reference both build their estimator here, so they run the same filter. With
+    ``period_s`` the gains for that sample period are designed now
+    (:meth:`ModelBasedEstimator.prepare`).
     """
     if settings is None:
         settings = ModelBasedEstimatorSettings.from_nominal(parameters.nominal)
-    return ModelBasedEstimator(settings, kinematic)
+    estimator = ModelBasedEstimator(settings, kinematic)
+    if period_s is not None:
+        estimator.prepare(period_s)
+    return estimator
