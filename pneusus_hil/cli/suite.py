@@ -2,7 +2,11 @@
 
 Writes ``suite.json``, ``suite.csv`` (one row per road x controller x rate), ``summary.md`` and
 one heat map ``heatmap-<rate>hz.png`` per rate to ``--out``; progress (runs done/total, ETA)
-goes to stderr, the summary and the wall time to stdout.
+goes to stderr, the summary and the wall time to stdout. ``--sensor-path`` runs every
+controller but passive a second time through the daemon's measurement and command paths
+(wire quantisation, the model-based estimator, the nominal mass, the safety gate): its rows
+say ``measurement_path = "sensor_path"`` and are the ``<controller> (sensor)`` columns of the
+summary and the heat maps, and the summary compares them with full state.
 
 Before the first run every job's length is checked (at least a few control periods), the
 memory of the largest job times the parallel workers (:mod:`pneusus_hil.sim.memory`) and
@@ -22,6 +26,7 @@ from pneusus_hil.errors import ConfigError
 from pneusus_hil.files import final_paths, staged_directory, writing_outputs
 from pneusus_hil.sim.closed_loop import check_duration, initial_measurement
 from pneusus_hil.sim.comparison import print_stderr
+from pneusus_hil.sim.hil_reference import ESTIMATED_COLUMNS
 from pneusus_hil.sim.memory import (
     MemoryEstimate,
     check_memory,
@@ -71,6 +76,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--suite", default=None, help="a suite TOML file instead of the built-in")
     parser.add_argument(
         "--jobs", default="1", help="worker processes (default 1; the runs are independent)"
+    )
+    parser.add_argument(
+        "--sensor-path", action="store_true",
+        help="also run every controller but passive through the daemon's measurement path "
+        "(quantised heights and pressure, the model-based estimator, the nominal mass) and "
+        "report it next to the full-state run",
     )
     parser.set_defaults(func=run)
 
@@ -122,13 +133,14 @@ def run(arguments: argparse.Namespace) -> int:
     controllers = _controllers(arguments.controllers, definition.controllers)
     rates = _rates(arguments.rate_hz, definition.rates_hz)
     workers = _workers(arguments.jobs)
-    jobs = plan_jobs(definition, controllers, rates)
+    jobs = plan_jobs(definition, controllers, rates, sensor_path=arguments.sensor_path)
     _check_jobs(jobs, workers)
     out_dir = check_output_directory("--out", arguments.out or f"out/suite-{definition.name}")
+    names = {job.controller for job in jobs}
+    paths = " (full state and sensor path)" if arguments.sensor_path else ""
     print_stderr(
-        f"suite {definition.name}: {len(definition.cases)} roads x "
-        f"{len(jobs) // max(1, len(definition.cases) * len(rates))} controllers x "
-        f"{len(rates)} rate(s) = {len(jobs)} runs, {workers} worker(s)"
+        f"suite {definition.name}: {len(definition.cases)} roads x {len(names)} controllers"
+        f"{paths} x {len(rates)} rate(s) = {len(jobs)} runs, {workers} worker(s)"
     )
 
     def progress(done: int, total: int, result) -> None:
@@ -143,6 +155,7 @@ def run(arguments: argparse.Namespace) -> int:
         "controllers": _ordered_controllers(rows),
         "rates_hz": rates,
         "runs": len(rows),
+        "sensor_path": bool(arguments.sensor_path),
         "workers": workers,
         "wall_time_s": wall_time_s,
     }
@@ -170,7 +183,7 @@ def _check_jobs(jobs: list[SuiteJob], workers: int) -> None:
     """Every job covers a few control periods; the largest job, once per parallel worker, fits
     in memory. One line naming the road otherwise, before any job runs."""
     largest: tuple[int, int] = (0, 0)
-    signals: dict[tuple[str, float], int] = {}
+    signals: dict[tuple[str, float, bool], int] = {}
     scenarios: dict[str, Scenario] = {}
     for job in jobs:
         scenario = scenarios.get(job.case.name)
@@ -178,10 +191,12 @@ def _check_jobs(jobs: list[SuiteJob], workers: int) -> None:
             scenario = scenarios[job.case.name] = job.case.scenario()
         check_duration(scenario.duration_s, job.rate_hz, f"case {job.case.name!r}: duration_s",
                        "--rate-hz")
-        key = (job.controller, job.rate_hz)
+        key = (job.controller, job.rate_hz, job.sensor_path)
         if key not in signals:
             controller = make_controller(job.controller, scenario.controller, job.rate_hz)
             signals[key] = count_signal_columns(controller, initial_measurement(scenario))
+            if job.sensor_path:  # the estimated velocities are recorded too
+                signals[key] += len(ESTIMATED_COLUMNS)
         largest = max(largest, (run_rows(scenario.duration_s, job.rate_hz), signals[key]))
     if not jobs:
         return

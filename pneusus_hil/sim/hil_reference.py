@@ -3,12 +3,17 @@
 Same scenario and controller, the daemon's measurement path (wire quantisation of the sensor
 frame, the daemon's model-based estimator built by
 :func:`pneusus_hil.estimation.estimator_for`, unknown mass) and its command path (safety gate,
-wire quantisation of the valve command).
+wire quantisation of the valve command). The run's series also hold what the controller was
+told of the velocities (:data:`ESTIMATED_COLUMNS`), so that
+:func:`velocity_estimation_errors` can say how good the estimate was.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+
+import numpy as np
 
 from plant_emulator.model import QuarterCar, State
 from pneusus_hil.can.codec import Codec
@@ -21,6 +26,20 @@ from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.closed_loop import RunResult, run_closed_loop
 from pneusus_hil.sim.measurement import SensorMeasurement
 from pneusus_hil.sim.scenario import Scenario
+
+#: Series columns of the estimated velocities (m/s), one per control period like the plant's.
+ESTIMATED_COLUMNS: dict[str, str] = {
+    "body_velocity_m_s": "estimated_body_velocity_m_s",
+    "wheel_velocity_m_s": "estimated_wheel_velocity_m_s",
+}
+#: Names of the estimation-error KPIs of :func:`velocity_estimation_errors`.
+ESTIMATION_ERROR_KPIS: dict[str, str] = {
+    "body_velocity_m_s": "body_velocity_estimation_error",
+    "wheel_velocity_m_s": "wheel_velocity_estimation_error",
+}
+ESTIMATION_ERROR_SKIP_S = 0.5
+"""The errors are measured after the first 0.5 s (the estimator's start and the plant's
+initial release are not what the estimate on a road is judged by)."""
 
 
 def run_hil_reference(
@@ -41,7 +60,8 @@ def run_hil_reference(
     (the daemon's ``[estimator]``; default: the scenario controller's nominal model with the
     default tuning, as in the daemon).
     ``observer`` (if given) is called with the time, the true state and the controller's
-    measurement of every period, for example to measure the estimation error.
+    measurement of every period. The result's series include the estimated velocities
+    (:data:`ESTIMATED_COLUMNS`).
     """
     period_s = 1.0 / rate_hz
     path = SensorMeasurement(
@@ -57,8 +77,41 @@ def run_hil_reference(
         return codec.quantize(ValveCommandFrame, "valve_voltage_v", gated)
 
     controller = make_controller(controller_name, scenario.controller, rate_hz)
-    observed = path if observer is None else _ObservedPath(path, observer)
-    return run_closed_loop(scenario, controller, rate_hz, observed, duration_s, actuator=actuator)
+    estimates: list[tuple[float, float]] = []
+
+    def record(t_s: float, state: State, measurement: Measurement) -> None:
+        estimates.append((measurement.body_velocity_m_s, measurement.wheel_velocity_m_s))
+        if observer is not None:
+            observer(t_s, state, measurement)
+
+    result = run_closed_loop(scenario, controller, rate_hz, _ObservedPath(path, record),
+                             duration_s, actuator=actuator)
+    rows = len(result.series["time_s"])
+    recorded = np.array(estimates[:rows], dtype=float).reshape(-1, 2)
+    for index, name in enumerate(ESTIMATED_COLUMNS.values()):
+        result.series[name] = recorded[:, index].copy()
+    return result
+
+
+def velocity_estimation_errors(
+    series: dict[str, np.ndarray], skip_s: float = ESTIMATION_ERROR_SKIP_S,
+) -> dict[str, float]:
+    """RMS(estimated - true) / RMS(true) of the body and wheel velocity after ``skip_s``
+    (dimensionless; NaN without estimates, samples or motion), keyed by
+    :data:`ESTIMATION_ERROR_KPIS`."""
+    errors: dict[str, float] = {}
+    time_s = np.asarray(series["time_s"], dtype=float)
+    after = time_s >= skip_s
+    for true_name, estimated_name in ESTIMATED_COLUMNS.items():
+        error = math.nan
+        if estimated_name in series and np.any(after):
+            truth = np.asarray(series[true_name], dtype=float)[after]
+            estimate = np.asarray(series[estimated_name], dtype=float)[after]
+            power = float(np.mean(truth**2))
+            if power > 0.0 and np.all(np.isfinite(estimate)):
+                error = math.sqrt(float(np.mean((estimate - truth) ** 2)) / power)
+        errors[ESTIMATION_ERROR_KPIS[true_name]] = error
+    return errors
 
 
 class _ObservedPath:

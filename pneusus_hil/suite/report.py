@@ -3,7 +3,9 @@
 Every function takes the flat rows of :func:`pneusus_hil.suite.runner.suite_rows`. A road
 "counts against" a controller when it diverged there, or when its Wk is above passive's;
 "RSD > 1" is ``max_abs_rsd_after_skip`` > 1 (the suspension used more than its rattle space
-after the first 0.1 s).
+after the first 0.1 s). Rows run through the daemon's measurement path are their own columns,
+labelled ``<controller> (sensor)`` next to the full-state column; the summary then also
+compares the two (Wk of the sensor path against full state, the velocity-estimation errors).
 """
 
 from __future__ import annotations
@@ -18,14 +20,17 @@ from typing import Any
 import numpy as np
 
 from pneusus_hil.analysis.kpi import KPI_DESCRIPTIONS
-from pneusus_hil.suite.runner import REFERENCE_CONTROLLER
+from pneusus_hil.sim.hil_reference import ESTIMATION_ERROR_KPIS
+from pneusus_hil.suite.runner import REFERENCE_CONTROLLER, SENSOR_PATH
 
 Row = Mapping[str, Any]
 RSD_KPI = "max_abs_rsd_after_skip"
 _IDENTITY_COLUMNS = (
-    "case", "group", "rate_hz", "controller", "wk_change_vs_passive", "funnel_replans",
-    "diverged", "divergence_reason", "wall_time_s",
+    "case", "group", "rate_hz", "controller", "measurement_path", "wk_change_vs_passive",
+    "wk_change_vs_full_state", "funnel_replans", "diverged", "divergence_reason", "wall_time_s",
 )
+SENSOR_LABEL = " (sensor)"
+"""Appended to a controller's name for its sensor-path runs in the summary and the heat map."""
 _COLOUR_LIMIT = 1.0
 """The heat map's colour saturates at +-100 % Wk change (the cell text shows the value)."""
 
@@ -52,8 +57,10 @@ def write_json(rows: Sequence[Row], path: Path, metadata: Mapping[str, Any]) -> 
 
 
 def csv_columns(rows: Sequence[Row]) -> list[str]:
-    """Identity columns first, then every KPI in the order the rows first name them."""
-    columns = list(_IDENTITY_COLUMNS)
+    """Identity columns first (those the rows have), then every KPI in the order the rows
+    first name them."""
+    present = {key for row in rows for key in row}
+    columns = [name for name in _IDENTITY_COLUMNS if name in present or not rows]
     for row in rows:
         columns.extend(key for key in row if key not in columns)
     return columns
@@ -89,12 +96,25 @@ def _select(rows: Sequence[Row], **match: Any) -> list[Row]:
     return [row for row in rows if all(row[key] == value for key, value in match.items())]
 
 
+def label(row: Row) -> str:
+    """The column a row belongs to: the controller, with :data:`SENSOR_LABEL` for a
+    sensor-path run."""
+    sensor = row.get("measurement_path") == SENSOR_PATH
+    return f"{row['controller']}{SENSOR_LABEL if sensor else ''}"
+
+
+def _labelled(rows: Sequence[Row]) -> list[dict[str, Any]]:
+    return [{**row, "label": label(row)} for row in rows]
+
+
 def markdown_summary(rows: Sequence[Row], title: str, wall_time_s: float | None = None) -> str:
     """Per rate: Wk change per road group and controller (mean [min, max] over the roads that
     did not diverge), divergence, RSD > 1 and re-plan counts, and one wins/losses line per
-    controller."""
+    controller; with sensor-path rows also the sensor path against full state."""
+    rows = _labelled(rows)
     lines = [f"# {title}", ""]
-    controllers = _ordered([row["controller"] for row in rows])
+    controllers = _ordered([row["label"] for row in rows])
+    sensor = any(row.get("measurement_path") == SENSOR_PATH for row in rows)
     if wall_time_s is not None:
         lines += [f"{len(rows)} runs, wall time {wall_time_s:.1f} s.", ""]
     lines += [
@@ -103,20 +123,29 @@ def markdown_summary(rows: Sequence[Row], title: str, wall_time_s: float | None 
         "diverge, [min, max]. A diverged run's KPIs cover only the time before it diverged.",
         "",
     ]
+    if sensor:
+        lines += [
+            f"`<controller>{SENSOR_LABEL}`: the same controller through the daemon's measurement "
+            "and command paths (heights and pressure quantised as on the wire, the model-based "
+            "estimator, the nominal mass, the safety gate) instead of the true states.",
+            "",
+        ]
     for rate in _ordered([row["rate_hz"] for row in rows]):
         at_rate = _select(rows, rate_hz=rate)
         groups = _ordered([row["group"] for row in at_rate])
         lines += [f"## {rate:g} Hz", "", "### Wk change against passive", ""]
         lines += _table_header(controllers)
         for group in groups:
-            cells = [_group_cell(_select(at_rate, group=group, controller=c)) for c in controllers]
-            count = len(_select(at_rate, group=group, controller=controllers[0]))
+            cells = [_group_cell(_select(at_rate, group=group, label=c)) for c in controllers]
+            count = len(_select(at_rate, group=group, label=controllers[0]))
             lines.append(f"| {group} ({count}) | " + " | ".join(cells) + " |")
         lines += ["", "### Divergences / max|RSD| > 1 / funnel re-plans (runs, runs, total)", ""]
         lines += _table_header(controllers)
         for group in groups:
-            cells = [_count_cell(_select(at_rate, group=group, controller=c)) for c in controllers]
+            cells = [_count_cell(_select(at_rate, group=group, label=c)) for c in controllers]
             lines.append(f"| {group} | " + " | ".join(cells) + " |")
+        if sensor:
+            lines += _sensor_tables(at_rate, groups)
         lines += ["", "### Wins and losses against passive", ""]
         lines += [_wins_line(at_rate, name) for name in controllers
                   if name != REFERENCE_CONTROLLER]
@@ -129,14 +158,45 @@ def markdown_summary(rows: Sequence[Row], title: str, wall_time_s: float | None 
     return "\n".join(lines)
 
 
+def _sensor_tables(rows: Sequence[Row], groups: Sequence[str]) -> list[str]:
+    """Sensor path against full state per group and controller: the Wk change, and the RMS
+    velocity-estimation errors (body / wheel, mean [max] over the group's roads)."""
+    sensor_rows = [row for row in rows if row.get("measurement_path") == SENSOR_PATH]
+    names = _ordered([row["controller"] for row in sensor_rows])
+    lines = ["", "### Sensor path against full state: Wk_sensor / Wk_full - 1", ""]
+    lines += _table_header(names)
+    for group in groups:
+        cells = [_group_cell(_select(sensor_rows, group=group, controller=name),
+                             "wk_change_vs_full_state") for name in names]
+        lines.append(f"| {group} | " + " | ".join(cells) + " |")
+    lines += ["", "### RMS velocity-estimation error / RMS velocity, body / wheel: mean [max]",
+              ""]
+    lines += _table_header(names)
+    body = ESTIMATION_ERROR_KPIS["body_velocity_m_s"]
+    wheel = ESTIMATION_ERROR_KPIS["wheel_velocity_m_s"]
+    for group in groups:
+        cells = []
+        for name in names:
+            selected = _select(sensor_rows, group=group, controller=name)
+            cells.append(f"{_mean_max(selected, body)} / {_mean_max(selected, wheel)}")
+        lines.append(f"| {group} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _mean_max(rows: Sequence[Row], key: str) -> str:
+    values = [row[key] for row in rows if not row["diverged"] and _finite(row.get(key))]
+    if not values:
+        return "-"
+    return f"{100.0 * float(np.mean(values)):.1f} % [{100.0 * max(values):.1f} %]"
+
+
 def _table_header(controllers: Sequence[str]) -> list[str]:
     return ["| group (roads) | " + " | ".join(controllers) + " |",
             "|---|" + "---:|" * len(controllers)]
 
 
-def _group_cell(rows: Sequence[Row]) -> str:
-    values = [row["wk_change_vs_passive"] for row in rows
-              if not row["diverged"] and _finite(row["wk_change_vs_passive"])]
+def _group_cell(rows: Sequence[Row], key: str = "wk_change_vs_passive") -> str:
+    values = [row[key] for row in rows if not row["diverged"] and _finite(row.get(key))]
     if not values:
         return "-"
     if len(values) == 1:
@@ -153,7 +213,7 @@ def _count_cell(rows: Sequence[Row]) -> str:
 
 
 def _wins_line(rows: Sequence[Row], name: str) -> str:
-    own = _select(rows, controller=name)
+    own = _select(rows, label=name)
     wins = [row for row in own if not row["diverged"] and _finite(row["wk_change_vs_passive"])
             and row["wk_change_vs_passive"] < 0.0]
     diverged = [row for row in own if row["diverged"]]
@@ -184,10 +244,10 @@ def write_heatmap(rows: Sequence[Row], rate_hz: float, path: Path, title: str) -
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    at_rate = _select(rows, rate_hz=rate_hz)
+    at_rate = _select(_labelled(rows), rate_hz=rate_hz)
     cases = _ordered([row["case"] for row in at_rate])
-    controllers = _ordered([row["controller"] for row in at_rate])
-    index = {(row["case"], row["controller"]): row for row in at_rate}
+    controllers = _ordered([row["label"] for row in at_rate])
+    index = {(row["case"], row["label"]): row for row in at_rate}
     values = np.full((len(cases), len(controllers)), np.nan)
     for i, case in enumerate(cases):
         for j, name in enumerate(controllers):

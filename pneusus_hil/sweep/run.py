@@ -26,9 +26,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pneusus_hil.analysis.kpi import compute_kpis
+from pneusus_hil.can.codec import Codec
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for
+from pneusus_hil.sim.hil_reference import run_hil_reference, velocity_estimation_errors
 from pneusus_hil.sim.scenario import scenario_from_mapping
 
 STATUS_OK = "ok"
@@ -51,6 +53,11 @@ class RunSpec:
         rate_hz: control rate in Hz.
         name: the scenario's name (a label in errors; not part of the key).
         estimated_s: the planner's estimate of the run's wall time in s (batch sizing only).
+        sensor_path: run through the daemon's measurement and command paths
+            (:func:`pneusus_hil.sim.hil_reference.run_hil_reference`: wire quantisation, the
+            model-based estimator, the nominal mass, the safety gate) instead of giving the
+            controller the true states; the KPIs then include the velocity-estimation errors.
+            The planner must put it into the key.
     """
 
     key: str
@@ -59,6 +66,7 @@ class RunSpec:
     rate_hz: float
     name: str = "sweep"
     estimated_s: float = 0.1
+    sensor_path: bool = False
 
 
 @dataclass
@@ -111,9 +119,14 @@ def run_one(spec: RunSpec) -> RunRecord:
     started = time.perf_counter()
     try:
         scenario = scenario_from_mapping(dict(spec.scenario), None, spec.name)
-        controller = make_controller(spec.controller, scenario.controller, spec.rate_hz)
-        result = run_closed_loop(scenario, controller, spec.rate_hz)
+        if spec.sensor_path:
+            result = run_hil_reference(scenario, spec.controller, spec.rate_hz, Codec.from_dbc())
+        else:
+            controller = make_controller(spec.controller, scenario.controller, spec.rate_hz)
+            result = run_closed_loop(scenario, controller, spec.rate_hz)
         kpis = compute_kpis(result.series, kpi_settings_for(scenario), result.divergence_time_s)
+        if spec.sensor_path:
+            kpis.update(velocity_estimation_errors(result.series))
     except Exception as error:
         return RunRecord(
             key=spec.key, status=STATUS_ERROR, error=_one_line(error),
