@@ -132,11 +132,12 @@ while a rough level runs, a copy of the smooth-level filter (started from the es
 the level left 0) runs beside it only to produce nu; on the way back to level 0 the rough
 road's height and velocity are folded into the smooth road's.
 
-Bumps: on a flat road a bump starts from level 0, and the 0.2 s average needs 20-30 ms to
-leave it while the smooth level lags the wheel. A second average over ``road_onset_time_s``
+Bumps: on a flat road a bump starts from level 0, and the 0.2 s average needs 32 ms to leave
+it (5 cm x 2 m bump at 5 m/s, open loop) while the smooth level lags the wheel. A second average over ``road_onset_time_s``
 (5 ms) that rises above ``road_onset_ratio`` (16) times the slow one and asks for a higher
 level takes the slow one there at once (for a narrow-band Gaussian nu the fast power exceeds
-16x its mean with a probability of about e^-16: stationary roads do not trigger it). 8 cm x
+16x its mean with a probability of about e^-16: stationary roads do not trigger it): 20 ms on
+that bump. In closed loop, 8 cm x
 2 m bump at 5 m/s, proposed_road at 500 Hz, Wk of the sensor path over the full-state run's:
 1.142 with the 0.2 s average alone, 1.075 with the onset rule; 5 cm x 2 m: 1.192 -> 0.980.
 
@@ -947,6 +948,12 @@ class ModelBasedEstimator:
     def road_height_m(self) -> float:
         """The road height estimate z_r in m (relative to the static tire deflection)."""
         return self._state[ROAD_HEIGHT] + self._state[ROUGH_HEIGHT] if self._started else 0.0
+
+    @property
+    def excess_bellow_force_n(self) -> float:
+        """The estimated bellow force beyond a saturated pressure sensor F_x in N (0 while the
+        pressure is in the sensor's range)."""
+        return self._state[EXCESS_FORCE] if self._started else 0.0
 
     @property
     def road_level(self) -> int:

@@ -303,3 +303,91 @@ def test_several_rates_in_one_option() -> None:
     assert _rates(["500,1000", "200", "500"], None) == [500.0, 1000.0, 200.0]
     assert _rates(None, (250.0,)) == [250.0]
     assert _rates(None, None) == [500.0]
+
+
+# --- the sensor path (--sensor-path) -----------------------------------------------------
+
+
+def test_sensor_path_plan_adds_a_run_after_each_full_state_run_but_passives() -> None:
+    suite = quick_suite()
+    jobs = plan_jobs(suite, ["lqr", "proposed_road"], [500.0], sensor_path=True)
+    assert len(jobs) == len(suite.cases) * (1 + 2 * 2)
+    assert [(job.controller, job.sensor_path) for job in jobs[:5]] == [
+        ("passive", False), ("lqr", False), ("lqr", True), ("proposed_road", False),
+        ("proposed_road", True)]
+    assert not any(job.sensor_path for job in plan_jobs(suite, ["lqr"], [500.0]))
+
+
+def test_a_sensor_path_run_is_stored_under_its_own_key_and_estimates_the_velocities() -> None:
+    from pneusus_hil.suite.runner import job_spec
+
+    case = iso8608_case("C", 20.0, 1, duration_s=1.0)
+    full, sensor = SuiteJob(case, "skyhook", 500.0), SuiteJob(case, "skyhook", 500.0, True)
+    assert job_spec(full).key != job_spec(sensor).key and job_spec(sensor).sensor_path
+    result = run_job(sensor)
+    assert result.measurement_path == "sensor_path" and not result.error
+    assert 0.0 < result.kpis["wheel_velocity_estimation_error"] < 0.3
+    assert "wheel_velocity_estimation_error" not in run_job(full).kpis
+    assert result.kpis["rms_acceleration_iso_wk_m_s2"] != run_job(full).kpis[
+        "rms_acceleration_iso_wk_m_s2"]
+
+
+def _sensor_result(case: str, controller: str, wk: float, **kpis) -> JobResult:
+    result = _result(case, controller, wk, **kpis)
+    result.measurement_path = "sensor_path"
+    return result
+
+
+def test_sensor_rows_compare_with_passive_and_with_their_full_state_run() -> None:
+    rows = suite_rows([
+        _result("a-1", "passive", 2.0),
+        _result("a-1", "x", 1.0),
+        _sensor_result("a-1", "x", 1.1, body_velocity_estimation_error=0.02,
+                       wheel_velocity_estimation_error=0.05),
+        _result("b-1", "passive", 2.0),
+        _result("b-1", "x", 1.0, diverged=True),
+        _sensor_result("b-1", "x", 1.0),
+    ])
+    assert [row["measurement_path"] for row in rows[:3]] == [
+        "full_state", "full_state", "sensor_path"]
+    assert rows[2]["wk_change_vs_passive"] == pytest.approx(-0.45)
+    assert rows[2]["wk_change_vs_full_state"] == pytest.approx(0.1)
+    assert math.isnan(rows[1]["wk_change_vs_full_state"])  # a full-state row
+    assert math.isnan(rows[5]["wk_change_vs_full_state"])  # its full-state run diverged
+    text = markdown_summary(rows, "t")
+    assert "| group (roads) | passive | x | x (sensor) |" in text
+    assert "| a | +10 % |" in text  # sensor against full state
+    assert "| a | 2.0 % [2.0 %] / 5.0 % [5.0 %] |" in text  # estimation errors
+    assert "- **x (sensor)**: better than passive on 2/2 roads" in text
+
+
+def test_without_sensor_rows_the_summary_and_csv_are_as_before(tmp_path: Path) -> None:
+    from pneusus_hil.suite.report import csv_columns
+
+    rows = suite_rows([_result("a-1", "passive", 2.0), _result("a-1", "x", 1.0)])
+    assert "wk_change_vs_full_state" not in rows[0]
+    assert "wk_change_vs_full_state" not in csv_columns(rows)
+    assert "Sensor path against full state" not in markdown_summary(rows, "t")
+
+
+def test_the_cli_runs_a_suite_through_the_sensor_path(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "mine.toml"
+    path.write_text(SUITE_TOML)
+    out = tmp_path / "o"
+    assert main(["suite", "--suite", str(path), "--sensor-path", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "(full state and sensor path)" in captured.err and "(sensor path) on" in captured.err
+    document = json.loads((out / "suite.json").read_text())
+    assert document["metadata"]["sensor_path"] is True
+    paths = {(row["controller"], row["measurement_path"]) for row in document["rows"]}
+    assert paths == {("passive", "full_state"), ("skyhook", "full_state"),
+                     ("skyhook", "sensor_path")}
+    with (out / "suite.csv").open() as handle:
+        table = list(csv.DictReader(handle))
+    assert {"measurement_path", "wk_change_vs_full_state",
+            "wheel_velocity_estimation_error"} <= set(table[0])
+    summary = (out / "summary.md").read_text()
+    assert "skyhook (sensor)" in summary and "Sensor path against full state" in summary
+    assert (out / "heatmap-250hz.png").read_bytes()[:8] == PNG_MAGIC
