@@ -148,7 +148,7 @@ def robustness_cases() -> list[tuple[RoadCase, float]]:
     cases += [(iso8608_case("E", 10.0, 1), 500.0), (iso8608_case("D", 30.0, 4), 500.0)]
     cases += [(bump_case(height, length, speed), 500.0)
               for height, length, speed in ((0.03, 3.0, 7.0), (0.1, 4.0, 8.0), (0.04, 1.0, 5.0),
-                                            (0.06, 8.0, 15.0), (-0.04, 3.0, 10.0))]
+                                            (0.06, 8.0, 15.0), (0.03, 10.0, 25.0))]
     cases += [(_with_mass(iso8608_case("C", 20.0, 1), mass), 500.0) for mass in (450.0, 700.0)]
     cases += [(_with_mass(bump_case(0.05, 5.0, 10.0), mass), 500.0) for mass in (450.0, 700.0)]
     cases += [(iso8608_case("C", 20.0, 1), 200.0), (iso8608_case("B", 20.0, 2), 200.0),
