@@ -27,7 +27,19 @@ Schema (every table and field is optional; the defaults are shown)::
     verify_attempts = 4           # 1..256 freshness candidates per request (gap 256 each)
     [estimator]                   # the model-based Kalman filter that runs (ModelBasedEstimator-
                                   # Settings, pneusus_hil.estimation.model_based); defaults: the
-                                  # controllers' nominal model
+                                  # controllers' nominal model, e.g.
+    sprung_mass_kg = 550.0        # the nominal mass (not estimated; the disturbance carries
+                                  # the rest), and the other model fields of that class
+    road_jerk_psd_m2_s5 = 50.0    # noise intensities: the smooth road's jerk; also
+                                  # body_disturbance_rate_psd_m2_s5
+    body_filter_bandwidth_rad_s = 50.0  # the lag filter: also wheel_filter_bandwidth_rad_s,
+                                  # filter_order, *_filtered_height_variance_m2
+    road_class = "adaptive"       # adaptive | smooth | A | B | C | D | E (ISO 8608 class)
+    speed_m_s = 20.0              # vehicle speed: the rough road's band, a fixed class's
+                                  # intensity, the adaptive levels (half classes at this speed)
+    road_adaptation_time_s = 0.2  # averaging of the wheel prediction error the level follows
+                                  # (and the other road_*, rough_*, saturated_*, pressure_sensor_*
+                                  # fields of that class; all SI, bounds checked)
     [validator]                   # the kinematic filter that validates and starts it
                                   # (VelocityEstimatorSettings, pneusus_hil.estimation.velocity)
     [telemetry]
