@@ -133,13 +133,13 @@ the level left 0) runs beside it only to produce nu; on the way back to level 0 
 road's height and velocity are folded into the smooth road's.
 
 Bumps: on a flat road a bump starts from level 0, and the 0.2 s average needs 32 ms to leave
-it (5 cm x 2 m bump at 5 m/s, open loop) while the smooth level lags the wheel. A second average over ``road_onset_time_s``
-(5 ms) that rises above ``road_onset_ratio`` (16) times the slow one and asks for a higher
-level takes the slow one there at once (for a narrow-band Gaussian nu the fast power exceeds
-16x its mean with a probability of about e^-16: stationary roads do not trigger it): 20 ms on
-that bump. In closed loop, 8 cm x
-2 m bump at 5 m/s, proposed_road at 500 Hz, Wk of the sensor path over the full-state run's:
-1.142 with the 0.2 s average alone, 1.075 with the onset rule; 5 cm x 2 m: 1.192 -> 0.980.
+it (5 cm x 2 m bump at 5 m/s, open loop) while the smooth level lags the wheel. A second
+average over ``road_onset_time_s`` (5 ms) that rises above ``road_onset_ratio`` (16) times the
+slow one and asks for a higher level takes the slow one there at once (for a narrow-band
+Gaussian nu the fast power exceeds 16x its mean with a probability of about e^-16: stationary
+roads do not trigger it): 20 ms on that bump. In closed loop, 8 cm x 2 m bump at 5 m/s,
+proposed_road at 500 Hz, Wk of the sensor path over the full-state run's: 1.142 with the
+0.2 s average alone, 1.075 with the onset rule; 5 cm x 2 m: 1.192 -> 0.980.
 
 Adaptation starts ``road_adaptation_delay_s`` (0.25 s) after a (re)start: until the filter
 has forgotten its start, its own convergence looks like a rough road (the paper's release at
