@@ -36,37 +36,142 @@ chatters. This filter keeps the estimate smooth and still without lag by
 
 Model (SI, nominal values of the controllers' :class:`NominalModel` plus the tire of Table 2)::
 
-    z_s'' = (A P - k_s (z_s - z_u) - c_a (z_s' - z_u') - F_k) / m_s + d
-    z_u'' = (k_s (z_s - z_u) + c_a (z_s' - z_u') - A P + F_k - k_t (z_u - z_r)
+    z_s'' = (A P + F_x - k_s (z_s - z_u) - c_a (z_s' - z_u') - F_k) / m_s + d
+    z_u'' = (k_s (z_s - z_u) + c_a (z_s' - z_u') - A P - F_x + F_k - k_t (z_u - z_r)
              - c_t (z_u' - z_r')) / m_u
     d'   = w_d            (body disturbance: mass ratio, k_a residual, p(t) has no effect)
-    z_r''' = w_r          (road: constant acceleration between white jerks)
+    z_r  = y + rho        (road: a smooth part and an ISO 8608 rough part)
+    y''' = w_j            (smooth road: constant acceleration between white jerks)
+    rho'' = -w_l w_h rho - (w_l + w_h) rho' + w_h w_r     (rough road, below)
+    F_x' = w_f            (bellow force beyond a saturated pressure sensor, below)
 
-with F_k = k_a_hat (z_s - z_u). States (z_s, z_s', z_u, z_u', d, z_r, z_r', z_r''), white
-noises of power spectral densities ``body_disturbance_rate_psd_m2_s5`` and
-``road_jerk_psd_m2_s5``. Discretised exactly (zero-order hold on the inputs via
-``scipy.signal.cont2discrete``, process noise by Van Loan's method); the bellow force over a
-period is the mean of the two pressure samples. The mass is *not* estimated: in the release
-transient its effect cannot be separated from k_a (a two-parameter fit converged to
-m = 790 kg, k_a = 5500 N/m), and the disturbance d carries it.
+with F_k = k_a_hat (z_s - z_u). States (z_s, z_s', z_u, z_u', d, y, y', y'', rho, rho', F_x),
+white noises of power spectral densities ``body_disturbance_rate_psd_m2_s5``,
+``road_jerk_psd_m2_s5``, the road intensity q of the level the filter runs at, and
+``saturated_force_rate_psd_n2_s``. Discretised exactly (zero-order hold on the inputs via
+``scipy.signal.cont2discrete``, process noise by Van Loan's method, once per sample period for
+every level: it is linear in the PSDs); the bellow force over a period is the mean of the two
+pressure samples. The mass is *not* estimated: in the release transient its effect cannot be
+separated from k_a (a two-parameter fit converged to m = 790 kg, k_a = 5500 N/m), and the
+disturbance d carries it.
 
-Defaults: tuned on the paper scenario through the daemon's measurement path (10 um heights,
-10 Pa pressure), proposed controller and CFC at 1000, 500 and 200 Hz, by varying each knob by
-factors of 2 to 10 around the values below (``tests/test_sensor_path.py`` asserts the
-acceptance numbers). Measured at 500 Hz, proposed controller (valve total variation relative
-to the full-state run; body-velocity error relative to the RMS true velocity): the defaults
-give 1.15x and 1.9 %, the slowest error pole is at 16 rad/s. A body filter at 100 rad/s: 1.29x
-and 11 % more saturated samples; a wheel filter at 300 rad/s: 1.52x (the wheel height reaches
-the body velocity with the gain c_a / m_s); no height conditioning: 1.43x. The road jerk PSD
-trades the wheel-height error (21 um RMS after 2 s with 50 m^2/s^5, 47 um with 5) against
-noise (1.21x with 500); 30 and 100 left CFC at 200 Hz with 12 to 23 % fewer saturated samples
-than its full-state run, 50 within 6 %. The design variances are per sample, so the filter
-becomes slower at lower rates, as the quantisation noise per unit bandwidth grows.
+Defaults (smooth road): tuned on the paper scenario through the daemon's measurement path
+(10 um heights, 10 Pa pressure), proposed controller and CFC at 1000, 500 and 200 Hz, by
+varying each knob by factors of 2 to 10 around the values below (``tests/sim/
+test_sensor_path.py`` asserts the acceptance numbers). Measured at 500 Hz, proposed controller
+(valve total variation relative to the full-state run; body-velocity error relative to the RMS
+true velocity): the defaults give 1.15x and 1.9 %, the slowest error pole is at 16 rad/s. A
+body filter at 100 rad/s: 1.29x and 11 % more saturated samples; a wheel filter at 300 rad/s:
+1.52x (the wheel height reaches the body velocity with the gain c_a / m_s); no height
+conditioning: 1.43x. The road jerk PSD trades the wheel-height error (21 um RMS after 2 s with
+50 m^2/s^5, 47 um with 5) against noise (1.21x with 500); 30 and 100 left CFC at 200 Hz with
+12 to 23 % fewer saturated samples than its full-state run, 50 within 6 %. The design
+variances are per sample, so the filter becomes slower at lower rates, as the quantisation
+noise per unit bandwidth grows. These values make the smooth level (level 0) below, which is
+exactly this filter.
 
-Limits: the tuning is for a smooth road. On the ISO 8608 class C road at 20 m/s the wheel
-filter cannot follow the broadband wheel motion (wheel velocity error above 100 %, body 27 %
-with CFC at 500 Hz, where the kinematic filter has 6.7 % and 3.7 %): raise
-``wheel_filter_bandwidth_rad_s`` and ``road_jerk_psd_m2_s5`` there, at the price of chatter.
+Rough roads: the road model
+---------------------------
+ISO 8608 gives the one-sided displacement PSD over the spatial frequency n (cycles/m) as
+G_d(n) = G_d(n0) (n / n0)^-2, n0 = 0.1 cycles/m, G_d(n0) = 16e-6 m^3 (class A) times 4 per
+class. Driven at V, the temporal frequency is f = V n and the one-sided PSD over f is
+G_z(f) = G_d(f / V) / V = G_d(n0) n0^2 V / f^2 (m^2/Hz). The road *velocity* then has the
+one-sided PSD (2 pi f)^2 G_z(f) = 4 pi^2 G_d(n0) n0^2 V: white. A white noise w with
+E[w(t) w(t + tau)] = q delta(tau) has the one-sided PSD 2 q, so the rough road's velocity is
+white with the intensity (two-sided PSD)
+
+    q = 2 pi^2 G_d(n0) n0^2 V            (:func:`iso8608_road_intensity_m2_s`)
+
+(class A at 20 m/s: 6.3e-5 m^2/s; C: 1.0e-3). The standard's band is n_l = 0.011 to n_h = 2.83
+cycles/m (the tire envelops shorter waves); the shaping filter
+rho / w_r = w_h / ((s + w_l)(s + w_h)) with w_l,h = 2 pi V n_l,h has |rho|^2 = q / w^2 between
+them (the ISO slope), is flat below w_l (a bounded road height) and falls with w^-4 above w_h
+(the road velocity is not white up to the sample rate: at 500 Hz a white road velocity moves
+the road 250 um per sample on class A at 10 m/s where the band-limited road moves 84 um).
+``speed_m_s`` sets the band edges; configured at 20 m/s they cost nothing measurable on roads
+driven at 10 or 30 m/s (class C at 10 and 30 m/s: wheel error 2.4 / 3.7 % against 2.3 / 3.5 %
+with the true speed).
+
+The road levels
+---------------
+The filter runs at one of the levels of :attr:`ModelBasedEstimatorSettings.
+road_intensities_m2_s`: level 0 is the smooth road (q = 0, the tuning above), the others the
+rough road with q in half ISO classes (factor 2) at ``speed_m_s``, from class A / 64 to 2 E by
+default (class A is level 7, C level 11), so a fixed class (``road_class = "C"``) is exactly
+one of them. A rough level corrects the wheel with its *raw* height, with the design variance
+``rough_wheel_height_variance_m2`` plus the sensor's: through the lags the wheel hop is not
+visible (class C at 20 m/s with the class's q, proposed_road at 500 Hz: wheel error 60 % with
+the lagged wheel height, 14 % with a 300 rad/s lag and 1e-10 m^2, 3 % raw). 1e-10 m^2 rather
+than 1e-9 (wheel error 6 %) or the quantisation's 8e-12 (valve total variation 1.9x the
+full-state run's on class C, 14x on class A at 10 m/s, against 1.0x and 1.3x). The body keeps
+its lags: corrected with its raw height too, the valve's total variation was 7.3x the
+full-state run's on class A at 10 m/s. On the paper's sine road the raw wheel height costs the
+proposed controller 10-15x total variation, which is why the smooth level stays the default and
+the level is chosen online.
+
+Adapting the level to the road
+------------------------------
+With ``road_class = "adaptive"`` (default) the level follows the road by covariance matching.
+Under a fixed gain K the smooth level's prediction error e obeys e(k+1) = A (I - K H) e(k)
++ w(k), so its covariance is linear in the process noise: a rough road of intensity q adds
+q P1 with P1 = F P1 F' + Q1 (F = A (I - K H), Q1 the discretised rough road of unit
+intensity), and the one-step prediction error of the raw wheel height, nu = z_u - z_u^-, has
+E[nu^2] = sigma^2 + q P1[z_u, z_u] (sigma^2: the sensor's variance;
+``FilterDesign.wheel_innovation_sensitivity_s``). So q_hat = (<nu^2> - sigma^2) / P1[z_u, z_u],
+with <nu^2> an exponential average over ``road_adaptation_time_s`` (started as a running mean).
+Measured through the sensor path (proposed_road, 500 Hz, after 2 s) the prediction is within
+2-5 % of the measured E[nu^2] on classes A-C, and the median q_hat is 0.96x (A at 10 m/s) and
+0.95x (C at 20 m/s) of the road's q; on the paper road it is 1/1000 of class A at 20 m/s. The
+level is the one nearest q_hat (in log2), changed only when q_hat leaves the current level's
+half step by more than ``road_level_hysteresis`` steps.
+
+Only the smooth level's error says this: a rough level tracks the wheel, and its own
+prediction error sits at a floor (8 um RMS on the paper road, 8 um on class A at 10 m/s,
+22 um on class C at 20 m/s) that cannot tell a class A road from the paper's sine road. So
+while a rough level runs, a copy of the smooth-level filter (started from the estimate when
+the level left 0) runs beside it only to produce nu; on the way back to level 0 the rough
+road's height and velocity are folded into the smooth road's.
+
+Bumps: on a flat road a bump starts from level 0, and the 0.2 s average needs 32 ms to leave
+it (5 cm x 2 m bump at 5 m/s, open loop) while the smooth level lags the wheel. A second
+average over ``road_onset_time_s`` (5 ms) that rises above ``road_onset_ratio`` (16) times the
+slow one and asks for a higher level takes the slow one there at once (for a narrow-band
+Gaussian nu the fast power exceeds 16x its mean with a probability of about e^-16: stationary
+roads do not trigger it): 20 ms on that bump. In closed loop, 8 cm x 2 m bump at 5 m/s,
+proposed_road at 500 Hz, Wk of the sensor path over the full-state run's: 1.142 with the
+0.2 s average alone, 1.075 with the onset rule; 5 cm x 2 m: 1.192 -> 0.980.
+
+Adaptation starts ``road_adaptation_delay_s`` (0.25 s) after a (re)start: until the filter
+has forgotten its start, its own convergence looks like a rough road (the paper's release at
+0.07-0.19 s took it to level 1 and raised the valve's total variation from 1.15x to 1.6x the
+full-state run's). The smooth level's sensitivity P1 has reached its steady state by then
+(0.98 of it after 0.2 s from a zero error at 1000, 500 and 200 Hz).
+
+A saturated pressure sensor
+---------------------------
+The pressure sensor reports ``pressure_sensor_minimum_pa`` .. ``pressure_sensor_maximum_pa``
+(the DBC's -2e5 .. 4e5 Pa). On the 5 and 8 cm bumps the controllers vent the bellow to
+-2.8e5 .. -5.4e5 Pa; taking the clipped value for the force left 400-1000 N unexplained, and
+the body velocity error reached 30-60 % (d and k_a absorbed the force and were wrong after
+the bump). A sample at a range limit now switches to gains (designed per level) in which the
+force beyond the limit F_x is a random walk acting on body and wheel, d holds (a constant
+F_x, d and road offset could not be told apart) and the raw body height is used as well
+(design variance ``saturated_body_height_variance_m2`` plus the sensor's: through the body's
+lags F_x came out with the wrong sign); k_a is not identified and the level is not adapted
+meanwhile (the force is not known). Back in range, F_x is 0 again. 5 cm x 2 m bump at 5 m/s:
+body error 29 % -> 3 %, Wk ratio 2.17 -> 0.98.
+
+Cost
+----
+Per sample period 17 levels x (in range, saturated) are designed: one discretisation, the
+Riccati equations by the structure-preserving doubling algorithm (:func:`prior_covariance`,
+under a millisecond each, where ``scipy.linalg.solve_discrete_are`` took 2-50 ms) and the
+Lyapunov equation by Smith's doubling: 40-100 ms on this machine (the smooth-road filter alone
+took 5-10 ms), at the first sample with a new period unless :meth:`ModelBasedEstimator.
+prepare` did it before. Each update is one matrix-vector product of the augmented state, plus
+one more for the smooth-level copy on a rough level: 24 us (smooth level) and 31 us (rough)
+per update at 500 Hz here, against 28 us for the smooth-road filter before
+(``benchmarks/estimator_roads.py timing``).
 
 Validity and restarts
 ---------------------
@@ -82,12 +187,13 @@ emulator that is frozen during its pre-roll (or any plant not moving as the mode
 a disturbance estimate that is wrong for the run.
 
 The class is pure: no clock, no I/O; the gains are designed once per distinct sample period
-(cached per microsecond, at most ``DESIGN_CACHE_SIZE`` entries), each step runs on floats.
+(cached per microsecond, at most ``DESIGN_CACHE_SIZE`` entries).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -96,7 +202,7 @@ import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 from scipy.signal import cont2discrete
 
-from pneusus_hil.config import replace_numbers
+from pneusus_hil.config import choice, replace_numbers
 from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation.velocity import (
@@ -111,10 +217,44 @@ DESIGN_CACHE_SIZE = 4
 #: Indices of the model states.
 BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY, DISTURBANCE = 0, 1, 2, 3, 4
 ROAD_HEIGHT, ROAD_VELOCITY, ROAD_ACCELERATION = 5, 6, 7
-MODEL_STATES = 8
+ROUGH_HEIGHT, ROUGH_VELOCITY = 8, 9
+EXCESS_FORCE = 10
+MODEL_STATES = 11
+
+REFERENCE_SPATIAL_FREQUENCY_CYCLES_M = 0.1
+"""n0 of ISO 8608, in cycles/m."""
+
+ISO_8608_CLASS_PSD_M3: dict[str, float] = {
+    "A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6,
+}
+"""Geometric-mean displacement PSD G_d(n0) of each ISO 8608 class in m^3 (the same numbers as
+the plant emulator's roads; the estimator may not import them)."""
+
+ADAPTIVE, SMOOTH = "adaptive", "smooth"
+ROAD_CLASSES: tuple[str, ...] = (ADAPTIVE, SMOOTH, *ISO_8608_CLASS_PSD_M3)
+"""Values of ``road_class``: adapt online, the smooth-road filter only, or one ISO class."""
+
+LEVEL_STEP = 2.0
+"""Ratio of the road intensities of neighbouring levels (half an ISO class)."""
 
 
-#: Allowed range of every ``[estimator]`` field (SI units, as in the field names).
+def iso8608_road_intensity_m2_s(road_class: str, speed_m_s: float) -> float:
+    """Two-sided PSD q = 2 pi^2 G_d(n0) n0^2 V of the white road velocity, in m^2/s.
+
+    ISO 8608's one-sided displacement PSD G_d(n) = G_d(n0) (n / n0)^-2 over the spatial
+    frequency n (cycles/m), driven at V, is G_z(f) = G_d(n0) n0^2 V / f^2 over the temporal
+    frequency f = V n (one-sided, m^2/Hz); the road velocity's one-sided PSD (2 pi f)^2 G_z(f)
+    = 4 pi^2 G_d(n0) n0^2 V is white, and a white noise w with E[w(t) w(t + tau)] =
+    q delta(tau) has the one-sided PSD 2 q.
+    """
+    if road_class not in ISO_8608_CLASS_PSD_M3:
+        raise ValueError(f"the ISO 8608 road class must be one of "
+                         f"{', '.join(ISO_8608_CLASS_PSD_M3)}, not {road_class!r}")
+    n0 = REFERENCE_SPATIAL_FREQUENCY_CYCLES_M
+    return 2.0 * math.pi**2 * ISO_8608_CLASS_PSD_M3[road_class] * n0**2 * speed_m_s
+
+
+#: Allowed range of every numeric ``[estimator]`` field (SI units, as in the field names).
 _TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "sprung_mass_kg": (50.0, 5000.0),
     "unsprung_mass_kg": (1.0, 1000.0),
@@ -142,7 +282,23 @@ _TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "maximum_stiffness_n_m": (0.0, 1e7),
     "height_blend_bandwidth_rad_s": (0.0, 1e4),
     "maximum_abs_pressure_pa": (1.0, 1e8),
+    "speed_m_s": (0.5, 100.0),
+    "road_lowest_spatial_frequency_cycles_m": (1e-4, 10.0),
+    "road_highest_spatial_frequency_cycles_m": (1e-3, 100.0),
+    "rough_wheel_height_variance_m2": (1e-20, 1.0),
+    "road_levels_below_class_a": (0, 20),
+    "road_levels_above_class_e": (0, 20),
+    "road_adaptation_time_s": (1e-3, 100.0),
+    "road_level_hysteresis": (0.0, 4.0),
+    "pressure_sensor_minimum_pa": (-1e8, 0.0),
+    "pressure_sensor_maximum_pa": (0.0, 1e8),
+    "saturated_force_rate_psd_n2_s": (1e-6, 1e12),
+    "saturated_body_height_variance_m2": (1e-20, 1.0),
+    "road_onset_time_s": (1e-4, 100.0),
+    "road_onset_ratio": (1.0, 1e6),
+    "road_adaptation_delay_s": (0.0, 100.0),
 }
+_TEXT_FIELDS = ("road_class",)
 
 
 @dataclass(frozen=True)
@@ -160,12 +316,13 @@ class ModelBasedEstimatorSettings:
         height_resolution_m: quantisation step of the heights on the bus (the DBC factor).
         height_noise_m: standard deviation of white sensor noise on top of it.
         body_disturbance_rate_psd_m2_s5: PSD of the white rate of the body disturbance d.
-        road_jerk_psd_m2_s5: PSD of the road's white jerk.
+        road_jerk_psd_m2_s5: PSD of the smooth road's white jerk.
         body_filter_bandwidth_rad_s: bandwidth of each lag of the body height's filter.
         wheel_filter_bandwidth_rad_s: the same for the wheel height.
         filter_order: number of cascaded first-order lags per height (0: raw heights).
         body_filtered_height_variance_m2: design variance of the filtered body height.
-        wheel_filtered_height_variance_m2: design variance of the filtered wheel height.
+        wheel_filtered_height_variance_m2: design variance of the filtered wheel height (on the
+            smooth-road level).
         acquisition_time_s: time after a (re)start in which the raw heights are used too.
         initial_disturbance_std_m_s2: initial uncertainty of d (acquisition design).
         initial_road_velocity_std_m_s: initial uncertainty of the road velocity.
@@ -178,6 +335,25 @@ class ModelBasedEstimatorSettings:
         height_blend_bandwidth_rad_s: a of the output height h' = v + a (z_s - h).
         maximum_abs_pressure_pa: a pressure further from 0 than this is not plausible and
             holds the last one (the DBC range is -2e5..4e5 Pa).
+        road_class: ``"adaptive"`` (the road level follows the innovation), ``"smooth"`` (the
+            smooth-road filter only) or an ISO 8608 class ``"A"`` .. ``"E"`` at ``speed_m_s``.
+        speed_m_s: vehicle speed V: sets the rough road's band edges 2 pi n V and, with a fixed
+            class, its intensity; the adaptive levels are half classes at this speed.
+        road_lowest_spatial_frequency_cycles_m: lower band edge n_l of the rough road.
+        road_highest_spatial_frequency_cycles_m: upper band edge n_h of the rough road.
+        rough_wheel_height_variance_m2: design variance of the raw wheel height on the rough
+            levels (the wheel is corrected with its raw height there, the body keeps its lags).
+        road_levels_below_class_a: adaptive levels below class A (half classes; 6: A / 8).
+        road_levels_above_class_e: adaptive levels above class E (1: 2 E).
+        road_adaptation_time_s: time constant of the innovation power the level follows.
+        road_level_hysteresis: how far (in level steps, beyond half a step) the estimated
+            intensity must leave the current level before the level changes.
+        pressure_sensor_minimum_pa: lowest pressure the sensor reports (the DBC range); a
+            sample at or below it is saturated: the bellow force is then at least that far
+            out and the rest is estimated (module doc).
+        pressure_sensor_maximum_pa: highest pressure the sensor reports.
+        saturated_force_rate_psd_n2_s: PSD of the white rate of the bellow force beyond a
+            saturated pressure sample.
     """
 
     sprung_mass_kg: float = 550.0
@@ -206,6 +382,22 @@ class ModelBasedEstimatorSettings:
     maximum_stiffness_n_m: float = 16000.0
     height_blend_bandwidth_rad_s: float = 5.0
     maximum_abs_pressure_pa: float = 1e6
+    road_class: str = ADAPTIVE
+    speed_m_s: float = 20.0
+    road_lowest_spatial_frequency_cycles_m: float = 0.011
+    road_highest_spatial_frequency_cycles_m: float = 2.83
+    rough_wheel_height_variance_m2: float = 1e-10
+    road_levels_below_class_a: int = 6
+    road_levels_above_class_e: int = 1
+    road_adaptation_time_s: float = 0.2
+    road_level_hysteresis: float = 0.25
+    pressure_sensor_minimum_pa: float = -2e5
+    pressure_sensor_maximum_pa: float = 4e5
+    saturated_force_rate_psd_n2_s: float = 2e7
+    saturated_body_height_variance_m2: float = 1e-10
+    road_onset_time_s: float = 0.005
+    road_onset_ratio: float = 16.0
+    road_adaptation_delay_s: float = 0.25
 
     def __post_init__(self) -> None:
         positive = (
@@ -214,7 +406,9 @@ class ModelBasedEstimatorSettings:
             "road_jerk_psd_m2_s5", "body_filter_bandwidth_rad_s", "wheel_filter_bandwidth_rad_s",
             "body_filtered_height_variance_m2", "wheel_filtered_height_variance_m2",
             "stiffness_forgetting_time_s", "stiffness_minimum_deflection_m",
-            "maximum_abs_pressure_pa",
+            "maximum_abs_pressure_pa", "speed_m_s", "road_lowest_spatial_frequency_cycles_m",
+            "rough_wheel_height_variance_m2", "road_adaptation_time_s",
+            "saturated_force_rate_psd_n2_s",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -223,7 +417,8 @@ class ModelBasedEstimatorSettings:
             "suspension_damping_n_s_m", "tire_damping_n_s_m", "height_noise_m",
             "acquisition_time_s", "initial_disturbance_std_m_s2",
             "initial_road_velocity_std_m_s", "initial_road_acceleration_std_m_s2",
-            "height_blend_bandwidth_rad_s",
+            "height_blend_bandwidth_rad_s", "road_levels_below_class_a",
+            "road_levels_above_class_e", "road_level_hysteresis",
         )
         for name in non_negative:
             if not getattr(self, name) >= 0.0:
@@ -234,11 +429,40 @@ class ModelBasedEstimatorSettings:
             raise ValueError("filter_order must be 0..6")
         if not self.minimum_stiffness_n_m <= 0.0 <= self.maximum_stiffness_n_m:
             raise ValueError("the k_a bounds must enclose 0")
+        if self.road_class not in ROAD_CLASSES:
+            raise ValueError(f"road_class must be one of {', '.join(ROAD_CLASSES)}")
+        if not self.pressure_sensor_minimum_pa < 0.0 < self.pressure_sensor_maximum_pa:
+            raise ValueError("the pressure sensor's range must enclose 0")
+        if not (self.road_highest_spatial_frequency_cycles_m
+                > self.road_lowest_spatial_frequency_cycles_m):
+            raise ValueError("the rough road's band needs lowest < highest spatial frequency")
 
     @property
     def measurement_variance_m2(self) -> float:
         """Variance of one raw height sample's error in m^2 (quantisation plus noise)."""
         return self.height_resolution_m**2 / 12.0 + self.height_noise_m**2
+
+    @property
+    def road_intensities_m2_s(self) -> tuple[float, ...]:
+        """The road intensity q (m^2/s) of every level the filter may run at: 0 (the smooth
+        road) first, then, for ``road_class = "adaptive"``, half ISO classes at ``speed_m_s``
+        from ``road_levels_below_class_a`` below class A to ``road_levels_above_class_e``
+        above class E; a fixed class has only its own level besides 0, ``"smooth"`` none."""
+        if self.road_class == SMOOTH:
+            return (0.0,)
+        if self.road_class != ADAPTIVE:
+            return (0.0, iso8608_road_intensity_m2_s(self.road_class, self.speed_m_s))
+        class_a = iso8608_road_intensity_m2_s("A", self.speed_m_s)
+        steps_a_to_e = round(math.log(ISO_8608_CLASS_PSD_M3["E"] / ISO_8608_CLASS_PSD_M3["A"])
+                             / math.log(LEVEL_STEP))
+        exponents = range(-self.road_levels_below_class_a,
+                          steps_a_to_e + self.road_levels_above_class_e + 1)
+        return (0.0, *(class_a * LEVEL_STEP**k for k in exponents))
+
+    @property
+    def start_level(self) -> int:
+        """The level a (re)start begins with: the fixed class's, else the smooth road's."""
+        return 1 if self.road_class in ISO_8608_CLASS_PSD_M3 else 0
 
     @classmethod
     def from_table(cls, values: Mapping[str, Any], nominal: NominalModel,
@@ -246,16 +470,23 @@ class ModelBasedEstimatorSettings:
                    source: str | None = None) -> ModelBasedEstimatorSettings:
         """The daemon's ``[estimator]`` table: changes to :meth:`from_nominal` of ``nominal``;
         unknown fields and out-of-range values are ConfigErrors naming the field."""
+        numbers = {key: value for key, value in values.items() if key not in _TEXT_FIELDS}
+        texts: dict[str, str] = {}
+        if "road_class" in values:
+            texts["road_class"] = choice(values["road_class"], f"{prefix}road_class",
+                                         ROAD_CLASSES, source)
         try:
-            return replace_numbers(cls.from_nominal(nominal), values, prefix, source,
-                                   _TABLE_BOUNDS)
+            base = cls.from_nominal(nominal)
+            if texts:
+                base = cls(**{**_fields(base), **texts})
+            return replace_numbers(base, numbers, prefix, source, _TABLE_BOUNDS)
         except ConfigError:
             raise
         except ValueError as error:  # a combination rejected by __post_init__
             raise ConfigError(prefix.rstrip("."), dict(values), str(error), source) from None
 
     @classmethod
-    def from_nominal(cls, nominal: NominalModel, **changes: float) -> ModelBasedEstimatorSettings:
+    def from_nominal(cls, nominal: NominalModel, **changes: Any) -> ModelBasedEstimatorSettings:
         """The defaults with the controllers' nominal model (mass, springs, area)."""
         return cls(
             sprung_mass_kg=nominal.sprung_mass_kg,
@@ -267,13 +498,27 @@ class ModelBasedEstimatorSettings:
         )
 
 
+def _fields(settings: ModelBasedEstimatorSettings) -> dict[str, Any]:
+    return {name: getattr(settings, name) for name in settings.__dataclass_fields__}
+
+
+def road_band_rad_s(settings: ModelBasedEstimatorSettings) -> tuple[float, float]:
+    """The rough road's band edges (omega_l, omega_h) = 2 pi V (n_l, n_h) in rad/s."""
+    s = settings
+    return (2.0 * math.pi * s.speed_m_s * s.road_lowest_spatial_frequency_cycles_m,
+            2.0 * math.pi * s.speed_m_s * s.road_highest_spatial_frequency_cycles_m)
+
+
 def continuous_model(
-    settings: ModelBasedEstimatorSettings,
+    settings: ModelBasedEstimatorSettings, road_intensity_m2_s: float = 0.0,
+    saturated: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, Q, C) of the quarter-car model of the module docstring, continuous time.
 
     B has two columns, the bellow force A P and the identified stiffness force F_k (N); Q is
-    the process-noise spectral density; C picks the two heights.
+    the process-noise spectral density with the rough road's white velocity of two-sided PSD
+    ``road_intensity_m2_s`` and, when the pressure sensor is ``saturated``, the white rate of
+    the bellow force beyond it; C picks the two heights.
     """
     s = settings
     ms, mu = s.sprung_mass_kg, s.unsprung_mass_kg
@@ -281,50 +526,77 @@ def continuous_model(
         s.suspension_stiffness_n_m, s.suspension_damping_n_s_m,
         s.tire_stiffness_n_m, s.tire_damping_n_s_m,
     )
+    low, high = road_band_rad_s(s)
     a = np.zeros((MODEL_STATES, MODEL_STATES))
     a[BODY_HEIGHT, BODY_VELOCITY] = 1.0
     a[BODY_VELOCITY, [BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY]] = (
         -ks / ms, -ca / ms, ks / ms, ca / ms,
     )
     a[BODY_VELOCITY, DISTURBANCE] = 1.0
+    a[BODY_VELOCITY, EXCESS_FORCE] = 1.0 / ms
+    a[WHEEL_VELOCITY, EXCESS_FORCE] = -1.0 / mu
     a[WHEEL_HEIGHT, WHEEL_VELOCITY] = 1.0
     a[WHEEL_VELOCITY, [BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY]] = (
         ks / mu, ca / mu, -(ks + kt) / mu, -(ca + ct) / mu,
     )
     a[WHEEL_VELOCITY, [ROAD_HEIGHT, ROAD_VELOCITY]] = kt / mu, ct / mu
+    a[WHEEL_VELOCITY, [ROUGH_HEIGHT, ROUGH_VELOCITY]] = kt / mu, ct / mu
     a[ROAD_HEIGHT, ROAD_VELOCITY] = 1.0
     a[ROAD_VELOCITY, ROAD_ACCELERATION] = 1.0
+    a[ROUGH_HEIGHT, ROUGH_VELOCITY] = 1.0
+    a[ROUGH_VELOCITY, [ROUGH_HEIGHT, ROUGH_VELOCITY]] = -low * high, -(low + high)
     b = np.zeros((MODEL_STATES, 2))
     b[BODY_VELOCITY] = 1.0 / ms, -1.0 / ms
     b[WHEEL_VELOCITY] = -1.0 / mu, 1.0 / mu
     q = np.zeros((MODEL_STATES, MODEL_STATES))
     q[DISTURBANCE, DISTURBANCE] = s.body_disturbance_rate_psd_m2_s5
     q[ROAD_ACCELERATION, ROAD_ACCELERATION] = s.road_jerk_psd_m2_s5
+    q[ROUGH_VELOCITY, ROUGH_VELOCITY] = high**2 * road_intensity_m2_s
+    if saturated:
+        q[EXCESS_FORCE, EXCESS_FORCE] = s.saturated_force_rate_psd_n2_s
+        q[DISTURBANCE, DISTURBANCE] = 0.0
     c = np.zeros((2, MODEL_STATES))
     c[0, BODY_HEIGHT] = 1.0
     c[1, WHEEL_HEIGHT] = 1.0
     return a, b, q, c
 
 
+#: Columns of a gain: the innovations of the filtered body and wheel heights, then of the raw
+#: body and wheel heights.
+FILTERED_BODY, FILTERED_WHEEL, RAW_BODY, RAW_WHEEL = 0, 1, 2, 3
+
+
 @dataclass(frozen=True)
 class FilterDesign:
-    """The discrete filter for one sample period (numpy arrays, for inspection and tests).
+    """The discrete filter of one road level for one sample period (numpy arrays).
 
     The augmented state is the model state followed by the model's copy of each height's
     filter chain (body chain, then wheel chain). ``transition`` and ``input`` advance it by one
-    period; ``filtered_gain`` (N x 2) multiplies the innovations of the filtered heights and
-    ``acquisition_gains`` holds, per step after a (re)start, the pair (filtered gain, raw gain).
-    ``lag_coefficient`` is exp(-bandwidth dt) of the body and wheel lags.
+    period. ``gain`` (N x 4) multiplies the innovations of the filtered body and wheel heights
+    and of the raw body and wheel heights (columns :data:`FILTERED_BODY` .. :data:`RAW_WHEEL`;
+    the smooth level uses the filtered heights, a rough level the filtered body and the raw
+    wheel height); ``filtered_gain`` is its first two columns. ``acquisition_gains`` holds, per
+    step after a (re)start at this level, the N x 4 gain. ``lag_coefficient`` is
+    exp(-bandwidth dt) of the body and wheel lags. ``wheel_innovation_sensitivity_s`` (smooth
+    level only, else NaN) is d E[nu^2] / d q of the raw wheel height's one-step prediction
+    error nu under this level's gains: how much a rough road of intensity q adds to it.
     """
 
     dt_s: float
+    road_intensity_m2_s: float
     transition: np.ndarray
     input: np.ndarray
     filtered_output: np.ndarray
-    filtered_gain: np.ndarray
-    acquisition_gains: tuple[tuple[np.ndarray, np.ndarray], ...]
+    gain: np.ndarray
+    acquisition_gains: tuple[np.ndarray, ...]
     lag_coefficient: tuple[float, float]
     spectral_radius: float
+    wheel_innovation_sensitivity_s: float
+
+    @property
+    def filtered_gain(self) -> np.ndarray:
+        """The steady-state gain of the filtered heights' innovations (N x 2)."""
+        return self.gain[:, :2]
 
     @property
     def slowest_error_pole_rad_s(self) -> float:
@@ -332,12 +604,33 @@ class FilterDesign:
         return -math.log(self.spectral_radius) / self.dt_s
 
 
-def design_filter(settings: ModelBasedEstimatorSettings, dt_s: float) -> FilterDesign:
-    """Discretise the model for ``dt_s``, augment it with the height filters, design the gains."""
+@dataclass(frozen=True)
+class Discretisation:
+    """The model of :func:`continuous_model` for one sample period, augmented with the model's
+    copy of the height filters (every road level shares it).
+
+    ``noise`` holds the discrete process-noise covariance of each white noise at unit PSD
+    (the discretisation is linear in the PSD): ``"disturbance"``, ``"jerk"`` (smooth road),
+    ``"road"`` (the rough road's velocity) and ``"force"`` (the force beyond a saturated
+    pressure sensor).
+    """
+
+    dt_s: float
+    transition: np.ndarray
+    input: np.ndarray
+    filtered_output: np.ndarray
+    raw_output: np.ndarray
+    lag_coefficient: tuple[float, float]
+    noise: Mapping[str, np.ndarray]
+
+
+def discretise(settings: ModelBasedEstimatorSettings, dt_s: float) -> Discretisation:
+    """Exact zero-order-hold discretisation for ``dt_s`` (noise by Van Loan's method) and the
+    augmentation with the height filters."""
     s = settings
-    a_c, b_c, q_c, c = continuous_model(s)
+    a_c, b_c, _, c = continuous_model(s)
     n = MODEL_STATES
-    transition, process = _van_loan(a_c, q_c, dt_s)
+    transition = expm(a_c * dt_s)
     _, input_d, *_ = cont2discrete((a_c, b_c, np.eye(n), np.zeros((n, 2))), dt_s, method="zoh")
     order = s.filter_order
     size = n + 2 * order
@@ -368,34 +661,139 @@ def design_filter(settings: ModelBasedEstimatorSettings, dt_s: float) -> FilterD
             output[channel, base + order - 1] = 1.0
         else:
             output[channel, :n] = c[channel]
-    noise = np.zeros((size, size))
-    noise[:n, :n] = process
-    filtered_variance = np.diag(
-        [s.body_filtered_height_variance_m2, s.wheel_filtered_height_variance_m2]
-    )
-    covariance = solve_discrete_are(aug.T, output.T, noise + 1e-30 * np.eye(size),
-                                    filtered_variance)
-    gain = covariance @ output.T @ np.linalg.inv(output @ covariance @ output.T
-                                                 + filtered_variance)
-    radius = float(max(abs(np.linalg.eigvals(aug - gain @ output @ aug))))
     raw_output = np.zeros((2, size))
     raw_output[:, :n] = c
-    covariance = covariance.copy()
+    _, high = road_band_rad_s(s)
+    noise: dict[str, np.ndarray] = {}
+    for name, index, psd in (("disturbance", DISTURBANCE, 1.0), ("jerk", ROAD_ACCELERATION, 1.0),
+                             ("road", ROUGH_VELOCITY, high**2), ("force", EXCESS_FORCE, 1.0)):
+        q_c = np.zeros((n, n))
+        q_c[index, index] = 1.0  # a unit entry keeps the exponential's norm small
+        augmented = np.zeros((size, size))
+        augmented[:n, :n] = psd * _van_loan(a_c, q_c, dt_s)[1]
+        noise[name] = augmented
+    return Discretisation(dt_s, aug, aug_input, output, raw_output, lags, noise)
+
+
+def design_filter(settings: ModelBasedEstimatorSettings, dt_s: float,
+                  road_intensity_m2_s: float = 0.0, acquisition: bool = True,
+                  saturated: bool = False,
+                  discretisation: Discretisation | None = None) -> FilterDesign:
+    """Design the gains of the road level of intensity ``road_intensity_m2_s`` (0: the smooth
+    road) for the sample period ``dt_s``, for a ``saturated`` pressure sensor or not, and,
+    with ``acquisition``, the gains of a (re)start at that level. ``discretisation`` (of the
+    same settings and period) saves recomputing it."""
+    s = settings
+    smooth = road_intensity_m2_s == 0.0
+    d = discretisation if discretisation is not None else discretise(s, dt_s)
+    aug, output, raw_output, lags = d.transition, d.filtered_output, d.raw_output, d.lag_coefficient
+    aug_input = d.input
+    size = len(aug)
+    noise = (0.0 if saturated else s.body_disturbance_rate_psd_m2_s5) * d.noise["disturbance"]
+    noise = noise + s.road_jerk_psd_m2_s5 * d.noise["jerk"]
+    noise = noise + road_intensity_m2_s * d.noise["road"]
+    if saturated:
+        noise = noise + s.saturated_force_rate_psd_n2_s * d.noise["force"]
+    every_output = np.vstack([output, raw_output])
+    # States without noise and gain are left out of the design: the rough road on the
+    # smooth level (it stays 0), the force beyond the pressure sensor's range while it is in
+    # range (0), and the body disturbance while it is saturated (it holds: a constant excess
+    # force, body disturbance and road offset could not be told apart).
+    idle = ({ROUGH_HEIGHT, ROUGH_VELOCITY} if smooth else set()) | (
+        {DISTURBANCE} if saturated else {EXCESS_FORCE})
+    states = [i for i in range(size) if i not in idle]
+    if smooth:
+        used = [FILTERED_BODY, FILTERED_WHEEL]
+        variances = [s.body_filtered_height_variance_m2, s.wheel_filtered_height_variance_m2]
+    else:
+        used = [FILTERED_BODY, RAW_WHEEL]
+        variances = [s.body_filtered_height_variance_m2,
+                     s.measurement_variance_m2 + s.rough_wheel_height_variance_m2]
+    if saturated:
+        used.append(RAW_BODY)
+        variances.append(s.measurement_variance_m2 + s.saturated_body_height_variance_m2)
+    sub = np.ix_(states, states)
+    h = every_output[np.ix_(used, states)]
+    r = np.diag(variances)
+    covariance = prior_covariance(aug[sub], h, noise[sub] + 1e-30 * np.eye(len(states)), r)
+    sub_gain = covariance @ h.T @ np.linalg.inv(h @ covariance @ h.T + r)
+    radius = float(max(abs(np.linalg.eigvals(aug[sub] - sub_gain @ h @ aug[sub]))))
+    gain = np.zeros((size, 4))
+    gain[np.ix_(states, used)] = sub_gain
+    full_covariance = np.zeros((size, size))
+    full_covariance[sub] = covariance
+    sensitivity = math.nan
+    if smooth and not saturated:
+        closed = aug @ (np.eye(size) - gain @ every_output)
+        sensitivity = float(stationary_covariance(closed, d.noise["road"])[WHEEL_HEIGHT,
+                                                                           WHEEL_HEIGHT])
+    acquisition_gains: list[np.ndarray] = []
+    steps = round(s.acquisition_time_s / dt_s) if acquisition else 0
+    covariance = full_covariance
     covariance[DISTURBANCE, DISTURBANCE] += s.initial_disturbance_std_m_s2**2
     covariance[ROAD_VELOCITY, ROAD_VELOCITY] += s.initial_road_velocity_std_m_s**2
     covariance[ROAD_ACCELERATION, ROAD_ACCELERATION] += s.initial_road_acceleration_std_m_s2**2
-    steps = round(s.acquisition_time_s / dt_s)
-    both = np.vstack([output, raw_output])
-    acquisition = []
+    filtered_variances = [s.body_filtered_height_variance_m2, s.wheel_filtered_height_variance_m2]
     for step in range(steps):
         covariance = aug @ covariance @ aug.T + noise
         weight = 1.0 - step / steps
-        variance = np.diag([*np.diag(filtered_variance), *[s.measurement_variance_m2 / weight] * 2])
-        step_gain = covariance @ both.T @ np.linalg.inv(both @ covariance @ both.T + variance)
-        covariance = (np.eye(size) - step_gain @ both) @ covariance
+        variance = np.diag([*filtered_variances, *[s.measurement_variance_m2 / weight] * 2])
+        step_gain = covariance @ every_output.T @ np.linalg.inv(
+            every_output @ covariance @ every_output.T + variance)
+        covariance = (np.eye(size) - step_gain @ every_output) @ covariance
         covariance = 0.5 * (covariance + covariance.T)
-        acquisition.append((step_gain[:, :2], step_gain[:, 2:]))
-    return FilterDesign(dt_s, aug, aug_input, output, gain, tuple(acquisition), lags, radius)
+        acquisition_gains.append(step_gain)
+    return FilterDesign(dt_s, road_intensity_m2_s, aug, aug_input, output, gain,
+                        tuple(acquisition_gains), lags, radius, sensitivity)
+
+
+def prior_covariance(transition: np.ndarray, output: np.ndarray, noise: np.ndarray,
+                     variance: np.ndarray) -> np.ndarray:
+    """The steady-state prior covariance P = F P F' - F P H' (H P H' + R)^-1 H P F' + Q.
+
+    Solved by the structure-preserving doubling algorithm (each iteration doubles the number
+    of Riccati steps; 9 to 14 iterations here, under a millisecond for 17 states, where
+    ``scipy.linalg.solve_discrete_are`` takes 2 to 50 ms): with A = F', G = H' R^-1 H and
+    X = Q, iterate W = I + G X, X += A' X W^-1 A, G += A W^-1 G A', A = A W^-1 A until X
+    changes by less than 1e-13 of itself. If it does not converge in 80 iterations, SciPy's
+    solver answers instead.
+    """
+    size = len(transition)
+    identity = np.eye(size)
+    a = transition.T.copy()
+    g = output.T @ np.linalg.solve(variance, output)
+    x = noise.copy()
+    for _ in range(80):
+        w = identity + g @ x
+        w_a = np.linalg.solve(w, a)
+        w_g = np.linalg.solve(w, g)
+        updated = x + a.T @ x @ w_a
+        g = g + a @ w_g @ a.T
+        a = a @ w_a
+        if np.abs(updated - x).max() <= 1e-13 * np.abs(updated).max():
+            return 0.5 * (updated + updated.T)
+        x = updated
+    with warnings.catch_warnings():
+        # The integrators of d and of the smooth road put eigenvalues at exactly 1; SciPy
+        # then perturbs the pencil and says so.
+        warnings.filterwarnings("ignore", message='Input "a" has an eigenvalue pair',
+                                category=RuntimeWarning)
+        return solve_discrete_are(transition.T, output.T, noise, variance)
+
+
+def stationary_covariance(transition: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """X = F X F' + Q for a stable F, by Smith's doubling: X += A X A', A = A A (each
+    iteration doubles the number of terms of X = sum F^k Q F'^k) until X changes by less than
+    1e-13 of itself, at most 60 iterations (2^60 steps)."""
+    a = transition.copy()
+    x = noise.copy()
+    for _ in range(60):
+        step = a @ x @ a.T
+        x = x + step
+        a = a @ a
+        if np.abs(step).max() <= 1e-13 * np.abs(x).max():
+            break
+    return 0.5 * (x + x.T)
 
 
 def _van_loan(a: np.ndarray, q: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -411,31 +809,82 @@ def _van_loan(a: np.ndarray, q: np.ndarray, dt_s: float) -> tuple[np.ndarray, np
     return transition, 0.5 * (process + process.T)
 
 
-def _rows(matrix: np.ndarray) -> tuple[tuple[tuple[int, float], ...], ...]:
-    """Per row the (column, value) pairs of the non-zero entries, as floats."""
-    return tuple(
-        tuple((int(j), float(row[j])) for j in np.flatnonzero(row)) for row in matrix
-    )
-
-
 class _StepTables:
-    """A :class:`FilterDesign` as plain tuples of floats for the per-step loop."""
+    """Every level's :class:`FilterDesign` for one sample period, in the form the step uses."""
 
-    def __init__(self, design: FilterDesign) -> None:
-        self.design = design
-        self.transition = _rows(design.transition)
-        self.bellow_input = tuple(float(v) for v in design.input[:, 0])
-        self.stiffness_input = tuple(float(v) for v in design.input[:, 1])
-        self.filtered_gain = _gain_columns(design.filtered_gain)
-        self.acquisition = tuple(
-            (_gain_columns(filtered), _gain_columns(raw))
-            for filtered, raw in design.acquisition_gains
+    def __init__(self, settings: ModelBasedEstimatorSettings, dt_s: float) -> None:
+        start = settings.start_level
+        discrete = discretise(settings, dt_s)
+        self.designs = tuple(
+            design_filter(settings, dt_s, intensity, level == start, discretisation=discrete)
+            for level, intensity in enumerate(settings.road_intensities_m2_s)
         )
-        self.output_index = tuple(int(np.flatnonzero(row)[-1]) for row in design.filtered_output)
+        first = self.designs[0]
+        #: [transition | input]: advances (state, bellow force, stiffness force).
+        self.step_matrix = np.hstack([first.transition, first.input])
+        self.gains = tuple(design.gain for design in self.designs)
+        #: The same for a saturated pressure sensor (the force beyond it estimated too).
+        self.saturated_gains = tuple(
+            design_filter(settings, dt_s, intensity, False, True, discrete).gain
+            for intensity in settings.road_intensities_m2_s
+        )
+        self.acquisition = self.designs[start].acquisition_gains
+        self.output_index = tuple(int(np.flatnonzero(row)[-1]) for row in first.filtered_output)
+        self.lags = first.lag_coefficient
+        self.sensitivity_s = first.wheel_innovation_sensitivity_s
+        self.adaptation_weight = 1.0 - math.exp(-dt_s / settings.road_adaptation_time_s)
+        self.onset_weight = 1.0 - math.exp(-dt_s / settings.road_onset_time_s)
+        self.adaptation_delay_steps = round(settings.road_adaptation_delay_s / dt_s)
+        self.blend = 1.0 - math.exp(-settings.height_blend_bandwidth_rad_s * dt_s)
 
 
-def _gain_columns(gain: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    return tuple(float(v) for v in gain[:, 0]), tuple(float(v) for v in gain[:, 1])
+class _Filter:
+    """One filter's state: the augmented state (plus two input slots) and the measured
+    heights' lag chains."""
+
+    __slots__ = ("chains", "extended")
+
+    def __init__(self, extended: np.ndarray, chains: list[list[float]]) -> None:
+        self.extended = extended
+        self.chains = chains
+
+    def copy(self) -> _Filter:
+        return _Filter(self.extended.copy(), [list(chain) for chain in self.chains])
+
+    def step(self, tables: _StepTables, gain: np.ndarray,
+             heights: tuple[float | None, float | None], bellow_n: float,
+             stiffness_n_m: float, saturated: bool) -> tuple[list[float] | None, float | None]:
+        """Predict one period, correct and keep the result; returns the corrected state as
+        floats (None, and nothing kept, if it is not finite) and the raw wheel height's
+        prediction error (None without a wheel sample). Without ``saturated`` the force
+        beyond the pressure sensor's range is 0."""
+        extended = self.extended
+        extended[-2] = bellow_n
+        extended[-1] = stiffness_n_m * (extended[BODY_HEIGHT] - extended[WHEEL_HEIGHT])
+        predicted = tables.step_matrix @ extended
+        values = predicted.tolist()
+        lags = tables.lags
+        output_index = tables.output_index
+        innovations = [0.0, 0.0, 0.0, 0.0]
+        for channel, position in enumerate((BODY_HEIGHT, WHEEL_HEIGHT)):
+            height = heights[channel]
+            prediction = values[position]
+            filtered = prediction if height is None else height
+            lag = lags[channel]
+            chain = self.chains[channel]
+            for stage, value in enumerate(chain):
+                filtered = chain[stage] = lag * value + (1.0 - lag) * filtered
+            innovations[channel] = filtered - values[output_index[channel]]
+            if height is not None:
+                innovations[RAW_BODY + channel] = height - prediction
+        corrected = predicted + gain @ innovations
+        if not saturated:
+            corrected[EXCESS_FORCE] = 0.0
+        values = corrected.tolist()
+        if not math.isfinite(sum(values)):
+            return None, None
+        extended[:-2] = corrected
+        return values, None if heights[1] is None else innovations[RAW_WHEEL]
 
 
 class ModelBasedEstimator:
@@ -455,18 +904,25 @@ class ModelBasedEstimator:
         self.settings = settings if settings is not None else ModelBasedEstimatorSettings()
         self.kinematic = VelocityEstimator(kinematic)
         self._designs: dict[int, _StepTables] = {}
+        self._current_tables: _StepTables | None = None
+        self._intensities = self.settings.road_intensities_m2_s
+        self._adaptive = self.settings.road_class == ADAPTIVE
         self.reset()
 
     # --- public API ----------------------------------------------------------------------
     def reset(self) -> None:
         """Forget everything; the next valid samples start both filters again."""
         self.kinematic.reset()
-        self._state: list[float] = []
-        self._measured_chains: list[list[float]] = [[], []]
+        self._filter: _Filter | None = None
+        self._detector: _Filter | None = None
         self._started = False
         self._kinematic_starts = 0
         self._last_kinematic = VelocityEstimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False)
         self._pressure_pa = 0.0
+        self._level = self.settings.start_level
+        self._innovation_power_m2 = 0.0
+        self._onset_power_m2 = 0.0
+        self._innovation_samples = 0
 
     @property
     def rejected_body_samples(self) -> int:
@@ -491,11 +947,42 @@ class ModelBasedEstimator:
     @property
     def road_height_m(self) -> float:
         """The road height estimate z_r in m (relative to the static tire deflection)."""
-        return self._state[ROAD_HEIGHT] if self._started else 0.0
+        return self._state[ROAD_HEIGHT] + self._state[ROUGH_HEIGHT] if self._started else 0.0
 
-    def design(self, dt_s: float) -> FilterDesign:
-        """The filter design for the sample period ``dt_s`` (computed once, cached)."""
-        return self._tables(dt_s).design
+    @property
+    def excess_bellow_force_n(self) -> float:
+        """The estimated bellow force beyond a saturated pressure sensor F_x in N (0 while the
+        pressure is in the sensor's range)."""
+        return self._state[EXCESS_FORCE] if self._started else 0.0
+
+    @property
+    def road_level(self) -> int:
+        """The road level the filter runs at (0: the smooth road)."""
+        return self._level
+
+    @property
+    def road_intensity_m2_s(self) -> float:
+        """The rough-road intensity q (m^2/s) of the level the filter runs at."""
+        return self._intensities[self._level]
+
+    @property
+    def estimated_road_intensity_m2_s(self) -> float:
+        """The road intensity q (m^2/s) the innovation indicates (0 before it has data)."""
+        tables = self._current_tables
+        if tables is None or not self._adaptive:
+            return 0.0
+        excess = self._innovation_power_m2 - self.settings.measurement_variance_m2
+        return max(0.0, excess / tables.sensitivity_s)
+
+    def design(self, dt_s: float, level: int = 0) -> FilterDesign:
+        """The filter design of road ``level`` for the sample period ``dt_s`` (cached)."""
+        return self._tables(dt_s).designs[level]
+
+    def prepare(self, dt_s: float) -> None:
+        """Design every level for the sample period ``dt_s`` now (30-100 ms here), so that
+        the first :meth:`update` with it does not (a real-time loop calls this before it
+        starts)."""
+        self._tables(dt_s)
 
     def update(
         self, body_height_m: float, wheel_height_m: float, dt_s: float,
@@ -546,8 +1033,9 @@ class ModelBasedEstimator:
         if tables is None:
             if len(self._designs) >= DESIGN_CACHE_SIZE:
                 del self._designs[next(iter(self._designs))]
-            tables = _StepTables(design_filter(self.settings, dt_s))
+            tables = _StepTables(self.settings, dt_s)
             self._designs[key] = tables
+        self._current_tables = tables
         return tables
 
     def _start(self, kinematic: VelocityEstimate, pressure_pa: float) -> None:
@@ -561,7 +1049,13 @@ class ModelBasedEstimator:
         state[ROAD_HEIGHT] = wheel
         state[ROAD_VELOCITY] = kinematic.wheel_velocity_m_s
         self._state = state + [body] * order + [wheel] * order
-        self._measured_chains = [[body] * order, [wheel] * order]
+        self._filter = _Filter(np.array([*self._state, 0.0, 0.0]),
+                               [[body] * order, [wheel] * order])
+        self._detector = None
+        self._level = self.settings.start_level
+        self._innovation_power_m2 = 0.0
+        self._onset_power_m2 = 0.0
+        self._innovation_samples = 0
         self._pressure_pa = pressure_pa
         self._stiffness_n_m = 0.0
         self._stiffness_information = 0.0
@@ -575,49 +1069,111 @@ class ModelBasedEstimator:
               dt_s: float) -> None:
         s = self.settings
         tables = self._tables(dt_s)
-        x = self._state
-        deflection_m = x[BODY_HEIGHT] - x[WHEEL_HEIGHT]
+        main = self._filter
+        assert main is not None
         bellow_n = s.bellow_area_m2 * 0.5 * (self._pressure_pa + pressure_pa)
-        stiffness_n = self._stiffness_n_m * deflection_m
-        predicted = [
-            sum(value * x[j] for j, value in row) + bellow * bellow_n + stiff * stiffness_n
-            for row, bellow, stiff in zip(
-                tables.transition, tables.bellow_input, tables.stiffness_input, strict=True
-            )
-        ]
-        if self._steps_since_start < len(tables.acquisition):
-            filtered_gain, raw_gain = tables.acquisition[self._steps_since_start]
+        saturated = not (s.pressure_sensor_minimum_pa < pressure_pa
+                         < s.pressure_sensor_maximum_pa)
+        acquiring = self._steps_since_start < len(tables.acquisition)
+        if saturated:
+            gain = tables.saturated_gains[self._level]
+        elif acquiring:
+            gain = tables.acquisition[self._steps_since_start]
         else:
-            filtered_gain, raw_gain = tables.filtered_gain, None
-        lags = tables.design.lag_coefficient
-        corrections: list[tuple[tuple[float, ...], float]] = []
-        for channel, position in enumerate((BODY_HEIGHT, WHEEL_HEIGHT)):
-            height = heights[channel]
-            sample = predicted[position] if height is None else height
-            chain = self._measured_chains[channel]
-            lag = lags[channel]
-            filtered = sample
-            for stage, value in enumerate(chain):
-                filtered = chain[stage] = lag * value + (1.0 - lag) * filtered
-            corrections.append(
-                (filtered_gain[channel], filtered - predicted[tables.output_index[channel]])
-            )
-            if raw_gain is not None and height is not None:
-                corrections.append((raw_gain[channel], height - predicted[position]))
-        for column, innovation in corrections:
-            for index, value in enumerate(column):
-                predicted[index] += value * innovation
-        if not all(math.isfinite(value) for value in predicted):
+            gain = tables.gains[self._level]
+        state, innovation = main.step(tables, gain, heights, bellow_n, self._stiffness_n_m,
+                                      saturated)
+        if state is None:
             self._start(self._last_kinematic, pressure_pa)  # defensive: bounded inputs
             return
-        previous_velocity = x[BODY_VELOCITY]
-        self._state = predicted
+        previous_velocity = self._state[BODY_VELOCITY]
+        self._state = state
+        adapting = self._adaptive and self._steps_since_start >= tables.adaptation_delay_steps
+        if adapting and self._adapt(tables, innovation, heights, bellow_n, saturated):
+            self._state = main.extended[:-2].tolist()  # the rough road was folded
         self._pressure_pa = pressure_pa
         self._steps_since_start += 1
-        self._identify_stiffness(dt_s)
-        blend = 1.0 - math.exp(-s.height_blend_bandwidth_rad_s * dt_s)
-        self._output_height_m += 0.5 * dt_s * (previous_velocity + predicted[BODY_VELOCITY])
-        self._output_height_m += blend * (predicted[BODY_HEIGHT] - self._output_height_m)
+        if not saturated:  # d holds while saturated, and k_a is identified from d
+            self._identify_stiffness(dt_s)
+        self._output_height_m += 0.5 * dt_s * (previous_velocity + self._state[BODY_VELOCITY])
+        self._output_height_m += tables.blend * (self._state[BODY_HEIGHT] - self._output_height_m)
+
+    def _adapt(self, tables: _StepTables, innovation: float | None,
+               heights: tuple[float | None, float | None], bellow_n: float,
+               saturated: bool) -> bool:
+        """Follow the road: covariance matching on the smooth-road filter's raw wheel-height
+        prediction error, then the level nearest the estimated intensity (module doc). While
+        the pressure sensor is saturated the bellow force is not known, so the prediction
+        error says nothing about the road: the level holds. Returns whether the main
+        filter's state changed (the rough road folded into the smooth one)."""
+        main = self._filter
+        assert main is not None
+        if self._level:
+            detector = self._detector
+            assert detector is not None
+            gain = (tables.saturated_gains if saturated else tables.gains)[0]
+            state, innovation = detector.step(tables, gain, heights, bellow_n,
+                                              self._stiffness_n_m, saturated)
+            if state is None:  # defensive: restart the detector from the estimate
+                self._detector, innovation = self._smooth_copy(main), None
+        if innovation is None or saturated:
+            return False
+        power = innovation * innovation
+        # Exponential averages that start as running means (no bias towards the initial 0).
+        self._innovation_samples += 1
+        start = 1.0 / self._innovation_samples
+        self._innovation_power_m2 += max(tables.adaptation_weight, start) * (
+            power - self._innovation_power_m2)
+        self._onset_power_m2 += max(tables.onset_weight, start) * (power - self._onset_power_m2)
+        level = self._selected_level(tables, self._innovation_power_m2)
+        if self._onset_power_m2 > self.settings.road_onset_ratio * self._innovation_power_m2:
+            onset = self._selected_level(tables, self._onset_power_m2)
+            if onset > level:  # an abrupt rise (a bump): follow it now
+                self._innovation_power_m2 = self._onset_power_m2
+                level = onset
+        if level == self._level:
+            return False
+        folded = False
+        if self._level == 0:
+            self._detector = main.copy()
+        elif level == 0:
+            self._detector = None
+            self._fold_rough_road(main)
+            folded = True
+        self._level = level
+        return folded
+
+    def _selected_level(self, tables: _StepTables, power_m2: float) -> int:
+        """The level for the intensity that the innovation power ``power_m2`` indicates:
+        unchanged while it stays within half a level step plus the hysteresis of the current
+        level's intensity (in log2)."""
+        excess = power_m2 - self.settings.measurement_variance_m2
+        intensities = self._intensities
+        lowest = intensities[1]
+        if excess <= 0.0:
+            position = -math.inf
+        else:
+            position = math.log2(excess / tables.sensitivity_s / lowest) + 1.0
+        # Level k >= 1 sits at position k; the smooth road at 0 (half the lowest level).
+        if abs(position - self._level) <= 0.5 + self.settings.road_level_hysteresis:
+            return self._level
+        if position == -math.inf:
+            return 0
+        return min(max(round(position), 0), len(intensities) - 1)
+
+    def _smooth_copy(self, main: _Filter) -> _Filter:
+        copy = main.copy()
+        self._fold_rough_road(copy)
+        return copy
+
+    @staticmethod
+    def _fold_rough_road(main: _Filter) -> None:
+        """Move the rough road into the smooth road's states (the total is unchanged): the
+        smooth level does not correct the rough ones."""
+        x = main.extended
+        x[ROAD_HEIGHT] += x[ROUGH_HEIGHT]
+        x[ROAD_VELOCITY] += x[ROUGH_VELOCITY]
+        x[ROUGH_HEIGHT] = x[ROUGH_VELOCITY] = 0.0
 
     def _identify_stiffness(self, dt_s: float) -> None:
         """One recursive least-squares step of k_a on d ~ -(k_a - k_a_hat) (z_s - z_u) / m_s."""
@@ -625,7 +1181,7 @@ class ModelBasedEstimator:
         forgetting = math.exp(-dt_s / s.stiffness_forgetting_time_s)
         regressor = -(self._state[BODY_HEIGHT] - self._state[WHEEL_HEIGHT]) / s.sprung_mass_kg
         self._stiffness_information = forgetting * self._stiffness_information + regressor**2
-        floor = (s.stiffness_minimum_deflection_m / s.sprung_mass_kg) ** 2 * (1.0 - forgetting)
+        floor = (s.stiffness_minimum_deflection_m / s.sprung_mass_kg) ** 2 / (1.0 - forgetting)
         step = regressor * self._state[DISTURBANCE] / max(self._stiffness_information, floor)
         self._stiffness_n_m = min(
             max(self._stiffness_n_m + step, s.minimum_stiffness_n_m), s.maximum_stiffness_n_m
@@ -642,9 +1198,10 @@ class ModelBasedEstimator:
             (s.suspension_stiffness_n_m + self._stiffness_n_m) * deflection_m
             + s.suspension_damping_n_s_m * deflection_rate_m_s
         )
-        bellow_n = s.bellow_area_m2 * self._pressure_pa
-        tire_n = s.tire_stiffness_n_m * (x[WHEEL_HEIGHT] - x[ROAD_HEIGHT])
-        tire_n += s.tire_damping_n_s_m * (x[WHEEL_VELOCITY] - x[ROAD_VELOCITY])
+        bellow_n = s.bellow_area_m2 * self._pressure_pa + x[EXCESS_FORCE]
+        tire_n = s.tire_stiffness_n_m * (x[WHEEL_HEIGHT] - x[ROAD_HEIGHT] - x[ROUGH_HEIGHT])
+        tire_n += s.tire_damping_n_s_m * (x[WHEEL_VELOCITY] - x[ROAD_VELOCITY]
+                                          - x[ROUGH_VELOCITY])
         return VelocityEstimate(
             body_velocity_m_s=x[BODY_VELOCITY],
             wheel_velocity_m_s=x[WHEEL_VELOCITY],
@@ -663,12 +1220,18 @@ def estimator_for(
     parameters: ControllerParameters,
     kinematic: VelocityEstimatorSettings | None = None,
     settings: ModelBasedEstimatorSettings | None = None,
+    period_s: float | None = None,
 ) -> ModelBasedEstimator:
     """The daemon's estimator for a controller: its nominal model, default tuning.
 
     ``settings`` (if given) replaces the tuning entirely; the daemon and the offline HIL
-    reference both build their estimator here, so they run the same filter.
+    reference both build their estimator here, so they run the same filter. With
+    ``period_s`` the gains for that sample period are designed now
+    (:meth:`ModelBasedEstimator.prepare`).
     """
     if settings is None:
         settings = ModelBasedEstimatorSettings.from_nominal(parameters.nominal)
-    return ModelBasedEstimator(settings, kinematic)
+    estimator = ModelBasedEstimator(settings, kinematic)
+    if period_s is not None:
+        estimator.prepare(period_s)
+    return estimator
