@@ -369,6 +369,7 @@ class DaemonCore:
             estimate = self.estimator.update(
                 frame.body_height_m, frame.wheel_height_m, self.period_s,
                 bellow_pressure_pa=pressure_pa,
+                static_pressure_pa=self.static_pressure.static_pressure_pa,
             )
             estimate_ok = estimate.settled and estimate.body_sample_accepted
             measurement = measurement_from_estimate(estimate, pressure_pa)

@@ -150,7 +150,9 @@ full-state run's). The smooth level's sensitivity P1 has reached its steady stat
 A saturated pressure sensor
 ---------------------------
 The pressure sensor reports ``pressure_sensor_minimum_pa`` .. ``pressure_sensor_maximum_pa``
-(the DBC's -2e5 .. 4e5 Pa). On the 5 and 8 cm bumps the controllers vent the bellow to
+(the DBC's gauge range, -204000 .. 1368000 Pa; the range is checked on the gauge reading,
+the controllers' deviation plus the static-pressure reference passed to ``update``).
+On the 5 and 8 cm bumps the controllers vent the bellow to
 -2.8e5 .. -5.4e5 Pa; taking the clipped value for the force left 400-1000 N unexplained, and
 the body velocity error reached 30-60 % (d and k_a absorbed the force and were wrong after
 the bump). A sample at a range limit now switches to gains (designed per level) in which the
@@ -391,8 +393,8 @@ class ModelBasedEstimatorSettings:
     road_levels_above_class_e: int = 1
     road_adaptation_time_s: float = 0.2
     road_level_hysteresis: float = 0.25
-    pressure_sensor_minimum_pa: float = -2e5
-    pressure_sensor_maximum_pa: float = 4e5
+    pressure_sensor_minimum_pa: float = -204000.0
+    pressure_sensor_maximum_pa: float = 1368000.0
     saturated_force_rate_psd_n2_s: float = 2e7
     saturated_body_height_variance_m2: float = 1e-10
     road_onset_time_s: float = 0.005
@@ -919,6 +921,7 @@ class ModelBasedEstimator:
         self._kinematic_starts = 0
         self._last_kinematic = VelocityEstimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False)
         self._pressure_pa = 0.0
+        self._static_pressure_pa = 0.0
         self._level = self.settings.start_level
         self._innovation_power_m2 = 0.0
         self._onset_power_m2 = 0.0
@@ -986,9 +989,13 @@ class ModelBasedEstimator:
 
     def update(
         self, body_height_m: float, wheel_height_m: float, dt_s: float,
-        bellow_pressure_pa: float = math.nan,
+        bellow_pressure_pa: float = math.nan, static_pressure_pa: float = 0.0,
     ) -> VelocityEstimate:
         """Take one sample (heights in m, pressure in Pa), ``dt_s`` seconds after the previous.
+
+        ``bellow_pressure_pa`` is the controllers' pressure (deviation from the static one);
+        ``static_pressure_pa`` the reference it was taken from, so that the sensor's range
+        (a gauge range) is checked on the reading itself.
 
         The argument order extends :meth:`VelocityEstimator.update`. A period in which the
         kinematic filter rejects both heights (NaN for a lost frame) holds the estimate and
@@ -997,6 +1004,7 @@ class ModelBasedEstimator:
         """
         kinematic = self.kinematic.update(body_height_m, wheel_height_m, dt_s)
         self._last_kinematic = kinematic
+        self._static_pressure_pa = static_pressure_pa
         plausible = abs(bellow_pressure_pa) <= self.settings.maximum_abs_pressure_pa
         pressure_pa = bellow_pressure_pa if plausible else self._pressure_pa
         if self.kinematic.initialised and self.kinematic.starts != self._kinematic_starts:
@@ -1072,7 +1080,8 @@ class ModelBasedEstimator:
         main = self._filter
         assert main is not None
         bellow_n = s.bellow_area_m2 * 0.5 * (self._pressure_pa + pressure_pa)
-        saturated = not (s.pressure_sensor_minimum_pa < pressure_pa
+        gauge_pa = pressure_pa + self._static_pressure_pa
+        saturated = not (s.pressure_sensor_minimum_pa < gauge_pa
                          < s.pressure_sensor_maximum_pa)
         acquiring = self._steps_since_start < len(tables.acquisition)
         if saturated:

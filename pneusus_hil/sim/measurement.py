@@ -76,7 +76,8 @@ class SensorMeasurement:
             self.quantize_pressure(gauge_read_pa), body_m, wheel_m, self.period_s)
         if isinstance(self.estimator, ModelBasedEstimator):
             estimate = self.estimator.update(
-                body_m, wheel_m, self.period_s, bellow_pressure_pa=pressure_pa
+                body_m, wheel_m, self.period_s, bellow_pressure_pa=pressure_pa,
+                static_pressure_pa=self.static_pressure.static_pressure_pa,
             )
         else:
             estimate = self.estimator.update(body_m, wheel_m, self.period_s)
