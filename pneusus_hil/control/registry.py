@@ -29,6 +29,21 @@ _FACTORIES: dict[str, Callable[[ControllerParameters, float], Controller]] = {
 
 #: Every selectable controller, in the order of the comparison tables.
 CONTROLLER_NAMES: tuple[str, ...] = tuple(_FACTORIES)
+#: One sentence per controller, for the command line's help (same keys as the factories).
+CONTROLLER_DESCRIPTIONS: dict[str, str] = {
+    "passive": "the valve stays closed (u = 0): the reference every comfort change is against",
+    "backstepping": "traditional backstepping on the nominal model (a paper baseline)",
+    "cfc": "command-filtered backstepping with compensating signals (a paper baseline)",
+    "ppf": "backstepping with the prescribed performance funnel (a paper baseline)",
+    "proposed": "the paper's adaptive neural command-filtered backstepping with PPF, Nussbaum "
+    "gain and input saturation, in its working discrete-time form",
+    "proposed_paper_literal": "the same transcribed literally from the paper (diverges at 7 ms; "
+    "kept to show why the changes are needed)",
+    "skyhook": "sky-hook damping through a desired bellow pressure (road-ready baseline)",
+    "lqr": "discrete LQR on the linearised quarter car with the pressure state (road-ready)",
+    "proposed_road": "the proposed controller made ready for real roads (re-planning funnel, "
+    "road-following reference, shared PPF front end)",
+}
 #: The paper's comparison set (Section IV).
 COMPARISON_CONTROLLERS: tuple[str, ...] = ("passive", "backstepping", "cfc", "ppf", "proposed")
 
