@@ -60,15 +60,14 @@ def main() -> int:
         config.write_text(f'[bus]\ninterface = "loopback"\nport = {broker.port}\n'
                           f'[daemon]\ncontroller = "{arguments.controller}"\n'
                           f"rate_hz = {arguments.rate_hz}\nauto_engage = true\n")
-        lockstep = arguments.timing == "lockstep"
         daemon = subprocess.Popen(
-            [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config)]
-            + (["--lockstep"] if lockstep else []),
+            [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config),
+             "--timing", arguments.timing],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         emulator = subprocess.Popen(
             [sys.executable, "-m", "pneusus_hil.cli.emulator", "--scenario", "paper",
              "--rate-hz", str(arguments.rate_hz), "--duration-s", str(arguments.duration_s),
-             "--mode", arguments.timing, "--interface", "loopback", "--port", str(broker.port),
+             "--timing", arguments.timing, "--interface", "loopback", "--port", str(broker.port),
              "--out", str(work / "emulator")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         started = time.monotonic()

@@ -218,7 +218,7 @@ def jitter_table(results: dict[str, dict[str, float]]) -> list[str]:
     return lines
 
 
-_LOOP = re.compile(r"loop timing: handling p50 (\d+) us, p99 (\d+) us")
+_LOOP = re.compile(r"(?:loop timing: handling|step time) p50 (\d+) us, p99 (\d+) us")
 
 
 def demo_table(runs: int, directory: Path) -> list[str]:

@@ -153,7 +153,8 @@ PLOTS: tuple[_Plot, ...] = (
 """The figures in the order written; those of the Nussbaum signals only when a run has them."""
 
 
-def write_figures(runs: Mapping[str, Run], settings: KpiSettings, out_dir: Path) -> list[Path]:
+def write_figures(runs: Mapping[str, Run], settings: KpiSettings, out_dir: Path,
+                  figure_format: str = "png") -> list[Path]:
     """Write one PNG per quantity into ``out_dir`` (created if needed); return their paths.
 
     ``runs`` maps a controller name to its series (columns as in
@@ -170,7 +171,7 @@ def write_figures(runs: Mapping[str, Run], settings: KpiSettings, out_dir: Path)
         having = {name: run for name, run in runs.items() if plot.column in run}
         if not having:
             continue
-        path = out_dir / plot.file_name
+        path = out_dir / Path(plot.file_name).with_suffix(f".{figure_format}")
         _draw(plot, having, runs, time_s, settings, path)
         written.append(path)
     return written

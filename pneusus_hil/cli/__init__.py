@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from pneusus_hil.cli.options import HelpFormatter, add_version_option
 from pneusus_hil.errors import PneususError
 
 SUBCOMMAND_MODULES: tuple[str, ...] = (
@@ -33,12 +34,20 @@ def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every subcommand registered."""
     parser = argparse.ArgumentParser(
         prog="pneusus-hil",
-        description="Pneumatic active suspension: offline simulation, CAN HIL daemon and tools.",
+        description="Pneumatic active suspension: offline simulation and comparison of the "
+        "controllers, the CAN-bus controller daemon, the HIL demo, replay of recorded bus logs, "
+        "reports, road suites, sweeps and the comfort bound. `pneusus-hil COMMAND --help` "
+        "describes each command, its choices and its defaults; the plant emulator is the "
+        "separate command pneusus-emulator.",
+        formatter_class=HelpFormatter,
     )
+    add_version_option(parser)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMAND_MODULES:
         module = importlib.import_module(f"pneusus_hil.cli.{name}")
         module.register(subparsers)
+    for subparser in subparsers.choices.values():
+        subparser.formatter_class = HelpFormatter
     return parser
 
 

@@ -16,7 +16,14 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
+from pneusus_hil.cli.options import (
+    SCENARIO_HELP,
+    choices_epilog,
+    controllers_section,
+    parse_duration_s,
+    parse_rate_hz,
+    scenarios_section,
+)
 from pneusus_hil.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -33,15 +40,16 @@ def add_bound_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--constrain", default="",
         help="comma-separated extra constraints of the bound: rsd (|RSD| <= 1 after 0.1 s), "
-        "rtf (|RTF| <= 1, the wheel keeps contact); default none",
+        "rtf (|RTF| <= 1, the wheel keeps contact) (default: none)",
     )
     parser.add_argument(
         "--time-limit-s", default="300",
-        help="IPOPT's wall-time limit per bound in s (default 300); hitting it gives no bound",
+        help="IPOPT's wall-time limit per bound in s; hitting it gives no bound (default: 300)",
     )
     parser.add_argument(
         "--bound-compile", default="auto", choices=("auto", "yes", "no"),
-        help="compile the plant's interval map to C (auto: if a C compiler works)",
+        help="compile the plant's interval map to C: yes, no, or auto (if a C compiler works) "
+        "(default: auto)",
     )
 
 
@@ -55,11 +63,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "non-convex problem, an estimate of the limit, not a proof), warm-started from the best "
         "controller; replay it through the emulator's plant and write bound.csv, bound.json, "
         "bound.md and bound.png to --out. Exit 1 when the solver gives no bound.",
+        epilog=choices_epilog(controllers_section(), scenarios_section()),
     )
-    parser.add_argument(
-        "--scenario", default="paper",
-        help="built-in scenario (paper, iso8608-c, bump) or a scenario TOML file (default: paper)",
-    )
+    parser.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
     parser.add_argument("--rate-hz", default=DEFAULT_RATE_HZ,
                         help=f"control rate in Hz (default: {DEFAULT_RATE_HZ})")
     parser.add_argument("--duration-s", default=None,
@@ -67,12 +73,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default=None, help="output directory (default: out/bound-NAME)")
     parser.add_argument(
         "--weighting", default="iso_wk", choices=WEIGHTINGS,
-        help="comfort weighting of the cost (default iso_wk, the KPI's)",
+        help="comfort weighting of the cost: iso_wk (ISO 2631-1 Wk, the KPI's) or paper_w (the "
+        "paper's W(s)) (default: iso_wk)",
     )
     parser.add_argument(
         "--controllers", default=None,
-        help="comma-separated controllers run for the warm start (default: every registered "
-        "controller but proposed_paper_literal; passive always runs)",
+        help="comma-separated controllers run for the warm start, see the list below; passive "
+        "always runs (default: every registered controller but proposed_paper_literal)",
     )
     add_bound_options(parser)
     parser.set_defaults(func=run)

@@ -22,11 +22,17 @@ from pathlib import Path
 
 from pneusus_hil.cli.bound import add_bound_options, bound_settings
 from pneusus_hil.cli.options import (
+    add_format_option,
     add_simulation_options,
     check_output_directory,
     check_run_length,
+    choices_epilog,
+    controllers_section,
+    formats_section,
     parse_duration_s,
+    parse_format,
     parse_rate_hz,
+    scenarios_section,
 )
 from pneusus_hil.control.registry import COMPARISON_CONTROLLERS, CONTROLLER_NAMES
 from pneusus_hil.errors import ConfigError
@@ -48,15 +54,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "compare",
         help="run all controllers on one scenario and compare their KPIs",
-        description="Run the controllers on one scenario; print the KPI table and write "
-        "kpis.md, kpis.json and the paper's figures (PNG) to --out.",
+        description="Run the controllers on one scenario offline, in simulated time; print the "
+        "KPI table and write kpis.md, kpis.json and the paper's Figs. 3-9 (one file per "
+        "quantity, every controller in its own line style) to --out.",
+        epilog=choices_epilog(controllers_section(), scenarios_section(), formats_section()),
     )
-    add_simulation_options(parser)
+    add_simulation_options(parser, "out/compare-SCENARIO-RATEhz")
     parser.add_argument(
         "--controllers",
         default=",".join(COMPARISON_CONTROLLERS),
-        help="comma-separated controllers (default: the paper's five)",
+        help="comma-separated controllers, see the list below (default: the paper's five, "
+        f"{','.join(COMPARISON_CONTROLLERS)})",
     )
+    add_format_option(parser)
     parser.add_argument(
         "--bound", action="store_true",
         help="add the comfort bound and each controller's share of the achievable improvement",
@@ -68,6 +78,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(arguments: argparse.Namespace) -> int:
     """Execute the comparison; returns the exit code."""
     started = time.perf_counter()
+    figure_format = parse_format(arguments.format)
     rate_hz = parse_rate_hz(arguments.rate_hz)
     duration_s = parse_duration_s(arguments.duration_s)
     scenario = resolve_scenario(arguments.scenario)
@@ -90,7 +101,8 @@ def run(arguments: argparse.Namespace) -> int:
     print(f"scenario {scenario.name}, {rate_hz:g} Hz\n")
     print(markdown_table(comparison.kpis, keys), flush=True)
     with writing_outputs("--out", out_dir):
-        written = write_comparison(comparison, out_dir, kpi_settings_for(scenario))
+        written = write_comparison(comparison, out_dir, kpi_settings_for(scenario),
+                                   figure_format=figure_format)
         if settings is not None and not failure:
             with (out_dir / "kpis.md").open("a") as handle:
                 handle.write(f"\n{markdown_table(comparison.kpis, (SHARE_KEY,))}\n\n- "

@@ -26,7 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH,
                         help="DBC file (default: the project's dbc/pneusus.dbc)")
     parser.add_argument("--rate-hz", type=float, default=DEFAULT_CONTROL_RATE_HZ,
-                        help="control rate in Hz for the control-rate frames (default %(default)g)")
+                        help="control rate in Hz for the control-rate frames "
+                        "(default: %(default)g)")
     parser.set_defaults(func=run)
 
 

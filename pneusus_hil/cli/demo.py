@@ -20,7 +20,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pneusus_hil.can.loopback import LoopbackBroker
-from pneusus_hil.cli.options import check_output_directory, parse_duration_s, parse_rate_hz
+from pneusus_hil.cli.options import (
+    SCENARIO_HELP,
+    add_timing_option,
+    check_output_directory,
+    choices_epilog,
+    controllers_section,
+    parse_duration_s,
+    parse_rate_hz,
+    parse_timing,
+    scenarios_section,
+    sinks_section,
+    timing_section,
+)
 from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.sim.comparison import format_value
 from pneusus_hil.telemetry.demo_wiring import DemoTelemetry
@@ -32,21 +44,31 @@ _WATCH_INTERVAL_S = 0.05
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``demo`` parser."""
     parser = subparsers.add_parser(
-        "demo", help="closed loop over a loopback CAN bus: emulator and daemon as processes"
+        "demo", help="closed loop over a loopback CAN bus: emulator and daemon as processes",
+        description="The whole HIL loop on this machine, no root and no CAN hardware: a "
+        "loopback CAN broker on 127.0.0.1, the plant emulator (pneusus-emulator) and the "
+        "controller daemon (pneusus-hil run) as separate processes exchanging real CAN frames. "
+        "It prints the KPIs of the true plant states by group, the daemon's summary, and where "
+        "the candump log, the results and the Rerun recording are; `pneusus-hil report OUT` "
+        "then draws the paper's figures and `pneusus-hil replay OUT/bus.log` replays the log.",
+        epilog=choices_epilog(controllers_section(), scenarios_section(), timing_section(),
+                              sinks_section()),
     )
-    parser.add_argument(
-        "--scenario", default="paper", help="scenario name or TOML (default: paper)"
-    )
-    parser.add_argument("--controller", default="proposed", help="controller (default: proposed)")
-    parser.add_argument("--rate-hz", default="500", help="control rate in Hz (default: 500)")
-    parser.add_argument("--duration-s", default=None, help="simulated time (default: scenario's)")
-    parser.add_argument("--realtime", action="store_true", help="wall-clock pacing")
+    parser.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
+    parser.add_argument("--controller", default="proposed",
+                        help="controller, see the list below (default: proposed)")
+    parser.add_argument("--rate-hz", default="500",
+                        help="control rate in Hz: 200, 500 or 1000 (default: 500)")
+    parser.add_argument("--duration-s", default=None,
+                        help="simulated time in s (default: the scenario's)")
+    add_timing_option(parser, "lockstep", deprecated={"--realtime": "realtime"})
     parser.add_argument("--out", default="out/demo", help="output directory (default: out/demo)")
     parser.add_argument("--telemetry", default="file",
-                        help="Rerun telemetry: file (OUT/telemetry.rrd), url, spawn or off "
-                        "(default: file)")
+                        help="Rerun telemetry sink: off, file (OUT/telemetry.rrd), url or spawn, "
+                        "see below (default: file)")
     parser.add_argument("--telemetry-url", default=None,
-                        help="--telemetry url: a running viewer, rerun+http://HOST:PORT/proxy")
+                        help="--telemetry url: a running viewer, rerun+http://HOST:PORT/proxy "
+                        "(default: none)")
     parser.add_argument("--telemetry-memory-limit", default="1GB",
                         help="--telemetry spawn: memory limit of the viewer (default: 1GB)")
     parser.set_defaults(func=run)
@@ -56,6 +78,7 @@ def run(arguments: argparse.Namespace) -> int:
     """Run the demo; returns the exit code."""
     from pneusus_hil.control.registry import CONTROLLER_NAMES
 
+    realtime = parse_timing(arguments.timing) == "realtime"
     rate_hz = parse_rate_hz(arguments.rate_hz)
     if rate_hz not in (200.0, 500.0, 1000.0):
         raise ConfigError("--rate-hz", arguments.rate_hz, "allowed: 200, 500, 1000")
@@ -82,17 +105,17 @@ def run(arguments: argparse.Namespace) -> int:
         emulator_command = [
             sys.executable, "-m", "pneusus_hil.cli.emulator",
             "--scenario", arguments.scenario, "--rate-hz", str(rate_hz),
-            "--mode", "realtime" if arguments.realtime else "lockstep",
+            "--timing", "realtime" if realtime else "lockstep",
             "--interface", "loopback", "--channel", "127.0.0.1", "--port", str(broker.port),
             "--out", str(out_dir / "emulator"),
         ]  # fmt: skip
         if duration_s is not None:
             emulator_command += ["--duration-s", str(duration_s)]
         emulator_command += telemetry.emulator_arguments()
-        daemon_command = (
-            [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config_path)]
-            + ([] if arguments.realtime else ["--lockstep"]) + telemetry.daemon_arguments()
-        )
+        daemon_command = [
+            sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config_path),
+            "--timing", "realtime" if realtime else "lockstep", *telemetry.daemon_arguments(),
+        ]
         daemon, emulator = _run_pair(daemon_command, emulator_command, out_dir)
     if daemon.failed_first:
         print(f"pneusus-hil: error: the daemon stopped during the run (exit code "
@@ -111,7 +134,7 @@ def run(arguments: argparse.Namespace) -> int:
     kpis = json.loads(kpi_path.read_text())
     print(
         f"demo: {arguments.controller} on {arguments.scenario}, {rate_hz:g} Hz, "
-        f"{'real time' if arguments.realtime else 'lock-step'}, over a loopback CAN bus\n"
+        f"{'real time' if realtime else 'lock-step'}, over a loopback CAN bus\n"
     )
     width = max(len(key) for key in kpis)
     for key, value in kpis.items():

@@ -6,7 +6,7 @@ KPIs and the telemetry. ``python -m pneusus_hil.cli.emulator`` runs it too.
 
 Example (lock-step, paper scenario, 10 s at 500 Hz on the loopback broker)::
 
-    pneusus-emulator --scenario paper --rate-hz 500 --duration-s 10 --mode lockstep \\
+    pneusus-emulator --scenario paper --rate-hz 500 --duration-s 10 --timing lockstep \\
         --interface loopback --out out/hil
 
 Bad input prints one line naming the option, its value and what is allowed, and exits 2. Before
@@ -31,19 +31,30 @@ import can
 
 from plant_emulator.core import EmulatorCore, SensorNoise
 from plant_emulator.frame_security import EmulatorFrameSecurity, open_emulator_streams
-from plant_emulator.service import MODES, ServiceSettings, run_emulator, write_results
+from plant_emulator.service import ServiceSettings, run_emulator, write_results
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec
 from pneusus_hil.can.transport import (
+    DEFAULT_PORTS,
     INTERFACES,
     ConnectInterruptedError,
     TransportConfig,
     open_bus_within,
 )
 from pneusus_hil.cli.options import (
+    SCENARIO_HELP,
+    HelpFormatter,
+    add_timing_option,
+    add_version_option,
     check_output_directory,
     check_run_length,
+    choices_epilog,
+    choices_section,
     parse_duration_s,
     parse_rate_hz,
+    parse_timing,
+    scenarios_section,
+    sinks_section,
+    timing_section,
 )
 from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.files import final_paths, staged_directory, writing_outputs
@@ -63,6 +74,17 @@ _EXTRA_COLUMNS = 13
 builds to write the series CSV (12)."""
 
 
+_INTERFACE_NOTES = {
+    "socketcan": "a Linux CAN interface (can0 on the bench, vcan0 for software only)",
+    "udp_multicast": "python-can's UDP multicast bus between processes (tests use a private "
+    "network namespace)",
+    "loopback": "the python-can-remote broker on 127.0.0.1 (python -m pneusus_hil.can.loopback; "
+    "no root)",
+    "virtual": "python-can's in-process bus (one process only)",
+}
+"""One sentence per transport of :data:`INTERFACES`."""
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block), exit code 2."""
 
@@ -73,33 +95,48 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``pneusus-emulator`` argument parser (values are validated after parsing)."""
-    parser = _Parser(prog=PROG, description="Pneumatic quarter-car plant emulator on a CAN bus.")
+    parser = _Parser(
+        prog=PROG, formatter_class=HelpFormatter,
+        description="The plant side of the HIL loop: the pneumatic quarter car of the scenario "
+        "(road, load, faults) on a CAN bus. Each period it sends the corner's sensor frame "
+        "(two heights, the bellow pressure) and applies the valve command that answers it; at "
+        "the end it writes the true-state series, the KPIs and the run's facts to --out "
+        "(emulator_series.csv, emulator_kpis.json, emulator_run.json; `pneusus-hil report "
+        "OUT` draws the figures). Run the controller with `pneusus-hil run` on the same bus, "
+        "or both at once with `pneusus-hil demo`.",
+        epilog=choices_epilog(scenarios_section(), timing_section(),
+                              choices_section("interfaces (--interface)", _INTERFACE_NOTES),
+                              sinks_section()),
+    )
+    add_version_option(parser)
     add = parser.add_argument
-    add("--scenario", default="paper",
-        help="built-in scenario (paper, iso8608-c, bump) or a scenario TOML file (default: paper)")
+    add("--scenario", default="paper", help=SCENARIO_HELP)
     add("--rate-hz", default="500", help="control / sensor rate in Hz (default: 500)")
     add("--duration-s", default=None, help="simulated time in s (default: the scenario's)")
-    add("--mode", default="lockstep", help=f"{' or '.join(MODES)} (default: lockstep)")
-    add("--interface", default="loopback", help=f"{', '.join(INTERFACES)} (default: loopback)")
+    add_timing_option(parser, "lockstep", deprecated={"--mode": None})
+    add("--interface", default="loopback",
+        help=f"CAN transport: {', '.join(INTERFACES)}, see below (default: loopback)")
     add("--channel", default=None, help="bus channel (default: the interface's)")
-    add("--port", default=None, help="udp_multicast UDP port / loopback broker TCP port")
+    add("--port", default=None,
+        help="udp_multicast UDP port / loopback broker TCP port (default: "
+        + ", ".join(f"{port} for {name}" for name, port in DEFAULT_PORTS.items()) + ")")
     add("--dbc", default=str(DEFAULT_DBC_PATH), help="CAN matrix (default: dbc/pneusus.dbc)")
     add("--out", default=None, help="output directory (default: out/emulator-SCENARIO)")
     add("--noise-m", default="0", help="std of white noise on both heights in m (default: 0)")
     add("--noise-pa", default="0", help="std of white noise on the pressure in Pa (default: 0)")
     add("--seed", default="1", help="seed of the sensor noise (default: 1)")
-    add("--command-timeout-s", default="1.0",
+    add("--command-timeout-s", default="1",
         help="lock-step: longest wait for each command in s (default: 1)")
-    add("--preroll-timeout-s", default="10.0",
+    add("--preroll-timeout-s", default="10",
         help="longest wait for an ACTIVE daemon at t = 0 in s, 0 = none (default: 10)")
     add("--key", default=None,
         help="AES-128 key file shared with the daemon: sign the sensor frames and accept only "
-        "authenticated valve commands (the daemon's [security] authenticate_* options; "
-        "default: no authenticated streams)")
+        "authenticated valve commands, the daemon's [security] authenticate_* options "
+        "(default: no authenticated streams)")
     add("--command-freshness", default=None,
         help="with --key: file that keeps the command stream's freshness lease across "
         "restarts (default: kept in memory only)")
-    add("--peer-timeout-s", default="3.0",
+    add("--peer-timeout-s", default="3",
         help="end the run when no valid command came for this long (wall-clock s; "
         "0 = wait forever) (default: 3)")
     add_telemetry_options(parser)
@@ -127,7 +164,7 @@ def _run(arguments: argparse.Namespace) -> int:
     scenario = _as_option("scenario", lambda: resolve_scenario(arguments.scenario))
     rate_hz = parse_rate_hz(arguments.rate_hz)
     duration_s = parse_duration_s(arguments.duration_s)
-    mode = _choice("--mode", arguments.mode, MODES)
+    mode = parse_timing(arguments.timing)
     interface = _choice("--interface", arguments.interface, INTERFACES)
     noise = SensorNoise(
         height_std_m=_number("--noise-m", arguments.noise_m, 0.0, 0.01),
@@ -156,8 +193,8 @@ def _run(arguments: argparse.Namespace) -> int:
     core = EmulatorCore(scenario, 1.0 / rate_hz, codec, noise, duration_s,
                         sensor_sender=sender, command_verifier=command_verifier)
     if mode == "lockstep" and core.faults is not None and core.faults.has_bus_faults:
-        raise ConfigError("--mode", mode, "the scenario's bus faults (drop, delay, CRC, "
-                          "counter, length, Data ID, babbling) need --mode realtime")
+        raise ConfigError("--timing", mode, "the scenario's bus faults (drop, delay, CRC, "
+                          "counter, length, Data ID, babbling) need --timing realtime")
     out_dir = check_output_directory("--out", arguments.out or f"out/emulator-{scenario.name}")
     sink, recording_id, send_blueprint = telemetry_from_options(arguments)
     stop = threading.Event()

@@ -1,10 +1,11 @@
-"""``pneusus-hil report RUN``: the paper-figure PNGs and the KPI table of a recorded run.
+"""``pneusus-hil report RUN``: the paper's figures and the KPI table of a recorded run.
 
 ``RUN`` is a demo output directory (with ``emulator/`` inside) or an emulator output directory
 (``emulator_series.csv``, ``emulator_kpis.json``, ``emulator_run.json``). The figures are drawn
 from the emulator's true-state series; the tracking error is x1 - x_d of the scenario. When
 the run has a Rerun recording (``telemetry.rrd``) the daemon's Nussbaum ζ and N(ζ) are taken
-from it on the plant time line, so Fig. 9 is drawn too. Writes ``kpis.md`` and the PNGs to
+from it on the plant time line, so Fig. 9 is drawn too. Writes ``kpis.md`` and the figures
+(``--format png|svg|pdf``) to
 ``--out`` (default ``RUN/report``) and prints the KPI table. ``--out`` is checked before
 anything is read; the files are written all or none (a staging directory), so a failure (a full
 disk) is one line, exit code 2, and leaves none of them.
@@ -19,7 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pneusus_hil.cli.options import check_output_directory
+from pneusus_hil.cli.options import (
+    add_format_option,
+    check_output_directory,
+    choices_epilog,
+    formats_section,
+    parse_format,
+)
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.files import final_paths, staged_directory, writing_outputs
 
@@ -33,21 +40,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``report`` parser."""
     parser = subparsers.add_parser(
         "report",
-        help="paper-figure PNGs and the KPI table of a recorded run (demo or emulator output)",
+        help="the paper's figures and the KPI table of a recorded run (demo or emulator output)",
+        description="Draw the paper's Figs. 3-9 of a recorded HIL run from the emulator's "
+        "true-state series (Fig. 9, the Nussbaum signals, from the run's Rerun recording when "
+        "it has one) and write the KPI table as kpis.md. RUN is a demo output directory "
+        "(pneusus-hil demo --out) or an emulator output directory (pneusus-emulator --out).",
+        epilog=choices_epilog(formats_section()),
     )
     parser.add_argument("run", help="the run's directory (pneusus-hil demo --out, or the "
                         "emulator's --out)")
     parser.add_argument("--out", default=None, help="where to write (default: RUN/report)")
+    add_format_option(parser)
     parser.set_defaults(func=run)
 
 
 def run(arguments: argparse.Namespace) -> int:
     """Write the report and print the KPI table."""
+    figure_format = parse_format(arguments.format)
     run_dir = Path(arguments.run)
     find_results(run_dir)
     out_dir = check_output_directory("--out", arguments.out or run_dir / "report")
     with writing_outputs("--out", out_dir):
-        table, written = write_report(run_dir, out_dir)
+        table, written = write_report(run_dir, out_dir, figure_format)
     print(table)
     print(f"\nwrote {len(written)} files to {out_dir}/ (kpis.md, figures)")
     return 0
@@ -62,9 +76,10 @@ def find_results(run_dir: Path) -> Path:
                       f"a directory with {SERIES_FILE} and {KPI_FILE} (or emulator/ with them)")
 
 
-def write_report(run_dir: Path, out_dir: Path) -> tuple[str, list[Path]]:
-    """The KPI table (Markdown) and the files written (kpis.md first, then the PNGs), all or
-    none (a staging directory inside ``out_dir``)."""
+def write_report(run_dir: Path, out_dir: Path,
+                 figure_format: str = "png") -> tuple[str, list[Path]]:
+    """The KPI table (Markdown) and the files written (kpis.md first, then the figures in
+    ``figure_format``), all or none (a staging directory inside ``out_dir``)."""
     from pneusus_hil.analysis.figures import write_figures
     from pneusus_hil.analysis.kpi import KPI_DESCRIPTIONS
     from pneusus_hil.sim.comparison import TABLE_KPIS, markdown_table
@@ -86,7 +101,7 @@ def write_report(run_dir: Path, out_dir: Path) -> tuple[str, list[Path]]:
         markdown = staging / "kpis.md"
         markdown.write_text(f"KPIs of the recorded run {run_dir} (scenario `{scenario_name}`, "
                             f"true plant states)\n\n{table}\n\n{legend}\n")
-        figures = write_figures({name: series}, settings, staging)
+        figures = write_figures({name: series}, settings, staging, figure_format=figure_format)
     return table, final_paths([markdown, *figures], staging, out_dir)
 
 

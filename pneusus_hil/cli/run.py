@@ -12,6 +12,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from pneusus_hil.cli.options import (
+    add_timing_option,
+    choices_epilog,
+    controllers_section,
+    parse_timing,
+    timing_section,
+)
 from pneusus_hil.daemon.config import DaemonConfig, load_daemon_config
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.files import check_output_file
@@ -19,18 +26,24 @@ from pneusus_hil.files import check_output_file
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``run`` parser."""
-    parser = subparsers.add_parser("run", help="run the controller daemon on a CAN bus")
+    parser = subparsers.add_parser(
+        "run", help="run the controller daemon on a CAN bus",
+        description="Run the controller daemon: each sensor frame on the bus drives one control "
+        "period (receive checks, estimator, state machine, controller, safety gate) and is "
+        "answered with a valve command; status frames follow their schedule. The bus, the "
+        "controller ([daemon] controller, one of the list below), the candump log, telemetry "
+        "and security come from --config (deploy/config/ecu.toml is an example, its format is "
+        "documented in pneusus_hil/daemon/config.py). Stops on SIGTERM or Ctrl-C with a last "
+        "0 V command; exit 2 for a bad configuration.",
+        epilog=choices_epilog(timing_section(), controllers_section()),
+    )
     parser.add_argument("--config", required=True, help="daemon configuration TOML file")
     parser.add_argument(
         "--duration-s",
         default=None,
         help="stop after this many seconds (default: run until stopped)",
     )
-    parser.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="run on frame time, for a lock-step emulator (HIL bench, CI)",
-    )
+    add_timing_option(parser, "realtime", deprecated={"--lockstep": "lockstep"})
     parser.add_argument(
         "--recording-id",
         default=None,
@@ -48,6 +61,7 @@ def run(arguments: argparse.Namespace) -> int:
     """Load and validate the configuration, then run the daemon until stopped."""
     from pneusus_hil.daemon.service import run_daemon
 
+    lockstep = parse_timing(arguments.timing) == "lockstep"
     config = load_daemon_config(arguments.config)
     config.check_paths()
     check_written_paths(config)
@@ -64,25 +78,29 @@ def run(arguments: argparse.Namespace) -> int:
         from pneusus_hil.telemetry.stream import checked_recording_id
 
         recording_id = checked_recording_id("--recording-id", arguments.recording_id)
-    summary = run_daemon(config, duration_s=duration_s, lockstep=arguments.lockstep,
+    summary = run_daemon(config, duration_s=duration_s, lockstep=lockstep,
                          recording_id=recording_id,
                          send_blueprint=not arguments.no_telemetry_blueprint)
     if summary.failure:
         print(f"pneusus-hil: error: {summary.failure}", file=sys.stderr, flush=True)
     reconnects = f", {summary.reconnects} reconnections" if summary.reconnects else ""
+    # In lock-step nothing waits for the wall clock, so a long step is no missed deadline.
+    overruns = "" if lockstep else f"{summary.overruns} overruns (handling > one period), "
     print(
         f"daemon stopped: {summary.control_steps} control steps, {summary.engagements} "
-        f"engagements, {summary.overruns} overruns, {summary.bus_errors} bus errors"
-        f"{reconnects}", flush=True
+        f"engagements, {overruns}{summary.bus_errors} bus errors{reconnects}", flush=True
     )
     if summary.safe_episodes:
         causes = ", ".join(f"{count} {cause}" for cause, count in summary.safe_episodes.items())
         print(f"SAFE episodes: {sum(summary.safe_episodes.values())} ({causes})", flush=True)
     handling = summary.handling_times_s
     if handling.count:
-        print(f"loop timing: handling p50 {1e6 * handling.quantile_s(0.5):.0f} us, p99 "
+        what = "step time" if lockstep else "loop timing: handling"
+        why = (" (lock-step: the wall time each period took; nothing waits for the clock, so "
+               "there are no overruns)") if lockstep else ""
+        print(f"{what} p50 {1e6 * handling.quantile_s(0.5):.0f} us, p99 "
               f"{1e6 * handling.quantile_s(0.99):.0f} us, max {1e6 * handling.maximum_s:.0f} us "
-              f"over {handling.count} periods")
+              f"over {handling.count} periods{why}")
     if summary.telemetry:
         print(summary.telemetry, flush=True)
     return summary.exit_code

@@ -15,8 +15,11 @@ from pneusus_hil.cli.options import (
     add_simulation_options,
     check_output_directory,
     check_run_length,
+    choices_epilog,
+    controllers_section,
     parse_duration_s,
     parse_rate_hz,
+    scenarios_section,
 )
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.files import final_paths, staged_directory, writing_outputs
@@ -39,11 +42,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "simulate",
         help="run one controller on one scenario and write its time series as CSV",
+        description="Run one controller on one scenario offline, in simulated time (the plant "
+        "model and the controller in this process, no bus). Prints the KPIs, then writes the "
+        "time series as CSV (SI units in the column names) and the KPIs as JSON to --out. "
+        "Use compare for every controller side by side with the paper's figures.",
+        epilog=choices_epilog(controllers_section(), scenarios_section()),
     )
     parser.add_argument(
-        "--controller", default="proposed", help="controller name (default: proposed)"
+        "--controller", default="proposed",
+        help="controller name, see the list below (default: proposed)"
     )
-    add_simulation_options(parser)
+    add_simulation_options(parser, "out/simulate-SCENARIO-CONTROLLER")
     parser.set_defaults(func=run)
 
 

@@ -16,7 +16,13 @@ import time
 from pathlib import Path
 
 from pneusus_hil.cli.bound import DEFAULT_RATE_HZ, add_bound_options, bound_settings
-from pneusus_hil.cli.options import parse_duration_s, parse_rate_hz
+from pneusus_hil.cli.options import (
+    choices_epilog,
+    controllers_section,
+    parse_duration_s,
+    parse_rate_hz,
+    scenarios_section,
+)
 from pneusus_hil.errors import ConfigError
 
 TARGET_CHANGE = -0.5
@@ -30,18 +36,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Sweep the valve flow gain (and voltage limit) in the plant and in the "
         "controllers; run every controller and the comfort bound at each point; write a table "
         "and a plot of Wk RMS against valve flow gain to --out.",
+        epilog=choices_epilog(controllers_section(), scenarios_section()),
     )
     parser.add_argument("--scenario", default="iso8608-c",
-                        help="built-in scenario or a scenario TOML file (default: iso8608-c)")
+                        help="built-in scenario (paper, iso8608-c, bump: see below) or a scenario "
+                        "TOML file (default: iso8608-c)")
     parser.add_argument("--valve-flow-gain", required=True,
                         help="comma-separated valve flow gains in kg/(s V), e.g. "
-                        "0.0015,0.003,0.006")
+                        "0.0015,0.003,0.006 (required)")
     parser.add_argument("--valve-voltage-limit", default=None,
                         help="comma-separated voltage limits u_B in V (default: the scenario's)")
     parser.add_argument(
         "--controllers", default=None,
-        help="comma-separated controllers to run and show (default: every registered "
-        "controller but proposed_paper_literal; the best one per point is chosen from the data)",
+        help="comma-separated controllers to run and show, see the list below; the best one per "
+        "point is chosen from the data (default: every registered controller but "
+        "proposed_paper_literal)",
     )
     parser.add_argument("--rate-hz", default=DEFAULT_RATE_HZ,
                         help=f"control rate in Hz (default: {DEFAULT_RATE_HZ})")

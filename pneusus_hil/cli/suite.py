@@ -19,7 +19,12 @@ import time
 from typing import TYPE_CHECKING
 
 from pneusus_hil.cli.bound import add_bound_options, bound_settings
-from pneusus_hil.cli.options import check_output_directory, parse_rate_hz
+from pneusus_hil.cli.options import (
+    check_output_directory,
+    choices_epilog,
+    controllers_section,
+    parse_rate_hz,
+)
 from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.files import final_paths, staged_directory, writing_outputs
@@ -53,12 +58,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run every road of the built-in suite (or of --suite FILE.toml) with every "
         "controller at every rate, in simulated time; write suite.json, suite.csv, summary.md "
         "and a heat map per rate to --out.",
+        epilog=choices_epilog(controllers_section()),
     )
     parser.add_argument(
         "--controllers",
         default=None,
-        help="comma-separated controllers (default: the suite file's, else every registered "
-        "controller but proposed_paper_literal); passive always runs as the reference",
+        help="comma-separated controllers, see the list below; passive always runs as the "
+        "reference (default: the suite file's, else every registered controller but "
+        "proposed_paper_literal)",
     )
     parser.add_argument(
         "--rate-hz",
@@ -71,9 +78,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--quick", action="store_true", help="a small subset: one short road of every kind"
     )
-    parser.add_argument("--suite", default=None, help="a suite TOML file instead of the built-in")
+    parser.add_argument("--suite", default=None,
+                        help="a suite TOML file, e.g. scenarios/suite-example.toml (default: the "
+                        "built-in suite)")
     parser.add_argument(
-        "--jobs", default="1", help="worker processes (default 1; the runs are independent)"
+        "--jobs", default="1", help="worker processes; the runs are independent (default: 1)"
     )
     parser.add_argument(
         "--bound", action="store_true",
@@ -82,8 +91,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--heatmap", default="change", choices=("change", "share"),
-        help="heat-map colour: Wk change against passive (default) or, with --bound, the share "
-        "of the achievable improvement",
+        help="heat-map colour: change (Wk change against passive) or share (with --bound, the "
+        "share of the achievable improvement) (default: change)",
     )
     add_bound_options(parser)
     parser.set_defaults(func=run, weighting="iso_wk")

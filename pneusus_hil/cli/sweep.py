@@ -41,8 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("spec", help="the sweep TOML file")
     parser.add_argument(
         "--scheduler", default=None,
-        help="address of a running Dask scheduler (tcp://host:8786); default: a LocalCluster "
-        "on this machine (127.0.0.1 only)",
+        help="address of a running Dask scheduler, tcp://host:8786 (default: a LocalCluster "
+        "on this machine, 127.0.0.1 only)",
     )
     parser.add_argument(
         "--workers", default=None,
@@ -52,12 +52,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default=None, help="output directory (default: out/sweep-NAME)")
     parser.add_argument(
         "--batch-s", default=None,
-        help="estimated work per Dask task in s (default 1.0: the per-task overhead stays "
-        "near 1 %%)",
+        help="estimated work per Dask task in s; the per-task overhead stays near 1 %% "
+        "(default: 1.0)",
     )
     parser.add_argument(
         "--max-runs", default=None,
-        help="compute at most about this many runs now, then stop (the next call continues)",
+        help="compute at most about this many runs now, then stop; the next call continues "
+        "(default: every run)",
     )
     parser.add_argument(
         "--retry-errors", action="store_true",

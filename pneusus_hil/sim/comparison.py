@@ -165,9 +165,10 @@ def markdown_table(
     return "\n".join(lines)
 
 
-def write_comparison(comparison: Comparison, out_dir: Path, settings: KpiSettings) -> list[Path]:
-    """Write kpis.md, kpis.json and the figures, all or none (a staging directory inside
-    ``out_dir``); return the paths written."""
+def write_comparison(comparison: Comparison, out_dir: Path, settings: KpiSettings,
+                     figure_format: str = "png") -> list[Path]:
+    """Write kpis.md, kpis.json and the figures (``figure_format``: png, svg or pdf), all or
+    none (a staging directory inside ``out_dir``); return the paths written."""
     from pneusus_hil.analysis.figures import write_figures
 
     header = f"KPIs, scenario `{comparison.scenario}`, control rate {comparison.rate_hz:g} Hz\n\n"
@@ -179,7 +180,7 @@ def write_comparison(comparison: Comparison, out_dir: Path, settings: KpiSetting
         json_path.write_text(
             json.dumps(_json_ready(comparison.kpis), indent=2, allow_nan=False) + "\n")
         figures = write_figures({n: r.series for n, r in comparison.runs.items()}, settings,
-                                staging)
+                                staging, figure_format=figure_format)
         written = [markdown_path, json_path, *figures]
     return final_paths(written, staging, out_dir)
 

@@ -26,10 +26,13 @@ def add_telemetry_options(parser: argparse.ArgumentParser) -> None:
     """--telemetry, --telemetry-path, --telemetry-url, --telemetry-memory-limit,
     --recording-id, --telemetry-blueprint."""
     add = parser.add_argument
-    add("--telemetry", default="off", help=f"telemetry sink: {', '.join(SINKS)} (default: off)")
-    add("--telemetry-path", default=None, help="--telemetry file: the .rrd to write")
+    add("--telemetry", default="off",
+        help=f"telemetry sink: {', '.join(SINKS)}, see below (default: off)")
+    add("--telemetry-path", default=None,
+        help="--telemetry file: the .rrd to write (default: none, required with file)")
     add("--telemetry-url", default=None,
-        help="--telemetry url: the viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+        help="--telemetry url: the viewer, e.g. rerun+http://127.0.0.1:9876/proxy "
+        "(default: none, required with url)")
     add("--telemetry-memory-limit", default="1GB",
         help="--telemetry spawn: memory limit of the viewer (default: 1GB)")
     add("--recording-id", default=None,

@@ -26,6 +26,15 @@ from pneusus_hil import config as helpers
 from pneusus_hil.errors import ConfigError
 
 SINKS: tuple[str, ...] = ("off", "file", "url", "spawn")
+SINK_DESCRIPTIONS: dict[str, str] = {
+    "off": "no telemetry",
+    "file": "write a Rerun recording (.rrd) to open later with `rerun FILE` (never blocks)",
+    "url": "stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy (checked "
+    "before connecting; an absent viewer costs rows, never the loop)",
+    "spawn": "start a viewer on 127.0.0.1 with a memory limit and stream to it (needs a "
+    "display)",
+}
+"""One sentence per sink, for the command line's help."""
 DEFAULT_VIEWER_PORT = 9876
 REACHABILITY_TIMEOUT_S = 0.3
 """One TCP connect attempt; a refused loopback port answers at once."""

@@ -160,7 +160,7 @@ def test_the_emulator_on_a_full_disk_is_one_line_and_leaves_no_results(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     _savetxt_failing_after_some_rows(monkeypatch)
-    code = emulator.main(["--interface", "virtual", "--channel", "pneusus-outputs", "--mode",
+    code = emulator.main(["--interface", "virtual", "--channel", "pneusus-outputs", "--timing",
                           "realtime", "--duration-s", "0.04", "--preroll-timeout-s", "0",
                           "--out", str(tmp_path)])
     error = capsys.readouterr().err.strip().splitlines()[-1]

@@ -208,7 +208,7 @@ def _directives(unit: Path) -> dict[str, list[str]]:
     ("unit", "command"),
     [
         ("pneusus-hil.service", "pneusus-hil run --config /etc/pneusus-hil/ecu.toml"),
-        ("pneusus-emulator.service", "pneusus-emulator --mode realtime --interface socketcan"),
+        ("pneusus-emulator.service", "pneusus-emulator --timing realtime --interface socketcan"),
     ],
 )
 def test_units_have_the_directives_the_deployment_relies_on(unit: str, command: str) -> None:

@@ -209,7 +209,7 @@ def test_cli_runs_a_short_lockstep_run_and_prints_where(codec: Codec, tmp_path: 
 
 
 @pytest.mark.parametrize(("argv", "expected"), [
-    (["--mode", "fast"], "--mode = 'fast': allowed: lockstep, realtime"),
+    (["--timing", "fast"], "--timing = 'fast': allowed: lockstep, realtime"),
     (["--interface", "can9"], "--interface = 'can9': allowed:"),
     (["--rate-hz", "1e9"], "--rate-hz = '1e9': allowed:"),
     (["--noise-m", "nan"], "--noise-m = 'nan': allowed:"),

@@ -337,12 +337,12 @@ def test_lockstep_refuses_bus_faults_in_one_line(tmp_path: Path) -> None:
     path.write_text('[[faults]]\nkind = "drop"\nprobability = 0.1\n')
     result = subprocess.run(
         [sys.executable, "-m", "pneusus_hil.cli.emulator", "--scenario", str(path),
-         "--mode", "lockstep", "--interface", "virtual"],
+         "--timing", "lockstep", "--interface", "virtual"],
         capture_output=True, text=True, cwd=REPO, timeout=60,
     )
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--mode realtime" in lines[0]
+    assert len(lines) == 1 and "--timing realtime" in lines[0]
 
 
 @pytest.mark.slow

@@ -55,8 +55,8 @@ def test_lockstep_hil_over_udp_multicast_matches_the_offline_run(tmp_path: Path)
     python = sys.executable
     script = (
         f"{NAMESPACE_SETUP} && "
-        f"{python} -m pneusus_hil.cli run --lockstep --config {config} & daemon=$!; "
-        f"{python} -m pneusus_hil.cli.emulator --interface udp_multicast --mode lockstep "
+        f"{python} -m pneusus_hil.cli run --timing lockstep --config {config} & daemon=$!; "
+        f"{python} -m pneusus_hil.cli.emulator --interface udp_multicast --timing lockstep "
         f"--rate-hz {RATE_HZ:g} --duration-s {DURATION_S:g} --out {tmp_path / 'emulator'}; "
         "status=$?; kill $daemon; wait $daemon; exit $status"
     )
