@@ -13,7 +13,10 @@ rebuilds those iterations from the log, in order:
   its last iteration: when the log's last iteration holds one command more than the replay and
   it is a 0 V SAFE command, the replayed core stops the same way and the two are compared.
 
-So decoder, receive monitor, estimator, state machine, controller and safety gate run on the
+The log's timestamps are epoch seconds (:mod:`pneusus_hil.can.recording`): the core's time of a
+frame is its timestamp minus the recording's epoch offset, the whole second at or below the
+first frame's timestamp, to the microsecond (a log recorded from time 0, as before, has offset
+0). So decoder, receive monitor, estimator, state machine, controller and safety gate run on the
 recorded inputs at the recorded times. A lock-step log reproduces its commands exactly (to the
 1 mV wire step, i.e. bit for bit); a real-time log can differ where the daemon ran iterations
 that sent nothing (they are not in the log). A replayed command is compared as it would be on
@@ -41,6 +44,7 @@ import struct
 import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 
 import can
@@ -48,7 +52,7 @@ from can.io.blf import FILE_HEADER_STRUCT, BLFParseError
 
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec, CodecError
 from pneusus_hil.can.frames import DaemonState, Frame, ValveCommandFrame
-from pneusus_hil.can.recording import LOG_SUFFIXES
+from pneusus_hil.can.recording import LOG_SUFFIXES, core_time, core_time_offset
 from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import DaemonCore
 from pneusus_hil.errors import PneususError
@@ -235,11 +239,20 @@ class _Replay:
         self._time_s: float | None = None
         self._recorded: list[ValveCommandFrame | None] = []
         self._replayed: list[ValveCommandFrame] = []
+        self.offset_s: int | None = None
+        """The recording's epoch offset (s): core time = timestamp - offset."""
 
     def run(self, messages: Iterable[can.Message]) -> None:
         for message in messages:
             self.result.frames_read += 1
-            t_s = float(message.timestamp)
+            if self.offset_s is None:
+                self.offset_s = core_time_offset(float(message.timestamp))
+                if self.offset_s:
+                    started = datetime.fromtimestamp(self.offset_s, tz=UTC)
+                    self.result.notes.append(
+                        f"recorded from {started:%Y-%m-%d %H:%M:%S} UTC: core time = timestamp "
+                        f"- {self.offset_s} s")
+            t_s = core_time(message.timestamp, self.offset_s)
             if message.is_rx:
                 self._close_iteration()
                 received = None if message.is_error_frame else message

@@ -9,14 +9,31 @@ Two ways in:
 
 The writers come from ``can.Logger`` (format by suffix). Every recorded frame is written with
 one channel name (default ``can0``) so that stock tools such as ``cantools decode`` and
-``candump``-style readers see one consistent interface, and with the timestamp the caller passes
-(monotonic seconds) when one is given.
+``candump``-style readers see one consistent interface.
+
+**Timestamps are absolute (Unix epoch seconds) and carry the caller's time exactly.** A caller
+that passes its own time ``t_s`` with each frame (the daemon: its core's time, frame time in
+lock-step, monotonic time since start in real time) gets ``timestamp = epoch_offset_s +
+round(t_s, 6)``, where ``epoch_offset_s`` is a whole second of the wall clock taken when the
+recorder opened (:func:`epoch_offset_now`). So stock tools show real dates (can-utils
+``log2asc`` writes one header, python-can's ASC and BLF writers the day of the run) and keep
+the timing to the microsecond, and the caller's time comes back as ``timestamp - offset``
+(:func:`core_time`), the offset being the whole second at or below the first frame's timestamp
+(:func:`core_time_offset`). That holds while the first recorded frame lies in the caller's
+first second, as the daemon's do: its first loop iteration sends its status frames at core
+time 0 (lock-step) or within milliseconds of its start (real time). Why the first frame and no
+header: a candump log has no header or comment line that python-can's reader (and so
+``can.logconvert``) accepts, BLF keeps only the first frame's time (to the millisecond) and ASC
+only a date, so the one thing every format and every conversion keeps is the first frame's
+whole second. A log written before this (timestamps from 0 s) has offset 0.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import time
 from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
@@ -27,6 +44,25 @@ from pneusus_hil.errors import PneususError
 
 LOG_SUFFIXES: tuple[str, ...] = (".log", ".blf")
 """candump text log and Vector binary logging format."""
+TIMESTAMP_DECIMALS = 6
+"""Recorded times are whole microseconds (a candump line's resolution)."""
+
+
+def epoch_offset_now() -> int:
+    """The whole second of the wall clock (Unix epoch) at or before now, in s."""
+    return math.floor(time.time())
+
+
+def core_time_offset(first_timestamp: float) -> int:
+    """The epoch offset of a recording whose first frame has ``first_timestamp`` (s): its
+    whole second (0 for a log recorded from time 0)."""
+    return math.floor(first_timestamp)
+
+
+def core_time(timestamp: float, offset_s: int) -> float:
+    """The recorder's caller's time of a frame: ``timestamp - offset_s`` to the microsecond
+    (exactly the value the caller passed, rounded to 1 us)."""
+    return round(float(timestamp) - offset_s, TIMESTAMP_DECIMALS)
 
 
 class RecordingError(PneususError, ValueError):
@@ -37,16 +73,23 @@ class FrameRecorder:
     """Writes every frame handed to :meth:`record` to each of its log files."""
 
     def __init__(self, writers: Iterable[can.io.generic.MessageWriter],
-                 channel_name: str = "can0", paths: Iterable[Path] = ()) -> None:
+                 channel_name: str = "can0", paths: Iterable[Path] = (),
+                 epoch_offset_s: int = 0) -> None:
         self._writers = tuple(writers)
         self._channel_name = channel_name
         self.paths = tuple(paths)
         """The files written (for :meth:`abandon`)."""
         self.frame_count = 0
+        self.epoch_offset_s = int(epoch_offset_s)
+        """Added to every time passed to :meth:`record` (whole seconds since the epoch)."""
 
     @classmethod
-    def open(cls, paths: Iterable[str | Path], channel_name: str = "can0") -> FrameRecorder:
-        """Open one python-can writer per path (``.log`` or ``.blf``), parents created."""
+    def open(cls, paths: Iterable[str | Path], channel_name: str = "can0",
+             epoch_offset_s: int | None = None) -> FrameRecorder:
+        """Open one python-can writer per path (``.log`` or ``.blf``), parents created.
+
+        ``epoch_offset_s``: whole epoch seconds added to the times passed to :meth:`record`
+        (default: :func:`epoch_offset_now`; 0 records the times as they are)."""
         writers = []
         for path in map(Path, paths):
             if path.suffix.lower() not in LOG_SUFFIXES:
@@ -57,12 +100,16 @@ class FrameRecorder:
                 )
             path.parent.mkdir(parents=True, exist_ok=True)
             writers.append(can.Logger(path))
-        return cls(writers, channel_name, map(Path, paths))
+        offset = epoch_offset_now() if epoch_offset_s is None else epoch_offset_s
+        return cls(writers, channel_name, map(Path, paths), offset)
 
     def record(self, message: can.Message, t_s: float | None = None) -> None:
-        """Write ``message``; ``t_s`` (s, monotonic) replaces its timestamp when given."""
+        """Write ``message``; with ``t_s`` (the caller's time in s) its timestamp is
+        ``epoch_offset_s + t_s`` to the microsecond, else the message's own timestamp."""
+        timestamp = message.timestamp if t_s is None else (
+            self.epoch_offset_s + round(t_s, TIMESTAMP_DECIMALS))
         copy = can.Message(
-            timestamp=message.timestamp if t_s is None else t_s,
+            timestamp=timestamp,
             arbitration_id=message.arbitration_id,
             is_extended_id=message.is_extended_id,
             is_remote_frame=message.is_remote_frame,

@@ -41,7 +41,7 @@ from types import FrameType
 
 from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec, FramePacker
 from pneusus_hil.can.frames import FaultFlag, Frame, SensorFrame
-from pneusus_hil.can.recording import FrameRecorder
+from pneusus_hil.can.recording import FrameRecorder, epoch_offset_now
 from pneusus_hil.can.transport import ConnectInterruptedError, open_bus_within
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.authentication import open_request_verifier
@@ -182,8 +182,10 @@ def run_daemon(
             report_line("warning: no security.key_path: every supervisor request is rejected, "
                         "so the daemon never engages")
         link = BusLink(bus, config.bus, report_line, stopper.is_set, clock)
-        recorder = FrameRecorder.open([config.log.candump_path]) if config.log.candump_path \
-            else None
+        # Epoch timestamps: the core's time plus the wall clock's whole second now (recording.py).
+        recorder = FrameRecorder.open([config.log.candump_path],
+                                      epoch_offset_s=epoch_offset_now()) \
+            if config.log.candump_path else None
         recording = SafeRecording(recorder, report_line)
         loop = _Loop(core, FramePacker(codec), link, recording, telemetry, summary, clock,
                      lockstep, persistence)

@@ -10,10 +10,14 @@ import pytest
 
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
+from pneusus_hil.can.recording import core_time, core_time_offset
 from pneusus_hil.cli import main
 from pneusus_hil.daemon.config import DaemonConfig, load_daemon_config
 from pneusus_hil.replay import ReplayError, replay_log
+from tests.can.test_recording import logconvert
 from tests.telemetry.demo_run import DemoRun, shared_demo
+
+pytestmark = pytest.mark.slow  # one demo: broker, emulator and daemon as processes
 
 SENSOR_ID = 0x100
 MODIFIED_SENSOR_FRAME = 300
@@ -33,10 +37,11 @@ def config(demo: DemoRun) -> DaemonConfig:
 
 
 def _modified_log(source: Path, target: Path, change: str) -> tuple[float, int]:
-    """Copy the candump log, changing the N-th received sensor frame; return its time and the
-    number of recorded commands before it."""
+    """Copy the candump log, changing the N-th received sensor frame; return its core time and
+    the number of recorded commands before it."""
     codec = Codec.from_dbc()
     lines = source.read_text().splitlines(keepends=True)
+    offset_s = core_time_offset(float(lines[0].split()[0].strip("()")))
     sensors = commands = 0
     for number, line in enumerate(lines):
         stamp, channel, frame, direction = line.split()
@@ -57,7 +62,7 @@ def _modified_log(source: Path, target: Path, change: str) -> tuple[float, int]:
                 payload = bytes([payload[0] ^ 0xFF]) + payload[1:]
             lines[number] = f"{stamp} {channel} {identifier}#{payload.hex().upper()} R\n"
             target.write_text("".join(lines))
-            return float(stamp.strip("()")), commands
+            return core_time(float(stamp.strip("()")), offset_s), commands
         sensors += 1
     raise AssertionError("the log has too few sensor frames")
 
@@ -100,6 +105,25 @@ def test_a_blf_copy_of_the_log_replays_exactly(demo: DemoRun, config: DaemonConf
             writer.on_message_received(message)
     result = replay_log(blf, config)
     assert result.within_tolerance and result.max_abs_difference_v == 0.0
+
+
+def test_the_demo_log_has_epoch_timestamps_and_replays_after_logconvert(
+        demo: DemoRun, config: DaemonConfig, tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The log shows the day it was recorded; python-can's logconvert log -> blf -> asc -> log
+    keeps it replayable bit for bit (lock-step starts at core time 0, so the converted log's
+    times, relative to its first frame, are the core's)."""
+    first = float(demo.log.read_text().split()[0].strip("()"))
+    assert first > 1.7e9 and first == int(first)  # 2023 or later, the first frame at 0 s
+    current = demo.log
+    for suffix in (".blf", ".asc", ".log"):
+        converted = tmp_path / f"converted{suffix}"
+        logconvert(current, converted, monkeypatch)
+        current = converted
+    result = replay_log(current, config)
+    assert result.within_tolerance and result.max_abs_difference_v == 0.0, (
+        "\n".join(result.report_lines()))
+    assert result.compared_commands == replay_log(demo.log, config).compared_commands
 
 
 def test_one_modified_sensor_frame_is_the_first_divergence(
