@@ -25,7 +25,10 @@ time 0 (lock-step) or within milliseconds of its start (real time). Why the firs
 header: a candump log has no header or comment line that python-can's reader (and so
 ``can.logconvert``) accepts, BLF keeps only the first frame's time (to the millisecond) and ASC
 only a date, so the one thing every format and every conversion keeps is the first frame's
-whole second. A log written before this (timestamps from 0 s) has offset 0.
+whole second. A log written before this (timestamps from 0 s) has offset 0. A conversion whose
+reader starts the log at 0.0 (python-can's ASC reader by default) shifts every time by the first
+frame's core time, 0 or one period in lock-step; the daemon's core uses time differences only,
+so such a log still replays bit for bit (tested).
 """
 
 from __future__ import annotations

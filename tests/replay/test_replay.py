@@ -111,10 +111,13 @@ def test_the_demo_log_has_epoch_timestamps_and_replays_after_logconvert(
         demo: DemoRun, config: DaemonConfig, tmp_path: Path,
         monkeypatch: pytest.MonkeyPatch) -> None:
     """The log shows the day it was recorded; python-can's logconvert log -> blf -> asc -> log
-    keeps it replayable bit for bit (lock-step starts at core time 0, so the converted log's
-    times, relative to its first frame, are the core's)."""
+    keeps it replayable bit for bit. Lock-step starts at core time 0 (or one period, when the
+    first sensor frame is already waiting), and python-can's ASC reader starts the converted
+    log at 0.0: its times are the core's, or shifted by one period, which the core does not
+    notice (it uses time differences only)."""
     first = float(demo.log.read_text().split()[0].strip("()"))
-    assert first > 1.7e9 and first == int(first)  # 2023 or later, the first frame at 0 s
+    assert first > 1.7e9  # 2023 or later
+    assert first - int(first) <= 1.0 / 500 + 1e-6  # the first frame at core time 0 or 2 ms
     current = demo.log
     for suffix in (".blf", ".asc", ".log"):
         converted = tmp_path / f"converted{suffix}"
