@@ -38,6 +38,9 @@ from pneusus_hil.sim.comparison import format_value
 from pneusus_hil.telemetry.demo_wiring import DemoTelemetry
 
 _SHUTDOWN_TIMEOUT_S = 3.0
+_DAEMON_STOP_TIMEOUT_S = 20.0
+"""After a finished run the daemon closes its telemetry (the logger's close waits up to 15 s, and
+the logger runs SCHED_IDLE, so on a busy machine it can take seconds) before SIGKILL."""
 _WATCH_INTERVAL_S = 0.05
 
 
@@ -190,7 +193,7 @@ def _run_pair(daemon_command: list[str], emulator_command: list[str],
                 _stop(emulator)
                 break
             time.sleep(_WATCH_INTERVAL_S)
-        _stop(daemon)
+        _stop(daemon, _SHUTDOWN_TIMEOUT_S if daemon_first else _DAEMON_STOP_TIMEOUT_S)
         outputs = {}
         for name, handle in files.items():
             handle.seek(0)
@@ -205,12 +208,12 @@ def _run_pair(daemon_command: list[str], emulator_command: list[str],
                       outputs["emulator-stderr"]))
 
 
-def _stop(process: subprocess.Popen[str]) -> None:
-    """SIGTERM, then SIGKILL after ``_SHUTDOWN_TIMEOUT_S``."""
+def _stop(process: subprocess.Popen[str], timeout_s: float = _SHUTDOWN_TIMEOUT_S) -> None:
+    """SIGTERM, then SIGKILL after ``timeout_s``."""
     if process.poll() is None:
         process.terminate()
         try:
-            process.wait(timeout=_SHUTDOWN_TIMEOUT_S)
+            process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()

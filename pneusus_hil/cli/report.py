@@ -154,10 +154,14 @@ def _nussbaum_series(recording: Path, time_s: np.ndarray) -> dict[str, np.ndarra
     if entity is None:
         return {}
     times_ns, values = entity.on(PLANT_TIMELINE)
+    if len(times_ns) == 0:
+        return {}
+    # A run of identical rows is recorded as its first and last row: the value at a period is
+    # the last recorded row's at or before it (NaN before the daemon's first row, after its last).
     wanted_ns = np.rint(time_s * 1e9).astype(np.int64)
-    positions = np.searchsorted(times_ns, wanted_ns)
-    positions = np.clip(positions, 0, max(len(times_ns) - 1, 0))
-    found = (len(times_ns) > 0) & (times_ns[positions] == wanted_ns)
+    positions = np.searchsorted(times_ns, wanted_ns, side="right") - 1
+    found = (positions >= 0) & (wanted_ns <= times_ns[-1])
+    positions = np.clip(positions, 0, len(times_ns) - 1)
     zeta = np.where(found, values[positions, 0], np.nan)
     gain = np.where(found, values[positions, 1], np.nan)
     if not np.any(np.isfinite(zeta)):

@@ -13,7 +13,9 @@ Time lines (both ``duration``, SI seconds, stored as integer nanoseconds):
   engaged period the command of plant period 0, so in lock-step both processes put period k at
   exactly the same nanosecond. Daemon rows before the first engagement have no plant time.
 * ``daemon_time``: the daemon's clock (frame time in lock-step, monotonic time in real time),
-  on every daemon row, including INIT/STANDBY before the engagement.
+  on every row of the daemon state and the bus health, including INIT/STANDBY before the
+  engagement (the other daemon plots start at the engagement, on ``plant_time``, which is
+  ``daemon_time`` minus the time of the first engagement).
 
 Entity paths end in the process that logs them (``.../daemon``, ``.../emulator``), so a view
 with origin ``/body_displacement`` overlays the daemon's measurement and bounds with the
@@ -42,8 +44,8 @@ PINK: Color = (227, 119, 194)
 GREY: Color = (127, 127, 127)
 OLIVE: Color = (188, 189, 34)
 CYAN: Color = (23, 190, 207)
-LIGHT: Color = (225, 225, 225)
-"""Light grey: visible on the viewer's dark theme."""
+LIGHT: Color = (150, 150, 150)
+"""Mid grey: visible on the viewer's dark theme and on the web viewer's light one."""
 
 
 @dataclass(frozen=True)
@@ -55,12 +57,17 @@ class Plot:
         columns: the row columns shown, in series order (their names carry the units).
         names: legend names, one per column.
         colors: RGB colours, one per column.
+        held: values that stay put for long stretches (states, counters, adaptations at a
+            bound): drawn as steps, and a run of identical rows is recorded as its first and
+            last row (the value at any period is the last recorded row's at or before it).
+            Every other plot has one row per period.
     """
 
     entity: str
     columns: tuple[str, ...]
     names: tuple[str, ...]
     colors: tuple[Color, ...]
+    held: bool = False
 
     def __post_init__(self) -> None:
         if not len(self.columns) == len(self.names) == len(self.colors):
@@ -145,24 +152,25 @@ DAEMON_LAYOUT = Layout(
              ("requested by the controller [V]", "commanded (safety gate) [V]"),
              (GREY, BLUE)),
         Plot("nussbaum/daemon", ("nussbaum_zeta", "nussbaum_gain"),
-             ("ζ", "N(ζ)"), (PURPLE, GREEN)),
-        Plot("theta/daemon", ("theta",), ("θ",), (BROWN,)),
+             ("ζ", "N(ζ)"), (PURPLE, GREEN), held=True),
+        Plot("theta/daemon", ("theta",), ("θ",), (BROWN,), held=True),
         Plot("estimator/body_velocity/daemon", ("estimated_body_velocity_m_s",),
              ("x2 estimate [m/s]",), (ORANGE,)),
         Plot("estimator/wheel_velocity/daemon", ("estimated_wheel_velocity_m_s",),
              ("x4 estimate [m/s]",), (ORANGE,)),
         Plot("loop_timing/daemon", ("handling_latency_s", "period_jitter_s"),
              ("handling latency [s]", "period jitter [s]"), (BLUE, ORANGE)),
-        Plot("loop_overruns/daemon", ("overrun_count",), ("overruns (cumulative)",), (RED,)),
+        Plot("loop_overruns/daemon", ("overrun_count",), ("loop overruns (cumulative)",),
+             (BLUE,), held=True),
         Plot("bus_health/daemon",
              ("timeout_count", "crc_failure_count", "length_failure_count",
               "repeated_counter_count", "sequence_failure_count", "out_of_range_count",
               "lost_frame_count"),
              ("sensor timeouts", "CRC failures", "length failures", "repeated counters",
               "sequence failures", "out of range", "lost frames"),
-             (RED, ORANGE, BROWN, PURPLE, PINK, OLIVE, CYAN)),
+             (RED, ORANGE, BROWN, PURPLE, PINK, OLIVE, CYAN), held=True),
         Plot("daemon_state/daemon", ("daemon_state",),
-             ("state (0 INIT, 1 STANDBY, 2 ACTIVE, 3 SAFE)",), (LIGHT,)),
+             ("state (0 INIT, 1 STANDBY, 2 ACTIVE, 3 SAFE)",), (BLUE,), held=True),
     ),
 )
 
@@ -209,7 +217,7 @@ EMULATOR_LAYOUT = Layout(
              ("missed_period_count", "invalid_command_count", "unanswered_command_count"),
              ("emulator: periods without a command", "emulator: invalid commands",
               "emulator: unanswered commands"),
-             (GREY, PINK, BROWN)),
+             (GREY, PINK, BROWN), held=True),
     ),
 )
 

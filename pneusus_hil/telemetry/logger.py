@@ -39,8 +39,19 @@ from pneusus_hil.telemetry.stream import StreamSettings
 
 _POLL_S = 0.25
 _MAXIMUM_MERGED_ROWS = 4096
+FILE_BATCH_ROWS = 1024
+"""A file sink sends rows in blocks of at least this many (2 s at 500 Hz), so each plot is
+a few large chunks instead of one per 20-40 ms block: nobody watches a file while it is
+written, and Rerun's column API makes one chunk per ``send_columns`` call. A viewer sink sends
+every block at once (the live view). Not larger: what is held back is sent when the run ends,
+and this process runs SCHED_IDLE, so on a busy machine that last piece of work waits (with
+4,096 rows the daemon needed more than 3 s to stop here)."""
 _VIEWER_CHECK_INTERVAL_S = 1.0
 _STATE_NAMES = {0: "INIT", 1: "STANDBY", 2: "ACTIVE", 3: "SAFE"}
+DAEMON_TIME_ENTITIES = frozenset({"daemon_state/daemon", "bus_health/daemon"})
+"""The daemon plots on the ``daemon_time`` line too, with the rows before the first engagement
+(INIT, STANDBY: no plant time yet): the state and the receive failures. The other plots begin
+with the engagement, on ``plant_time`` only."""
 
 
 def run_logger(sink: SinkSettings, stream: StreamSettings, blocks: Any, results: Any) -> None:
@@ -93,6 +104,21 @@ def seconds_to_durations(times_s: np.ndarray) -> np.ndarray:
         "timedelta64[ns]")
 
 
+def kept_rows(values: np.ndarray) -> np.ndarray:
+    """Which rows of a block of one plot's values to send: all but the interior rows of runs of
+    identical rows (NaN equal to NaN). A run keeps its first and its last row, so a line
+    through the kept rows is the line through all of them, and the value at any period is the
+    last kept row's at or before it."""
+    count = len(values)
+    if count <= 2:
+        return np.ones(count, dtype=bool)
+    same = np.all((values[1:] == values[:-1]) | (np.isnan(values[1:]) & np.isnan(values[:-1])),
+                  axis=1)
+    keep = np.ones(count, dtype=bool)
+    keep[1:-1] = ~(same[:-1] & same[1:])  # equal to the previous row and to the next one
+    return keep
+
+
 def _flip(points: np.ndarray) -> np.ndarray:
     """y up (the drawing) to y down (Rerun's 2D view)."""
     flipped = np.array(points, dtype=np.float32)
@@ -114,7 +140,8 @@ class RecordingWriter:
         self._next_viewer_check_s = 0.0
         self._last_state: int | None = None
         self._plot_columns = [
-            (plot.entity, np.array([self.layout.index(name) for name in plot.columns]))
+            (plot.entity, np.array([self.layout.index(name) for name in plot.columns]),
+             plot.held)
             for plot in self.layout.plots
         ]
         self.recording = rr.RecordingStream(
@@ -123,6 +150,9 @@ class RecordingWriter:
         )
         self.recording.set_log_time_enabled(False)
         self.recording.set_log_tick_enabled(False)
+        self._batch_rows = FILE_BATCH_ROWS if self._is_file else 0
+        self._pending: list[np.ndarray] = []
+        self._pending_rows = 0
         self._road = quarter_car.RoadHistory(stream.rate_hz)
         self._stride = quarter_car.display_stride(stream.rate_hz)
         try:
@@ -178,7 +208,8 @@ class RecordingWriter:
             self.problem = f"the viewer went away after {self.rows_written} rows: {reason}"
 
     def close(self) -> None:
-        """Flush (bounded) and, for a file, write its footer."""
+        """Send the rows held back, flush (bounded) and, for a file, write its footer."""
+        self._send_pending()
         try:
             if self._is_file:
                 self.recording.flush(timeout_sec=10.0)
@@ -192,25 +223,48 @@ class RecordingWriter:
 
     def _send_static(self) -> None:
         for plot in self.layout.plots:
-            self.recording.log(
-                plot.entity,
-                rr.SeriesLines(names=list(plot.names), colors=[list(c) for c in plot.colors]),
-                static=True,
-            )
+            style = rr.SeriesLines(
+                names=list(plot.names), colors=[list(c) for c in plot.colors],
+                interpolation_mode="StepAfter" if plot.held else None)
+            self.recording.log(plot.entity, style, static=True)
         if self.layout.source == "emulator":
             drawing = quarter_car.draw(0.0, 0.0, np.zeros(1), np.zeros(1), 0.0)
-            self.recording.log(f"{QUARTER_CAR_ENTITY}/rest",
-                               rr.LineStrips2D([_flip(drawing.rest_line)], colors=[GREY],
-                                               radii=0.004), static=True)
+            base = QUARTER_CAR_ENTITY
+            log = self.recording.log
+            log(f"{base}/rest", rr.LineStrips2D([_flip(drawing.rest_line)], colors=[GREY],
+                                                radii=0.004), static=True)
+            # The tyre about its centre, moved per frame by a translation (Transform3D); what
+            # changes or is small is logged per frame (a static entry costs a chunk: more).
+            log(f"{base}/wheel", rr.LineStrips2D([_flip(drawing.wheel - drawing.wheel_center)],
+                                                 colors=[LIGHT], radii=0.02), static=True)
         if self.stream.send_blueprint:
             from pneusus_hil.telemetry.blueprint import build_blueprint
 
             self.recording.send_blueprint(build_blueprint())
 
     def write(self, block: np.ndarray) -> None:
-        """Log one block of rows (or count it as lost when the sink is off)."""
+        """Log one block of rows (or count it as lost when the sink is off); a file sink holds
+        blocks back until :data:`FILE_BATCH_ROWS` rows are together (or it closes)."""
         if not self.active:
             return
+        if self._batch_rows:
+            self._pending.append(block)
+            self._pending_rows += len(block)
+            if self._pending_rows >= self._batch_rows:
+                self._send_pending()
+            return
+        self._send(block)
+
+    def _send_pending(self) -> None:
+        if not self._pending:
+            return
+        pending = self._pending
+        block = np.concatenate(pending) if len(pending) > 1 else pending[0]
+        self._pending, self._pending_rows = [], 0
+        if self.active:
+            self._send(block)
+
+    def _send(self, block: np.ndarray) -> None:
         try:
             if self.layout.source == "daemon":
                 self._write_daemon(block)
@@ -222,10 +276,24 @@ class RecordingWriter:
             return
         self.rows_written += len(block)
 
-    def _send_plots(self, block: np.ndarray, indexes: list[rr.TimeColumn]) -> None:
-        for entity, columns in self._plot_columns:
+    def _send_plots(self, block: np.ndarray, times: dict[str, np.ndarray],
+                    only: frozenset[str] | None = None,
+                    extra_times: dict[str, dict[str, np.ndarray]] | None = None) -> None:
+        """One ``send_columns`` per plot (of ``only``, if given); ``times`` maps each time line
+        to the rows' times (s), ``extra_times`` adds time lines for some entities.
+        A run of identical rows of a held plot (:attr:`Plot.held`) is sent as its first and last
+        row (:func:`kept_rows`): counters, states and held adaptations cost two rows instead of
+        one per period."""
+        for entity, columns, held in self._plot_columns:
+            if only is not None and entity not in only:
+                continue
+            entity_times = {**times, **(extra_times or {}).get(entity, {})}
+            values = block[:, columns]
+            keep = kept_rows(values) if held else np.ones(len(values), dtype=bool)
+            indexes = [rr.TimeColumn(name, duration=seconds_to_durations(seconds[keep]))
+                       for name, seconds in entity_times.items()]
             self.recording.send_columns(
-                entity, indexes=indexes, columns=rr.Scalars.columns(scalars=block[:, columns])
+                entity, indexes=indexes, columns=rr.Scalars.columns(scalars=values[keep])
             )
 
     def _write_daemon(self, block: np.ndarray) -> None:
@@ -233,16 +301,15 @@ class RecordingWriter:
         daemon_s = block[:, self.layout.index("daemon_time_s")]
         engaged = np.isfinite(plant_s)
         if engaged.any():
-            rows = block[engaged]
-            self._send_plots(rows, [
-                rr.TimeColumn(PLANT_TIMELINE, duration=seconds_to_durations(plant_s[engaged])),
-                rr.TimeColumn(DAEMON_TIMELINE, duration=seconds_to_durations(daemon_s[engaged])),
-            ])
+            # daemon_time only where it says more than plant_time (= daemon_time - the time of
+            # the first engagement): every chunk of a plot costs its schema in the file.
+            self._send_plots(block[engaged], {PLANT_TIMELINE: plant_s[engaged]},
+                             extra_times={entity: {DAEMON_TIMELINE: daemon_s[engaged]}
+                                          for entity in DAEMON_TIME_ENTITIES})
         if not engaged.all():
             waiting = ~engaged
-            self._send_plots(block[waiting], [
-                rr.TimeColumn(DAEMON_TIMELINE, duration=seconds_to_durations(daemon_s[waiting])),
-            ])
+            self._send_plots(block[waiting], {DAEMON_TIMELINE: daemon_s[waiting]},
+                             only=DAEMON_TIME_ENTITIES)
         self._log_state_changes(block, plant_s, daemon_s)
 
     def _log_state_changes(self, block: np.ndarray, plant_s: np.ndarray,
@@ -265,9 +332,7 @@ class RecordingWriter:
     def _write_emulator(self, block: np.ndarray) -> None:
         layout = self.layout
         time_s = block[:, layout.index("time_s")]
-        self._send_plots(block, [
-            rr.TimeColumn(PLANT_TIMELINE, duration=seconds_to_durations(time_s)),
-        ])
+        self._send_plots(block, {PLANT_TIMELINE: time_s})
         columns = [layout.index(name) for name in (
             "time_s", "body_height_m", "wheel_height_m", "road_height_m", "bellow_pressure_pa")]
         for t_s, body_m, wheel_m, road_m, pressure_pa in block[:, columns]:
@@ -276,6 +341,8 @@ class RecordingWriter:
                 self._draw(float(t_s), float(body_m), float(wheel_m), float(pressure_pa))
 
     def _draw(self, t_s: float, body_m: float, wheel_m: float, pressure_pa: float) -> None:
+        """One frame of the quarter car: the road, the bellow in its pressure's colour, the
+        tyre's vertical offset (its circle is static) and the body box."""
         heights, ages = self._road.arrays(t_s)
         drawing = quarter_car.draw(body_m, wheel_m, heights, ages, pressure_pa)
         recording = self.recording
@@ -283,10 +350,10 @@ class RecordingWriter:
         base = QUARTER_CAR_ENTITY
         recording.log(f"{base}/road", rr.LineStrips2D([_flip(drawing.road)], colors=[GREY],
                                                       radii=0.012))
-        recording.log(f"{base}/wheel", rr.LineStrips2D([_flip(drawing.wheel)], colors=[LIGHT],
-                                                       radii=0.02))
         recording.log(f"{base}/bellow", rr.LineStrips2D(
             [_flip(drawing.bellow)], colors=[drawing.bellow_color], radii=0.015))
+        wheel_y = float(drawing.wheel_center[1])
+        recording.log(f"{base}/wheel", rr.Transform3D(translation=[0.0, -wheel_y, 0.0]))
         recording.log(f"{base}/body", rr.Boxes2D(
             centers=[_flip(drawing.body_center)], half_sizes=[drawing.body_half_size],
             colors=[BLUE], radii=0.01))

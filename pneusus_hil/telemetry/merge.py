@@ -3,8 +3,22 @@
 Each process writes its own part (one file cannot take two writers). The estimator error needs
 the daemon's estimate and the emulator's truth, which live in different processes, so it is
 computed here, once, from both parts on the shared ``plant_time`` line (rows at the same
-nanosecond), and written as a third part. ``rerun rrd merge`` (the CLI of the installed
-rerun-sdk) then joins the parts, blueprint included, into one recording file.
+nanosecond), and written as a third part. ``rerun rrd optimize`` (the CLI of the installed
+rerun-sdk) then joins the parts, blueprint included, into one recording file and compacts its
+chunks (Rerun's object-store profile, chunks up to 2 MiB).
+
+Measured on the 10 s demo at 500 Hz (one run each, this shared 2-core machine): ``rrd merge`` of
+the parts as the logger wrote them before (one ``send_columns`` per 20-40 ms block) gave
+5.27 MB in 2,002 chunks, and ``rerun rrd stats`` warned that it may be unoptimized; compaction
+at the end alone 2.89 MB in 114 chunks (+0.33 s); the file sink sending 4,096-row blocks alone
+2.84 MB in 149 chunks (1.9 times the lower bound, no warning); both 2.79 MB in 114 chunks
+(+0.1 s). Both are kept: blocks make every part small (a daemon or emulator recording that is
+never merged too), and the compaction keeps long runs at the lower bound, which blocks alone
+would not. The blocks are now :data:`~pneusus_hil.telemetry.logger.FILE_BATCH_ROWS` (1,024)
+rows, so the daemon stops in time on a busy machine; with the held plots recorded as runs and
+the lighter quarter car the 10 s demo is 2.09 MB in 110 chunks (the lower bound), the 2 s demo
+0.65 MB: the recording grows by 0.18 MB per simulated second on top of about 0.28 MB that
+every file has once (blueprint, series styles, footer).
 """
 
 from __future__ import annotations
@@ -84,15 +98,17 @@ def write_error_part(path: Path, recording_id: str, times_ns: np.ndarray,
 
 
 def merge_parts(parts: list[Path], output: Path, timeout_s: float = MERGE_TIMEOUT_S) -> str:
-    """``rerun rrd merge PARTS -o OUTPUT``; returns ``""`` or the failure in one line."""
-    command = [sys.executable, "-m", "rerun", "rrd", "merge", *map(str, parts), "-o", str(output)]
+    """``rerun rrd optimize PARTS -o OUTPUT`` (merge and compact); returns ``""`` or the failure
+    in one line."""
+    command = [sys.executable, "-m", "rerun", "rrd", "optimize", *map(str, parts),
+               "-o", str(output)]
     try:
         completed = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
     except (OSError, subprocess.TimeoutExpired) as error:
-        return f"rerun rrd merge failed: {error}"
+        return f"rerun rrd optimize failed: {error}"
     if completed.returncode != 0:
         last = (completed.stderr.strip().splitlines() or ["no output"])[-1]
-        return f"rerun rrd merge failed (exit {completed.returncode}): {last}"
+        return f"rerun rrd optimize failed (exit {completed.returncode}): {last}"
     return ""
 
 

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DISPLAY_RATE_HZ = 30.0
+DISPLAY_RATE_HZ = 25.0
+"""Frames per second of plant time (a film's rate: smooth enough for a drawing, and a sixth less of
+the recording than 30)."""
 DISPLAY_GAIN = 4.0
 """Drawn height per true height (dimensionless)."""
 ROAD_SCROLL_M_S = 1.0
@@ -41,6 +43,7 @@ class Drawing:
         road: (n, 2) road polyline.
         wheel: (m, 2) closed circle polyline of the tyre.
         bellow: (k, 2) zigzag from the wheel centre to the body's bottom.
+        wheel_center: (2,) centre of the tyre.
         body_center: (2,) centre of the body box.
         body_half_size: (2,) half width and half height of the body box.
         rest_line: (2, 2) the body bottom's rest height, for reference.
@@ -50,6 +53,7 @@ class Drawing:
     road: np.ndarray
     wheel: np.ndarray
     bellow: np.ndarray
+    wheel_center: np.ndarray
     body_center: np.ndarray
     body_half_size: np.ndarray
     rest_line: np.ndarray
@@ -57,8 +61,11 @@ class Drawing:
 
 
 _CIRCLE = np.column_stack([
-    np.cos(np.linspace(0.0, 2.0 * math.pi, 33)), np.sin(np.linspace(0.0, 2.0 * math.pi, 33))
+    np.cos(np.linspace(0.0, 2.0 * math.pi, 25)), np.sin(np.linspace(0.0, 2.0 * math.pi, 25))
 ])
+ROAD_POINTS = 24
+"""Points of the drawn road (1.5 m of drawing: one every 6 cm, smooth for the road's
+wavelengths in the drawing, and a fifth of the recording's bytes of 120 points)."""
 
 
 def pressure_color(pressure_pa: float) -> tuple[int, int, int]:
@@ -91,6 +98,7 @@ def draw(body_height_m: float, wheel_height_m: float, road_heights: np.ndarray,
         road=road,
         wheel=wheel,
         bellow=np.column_stack([coil_x, coil_y]),
+        wheel_center=wheel_center,
         body_center=np.array([0.0, body_bottom_y + BODY_HALF_HEIGHT_M]),
         body_half_size=np.array([BODY_HALF_WIDTH_M, BODY_HALF_HEIGHT_M]),
         rest_line=np.array([[-BODY_HALF_WIDTH_M - 0.2, BODY_BOTTOM_AT_REST_M],
@@ -111,7 +119,8 @@ class RoadHistory:
         """Append one sample (plant time in s, road height in m)."""
         self._samples.append((time_s, road_height_m))
 
-    def arrays(self, now_s: float, points: int = 120) -> tuple[np.ndarray, np.ndarray]:
+    def arrays(self, now_s: float,
+               points: int = ROAD_POINTS) -> tuple[np.ndarray, np.ndarray]:
         """Road heights and their ages (s), oldest first, thinned to at most ``points``."""
         samples = np.array(self._samples) if self._samples else np.zeros((1, 2))
         step = max(1, len(samples) // points)

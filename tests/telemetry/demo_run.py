@@ -43,10 +43,11 @@ class DemoRun:
 _cache: dict[str, DemoRun] = {}
 
 
-def run_demo(out_dir: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+def run_demo(out_dir: Path, *extra: str,
+             duration_s: float = DURATION_S) -> subprocess.CompletedProcess[str]:
     """``pneusus-hil demo --duration-s 1 --out OUT EXTRA...`` (output captured)."""
     return subprocess.run(
-        [sys.executable, "-m", "pneusus_hil.cli", "demo", "--duration-s", str(DURATION_S),
+        [sys.executable, "-m", "pneusus_hil.cli", "demo", "--duration-s", str(duration_s),
          "--rate-hz", str(RATE_HZ), "--out", str(out_dir), *extra],
         capture_output=True, text=True, timeout=DEMO_TIMEOUT_S,
     )

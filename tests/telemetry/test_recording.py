@@ -6,8 +6,10 @@ both processes write into one recording, merged into ``OUT/telemetry.rrd``.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,16 +111,25 @@ def test_daemon_has_one_row_per_control_step_aligned_with_the_plant(
     _, measured = scalars["/body_displacement/daemon"].on(PLANT_TIMELINE)
     true_height = csv["body_height_m"]
     assert np.max(np.abs(measured[in_run, 0] - true_height)) <= HALF_HEIGHT_STEP_M
-    _, state = scalars["/daemon_state/daemon"].on(PLANT_TIMELINE)
-    assert np.all(state[in_run, 0] == STATE_ACTIVE)
-    for entity in ("/tracking_error/daemon", "/nussbaum/daemon", "/theta/daemon",
-                   "/loop_timing/daemon", "/bus_health/daemon", "/body_acceleration/daemon",
+    for entity in ("/tracking_error/daemon", "/loop_timing/daemon", "/body_acceleration/daemon",
                    "/estimator/body_velocity/daemon", "/estimator/wheel_velocity/daemon"):
         entity_times, values = scalars[entity].on(PLANT_TIMELINE)
         running = (entity_times >= 0) & (entity_times <= plant_ns[-1])
         np.testing.assert_array_equal(entity_times[running], plant_ns, err_msg=entity)
         finite = values[running][1:]  # the first period has no previous one for the jitter
         assert np.all(np.isfinite(finite)), entity
+    # Held values (adaptation at its bound, counters, the state) are recorded as the first and
+    # last row of each run of identical rows: a few rows, the run's first and last period.
+    for entity in ("/nussbaum/daemon", "/theta/daemon", "/bus_health/daemon",
+                   "/daemon_state/daemon", "/loop_overruns/daemon"):
+        entity_times, values = scalars[entity].on(PLANT_TIMELINE)
+        running = (entity_times >= 0) & (entity_times <= plant_ns[-1])
+        assert set(entity_times[running]) <= set(plant_ns), entity
+        assert entity_times[running][-1] == plant_ns[-1], entity
+        assert running.sum() < len(plant_ns) / 10, entity
+        assert np.all(np.isfinite(values[running])), entity
+    state_times, state = scalars["/daemon_state/daemon"].on(PLANT_TIMELINE)
+    assert np.all(state[(state_times >= 0) & (state_times <= plant_ns[-1]), 0] == STATE_ACTIVE)
 
 
 def test_pre_engagement_rows_are_on_the_daemon_time_line_only(scalars: dict) -> None:
@@ -147,3 +158,36 @@ def test_quarter_car_is_drawn_at_the_display_rate(demo: DemoRun) -> None:
     rows = sum(chunk.num_rows for chunk in RrdReader(str(demo.recording)).stream()
                if chunk.entity_path == "/quarter_car/body" and not chunk.is_static)
     assert 25 <= rows / DURATION_S <= 35, rows
+
+
+BEFORE_BYTES_PER_S = 490_000
+"""The issue's size per simulated second before the chunking work: the 10 s demo's merged
+recording, 4.9 MB (5.27 MB re-measured here at commit f0783d8: 0.53 MB/s; a 2 s demo then was
+0.83 to 1.41 MB, mean 1.07 MB, its chunk count following the logger's timing)."""
+
+
+def test_a_2_s_demo_recording_is_compact_and_verified(demo: DemoRun, tmp_path: Path) -> None:
+    """Per simulated second, the recording grows by at most 60 % of what it did before: the 2 s
+    demo against the session's 1 s demo (same rate and scenario), so the part every file has
+    once (blueprint, series styles, footer: about 0.28 MB) is not counted as per second.
+    ``rerun rrd verify`` passes and ``rerun rrd stats`` finds it optimized."""
+    from tests.telemetry.demo_run import run_demo
+
+    duration_s = 2.0
+    completed = run_demo(tmp_path, duration_s=duration_s)
+    assert completed.returncode == 0, completed.stderr
+    recording = tmp_path / "telemetry.rrd"
+    size, shorter = recording.stat().st_size, demo.recording.stat().st_size
+    per_second = (size - shorter) / (duration_s - DURATION_S)
+    assert 0 < per_second <= 0.60 * BEFORE_BYTES_PER_S, (size, shorter)
+    assert size <= 0.60 * BEFORE_BYTES_PER_S * duration_s + 0.35e6, size  # the once-part bounded
+    rerun = [sys.executable, "-m", "rerun", "rrd"]
+    verify = subprocess.run([*rerun, "verify", str(recording)], capture_output=True, text=True,
+                            timeout=120)
+    assert verify.returncode == 0 and "unoptimized" not in verify.stdout + verify.stderr
+    stats = subprocess.run([*rerun, "stats", str(recording)], capture_output=True, text=True,
+                           timeout=120)
+    assert stats.returncode == 0, stats.stderr
+    assert "Optimization check" in stats.stdout  # the check ran
+    assert "unoptimized" not in stats.stdout + stats.stderr
+    assert re.search(r"excess:\s+0 chunks", stats.stdout), stats.stdout  # lower bound
