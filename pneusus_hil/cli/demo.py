@@ -131,27 +131,76 @@ def run(arguments: argparse.Namespace) -> int:
     if daemon.returncode != 0:
         raise PneususError(f"the daemon failed (exit code {daemon.returncode}): "
                            f"{daemon.last_error_line()}")
-    daemon_out = daemon.stdout
-    sys.stderr.write(emulator.stderr)
-    kpi_path = out_dir / "emulator" / "emulator_kpis.json"
-    kpis = json.loads(kpi_path.read_text())
+    telemetry_lines = telemetry.finish()
+    sys.stderr.write(telemetry.mention_parts(emulator.stderr))
+    kpis = json.loads((out_dir / "emulator" / "emulator_kpis.json").read_text())
     print(
         f"demo: {arguments.controller} on {arguments.scenario}, {rate_hz:g} Hz, "
-        f"{'real time' if realtime else 'lock-step'}, over a loopback CAN bus\n"
+        f"{'real time' if realtime else 'lock-step'}, over a loopback CAN bus; KPIs of the "
+        "true plant states:"
     )
-    width = max(len(key) for key in kpis)
-    for key, value in kpis.items():
-        print(f"{key:<{width}}  {format_value(math.nan if value is None else value)}")
-    print(f"\n{daemon_out.strip()}")
-    print(f"candump log: {log_path}")
-    print(
-        f"results:     {out_dir / 'emulator'}/ "
-        "(emulator_kpis.json, emulator_series.csv, emulator_run.json)"
-    )
-    for line in telemetry.finish():
+    for line in kpi_lines(kpis):
         print(line)
+    print(f"\n{telemetry.mention_parts(daemon.stdout).strip()}")
+    for line in where_lines(out_dir, log_path) + telemetry_lines:
+        print(line)
+    print(f"figures:     pneusus-hil report {out_dir} (the paper's Figs. 3-9 of this run, "
+          "--format png|svg|pdf)")
+    print(f"replay:      pneusus-hil replay {log_path} (the log through a fresh controller)")
     print(f"wall time {time.perf_counter() - started:.2f} s")
     return 0
+
+
+KPI_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("comfort", "RMS body acceleration weighted for how people feel it (ISO 2631-1 Wk; the "
+     "paper's W(s)): lower is better",
+     ("rms_acceleration_iso_wk_m_s2", "rms_acceleration_paper_w_m_s2")),
+    ("tracking", "how far the body moves and whether e1 = x1 - x_d stays in the prescribed "
+     "funnel (violations 0, margin > 0) and settles within rho_inf",
+     ("rms_body_displacement_m", "peak_body_displacement_m", "ppf_violation_samples",
+      "funnel_replans", "ppf_min_margin_m", "settling_time_s")),
+    ("suspension", "rattle space and road holding: |RSD| <= 1 keeps the bellow within its "
+     "travel, |RTF| < 1 keeps the wheel on the road",
+     ("max_abs_rsd", "max_abs_rsd_after_skip", "max_abs_rtf")),
+    ("valve", "effort: RMS command, its total variation (chattering) and the share of the "
+     "time at the limit u_B",
+     ("rms_valve_voltage_v", "total_variation_valve_voltage_v", "saturated_fraction")),
+    ("run", "when the plant diverged (- if it did not) and the span analysed",
+     ("divergence_time_s", "duration_s")),
+)
+"""The demo's KPI table: groups, one line of explanation each, their KPIs in order."""
+
+
+def kpi_lines(kpis: dict[str, float | None]) -> list[str]:
+    """The KPI table by group, each group headed by its one-line explanation; KPIs no group
+    names come last under "other"."""
+    grouped = [key for _, _, keys in KPI_GROUPS for key in keys]
+    others = tuple(key for key in kpis if key not in grouped)
+    groups = [*KPI_GROUPS, *([("other", "", others)] if others else [])]
+    width = max(len(key) for key in kpis)
+    lines: list[str] = []
+    for name, explanation, keys in groups:
+        present = [key for key in keys if key in kpis]
+        if not present:
+            continue
+        lines.append(f"\n{name}: {explanation}" if explanation else f"\n{name}:")
+        for key in present:
+            value = kpis[key]
+            lines.append(f"  {key:<{width}}  {format_value(math.nan if value is None else value)}")
+    return lines
+
+
+def where_lines(out_dir: Path, log_path: Path) -> list[str]:
+    """Where the candump log and the emulator's results are: only files that exist."""
+    lines = []
+    if log_path.is_file():
+        lines.append(f"candump log: {log_path}")
+    results = out_dir / "emulator"
+    names = [name for name in ("emulator_kpis.json", "emulator_series.csv", "emulator_run.json")
+             if (results / name).is_file()]
+    if names:
+        lines.append(f"results:     {results}/ ({', '.join(names)})")
+    return lines
 
 
 @dataclass

@@ -9,6 +9,7 @@ for both, or says in one line why it could not and runs without telemetry.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,11 +98,24 @@ class DemoTelemetry:
 
         result = finish_recording(self.daemon_part, self.emulator_part, self.recording_path,
                                   self.recording_id)
+        if result.path is not None:
+            with contextlib.suppress(OSError):  # empty once the parts are merged
+                self.daemon_part.parent.rmdir()
         if result.path is None:
             parts = " ".join(str(p) for p in (self.daemon_part, self.emulator_part) if p.exists())
             return [f"telemetry:   not merged ({result.problem}); open the parts together: "
                     f"{viewer_executable()} {parts}"]
         return [f"telemetry:   {result.path} (open it with: {viewer_executable()} {result.path})"]
+
+
+    def mention_parts(self, text: str) -> str:
+        """``text`` (a process's report) with each part of the recording that no longer exists
+        (merged into :attr:`recording_path`) named as the recording instead, so the demo prints
+        only paths that exist."""
+        for part in (self.daemon_part, self.emulator_part):
+            if not part.exists():
+                text = text.replace(f"to file {part}", f"to {self.recording_path}")
+        return text
 
 
 def _validate(sink: str, url: str | None, memory_limit: str) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -62,6 +63,29 @@ def test_demo_runs_broker_emulator_and_daemon_as_processes(tmp_path: Path) -> No
     log_lines = (tmp_path / "bus.log").read_text().splitlines()
     assert sum(" 100#" in line for line in log_lines) >= 500  # every sensor frame recorded
     assert sum(" 110#" in line for line in log_lines) >= 500  # and every command
+
+
+PATH = re.compile(r"(?<![\w.])(/[^\s:,()]+)")
+
+
+@pytest.mark.slow
+def test_every_path_the_demo_prints_exists_and_it_says_how_to_get_the_figures(
+        tmp_path_factory: pytest.TempPathFactory) -> None:
+    from tests.telemetry.demo_run import shared_demo
+
+    demo = shared_demo(tmp_path_factory)
+    printed = PATH.findall(demo.stdout + demo.stderr)
+    assert printed, demo.stdout
+    for path in printed:
+        path = path.rstrip("/.")
+        if path.startswith(str(demo.out_dir)) or path.endswith("/rerun"):
+            assert Path(path).exists(), f"printed but missing: {path}"
+    assert f"pneusus-hil report {demo.out_dir}" in demo.stdout
+    assert f"pneusus-hil replay {demo.out_dir / 'bus.log'}" in demo.stdout
+    assert not re.search(r"\d+ overruns", demo.stdout)  # lock-step: step time instead
+    assert "step time p50" in demo.stdout
+    for group in ("comfort:", "tracking:", "suspension:", "valve:", "run:"):
+        assert f"\n{group} " in demo.stdout, group
 
 
 @pytest.mark.slow

@@ -55,9 +55,9 @@ def _plant_ns(csv: dict[str, np.ndarray]) -> np.ndarray:
 def test_the_demo_saves_one_recording_and_says_how_to_open_it(demo: DemoRun) -> None:
     assert demo.recording.is_file()
     assert f"rerun {demo.recording}" in demo.stdout
-    assert not any((demo.out_dir / "telemetry").glob("*.rrd")), "parts are merged and removed"
-    assert "rows to file" in demo.stdout and "none lost" in demo.stdout  # the daemon's line
-    assert "none lost" in demo.stderr  # the emulator's line
+    assert not (demo.out_dir / "telemetry").exists(), "parts are merged and removed"
+    assert f"rows to {demo.recording}, none lost" in demo.stdout  # the daemon's line
+    assert f"rows to {demo.recording}, none lost" in demo.stderr  # the emulator's line
     verify = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify",
                              str(demo.recording)], capture_output=True, text=True, timeout=60)
     assert verify.returncode == 0, verify.stderr
