@@ -126,8 +126,14 @@ def test_daemon_has_one_row_per_control_step_aligned_with_the_plant(
         running = (entity_times >= 0) & (entity_times <= plant_ns[-1])
         assert set(entity_times[running]) <= set(plant_ns), entity
         assert entity_times[running][-1] == plant_ns[-1], entity
-        assert running.sum() < len(plant_ns) / 10, entity
         assert np.all(np.isfinite(values[running])), entity
+        if entity == "/loop_overruns/daemon":
+            # In lock-step a period whose handling took longer than a period of wall time still
+            # counts (how often depends on the machine's load): each increase is a new run.
+            increases = values[running][-1, 0] - values[running][0, 0]
+            assert running.sum() <= 2 * (increases + 1), entity
+        else:
+            assert running.sum() < len(plant_ns) / 10, entity
     state_times, state = scalars["/daemon_state/daemon"].on(PLANT_TIMELINE)
     assert np.all(state[(state_times >= 0) & (state_times <= plant_ns[-1]), 0] == STATE_ACTIVE)
 
