@@ -1,7 +1,8 @@
 """``pneusus-hil demo``: the embedded default. Broker, emulator and daemon as separate processes.
 
 Starts the loopback CAN broker (127.0.0.1 only, no root), the plant emulator and the controller
-daemon as two further processes, runs the paper scenario (lock-step by default, ``--realtime``
+daemon as two further processes, runs the paper scenario (lock-step by default,
+``--timing realtime``
 for wall-clock pacing), then prints the KPI table of the true plant states and where the
 candump log and the results are. Telemetry (``--telemetry``, default ``file``): both processes
 log into one Rerun recording (same recording id, the daemon sends the blueprint), saved as
@@ -20,33 +21,58 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pneusus_hil.can.loopback import LoopbackBroker
-from pneusus_hil.cli.options import check_output_directory, parse_duration_s, parse_rate_hz
+from pneusus_hil.cli.options import (
+    SCENARIO_HELP,
+    add_timing_option,
+    check_output_directory,
+    choices_epilog,
+    controllers_section,
+    parse_duration_s,
+    parse_rate_hz,
+    parse_timing,
+    scenarios_section,
+    sinks_section,
+    timing_section,
+)
 from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.sim.comparison import format_value
 from pneusus_hil.telemetry.demo_wiring import DemoTelemetry
 
 _SHUTDOWN_TIMEOUT_S = 3.0
+_DAEMON_STOP_TIMEOUT_S = 20.0
+"""After a finished run the daemon closes its telemetry (the logger's close waits up to 15 s, and
+the logger runs SCHED_IDLE, so on a busy machine it can take seconds) before SIGKILL."""
 _WATCH_INTERVAL_S = 0.05
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``demo`` parser."""
     parser = subparsers.add_parser(
-        "demo", help="closed loop over a loopback CAN bus: emulator and daemon as processes"
+        "demo", help="closed loop over a loopback CAN bus: emulator and daemon as processes",
+        description="The whole HIL loop on this machine, no root and no CAN hardware: a "
+        "loopback CAN broker on 127.0.0.1, the plant emulator (pneusus-emulator) and the "
+        "controller daemon (pneusus-hil run) as separate processes exchanging real CAN frames. "
+        "It prints the KPIs of the true plant states by group, the daemon's summary, and where "
+        "the candump log, the results and the Rerun recording are; `pneusus-hil report OUT` "
+        "then draws the paper's figures and `pneusus-hil replay OUT/bus.log` replays the log.",
+        epilog=choices_epilog(controllers_section(), scenarios_section(), timing_section(),
+                              sinks_section()),
     )
-    parser.add_argument(
-        "--scenario", default="paper", help="scenario name or TOML (default: paper)"
-    )
-    parser.add_argument("--controller", default="proposed", help="controller (default: proposed)")
-    parser.add_argument("--rate-hz", default="500", help="control rate in Hz (default: 500)")
-    parser.add_argument("--duration-s", default=None, help="simulated time (default: scenario's)")
-    parser.add_argument("--realtime", action="store_true", help="wall-clock pacing")
+    parser.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
+    parser.add_argument("--controller", default="proposed",
+                        help="controller, see the list below (default: proposed)")
+    parser.add_argument("--rate-hz", default="500",
+                        help="control rate in Hz: 200, 500 or 1000 (default: 500)")
+    parser.add_argument("--duration-s", default=None,
+                        help="simulated time in s (default: the scenario's)")
+    add_timing_option(parser, "lockstep", deprecated={"--realtime": "realtime"})
     parser.add_argument("--out", default="out/demo", help="output directory (default: out/demo)")
     parser.add_argument("--telemetry", default="file",
-                        help="Rerun telemetry: file (OUT/telemetry.rrd), url, spawn or off "
-                        "(default: file)")
+                        help="Rerun telemetry sink: off, file (OUT/telemetry.rrd), url or spawn, "
+                        "see below (default: file)")
     parser.add_argument("--telemetry-url", default=None,
-                        help="--telemetry url: a running viewer, rerun+http://HOST:PORT/proxy")
+                        help="--telemetry url: a running viewer, rerun+http://HOST:PORT/proxy "
+                        "(default: none)")
     parser.add_argument("--telemetry-memory-limit", default="1GB",
                         help="--telemetry spawn: memory limit of the viewer (default: 1GB)")
     parser.set_defaults(func=run)
@@ -56,6 +82,7 @@ def run(arguments: argparse.Namespace) -> int:
     """Run the demo; returns the exit code."""
     from pneusus_hil.control.registry import CONTROLLER_NAMES
 
+    realtime = parse_timing(arguments.timing) == "realtime"
     rate_hz = parse_rate_hz(arguments.rate_hz)
     if rate_hz not in (200.0, 500.0, 1000.0):
         raise ConfigError("--rate-hz", arguments.rate_hz, "allowed: 200, 500, 1000")
@@ -82,17 +109,17 @@ def run(arguments: argparse.Namespace) -> int:
         emulator_command = [
             sys.executable, "-m", "pneusus_hil.cli.emulator",
             "--scenario", arguments.scenario, "--rate-hz", str(rate_hz),
-            "--mode", "realtime" if arguments.realtime else "lockstep",
+            "--timing", "realtime" if realtime else "lockstep",
             "--interface", "loopback", "--channel", "127.0.0.1", "--port", str(broker.port),
             "--out", str(out_dir / "emulator"),
         ]  # fmt: skip
         if duration_s is not None:
             emulator_command += ["--duration-s", str(duration_s)]
         emulator_command += telemetry.emulator_arguments()
-        daemon_command = (
-            [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config_path)]
-            + ([] if arguments.realtime else ["--lockstep"]) + telemetry.daemon_arguments()
-        )
+        daemon_command = [
+            sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config_path),
+            "--timing", "realtime" if realtime else "lockstep", *telemetry.daemon_arguments(),
+        ]
         daemon, emulator = _run_pair(daemon_command, emulator_command, out_dir)
     if daemon.failed_first:
         print(f"pneusus-hil: error: the daemon stopped during the run (exit code "
@@ -105,27 +132,76 @@ def run(arguments: argparse.Namespace) -> int:
     if daemon.returncode != 0:
         raise PneususError(f"the daemon failed (exit code {daemon.returncode}): "
                            f"{daemon.last_error_line()}")
-    daemon_out = daemon.stdout
-    sys.stderr.write(emulator.stderr)
-    kpi_path = out_dir / "emulator" / "emulator_kpis.json"
-    kpis = json.loads(kpi_path.read_text())
+    telemetry_lines = telemetry.finish()
+    sys.stderr.write(telemetry.mention_parts(emulator.stderr))
+    kpis = json.loads((out_dir / "emulator" / "emulator_kpis.json").read_text())
     print(
         f"demo: {arguments.controller} on {arguments.scenario}, {rate_hz:g} Hz, "
-        f"{'real time' if arguments.realtime else 'lock-step'}, over a loopback CAN bus\n"
+        f"{'real time' if realtime else 'lock-step'}, over a loopback CAN bus; KPIs of the "
+        "true plant states:"
     )
-    width = max(len(key) for key in kpis)
-    for key, value in kpis.items():
-        print(f"{key:<{width}}  {format_value(math.nan if value is None else value)}")
-    print(f"\n{daemon_out.strip()}")
-    print(f"candump log: {log_path}")
-    print(
-        f"results:     {out_dir / 'emulator'}/ "
-        "(emulator_kpis.json, emulator_series.csv, emulator_run.json)"
-    )
-    for line in telemetry.finish():
+    for line in kpi_lines(kpis):
         print(line)
+    print(f"\n{telemetry.mention_parts(daemon.stdout).strip()}")
+    for line in where_lines(out_dir, log_path) + telemetry_lines:
+        print(line)
+    print(f"figures:     pneusus-hil report {out_dir} (the paper's Figs. 3-9 of this run, "
+          "--format png|svg|pdf)")
+    print(f"replay:      pneusus-hil replay {log_path} (the log through a fresh controller)")
     print(f"wall time {time.perf_counter() - started:.2f} s")
     return 0
+
+
+KPI_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("comfort", "RMS body acceleration weighted for how people feel it (ISO 2631-1 Wk; the "
+     "paper's W(s)): lower is better",
+     ("rms_acceleration_iso_wk_m_s2", "rms_acceleration_paper_w_m_s2")),
+    ("tracking", "how far the body moves and whether e1 = x1 - x_d stays in the prescribed "
+     "funnel (violations 0, margin > 0) and settles within rho_inf",
+     ("rms_body_displacement_m", "peak_body_displacement_m", "ppf_violation_samples",
+      "funnel_replans", "ppf_min_margin_m", "settling_time_s")),
+    ("suspension", "rattle space and road holding: |RSD| <= 1 keeps the bellow within its "
+     "travel, |RTF| < 1 keeps the wheel on the road",
+     ("max_abs_rsd", "max_abs_rsd_after_skip", "max_abs_rtf")),
+    ("valve", "effort: RMS command, its total variation (chattering) and the share of the "
+     "time at the limit u_B",
+     ("rms_valve_voltage_v", "total_variation_valve_voltage_v", "saturated_fraction")),
+    ("run", "when the plant diverged (- if it did not) and the span analysed",
+     ("divergence_time_s", "duration_s")),
+)
+"""The demo's KPI table: groups, one line of explanation each, their KPIs in order."""
+
+
+def kpi_lines(kpis: dict[str, float | None]) -> list[str]:
+    """The KPI table by group, each group headed by its one-line explanation; KPIs no group
+    names come last under "other"."""
+    grouped = [key for _, _, keys in KPI_GROUPS for key in keys]
+    others = tuple(key for key in kpis if key not in grouped)
+    groups = [*KPI_GROUPS, *([("other", "", others)] if others else [])]
+    width = max(len(key) for key in kpis)
+    lines: list[str] = []
+    for name, explanation, keys in groups:
+        present = [key for key in keys if key in kpis]
+        if not present:
+            continue
+        lines.append(f"\n{name}: {explanation}" if explanation else f"\n{name}:")
+        for key in present:
+            value = kpis[key]
+            lines.append(f"  {key:<{width}}  {format_value(math.nan if value is None else value)}")
+    return lines
+
+
+def where_lines(out_dir: Path, log_path: Path) -> list[str]:
+    """Where the candump log and the emulator's results are: only files that exist."""
+    lines = []
+    if log_path.is_file():
+        lines.append(f"candump log: {log_path}")
+    results = out_dir / "emulator"
+    names = [name for name in ("emulator_kpis.json", "emulator_series.csv", "emulator_run.json")
+             if (results / name).is_file()]
+    if names:
+        lines.append(f"results:     {results}/ ({', '.join(names)})")
+    return lines
 
 
 @dataclass
@@ -167,7 +243,7 @@ def _run_pair(daemon_command: list[str], emulator_command: list[str],
                 _stop(emulator)
                 break
             time.sleep(_WATCH_INTERVAL_S)
-        _stop(daemon)
+        _stop(daemon, _SHUTDOWN_TIMEOUT_S if daemon_first else _DAEMON_STOP_TIMEOUT_S)
         outputs = {}
         for name, handle in files.items():
             handle.seek(0)
@@ -182,12 +258,12 @@ def _run_pair(daemon_command: list[str], emulator_command: list[str],
                       outputs["emulator-stderr"]))
 
 
-def _stop(process: subprocess.Popen[str]) -> None:
-    """SIGTERM, then SIGKILL after ``_SHUTDOWN_TIMEOUT_S``."""
+def _stop(process: subprocess.Popen[str], timeout_s: float = _SHUTDOWN_TIMEOUT_S) -> None:
+    """SIGTERM, then SIGKILL after ``timeout_s``."""
     if process.poll() is None:
         process.terminate()
         try:
-            process.wait(timeout=_SHUTDOWN_TIMEOUT_S)
+            process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
