@@ -2,11 +2,10 @@
 
 Starts the loopback CAN broker (127.0.0.1 only, no root), the plant emulator and the controller
 daemon as two further processes, runs the paper scenario (lock-step by default,
-``--timing realtime``
-for wall-clock pacing), then prints the KPI table of the true plant states and where the
-candump log and the results are. Telemetry (``--telemetry``, default ``file``): both processes
-log into one Rerun recording (same recording id, the daemon sends the blueprint), saved as
-``OUT/telemetry.rrd``; the demo prints how to open it.
+``--timing realtime`` for wall-clock pacing), then prints the KPI table of the true plant
+states and where the candump log and the results are. Telemetry (``--telemetry``, default
+``file``): both processes log into one Rerun recording (same recording id, the daemon sends
+the blueprint), saved as ``OUT/telemetry.rrd``; the demo prints how to open it.
 """
 
 from __future__ import annotations
