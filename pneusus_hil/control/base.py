@@ -4,12 +4,36 @@ A controller is a small stateful object: ``reset()`` puts it back to its initial
 ``step(t_s, measurement)`` advances it by one control period. It never reads a clock, sleeps,
 logs or touches a bus; time since engagement is passed in. The same object runs offline and in
 the daemon.
+
+Two ways to (re)start a controller:
+
+* ``reset()``: the initial state of the design, for a run that starts from the scenario's
+  initial state (the offline loop; the paper table).
+* ``reset(initial_measurement, initial_command_v, command_rate_limit_v_s)``: a **bumpless**
+  (warm) start, for an engagement on a plant that is already moving: the daemon's first
+  engagement, SAFE -> STANDBY -> ACTIVE, a controller switch. The controller starts from the
+  measured state and from what it knew before, each block as its module says: command filters
+  restart on the present virtual controls, a funnel continues its plan and widens around the
+  present error if needed, the adaptive parameters (theta, zeta) are kept while they are valid,
+  a road-following reference restarts on the present wheel height, compensating signals
+  restart at zero. Its command continues from ``initial_command_v``, the valve voltage last
+  applied: the first command lies within one rate-limited step (``command_rate_limit_v_s``
+  times the period) of it, and while the law's command is further away the command moves
+  towards it by that step per period (:class:`CommandTransfer`), so the safety gate's rate
+  limiter never has to cut a command and the controller's view of its command is the applied
+  one. With the measured state equal to the scenario's initial state, the voltage 0 V and the
+  law's first command within one step of it, a bumpless start is exactly ``reset()``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
+
+DEFAULT_COMMAND_RATE_LIMIT_V_S = 5000.0
+"""The rate limit a bumpless start keeps to when the caller names none: the daemon's safety
+gate default (``pneusus_hil.daemon.safety_gate``), V/s."""
 
 
 @dataclass(frozen=True)
@@ -71,8 +95,18 @@ class Controller(Protocol):
     funnel_touches: int
     funnel_replans: int
 
-    def reset(self) -> None:
-        """Return to the initial state (time since engagement restarts at zero)."""
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
+        """Restart; the time since engagement restarts at zero.
+
+        Without ``initial_measurement``: the design's initial state. With it: a bumpless start
+        from the measured state, the command continuing from ``initial_command_v`` (V, the
+        voltage last applied) at most ``command_rate_limit_v_s`` (V/s) times the period per
+        step (module docstring)."""
         ...
 
     def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
@@ -124,6 +158,58 @@ class GuardedStep:
             return self._step(t_s, measurement)
         except (ArithmeticError, ValueError):
             return diverged_output(self.signal_names)
+
+
+class CommandTransfer:
+    """The command of a bumpless start: it continues from the voltage last applied.
+
+    After :meth:`start` the command moves from that voltage towards the law's command by at
+    most ``step_v`` per period; the first period in which the law's command is within reach
+    ends the transfer, and from then on the law's command passes unchanged. Without a start
+    (or after :meth:`stop`) it never changes a command. At the gate's rate limit (500 Hz:
+    10 V per period) a law that starts within one step of the applied voltage is never
+    touched, so a start at rest with 0 V applied is exactly the law.
+    """
+
+    def __init__(self) -> None:
+        self.active = False
+        self.command_v = 0.0
+        self.step_v = math.inf
+
+    def start(self, command_v: float, rate_limit_v_s: float, period_s: float) -> None:
+        """Continue from ``command_v`` (V) at ``rate_limit_v_s`` (V/s) per ``period_s`` (s)."""
+        if not (math.isfinite(command_v) and rate_limit_v_s > 0.0 and period_s > 0.0):
+            raise ValueError(
+                "a bumpless start needs a finite command and a positive rate limit and period, "
+                f"not {command_v!r} V, {rate_limit_v_s!r} V/s, {period_s!r} s"
+            )
+        self.command_v = command_v
+        self.step_v = rate_limit_v_s * period_s
+        self.active = True
+
+    def stop(self) -> None:
+        """No transfer: commands pass unchanged (a plain reset)."""
+        self.active = False
+        self.command_v = 0.0
+        self.step_v = math.inf
+
+    def apply(self, law_v: float) -> float:
+        """The command to send for the law's command ``law_v`` (V)."""
+        if not self.active:
+            return law_v
+        low, high = self.command_v - self.step_v, self.command_v + self.step_v
+        command_v = min(max(law_v, low), high)
+        if command_v == law_v:
+            self.active = False
+        self.command_v = command_v
+        return command_v
+
+
+def adaptive_value_or(value: float, initial: float, low: float = -math.inf,
+                      high: float = math.inf) -> float:
+    """An adaptive parameter kept over a bumpless start while it is valid (finite and within
+    [low, high]), else its initial value."""
+    return value if math.isfinite(value) and low <= value <= high else initial
 
 
 def keep_pressure_in_band(voltage_v: float, pressure_pa: float, limit_pa: float) -> float:

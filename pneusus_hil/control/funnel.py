@@ -44,6 +44,15 @@ Modes (:class:`FunnelSettings`):
   re-plans) makes z1 and varsigma jump at every re-plan; with 0.9 the road-ready controller
   chattered on the 8 cm x 10 m bump at 5 m/s (200 Hz: a re-plan every 20 ms, valve total
   variation 1,002 V, Wk +4.9 % against passive; with 0.97: 152 V, -50.9 %).
+
+Bumpless start (:meth:`PpfFrontEnd.warm_start`, a controller's ``reset(initial_measurement,
+...)``): instead of the designed funnel from rho_0 the plan continues from the rho it had at the
+controller's last step, rebased to the new time origin, and decays from there at phi; at the
+first update, in either mode, a present error beyond ``trigger_fraction`` of that bound widens
+it exactly as a re-plan would (e1 at ``restart_fraction`` of the new bound), without counting a
+re-plan. So after a SAFE episode or a controller switch the funnel is the one the controller
+was holding, around the present error, not a fresh 58 mm transient; before any step the plan is
+the designed one, so a first engagement at the scenario's initial state is the designed funnel.
 """
 
 from __future__ import annotations
@@ -166,6 +175,17 @@ class PpfFrontEnd:
         self.funnel_touches = 0
         self.funnel_replans = 0
         self.saturated_against_s = 0.0
+        self._fit_pending = False
+
+    def warm_start(self, last_t_s: float) -> None:
+        """Bumpless start (module docstring): the plan continues from rho(``last_t_s``), the
+        time in s of the controller's last step in its previous engagement, rebased to t = 0;
+        the first :meth:`update` widens it around the present error if needed. Counts and
+        the saturation timer restart at zero."""
+        rho = self.rho_m(last_t_s) if math.isfinite(last_t_s) else self.performance.rho_0_m
+        self.reset()
+        self.plan_rho_0_m = max(rho, self.performance.rho_inf_m * (1.0 + 1e-9))
+        self._fit_pending = True
 
     # --- the current plan ------------------------------------------------------------------
     def rho_m(self, t_s: float) -> float:
@@ -210,8 +230,13 @@ class PpfFrontEnd:
 
     # --- per-step state updates ------------------------------------------------------------
     def update(self, t_s: float, error_m: float) -> FunnelPoint:
-        """Re-plan if needed (replanning mode), then evaluate and count a touch."""
-        if self.replanning:
+        """Re-plan if needed (replanning mode; after a warm start the first update fits the
+        plan around the error in either mode), then evaluate and count a touch."""
+        if self._fit_pending:
+            self._fit_pending = False
+            if self._at_edge(t_s, error_m):
+                self._widen(t_s, error_m)
+        elif self.replanning:
             self._replan_if_needed(t_s, error_m)
         point = self.evaluate(t_s, error_m)
         self.funnel_touches += point.touched
@@ -231,17 +256,25 @@ class PpfFrontEnd:
         else:
             self.saturated_against_s = 0.0
 
-    def _replan_if_needed(self, t_s: float, error_m: float) -> None:
+    def _at_edge(self, t_s: float, error_m: float) -> bool:
+        p = self.performance
+        kappa = p.kappa_upper if error_m >= 0.0 else p.kappa_lower
+        return abs(error_m) >= self.settings.trigger_fraction * kappa * self.rho_m(t_s)
+
+    def _widen(self, t_s: float, error_m: float) -> None:
+        """A new plan from now with e1 at the restart fraction of its bound (never narrower
+        than the current rho, never wider than the widest funnel)."""
         p = self.performance
         s = self.settings
-        rho = self.rho_m(t_s)
         kappa = p.kappa_upper if error_m >= 0.0 else p.kappa_lower
-        at_edge = abs(error_m) >= s.trigger_fraction * kappa * rho
-        saturated = self.saturated_against_s >= s.saturation_time_s - 1e-12
-        if not (at_edge or saturated):
-            return
         wanted = min(abs(error_m) / (s.restart_fraction * kappa), s.maximum_rho_0_m)
-        self.plan_rho_0_m = max(wanted, rho, p.rho_inf_m * (1.0 + 1e-9))
+        self.plan_rho_0_m = max(wanted, self.rho_m(t_s), p.rho_inf_m * (1.0 + 1e-9))
         self.plan_start_s = t_s
-        self.funnel_replans += 1
         self.saturated_against_s = 0.0
+
+    def _replan_if_needed(self, t_s: float, error_m: float) -> None:
+        saturated = self.saturated_against_s >= self.settings.saturation_time_s - 1e-12
+        if not (self._at_edge(t_s, error_m) or saturated):
+            return
+        self._widen(t_s, error_m)
+        self.funnel_replans += 1

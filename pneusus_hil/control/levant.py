@@ -17,6 +17,11 @@ Two discretisations are provided:
   resolved exactly, so the output does not chatter by R2 dt every step.
 * ``explicit``: forward Euler, as a literal transcription would do; kept for the paper-literal
   controller variant, where it produces the chattering the paper's continuous analysis hides.
+
+A filter starts on its first input (x_c = a, no lag). After :meth:`reset` it starts with zero
+derivative; after :meth:`warm_reset` (a controller's bumpless start) with the derivative it had
+when it last ran, in both the output and the integral state L2, as a filter that had kept
+tracking an input moving at that rate.
 """
 
 from __future__ import annotations
@@ -41,10 +46,7 @@ class LevantDifferentiator:
         self.r2 = r2
         self.period_s = period_s
         self.implicit = implicit
-        self.value = 0.0
-        self.derivative = 0.0
-        self._integral_state = 0.0
-        self._initialised = False
+        self.reset()
 
     def reset(self) -> None:
         """Forget the state; the next step starts on its input with zero derivative."""
@@ -52,13 +54,23 @@ class LevantDifferentiator:
         self.derivative = 0.0
         self._integral_state = 0.0
         self._initialised = False
+        self._start_derivative = 0.0
+
+    def warm_reset(self) -> None:
+        """Bumpless start: the next step starts on its input, as after :meth:`reset`, but with
+        the derivative the filter had (0 if it never ran or the derivative is not finite): the
+        rate at which its input was moving when the controller last ran."""
+        kept = self.derivative if self._initialised else 0.0
+        self.reset()
+        self._start_derivative = kept if math.isfinite(kept) else 0.0
 
     def step(self, command: float) -> tuple[float, float]:
         """Filter one new input sample; return (x_c, x_c') in the input's units and per s."""
         if not self._initialised:
             self.value = command
-            self.derivative = 0.0
-            self._integral_state = 0.0
+            self.derivative = self._start_derivative
+            self._integral_state = self._start_derivative
+            self._start_derivative = 0.0
             self._initialised = True
             return self.value, self.derivative
         if self.implicit:

@@ -25,7 +25,11 @@ period; the jerk neglects the slow change of the cut-off.
 
 A reference is stepped once per control period with the time since engagement and the measured
 wheel height and velocity; it returns a :class:`ReferenceSample`, and is told after the step
-whether the command saturated. Controllers that take derivatives of closed-form virtual controls
+whether the command saturated. On a bumpless start of its controller (:meth:`Reference.
+warm_reset`) the road-following filter restarts on the present wheel height with zero rate, as
+after a reset, but keeps its valve-demand estimate (and so its scheduled cut-off): that is what
+it learned of the road, and it stays valid over a SAFE episode or a controller switch.
+Controllers that take derivatives of closed-form virtual controls
 along the dynamics extrapolate the sample in time (:meth:`ReferenceSample.at`), exact up to the
 jerk.
 """
@@ -129,6 +133,10 @@ class Reference(Protocol):
         """Forget the state; the next step starts afresh."""
         ...
 
+    def warm_reset(self) -> None:
+        """Bumpless start: the next step starts afresh, learned settings are kept."""
+        ...
+
     def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
         """x_d at ``t_s`` (time since engagement, s) from the measured wheel height/velocity."""
         ...
@@ -145,6 +153,9 @@ class ConstantReference:
         self.sample = ReferenceSample(height_m)
 
     def reset(self) -> None:
+        """Stateless."""
+
+    def warm_reset(self) -> None:
         """Stateless."""
 
     def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
@@ -165,6 +176,9 @@ class SineReference:
 
     def reset(self) -> None:
         """Stateless."""
+
+    def warm_reset(self) -> None:
+        """Stateless (the time since engagement restarts, so does the sine)."""
 
     def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
         """The sine and its exact derivatives at ``t_s``."""
@@ -264,12 +278,17 @@ class RoadFollowingReference:
 
     def reset(self) -> None:
         """Forget the state; the next step starts on the measured wheel height."""
+        self.warm_reset()
+        self.demand = 0.0
+        self._index = 0
+
+    def warm_reset(self) -> None:
+        """The next step starts on the measured wheel height with zero rate; the valve-demand
+        estimate and the cut-off it schedules are kept."""
         self._height_m = 0.0
         self._velocity_m_s = 0.0
         self._initialised = False
         self._held_input_m = 0.0
-        self.demand = 0.0
-        self._index = 0
 
     def observe_command(self, saturated: bool) -> None:
         """Update the valve-demand estimate (fraction of periods at the bound, low-passed)."""
