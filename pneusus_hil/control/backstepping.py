@@ -21,6 +21,13 @@ feed-forwards contain x_d'' (in d alpha1/dt) and x_d''' (in d alpha2/dt).
   (CONTROL_NOTES change 2). The magnitude limit acts on the feedback part only, so the body
   may move with the reference. The funnel re-plans by default instead of breaking (a departure
   from the paper, see :mod:`pneusus_hil.control.funnel`; ``funnel.mode = "paper"`` restores it).
+
+Bumpless start (``reset(initial_measurement, initial_command_v, command_rate_limit_v_s)``,
+:mod:`pneusus_hil.control.base`): the laws are static in the state, so there is nothing to
+align but the reference (restarted on the present wheel height, demand estimate kept), PPF's
+funnel (its plan continued from the last step and widened around the present error,
+:meth:`~pneusus_hil.control.funnel.PpfFrontEnd.warm_start`) and the command, which continues
+from the voltage last applied (:class:`~pneusus_hil.control.base.CommandTransfer`).
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ from __future__ import annotations
 import math
 
 from pneusus_hil.control.base import (
+    DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    CommandTransfer,
     ControlOutput,
     GuardedStep,
     Measurement,
@@ -67,10 +76,22 @@ class Backstepping(GuardedStep):
         )
         self._sample = ReferenceSample(parameters.desired_height_m)
         self._sample_time_s = 0.0
+        self.transfer = CommandTransfer()
 
-    def reset(self) -> None:
-        """The reference restarts; the law itself is stateless."""
-        self.reference.reset()
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
+        """The reference restarts; the law itself is stateless. With a measurement: the
+        bumpless start of the module docstring."""
+        if initial_measurement is None:
+            self.reference.reset()
+            self.transfer.stop()
+        else:
+            self.reference.warm_reset()
+            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
         self._sample = ReferenceSample(self.parameters.desired_height_m)
         self._sample_time_s = 0.0
 
@@ -139,11 +160,11 @@ class Backstepping(GuardedStep):
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         self.observe_command(voltage, x1, x2)
         return ControlOutput(
-            keep_pressure_in_band(
+            self.transfer.apply(keep_pressure_in_band(
                 saturate(voltage, p.saturation_bound_v),
                 measurement.bellow_pressure_pa,
                 model.bellow_pressure_limit_pa,
-            ),
+            )),
             {
                 **funnel,
                 "virtual_velocity_m_s": alpha1,
@@ -164,10 +185,20 @@ class PpfBackstepping(Backstepping):
         super().__init__(parameters, period_s)
         self.front_end = PpfFrontEnd(parameters.performance, parameters.funnel, period_s)
 
-    def reset(self) -> None:
-        """Reference and funnel back to their designed start; counts to zero."""
-        super().reset()
-        self.front_end.reset()
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
+        """Reference and funnel back to their designed start; counts to zero. With a
+        measurement: the funnel continues from the last step's plan (module docstring)."""
+        last_t_s = self._sample_time_s
+        super().reset(initial_measurement, initial_command_v, command_rate_limit_v_s)
+        if initial_measurement is None:
+            self.front_end.reset()
+        else:
+            self.front_end.warm_start(last_t_s)
 
     @property
     def funnel_touches(self) -> int:  # type: ignore[override]

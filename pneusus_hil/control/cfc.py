@@ -16,6 +16,15 @@ filter, which only shapes the feedback part; with the paper's constant x_d both 
 (an earlier docstring wrote alpha1 = x_d - k1 e1, which adds metres to m/s). The compensating
 signals also absorb the magnitude limit on the feedback part of x2c (CONTROL_NOTES change 3).
 Forward Euler on omega.
+
+Bumpless start (``reset(initial_measurement, initial_command_v, command_rate_limit_v_s)``,
+:mod:`pneusus_hil.control.base`): both filters restart on their present inputs with the
+derivatives they had (:meth:`~pneusus_hil.control.levant.LevantDifferentiator.warm_reset`), the
+compensating signals restart at zero (a filter on its input has no lag to compensate, and a
+non-zero omega would shift the compensated errors z1, z2 and with them the body for as long as
+it takes to decay), the reference restarts on the present wheel height with its demand
+estimate kept, and the command continues from the voltage last applied
+(:class:`~pneusus_hil.control.base.CommandTransfer`).
 """
 
 from __future__ import annotations
@@ -23,6 +32,8 @@ from __future__ import annotations
 import math
 
 from pneusus_hil.control.base import (
+    DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    CommandTransfer,
     ControlOutput,
     GuardedStep,
     Measurement,
@@ -67,12 +78,26 @@ class CommandFilteredController(GuardedStep):
         )
         self.compensation_1_m = 0.0
         self.compensation_2_m_s = 0.0
+        self.transfer = CommandTransfer()
 
-    def reset(self) -> None:
-        """Filters and reference restart on their next input; compensating signals to zero."""
-        self.reference.reset()
-        self.velocity_filter.reset()
-        self.x5_filter.reset()
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
+        """Filters and reference restart on their next input; compensating signals to zero.
+        With a measurement: the bumpless start of the module docstring."""
+        if initial_measurement is None:
+            self.reference.reset()
+            self.velocity_filter.reset()
+            self.x5_filter.reset()
+            self.transfer.stop()
+        else:
+            self.reference.warm_reset()
+            self.velocity_filter.warm_reset()
+            self.x5_filter.warm_reset()
+            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
         self.compensation_1_m = 0.0
         self.compensation_2_m_s = 0.0
 
@@ -106,11 +131,11 @@ class CommandFilteredController(GuardedStep):
             return diverged_output(_SIGNALS)
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         return ControlOutput(
-            keep_pressure_in_band(
+            self.transfer.apply(keep_pressure_in_band(
                 saturate(voltage, p.saturation_bound_v),
                 measurement.bellow_pressure_pa,
                 model.bellow_pressure_limit_pa,
-            ),
+            )),
             {
                 "tracking_error_m": e1,
                 "reference_height_m": reference.height_m,

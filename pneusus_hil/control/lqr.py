@@ -55,7 +55,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
-from pneusus_hil.control.base import ControlOutput, GuardedStep, Measurement, diverged_output
+from pneusus_hil.control.base import (
+    DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    CommandTransfer,
+    ControlOutput,
+    GuardedStep,
+    Measurement,
+    diverged_output,
+)
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 from pneusus_hil.errors import ConfigError
@@ -341,11 +348,26 @@ class LqrController(GuardedStep):
         self._previous_wheel_velocity_m_s: float | None = None
         self.reference = make_reference(parameters.reference, parameters.desired_height_m,
                                         period_s)
+        self.transfer = CommandTransfer()
 
-    def reset(self) -> None:
-        """Forget the previous wheel velocity and restart the reference (the gain is fixed)."""
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
+        """Forget the previous wheel velocity and restart the reference (the gain is fixed).
+
+        With a measurement, a bumpless start (:mod:`pneusus_hil.control.base`): the same, the
+        reference keeping its demand estimate, and the command continues from
+        ``initial_command_v`` (:class:`~pneusus_hil.control.base.CommandTransfer`)."""
         self._previous_wheel_velocity_m_s = None
-        self.reference.reset()
+        if initial_measurement is None:
+            self.reference.reset()
+            self.transfer.stop()
+        else:
+            self.reference.warm_reset()
+            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,
@@ -353,6 +375,9 @@ class LqrController(GuardedStep):
         output = self.command(measurement, sample.height_m, sample.velocity_m_s)
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
+        if self.transfer.active and output.valid:
+            output = dataclasses.replace(
+                output, valve_voltage_v=self.transfer.apply(output.valve_voltage_v))
         return output
 
     def _tire_deflection_m(self, measurement: Measurement) -> float:

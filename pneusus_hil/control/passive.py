@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from pneusus_hil.control.base import ControlOutput, Measurement
+from pneusus_hil.control.base import (
+    DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    CommandTransfer,
+    ControlOutput,
+    Measurement,
+)
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.reference import make_reference
 
@@ -12,6 +17,9 @@ class PassiveController:
 
     It reports e1 = x1 - x_d(t) against the same reference the active controllers would track
     (``parameters.reference``), so the runs are judged alike. No funnel: no touches, no re-plans.
+    After a bumpless start (a switch to passive at run time) the command goes from the voltage
+    last applied to 0 V at the rate limit (:class:`~pneusus_hil.control.base.CommandTransfer`;
+    one period at 500 Hz from anywhere within +-10 V).
     """
 
     name = "passive"
@@ -25,10 +33,22 @@ class PassiveController:
         self.reference = make_reference(
             parameters.reference, parameters.desired_height_m, period_s
         )
+        self.transfer = CommandTransfer()
 
-    def reset(self) -> None:
-        """The reference restarts."""
-        self.reference.reset()
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
+        """The reference restarts; with a measurement it keeps its demand estimate and the
+        command goes from ``initial_command_v`` to 0 V at the rate limit."""
+        if initial_measurement is None:
+            self.reference.reset()
+            self.transfer.stop()
+        else:
+            self.reference.warm_reset()
+            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
 
     def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         """Return 0 V; the tracking error e1 = x1 - x_d is reported for the figures."""
@@ -36,7 +56,7 @@ class PassiveController:
             t_s, measurement.wheel_height_m, measurement.wheel_velocity_m_s
         )
         return ControlOutput(
-            0.0,
+            self.transfer.apply(0.0),
             {
                 "tracking_error_m": measurement.body_height_m - reference.height_m,
                 "reference_height_m": reference.height_m,

@@ -37,6 +37,18 @@ and x_d(t) may move (:mod:`pneusus_hil.control.reference`): its exact derivative
 bypass the first command filter, which only shapes the feedback part of alpha1. With the
 paper's x_d = 0 both are exactly the paper's design.
 
+Bumpless start (``reset(initial_measurement, initial_command_v, command_rate_limit_v_s)``, the
+daemon's engagements; :mod:`pneusus_hil.control.base`): the Levant filters restart on the
+present virtual controls with zero derivatives (their first step passes the input through),
+omega2 restarts at 0 (consistent with filters that sit on their inputs), the funnel continues
+the plan it had at the last step and widens around the present error if needed
+(:meth:`~pneusus_hil.control.funnel.PpfFrontEnd.warm_start`), theta and zeta are kept while
+they are finite (and theta within [0, theta_max] where it is projected), the reference restarts
+on the present wheel height with its demand estimate kept, and the command continues from the
+voltage last applied (:class:`~pneusus_hil.control.base.CommandTransfer`). Before the first
+step all of this is the initial state, so a first engagement on the scenario's initial state
+is ``reset()``.
+
 The ``paper_literal`` variant drops all six changes (forward-Euler filters, R1 = 40, zeta(0) =
 0, gain 1, no limits) and uses the paper's funnel: it diverges, and the divergence is reported,
 not raised.
@@ -49,9 +61,12 @@ import math
 from dataclasses import dataclass
 
 from pneusus_hil.control.base import (
+    DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    CommandTransfer,
     ControlOutput,
     GuardedStep,
     Measurement,
+    adaptive_value_or,
     diverged_output,
     keep_pressure_in_band,
     measured_states,
@@ -161,6 +176,9 @@ class ProposedController(GuardedStep):
             if variant.zeta_gain is not None
             else parameters.nussbaum_adaptation_gain
         )
+        self.transfer = CommandTransfer()
+        self.theta = 0.0
+        self.zeta = self.zeta_initial
         self.reset()
 
     @property
@@ -173,21 +191,40 @@ class ProposedController(GuardedStep):
         """Re-plans of the funnel since the last reset."""
         return self.front_end.funnel_replans
 
-    def reset(self) -> None:
-        """Back to the initial state: filters, reference and funnel, omega2 = 0, theta = 0,
-        zeta = zeta(0)."""
-        self.velocity_filter.reset()
-        self.x5_filter.reset()
-        self.reference.reset()
-        self.front_end.reset()
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
+        """Without a measurement: back to the initial state (filters, reference and funnel,
+        omega2 = 0, theta = 0, zeta = zeta(0)). With one: a bumpless start (module docstring);
+        the measurement itself reaches the controller with the first step."""
         self.compensation_2_m_s = 0.0
-        self.theta = 0.0
-        self.zeta = self.zeta_initial
+        if initial_measurement is None:
+            self.velocity_filter.reset()
+            self.x5_filter.reset()
+            self.reference.reset()
+            self.front_end.reset()
+            self.theta = 0.0
+            self.zeta = self.zeta_initial
+            self.transfer.stop()
+        else:
+            self.velocity_filter.warm_reset()
+            self.x5_filter.warm_reset()
+            self.reference.warm_reset()
+            self.front_end.warm_start(self._last_t_s)
+            high = self.theta_max if self.variant.project_theta else math.inf
+            self.theta = adaptive_value_or(self.theta, 0.0, 0.0, high)
+            self.zeta = adaptive_value_or(self.zeta, self.zeta_initial)
+            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
+        self._last_t_s = 0.0
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         p = self.parameters
         v = self.variant
         dt = self.period_s
+        self._last_t_s = t_s
         x1, x2, x3, x4, x5 = measured_states(
             measurement, p.nominal.sprung_mass_kg, p.nominal.bellow_area_m2
         )
@@ -220,11 +257,11 @@ class ProposedController(GuardedStep):
             w += z2 - x3c_rate
         nussbaum = nussbaum_gain(self.zeta)
         unsaturated = nussbaum * w
-        voltage = keep_pressure_in_band(
+        voltage = self.transfer.apply(keep_pressure_in_band(
             saturate(unsaturated, p.saturation_bound_v),
             measurement.bellow_pressure_pa,
             p.nominal.bellow_pressure_limit_pa,
-        )
+        ))
 
         # Adaptation (forward Euler), evaluated with this step's errors.
         signals = {

@@ -25,17 +25,30 @@ The reference (x_d in m, x_d' in m/s) is the controllers' common x_d(t)
 (:mod:`pneusus_hil.control.reference`: ``parameters.reference``, the constant
 ``desired_height_m`` by default, or the road-following low-pass of the wheel height); call
 :meth:`command` with a reference directly to follow any other.
+
+Bumpless start (``reset(initial_measurement, initial_command_v, command_rate_limit_v_s)``,
+:mod:`pneusus_hil.control.base`): the law is static, so only the reference restarts (on the
+present wheel height, demand estimate kept) and the command continues from the voltage last
+applied (:class:`~pneusus_hil.control.base.CommandTransfer`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
-from pneusus_hil.control.base import ControlOutput, GuardedStep, Measurement, diverged_output
+from pneusus_hil.control.base import (
+    DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    CommandTransfer,
+    ControlOutput,
+    GuardedStep,
+    Measurement,
+    diverged_output,
+)
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 
@@ -118,10 +131,22 @@ class SkyhookController(GuardedStep):
         self.settings = settings or _settings_of(parameters)
         self.reference = make_reference(parameters.reference, parameters.desired_height_m,
                                         period_s)
+        self.transfer = CommandTransfer()
 
-    def reset(self) -> None:
-        """Only the reference has a state (the law itself has none)."""
-        self.reference.reset()
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
+        """Only the reference has a state (the law itself has none). With a measurement: the
+        bumpless start of the module docstring."""
+        if initial_measurement is None:
+            self.reference.reset()
+            self.transfer.stop()
+        else:
+            self.reference.warm_reset()
+            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,
@@ -129,6 +154,9 @@ class SkyhookController(GuardedStep):
         output = self.command(measurement, sample.height_m, sample.velocity_m_s)
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
+        if self.transfer.active and output.valid:
+            output = dataclasses.replace(
+                output, valve_voltage_v=self.transfer.apply(output.valve_voltage_v))
         return output
 
     def command(
