@@ -216,6 +216,14 @@ class DaemonCore:
         if not 0 <= settings.hold_missing_periods <= 2:
             raise ValueError("hold_missing_periods is 0..2 (the sensor times out after 3)")
         self._held = 0
+        self._estimate_suspect = True
+        """Since the last engagement a period ran without a sensor frame (the estimator bridged
+        the gap on the held pressure) or the controller's output was invalid (its view of the
+        plant, the estimate included, may be what failed); also before the first engagement
+        (a lock-step emulator's plant stands still in its pre-roll): the next engagement
+        restarts the estimator. Otherwise (a forced SAFE, a disable and enable, a controller
+        switch) the estimate stays, since a restart's acquisition transient would reach the
+        newly started controller."""
         self._last_frame: SensorFrame | None = None
         self._touches = 0
         self._touch_run = 0
@@ -366,8 +374,10 @@ class DaemonCore:
             measurement = measurement_from_estimate(estimate, frame.bellow_pressure_pa)
         elif held:
             measurement, estimate_ok = self._held_measurement()
+            self._estimate_suspect = True
         else:
             self.counters.watchdog_periods += 1
+            self._estimate_suspect = True
         at_limit = self._at_sensor_limit(frame)
         decision = self.state_machine.step(
             PeriodEvents(
@@ -382,12 +392,17 @@ class DaemonCore:
             cause = safe_cause(decision.safe_reason)
             self.counters.safe_episodes[cause] = self.counters.safe_episodes.get(cause, 0) + 1
         if decision.reset_controller:
-            self.controller.reset()
-            if frame is not None:  # the estimator's model starts with the controller
+            if frame is not None and self._estimate_suspect:
                 measurement = measurement_from_estimate(
                     self.estimator.restart(), frame.bellow_pressure_pa
                 )
+            if measurement is None:
+                self.controller.reset()
+            else:
+                self.controller.reset(measurement, self.gate.previous_voltage_v,
+                                      self.settings.safety.rate_limit_v_s)
             self._engaged_steps = 0
+            self._estimate_suspect = False
             self._touches = self._touch_run = 0
             self.counters.engagements += 1
         requested_v = 0.0
@@ -398,9 +413,11 @@ class DaemonCore:
             if not output.valid or not math.isfinite(output.valve_voltage_v):
                 self.counters.non_finite_outputs += 1
                 self._previous_output_finite = False
+                self._estimate_suspect = True
             elif self._funnel_lost():
                 self.counters.funnel_losses += 1
                 self._previous_output_finite = False
+                self._estimate_suspect = True
             self.last_output = output
             requested_v = output.valve_voltage_v
         gated = self.gate.step(requested_v, self.period_s, decision.engaged)
