@@ -28,6 +28,7 @@ from cantools.database.can.signal import Signal
 from pneusus_hil.can import e2e
 from pneusus_hil.can.frames import (
     AdaptationFrame,
+    AuthenticationDiagnosticsFrame,
     CommandAuthenticationFrame,
     ControllerLayoutFrame,
     ControllerSelection,
@@ -161,6 +162,8 @@ _BINDINGS: tuple[_Binding, ...] = (
     _Binding("ControllerAdaptation", AdaptationFrame, "AdaptationCrc", "AdaptationCounter", (
         _Field("nussbaum_gain", "AdaptationNussbaumGain", "number"),
         _Field("theta", "AdaptationTheta", "number"),
+        _Field("controller", "AdaptationController", "enum", ControllerSelection),
+        _Field("switch_count", "AdaptationSwitchCount", "integer"),
     )),
     _Binding("ReceiveDiagnostics", ReceiveDiagnosticsFrame, None, None, (
         _Field("timeout_count", "RxDiagTimeoutCount", "integer"),
@@ -172,6 +175,18 @@ _BINDINGS: tuple[_Binding, ...] = (
         _Field("range_failure_count", "RxDiagRangeFailureCount", "integer"),
         _Field("unknown_id_count", "RxDiagUnknownIdCount", "integer"),
     )),
+    _Binding("AuthDiagnostics", AuthenticationDiagnosticsFrame, "AuthDiagCrc",
+             "AuthDiagCounter", (
+                 _Field("request_forged_count", "AuthDiagRequestForgedCount", "integer"),
+                 _Field("request_stale_count", "AuthDiagRequestStaleCount", "integer"),
+                 _Field("request_unknown_controller_count",
+                        "AuthDiagRequestUnknownControllerCount", "integer"),
+                 _Field("request_unauthenticated_count", "AuthDiagRequestUnauthenticatedCount",
+                        "integer"),
+                 _Field("request_unpersisted_count", "AuthDiagRequestUnpersistedCount",
+                        "integer"),
+                 _Field("sensor_rejected_count", "AuthDiagSensorRejectedCount", "integer"),
+             )),
     _Binding("ControllerWireLayout", ControllerLayoutFrame, "ControllerLayoutCrc",
              "ControllerLayoutCounter", (
                  _Field("fingerprint", "ControllerLayoutFingerprint", "integer"),
@@ -311,11 +326,15 @@ class Codec:
         )
 
     def decode(self, arbitration_id: int, data: bytes | bytearray, *,
-               is_extended_id: bool = False) -> Frame:
+               is_extended_id: bool = False, allow_undefined_choices: bool = False) -> Frame:
         """Check length, E2E CRC and every range, then decode into a frame in SI units.
 
         Raises :class:`UnknownFrameError`, :class:`FrameLengthError`, :class:`E2eCrcError` or
-        :class:`SignalRangeError` (their ``kind`` is the receive-monitor failure kind).
+        :class:`SignalRangeError` (their ``kind`` is the receive-monitor failure kind). With
+        ``allow_undefined_choices`` an enumerated field whose raw value lies in its DBC range
+        but names no defined choice decodes to that raw value (an ``int``) instead of raising:
+        the daemon authenticates a supervisor request that names an unknown controller before
+        it refuses it (a forged frame must not count as a request).
         """
         spec = self.spec_for_id(arbitration_id, is_extended_id)
         if spec is None:
@@ -336,7 +355,8 @@ class Codec:
         for item in binding.fields:
             signal = message.get_signal_by_name(item.signal)
             value = signal.conversion.raw_to_scaled(raw[item.signal], decode_choices=False)
-            arguments[item.field] = _from_signal(item, value, arguments.get(item.field), spec.name)
+            arguments[item.field] = _from_signal(item, value, arguments.get(item.field), spec.name,
+                                                 allow_undefined_choices)
         if binding.counter_signal is not None:
             arguments["counter"] = int(raw[binding.counter_signal])
         return spec.frame_type(**arguments)
@@ -507,7 +527,8 @@ def _check_raw(signal: Signal, raw_value: float, message_name: str) -> None:
         )
 
 
-def _from_signal(item: _Field, value: float, current: object, message_name: str) -> object:
+def _from_signal(item: _Field, value: float, current: object, message_name: str,
+                 allow_undefined_choices: bool = False) -> object:
     if item.kind == "flag":
         flags = FaultFlag(current) if current is not None else FaultFlag.NONE
         return flags | item.flag if value else flags
@@ -518,6 +539,8 @@ def _from_signal(item: _Field, value: float, current: object, message_name: str)
         try:
             return item.enum_type(int(value))
         except ValueError:
+            if allow_undefined_choices:
+                return int(value)
             raise SignalRangeError(
                 f"{message_name}.{item.signal} = {value:g} is not a defined "
                 f"{item.enum_type.__name__} value"

@@ -13,6 +13,9 @@ from dataclasses import dataclass
 COUNT_FIELD_MAX = 255
 """Largest value of the 8-bit saturating counters in status and diagnostics frames."""
 
+SWITCH_COUNT_MODULO = 256
+"""The switch count of the adaptation frame wraps at this value (8 bits)."""
+
 
 class ControllerSelection(enum.IntEnum):
     """Controllers the daemon can run; the names are the configuration names."""
@@ -95,10 +98,14 @@ class SupervisorRequest:
     ``freshness_value`` and ``authenticator`` are the raw SecOC fields (8-bit truncated
     freshness value, 32-bit truncated MAC), filled in by
     :class:`~pneusus_hil.can.secoc.RequestSender`.
+
+    ``controller`` is a :class:`ControllerSelection`; only a receiver that decodes with
+    ``allow_undefined_choices`` (the daemon, so that it authenticates a request before it
+    refuses it) can get the raw code (an ``int``) of a controller the DBC does not define.
     """
 
     enable_requested: bool
-    controller: ControllerSelection
+    controller: ControllerSelection | int
     counter: int = 0
     freshness_value: int = 0
     authenticator: int = 0
@@ -119,11 +126,16 @@ class StatusFrame:
 
 @dataclass(frozen=True)
 class AdaptationFrame:
-    """Adaptive controller internals (every 20 ms); both values are dimensionless."""
+    """Adaptive controller internals and the controller in use (every 20 ms)."""
 
     nussbaum_gain: float
-    """The Nussbaum argument zeta of N(zeta) = zeta^2 cos(zeta)."""
+    """The Nussbaum argument zeta of N(zeta) = zeta^2 cos(zeta) (dimensionless)."""
     theta: float
+    """The adaptive parameter estimate (dimensionless)."""
+    controller: ControllerSelection = ControllerSelection.PASSIVE
+    """The controller that ran the latest control period: acknowledges a switch."""
+    switch_count: int = 0
+    """Controller switches since start, modulo 256 (:data:`SWITCH_COUNT_MODULO`)."""
     counter: int = 0
 
 
@@ -163,6 +175,41 @@ class ReceiveDiagnosticsFrame:
             sequence_failure_count=saturate_count(sequence),
             range_failure_count=saturate_count(out_of_range),
             unknown_id_count=saturate_count(unknown_id),
+        )
+
+
+@dataclass(frozen=True)
+class AuthenticationDiagnosticsFrame:
+    """Rejected supervisor requests and sensor authentication frames (every 100 ms), each
+    count since start saturating at 255."""
+
+    request_forged_count: int
+    """Requests whose MAC matched no acceptable freshness value."""
+    request_stale_count: int
+    """Authentic requests that were not fresh (replayed or delayed)."""
+    request_unknown_controller_count: int
+    """Authentic, fresh requests that named a controller the daemon does not define or may
+    not switch to (refused, nothing changed)."""
+    request_unauthenticated_count: int
+    """Requests received while no key is configured."""
+    request_unpersisted_count: int
+    """Authentic, fresh requests refused because their freshness could not be stored."""
+    sensor_rejected_count: int
+    """SensorAuthentication frames rejected as forged, stale or unpersisted."""
+    counter: int = 0
+
+    @classmethod
+    def from_totals(cls, *, forged: int, stale: int, unknown_controller: int,
+                    unauthenticated: int, unpersisted: int,
+                    sensor_rejected: int) -> AuthenticationDiagnosticsFrame:
+        """Build the frame from cumulative totals, saturating each at 255."""
+        return cls(
+            request_forged_count=saturate_count(forged),
+            request_stale_count=saturate_count(stale),
+            request_unknown_controller_count=saturate_count(unknown_controller),
+            request_unauthenticated_count=saturate_count(unauthenticated),
+            request_unpersisted_count=saturate_count(unpersisted),
+            sensor_rejected_count=saturate_count(sensor_rejected),
         )
 
 
@@ -219,6 +266,7 @@ Frame = (
     | StatusFrame
     | AdaptationFrame
     | ReceiveDiagnosticsFrame
+    | AuthenticationDiagnosticsFrame
     | ControllerLayoutFrame
     | CornerLayoutFrame
     | SensorAuthenticationFrame
@@ -235,6 +283,7 @@ FRAME_TYPES: tuple[type, ...] = (
     ReceiveDiagnosticsFrame,
     SensorAuthenticationFrame,
     CommandAuthenticationFrame,
+    AuthenticationDiagnosticsFrame,
 )
 
 

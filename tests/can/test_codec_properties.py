@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.can.frames import (
     AdaptationFrame,
+    AuthenticationDiagnosticsFrame,
     ControllerSelection,
     DaemonState,
     FaultFlag,
@@ -46,8 +47,9 @@ FRAMES = st.one_of(
     st.builds(StatusFrame, states, faults, physical(StatusFrame, "tracking_error_m"),
               physical(StatusFrame, "ppf_bound_m"), counts, counters),
     st.builds(AdaptationFrame, physical(AdaptationFrame, "nussbaum_gain"),
-              physical(AdaptationFrame, "theta"), counters),
+              physical(AdaptationFrame, "theta"), controllers, counts, counters),
     st.builds(ReceiveDiagnosticsFrame, *([counts] * 8)),
+    st.builds(AuthenticationDiagnosticsFrame, *([counts] * 6), counters),
 )
 
 

@@ -25,6 +25,7 @@ EXPECTED_FRAMES = {
     "ControllerStatus": 0x300,
     "ControllerAdaptation": 0x310,
     "ReceiveDiagnostics": 0x320,
+    "AuthDiagnostics": 0x321,
     "ControllerWireLayout": 0x330,
     "CornerWireLayout": 0x331,
     "SensorAuthentication": 0x101,
@@ -32,7 +33,7 @@ EXPECTED_FRAMES = {
 }
 ENUM_SIGNALS = {
     "CommandDaemonState", "CommandController", "RequestEnable", "RequestController",
-    "StatusDaemonState",
+    "StatusDaemonState", "AdaptationController",
 }
 
 
@@ -89,13 +90,15 @@ def test_enum_signals_have_value_tables(database) -> None:
     for message in database.messages:
         for signal in message.signals:
             assert (signal.choices is not None) == (signal.name in ENUM_SIGNALS), signal.name
-    command = database.get_message_by_name("ValveCommand")
-    choices = command.get_signal_by_name("CommandController").choices
-    assert [str(choices[value]) for value in sorted(choices)] == [
-        "passive", "backstepping", "cfc", "ppf", "proposed", "proposed_paper_literal", "skyhook",
-        "lqr", "proposed_road"]
-    assert {value: str(name) for value, name in choices.items()} == {
-        member.value: member.config_name for member in ControllerSelection}
+    for message, signal in (("ValveCommand", "CommandController"),
+                            ("SupervisorRequest", "RequestController"),
+                            ("ControllerAdaptation", "AdaptationController")):
+        choices = database.get_message_by_name(message).get_signal_by_name(signal).choices
+        assert [str(choices[value]) for value in sorted(choices)] == [
+            "passive", "backstepping", "cfc", "ppf", "proposed", "proposed_paper_literal",
+            "skyhook", "lqr", "proposed_road"], signal
+        assert {value: str(name) for value, name in choices.items()} == {
+            member.value: member.config_name for member in ControllerSelection}, signal
 
 
 def test_e2e_layout_and_unique_data_ids(codec: Codec) -> None:
@@ -103,8 +106,12 @@ def test_e2e_layout_and_unique_data_ids(codec: Codec) -> None:
     protected = [spec for spec in codec.specs if spec.e2e is not None]
     assert [spec.name for spec in protected] == [
         "CornerSensor", "ValveCommand", "SupervisorRequest", "ControllerStatus",
-        "ControllerAdaptation", "ControllerWireLayout", "CornerWireLayout"]
-    for index, spec in enumerate(protected, start=1):
+        "ControllerAdaptation", "AuthDiagnostics", "ControllerWireLayout", "CornerWireLayout"]
+    k = {"CornerSensor": 1, "ValveCommand": 2, "SupervisorRequest": 3, "ControllerStatus": 4,
+         "ControllerAdaptation": 5, "ControllerWireLayout": 6, "CornerWireLayout": 7,
+         "AuthDiagnostics": 8}  # the DBC comment's Data ID scheme
+    for spec in protected:
+        index = k[spec.name]
         assert spec.e2e is not None
         assert spec.e2e.data_id_list == tuple(range(16 * index, 16 * index + 16))
         assert not seen & set(spec.e2e.data_id_list)
