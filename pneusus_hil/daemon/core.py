@@ -51,13 +51,16 @@ from typing import Protocol
 
 from pneusus_hil.can.codec import Codec, CodecError
 from pneusus_hil.can.frames import (
+    SWITCH_COUNT_MODULO,
     AdaptationFrame,
+    AuthenticationDiagnosticsFrame,
     ControllerLayoutFrame,
     ControllerSelection,
     CornerLayoutFrame,
     DaemonState,
     FaultFlag,
     Frame,
+    ReceiveDiagnosticsFrame,
     SensorAuthenticationFrame,
     SensorFrame,
     StatusFrame,
@@ -67,9 +70,9 @@ from pneusus_hil.can.frames import (
 )
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
 from pneusus_hil.can.secoc import RequestVerifier, StreamSender, StreamVerifier, Verdict
-from pneusus_hil.control.base import ControlOutput, Measurement
+from pneusus_hil.control.base import Controller, ControlOutput, Measurement
 from pneusus_hil.control.parameters import ControllerParameters
-from pneusus_hil.control.registry import make_controller
+from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
 from pneusus_hil.estimation.measurement import measurement_from_estimate
@@ -113,7 +116,26 @@ class CoreSettings:
     """Supervision of the PPF-based controllers (ppf, proposed): after this many consecutive
     periods with the measured e1 on or outside the controller's funnel (its ``funnel_touches``
     count grows) the output counts as invalid, so the daemon goes SAFE and re-engages with a
-    fresh funnel. 0 disables it."""
+    funnel around the present error. 0 disables it."""
+    switchable_controllers: tuple[str, ...] | None = None
+    """Controllers an authenticated supervisor request may select at run time (``None``: every
+    registered controller). Each is built when the core starts (the LQR design, the
+    reference tables), so a switch costs a reset in the loop, not a design; a request naming
+    another is refused and counted."""
+    bumpless_engagement: bool = True
+    """Engagements and switches start the controller from the measured state and the last
+    applied voltage (:mod:`pneusus_hil.control.base`) and restart the estimator only when it
+    is suspect. ``False``: the engagement of earlier versions (plain ``reset()``, the
+    estimator restarted at every engagement), kept so the difference can be measured
+    (``benchmarks/fault_table.py --no-bumpless``)."""
+
+    def __post_init__(self) -> None:
+        if self.switchable_controllers is not None:
+            unknown = [name for name in self.switchable_controllers
+                       if name not in CONTROLLER_NAMES]
+            if unknown:
+                raise ValueError(f"unknown switchable controllers {unknown}; known: "
+                                 f"{', '.join(CONTROLLER_NAMES)}")
 
 
 @dataclass
@@ -142,6 +164,11 @@ class CoreCounters:
     """Requests received while no key is configured (all rejected)."""
     requests_unpersisted: int = 0
     """Authentic, fresh requests refused because their freshness value could not be stored."""
+    requests_unknown_controller: int = 0
+    """Authentic, fresh requests refused because they named a controller code the DBC does not
+    define or one not in ``switchable_controllers`` (nothing changed)."""
+    controller_switches: int = 0
+    """Controllers switched at a period boundary on an accepted request."""
 
 
 class DaemonCore:
@@ -189,9 +216,23 @@ class DaemonCore:
         self.state_machine = StateMachine(settings.state_machine)
         self.gate = SafetyGate(settings.safety)
         self.selection = ControllerSelection.from_config_name(settings.controller)
-        self.controller = make_controller(
-            settings.controller, settings.controller_parameters, settings.rate_hz
-        )
+        switchable = (CONTROLLER_NAMES if settings.switchable_controllers is None
+                      else settings.switchable_controllers)
+        self.controllers: dict[ControllerSelection, Controller] = {
+            ControllerSelection.from_config_name(name): make_controller(
+                name, settings.controller_parameters, settings.rate_hz)
+            for name in dict.fromkeys((settings.controller, *switchable))
+        }
+        """Every controller the core may run, built at start (see ``switchable_controllers``;
+        the configured one is always among them)."""
+        self.switchable = frozenset(
+            ControllerSelection.from_config_name(name) for name in switchable)
+        self.controller = self.controllers[self.selection]
+        self._pending_selection: ControllerSelection | None = None
+        """The controller an accepted request selected, switched to at the next period."""
+        self.last_requested_v = math.nan
+        """The controller's command in the latest control period before the safety gate (V);
+        NaN when the controller did not run."""
         self.counters = CoreCounters()
         self.enable_requested = False
         self.last_output = ControlOutput(0.0)
@@ -204,6 +245,8 @@ class DaemonCore:
         self._next_status_t_s: float | None = None
         self._status_count = 0
         self._layout_every = max(1, round(1.0 / settings.status_period_s))
+        diagnostics_period_s = codec.spec(ReceiveDiagnosticsFrame).cycle_time_s or 0.1
+        self._diagnostics_every = max(1, round(diagnostics_period_s / settings.status_period_s))
         self._corner_layout_id = codec.spec(CornerLayoutFrame).arbitration_id
         self.peer_fingerprint: int | None = None
         """The corner's wire-layout fingerprint as last received (``None``: not yet)."""
@@ -391,21 +434,20 @@ class DaemonCore:
         if decision.state is DaemonState.SAFE and decision.previous_state is not DaemonState.SAFE:
             cause = safe_cause(decision.safe_reason)
             self.counters.safe_episodes[cause] = self.counters.safe_episodes.get(cause, 0) + 1
+        switched = self._switch_if_requested()
         if decision.reset_controller:
-            if frame is not None and self._estimate_suspect:
+            bumpless = self.settings.bumpless_engagement
+            if frame is not None and (self._estimate_suspect or not bumpless):
                 measurement = measurement_from_estimate(
                     self.estimator.restart(), frame.bellow_pressure_pa
                 )
-            if measurement is None:
-                self.controller.reset()
-            else:
-                self.controller.reset(measurement, self.gate.previous_voltage_v,
-                                      self.settings.safety.rate_limit_v_s)
-            self._engaged_steps = 0
+            self._start_controller(measurement)
             self._estimate_suspect = False
-            self._touches = self._touch_run = 0
             self.counters.engagements += 1
+        elif switched and decision.engaged:
+            self._start_controller(measurement)
         requested_v = 0.0
+        self.last_requested_v = math.nan
         if decision.engaged and measurement is not None:
             output = self.controller.step(self._engaged_steps * self.period_s, measurement)
             self._engaged_steps += 1
@@ -420,6 +462,7 @@ class DaemonCore:
                 self._estimate_suspect = True
             self.last_output = output
             requested_v = output.valve_voltage_v
+            self.last_requested_v = requested_v
         gated = self.gate.step(requested_v, self.period_s, decision.engaged)
         self.last_voltage_v = gated.voltage_v
         self.fault_flags = self._fault_flags(decision.fault_flags, gated.clamped)
@@ -433,6 +476,30 @@ class DaemonCore:
             daemon_state=self.state,
             sensor_counter=frame.counter if frame is not None else 0,
         )
+
+    def _switch_if_requested(self) -> bool:
+        """At a period boundary: make the controller an accepted request selected the one
+        that runs; True when it changed. Its start follows in the same period (an engagement
+        or, while ACTIVE, a bumpless start)."""
+        selection = self._pending_selection
+        self._pending_selection = None
+        if selection is None or selection is self.selection:
+            return False
+        self.selection = selection
+        self.controller = self.controllers[selection]
+        self.counters.controller_switches += 1
+        return True
+
+    def _start_controller(self, measurement: Measurement | None) -> None:
+        """(Re)start the controller that runs: its time from zero, the funnel supervision
+        cleared; from the measurement and the gate's last voltage when bumpless."""
+        if measurement is None or not self.settings.bumpless_engagement:
+            self.controller.reset()
+        else:
+            self.controller.reset(measurement, self.gate.previous_voltage_v,
+                                  self.settings.safety.rate_limit_v_s)
+        self._engaged_steps = 0
+        self._touches = self._touch_run = 0
 
     def _held_measurement(self) -> tuple[Measurement, bool]:
         """The estimator bridges the gap (a NaN sample holds its state and accumulates the
@@ -485,14 +552,21 @@ class DaemonCore:
         return flags
 
     def _on_request(self, t_s: float, data: bytes) -> None:
-        """Length, E2E CRC and ranges (codec), then MAC and freshness (verifier).
+        """Length, E2E CRC and ranges (codec), then MAC and freshness (verifier), then the
+        controller it names.
 
         The E2E counter is not checked: the freshness value is a stronger replay check, and a
-        forged frame with a correct CRC must not move any receive state. Only an accepted
-        request changes ``enable_requested``; it enables only the controller that runs.
+        forged frame with a correct CRC must not move any receive state. A controller code
+        the DBC does not define decodes (instead of failing the range check) so that the
+        request is authenticated before it is refused: an authentic, fresh request naming an
+        unknown or not switchable controller changes nothing and is counted in
+        ``requests_unknown_controller``. Only an accepted request changes ``enable_requested``
+        and selects the controller: one other than the running one is switched to at the
+        next period boundary (:meth:`_switch_if_requested`), bumplessly, and acknowledged in
+        the adaptation frame.
         """
         try:
-            request = self.codec.decode(self._request_id, data)
+            request = self.codec.decode(self._request_id, data, allow_undefined_choices=True)
         except CodecError as error:
             kind = error.kind if error.kind in ("length", "crc") else "out_of_range"
             self.request_receive_counts = self.request_receive_counts + ReceiveCounts(
@@ -514,9 +588,16 @@ class DaemonCore:
                 self.verifier.latest_freshness_value):
             self.counters.requests_unpersisted += 1
             return
+        controller = request.controller
+        runnable = isinstance(controller, ControllerSelection) and (
+            controller in self.switchable or controller is self.selection)
+        if not runnable:
+            self.counters.requests_unknown_controller += 1
+            return
         self.counters.requests_accepted += 1
-        self.enable_requested = request.enable_requested and request.controller is self.selection
+        self.enable_requested = request.enable_requested
         self._request_t_s = t_s
+        self._pending_selection = controller
 
     def _request_enables(self, t_s: float) -> bool:
         """The latest accepted request asks for ACTIVE and is at most 3 periods old."""
@@ -559,6 +640,12 @@ class DaemonCore:
         layout: list[Frame] = []
         if self._status_count % self._layout_every == 1 or self._layout_every == 1:
             layout = [ControllerLayoutFrame(fingerprint=self.codec.fingerprint)]
+        diagnostics: list[Frame] = []
+        if self._status_count % self._diagnostics_every == 1 or self._diagnostics_every == 1:
+            diagnostics = [
+                (self.monitor.counts() + self.request_receive_counts).diagnostics_frame(),
+                self.authentication_diagnostics(),
+            ]
         return [
             StatusFrame(
                 daemon_state=self.state,
@@ -570,10 +657,26 @@ class DaemonCore:
             AdaptationFrame(
                 nussbaum_gain=_clip(zeta, zeta_low, zeta_high),
                 theta=_clip(theta, theta_low, theta_high),
+                controller=self.selection,
+                switch_count=self.counters.controller_switches % SWITCH_COUNT_MODULO,
             ),
-            (self.monitor.counts() + self.request_receive_counts).diagnostics_frame(),
+            *diagnostics,
             *layout,
         ]
+
+    def authentication_diagnostics(self) -> AuthenticationDiagnosticsFrame:
+        """The rejected supervisor requests and sensor authentication frames so far."""
+        counters = self.counters
+        sensor_rejected = 0
+        if self.sensor_verifier is not None:
+            counts = self.sensor_verifier.counts
+            sensor_rejected = counts.forged + counts.stale + counts.unpersisted
+        return AuthenticationDiagnosticsFrame.from_totals(
+            forged=counters.requests_forged, stale=counters.requests_stale,
+            unknown_controller=counters.requests_unknown_controller,
+            unauthenticated=counters.requests_unauthenticated,
+            unpersisted=counters.requests_unpersisted, sensor_rejected=sensor_rejected,
+        )
 
 
 def safe_cause(reason: FaultFlag) -> str:

@@ -201,8 +201,9 @@ def test_the_freshness_counter_ends_at_its_maximum() -> None:
 class Daemon:
     """A core that needs a supervisor enable (auto_engage off), fed with sensor frames."""
 
-    def __init__(self, verifier: RequestVerifier | None) -> None:
-        settings = CoreSettings(
+    def __init__(self, verifier: RequestVerifier | None,
+                 settings: CoreSettings | None = None) -> None:
+        settings = settings or CoreSettings(
             rate_hz=500.0, state_machine=StateMachineSettings(auto_engage=False)
         )
         self.core = DaemonCore(settings, CODEC, verifier)
@@ -242,13 +243,33 @@ def test_only_an_authentic_fresh_request_engages_and_it_times_out() -> None:
     assert daemon.core.counters.requests_accepted == 12
 
 
-def test_an_enable_for_another_controller_does_not_engage_this_one() -> None:
+def test_an_enable_for_another_controller_selects_and_engages_it() -> None:
+    """The request's controller selects the one that runs (it used to gate the enable)."""
     daemon = Daemon(RequestVerifier(CODEC, KEY))
     sender = RequestSender(CODEC, KEY)
     for _ in range(5):
         daemon.run(50, _data(sender.pack(True, ControllerSelection.CFC)), every=50)
-    assert daemon.core.state is DaemonState.STANDBY
+    assert daemon.core.state is DaemonState.ACTIVE
+    assert daemon.core.selection is ControllerSelection.CFC
+    assert daemon.core.controller.name == "cfc"
     assert daemon.core.counters.requests_accepted == 5
+    assert daemon.core.counters.controller_switches == 1
+
+
+def test_an_enable_for_a_controller_that_may_not_run_changes_nothing() -> None:
+    settings = CoreSettings(rate_hz=500.0, state_machine=StateMachineSettings(auto_engage=False),
+                            switchable_controllers=("proposed", "cfc"))
+    daemon = Daemon(RequestVerifier(CODEC, KEY), settings)
+    sender = RequestSender(CODEC, KEY)
+    for _ in range(5):
+        daemon.run(50, _data(sender.pack(True, ControllerSelection.LQR)), every=50)
+    assert daemon.core.state is DaemonState.STANDBY
+    assert daemon.core.selection is ControllerSelection.PROPOSED
+    assert daemon.core.counters.requests_accepted == 0
+    assert daemon.core.counters.requests_unknown_controller == 5
+    diagnostics = daemon.core.authentication_diagnostics()
+    assert diagnostics.request_unknown_controller_count == 5
+    assert ControllerSelection.LQR not in daemon.core.controllers  # never built
 
 
 def test_without_a_key_every_request_is_rejected() -> None:
