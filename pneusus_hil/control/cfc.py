@@ -18,9 +18,11 @@ signals also absorb the magnitude limit on the feedback part of x2c (CONTROL_NOT
 Forward Euler on omega.
 
 Bumpless start (``reset(initial_measurement, initial_command_v, command_rate_limit_v_s)``,
-:mod:`pneusus_hil.control.base`): both filters restart on their present inputs with the
-derivatives they had (:meth:`~pneusus_hil.control.levant.LevantDifferentiator.warm_reset`), the
-compensating signals restart at zero (a filter on its input has no lag to compensate, and a
+:mod:`pneusus_hil.control.base`): both filters restart on their present inputs with zero
+derivatives, as after a plain reset (keeping the derivatives they had, ``warm_reset``, made the
+first command jump: on a forced SAFE scan of the paper scenario its step from the applied
+voltage reached the gate's 10 V at 5 of 22 phases, against at most 8.4 V now, for the same e1),
+the compensating signals restart at zero (a filter on its input has no lag to compensate, and a
 non-zero omega would shift the compensated errors z1, z2 and with them the body for as long as
 it takes to decay), the reference restarts on the present wheel height with its demand
 estimate kept, and the command continues from the voltage last applied
@@ -88,15 +90,13 @@ class CommandFilteredController(GuardedStep):
     ) -> None:
         """Filters and reference restart on their next input; compensating signals to zero.
         With a measurement: the bumpless start of the module docstring."""
+        self.velocity_filter.reset()
+        self.x5_filter.reset()
         if initial_measurement is None:
             self.reference.reset()
-            self.velocity_filter.reset()
-            self.x5_filter.reset()
             self.transfer.stop()
         else:
             self.reference.warm_reset()
-            self.velocity_filter.warm_reset()
-            self.x5_filter.warm_reset()
             self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
         self.compensation_1_m = 0.0
         self.compensation_2_m_s = 0.0

@@ -19,9 +19,10 @@ Two discretisations are provided:
   controller variant, where it produces the chattering the paper's continuous analysis hides.
 
 A filter starts on its first input (x_c = a, no lag). After :meth:`reset` it starts with zero
-derivative; after :meth:`warm_reset` (a controller's bumpless start) with the derivative it had
-when it last ran, in both the output and the integral state L2, as a filter that had kept
-tracking an input moving at that rate.
+derivative; after :meth:`warm_reset` with the derivative it had when it last ran, in both the
+output and the integral state L2, as a filter that had kept tracking an input moving at that
+rate. The controllers' bumpless starts use :meth:`reset` (a derivative kept over an outage
+belongs to a plant that has moved on; measured in ``benchmarks/bumpless.py``).
 """
 
 from __future__ import annotations

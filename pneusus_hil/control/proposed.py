@@ -200,18 +200,16 @@ class ProposedController(GuardedStep):
         """Without a measurement: back to the initial state (filters, reference and funnel,
         omega2 = 0, theta = 0, zeta = zeta(0)). With one: a bumpless start (module docstring);
         the measurement itself reaches the controller with the first step."""
+        self.velocity_filter.reset()
+        self.x5_filter.reset()
         self.compensation_2_m_s = 0.0
         if initial_measurement is None:
-            self.velocity_filter.reset()
-            self.x5_filter.reset()
             self.reference.reset()
             self.front_end.reset()
             self.theta = 0.0
             self.zeta = self.zeta_initial
             self.transfer.stop()
         else:
-            self.velocity_filter.warm_reset()
-            self.x5_filter.warm_reset()
             self.reference.warm_reset()
             self.front_end.warm_start(self._last_t_s)
             high = self.theta_max if self.variant.project_theta else math.inf
