@@ -21,10 +21,20 @@ Per control period k (period ``T``), in bench time ``[tau_k, tau_k + T)``:
 
 Bus arbitration is not modelled: a babbling node's frames are delivered besides the sensor
 frames and do not delay them. The command path has no faults.
+
+Besides the scenario's faults the bench can force the daemon SAFE at given plant times
+(``BenchSettings.forced_safe_s``: :meth:`DaemonCore.fail_safe`, as the service does after a
+failure outside a control period) and deliver supervisor requests (``requests``: raw payloads
+at plant times, delivered at the start of their period before the sensor frame, to a core
+built with the bench's ``verifier``). Per period it records the daemon state, the controller
+that ran and its command before the safety gate (``requested_voltage_v``, NaN when it did not
+run), so the bumpless measures (:mod:`pneusus_hil.faults.reactions`) can be taken.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,7 +42,8 @@ import numpy as np
 from plant_emulator.core import EmulatorCore
 from plant_emulator.faults import Delivery, DeliveryQueue, FaultInjector, injector_for
 from pneusus_hil.can.codec import Codec, FramePacker
-from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
+from pneusus_hil.can.frames import SensorFrame, SupervisorRequest, ValveCommandFrame
+from pneusus_hil.can.secoc import RequestVerifier
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.sim.comparison import plant_kpis
 from pneusus_hil.sim.scenario import Scenario
@@ -51,12 +62,16 @@ class BenchSettings:
     core: CoreSettings = field(default_factory=CoreSettings)
     ticks_per_period: int = 4
     preroll_limit_s: float = 5.0
+    forced_safe_s: tuple[float, ...] = ()
+    """Plant times (s) at which the daemon core is forced SAFE (its ``fail_safe``)."""
 
     def __post_init__(self) -> None:
         if self.ticks_per_period < 1:
             raise ValueError("ticks_per_period must be at least 1")
         if not self.preroll_limit_s > 0.0:
             raise ValueError("preroll_limit_s must be positive")
+        if not all(math.isfinite(t) and t >= 0.0 for t in self.forced_safe_s):
+            raise ValueError("forced_safe_s are plant times >= 0 s")
 
 
 @dataclass
@@ -65,8 +80,10 @@ class BenchRun:
 
     scenario: Scenario
     series: dict[str, np.ndarray]
-    """Plant columns (true state, commanded voltage), plus ``daemon_state`` per period and the
-    true ``tracking_error_m`` and its funnel edges ``funnel_upper_m``/``funnel_lower_m``."""
+    """Plant columns (true state, commanded voltage), plus per period ``daemon_state``, the
+    ``controller`` code that ran (or was selected), ``requested_voltage_v`` (the controller's
+    command before the safety gate, NaN when it did not run) and the true
+    ``tracking_error_m`` and its funnel edges ``funnel_upper_m``/``funnel_lower_m``."""
     kpis: dict[str, float]
     preroll_s: float
     core: DaemonCore
@@ -85,7 +102,8 @@ class BackToBackBench:
 
     def __init__(self, scenario: Scenario, settings: BenchSettings | None = None,
                  injector: FaultInjector | None = None, duration_s: float | None = None,
-                 codec: Codec | None = None) -> None:
+                 codec: Codec | None = None, verifier: RequestVerifier | None = None,
+                 requests: Sequence[tuple[float, bytes]] = ()) -> None:
         self.settings = settings if settings is not None else BenchSettings()
         self.codec = codec if codec is not None else Codec.from_dbc()
         self.scenario = scenario
@@ -93,7 +111,10 @@ class BackToBackBench:
         if injector is None:
             injector = injector_for(scenario.faults, self.codec)
         self.injector = injector
-        self.core = DaemonCore(self.settings.core, self.codec)
+        self.core = DaemonCore(self.settings.core, self.codec, verifier)
+        self._request_id = self.codec.spec(SupervisorRequest).arbitration_id
+        self._requests = sorted(requests, key=lambda item: item[0])
+        self._forced_safe_s = sorted(self.settings.forced_safe_s)
         self.emulator = EmulatorCore(scenario, self.period_s, self.codec,
                                      duration_s=duration_s, faults=injector)
         self.emulator.expect_answer_to(None)
@@ -102,6 +123,8 @@ class BackToBackBench:
         self._sensor_id = self.codec.spec(SensorFrame).arbitration_id
         self._queue = DeliveryQueue()
         self._states = np.zeros(self.emulator.step_count, dtype=int)
+        self._controllers = np.zeros(self.emulator.step_count, dtype=int)
+        self._requested = np.full(self.emulator.step_count, np.nan)
 
     def run(self) -> BenchRun:
         """Pre-roll to ACTIVE, then every period to the end of the scenario."""
@@ -129,6 +152,8 @@ class BackToBackBench:
 
         ``plant_t_s`` is ``None`` in the pre-roll: no bus faults there.
         """
+        if plant_t_s is not None:
+            self._supervise(tau_s, plant_t_s)
         message = self._sensor_packer.pack(self.emulator.sensor_frame())
         data = bytes(message.data)
         if self.injector is None or plant_t_s is None:
@@ -146,6 +171,16 @@ class BackToBackBench:
         for at_s, delivery in self._queue.pop_due(end_s, inclusive=False):
             self._route(at_s, self.core.iterate(at_s, delivery))
 
+    def _supervise(self, tau_s: float, plant_t_s: float) -> None:
+        """The forced SAFE episodes and supervisor requests due in this period."""
+        due_s = plant_t_s + 0.5 * self.period_s
+        while self._forced_safe_s and self._forced_safe_s[0] < due_s:
+            self._forced_safe_s.pop(0)
+            self._route(tau_s, self.core.fail_safe())
+        while self._requests and self._requests[0][0] < due_s:
+            _, data = self._requests.pop(0)
+            self._route(tau_s, self.core.on_frame(tau_s, self._request_id, data))
+
     def _route(self, tau_s: float, frames: list) -> None:
         for frame in frames:
             if isinstance(frame, ValveCommandFrame):
@@ -153,13 +188,18 @@ class BackToBackBench:
                 self.emulator.on_command_data(tau_s, message.arbitration_id, bytes(message.data))
 
     def _record_and_advance(self) -> None:
-        self._states[self.emulator.index] = int(self.core.state)
+        index = self.emulator.index
+        self._states[index] = int(self.core.state)
+        self._controllers[index] = int(self.core.selection)
+        self._requested[index] = self.core.last_requested_v
         self.emulator.advance()
 
     def _result(self, preroll_s: float) -> BenchRun:
         series = self.emulator.series()
         rows = len(series["time_s"])
         series["daemon_state"] = self._states[:rows].astype(float)
+        series["controller"] = self._controllers[:rows].astype(float)
+        series["requested_voltage_v"] = self._requested[:rows].copy()
         funnel = self.scenario.controller.performance
         desired_m = self.scenario.controller.desired_height_m
         rho = np.array([funnel.rho_m(float(t)) for t in series["time_s"]])
@@ -173,6 +213,9 @@ class BackToBackBench:
 
 def run_back_to_back(scenario: Scenario, settings: BenchSettings | None = None,
                      injector: FaultInjector | None = None,
-                     duration_s: float | None = None) -> BenchRun:
-    """Run ``scenario`` back to back with its fault schedule (or ``injector``)."""
-    return BackToBackBench(scenario, settings, injector, duration_s).run()
+                     duration_s: float | None = None, verifier: RequestVerifier | None = None,
+                     requests: Sequence[tuple[float, bytes]] = ()) -> BenchRun:
+    """Run ``scenario`` back to back with its fault schedule (or ``injector``), and the
+    supervisor ``requests`` (plant time s, payload) for a core with ``verifier``."""
+    return BackToBackBench(scenario, settings, injector, duration_s,
+                           verifier=verifier, requests=requests).run()

@@ -15,7 +15,27 @@ of record for the fault table):
 * **funnel held**: e1 strictly inside the funnel at every sample of the whole run.
 
 The funnel is judged on plant time, from the start of the run; after a SAFE episode the daemon
-restarts its controller with a fresh funnel (rho_0), which the plant-time funnel does not.
+restarts its controller bumplessly (its funnel continues its plan around the present error),
+the plant-time funnel knows nothing of that.
+
+Takeovers (:func:`takeovers`; a controller starts on a moving plant: a re-engagement after a
+SAFE or STANDBY episode, or a switch at run time), each over a window of ``window_s`` (0.5 s)
+or until the daemon leaves ACTIVE or the next takeover:
+
+* **e1 swing**: the largest |e1(t) - e1(t_e)| in the window, e1 at the takeover t_e as the
+  origin: how far the body moves from where the controller took it over;
+* **command step**: the largest |u_k - u_k-1| of the voltages applied in the window, the one
+  before the takeover included (the gate's rate limit bounds it); the step the controller's
+  *first* command asks for from the voltage applied before it (``requested_voltage_v``), the
+  bump of the takeover itself: above the gate's rate-limit step the gate had to cut it and the
+  controller's view of its command was not the applied one; and the largest such step in the
+  window, which also holds the law's own saturated switching (the fault-free proposed
+  controller asks for more than 10 V in 0.12 % of its periods, :mod:`pneusus_hil.daemon.
+  safety_gate`);
+* against a counterfactual (:func:`informed_counterfactual`, forced SAFE only): the same run
+  with the valve held at 0 V over the same periods by a valve fault the daemon does not see,
+  so its controller kept running, informed; max |e1 - e1_informed| in the window is the part
+  of the deviation the restart itself causes, the rest is what the periods at 0 V cost.
 """
 
 from __future__ import annotations
@@ -28,11 +48,106 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant_emulator.faults import FaultSpec
-from pneusus_hil.can.frames import DaemonState
+from pneusus_hil.can.frames import ControllerSelection, DaemonState
 from pneusus_hil.faults.bench import BenchRun, BenchSettings, run_back_to_back
 from pneusus_hil.sim.scenario import Scenario, paper_scenario
 
 TRACK_TOLERANCE_M = 0.0003
+TAKEOVER_WINDOW_S = 0.5
+"""Window after a takeover over which its swing and command steps are measured, s."""
+
+
+@dataclass(frozen=True)
+class Takeover:
+    """A controller starting on a moving plant, measured over its window (SI)."""
+
+    kind: str
+    """``re-engagement`` (ACTIVE again after another state) or ``switch`` (the controller
+    changed while ACTIVE)."""
+    index: int
+    """The first row (period) of the new controller."""
+    time_s: float
+    controller: str
+    error_m: float
+    """e1 at the takeover."""
+    swing_m: float
+    """max |e1(t) - e1(t_e)| over the window."""
+    max_step_v: float
+    """Largest change between consecutive applied voltages, the one before included."""
+    first_step_v: float
+    """|first command of the controller - the voltage applied before it|."""
+    max_requested_step_v: float
+    """Largest step of the controller's command from the previously applied voltage."""
+    window_rows: int
+    """Rows in the window."""
+
+
+def takeovers(run: BenchRun, window_s: float = TAKEOVER_WINDOW_S) -> list[Takeover]:
+    """Every re-engagement after the first engagement and every switch of ``run``."""
+    series = run.series
+    states = series["daemon_state"].astype(int)
+    codes = series["controller"].astype(int)
+    active = states == int(DaemonState.ACTIVE)
+    time_s = series["time_s"]
+    period_s = float(time_s[1] - time_s[0])
+    starts: list[tuple[str, int]] = []
+    for k in range(1, len(states)):
+        if active[k] and not active[k - 1]:
+            starts.append(("re-engagement", k))
+        elif active[k] and active[k - 1] and codes[k] != codes[k - 1]:
+            starts.append(("switch", k))
+    result = []
+    window = max(1, round(window_s / period_s))
+    applied = series["valve_voltage_v"]
+    requested = series["requested_voltage_v"]
+    error = series["tracking_error_m"]
+    for number, (kind, k) in enumerate(starts):
+        end = min(len(states), k + window)
+        if number + 1 < len(starts):
+            end = min(end, starts[number + 1][1])
+        leaving = np.flatnonzero(~active[k:end])
+        if leaving.size:
+            end = k + int(leaving[0])
+        rows = slice(k, end)
+        asked = requested[rows] - applied[k - 1:end - 1]
+        result.append(Takeover(
+            kind=kind, index=k, time_s=float(time_s[k]),
+            controller=ControllerSelection(int(codes[k])).config_name,
+            error_m=float(error[k]),
+            swing_m=float(np.max(np.abs(error[rows] - error[k]))),
+            max_step_v=float(np.max(np.abs(np.diff(applied[k - 1:end])))),
+            first_step_v=float(abs(requested[k] - applied[k - 1])),
+            max_requested_step_v=float(np.nanmax(np.abs(asked))) if np.any(
+                np.isfinite(asked)) else 0.0,
+            window_rows=end - k,
+        ))
+    return result
+
+
+def informed_counterfactual(run: BenchRun, settings: BenchSettings | None = None,
+                            duration_s: float | None = None) -> BenchRun:
+    """``run`` (forced SAFE episodes, no bus faults) again, the daemon never leaving ACTIVE:
+    the valve is held at 0 V over exactly the periods ``run`` was not ACTIVE after its first
+    engagement, by a valve fault the daemon cannot see."""
+    states = run.series["daemon_state"].astype(int)
+    time_s = run.series["time_s"]
+    period_s = float(time_s[1] - time_s[0])
+    away = np.flatnonzero(states != int(DaemonState.ACTIVE))
+    faults = []
+    start = None
+    for position, k in enumerate(away):
+        if k == 0:
+            continue
+        if start is None:
+            start = int(k)
+        if position + 1 == len(away) or away[position + 1] != k + 1:
+            faults.append(FaultSpec("valve_stuck", start * period_s - 1e-9,
+                                    (int(k) + 1) * period_s - 1e-9, None, {"voltage_v": 0.0}))
+            start = None
+    base = settings if settings is not None else BenchSettings()
+    informed = dataclasses.replace(base, forced_safe_s=())
+    scenario = dataclasses.replace(run.scenario, faults=tuple(faults))
+    return run_back_to_back(scenario, informed, duration_s=duration_s)
 
 
 @dataclass(frozen=True)
@@ -95,6 +210,20 @@ class FaultReaction:
     peak_deviation_m: float
     """Largest |e1 - e1_ref| from the fault start on."""
     counts: dict[str, int]
+    takeovers: tuple[Takeover, ...] = ()
+    """The re-engagements of the run (:func:`takeovers`)."""
+
+    @property
+    def reengagement_swing_m(self) -> float | None:
+        """The largest e1 swing after a re-engagement (None: the daemon never left ACTIVE)."""
+        swings = [item.swing_m for item in self.takeovers if item.kind == "re-engagement"]
+        return max(swings) if swings else None
+
+    @property
+    def max_command_step_v(self) -> float | None:
+        """The largest applied command step around a re-engagement (None: none)."""
+        steps = [item.max_step_v for item in self.takeovers if item.kind == "re-engagement"]
+        return max(steps) if steps else None
 
     @property
     def detection(self) -> str:
@@ -155,6 +284,7 @@ def reaction_of(case: FaultCase, run: BenchRun, reference: BenchRun,
             "funnel lost": run.core.counters.funnel_losses,
             "sensor at limit": run.core.counters.range_periods,
         },
+        takeovers=tuple(takeovers(run)),
     )
 
 
@@ -200,16 +330,21 @@ def reaction_table(reactions: Sequence[FaultReaction]) -> str:
     """The Markdown fault table (times in ms)."""
     lines = [
         "| fault | daemon states | left ACTIVE after | out of ACTIVE | detected as | recovery "
-        "| back on track | e1 in funnel | min margin mm |",
-        "|---|---|---:|---:|---|---:|---:|:---:|---:|",
+        "| back on track | e1 in funnel | min margin mm | e1 swing after re-engagement mm "
+        "| max step V |",
+        "|---|---|---:|---:|---|---:|---:|:---:|---:|---:|---:|",
     ]
     for item in reactions:
         left = "-" if item.left_active_after_s is None else _ms(item.left_active_after_s)
+        swing = item.reengagement_swing_m
+        step = item.max_command_step_v
         lines.append(
             f"| {item.name} | {item.states} | {left} | {_ms(item.out_of_active_s)} | "
             f"{item.detection or 'not noticed'} | {_ms(item.recovery_s)} | "
             f"{_ms(item.back_on_track_s)} | {'yes' if item.funnel_held else 'no'} | "
-            f"{item.min_margin_m * 1000:.2f} |"
+            f"{item.min_margin_m * 1000:.2f} | "
+            f"{'-' if swing is None else f'{swing * 1000:.2f}'} | "
+            f"{'-' if step is None else f'{step:.2f}'} |"
         )
     return "\n".join(lines)
 
