@@ -116,6 +116,19 @@ def test_commands_stay_finite_and_in_range_under_every_fault(campaign) -> None:
         assert run.emulator.divergence_time_s is None, name
 
 
+def test_every_re_engagement_continues_the_command_within_the_rate_limit(campaign) -> None:
+    """Issue 12: around every re-engagement of every fault row, no applied step (the one from
+    the last SAFE period included) and no first command exceeds the gate's 10 V per period
+    (plus the wire's 1 mV resolution, in which the applied voltages are measured)."""
+    limit_v = 5000.0 / 500.0 + 0.001
+    found = 0
+    for name, (reaction, _) in campaign.items():
+        for item in reaction.takeovers:
+            found += 1
+            assert item.max_step_v <= limit_v and item.first_step_v <= limit_v, name
+    assert found >= 8  # the outage, corruption and drop rows re-engage
+
+
 def test_measure_reaction_runs_one_case(reference: BenchRun, campaign) -> None:
     again = measure_reaction(CASES["valve flow 50 %"], reference, duration_s=DURATION_S)
     assert again == campaign["valve flow 50 %"][0]
