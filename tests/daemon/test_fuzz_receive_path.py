@@ -22,6 +22,7 @@ from pneusus_hil.can.codec import Codec, CodecError, FramePacker
 from pneusus_hil.can.frames import (
     ControllerSelection,
     CornerLayoutFrame,
+    ReceiveDiagnosticsFrame,
     SensorFrame,
     SupervisorRequest,
     ValveCommandFrame,
@@ -148,7 +149,10 @@ def test_ninety_thousand_seeded_random_frames_into_the_receive_path() -> None:
     assert harness.core.counters.requests_forged > 0
     assert harness.core.counters.requests_stale > 0
     assert harness.sent_commands > 0
-    diagnostics = harness.core.status_frames()[2]
+    # The diagnostics frames go out every 100 ms, every fifth status round at 500 Hz.
+    rounds = (harness.core.status_frames() for _ in range(5))
+    diagnostics = next(frame for frames in rounds for frame in frames
+                       if isinstance(frame, ReceiveDiagnosticsFrame))
     assert diagnostics.crc_failure_count == 255  # saturated, not wrapped
 
 
