@@ -35,7 +35,7 @@ def test_ecu_example() -> None:
         "socketcan", "can0", 500_000,
     )
     assert config.daemon.dbc_path == EXAMPLES / "pneusus.dbc"  # next to the installed file
-    assert config.daemon.rate_hz == 500 and config.daemon.controller == "proposed"
+    assert config.daemon.rate_hz == 500 and config.daemon.controller == "proposed_road"
     assert not config.daemon.auto_engage
     assert config.daemon.valid_periods_to_recover == 50
     assert config.telemetry.kind == "off" and config.log.candump_path is None

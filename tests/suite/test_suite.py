@@ -447,3 +447,20 @@ def test_the_cli_runs_a_suite_through_the_sensor_path(
     summary = (out / "summary.md").read_text()
     assert "skyhook (sensor)" in summary and "Sensor path against full state" in summary
     assert (out / "heatmap-250hz.png").read_bytes()[:8] == PNG_MAGIC
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rate_hz", [1000.0, 500.0, 200.0])
+def test_no_controller_diverges_on_the_quick_suite(rate_hz: float) -> None:
+    """Road-ready acceptance: every controller but the paper-literal transcription stays
+    finite and bounded on one road of every kind at every supported rate."""
+    jobs = plan_jobs(quick_suite(), DEFAULT_CONTROLLERS, [rate_hz])
+    results = [run_job(job) for job in jobs]
+    assert {result.controller for result in results} == set(DEFAULT_CONTROLLERS)
+    for result in results:
+        name = f"{result.controller} on {result.case} at {rate_hz:g} Hz"
+        assert not result.error, name
+        assert result.divergence_time_s is None, f"{name}: {result.divergence_reason}"
+        wk = result.kpis["rms_acceleration_iso_wk_m_s2"]
+        assert math.isfinite(wk) and wk > 0.0, name
+        assert math.isfinite(result.kpis["rms_valve_voltage_v"]), name
