@@ -3,7 +3,8 @@
 It is the paper's law (:mod:`pneusus_hil.control.proposed`) with every departure the default
 variant already has, plus what the road suite showed it needs. Measured on this plant, full
 state, 500 Hz, Wk-weighted RMS body acceleration against passive (B, C: ISO 8608 class at
-20 m/s, seeds 1-3; "bump": 5 cm x 5 m cosine bump at 10 m/s; "sharp": 2 cm x 2 m at 20 m/s):
+20 m/s, seeds 1-3; "bump": 5 cm x 5 m cosine bump at 10 m/s; "sharp": 2 cm x 2 m at 20 m/s;
+the numbers are those of the tuning; the README's suite table is the current measurement):
 
 1. **The re-planning funnel** (:mod:`pneusus_hil.control.funnel`), as every funnel controller
    has by default. With the paper's funnel the proposed controller diverges on class C (2.9 s)
