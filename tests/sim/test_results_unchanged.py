@@ -1,0 +1,140 @@
+"""Speed work must not change results (issue 15, item 5): stored KPIs of the untouched code.
+
+``data/results_unchanged.json`` was written by :func:`generate` from the code before any
+throughput work (commit 73951fd): every controller at 1 kHz on the paper scenario and on the
+built-in ISO 8608 class C road (seed 1, 20 m/s). For each run it holds every KPI of
+:func:`~pneusus_hil.analysis.kpi.compute_kpis`, the divergence time, and per recorded column
+the sum, the sum of absolute values and the last value (so a change that the KPIs happen to
+hide still shows). Every number must equal the stored one within 1e-9 relative.
+
+Regenerate only for an intended change of results::
+
+    PYTHONPATH=$PWD .venv/bin/python tests/sim/test_results_unchanged.py
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pneusus_hil.analysis.kpi import compute_kpis
+from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
+from pneusus_hil.sim.closed_loop import run_closed_loop
+from pneusus_hil.sim.comparison import kpi_settings_for
+from pneusus_hil.sim.scenario import BUILTIN_SCENARIOS
+
+DATA = Path(__file__).with_name("data") / "results_unchanged.json"
+RATE_HZ = 1000.0
+SCENARIOS = ("paper", "iso8608-c")
+RELATIVE = 1e-9
+ABSOLUTE = 1e-12
+"""Absolute floor for values that are (next to) zero, in their own SI unit."""
+
+#: The runs of the fast tier; the rest are ``slow``.
+FAST = {("paper", "proposed"), ("paper", "passive"), ("iso8608-c", "proposed_road")}
+
+
+def _float(value: float) -> float | str:
+    return value if math.isfinite(value) else repr(value)
+
+
+def run_summary(scenario_name: str, controller_name: str) -> dict[str, Any]:
+    """KPIs, divergence time and column digests of one run at :data:`RATE_HZ`."""
+    scenario = BUILTIN_SCENARIOS[scenario_name]()
+    controller = make_controller(controller_name, scenario.controller, RATE_HZ)
+    result = run_closed_loop(scenario, controller, RATE_HZ)
+    kpis = compute_kpis(result.series, kpi_settings_for(scenario), result.divergence_time_s)
+    columns = {}
+    for name, values in sorted(result.series.items()):
+        values = np.asarray(values, dtype=float)
+        columns[name] = {
+            "rows": int(values.size),
+            "sum": _float(float(np.sum(values))),
+            "sum_abs": _float(float(np.sum(np.abs(values)))),
+            "last": _float(float(values[-1])) if values.size else "nan",
+        }
+    return {
+        "divergence_time_s": result.divergence_time_s,
+        "divergence_reason": result.divergence_reason,
+        "kpis": {name: _float(float(value)) for name, value in sorted(kpis.items())},
+        "columns": columns,
+    }
+
+
+def generate() -> None:
+    """Write :data:`DATA` from the current code."""
+    stored = {
+        f"{scenario}/{controller}": run_summary(scenario, controller)
+        for scenario in SCENARIOS
+        for controller in CONTROLLER_NAMES
+    }
+    DATA.parent.mkdir(exist_ok=True)
+    DATA.write_text(json.dumps({"rate_hz": RATE_HZ, "runs": stored}, indent=1, sort_keys=True)
+                    + "\n")
+
+
+def _close(actual: Any, expected: Any, scale: float = 0.0) -> bool:
+    """Equal within :data:`RELATIVE` of the value, or of ``scale`` (a column's sum is judged
+    against its sum of absolute values: cancellation can make the sum itself tiny)."""
+    if isinstance(expected, str) or isinstance(actual, str):
+        return str(actual) == str(expected)
+    if expected is None or actual is None:
+        return actual is expected
+    return math.isclose(actual, expected, rel_tol=RELATIVE,
+                        abs_tol=max(ABSOLUTE, RELATIVE * scale))
+
+
+def _scale(key: str, values: dict[str, Any]) -> float:
+    scale = values.get("sum_abs") if key == "sum" else None
+    return scale if isinstance(scale, float) else 0.0
+
+
+def _differences(actual: dict[str, Any], expected: dict[str, Any], prefix: str = "") -> list[str]:
+    found = []
+    if actual.keys() != expected.keys():
+        found.append(f"{prefix}keys {sorted(actual.keys() ^ expected.keys())}")
+    for key in expected.keys() & actual.keys():
+        a, e = actual[key], expected[key]
+        if isinstance(e, dict):
+            found += _differences(a, e, f"{prefix}{key}.")
+        elif not _close(a, e, _scale(key, expected)):
+            found.append(f"{prefix}{key}: {a!r} != stored {e!r}")
+    return found
+
+
+def _cases() -> list[Any]:
+    return [
+        pytest.param(scenario, controller, id=f"{scenario}-{controller}",
+                     marks=() if (scenario, controller) in FAST else pytest.mark.slow)
+        for scenario in SCENARIOS
+        for controller in CONTROLLER_NAMES
+    ]
+
+
+@pytest.fixture(scope="module")
+def stored() -> dict[str, Any]:
+    data = json.loads(DATA.read_text())
+    assert data["rate_hz"] == RATE_HZ
+    return data["runs"]
+
+
+@pytest.mark.parametrize(("scenario", "controller"), _cases())
+def test_results_equal_the_stored_ones(stored: dict[str, Any], scenario: str,
+                                       controller: str) -> None:
+    expected = stored[f"{scenario}/{controller}"]
+    actual = json.loads(json.dumps(run_summary(scenario, controller)))
+    assert _differences(actual, expected) == []
+
+
+def test_every_controller_and_scenario_is_stored(stored: dict[str, Any]) -> None:
+    assert set(stored) == {f"{s}/{c}" for s in SCENARIOS for c in CONTROLLER_NAMES}
+
+
+if __name__ == "__main__":
+    sys.exit(generate())
