@@ -37,10 +37,11 @@ height floor a ``fmax``. Symbolically::
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from plant_emulator.codegen import TRACING_OPS, Tracer
 from plant_emulator.ops import SCALAR_OPS, MathOps
 from plant_emulator.parameters import PlantParameters
 from plant_emulator.profiles import MassProfile
@@ -207,25 +208,70 @@ class QuarterCar:
 
     def outputs(self, t_s: float, state: State) -> PlantOutputs:
         """Derived quantities (accelerations, tire force, RSD, RTF, x5) of ``state`` at ``t_s``."""
-        p = self.parameters
         mass_kg = self.mass.mass_kg(t_s)
         road_m = self.road.height_m(t_s)
-        road_velocity = self.road.velocity_m_s(t_s)
+        return PlantOutputs(mass_kg, road_m, *self.derived(
+            SCALAR_OPS, state, road_m, self.road.velocity_m_s(t_s), mass_kg))
+
+    def derived(
+        self,
+        ops: MathOps,
+        state: Sequence[Any],
+        road_height_m: Any,
+        road_velocity_m_s: Any,
+        sprung_mass_kg: Any,
+    ) -> tuple[Any, ...]:
+        """The :class:`PlantOutputs` after the mass and the road height, in field order, with the
+        functions of time given as inputs (floats or traced symbols)."""
+        p = self.parameters
         suspension_n, tire_n, bellow_n = self.forces(
-            SCALAR_OPS, state, road_m, road_velocity, mass_kg
+            ops, state, road_height_m, road_velocity_m_s, sprung_mass_kg
         )
-        static_load_n = (mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2
-        tire_raw = p.tire_stiffness_n_m * (state[2] - road_m)
-        tire_raw += p.tire_damping_n_s_m * (state[3] - road_velocity)
-        return PlantOutputs(
-            sprung_mass_kg=mass_kg,
-            road_height_m=road_m,
-            body_acceleration_m_s2=(bellow_n - suspension_n) / mass_kg,
-            wheel_acceleration_m_s2=(suspension_n - bellow_n - tire_n) / p.unsprung_mass_kg,
-            tire_force_n=tire_n,
-            bellow_force_n=bellow_n,
-            x5_m_s2=bellow_n / mass_kg,
-            relative_suspension_deflection=(state[0] - state[2]) / p.rattle_space_m,
-            relative_tire_force=tire_n / static_load_n,
-            wheel_lifted=tire_raw >= static_load_n,
+        static_load_n = (sprung_mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2
+        tire_raw = p.tire_stiffness_n_m * (state[2] - road_height_m)
+        tire_raw = tire_raw + p.tire_damping_n_s_m * (state[3] - road_velocity_m_s)
+        return (
+            (bellow_n - suspension_n) / sprung_mass_kg,
+            (suspension_n - bellow_n - tire_n) / p.unsprung_mass_kg,
+            tire_n,
+            bellow_n,
+            bellow_n / sprung_mass_kg,
+            (state[0] - state[2]) / p.rattle_space_m,
+            tire_n / static_load_n,
+            tire_raw >= static_load_n,
         )
+
+    # -- the compiled period (the stepper's fast path) ----------------------------------------
+
+    def period_function(self, period_s: float, substeps: int) -> Callable[..., tuple[float, ...]]:
+        """``f(t_s, x0, .., x4, u)`` -> (the state after ``rk4_hold`` over ``period_s`` in
+        ``substeps`` substeps, then the row's road height, mass, body acceleration, RSD and RTF
+        at ``t_s``): :meth:`derivative`, ``rk4_hold`` and :meth:`outputs` traced once into one
+        function (:mod:`plant_emulator.codegen`), bit-for-bit equal to calling them."""
+        from plant_emulator.integrator import rk4_hold  # the integrator imports this module
+
+        p = self.parameters
+        # One bound method each: the tracer shares a call only of the same function object.
+        height, velocity, load = self.road.height_m, self.road.velocity_m_s, self.mass.mass_kg
+        tracer = Tracer()
+        t_s = tracer.argument("t_s")
+        state = tuple(tracer.argument(f"x{i}") for i in range(len(STATE_NAMES)))
+        voltage = tracer.argument("u")
+
+        def derivative(t: Any, x: Sequence[Any], u: Any) -> tuple[Any, ...]:
+            # What derivative() does, with its functions of time as calls.
+            return self.rhs(
+                TRACING_OPS, x, u,
+                tracer.call(height, t),
+                tracer.call(velocity, t),
+                tracer.call(load, t),
+                p.modelling_error_amplitude_m_s3
+                * TRACING_OPS.sin(p.modelling_error_frequency_rad_s * t),
+            )
+
+        mass_kg = tracer.call(load, t_s)
+        road_m = tracer.call(height, t_s)
+        derived = self.derived(TRACING_OPS, state, road_m, tracer.call(velocity, t_s), mass_kg)
+        advanced = rk4_hold(derivative, t_s, state, voltage, period_s, substeps)  # type: ignore[arg-type]
+        return tracer.compile("paper_period", (*advanced, road_m, mass_kg, derived[0],
+                                               derived[5], derived[6]))

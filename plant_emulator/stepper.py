@@ -90,6 +90,10 @@ class PlantStepper:
         self.columns: tuple[str, ...] = (*PLANT_COLUMNS, *self.plant.extra_columns)
         """The recorded columns: :data:`PLANT_COLUMNS`, then the plant's extra ones."""
         self._columns = {name: np.full(self.step_count, np.nan) for name in self.columns}
+        self._column_list = list(self._columns.values())
+        make_period = getattr(self.plant, "period_function", None)
+        self._period = None if make_period is None else make_period(period_s, self.substeps)
+        """The plant's compiled period (row values and RK4 in one call), where it has one."""
 
     @property
     def t_s(self) -> float:
@@ -119,11 +123,21 @@ class PlantStepper:
         (default: ``voltage_v``)."""
         if self.finished:
             raise RuntimeError("the run is finished; no further period to advance")
-        t_s = self.t_s
+        t_s = self.index * self.period_s
+        executed = voltage_v if executed_voltage_v is None else executed_voltage_v
+        if self._period is not None:
+            try:
+                values = self._period(t_s, *self.state, executed)
+            except (ArithmeticError, ValueError):
+                pass  # the generic path below raises or diverges exactly as it always has
+            else:
+                self._record((t_s, *self.state, *values[5:], voltage_v))
+                self.state = values[:5]
+                return
         state = self.state
         plant = self.plant
         derived = plant.outputs(t_s, state)
-        row = (
+        self._record((
             t_s,
             *plant.design_state(t_s, state),
             derived.road_height_m,
@@ -133,18 +147,20 @@ class PlantStepper:
             derived.relative_tire_force,
             voltage_v,
             *plant.extra_values(t_s, state),
-        )
-        index = self.index
-        for column, value in zip(self._columns.values(), row, strict=True):
-            column[index] = value
-        self.index = index + 1
-        executed = voltage_v if executed_voltage_v is None else executed_voltage_v
+        ))
         try:
             self.state = rk4_hold(
                 self.plant.derivative, t_s, state, executed, self.period_s, self.substeps
             )
         except (ArithmeticError, ValueError):
             self.diverge(t_s + self.period_s, "plant integration overflowed")
+
+    def _record(self, row: tuple[float, ...]) -> None:
+        """Write ``row`` as row :attr:`index` and move on to the next one."""
+        index = self.index
+        for column, value in zip(self._column_list, row, strict=True):
+            column[index] = value
+        self.index = index + 1
 
     def latest_row(self) -> dict[str, float]:
         """The last recorded row by column name (NaN before the first one)."""
