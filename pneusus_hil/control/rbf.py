@@ -60,7 +60,33 @@ class GaussianLayer:
         return result
 
     def energy(self, inputs: Sequence[float]) -> float:
-        """S(X)'S(X), in (0, n]; the quantity the controller's adaptive terms use."""
+        """S(X)'S(X), in (0, n]; the quantity the controller's adaptive terms use.
+
+        The controller evaluates it twice a step, so the two- and three-input layers have their
+        loop written out: the same operations in the same order as ``sum(a * a for a in
+        self.activations(inputs))`` (the same float), about four times faster.
+        """
+        exp = math.exp
+        total = 0
+        if len(self.inverse_widths) == 2:
+            x0, x1 = inputs
+            w0, w1 = self.inverse_widths
+            for c0, c1 in self.centres:
+                a = (x0 - c0) * w0
+                b = (x1 - c1) * w1
+                activation = exp(-(a * a + b * b))
+                total += activation * activation
+            return total
+        if len(self.inverse_widths) == 3:
+            x0, x1, x2 = inputs
+            w0, w1, w2 = self.inverse_widths
+            for c0, c1, c2 in self.centres:
+                a = (x0 - c0) * w0
+                b = (x1 - c1) * w1
+                c = (x2 - c2) * w2
+                activation = exp(-(a * a + b * b + c * c))
+                total += activation * activation
+            return total
         return sum(a * a for a in self.activations(inputs))
 
     def activation_array(self, inputs: np.ndarray) -> np.ndarray:
