@@ -56,10 +56,8 @@ RUNAWAY_LIMITS: tuple[float, ...] = QuarterCar.runaway_limits
 
 def state_is_sane(state: Sequence[float], limits: Sequence[float] = RUNAWAY_LIMITS) -> bool:
     """True when every state is finite and inside ``limits`` (default: the paper plant's)."""
-    return all(
-        math.isfinite(value) and abs(value) < limit
-        for value, limit in zip(state, limits, strict=True)
-    )
+    # abs(value) < limit is False for NaN and for infinities: finite and inside in one test.
+    return all(abs(value) < limit for value, limit in zip(state, limits, strict=True))
 
 
 class PlantStepper:

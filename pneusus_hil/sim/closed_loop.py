@@ -12,6 +12,7 @@ control periods (:func:`check_duration`), and its rows must fit in memory
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -102,6 +103,49 @@ class RunResult:
 ProgressCallback = Callable[[float], None]
 
 
+class _SignalRecorder:
+    """The controller's signals of every step as columns (NaN where a step did not report one).
+
+    Each step's dict is kept as it is and written into the columns every :attr:`CHUNK` steps,
+    one column at a time: the same values as writing each signal at each step, at a fraction
+    of the cost, in bounded memory.
+    """
+
+    CHUNK = 128
+
+    def __init__(self, step_count: int) -> None:
+        self.step_count = step_count
+        self._columns: dict[str, np.ndarray] = {}
+        self._pending: list[dict[str, float]] = []
+        self._start = 0
+
+    def append(self, signals: dict[str, float]) -> None:
+        """Record one step's signals."""
+        pending = self._pending
+        pending.append(signals)
+        if len(pending) >= self.CHUNK:
+            self._flush()
+
+    def _flush(self) -> None:
+        pending = self._pending
+        if not pending:
+            return
+        start, stop = self._start, self._start + len(pending)
+        nan = math.nan
+        for name in dict.fromkeys(itertools.chain.from_iterable(pending)):
+            column = self._columns.get(name)
+            if column is None:
+                column = self._columns[name] = np.full(self.step_count, nan)
+            column[start:stop] = [signals.get(name, nan) for signals in pending]
+        self._start = stop
+        pending.clear()
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every signal's column (full length), in the order the signals first appeared."""
+        self._flush()
+        return self._columns
+
+
 def run_closed_loop(
     scenario: Scenario,
     controller: Controller,
@@ -134,26 +178,24 @@ def run_closed_loop(
     path.reset()
     controller.reset()
     step_count = stepper.step_count
-    signal_columns: dict[str, np.ndarray] = {}
+    signals = _SignalRecorder(step_count)
     report_every = max(1, step_count // 20)
+    measure, step, advance = path.measure, controller.step, stepper.advance
     while not stepper.finished and stepper.check():
-        index, t_s = stepper.index, stepper.t_s
-        output = controller.step(t_s, path.measure(t_s, stepper.state, plant))
+        index = stepper.index
+        t_s = index * stepper.period_s
+        output = step(t_s, measure(t_s, stepper.state, plant))
         if not output.valid or not math.isfinite(output.valve_voltage_v):
             stepper.diverge(t_s, "controller computation non-finite")
             break
         voltage = output.valve_voltage_v if actuator is None else actuator(output.valve_voltage_v)
-        for name, value in output.signals.items():
-            column = signal_columns.get(name)
-            if column is None:
-                column = signal_columns[name] = np.full(step_count, np.nan)
-            column[index] = value
-        stepper.advance(voltage)
+        signals.append(output.signals)
+        advance(voltage)
         if progress is not None and index % report_every == 0:
             progress(index / step_count)
     recorded = stepper.index
     series = {**stepper.series(),
-              **{name: values[:recorded] for name, values in signal_columns.items()}}
+              **{name: values[:recorded] for name, values in signals.columns().items()}}
     # KPIs judge the plant, not what the controller believed: the controller's own e1 (from its
     # measurement path) is kept as measured_tracking_error_m, tracking_error_m is the true one.
     if "tracking_error_m" in series:
