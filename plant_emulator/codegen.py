@@ -29,8 +29,10 @@ given Python callables (:meth:`Tracer.call`), each evaluated once per distinct a
 
 from __future__ import annotations
 
+import collections
 import functools
 import math
+import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -105,7 +107,8 @@ class Tracer:
     """Records operations on :class:`Symbol` objects as lines of Python."""
 
     def __init__(self) -> None:
-        self.lines: list[str] = []
+        self.lines: list[tuple[str, str]] = []
+        """(local name, expression) of every recorded operation, in evaluation order."""
         self.names: dict[str, object] = {}
         self._arguments: list[str] = []
         self._seen: dict[str, Symbol] = {}
@@ -140,7 +143,7 @@ class Tracer:
             return existing
         symbol = Symbol(self, f"v{len(self._seen)}")
         self._seen[expression] = symbol
-        self.lines.append(f"    {symbol.name} = {expression}")
+        self.lines.append((symbol.name, expression))
         return symbol
 
     def call(self, function: Callable[..., float], *operands: Operand) -> Any:
@@ -159,16 +162,44 @@ class Tracer:
         so its source depends only on the traced numbers: a sweep's runs on one plant compile it
         once (:func:`_factory`)."""
         returned = ", ".join(self._text(value) for value in outputs)
+        body, returned = _nested(self.lines, returned)
         source = "\n".join([
             f"def _make({', '.join(self.names)}):",
             f"  def {name}({', '.join(self._arguments)}):",
-            *self.lines,
+            *(f"    {local} = {expression}" for local, expression in body),
             f"    return ({returned},)",
             f"  return {name}",
         ])
         function = _factory(source)(*self.names.values())
         function.source = source  # type: ignore[attr-defined]
         return function  # type: ignore[no-any-return]
+
+
+_LOCAL = re.compile(r"\bv\d+\b")
+
+
+def _nested(lines: list[tuple[str, str]], returned: str) -> tuple[list[tuple[str, str]], str]:
+    """The lines with every local that is used once written into its user, in parentheses.
+
+    Python then evaluates the same operations on the same operands (only the stores and loads
+    of the temporaries go), so the floats are the same; the operations have no side effects, so
+    their order within a line does not matter."""
+    uses = collections.Counter(_LOCAL.findall(returned))
+    for _, expression in lines:
+        uses.update(_LOCAL.findall(expression))
+    inline: dict[str, str] = {}
+
+    def substitute(expression: str) -> str:
+        return _LOCAL.sub(lambda match: inline.get(match.group(), match.group()), expression)
+
+    body = []
+    for local, expression in lines:
+        expression = substitute(expression)
+        if uses[local] == 1:
+            inline[local] = f"({expression})"
+        else:
+            body.append((local, expression))
+    return body, substitute(returned)
 
 
 @functools.lru_cache(maxsize=64)

@@ -49,8 +49,8 @@ def test_the_road_and_load_are_evaluated_once_per_distinct_time() -> None:
     source = QuarterCar(scenario.plant, scenario.road, scenario.mass).period_function(
         1e-3, 1).source
     # Three times (t, t + h/2, t + h), three functions of time each (road, its rate, load).
-    assert len(re.findall(r"= _c\d+\(", source)) == 9
-    assert len(re.findall(r"= _c\d+\(t_s\)", source)) == 3
+    assert len(re.findall(r"_c\d+\(", source)) == 9
+    assert len(re.findall(r"_c\d+\(t_s\)", source)) == 3
 
 
 def test_traced_values_have_no_truth_value() -> None:
