@@ -16,6 +16,8 @@ def saturate(value: float, bound: float) -> float:
     """
     if bound <= 0.0:
         raise ValueError("the saturation bound must be positive")
+    if -bound <= value <= bound:
+        return value  # the common case first (False for NaN: handled below)
     if not math.isfinite(value):
         return 0.0 if math.isnan(value) else math.copysign(bound, value)
     if value > bound:
