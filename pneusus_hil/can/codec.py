@@ -10,7 +10,6 @@ offline runs can apply exactly the same rounding.
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from collections.abc import Iterable
@@ -235,6 +234,10 @@ class Codec:
             self._messages[binding.frame_type] = message
             self._specs[binding.frame_type] = spec
             self._by_id[(spec.arbitration_id, spec.is_extended_id)] = binding.frame_type
+        self._plans: dict[type, _Plan] = {
+            frame_type: _Plan(self._bindings[frame_type], message, self._specs[frame_type].e2e)
+            for frame_type, message in self._messages.items()
+        }
 
     @classmethod
     def from_dbc(cls, path: str | Path = DEFAULT_DBC_PATH, check_layout: bool = True) -> Codec:
@@ -293,8 +296,32 @@ class Codec:
             raise CodecError("a receive filter needs at least one frame type")
         return filters
 
-    def encode(self, frame: Frame) -> bytes:
-        """Encode ``frame`` strictly (range-checked) and apply E2E Profile 2 where the DBC says."""
+    def encode(self, frame: Frame, counter: int | None = None) -> bytes:
+        """Encode ``frame`` strictly (range-checked) and apply E2E Profile 2 where the DBC says.
+
+        ``counter`` (an E2E-protected frame only) replaces ``frame.counter``, so a sender need
+        not copy the frame to number it. Values that pass the precomputed checks of the
+        message's :class:`_Plan` (every one a plain number within its DBC range, every signal
+        present: what cantools' strict mode checks, and tighter) go to cantools without its
+        strict re-check; anything else takes the full path, which raises the error naming the
+        field, the signal, the bound and the value.
+        """
+        frame_type = type(frame)
+        plan = self._plans.get(frame_type)
+        if plan is None:
+            raise CodecError(f"{frame_type!r} is not a frame type of the pneusus DBC")
+        if counter is None:
+            counter = frame.counter if plan.counter_signal is not None else None
+        values = plan.fast_values(frame, counter)
+        if values is None:
+            return self._encode_checked(frame, counter)
+        data = plan.message.encode(values, scaling=True, strict=False)
+        if plan.e2e is not None:
+            data = plan.e2e.protect(data, counter)
+        return bytes(data)
+
+    def _encode_checked(self, frame: Frame, counter: int | None) -> bytes:
+        """:meth:`encode` with every check and its error message (the reference path)."""
         binding = self._binding(type(frame))
         message = self._messages[type(frame)]
         spec = self._specs[type(frame)]
@@ -304,23 +331,25 @@ class Codec:
             values[item.signal] = self._signal_value(frame, item, signal, binding)
         if binding.counter_signal is not None:
             values[binding.counter_signal] = self._checked_number(
-                frame, "counter", frame.counter, message, binding.counter_signal, ""
+                frame, "counter", counter, message, binding.counter_signal, ""
             )
         if binding.crc_signal is not None:
             values[binding.crc_signal] = 0
         data = message.encode(values, scaling=True, strict=True)
         if spec.e2e is not None:
-            data = spec.e2e.protect(data, int(frame.counter))
+            data = spec.e2e.protect(data, int(values[binding.counter_signal]))
         return bytes(data)
 
-    def to_message(self, frame: Frame, timestamp_s: float = 0.0) -> can.Message:
-        """Encode ``frame`` into a classic CAN :class:`can.Message` (timestamp passed in)."""
+    def to_message(self, frame: Frame, timestamp_s: float = 0.0,
+                   counter: int | None = None) -> can.Message:
+        """Encode ``frame`` into a classic CAN :class:`can.Message` (timestamp passed in;
+        ``counter`` as in :meth:`encode`)."""
         spec = self.spec(type(frame))
         return can.Message(
             timestamp=timestamp_s,
             arbitration_id=spec.arbitration_id,
             is_extended_id=spec.is_extended_id,
-            data=self.encode(frame),
+            data=self.encode(frame, counter),
             is_fd=False,
             is_rx=False,
         )
@@ -346,6 +375,25 @@ class Codec:
             )
         if spec.e2e is not None and not spec.e2e.crc_is_valid(payload):
             raise E2eCrcError(f"{spec.name}: E2E Profile 2 CRC mismatch in {payload.hex(' ')}")
+        return self.decode_intact(spec, payload, allow_undefined_choices)
+
+    def decode_intact(self, spec: MessageSpec, payload: bytes, allow_undefined_choices: bool
+                      = False) -> Frame:
+        """:meth:`decode` of a payload whose length and E2E CRC the caller has checked already
+        (the receive monitor checks them before the counter): the ranges and the fields.
+
+        The precomputed :class:`_Plan` checks every raw value against its DBC range and scales
+        it as cantools does (``raw * scale + offset``); a payload it does not pass takes the
+        full path, which raises the error naming the signal, the value and the range.
+        """
+        frame = self._plans[spec.frame_type].fast_frame(payload)
+        if frame is not None:
+            return frame
+        return self._decode_fields(spec, payload, allow_undefined_choices)
+
+    def _decode_fields(self, spec: MessageSpec, payload: bytes,
+                       allow_undefined_choices: bool) -> Frame:
+        """Ranges and fields with every check and its error message (the reference path)."""
         binding = self._bindings[spec.frame_type]
         message = self._messages[spec.frame_type]
         raw = message.decode(payload, decode_choices=False, scaling=False)
@@ -503,6 +551,168 @@ def _spec_of(message: DbcMessage, binding: _Binding, source: str) -> MessageSpec
     )
 
 
+_NUMERIC_KINDS = ("number", "integer")
+
+
+def _strict_accepts(signal: Signal, value: int | float) -> bool:
+    """cantools' strict encoder accepts the scaled ``value`` for ``signal`` (its range check
+    with its tolerance, or a raw value of its value table)."""
+    conversion = signal.conversion
+    if conversion.choices and conversion.numeric_scaled_to_raw(value) in conversion.choices:
+        return True
+    tolerance = abs(conversion.scale) * 1e-6
+    return not ((signal.minimum is not None and value < signal.minimum - tolerance)
+                or (signal.maximum is not None and value > signal.maximum + tolerance))
+
+
+@dataclass(frozen=True)
+class _FieldPlan:
+    """One field's precomputed checks (see :class:`_Plan`)."""
+
+    field: str
+    signal: str
+    kind: str
+    low: float
+    high: float
+    integral: bool
+    """The signal has scale 1 and offset 0: a float must be a whole number (full path)."""
+    to_scaled: Any
+    """The signal's cantools ``raw_to_scaled`` (bound once)."""
+    enum_type: type[enum.IntEnum] | None
+    flag_bits: int
+    encodable: frozenset[int]
+    """Enum, bool and flag fields: the raw values cantools' strict mode accepts."""
+
+
+class _Plan:
+    """The per-period work of one message done once at start: its signals' DBC ranges (raw and
+    scaled), their conversions and the values cantools' strict mode accepts, so that encoding
+    and decoding an ordinary frame takes no look-up by name and no second range check.
+
+    Every fast method returns ``None`` for anything it does not handle exactly (a value out
+    of range, not a plain number, an undefined enum value...); the codec then takes its full
+    path, which raises the error with its message. The fast results are the full path's
+    (tested equal in ``tests/can/test_codec_fast_path.py``)."""
+
+    def __init__(self, binding: _Binding, message: DbcMessage, spec_e2e: e2e.Profile2 | None
+                 ) -> None:
+        self.message = message
+        self.frame_type = binding.frame_type
+        self.e2e = spec_e2e
+        self.counter_signal = binding.counter_signal
+        self.crc_signal = binding.crc_signal
+        fields: list[_FieldPlan] = []
+        for item in binding.fields:
+            signal = message.get_signal_by_name(item.signal)
+            assert signal.minimum is not None and signal.maximum is not None
+            accepted = frozenset(
+                value for value in range(256) if _strict_accepts(signal, value)
+            ) if item.kind in ("enum", "bool", "flag") else frozenset()
+            fields.append(_FieldPlan(
+                field=item.field, signal=item.signal, kind=item.kind,
+                low=float(signal.minimum), high=float(signal.maximum),
+                integral=signal.scale == 1 and signal.offset == 0,
+                to_scaled=signal.conversion.raw_to_scaled, enum_type=item.enum_type,
+                flag_bits=int(item.flag), encodable=accepted,
+            ))
+        self.fields = tuple(fields)
+        self.raw_ranges = tuple(
+            (signal.name, *_raw_range(signal)) for signal in message.signals
+        )
+        self.counter_range = (0, -1)
+        if binding.counter_signal is not None:
+            counter = message.get_signal_by_name(binding.counter_signal)
+            assert counter.minimum is not None and counter.maximum is not None
+            self.counter_range = (int(counter.minimum), int(counter.maximum))
+        crc_ok = binding.crc_signal is None or _strict_accepts(
+            message.get_signal_by_name(binding.crc_signal), 0)
+        self.fast_encoding = crc_ok
+
+    def fast_values(self, frame: object, counter: int | None) -> dict[str, Any] | None:
+        """The signal values of ``frame`` for cantools (every one checked), or ``None``."""
+        if not self.fast_encoding:
+            return None
+        values: dict[str, Any] = {}
+        for item in self.fields:
+            value = getattr(frame, item.field)
+            kind = item.kind
+            if kind in _NUMERIC_KINDS:
+                kind_of_value = type(value)
+                if kind_of_value is float:
+                    if item.integral or not item.low <= value <= item.high:
+                        return None
+                elif kind_of_value is int:
+                    if not item.low <= value <= item.high:
+                        return None
+                else:
+                    return None
+                values[item.signal] = value
+                continue
+            if kind == "enum":
+                if type(value) is not item.enum_type:
+                    return None
+                raw = int(value)
+            elif kind == "bool":
+                if value is True:
+                    raw = 1
+                elif value is False:
+                    raw = 0
+                else:
+                    return None
+            else:  # flag
+                if type(value) is not FaultFlag:
+                    return None
+                raw = 1 if int(value) & item.flag_bits else 0
+            if raw not in item.encodable:
+                return None
+            values[item.signal] = raw
+        if self.counter_signal is not None:
+            low, high = self.counter_range
+            if type(counter) is not int or not low <= counter <= high:
+                return None
+            values[self.counter_signal] = counter
+        if self.crc_signal is not None:
+            values[self.crc_signal] = 0
+        return values
+
+    def fast_frame(self, payload: bytes) -> Frame | None:
+        """The frame of an intact ``payload`` (length and CRC checked), or ``None``."""
+        raw = self.message.decode(payload, decode_choices=False, scaling=False)
+        for name, low, high in self.raw_ranges:
+            if not low <= raw[name] <= high:
+                return None
+        arguments: dict[str, Any] = {}
+        for item in self.fields:
+            value = item.to_scaled(raw[item.signal], False)
+            kind = item.kind
+            if kind == "number":
+                arguments[item.field] = float(value)
+            elif kind == "integer":
+                arguments[item.field] = int(value)
+            elif kind == "enum":
+                assert item.enum_type is not None
+                try:
+                    arguments[item.field] = item.enum_type(int(value))
+                except ValueError:
+                    return None
+            elif kind == "bool":
+                arguments[item.field] = bool(value)
+            else:  # flag
+                current = arguments.get(item.field, FaultFlag.NONE)
+                arguments[item.field] = current | FaultFlag(item.flag_bits) if value else current
+        if self.counter_signal is not None:
+            arguments["counter"] = int(raw[self.counter_signal])
+        return self.frame_type(**arguments)
+
+
+def _raw_range(signal: Signal) -> tuple[float, float]:
+    """The raw values ``[low, high]`` that decode into the DBC range (as :func:`_check_raw`)."""
+    assert signal.minimum is not None and signal.maximum is not None  # every signal has both
+    low = signal.conversion.numeric_scaled_to_raw(signal.minimum)
+    high = signal.conversion.numeric_scaled_to_raw(signal.maximum)
+    return (high, low) if low > high else (low, high)
+
+
 def _text(value: float) -> str:
     """A value for an error message: whole numbers in full (32-bit fields), others as %g."""
     if isinstance(value, int) or (math.isfinite(value) and float(value).is_integer()
@@ -513,11 +723,7 @@ def _text(value: float) -> str:
 
 def _check_raw(signal: Signal, raw_value: float, message_name: str) -> None:
     """Reject a received raw value whose physical value lies outside the DBC range."""
-    assert signal.minimum is not None and signal.maximum is not None  # every signal has both
-    low = signal.conversion.numeric_scaled_to_raw(signal.minimum)
-    high = signal.conversion.numeric_scaled_to_raw(signal.maximum)
-    if low > high:  # negative scale
-        low, high = high, low
+    low, high = _raw_range(signal)
     if not low <= raw_value <= high:
         value = signal.conversion.raw_to_scaled(raw_value, decode_choices=False)
         unit = f" {signal.unit}" if signal.unit else ""
@@ -555,6 +761,7 @@ class FramePacker:
 
     The first frame of each message carries counter 1 (AUTOSAR: the counter is incremented before
     it is written), then 2, ... 15, 0, 1, ... An unknown frame type raises instead of sending.
+    The counter goes to the encoder, the frame is not copied (its own ``counter`` is ignored).
     """
 
     def __init__(self, codec: Codec) -> None:
@@ -563,12 +770,20 @@ class FramePacker:
 
     def pack(self, frame: Frame, timestamp_s: float = 0.0) -> can.Message:
         """Return ``frame`` as a :class:`can.Message` with the next counter of its message."""
-        spec = self._codec.spec(type(frame))
+        frame_type = type(frame)
+        spec = self._codec.spec(frame_type)
+        counter = None
         if spec.e2e is not None:
-            counter = e2e.next_counter(self._last_counter.get(type(frame), 0))
-            self._last_counter[type(frame)] = counter
-            frame = dataclasses.replace(frame, counter=counter)  # type: ignore[type-var]
-        return self._codec.to_message(frame, timestamp_s)
+            counter = (self._last_counter.get(frame_type, 0) + 1) % e2e.COUNTER_MODULO
+            self._last_counter[frame_type] = counter
+        return can.Message(
+            timestamp=timestamp_s,
+            arbitration_id=spec.arbitration_id,
+            is_extended_id=spec.is_extended_id,
+            data=self._codec.encode(frame, counter),
+            is_fd=False,
+            is_rx=False,
+        )
 
     def reset(self) -> None:
         """Start every message's counter again from 1."""

@@ -206,11 +206,11 @@ class ReceiveMonitor:
             return self._reject(tracker, "crc")
         outcome, delta, counter = "in_order", 1, None
         if spec.e2e is not None:
-            counter = e2e.counter_of(payload)
+            counter = payload[1] & 0x0F  # e2e.counter_of (the length is checked above)
             if tracker.reference_counter is None:
                 outcome = "initial"
             else:
-                delta = e2e.counter_delta(tracker.reference_counter, counter)
+                delta = (counter - tracker.reference_counter) % e2e.COUNTER_MODULO
                 if delta == 0:
                     return self._reject(tracker, "repeated")
                 if delta >= 8:
@@ -220,8 +220,8 @@ class ReceiveMonitor:
                     return self._reject(tracker, "sequence")
                 if delta > 1:
                     outcome = "skipped"
-        try:
-            frame = self._codec.decode(arbitration_id, payload, is_extended_id=is_extended_id)
+        try:  # length and CRC are checked: only the ranges and the fields are left
+            frame = self._codec.decode_intact(spec, payload)
         except CodecError as error:
             return self._reject(tracker, error.kind)
         tracker.reference_counter = counter
