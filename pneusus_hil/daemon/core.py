@@ -215,8 +215,9 @@ class DaemonCore:
                 max_delta_counter=settings.hold_missing_periods + 1,
             ),
         )
+        # Designed for the control period now (30-100 ms), not in the first period.
         self.estimator = estimator_for(settings.controller_parameters, settings.validator,
-                                       settings.estimator)
+                                       settings.estimator, period_s=self.period_s)
         self.static_pressure = StaticPressureEstimator(settings.static_pressure)
         self.state_machine = StateMachine(settings.state_machine)
         self.gate = SafetyGate(settings.safety)

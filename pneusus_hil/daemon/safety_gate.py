@@ -155,6 +155,8 @@ class SafetyGate:
 
 def _as_float(value: object) -> float:
     """``value`` as a float; NaN for anything that is not a real number a float can hold."""
+    if type(value) is float:  # the controllers' output: skip the ABC check (once per period)
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return math.nan
     try:

@@ -838,6 +838,12 @@ class _StepTables:
         self.onset_weight = 1.0 - math.exp(-dt_s / settings.road_onset_time_s)
         self.adaptation_delay_steps = round(settings.road_adaptation_delay_s / dt_s)
         self.blend = 1.0 - math.exp(-settings.height_blend_bandwidth_rad_s * dt_s)
+        #: The stiffness identification's forgetting factor per period and its floor.
+        self.forgetting = math.exp(-dt_s / settings.stiffness_forgetting_time_s)
+        self.information_floor = ((settings.stiffness_minimum_deflection_m
+                                   / settings.sprung_mass_kg) ** 2 / (1.0 - self.forgetting))
+        #: The design period (s) these tables are for (the step's cache key).
+        self.dt_s = dt_s
 
 
 class _Filter:
@@ -863,7 +869,8 @@ class _Filter:
         extended = self.extended
         extended[-2] = bellow_n
         extended[-1] = stiffness_n_m * (extended[BODY_HEIGHT] - extended[WHEEL_HEIGHT])
-        predicted = tables.step_matrix @ extended
+        # ndarray.dot, not @: the same product, a third of the call overhead on 17 x 19.
+        predicted = tables.step_matrix.dot(extended)
         values = predicted.tolist()
         lags = tables.lags
         output_index = tables.output_index
@@ -879,7 +886,7 @@ class _Filter:
             innovations[channel] = filtered - values[output_index[channel]]
             if height is not None:
                 innovations[RAW_BODY + channel] = height - prediction
-        corrected = predicted + gain @ innovations
+        corrected = predicted + gain.dot(innovations)
         if not saturated:
             corrected[EXCESS_FORCE] = 0.0
         values = corrected.tolist()
@@ -1036,6 +1043,9 @@ class ModelBasedEstimator:
 
     # --- internals -----------------------------------------------------------------------
     def _tables(self, dt_s: float) -> _StepTables:
+        current = self._current_tables
+        if current is not None and current.dt_s == dt_s:  # every period of a fixed-rate loop
+            return current
         key = round(dt_s * 1e6)
         tables = self._designs.get(key)
         if tables is None:
@@ -1187,10 +1197,11 @@ class ModelBasedEstimator:
     def _identify_stiffness(self, dt_s: float) -> None:
         """One recursive least-squares step of k_a on d ~ -(k_a - k_a_hat) (z_s - z_u) / m_s."""
         s = self.settings
-        forgetting = math.exp(-dt_s / s.stiffness_forgetting_time_s)
+        tables = self._tables(dt_s)
+        forgetting = tables.forgetting
         regressor = -(self._state[BODY_HEIGHT] - self._state[WHEEL_HEIGHT]) / s.sprung_mass_kg
         self._stiffness_information = forgetting * self._stiffness_information + regressor**2
-        floor = (s.stiffness_minimum_deflection_m / s.sprung_mass_kg) ** 2 / (1.0 - forgetting)
+        floor = tables.information_floor
         step = regressor * self._state[DISTURBANCE] / max(self._stiffness_information, floor)
         self._stiffness_n_m = min(
             max(self._stiffness_n_m + step, s.minimum_stiffness_n_m), s.maximum_stiffness_n_m
