@@ -58,6 +58,7 @@ from pneusus_hil.cli.options import (
 )
 from pneusus_hil.errors import ConfigError, PneususError
 from pneusus_hil.files import final_paths, staged_directory, writing_outputs
+from pneusus_hil.runtime import freeze_start_objects
 from pneusus_hil.sim.comparison import plant_kpis
 from pneusus_hil.sim.memory import check_memory, estimate_memory, run_rows
 from pneusus_hil.sim.scenario import resolve_scenario, with_plant_model
@@ -219,6 +220,7 @@ def _run(arguments: argparse.Namespace) -> int:
         faults = f", {len(scenario.faults)} scheduled faults" if scenario.faults else ""
         print(f"{PROG}: {scenario.name}, {rate_hz:g} Hz, {core.duration_s:g} s, {mode} on "
               f"{transport.description}{faults}", file=sys.stderr, flush=True)
+        freeze_start_objects()  # no 100 ms full collection inside the loop
         report = run_emulator(core, bus, settings, stop=stop, probe=probe)
     finally:
         restore()

@@ -50,6 +50,7 @@ from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.daemon.frame_authentication import open_frame_authentication
 from pneusus_hil.daemon.resilient_io import BusLink, FreshnessPersistence, SafeRecording
 from pneusus_hil.daemon.timing import DurationHistogram
+from pneusus_hil.runtime import freeze_start_objects
 from pneusus_hil.telemetry.probes import DaemonProbe
 
 #: Lock-step: wall-clock silence after which the frame time advances (the watchdog still works).
@@ -190,6 +191,7 @@ def run_daemon(
         recording = SafeRecording(recorder, report_line)
         loop = _Loop(core, FramePacker(codec), link, recording, telemetry, summary, clock,
                      lockstep, persistence)
+        freeze_start_objects()  # no 100 ms full collection inside the loop
         try:
             loop.run(stopper, duration_s)
             summary.exit_code = _stop_code(stopper)
