@@ -264,6 +264,10 @@ class _Handler(ClientRequestHandler):
         protocol = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
         self.send_header("Sec-WebSocket-Protocol", protocol)
         self.end_headers()
+        # Nagle off, as on the client side: a command and the status frames behind it went
+        # out as separate small writes, and Nagle held the second until the first was
+        # acknowledged (a delayed ACK: up to 40 ms, 20 periods at 500 Hz).
+        self.request.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         websocket = _BufferedWebSocket(protocol, self.request)
         try:
             client = _Client(self.server, websocket, self.address_string())

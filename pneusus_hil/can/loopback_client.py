@@ -81,7 +81,28 @@ class BufferedReading:
 
 
 class _BoundedWebSocket(BufferedReading, WebSocket):
-    """A client WebSocket whose TCP socket is made here, its receive buffer set first."""
+    """A client WebSocket whose TCP socket is made here, its receive buffer set first, and
+    whose frames are masked in one integer operation (python-can-remote draws the mask and
+    XORs the payload byte by byte in Python: about 10 us per CAN frame sent)."""
+
+    def send_frame(self, opcode: int, data: bytes | bytearray = b"") -> None:
+        """One masked WebSocket frame (RFC 6455 5.2, as python-can-remote's)."""
+        length = len(data)
+        if length <= 125:
+            header = bytes((opcode | 0x80, length | 0x80))
+        elif length <= 65535:
+            header = bytes((opcode | 0x80, 126 | 0x80)) + length.to_bytes(2, "big")
+        else:
+            header = bytes((opcode | 0x80, 127 | 0x80)) + length.to_bytes(8, "big")
+        mask = os.urandom(4)
+        masked = b""
+        if length:
+            key = (mask * (length // 4 + 1))[:length]
+            masked = (int.from_bytes(data, "little")
+                      ^ int.from_bytes(key, "little")).to_bytes(length, "little")
+        with self._send_lock:
+            if not self.closed:
+                self.socket.sendall(header + mask + masked)
 
     def __init__(self, url: str, receive_buffer_bytes: int) -> None:
         self._receive_buffer_bytes = receive_buffer_bytes
