@@ -1,12 +1,20 @@
 """Real-time benchmark of the HIL loop: sensor-to-command latency, period jitter, overruns.
 
-Runs the controller daemon as its own process on the loopback CAN broker, and in this process
-a wall-clock paced plant (the emulator's core) at the control rate with absolute deadlines:
-each period it sends the sensor frame, waits for the command that answers it (by its echoed
-sensor counter) and applies it. Then, on the same broker in the same run, a bare python-can
-echo process answers pings at the same rate: the floor that the bus and python-can alone give.
+Runs the controller daemon (``--controller``, default ``proposed_road``) as its own process on
+the loopback CAN broker, and in this process a wall-clock paced plant (the emulator's core) at
+the control rate with absolute deadlines: each period it sends the sensor frame, waits for the
+command that answers it (by its echoed sensor counter) and applies it. Then, on the same broker
+in the same run, a bare python-can echo process answers pings at the same rate: the floor that
+the bus and python-can alone give.
 
     .venv/bin/python benchmarks/realtime_latency.py --duration-s 60 --rate-hz 500
+
+The broker runs as its own process (``--broker thread``: in this process, as before; its
+threads then wait for the GIL behind the plant's integration). ``--daemon`` adds lines to the
+daemon's ``[daemon]`` table, e.g. ``--daemon 'bridge_limit_periods = 0'``. Reported: the
+daemon's re-engagements per minute (engagements after the first) and SAFE episodes by cause,
+latency p50/p99 against the echo's round trip (and their ratio), period jitter p99, overruns,
+the daemon's handling p50 (its own histogram), and the load average before and after.
 
 Prints a table and writes JSON next to it (``--out``). All traffic stays on 127.0.0.1. This is
 a measurement, not a test: nothing here asserts a number.
@@ -15,10 +23,15 @@ a measurement, not a test: nothing here asserts a number.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
+import os
+import re
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import can
@@ -61,12 +74,14 @@ def percentiles_ms(samples_s: list[float]) -> dict[str, float]:
     }
 
 
-def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path) -> dict:
+def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path,
+                     controller: str = "proposed_road", daemon_lines: str = "") -> dict:
     """Daemon process + paced plant; returns latency, jitter and the daemon's counts."""
     config = out_dir / "daemon.toml"
     config.write_text(
         f'[bus]\ninterface = "loopback"\nport = {port}\n\n'
-        f'[daemon]\ncontroller = "proposed"\nrate_hz = {int(rate_hz)}\nauto_engage = true\n'
+        f'[daemon]\ncontroller = "{controller}"\nrate_hz = {int(rate_hz)}\nauto_engage = true\n'
+        f"{daemon_lines}\n"
     )
     daemon = subprocess.Popen(
         [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config)],
@@ -84,7 +99,9 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
     jitters_s: list[float] = []
     missed = 0
     plant_restarts = 0
-    time.sleep(1.0)  # let the daemon connect to the broker
+    time.sleep(1.5)  # let the daemon connect to the broker
+    gc.collect()
+    gc.freeze()  # as the emulator does: no full collection of the start-up objects in the loop
     start = time.monotonic()
     deadline = start
     periods = round(duration_s * rate_hz)
@@ -121,8 +138,32 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
         "missed": missed,
         "plant_restarts": plant_restarts,
         "latency": percentiles_ms(latencies_s),
+        "latency_samples_ms": [round(1e3 * value, 4) for value in latencies_s[:2000]],
         "period_jitter": percentiles_ms([abs(j) for j in jitters_s]),
         "daemon": daemon_out.strip(),
+        **daemon_counts(daemon_out, duration_s),
+    }
+
+
+def daemon_counts(text: str, duration_s: float) -> dict:
+    """The daemon's summary lines as numbers: engagements, re-engagements per minute,
+    overruns, SAFE episodes, held and bridged periods, handling p50/p99/max in us."""
+    def number(pattern: str) -> float:
+        found = re.search(pattern, text)
+        return float(found.group(1)) if found else float("nan")
+
+    engagements = number(r"(\d+) engagements")
+    handling = re.search(r"handling p50 (\d+) us, p99 (\d+) us, max (\d+) us", text)
+    safe = re.search(r"SAFE episodes: (\d+) \(([^)]*)\)", text)
+    return {
+        "engagements": engagements,
+        "reengagements_per_min": max(engagements - 1.0, 0.0) / (duration_s / 60.0),
+        "overruns": number(r"(\d+) overruns"),
+        "safe_episodes": int(safe.group(1)) if safe else 0,
+        "safe_causes": safe.group(2) if safe else "",
+        "bridged_periods": number(r"(\d+) periods bridged"),
+        "handling_us": {"p50": float(handling.group(1)), "p99": float(handling.group(2)),
+                        "max": float(handling.group(3))} if handling else {},
     }
 
 
@@ -158,22 +199,58 @@ def run_echo(port: int, rate_hz: float, duration_s: float) -> dict:
             "round_trip": percentiles_ms(round_trips_s)}  # fmt: skip
 
 
+@contextmanager
+def broker_on_free_port(kind: str) -> Iterator[int]:
+    """A loopback broker on a free port, as its own process (``process``) or a thread here."""
+    if kind == "thread":
+        with LoopbackBroker.start("127.0.0.1", 0) as broker:
+            yield broker.port
+        return
+    broker_process = subprocess.Popen(
+        [sys.executable, "-m", "pneusus_hil.can.loopback", "--port", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert broker_process.stdout is not None
+        line = broker_process.stdout.readline()
+        yield int(line.split("port = ")[1].rstrip(")\n"))
+    finally:
+        broker_process.terminate()
+        broker_process.communicate(timeout=10)
+
+
+def load_average() -> str:
+    """The 1, 5 and 15 min load averages, as ``uptime`` prints them."""
+    return ", ".join(f"{value:.2f}" for value in os.getloadavg())
+
+
 def main() -> int:
     """Run both phases and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0)
     parser.add_argument("--rate-hz", type=float, default=500.0)
+    parser.add_argument("--controller", default="proposed_road")
+    parser.add_argument("--broker", choices=("process", "thread"), default="process")
+    parser.add_argument("--daemon", default="", help="extra lines of the daemon's [daemon] table")
     parser.add_argument("--out", type=Path, default=Path("out/benchmarks"))
     arguments = parser.parse_args()
     arguments.out.mkdir(parents=True, exist_ok=True)
-    with LoopbackBroker.start("127.0.0.1", 0) as broker:
-        loop = run_control_loop(broker.port, arguments.rate_hz, arguments.duration_s, arguments.out)
-        echo = run_echo(broker.port, arguments.rate_hz, arguments.duration_s)
-    result = {"rate_hz": arguments.rate_hz, "duration_s": arguments.duration_s,
-              "control_loop": loop, "bare_echo": echo}  # fmt: skip
-    (arguments.out / "realtime_latency.json").write_text(json.dumps(result, indent=2) + "\n")
+    load_before = load_average()
+    with broker_on_free_port(arguments.broker) as port:
+        loop = run_control_loop(port, arguments.rate_hz, arguments.duration_s, arguments.out,
+                                arguments.controller, arguments.daemon.replace("\\n", "\n"))
+        echo = run_echo(port, arguments.rate_hz, arguments.duration_s)
+    load_after = load_average()
     lat, jit, rt = loop["latency"], loop["period_jitter"], echo["round_trip"]
-    print(f"real time, {arguments.rate_hz:g} Hz, {arguments.duration_s:g} s, loopback broker")
+    result = {"rate_hz": arguments.rate_hz, "duration_s": arguments.duration_s,
+              "controller": arguments.controller, "broker": arguments.broker,
+              "daemon_options": arguments.daemon, "load_before": load_before,
+              "load_after": load_after, "latency_ratio_p50": lat["p50_ms"] / rt["p50_ms"],
+              "control_loop": loop, "bare_echo": echo}  # fmt: skip
+    name = f"realtime_latency_{arguments.rate_hz:g}hz.json"
+    (arguments.out / name).write_text(json.dumps(result, indent=2) + "\n")
+    print(f"real time, {arguments.rate_hz:g} Hz, {arguments.duration_s:g} s, "
+          f"{arguments.controller}, loopback broker ({arguments.broker}); load average "
+          f"{load_before} before, {load_after} after")
     print("| measure | p50 ms | p99 ms | max ms |")
     print("|---|---:|---:|---:|")
     for label, row in (
@@ -182,6 +259,14 @@ def main() -> int:
         ("period jitter of the paced sender", jit),
     ):
         print(f"| {label} | {row['p50_ms']:.3f} | {row['p99_ms']:.3f} | {row['max_ms']:.3f} |")
+    handling = loop["handling_us"]
+    print(
+        f"latency p50 / echo p50 {result['latency_ratio_p50']:.2f}; daemon handling p50 "
+        f"{handling.get('p50', float('nan')):.0f} us, p99 {handling.get('p99', float('nan')):.0f}"
+        f" us; overruns {loop['overruns']:.0f}; re-engagements {loop['reengagements_per_min']:.1f}"
+        f" per minute; SAFE episodes {loop['safe_episodes']} ({loop['safe_causes']}); "
+        f"bridged periods {loop['bridged_periods']:.0f}"
+    )
     print(
         f"periods {loop['periods']}, answered {loop['answered']}, missed {loop['missed']}, "
         f"plant restarts {loop['plant_restarts']}; echo answered {echo['answered']}/{echo['pings']}"

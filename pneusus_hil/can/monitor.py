@@ -24,7 +24,8 @@ Validity numbers (document of record):
   saturating in 0..5; the message turns unhealthy when the score reaches 5 and healthy again only
   when it is back at 0 (hysteresis: at least 5 in-order frames);
 * a message is valid while it is healthy, has been received, and its last accepted frame is at
-  most ``timeout_periods`` (default 3, allowed 1.5..3) periods old;
+  most ``timeout_periods`` (default 3, allowed 1.5..3; up to 7 as the hard stop of a daemon
+  that bridges longer gaps on its model-based prediction, ``bridge_limit_periods``) periods old;
 * aggregate validity (:meth:`ReceiveMonitor.check`) drops at once when any watched message is
   invalid and returns only after 5 consecutive checks with every watched message valid.
 
@@ -46,13 +47,18 @@ from pneusus_hil.can.codec import Codec, CodecError, MessageSpec
 from pneusus_hil.can.frames import Frame, ReceiveDiagnosticsFrame
 from pneusus_hil.errors import ConfigError
 
+MAXIMUM_TIMEOUT_PERIODS = 7.0
+"""The longest timeout (in expected periods): a gap the E2E counter can still bridge."""
+
 
 @dataclass(frozen=True)
 class MonitorSettings:
     """Receive-monitor parameters; the defaults are the project's validity numbers."""
 
     timeout_periods: float = 3.0
-    """Timeout in expected periods, 1.5..3 (control-relevant frames time out within 3 periods)."""
+    """Timeout in expected periods, 1.5..7 (control-relevant frames time out within 3 periods;
+    more only as the hard stop of the daemon's model-based bridging, at most the counter gap
+    of 7 that ``max_delta_counter`` can accept)."""
     max_delta_counter: int = 2
     """Largest accepted counter step (AUTOSAR MaxDeltaCounter), 1..7."""
     failure_score_limit: int = 5
@@ -63,8 +69,9 @@ class MonitorSettings:
     """Period of the control-rate frames; ``None`` uses the DBC cycle time (2 ms)."""
 
     def __post_init__(self) -> None:
-        if not 1.5 <= self.timeout_periods <= 3.0:
-            raise ConfigError("timeout_periods", self.timeout_periods, "allowed: 1.5 to 3 periods")
+        if not 1.5 <= self.timeout_periods <= MAXIMUM_TIMEOUT_PERIODS:
+            raise ConfigError("timeout_periods", self.timeout_periods,
+                              f"allowed: 1.5 to {MAXIMUM_TIMEOUT_PERIODS:g} periods")
         if not 1 <= self.max_delta_counter <= 7:
             raise ConfigError("max_delta_counter", self.max_delta_counter, "allowed: 1 to 7")
         if self.failure_score_limit < 1:

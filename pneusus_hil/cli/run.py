@@ -90,6 +90,9 @@ def run(arguments: argparse.Namespace) -> int:
         f"daemon stopped: {summary.control_steps} control steps, {summary.engagements} "
         f"engagements, {overruns}{summary.bus_errors} bus errors{reconnects}", flush=True
     )
+    if summary.held_periods:
+        print(f"degraded operation: {summary.held_periods} periods held, "
+              f"{summary.bridged_periods} periods bridged by the road model", flush=True)
     if summary.safe_episodes:
         causes = ", ".join(f"{count} {cause}" for cause, count in summary.safe_episodes.items())
         print(f"SAFE episodes: {sum(summary.safe_episodes.values())} ({causes})", flush=True)

@@ -20,6 +20,11 @@ Schema (every table and field is optional; the defaults are shown)::
     auto_engage = false           # engage without a supervisor enable request
     valid_periods_to_recover = 10 # 1..100000 consecutive good periods: INIT/SAFE -> STANDBY
     sensor_timeout_periods = 3.0  # 1.5..3 periods without a sensor frame -> stale -> SAFE
+    bridge_limit_periods = 0      # 0..6: while the road model says it is safe, bridge up to
+                                  # this many missing frames on the model-based prediction;
+                                  # then SAFE (the monitor's timeout, limit + 1, is the hard
+                                  # stop). 0: no bridging beyond the 2-period hold
+    bridge_road_class = "B"       # A..E: the roughest ISO 8608 road the bridge is allowed on
     [safety]
     voltage_limit_v = 10.0        # (0, 10] V, the valve command range of the DBC
     rate_limit_v_s = 5000.0       # (0, 1e6] V/s (see pneusus_hil.daemon.safety_gate)
@@ -95,12 +100,15 @@ from pneusus_hil.control.registry import CONTROLLER_NAMES
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings
+from pneusus_hil.estimation.model_based import ISO_8608_CLASS_PSD_M3, ModelBasedEstimatorSettings
 from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.telemetry.sink import SinkSettings
 
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
+MAXIMUM_BRIDGE_PERIODS = 6
+"""``[daemon] bridge_limit_periods`` at most (the E2E counter accepts a gap of at most 7;
+the same bound as :data:`pneusus_hil.daemon.core.MAXIMUM_BRIDGE_PERIODS`)."""
 TABLES: tuple[str, ...] = (
     "bus", "daemon", "safety", "security", "estimator", "validator", "static_pressure",
     "telemetry", "log", "emulator",
@@ -122,6 +130,9 @@ class DaemonSettings:
         auto_engage: engage without a supervisor enable request.
         valid_periods_to_recover: consecutive good periods to leave INIT or SAFE.
         sensor_timeout_periods: control periods after which a sensor frame is stale (1.5..3).
+        bridge_limit_periods: longest gap (periods, 0..6) bridged on the model-based
+            prediction while the road model says it is safe; 0: none beyond the hold.
+        bridge_road_class: the roughest ISO 8608 class the bridge is allowed on.
     """
 
     dbc_path: Path | None = None
@@ -130,6 +141,8 @@ class DaemonSettings:
     auto_engage: bool = False
     valid_periods_to_recover: int = 10
     sensor_timeout_periods: float = 3.0
+    bridge_limit_periods: int = 0
+    bridge_road_class: str = "B"
 
     @property
     def period_s(self) -> float:
@@ -241,7 +254,7 @@ def daemon_config_from_mapping(
 
 def _daemon(values: Mapping[str, Any], source: str | None, directory: Path) -> DaemonSettings:
     known = ("dbc", "rate_hz", "controller", "auto_engage", "valid_periods_to_recover",
-             "sensor_timeout_periods")
+             "sensor_timeout_periods", "bridge_limit_periods", "bridge_road_class")
     helpers.reject_unknown_keys(values, known, "daemon.", source)
     defaults = DaemonSettings()
     rate = values.get("rate_hz", defaults.rate_hz)
@@ -261,6 +274,12 @@ def _daemon(values: Mapping[str, Any], source: str | None, directory: Path) -> D
         sensor_timeout_periods=helpers.number(
             values.get("sensor_timeout_periods", defaults.sensor_timeout_periods),
             "daemon.sensor_timeout_periods", low=1.5, high=3.0, source=source),
+        bridge_limit_periods=helpers.integer(
+            values.get("bridge_limit_periods", defaults.bridge_limit_periods),
+            "daemon.bridge_limit_periods", low=0, high=MAXIMUM_BRIDGE_PERIODS, source=source),
+        bridge_road_class=helpers.choice(
+            values.get("bridge_road_class", defaults.bridge_road_class),
+            "daemon.bridge_road_class", tuple(ISO_8608_CLASS_PSD_M3), source),
     )
 
 

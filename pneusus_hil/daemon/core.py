@@ -26,6 +26,12 @@ Reactions to faults (measured in :mod:`pneusus_hil.faults.reactions`):
   extrapolated with the estimated velocities), so the controller's time keeps pace with the
   plant; the next frame is accepted across the counter gap. A third missing frame is the
   monitor's timeout: SAFE, 0 V;
+* longer gaps (``bridge_limit_periods``, up to 6; off by default): while the road model says
+  it is safe (:meth:`DaemonCore.road_allows_bridging`: the estimate settled, the estimator's
+  road no rougher than ``bridge_road_class``) the periods go on running on the model-based
+  prediction, up to the limit; the receive monitor's timeout is then ``bridge_limit_periods
+  + 1`` periods and stays the hard stop, and whenever the road model does not allow the bridge
+  the ordinary ``sensor_timeout_periods`` sends the daemon SAFE as before;
 * a frame that fails length, CRC, counter or range never reaches the estimator; repeated
   failures make the message unhealthy (score 5) and the inputs invalid: SAFE;
 * PPF-based controllers (ppf, proposed): when the measured e1 stays on or outside the
@@ -76,9 +82,17 @@ from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
 from pneusus_hil.estimation.measurement import measurement_from_estimate
-from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings, estimator_for
+from pneusus_hil.estimation.model_based import (
+    ISO_8608_CLASS_PSD_M3,
+    ModelBasedEstimatorSettings,
+    estimator_for,
+    iso8608_road_intensity_m2_s,
+)
 from pneusus_hil.estimation.static_pressure import StaticPressureEstimator, StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
+
+MAXIMUM_BRIDGE_PERIODS = 6
+"""The longest gap the model-based prediction may bridge (the 7th frame's counter step)."""
 
 AUTHENTICATION_WAIT_PERIODS = 0.5
 """How long a late sensor frame waits for its authentication frame before the period is
@@ -116,6 +130,17 @@ class CoreSettings:
     """Degraded operation: periods (0..2) run on the held estimate when a sensor frame is
     missing while ACTIVE; the receive monitor then accepts a counter gap of this many lost
     frames. 0: no hold (the emulator holds the last command, gaps of one frame accepted)."""
+    bridge_limit_periods: int = 0
+    """Degraded operation beyond the hold: while ACTIVE and the road model says it is safe
+    (the estimator runs at a road no rougher than ``bridge_road_class``), up to this many
+    missing sensor frames in a row (the hold's included) are bridged on the model-based
+    prediction. The receive monitor's timeout then becomes ``bridge_limit_periods + 1``
+    periods, the hard stop; ``sensor_timeout_periods`` still applies whenever the road model
+    does not say it is safe. 0 (or not above ``hold_missing_periods``): no bridging beyond
+    the hold. Allowed: 0..6 (the E2E counter accepts a gap of at most 7)."""
+    bridge_road_class: str = "B"
+    """The roughest ISO 8608 road (A..E, at the estimator's ``speed_m_s``) on which the
+    model-based prediction may bridge a gap beyond the hold."""
     funnel_loss_periods: int = 5
     """Supervision of the PPF-based controllers (ppf, proposed): after this many consecutive
     periods with the measured e1 on or outside the controller's funnel (its ``funnel_touches``
@@ -134,6 +159,15 @@ class CoreSettings:
     (``benchmarks/fault_table.py --no-bumpless``)."""
 
     def __post_init__(self) -> None:
+        if (isinstance(self.bridge_limit_periods, bool)
+                or not isinstance(self.bridge_limit_periods, int)
+                or not 0 <= self.bridge_limit_periods <= MAXIMUM_BRIDGE_PERIODS):
+            raise ValueError(f"bridge_limit_periods = {self.bridge_limit_periods!r}: allowed "
+                             f"0..{MAXIMUM_BRIDGE_PERIODS} (the E2E counter accepts a gap "
+                             "of at most 7 frames)")
+        if self.bridge_road_class not in ISO_8608_CLASS_PSD_M3:
+            raise ValueError(f"bridge_road_class = {self.bridge_road_class!r}: allowed "
+                             f"{', '.join(ISO_8608_CLASS_PSD_M3)}")
         if self.switchable_controllers is not None:
             unknown = [name for name in self.switchable_controllers
                        if name not in CONTROLLER_NAMES]
@@ -155,6 +189,9 @@ class CoreCounters:
     overruns: int = 0
     held_periods: int = 0
     """Periods run on the held estimate because the sensor frame was missing."""
+    bridged_periods: int = 0
+    """Those of them beyond ``hold_missing_periods``: bridged because the road model said
+    it was safe (``bridge_limit_periods``)."""
     funnel_losses: int = 0
     """Times the funnel supervision declared the controller output invalid."""
     range_periods: int = 0
@@ -207,18 +244,27 @@ class DaemonCore:
         self._buffered_sensor_t_s: float | None = None
         """When the first sensor frame since the last period was buffered for authentication."""
         self.period_s = 1.0 / settings.rate_hz
+        self._bridge_periods = max(settings.hold_missing_periods, settings.bridge_limit_periods)
+        """The longest gap bridged on the held estimate (the hold, or the model's bridge)."""
+        self._soft_timeout_s = settings.sensor_timeout_periods * self.period_s
+        """Past this since the last frame, only a bridge the road model allows continues."""
         self.monitor = ReceiveMonitor(
             codec,
             (SensorFrame,),
             MonitorSettings(
-                timeout_periods=settings.sensor_timeout_periods, control_period_s=self.period_s,
-                max_delta_counter=settings.hold_missing_periods + 1,
+                timeout_periods=max(settings.sensor_timeout_periods, self._bridge_periods + 1),
+                control_period_s=self.period_s,
+                max_delta_counter=self._bridge_periods + 1,
             ),
         )
         # Designed for the control period now (30-100 ms), not in the first period.
         self.estimator = estimator_for(settings.controller_parameters, settings.validator,
                                        settings.estimator, period_s=self.period_s)
         self.static_pressure = StaticPressureEstimator(settings.static_pressure)
+        self._bridge_intensity_m2_s = iso8608_road_intensity_m2_s(
+            settings.bridge_road_class, self.estimator.settings.speed_m_s)
+        self._last_received_t_s: float | None = None
+        """When the latest sensor frame came (the held periods do not move it)."""
         self.state_machine = StateMachine(settings.state_machine)
         self.gate = SafetyGate(settings.safety)
         self.selection = ControllerSelection.from_config_name(settings.controller)
@@ -331,7 +377,7 @@ class DaemonCore:
         frame = self.monitor.on_frame(t_s, arbitration_id, data)
         if not isinstance(frame, SensorFrame):
             return []
-        self._last_sensor_t_s = t_s
+        self._last_sensor_t_s = self._last_received_t_s = t_s
         self._held = 0
         self._last_frame = frame
         self._buffered_sensor_t_s = None
@@ -349,6 +395,9 @@ class DaemonCore:
             assert self._last_sensor_t_s is not None
             out.extend(self._command_frames(self._control_period(t_s, None, held=True)))
             self._last_sensor_t_s += self.period_s  # the time the missing frame was due
+        elif late and self._past_soft_timeout(t_s):  # not bridged: the ordinary timeout
+            out.extend(self._command_frames(self._control_period(t_s, None)))
+            self._last_sensor_t_s = t_s
         if self._next_status_t_s is None:
             self._next_status_t_s = t_s
         if t_s >= self._next_status_t_s:
@@ -401,9 +450,28 @@ class DaemonCore:
 
     # --- one control period --------------------------------------------------------------
     def _may_hold(self) -> bool:
-        """A missing frame may be bridged: ACTIVE, fresh inputs, fewer holds than allowed."""
-        return (self.state is DaemonState.ACTIVE and self._last_frame is not None
-                and self._held < self.settings.hold_missing_periods)
+        """A missing frame may be bridged: ACTIVE, fresh inputs, fewer holds than allowed
+        (``hold_missing_periods``; up to ``bridge_limit_periods`` while the road model says
+        it is safe, :meth:`road_allows_bridging`)."""
+        if self.state is not DaemonState.ACTIVE or self._last_frame is None:
+            return False
+        if self._held < self.settings.hold_missing_periods:
+            return True
+        return self._held < self._bridge_periods and self.road_allows_bridging()
+
+    def road_allows_bridging(self) -> bool:
+        """The road model says the prediction may bridge a longer gap: the estimator is
+        settled and runs at a road no rougher than ``bridge_road_class``."""
+        return (self.estimator.settled
+                and self.estimator.road_intensity_m2_s <= self._bridge_intensity_m2_s)
+
+    def _past_soft_timeout(self, t_s: float) -> bool:
+        """No frame for ``sensor_timeout_periods`` and no bridge running any more: SAFE as if
+        the monitor had timed out (its own timeout is the bridge's hard stop)."""
+        received = self._last_received_t_s
+        return (self._bridge_periods + 1 > self.settings.sensor_timeout_periods
+                and received is not None and t_s - received > self._soft_timeout_s
+                and self.state is not DaemonState.SAFE)
 
     def _control_period(self, t_s: float, frame: SensorFrame | None,
                         held: bool = False) -> ValveCommandFrame:
@@ -517,6 +585,8 @@ class DaemonCore:
         assert self._last_frame is not None
         self._held += 1
         self.counters.held_periods += 1
+        if self._held > self.settings.hold_missing_periods:
+            self.counters.bridged_periods += 1
         estimate = self.estimator.update(math.nan, math.nan, self.period_s)
         gap_s = self._held * self.period_s
         extrapolated = dataclasses.replace(

@@ -74,6 +74,10 @@ class DaemonSummary:
     overruns: int = 0
     control_steps: int = 0
     engagements: int = 0
+    held_periods: int = 0
+    """Periods run on the held estimate (a sensor frame missing or late)."""
+    bridged_periods: int = 0
+    """Those beyond the 2-period hold, bridged because the road model allowed it."""
     safe_episodes: dict[str, int] = field(default_factory=dict)
     """Entries into SAFE while running, by cause."""
     handling_times_s: DurationHistogram = field(default_factory=DurationHistogram)
@@ -97,6 +101,8 @@ def core_settings_from(config: DaemonConfig) -> CoreSettings:
         validator=config.validator,
         static_pressure=config.static_pressure,
         sensor_timeout_periods=config.daemon.sensor_timeout_periods,
+        bridge_limit_periods=config.daemon.bridge_limit_periods,
+        bridge_road_class=config.daemon.bridge_road_class,
     )
 
 
@@ -320,6 +326,8 @@ class _Loop:
         summary.overruns = core.counters.overruns
         summary.control_steps = core.counters.control_steps
         summary.engagements = core.counters.engagements
+        summary.held_periods = core.counters.held_periods
+        summary.bridged_periods = core.counters.bridged_periods
         summary.safe_episodes = dict(core.counters.safe_episodes)
 
 

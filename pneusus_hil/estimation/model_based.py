@@ -966,6 +966,12 @@ class ModelBasedEstimator:
         return self._state[EXCESS_FORCE] if self._started else 0.0
 
     @property
+    def settled(self) -> bool:
+        """The latest estimate is settled (both heights ran on accepted samples for the
+        kinematic filter's settling time since their last start)."""
+        return self._last_kinematic.settled
+
+    @property
     def road_level(self) -> int:
         """The road level the filter runs at (0: the smooth road)."""
         return self._level
