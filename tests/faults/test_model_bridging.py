@@ -72,7 +72,7 @@ def test_without_a_bridge_limit_nothing_changes() -> None:
 
 
 def test_bridge_settings_are_checked() -> None:
-    with pytest.raises(ValueError, match="bridge_limit_periods = 7: allowed 0..6"):
+    with pytest.raises(ValueError, match=r"bridge_limit_periods = 7: allowed 0\.\.6"):
         CoreSettings(bridge_limit_periods=7)
     with pytest.raises(ValueError, match="bridge_road_class = 'F'"):
         CoreSettings(bridge_road_class="F")
