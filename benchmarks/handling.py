@@ -1,0 +1,94 @@
+"""The daemon core's handling of one sensor frame, in-process and in lock-step (no bus).
+
+Drives :class:`pneusus_hil.faults.bench.BackToBackBench` (the paper scenario) and times every
+``DaemonCore.iterate`` that carries a sensor frame plus the packing of what it returns, as the
+service does between ``recv`` and ``send``; with ``--parts`` also the monitor, estimator,
+controller, state machine, gate and packer on their own; with ``--profile`` a cProfile.
+
+    .venv/bin/python benchmarks/handling.py --controller proposed_road --rate-hz 500 --parts
+
+A measurement, not a test: nothing here asserts a number. The first third is left out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from pneusus_hil.can.codec import FramePacker
+from pneusus_hil.daemon.core import CoreSettings
+from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
+from pneusus_hil.sim.scenario import paper_scenario
+
+
+def timed(samples: list[float], function: Callable[..., Any]) -> Callable[..., Any]:
+    """``function`` that appends its wall time (s) to ``samples``."""
+    def wrapper(*arguments: Any, **options: Any) -> Any:
+        started = time.perf_counter()
+        result = function(*arguments, **options)
+        samples.append(time.perf_counter() - started)
+        return result
+    return wrapper
+
+
+def main() -> int:
+    """Run the bench once and print p50/p99 in us."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--controller", default="proposed_road")
+    parser.add_argument("--rate-hz", type=float, default=500.0)
+    parser.add_argument("--duration-s", type=float, default=6.0)
+    parser.add_argument("--parts", action="store_true")
+    parser.add_argument("--profile", action="store_true")
+    arguments = parser.parse_args()
+    bench = BackToBackBench(paper_scenario(), BenchSettings(core=CoreSettings(
+        controller=arguments.controller, rate_hz=arguments.rate_hz)),
+        duration_s=arguments.duration_s)
+    core, packer = bench.core, FramePacker(bench.codec)
+    samples: dict[str, list[float]] = {"handling": []}
+    iterate = core.iterate
+
+    def handling(t_s: float, message: Any = None) -> Any:
+        if message is None:
+            return iterate(t_s)
+        started = time.perf_counter()
+        out = iterate(t_s, message)
+        for frame in out:
+            packer.pack(frame, t_s)
+        samples["handling"].append(time.perf_counter() - started)
+        return out
+
+    core.iterate = handling  # type: ignore[method-assign]
+    if arguments.parts:
+        for name, owner, attribute in (
+                ("monitor", core.monitor, "on_frame"), ("estimator", core.estimator, "update"),
+                ("controller", core.controller, "step"),
+                ("state machine", core.state_machine, "step"), ("gate", core.gate, "step"),
+                ("packer", packer, "pack")):
+            samples[name] = []
+            setattr(owner, attribute, timed(samples[name], getattr(owner, attribute)))
+    profile = cProfile.Profile() if arguments.profile else None
+    if profile is not None:
+        profile.enable()
+    bench.run()
+    if profile is not None:
+        profile.disable()
+        pstats.Stats(profile).sort_stats("tottime").print_stats(30)
+    load = ", ".join(f"{value:.2f}" for value in os.getloadavg())
+    print(f"{arguments.controller}, {arguments.rate_hz:g} Hz, load average {load}")
+    for name, values in samples.items():
+        microseconds = np.asarray(values[len(values) // 3:]) * 1e6
+        print(f"{name:14s} p50 {np.percentile(microseconds, 50):7.1f} us  "
+              f"p99 {np.percentile(microseconds, 99):7.1f} us  ({len(values)} calls)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
