@@ -234,7 +234,7 @@ def test_counts_become_a_saturating_diagnostics_frame(codec: Codec) -> None:
 
 
 @pytest.mark.parametrize(("name", "value"), [
-    ("timeout_periods", 4.0), ("timeout_periods", 1.0), ("max_delta_counter", 0),
+    ("timeout_periods", 7.5), ("timeout_periods", 1.0), ("max_delta_counter", 0),
     ("max_delta_counter", 8), ("control_period_s", 0.0),
 ])
 def test_settings_are_validated(name: str, value: float) -> None:
