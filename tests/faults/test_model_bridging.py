@@ -101,3 +101,35 @@ def test_the_config_reaches_the_core() -> None:
                                                     "bridge_road_class": "C"}})
     settings = core_settings_from(config)
     assert (settings.bridge_limit_periods, settings.bridge_road_class) == (5, "C")
+
+
+@pytest.mark.slow
+def test_bridging_turns_most_short_bursts_into_no_safe_episode_and_keeps_the_funnel() -> None:
+    """The closed loop through the daemon core at 1 kHz with 2 % of the sensor frames lost in
+    bursts of 4 (what a loaded host does to a real-time loop): with the bridge the paper
+    scenario keeps control through most gaps, and comfort stays close to the fault-free run."""
+    import dataclasses
+
+    from plant_emulator.faults import FaultSpec
+    from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
+    from pneusus_hil.sim.scenario import paper_scenario
+
+    def run(bridge_limit_periods: int, probability: float) -> tuple[int, float, int]:
+        spec = FaultSpec("drop", 0.0, parameters={"probability": probability,
+                                                  "burst_frames": 4}, seed=1)
+        scenario = dataclasses.replace(paper_scenario(), faults=(spec,))
+        settings = BenchSettings(core=CoreSettings(
+            controller="proposed_road", rate_hz=1000.0,
+            bridge_limit_periods=bridge_limit_periods))
+        bench = BackToBackBench(scenario, settings, duration_s=6.0)
+        result = bench.run()
+        episodes = sum(bench.core.counters.safe_episodes.values())
+        return (episodes, float(result.kpis["rms_acceleration_iso_wk_m_s2"]),
+                bench.core.controller.funnel_touches)
+
+    without, wk_without, _ = run(0, 0.02)
+    bridged, wk_bridged, touches = run(6, 0.02)
+    _, wk_clean, _ = run(6, 0.0)
+    assert without >= 20 and bridged * 5 <= without
+    assert touches == 0
+    assert wk_bridged < wk_without and wk_bridged < 1.3 * wk_clean
