@@ -62,6 +62,12 @@ from pneusus_hil.can.frames import ControllerLayoutFrame, ValveCommandFrame
 from pneusus_hil.errors import ConfigError
 
 MODES: tuple[str, ...] = ("lockstep", "realtime")
+#: Lock-step pre-roll: until the daemon first answers, one sensor frame at most every this many
+#: s. A daemon whose bus is open but whose loop has not started yet (imports, the estimator's
+#: design, a loaded host) queues every frame sent meanwhile and would then run control periods
+#: on that backlog of identical frames, ahead of the plant: the run would no longer be the
+#: offline one. Measured with three busy processes on the 2 cores: a backlog of ~700 frames.
+PREROLL_PROBE_S = 0.05
 
 Clock = Callable[[], float]
 
@@ -186,12 +192,13 @@ def run_lockstep(core: EmulatorCore, bus: can.BusABC, settings: ServiceSettings,
             if alive and not was_alive:
                 # A daemon that started slowly may still be answering a backlog of pre-roll
                 # frames; answers are matched by a 4-bit counter, so a backlog of 16 would
-                # alias. Let it drain before the next frame.
-                _drain_until_quiet(core, bus, clock, max(5.0 * core.period_s, 0.02), deadline)
+                # alias. Let it drain (0.1 s of quiet: a preempted daemon pauses for tens of
+                # ms) before the next frame.
+                _drain_until_quiet(core, bus, clock, max(25.0 * core.period_s, 0.1), deadline)
             was_alive = alive
             _publish(core, bus, packer, report, expect=True)
             report.preroll_frames += 1
-            wait_s = settings.command_timeout_s if alive else core.period_s
+            wait_s = settings.command_timeout_s if alive else max(core.period_s, PREROLL_PROBE_S)
             _await_answer(core, bus, clock, min(wait_s, max(0.0, deadline - clock())))
             if core.engaged_answer_pending:
                 report.engaged = True
