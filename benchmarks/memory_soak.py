@@ -9,12 +9,20 @@ minute, and writes JSON (``--out``). A measurement, not a test.
 
     .venv/bin/python benchmarks/memory_soak.py --duration-s 600 --rate-hz 500
     .venv/bin/python benchmarks/memory_soak.py --timing realtime --duration-s 3600
+    .venv/bin/python benchmarks/memory_soak.py --timing realtime --duration-s 3600 \
+        --controller proposed_road --plant physical --daemon 'bridge_limit_periods = 6'
+
+``--plant physical`` runs the emulator on the physical corner and gives the daemon the corner's
+``[static_pressure]`` table (as the lock-step HIL test does); ``--daemon`` adds lines to the
+daemon's ``[daemon]`` table. The report includes the emulator's run facts (late periods, a
+divergence and when).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import subprocess
 import sys
@@ -23,6 +31,7 @@ import time
 from pathlib import Path
 
 from pneusus_hil.can.loopback import LoopbackBroker
+from pneusus_hil.sim.scenario import daemon_static_pressure, paper_scenario, with_plant_model
 
 
 def resident_kib(pid: int) -> int | None:
@@ -36,12 +45,31 @@ def resident_kib(pid: int) -> int | None:
     return None
 
 
+def _emulator_run(work: Path) -> dict:
+    """The emulator's run facts (``emulator_run.json``), empty when it wrote none."""
+    path = work / "emulator" / "emulator_run.json"
+    if not path.is_file():
+        return {}
+    run = json.loads(path.read_text())
+    return {key: run.get(key) for key in ("periods", "late_periods", "lateness_p99_s",
+                                          "lateness_max_s", "divergence_time_s",
+                                          "divergence_reason", "missed_periods")}
+
+
 def growth_after_kib(samples: list[tuple[float, int]], after_s: float) -> float:
     """Largest RSS after ``after_s`` minus the RSS at ``after_s`` (KiB); NaN if too short."""
     later = [kib for t_s, kib in samples if t_s >= after_s]
     if len(later) < 2:
         return float("nan")
     return float(max(later) - later[0])
+
+
+def static_pressure_table(plant: str) -> str:
+    """The daemon's ``[static_pressure]`` table for the paper scenario on ``plant``."""
+    settings = daemon_static_pressure(with_plant_model(paper_scenario(), plant))
+    lines = [f'{name} = "{value}"' if isinstance(value, str) else f"{name} = {value!r}"
+             for name, value in dataclasses.asdict(settings).items()]
+    return "[static_pressure]\n" + "\n".join(lines) + "\n"
 
 
 def main() -> int:
@@ -51,6 +79,8 @@ def main() -> int:
     parser.add_argument("--timing", default="lockstep", choices=("lockstep", "realtime"))
     parser.add_argument("--controller", default="proposed")
     parser.add_argument("--sample-s", type=float, default=10.0, help="wall time between samples")
+    parser.add_argument("--plant", default="paper", choices=("paper", "physical"))
+    parser.add_argument("--daemon", default="", help="extra lines of the daemon's [daemon] table")
     parser.add_argument("--out", type=Path, default=Path("out/benchmarks/memory_soak.json"))
     arguments = parser.parse_args()
 
@@ -59,7 +89,8 @@ def main() -> int:
         config = work / "daemon.toml"
         config.write_text(f'[bus]\ninterface = "loopback"\nport = {broker.port}\n'
                           f'[daemon]\ncontroller = "{arguments.controller}"\n'
-                          f"rate_hz = {arguments.rate_hz}\nauto_engage = true\n")
+                          f"rate_hz = {arguments.rate_hz}\nauto_engage = true\n"
+                          f"{arguments.daemon}\n" + static_pressure_table(arguments.plant))
         daemon = subprocess.Popen(
             [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config),
              "--timing", arguments.timing],
@@ -68,6 +99,7 @@ def main() -> int:
             [sys.executable, "-m", "pneusus_hil.cli.emulator", "--scenario", "paper",
              "--rate-hz", str(arguments.rate_hz), "--duration-s", str(arguments.duration_s),
              "--timing", arguments.timing, "--interface", "loopback", "--port", str(broker.port),
+             "--plant", arguments.plant,
              "--out", str(work / "emulator")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         started = time.monotonic()
@@ -89,7 +121,10 @@ def main() -> int:
         "timing": arguments.timing, "rate_hz": arguments.rate_hz,
         "simulated_s": arguments.duration_s, "wall_s": wall_s,
         "emulator_exit_code": emulator.returncode, "daemon_exit_code": daemon.returncode,
+        "plant": arguments.plant, "controller": arguments.controller,
+        "daemon_lines": arguments.daemon,
         "daemon_summary": daemon_out.strip().splitlines(),
+        "emulator_run": _emulator_run(work),
         "growth_after_first_minute_kib": {
             name: growth_after_kib(values, 60.0) for name, values in samples.items()},
         "samples": samples,
@@ -103,6 +138,7 @@ def main() -> int:
         print(f"{name:9s} RSS first {first / 1024:.1f} MiB, last {last / 1024:.1f} MiB, growth "
               f"after the first minute {report['growth_after_first_minute_kib'][name] / 1024:.2f}"
               " MiB")
+    print(f"emulator: {report['emulator_run']}")
     for line in report["daemon_summary"]:
         print(f"daemon: {line}")
     if daemon_err.strip():
