@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from pneusus_hil.control.ppf import PerformanceFunction
 
@@ -108,9 +109,11 @@ class FunnelSettings:
             )
 
 
-@dataclass(frozen=True)
-class FunnelPoint:
+class FunnelPoint(NamedTuple):
     """The front end's view of one error sample (SI; z1 and beta are dimensionless).
+
+    Immutable (a named tuple: a controller makes one or more a step, and a tuple is several
+    times cheaper to build than a frozen dataclass).
 
     Attributes:
         error_m: e1 = x1 - x_d.
@@ -157,6 +160,11 @@ class PpfFrontEnd:
     Use per step: :meth:`update` (may re-plan, counts a touch) with the step's error, then
     :meth:`observe_command` with the unsaturated command. :meth:`evaluate` is pure for the
     current plan (controllers differentiate closed-form laws with it).
+
+    Every formula is the one of :class:`~pneusus_hil.control.ppf.PerformanceFunction` with the
+    plan's start and rho_start, written with constants read once here: the same operations on
+    the same operands, so the same floats. An update evaluates exp(-phi (t - t_start)) once
+    (twice after a re-plan) and derives rho, rho' and the re-plan test from it.
     """
 
     def __init__(
@@ -166,6 +174,17 @@ class PpfFrontEnd:
         self.settings = settings
         self.period_s = period_s
         self.replanning = settings.mode == "replanning"
+        self._rho_inf_m = performance.rho_inf_m
+        self._negative_decay_rate_1_s = -performance.decay_rate_1_s
+        self._kappa_upper = performance.kappa_upper
+        self._kappa_lower = performance.kappa_lower
+        self._negative_kappa_lower = -performance.kappa_lower
+        fraction = settings.trigger_fraction
+        # |e1| at the trigger, per unit rho, on each side; beta's limits in replanning mode.
+        self._trigger_upper = fraction * performance.kappa_upper
+        self._trigger_lower = fraction * performance.kappa_lower
+        self._beta_low = -fraction * performance.kappa_lower
+        self._saturation_trigger_s = settings.saturation_time_s - 1e-12
         self.reset()
 
     def reset(self) -> None:
@@ -188,57 +207,69 @@ class PpfFrontEnd:
         self._fit_pending = True
 
     # --- the current plan ------------------------------------------------------------------
+    def _decay(self, t_s: float) -> float:
+        """exp(-phi (t - t_start)) of the current plan (-)."""
+        return math.exp(self._negative_decay_rate_1_s * (t_s - self.plan_start_s))
+
+    def _rho(self, decay: float) -> float:
+        """rho in m of the current plan where exp(-phi (t - t_start)) is ``decay``."""
+        return (self.plan_rho_0_m - self._rho_inf_m) * decay + self._rho_inf_m
+
     def rho_m(self, t_s: float) -> float:
         """rho(t) of the current plan in m."""
-        p = self.performance
-        return (self.plan_rho_0_m - p.rho_inf_m) * math.exp(
-            -p.decay_rate_1_s * (t_s - self.plan_start_s)
-        ) + p.rho_inf_m
+        return self._rho(self._decay(t_s))
 
     def rho_rate_m_s(self, t_s: float) -> float:
         """d rho / dt of the current plan in m/s."""
-        p = self.performance
         return (
-            -p.decay_rate_1_s
-            * (self.plan_rho_0_m - p.rho_inf_m)
-            * math.exp(-p.decay_rate_1_s * (t_s - self.plan_start_s))
+            self._negative_decay_rate_1_s
+            * (self.plan_rho_0_m - self._rho_inf_m)
+            * self._decay(t_s)
         )
 
     def evaluate(self, t_s: float, error_m: float) -> FunnelPoint:
         """The transform of ``error_m`` at ``t_s`` for the current plan (no state change)."""
-        p = self.performance
-        rho = self.rho_m(t_s)
-        upper, lower = p.kappa_upper * rho, -p.kappa_lower * rho
+        return self._point(error_m, self._decay(t_s))
+
+    def _point(self, error_m: float, decay: float) -> FunnelPoint:
+        """:meth:`evaluate` with the plan's exp(-phi (t - t_start)) already known (:meth:`_rho`
+        written out, as rho' shares its first difference)."""
+        span = self.plan_rho_0_m - self._rho_inf_m
+        rho = span * decay + self._rho_inf_m
+        upper, lower = self._kappa_upper * rho, self._negative_kappa_lower * rho
         beta = error_m / rho
         if self.replanning:
             touched = not lower < error_m < upper
-            fraction = self.settings.trigger_fraction
-            beta = min(max(beta, -fraction * p.kappa_lower), fraction * p.kappa_upper)
+            beta = min(max(beta, self._beta_low), self._trigger_upper)
         else:
-            beta, touched = p.clamp_beta(beta)
+            beta, touched = self.performance.clamp_beta(beta)
+        # PerformanceFunction.transform and .transform_gain, sharing their two differences.
+        inside_lower, inside_upper = beta + self._kappa_lower, self._kappa_upper - beta
         return FunnelPoint(
-            error_m=error_m,
-            rho_m=rho,
-            rho_rate_m_s=self.rho_rate_m_s(t_s),
-            beta=beta,
-            transformed_error=p.transform(beta),
-            transform_gain_1_m=p.transform_gain(beta, rho),
-            upper_m=upper,
-            lower_m=lower,
-            touched=touched,
+            error_m,
+            rho,
+            self._negative_decay_rate_1_s * span * decay,
+            beta,
+            0.5 * math.log(inside_lower / inside_upper),
+            0.5 / rho * (1.0 / inside_lower + 1.0 / inside_upper),
+            upper,
+            lower,
+            touched,
         )
 
     # --- per-step state updates ------------------------------------------------------------
     def update(self, t_s: float, error_m: float) -> FunnelPoint:
         """Re-plan if needed (replanning mode; after a warm start the first update fits the
         plan around the error in either mode), then evaluate and count a touch."""
+        decay = self._decay(t_s)
         if self._fit_pending:
             self._fit_pending = False
-            if self._at_edge(t_s, error_m):
-                self._widen(t_s, error_m)
-        elif self.replanning:
-            self._replan_if_needed(t_s, error_m)
-        point = self.evaluate(t_s, error_m)
+            if self._at_edge(error_m, decay):
+                self._widen(t_s, error_m, decay)
+                decay = self._decay(t_s)
+        elif self.replanning and self._replan_if_needed(t_s, error_m, decay):
+            decay = self._decay(t_s)
+        point = self._point(error_m, decay)
         self.funnel_touches += point.touched
         return point
 
@@ -256,25 +287,29 @@ class PpfFrontEnd:
         else:
             self.saturated_against_s = 0.0
 
-    def _at_edge(self, t_s: float, error_m: float) -> bool:
-        p = self.performance
-        kappa = p.kappa_upper if error_m >= 0.0 else p.kappa_lower
-        return abs(error_m) >= self.settings.trigger_fraction * kappa * self.rho_m(t_s)
+    def _at_edge(self, error_m: float, decay: float) -> bool:
+        """|e1| at or beyond the trigger fraction of its side's bound (``decay`` as in
+        :meth:`_point`)."""
+        trigger = self._trigger_upper if error_m >= 0.0 else self._trigger_lower
+        return abs(error_m) >= trigger * self._rho(decay)
 
-    def _widen(self, t_s: float, error_m: float) -> None:
+    def _widen(self, t_s: float, error_m: float, decay: float) -> None:
         """A new plan from now with e1 at the restart fraction of its bound (never narrower
         than the current rho, never wider than the widest funnel)."""
         p = self.performance
         s = self.settings
         kappa = p.kappa_upper if error_m >= 0.0 else p.kappa_lower
         wanted = min(abs(error_m) / (s.restart_fraction * kappa), s.maximum_rho_0_m)
-        self.plan_rho_0_m = max(wanted, self.rho_m(t_s), p.rho_inf_m * (1.0 + 1e-9))
+        self.plan_rho_0_m = max(wanted, self._rho(decay), p.rho_inf_m * (1.0 + 1e-9))
         self.plan_start_s = t_s
         self.saturated_against_s = 0.0
 
-    def _replan_if_needed(self, t_s: float, error_m: float) -> None:
-        saturated = self.saturated_against_s >= self.settings.saturation_time_s - 1e-12
-        if not (self._at_edge(t_s, error_m) or saturated):
-            return
-        self._widen(t_s, error_m)
+    def _replan_if_needed(self, t_s: float, error_m: float, decay: float) -> bool:
+        """Re-plan (and count it) if e1 is at the trigger or the command has been saturated
+        against it for the saturation time; True if it did."""
+        saturated = self.saturated_against_s >= self._saturation_trigger_s
+        if not (self._at_edge(error_m, decay) or saturated):
+            return False
+        self._widen(t_s, error_m, decay)
         self.funnel_replans += 1
+        return True
