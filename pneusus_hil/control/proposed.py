@@ -75,7 +75,7 @@ from pneusus_hil.control.funnel import PpfFrontEnd
 from pneusus_hil.control.levant import LevantDifferentiator
 from pneusus_hil.control.nussbaum import nussbaum_gain
 from pneusus_hil.control.parameters import ControllerParameters
-from pneusus_hil.control.rbf import GaussianLayer
+from pneusus_hil.control.rbf import GaussianLayer, NestedEnergies
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 
@@ -162,6 +162,8 @@ class ProposedController(GuardedStep):
         count, width = parameters.node_count, parameters.rbf_width_fraction
         self.network_2 = GaussianLayer(RBF_BOX_LOW[:2], RBF_BOX_HIGH[:2], count, width)
         self.network_3 = GaussianLayer(RBF_BOX_LOW, RBF_BOX_HIGH, count, width)
+        # X3 extends X2 by x5, so one pass over the nodes gives both S'S (the same floats).
+        self.networks = NestedEnergies(self.network_2, self.network_3)
         self.theta_max = min(
             2.0 * parameters.r2**2 * parameters.k2 / self.network_2.maximum_energy,
             2.0 * parameters.r3**2 * parameters.k3 / self.network_3.maximum_energy,
@@ -176,6 +178,13 @@ class ProposedController(GuardedStep):
             if variant.zeta_gain is not None
             else parameters.nussbaum_adaptation_gain
         )
+        # Constants of the step's expressions, formed once (the same floats as in place).
+        self._mass_kg = parameters.nominal.sprung_mass_kg
+        self._area_m2 = parameters.nominal.bellow_area_m2
+        self._two_r2_squared = 2.0 * parameters.r2**2
+        self._two_r3_squared = 2.0 * parameters.r3**2
+        self._theta_gain_2 = parameters.adaptation_gain / (2.0 * parameters.r2**2)
+        self._theta_gain_3 = parameters.adaptation_gain / (2.0 * parameters.r3**2)
         self.transfer = CommandTransfer()
         self.theta = 0.0
         self.zeta = self.zeta_initial
@@ -223,14 +232,13 @@ class ProposedController(GuardedStep):
         v = self.variant
         dt = self.period_s
         self._last_t_s = t_s
-        x1, x2, x3, x4, x5 = measured_states(
-            measurement, p.nominal.sprung_mass_kg, p.nominal.bellow_area_m2
-        )
+        x1, x2, x3, x4, x5 = measured_states(measurement, self._mass_kg, self._area_m2)
+        energy_2, energy_3 = self.networks.energies(x1, x2, x5)  # S2'S2 at X2, S3'S3 at X3
 
         # Step 1-2: reference, PPF transform (the shared front end) and the virtual velocity.
         reference = self.reference.step(t_s, x3, x4)
         point = self.front_end.update(t_s, x1 - reference.height_m)
-        e1, z1, gain = point.error_m, point.transformed_error, point.transform_gain_1_m
+        e1, z1 = point.error_m, point.transformed_error
         feedback = point.velocity_feedback_m_s(p.k1)
         if v.limit_velocity_command:
             feedback = saturate(feedback, p.velocity_command_limit_m_s)
@@ -240,23 +248,25 @@ class ProposedController(GuardedStep):
 
         # Step 3: virtual x5 with the first network's damping term.
         e2 = x2 - x2c
-        z2 = e2 - self.compensation_2_m_s
-        energy_2 = self.network_2.energy((x1, x2))
-        coupling = point.coupling_m if v.weighted_first_step else gain * z1
+        compensation_2 = self.compensation_2_m_s
+        z2 = e2 - compensation_2
+        coupling = point.coupling_m if v.weighted_first_step else point.transform_gain_1_m * z1
         theta = self.theta
-        alpha2 = -coupling - z2 * energy_2 * theta / (2.0 * p.r2**2) + x2c_rate - z2 - p.k2 * e2
+        damping_2 = z2 * energy_2 * theta / self._two_r2_squared
+        alpha2 = -coupling - damping_2 + x2c_rate - z2 - p.k2 * e2
         x3c, x3c_rate = self.x5_filter.step(alpha2)
 
         # Step 4: actual input through the Nussbaum gain and the saturation.
         z3 = x5 - x3c
-        energy_3 = self.network_3.energy((x1, x2, x5))
-        w = p.k3 * z3 + z3 * energy_3 * theta / (2.0 * p.r3**2)
+        w = p.k3 * z3 + z3 * energy_3 * theta / self._two_r3_squared
         if v.known_terms_outside_network:
             w += z2 - x3c_rate
-        nussbaum = nussbaum_gain(self.zeta)
+        zeta = self.zeta
+        nussbaum = nussbaum_gain(zeta)
         unsaturated = nussbaum * w
+        bound = p.saturation_bound_v
         voltage = self.transfer.apply(keep_pressure_in_band(
-            saturate(unsaturated, p.saturation_bound_v),
+            saturate(unsaturated, bound),
             measurement.bellow_pressure_pa,
             p.nominal.bellow_pressure_limit_pa,
         ))
@@ -271,31 +281,33 @@ class ProposedController(GuardedStep):
             "transformed_error": z1,
             "velocity_command_m_s": x2c,
             "x5_command_m_s2": x3c,
-            "compensation_2_m_s": self.compensation_2_m_s,
+            "compensation_2_m_s": compensation_2,
             "theta": theta,
-            "nussbaum_zeta": self.zeta,
+            "nussbaum_zeta": zeta,
             "nussbaum_gain": nussbaum,
             "x5_m_s2": x5,
             "unsaturated_voltage_v": unsaturated,
             "funnel_touched": float(point.touched),
         }
-        self.front_end.observe_command(
-            unsaturated, p.saturation_bound_v, e1, x2 - reference.velocity_m_s
-        )
-        self.reference.observe_command(abs(unsaturated) >= p.saturation_bound_v)
-        self.compensation_2_m_s += dt * (-p.k2 * self.compensation_2_m_s + (x3c - alpha2))
+        self.front_end.observe_command(unsaturated, bound, e1, x2 - reference.velocity_m_s)
+        self.reference.observe_command(abs(unsaturated) >= bound)
+        compensation_2 += dt * (-p.k2 * compensation_2 + (x3c - alpha2))
+        self.compensation_2_m_s = compensation_2
         theta_rate = (
-            p.adaptation_gain / (2.0 * p.r2**2) * z2 * z2 * energy_2
-            + p.adaptation_gain / (2.0 * p.r3**2) * z3 * z3 * energy_3
+            self._theta_gain_2 * z2 * z2 * energy_2
+            + self._theta_gain_3 * z3 * z3 * energy_3
             - p.leakage * theta
         )
         theta += dt * theta_rate
         if v.project_theta:
             theta = min(max(theta, 0.0), self.theta_max)
         self.theta = theta
-        self.zeta += dt * self.zeta_gain * z3 * w
-        if not all(
-            math.isfinite(x) for x in (unsaturated, self.theta, self.zeta, self.compensation_2_m_s)
+        zeta += dt * self.zeta_gain * z3 * w
+        self.zeta = zeta
+        isfinite = math.isfinite
+        if not (
+            isfinite(unsaturated) and isfinite(theta) and isfinite(zeta)
+            and isfinite(compensation_2)
         ):
             return diverged_output(_SIGNALS)
         return ControlOutput(voltage, signals)

@@ -89,8 +89,55 @@ class GaussianLayer:
             return total
         return sum(a * a for a in self.activations(inputs))
 
+    def extends(self, other: GaussianLayer) -> bool:
+        """True if this layer is ``other`` with one more input axis: the same node count,
+        each centre ``other``'s with one more coordinate, the same widths on the shared axes
+        (then its scaled distances start with ``other``'s, float for float)."""
+        shared = len(other.inverse_widths)
+        return (
+            len(self.inverse_widths) == shared + 1
+            and self.inverse_widths[:shared] == other.inverse_widths
+            and [centre[:shared] for centre in self.centres] == other.centres
+        )
+
     def activation_array(self, inputs: np.ndarray) -> np.ndarray:
         """Vectorised S(X) for a batch of inputs of shape (m, dimension) -> (m, n)."""
         centres = np.asarray(self.centres)
         scaled = (inputs[:, None, :] - centres[None, :, :]) * np.asarray(self.inverse_widths)
         return np.exp(-np.sum(scaled * scaled, axis=2))
+
+
+class NestedEnergies:
+    """S'S of a two-input layer and of a three-input layer that extends it
+    (:meth:`GaussianLayer.extends`), in one pass over the nodes.
+
+    Node i's scaled squared distance in the three-input layer is a^2 + b^2 + c^2 evaluated as
+    (a^2 + b^2) + c^2, and a^2 + b^2 is the two-input layer's: computed once, the two energies
+    are the floats :meth:`GaussianLayer.energy` gives for each layer (tested). The proposed
+    controller's networks X2 = [x1, x2] and X3 = [x1, x2, x5] are such a pair (Halton centres
+    over a box whose first two axes are X2's), and it needs both energies every step.
+    """
+
+    def __init__(self, inner: GaussianLayer, outer: GaussianLayer) -> None:
+        if len(inner.inverse_widths) != 2 or not outer.extends(inner):
+            raise ValueError("the outer layer must extend the two-input inner layer by one axis")
+        self.inner = inner
+        self.outer = outer
+        self._nodes = tuple(outer.centres)
+        self._inverse_widths = outer.inverse_widths
+
+    def energies(self, x0: float, x1: float, x2: float) -> tuple[float, float]:
+        """(S'S of the inner layer at (x0, x1), S'S of the outer layer at (x0, x1, x2))."""
+        exp = math.exp
+        w0, w1, w2 = self._inverse_widths
+        inner = outer = 0
+        for c0, c1, c2 in self._nodes:
+            a = (x0 - c0) * w0
+            b = (x1 - c1) * w1
+            c = (x2 - c2) * w2
+            shared = a * a + b * b
+            activation = exp(-shared)
+            inner += activation * activation
+            activation = exp(-(shared + c * c))
+            outer += activation * activation
+        return inner, outer

@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from pneusus_hil.control.rbf import GaussianLayer
+from pneusus_hil.control.rbf import GaussianLayer, NestedEnergies
 
 
 @pytest.mark.parametrize("dimension", [1, 2, 3, 4])
@@ -22,3 +22,27 @@ def test_energy_is_exactly_the_sum_of_squared_activations(dimension: int) -> Non
     far = (math.inf,) * dimension
     assert layer.energy(far) == 0.0
     assert math.isnan(layer.energy((math.nan,) * dimension))
+
+
+def test_nested_energies_are_each_layers_own_float() -> None:
+    """The proposed controller's two networks in one pass: the same floats as separately."""
+    inner = GaussianLayer((-0.06, -0.6), (0.06, 0.6), node_count=20, width_fraction=0.5)
+    outer = GaussianLayer((-0.06, -0.6, -15.0), (0.06, 0.6, 15.0), node_count=20,
+                          width_fraction=0.5)
+    assert outer.extends(inner) and not inner.extends(outer)
+    pair = NestedEnergies(inner, outer)
+    rng = random.Random(7)
+    for _ in range(2000):
+        x = (rng.uniform(-0.2, 0.2), rng.uniform(-2.0, 2.0), rng.uniform(-50.0, 50.0))
+        assert pair.energies(*x) == (inner.energy(x[:2]), outer.energy(x))
+    for far in ((math.inf,) * 3, (0.0, 0.0, math.inf)):
+        assert pair.energies(*far) == (inner.energy(far[:2]), outer.energy(far))
+    assert all(math.isnan(value) for value in pair.energies(math.nan, 0.0, 0.0))
+
+
+def test_nested_energies_need_a_layer_that_extends_the_other() -> None:
+    inner = GaussianLayer((-1.0, -1.0), (1.0, 1.0), node_count=20)
+    with pytest.raises(ValueError, match="extend"):
+        NestedEnergies(inner, GaussianLayer((-1.0, -2.0, -1.0), (1.0, 2.0, 1.0), node_count=20))
+    with pytest.raises(ValueError, match="extend"):
+        NestedEnergies(inner, GaussianLayer((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0), node_count=21))
