@@ -39,7 +39,7 @@ from __future__ import annotations
 import cmath
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 REFERENCE_KINDS: tuple[str, ...] = ("zero", "road_following", "sine")
 
@@ -103,9 +103,11 @@ class ReferenceSettings:
             )
 
 
-@dataclass(frozen=True)
-class ReferenceSample:
-    """x_d and its first three time derivatives at one instant (m, m/s, m/s^2, m/s^3)."""
+class ReferenceSample(NamedTuple):
+    """x_d and its first three time derivatives at one instant (m, m/s, m/s^2, m/s^3).
+
+    Immutable (a named tuple: the references make one a step and the backstepping laws one per
+    extrapolation, several times cheaper to build than a frozen dataclass)."""
 
     height_m: float = 0.0
     velocity_m_s: float = 0.0
@@ -262,6 +264,9 @@ class RoadFollowingReference:
             for index in range(count)
         )
         self._tables = tuple(zoh_second_order(f, damping, period_s) for f in self.cutoffs_hz)
+        # Per cut-off, the gains of x_d'' and x_d''': w^2 and 2 damping w (w as omega_rad_s).
+        omegas = tuple(2.0 * math.pi * f for f in self.cutoffs_hz)
+        self._derivative_gains = tuple((w * w, 2.0 * damping * w) for w in omegas)
         self._demand_smoothing = 1.0 - math.exp(-period_s / demand_time_constant_s)
         self.demand_full_fraction = demand_full_fraction
         self.reset()
@@ -309,14 +314,12 @@ class RoadFollowingReference:
         if len(self._tables) > 1:
             level = min(1.0, self.demand / self.demand_full_fraction)
             self._index = round(level * (len(self._tables) - 1))
-        omega, damping = self.omega_rad_s, self.damping
+        omega_squared, two_damping_omega = self._derivative_gains[self._index]
         velocity = self._velocity_m_s
-        acceleration = omega * omega * (wheel_height_m - self._height_m) - (
-            2.0 * damping * omega * velocity
+        acceleration = omega_squared * (wheel_height_m - self._height_m) - (
+            two_damping_omega * velocity
         )
-        jerk = omega * omega * (wheel_velocity_m_s - velocity) - 2.0 * damping * omega * (
-            acceleration
-        )
+        jerk = omega_squared * (wheel_velocity_m_s - velocity) - two_damping_omega * acceleration
         return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
 
 
