@@ -76,6 +76,7 @@ class Backstepping(GuardedStep):
         )
         self._sample = ReferenceSample(parameters.desired_height_m)
         self._sample_time_s = 0.0
+        self._first_steps: dict[tuple[float, float], tuple[float, float]] = {}
         self.transfer = CommandTransfer()
 
     def reset(
@@ -100,40 +101,50 @@ class Backstepping(GuardedStep):
         return self._sample.at(t_s - self._sample_time_s)
 
     # The hooks a variant overrides ---------------------------------------------------------
-    def virtual_velocity(self, t_s: float, x1: float) -> float:
-        """alpha1(t, x1) = x_d' - k1 (x1 - x_d) in m/s."""
+    def first_step(self, t_s: float, x1: float) -> tuple[float, float]:
+        """(alpha1, coupling) at (t, x1): the virtual velocity alpha1 = x_d' - k1 (x1 - x_d) in
+        m/s and the dV1/dx1-shaped term that couples step 1 into alpha2 (here e1, in m)."""
         reference = self.reference_at(t_s)
-        return reference.velocity_m_s - self.parameters.k1 * (x1 - reference.height_m)
-
-    def coupling(self, t_s: float, x1: float) -> float:
-        """dV1/dx1-shaped term that couples step 1 into alpha2 (here e1, in m)."""
-        return x1 - self.reference_at(t_s).height_m
+        error_m = x1 - reference.height_m
+        return reference.velocity_m_s - self.parameters.k1 * error_m, error_m
 
     def funnel_signals(self, t_s: float, x1: float) -> dict[str, float]:
         """e1 and the funnel edges the run is judged against (here the paper's, fixed)."""
         performance = self.parameters.performance
+        rho = performance.rho_m(t_s)  # upper_m and lower_m of the performance function
         return {
             "tracking_error_m": x1 - self._sample.height_m,
             "reference_height_m": self._sample.height_m,
-            "funnel_upper_m": performance.upper_m(t_s),
-            "funnel_lower_m": performance.lower_m(t_s),
+            "funnel_upper_m": performance.kappa_upper * rho,
+            "funnel_lower_m": -performance.kappa_lower * rho,
         }
 
     def observe_command(self, voltage_v: float, x1: float, x2: float) -> None:
         """Called with the unsaturated command after each step (a funnel's saturation timer)."""
 
     # ---------------------------------------------------------------------------------------
+    def _first_step_at(self, t_s: float, x1: float) -> tuple[float, float]:
+        """:meth:`first_step`, evaluated once per distinct (t, x1) in a step (it is pure for
+        the step's reference sample and funnel plan): the central differences revisit points
+        (the centre of alpha2(t +- h) is a point of alpha1's difference at t), 10 evaluations
+        a step of which 7 are distinct. The memo is emptied at the start of every step."""
+        key = (t_s, x1)
+        values = self._first_steps.get(key)
+        if values is None:
+            values = self._first_steps[key] = self.first_step(t_s, x1)
+        return values
+
     def virtual_x5(self, t_s: float, x1: float, x2: float, x3: float, x4: float) -> float:
         """alpha2(t, x) in m/s^2: the x5 that makes e2' = -coupling - k2 e2."""
         p = self.parameters
         h = _DERIVATIVE_STEP_S
-        alpha1 = self.virtual_velocity(t_s, x1)
+        alpha1, coupling = self._first_step_at(t_s, x1)
         alpha1_rate = (
-            self.virtual_velocity(t_s + h, x1 + h * x2)
-            - self.virtual_velocity(t_s - h, x1 - h * x2)
+            self._first_step_at(t_s + h, x1 + h * x2)[0]
+            - self._first_step_at(t_s - h, x1 - h * x2)[0]
         ) / (2.0 * h)
         e2 = x2 - alpha1
-        return -p.nominal.f2(x1, x2, x3, x4) + alpha1_rate - self.coupling(t_s, x1) - p.k2 * e2
+        return -p.nominal.f2(x1, x2, x3, x4) + alpha1_rate - coupling - p.k2 * e2
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         p = self.parameters
@@ -143,8 +154,9 @@ class Backstepping(GuardedStep):
         )
         self._sample = self.reference.step(t_s, x3, x4)
         self._sample_time_s = t_s
+        self._first_steps.clear()
         funnel = self.funnel_signals(t_s, x1)
-        alpha1 = self.virtual_velocity(t_s, x1)
+        alpha1 = self._first_step_at(t_s, x1)[0]
         alpha2 = self.virtual_x5(t_s, x1, x2, x3, x4)
         h = _DERIVATIVE_STEP_S
         x2_rate = model.f2(x1, x2, x3, x4) + x5
@@ -210,18 +222,16 @@ class PpfBackstepping(Backstepping):
         """Re-plans of the funnel since the last reset."""
         return self.front_end.funnel_replans
 
-    def virtual_velocity(self, t_s: float, x1: float) -> float:
-        """alpha1 = x_d' + sat(e1 rho'/rho - k1 z1 / varsigma, limit) in m/s."""
+    def first_step(self, t_s: float, x1: float) -> tuple[float, float]:
+        """alpha1 = x_d' + sat(e1 rho'/rho - k1 z1 / varsigma, limit) in m/s and the coupling
+        rho^2 varsigma z1 in m (the unit-consistent weight V1 = rho^2 z1^2 / 2), from one
+        evaluation of the funnel."""
         p = self.parameters
         reference = self.reference_at(t_s)
         point = self.front_end.evaluate(t_s, x1 - reference.height_m)
         feedback = point.velocity_feedback_m_s(p.k1)
-        return reference.velocity_m_s + saturate(feedback, p.velocity_command_limit_m_s)
-
-    def coupling(self, t_s: float, x1: float) -> float:
-        """rho^2 varsigma z1 in m (the unit-consistent weight V1 = rho^2 z1^2 / 2)."""
-        reference = self.reference_at(t_s)
-        return self.front_end.evaluate(t_s, x1 - reference.height_m).coupling_m
+        alpha1 = reference.velocity_m_s + saturate(feedback, p.velocity_command_limit_m_s)
+        return alpha1, point.coupling_m
 
     def funnel_signals(self, t_s: float, x1: float) -> dict[str, float]:
         """Re-plans the funnel if needed, counts a touch and reports the funnel it used."""
