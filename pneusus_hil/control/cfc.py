@@ -130,6 +130,7 @@ class CommandFilteredController(GuardedStep):
         if not (math.isfinite(voltage) and math.isfinite(self.compensation_2_m_s)):
             return diverged_output(_SIGNALS)
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
+        rho = p.performance.rho_m(t_s)  # upper_m and lower_m of the performance function
         return ControlOutput(
             self.transfer.apply(keep_pressure_in_band(
                 saturate(voltage, p.saturation_bound_v),
@@ -139,8 +140,8 @@ class CommandFilteredController(GuardedStep):
             {
                 "tracking_error_m": e1,
                 "reference_height_m": reference.height_m,
-                "funnel_upper_m": p.performance.upper_m(t_s),
-                "funnel_lower_m": p.performance.lower_m(t_s),
+                "funnel_upper_m": p.performance.kappa_upper * rho,
+                "funnel_lower_m": -p.performance.kappa_lower * rho,
                 "velocity_command_m_s": x2c,
                 "x5_command_m_s2": x3c,
                 "compensation_1_m": self.compensation_1_m,
