@@ -44,7 +44,7 @@ from pneusus_hil.control.base import (
     keep_pressure_in_band,
     measured_states,
 )
-from pneusus_hil.control.funnel import PpfFrontEnd
+from pneusus_hil.control.funnel import FunnelPoint, PpfFrontEnd
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.reference import ReferenceSample, make_reference
 from pneusus_hil.control.saturation import saturate
@@ -226,16 +226,22 @@ class PpfBackstepping(Backstepping):
         """alpha1 = x_d' + sat(e1 rho'/rho - k1 z1 / varsigma, limit) in m/s and the coupling
         rho^2 varsigma z1 in m (the unit-consistent weight V1 = rho^2 z1^2 / 2), from one
         evaluation of the funnel."""
-        p = self.parameters
         reference = self.reference_at(t_s)
-        point = self.front_end.evaluate(t_s, x1 - reference.height_m)
+        return self._first_step(reference, self.front_end.evaluate(t_s, x1 - reference.height_m))
+
+    def _first_step(self, reference: ReferenceSample, point: FunnelPoint) -> tuple[float, float]:
+        p = self.parameters
         feedback = point.velocity_feedback_m_s(p.k1)
         alpha1 = reference.velocity_m_s + saturate(feedback, p.velocity_command_limit_m_s)
         return alpha1, point.coupling_m
 
     def funnel_signals(self, t_s: float, x1: float) -> dict[str, float]:
-        """Re-plans the funnel if needed, counts a touch and reports the funnel it used."""
+        """Re-plans the funnel if needed, counts a touch and reports the funnel it used.
+
+        The update's point is the first step's at (t, x1) (the reference sample itself, the
+        plan as updated), so it also fills that entry of the step's memo."""
         point = self.front_end.update(t_s, x1 - self._sample.height_m)
+        self._first_steps[(t_s, x1)] = self._first_step(self._sample, point)
         return {
             "tracking_error_m": point.error_m,
             "reference_height_m": self._sample.height_m,
