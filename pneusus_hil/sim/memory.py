@@ -48,11 +48,13 @@ one of slack."""
 WORKING_COLUMNS = 24
 """Columns in use only while a run runs: the stepper's 12 preallocated plant columns and 12 of
 KPI temporaries (measured: 12)."""
-FIGURE_COLUMNS = 32
+FIGURE_COLUMNS = 96
 """Columns in use while the figures are drawn, whatever the number of runs (the funnel edges
-and the reference trajectory on the common time axis; measured: about 30)."""
-FIGURE_COLUMNS_PER_RUN = 14
-"""Further columns per run while the figures are drawn (measured: about 13)."""
+and the reference trajectory on the common time axis, the zoomed panels' copies; measured with
+the print figures: about 92)."""
+FIGURE_COLUMNS_PER_RUN = 36
+"""Further columns per run while the figures are drawn (measured: about 34; each run is drawn
+in its overview and again in a zoom or per-controller panel)."""
 FALLBACK_SIGNAL_COLUMNS = 16
 """Signal columns assumed for a controller whose first step cannot be tried (the most any
 registered controller reports is 13)."""

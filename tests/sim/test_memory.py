@@ -65,7 +65,7 @@ def test_a_comparison_is_refused_for_all_its_runs_together(
                     "x 5 runs kept together")
     assert "[1/5]" not in completed.stderr
     needed_gb = float(line.split("needs about ")[1].split(" GB")[0])
-    assert 12.8 < needed_gb < 25.0
+    assert 30.0 < needed_gb < 50.0  # 39.7 GB: the print figures draw every run twice
 
 
 def test_the_emulator_is_refused_too(sixteen_gigabytes: None,
@@ -200,5 +200,5 @@ def test_available_memory_is_the_smaller_of_meminfo_and_the_cgroup_room(
 def test_the_estimate_counts_kept_working_and_figure_columns() -> None:
     kept = (12 + 1 + 2) + (12 + 13 + 2)
     assert estimate_memory(100, [1, 13]) == MemoryEstimate(100, kept + 24, 2)
-    assert estimate_memory(100, [1], figures=True).columns == 12 + 1 + 2 + 24 + 32 + 14
+    assert estimate_memory(100, [1], figures=True).columns == 12 + 1 + 2 + 24 + 96 + 36
     assert MemoryEstimate(72_000_001, 51).bytes == 72_000_001 * 51 * 8
