@@ -115,12 +115,15 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
         counter = message.data[1] & 0x0F
         answered = False
         next_deadline = deadline + period_s
-        while not answered and (remaining := next_deadline - time.monotonic()) > 0:
+        # Receive until the period ends (not only until the answer): every command is given to
+        # the core in its own period, and the first one that echoes this frame's counter is the
+        # answer whose latency counts.
+        while (remaining := next_deadline - time.monotonic()) > 0:
             reply = bus.recv(timeout=remaining)
             if reply is None or reply.arbitration_id != command_id:
                 continue
             frame = core.on_command_data(time.monotonic() - start, reply.arbitration_id, reply.data)
-            if frame is not None and frame.sensor_counter == counter:
+            if not answered and frame is not None and frame.sensor_counter == counter:
                 latencies_s.append(time.monotonic() - sent)
                 answered = True
         missed += not answered
