@@ -82,10 +82,10 @@ from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
 from pneusus_hil.estimation.measurement import measurement_from_estimate
-from pneusus_hil.estimation.model_based import (
+from pneusus_hil.estimation.model_based import estimator_for
+from pneusus_hil.estimation.model_design import (
     ISO_8608_CLASS_PSD_M3,
     ModelBasedEstimatorSettings,
-    estimator_for,
     iso8608_road_intensity_m2_s,
 )
 from pneusus_hil.estimation.static_pressure import StaticPressureEstimator, StaticPressureSettings

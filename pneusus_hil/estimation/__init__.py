@@ -4,12 +4,11 @@
 kinematic :class:`VelocityEstimator` (heights only, which it uses to validate its inputs).
 """
 
-from pneusus_hil.estimation.model_based import (
+from pneusus_hil.estimation.model_based import ModelBasedEstimator, estimator_for
+from pneusus_hil.estimation.model_design import (
     FilterDesign,
-    ModelBasedEstimator,
     ModelBasedEstimatorSettings,
     design_filter,
-    estimator_for,
 )
 from pneusus_hil.estimation.velocity import (
     VelocityEstimate,

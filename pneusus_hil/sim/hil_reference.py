@@ -21,7 +21,8 @@ from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
 from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
-from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings, estimator_for
+from pneusus_hil.estimation.model_based import estimator_for
+from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.closed_loop import RunResult, run_closed_loop

@@ -16,7 +16,7 @@ from pneusus_hil.daemon.config import (
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation import VelocityEstimatorSettings
-from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings
+from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 
 REPOSITORY = Path(__file__).resolve().parents[2]

@@ -426,7 +426,7 @@ def _van_loan_reference(settings_: ModelBasedEstimatorSettings, dt_s: float):
     """Transition and process noise by a fine Riemann sum of the continuous model."""
     from scipy.linalg import expm
 
-    from pneusus_hil.estimation.model_based import continuous_model
+    from pneusus_hil.estimation.model_design import continuous_model
 
     a, _, q, _ = continuous_model(settings_)
     steps = 200

@@ -42,13 +42,13 @@ from pneusus_hil.can.frames import SensorFrame
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.daemon.config import daemon_config_from_mapping
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.estimation.model_based import (
+from pneusus_hil.estimation.model_based import ModelBasedEstimator
+from pneusus_hil.estimation.model_design import (
     ISO_8608_CLASS_PSD_M3,
     MODEL_STATES,
     REFERENCE_SPATIAL_FREQUENCY_CYCLES_M,
     ROUGH_HEIGHT,
     ROUGH_VELOCITY,
-    ModelBasedEstimator,
     ModelBasedEstimatorSettings,
     design_filter,
     discretise,

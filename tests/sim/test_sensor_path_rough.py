@@ -29,7 +29,7 @@ from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.control.registry import make_controller
-from pneusus_hil.estimation.model_based import ModelBasedEstimatorSettings
+from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for
 from pneusus_hil.sim.hil_reference import run_hil_reference, velocity_estimation_errors
