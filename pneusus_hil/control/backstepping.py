@@ -43,6 +43,7 @@ from pneusus_hil.control.base import (
     diverged_output,
     keep_pressure_in_band,
     measured_states,
+    restart_reference_and_command,
 )
 from pneusus_hil.control.funnel import FunnelPoint, PpfFrontEnd
 from pneusus_hil.control.parameters import ControllerParameters
@@ -87,12 +88,8 @@ class Backstepping(GuardedStep):
     ) -> None:
         """The reference restarts; the law itself is stateless. With a measurement: the
         bumpless start of the module docstring."""
-        if initial_measurement is None:
-            self.reference.reset()
-            self.transfer.stop()
-        else:
-            self.reference.warm_reset()
-            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
+        restart_reference_and_command(self.reference, self.transfer, initial_measurement,
+                                      initial_command_v, command_rate_limit_v_s, self.period_s)
         self._sample = ReferenceSample(self.parameters.desired_height_m)
         self._sample_time_s = 0.0
 

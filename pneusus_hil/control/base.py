@@ -205,6 +205,35 @@ class CommandTransfer:
         return command_v
 
 
+class Restartable(Protocol):
+    """What a bumpless start restarts besides the command: a reference (or any block with both
+    restarts)."""
+
+    def reset(self) -> None:
+        """Forget everything."""
+        ...
+
+    def warm_reset(self) -> None:
+        """Restart on the present input, keeping what stays valid."""
+        ...
+
+
+def restart_reference_and_command(
+    reference: Restartable, transfer: CommandTransfer, initial_measurement: Measurement | None,
+    initial_command_v: float, command_rate_limit_v_s: float, period_s: float,
+) -> None:
+    """The part of ``reset`` every controller shares: without ``initial_measurement`` a plain
+    restart (the reference from scratch, commands unchanged); with it a bumpless start (the
+    reference warm, the command continuing from ``initial_command_v`` V at
+    ``command_rate_limit_v_s`` V/s over periods of ``period_s`` s)."""
+    if initial_measurement is None:
+        reference.reset()
+        transfer.stop()
+    else:
+        reference.warm_reset()
+        transfer.start(initial_command_v, command_rate_limit_v_s, period_s)
+
+
 def adaptive_value_or(value: float, initial: float, low: float = -math.inf,
                       high: float = math.inf) -> float:
     """An adaptive parameter kept over a bumpless start while it is valid (finite and within

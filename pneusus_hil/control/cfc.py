@@ -42,6 +42,7 @@ from pneusus_hil.control.base import (
     diverged_output,
     keep_pressure_in_band,
     measured_states,
+    restart_reference_and_command,
 )
 from pneusus_hil.control.levant import LevantDifferentiator
 from pneusus_hil.control.parameters import ControllerParameters
@@ -92,12 +93,8 @@ class CommandFilteredController(GuardedStep):
         With a measurement: the bumpless start of the module docstring."""
         self.velocity_filter.reset()
         self.x5_filter.reset()
-        if initial_measurement is None:
-            self.reference.reset()
-            self.transfer.stop()
-        else:
-            self.reference.warm_reset()
-            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
+        restart_reference_and_command(self.reference, self.transfer, initial_measurement,
+                                      initial_command_v, command_rate_limit_v_s, self.period_s)
         self.compensation_1_m = 0.0
         self.compensation_2_m_s = 0.0
 

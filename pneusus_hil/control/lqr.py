@@ -62,6 +62,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     diverged_output,
+    restart_reference_and_command,
 )
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
@@ -362,12 +363,8 @@ class LqrController(GuardedStep):
         reference keeping its demand estimate, and the command continues from
         ``initial_command_v`` (:class:`~pneusus_hil.control.base.CommandTransfer`)."""
         self._previous_wheel_velocity_m_s = None
-        if initial_measurement is None:
-            self.reference.reset()
-            self.transfer.stop()
-        else:
-            self.reference.warm_reset()
-            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
+        restart_reference_and_command(self.reference, self.transfer, initial_measurement,
+                                      initial_command_v, command_rate_limit_v_s, self.period_s)
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,

@@ -7,6 +7,7 @@ from pneusus_hil.control.base import (
     CommandTransfer,
     ControlOutput,
     Measurement,
+    restart_reference_and_command,
 )
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.reference import make_reference
@@ -43,12 +44,8 @@ class PassiveController:
     ) -> None:
         """The reference restarts; with a measurement it keeps its demand estimate and the
         command goes from ``initial_command_v`` to 0 V at the rate limit."""
-        if initial_measurement is None:
-            self.reference.reset()
-            self.transfer.stop()
-        else:
-            self.reference.warm_reset()
-            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
+        restart_reference_and_command(self.reference, self.transfer, initial_measurement,
+                                      initial_command_v, command_rate_limit_v_s, self.period_s)
 
     def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         """Return 0 V; the tracking error e1 = x1 - x_d is reported for the figures."""

@@ -48,6 +48,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     diverged_output,
+    restart_reference_and_command,
 )
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
@@ -141,12 +142,8 @@ class SkyhookController(GuardedStep):
     ) -> None:
         """Only the reference has a state (the law itself has none). With a measurement: the
         bumpless start of the module docstring."""
-        if initial_measurement is None:
-            self.reference.reset()
-            self.transfer.stop()
-        else:
-            self.reference.warm_reset()
-            self.transfer.start(initial_command_v, command_rate_limit_v_s, self.period_s)
+        restart_reference_and_command(self.reference, self.transfer, initial_measurement,
+                                      initial_command_v, command_rate_limit_v_s, self.period_s)
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,
