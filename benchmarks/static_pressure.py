@@ -22,12 +22,11 @@ import sys
 import numpy as np
 
 from pneusus_hil.analysis.kpi import compute_kpis
-from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.registry import make_controller
-from pneusus_hil.estimation.static_pressure import StaticPressureEstimator
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for
-from pneusus_hil.sim.scenario import Scenario, daemon_static_pressure, scenario_from_mapping
+from pneusus_hil.sim.measurement import EstimatedPressureMeasurement, NominalMassFullState
+from pneusus_hil.sim.scenario import daemon_static_pressure, scenario_from_mapping
 
 RATE_HZ = 500.0
 _START = {"bellow_pressure_pa": 0.0}
@@ -54,37 +53,6 @@ CASES: dict[str, dict] = {
 }
 
 
-class EstimatedPressure:
-    """True design states except the pressure: the estimate's deviation; mass unknown."""
-
-    def __init__(self, scenario: Scenario, time_constant_s: float) -> None:
-        settings = dataclasses.replace(daemon_static_pressure(scenario),
-                                       time_constant_s=time_constant_s)
-        self.estimator = StaticPressureEstimator(settings)
-        self.errors_pa: list[float] = []
-
-    def reset(self) -> None:
-        self.estimator.reset()
-        self.errors_pa.clear()
-
-    def measure(self, t_s: float, state, plant) -> Measurement:
-        design = plant.design_state(t_s, state)
-        body_m, wheel_m, gauge_pa = plant.sensor_reading(t_s, state)
-        deviation_pa = self.estimator.update(gauge_pa, body_m, wheel_m, 1.0 / RATE_HZ)
-        self.errors_pa.append(deviation_pa - design[4])
-        return Measurement(*design[:4], deviation_pa, sprung_mass_kg=None)
-
-
-class TrueDeviation:
-    """True design states, mass unknown."""
-
-    def reset(self) -> None:
-        """Stateless."""
-
-    def measure(self, t_s: float, state, plant) -> Measurement:
-        return Measurement(*plant.design_state(t_s, state), sprung_mass_kg=None)
-
-
 def settling_s(errors: np.ndarray, step_pa: float, share: float, step_index: int) -> float:
     """Time after the step until |error| stays within ``share`` of the step (s)."""
     outside = np.flatnonzero(np.abs(errors[step_index:]) > share * abs(step_pa))
@@ -107,10 +75,12 @@ def main() -> int:
         settings = kpi_settings_for(scenario)
         truth = run_closed_loop(scenario, make_controller(arguments.controller,
                                                           scenario.controller, RATE_HZ),
-                                RATE_HZ, TrueDeviation())
+                                RATE_HZ, NominalMassFullState())
         cells = [f"{compute_kpis(truth.series, settings)['rms_acceleration_iso_wk_m_s2']:.4f}"]
         for tau in taus:
-            path = EstimatedPressure(scenario, tau)
+            path = EstimatedPressureMeasurement(
+                dataclasses.replace(daemon_static_pressure(scenario), time_constant_s=tau),
+                1.0 / RATE_HZ)
             run = run_closed_loop(scenario, make_controller(arguments.controller,
                                                             scenario.controller, RATE_HZ),
                                   RATE_HZ, path)

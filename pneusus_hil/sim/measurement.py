@@ -82,3 +82,45 @@ class SensorMeasurement:
         else:
             estimate = self.estimator.update(body_m, wheel_m, self.period_s)
         return measurement_from_estimate(estimate, pressure_pa)
+
+
+class NominalMassFullState:
+    """True design-model states (the physical corner's pressure as the deviation from the true
+    load's static pressure), the sprung mass unknown to the controller (its nominal mass)."""
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def measure(self, t_s: float, state: State, plant: QuarterCar) -> Measurement:
+        """The design states at ``t_s``, no mass."""
+        return Measurement(*plant.design_state(t_s, state), sprung_mass_kg=None)
+
+
+class EstimatedPressureMeasurement:
+    """True heights and velocities; the pressure as the static-pressure reference's deviation
+    from the corner's sensor readings (what the daemon gets, without its height estimator); the
+    mass unknown. Every period's pressure error (estimate - truth, Pa) is kept in
+    ``errors_pa``.
+
+    Args:
+        settings: the static-pressure reference's settings (the corner's data).
+        period_s: the control period in s.
+    """
+
+    def __init__(self, settings: StaticPressureSettings, period_s: float) -> None:
+        self.estimator = StaticPressureEstimator(settings)
+        self.period_s = period_s
+        self.errors_pa: list[float] = []
+
+    def reset(self) -> None:
+        """Restart the reference and forget the errors."""
+        self.estimator.reset()
+        self.errors_pa.clear()
+
+    def measure(self, t_s: float, state: State, plant: QuarterCar) -> Measurement:
+        """The design heights and velocities at ``t_s`` with the estimated pressure deviation."""
+        design = plant.design_state(t_s, state)
+        body_m, wheel_m, gauge_pa = plant.sensor_reading(t_s, state)
+        deviation_pa = self.estimator.update(gauge_pa, body_m, wheel_m, self.period_s)
+        self.errors_pa.append(deviation_pa - design[4])
+        return Measurement(*design[:4], deviation_pa, sprung_mass_kg=None)

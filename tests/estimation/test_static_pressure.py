@@ -16,7 +16,6 @@ from plant_emulator.physical_parameters import PhysicalParameters
 from plant_emulator.profiles import ConstantMass, StepMass
 from plant_emulator.road import FlatRoad
 from plant_emulator.stepper import PlantStepper
-from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation.static_pressure import (
@@ -24,6 +23,7 @@ from pneusus_hil.estimation.static_pressure import (
     StaticPressureSettings,
 )
 from pneusus_hil.sim.closed_loop import run_closed_loop
+from pneusus_hil.sim.measurement import EstimatedPressureMeasurement, NominalMassFullState
 from pneusus_hil.sim.scenario import daemon_static_pressure, scenario_from_mapping
 
 RATE_HZ = 500.0
@@ -142,37 +142,6 @@ def test_resting_on_the_bump_stop_keeps_the_load() -> None:
     assert np.abs(estimates - truths).max() < 0.05 * truths[0]
 
 
-class _EstimatedPressure:
-    """True heights and velocities; the pressure as the estimate's deviation from the
-    corner's sensor readings (what the daemon gets, minus its height estimator); the mass
-    unknown to the controller."""
-
-    def __init__(self, scenario) -> None:
-        self.estimator = StaticPressureEstimator(daemon_static_pressure(scenario))
-        self.errors_pa: list[float] = []
-
-    def reset(self) -> None:
-        self.estimator.reset()
-        self.errors_pa.clear()
-
-    def measure(self, t_s: float, state, plant) -> Measurement:
-        design = plant.design_state(t_s, state)
-        body_m, wheel_m, gauge_pa = plant.sensor_reading(t_s, state)
-        deviation_pa = self.estimator.update(gauge_pa, body_m, wheel_m, PERIOD_S)
-        self.errors_pa.append(deviation_pa - design[4])
-        return Measurement(*design[:4], deviation_pa, sprung_mass_kg=None)
-
-
-class _NominalMassFullState:
-    """True design states (the true deviation), the mass unknown to the controller."""
-
-    def reset(self) -> None:
-        """Stateless."""
-
-    def measure(self, t_s: float, state, plant) -> Measurement:
-        return Measurement(*plant.design_state(t_s, state), sprung_mass_kg=None)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["skyhook", "lqr"])
 def test_controllers_on_the_estimate_lift_a_heavier_load_off_the_stop(controller: str) -> None:
@@ -186,10 +155,10 @@ def test_controllers_on_the_estimate_lift_a_heavier_load_off_the_stop(controller
     scenario = corner_scenario(duration_s=4.0, road={"kind": "flat"},
                                mass={"kind": "step", "initial_kg": 550.0, "final_kg": 700.0,
                                      "step_time_s": 1.0})
-    path = _EstimatedPressure(scenario)
+    path = EstimatedPressureMeasurement(daemon_static_pressure(scenario), PERIOD_S)
     runs = [run_closed_loop(scenario, make_controller(controller, scenario.controller, RATE_HZ),
                             RATE_HZ, measurement)
-            for measurement in (path, _NominalMassFullState())]
+            for measurement in (path, NominalMassFullState())]
     assert all(run.divergence_time_s is None for run in runs)
     estimated, truth = ({name: run.series[name] for name in ("body_height_m", "wheel_height_m")}
                         for run in runs)
@@ -214,7 +183,7 @@ def test_roads_do_not_move_the_estimate(road: dict, limit_pa: float) -> None:
     pressure a few kPa against deviations of a bar."""
     scenario = corner_scenario(duration_s=5.0, road=road,
                                mass={"kind": "constant", "value_kg": 620.0})
-    path = _EstimatedPressure(scenario)
+    path = EstimatedPressureMeasurement(daemon_static_pressure(scenario), PERIOD_S)
     run = run_closed_loop(scenario, make_controller("lqr", scenario.controller, RATE_HZ),
                           RATE_HZ, path)
     assert run.divergence_time_s is None
