@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import json
 import subprocess
 import sys
@@ -31,7 +30,11 @@ import time
 from pathlib import Path
 
 from pneusus_hil.can.loopback import LoopbackBroker
-from pneusus_hil.sim.scenario import daemon_static_pressure, paper_scenario, with_plant_model
+from pneusus_hil.sim.scenario import (
+    daemon_static_pressure_table,
+    paper_scenario,
+    with_plant_model,
+)
 
 
 def resident_kib(pid: int) -> int | None:
@@ -64,14 +67,6 @@ def growth_after_kib(samples: list[tuple[float, int]], after_s: float) -> float:
     return float(max(later) - later[0])
 
 
-def static_pressure_table(plant: str) -> str:
-    """The daemon's ``[static_pressure]`` table for the paper scenario on ``plant``."""
-    settings = daemon_static_pressure(with_plant_model(paper_scenario(), plant))
-    lines = [f'{name} = "{value}"' if isinstance(value, str) else f"{name} = {value!r}"
-             for name, value in dataclasses.asdict(settings).items()]
-    return "[static_pressure]\n" + "\n".join(lines) + "\n"
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration-s", type=float, default=600.0, help="simulated time (s)")
@@ -90,7 +85,8 @@ def main() -> int:
         config.write_text(f'[bus]\ninterface = "loopback"\nport = {broker.port}\n'
                           f'[daemon]\ncontroller = "{arguments.controller}"\n'
                           f"rate_hz = {arguments.rate_hz}\nauto_engage = true\n"
-                          f"{arguments.daemon}\n" + static_pressure_table(arguments.plant))
+                          f"{arguments.daemon}\n" + daemon_static_pressure_table(
+                              with_plant_model(paper_scenario(), arguments.plant)))
         daemon = subprocess.Popen(
             [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config),
              "--timing", arguments.timing],

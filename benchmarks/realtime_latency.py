@@ -42,7 +42,11 @@ from pneusus_hil.can.codec import Codec, FramePacker
 from pneusus_hil.can.frames import ValveCommandFrame
 from pneusus_hil.can.loopback import LoopbackBroker
 from pneusus_hil.can.transport import TransportConfig, open_bus
-from pneusus_hil.sim.scenario import paper_scenario
+from pneusus_hil.sim.scenario import (
+    daemon_static_pressure_table,
+    paper_scenario,
+    with_plant_model,
+)
 
 PING_ID = 0x7A0
 PONG_ID = 0x7A1
@@ -75,13 +79,16 @@ def percentiles_ms(samples_s: list[float]) -> dict[str, float]:
 
 
 def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path,
-                     controller: str = "proposed_road", daemon_lines: str = "") -> dict:
-    """Daemon process + paced plant; returns latency, jitter and the daemon's counts."""
+                     controller: str = "proposed_road", daemon_lines: str = "",
+                     plant: str = "paper") -> dict:
+    """Daemon process + paced plant (the paper scenario on ``plant``); returns latency, jitter
+    and the daemon's counts."""
+    scenario = with_plant_model(paper_scenario(), plant)
     config = out_dir / "daemon.toml"
     config.write_text(
         f'[bus]\ninterface = "loopback"\nport = {port}\n\n'
         f'[daemon]\ncontroller = "{controller}"\nrate_hz = {int(rate_hz)}\nauto_engage = true\n'
-        f"{daemon_lines}\n"
+        f"{daemon_lines}\n" + daemon_static_pressure_table(scenario)
     )
     daemon = subprocess.Popen(
         [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config)],
@@ -92,7 +99,7 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
     codec = Codec.from_dbc()
     packer = FramePacker(codec)
     period_s = 1.0 / rate_hz
-    core = EmulatorCore(paper_scenario(), period_s, codec, duration_s=duration_s + 5.0)
+    core = EmulatorCore(scenario, period_s, codec, duration_s=duration_s + 5.0)
     bus = open_bus(TransportConfig(interface="loopback", port=port))
     command_id = codec.spec(ValveCommandFrame).arbitration_id
     latencies_s: list[float] = []
@@ -130,7 +137,7 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
         core.advance()
         if core.finished:  # the plant diverged (after a SAFE episode): start a fresh one
             plant_restarts += 1
-            core = EmulatorCore(paper_scenario(), period_s, codec, duration_s=duration_s + 5.0)
+            core = EmulatorCore(scenario, period_s, codec, duration_s=duration_s + 5.0)
         deadline = next_deadline
     bus.shutdown()
     daemon.terminate()
@@ -234,18 +241,23 @@ def main() -> int:
     parser.add_argument("--controller", default="proposed_road")
     parser.add_argument("--broker", choices=("process", "thread"), default="process")
     parser.add_argument("--daemon", default="", help="extra lines of the daemon's [daemon] table")
+    parser.add_argument("--plant", default="paper", choices=("paper", "physical"),
+                        help="the emulator's plant (the daemon gets the corner's static-pressure "
+                        "reference on the physical one)")
     parser.add_argument("--out", type=Path, default=Path("out/benchmarks"))
     arguments = parser.parse_args()
     arguments.out.mkdir(parents=True, exist_ok=True)
     load_before = load_average()
     with broker_on_free_port(arguments.broker) as port:
         loop = run_control_loop(port, arguments.rate_hz, arguments.duration_s, arguments.out,
-                                arguments.controller, arguments.daemon.replace("\\n", "\n"))
+                                arguments.controller, arguments.daemon.replace("\\n", "\n"),
+                                arguments.plant)
         echo = run_echo(port, arguments.rate_hz, arguments.duration_s)
     load_after = load_average()
     lat, jit, rt = loop["latency"], loop["period_jitter"], echo["round_trip"]
     result = {"rate_hz": arguments.rate_hz, "duration_s": arguments.duration_s,
               "controller": arguments.controller, "broker": arguments.broker,
+              "plant": arguments.plant,
               "daemon_options": arguments.daemon, "load_before": load_before,
               "load_after": load_after, "latency_ratio_p50": lat["p50_ms"] / rt["p50_ms"],
               "control_loop": loop, "bare_echo": echo}  # fmt: skip

@@ -168,3 +168,12 @@ def daemon_static_pressure(scenario: Scenario) -> StaticPressureSettings:
         bump_stop_cubic_stiffness_n_m3=plant.bump_stop_cubic_stiffness_n_m3,
         gravity_m_s2=plant.gravity_m_s2,
     )
+
+
+def daemon_static_pressure_table(scenario: Scenario) -> str:
+    """The daemon's ``[static_pressure]`` TOML table for the scenario's corner (what
+    :func:`daemon_static_pressure` gives the offline reference), for a daemon config file."""
+    settings = daemon_static_pressure(scenario)
+    lines = [f'{name} = "{value}"' if isinstance(value, str) else f"{name} = {value!r}"
+             for name, value in dataclasses.asdict(settings).items()]
+    return "[static_pressure]\n" + "\n".join(lines) + "\n"

@@ -13,7 +13,6 @@ reference.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import shutil
@@ -28,7 +27,11 @@ from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.sim.comparison import kpi_settings_for, plant_kpis
 from pneusus_hil.sim.hil_reference import run_hil_reference
-from pneusus_hil.sim.scenario import daemon_static_pressure, paper_scenario, with_plant_model
+from pneusus_hil.sim.scenario import (
+    daemon_static_pressure_table,
+    paper_scenario,
+    with_plant_model,
+)
 
 pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
 
@@ -56,14 +59,6 @@ def _namespaces_available() -> str | None:
     return None
 
 
-def _static_pressure_table(scenario) -> str:
-    """The daemon's [static_pressure] table for the scenario's corner."""
-    settings = daemon_static_pressure(scenario)
-    lines = [f"{name} = {value!r}" if not isinstance(value, str) else f'{name} = "{value}"'
-             for name, value in dataclasses.asdict(settings).items()]
-    return "[static_pressure]\n" + "\n".join(lines) + "\n"
-
-
 @pytest.mark.netns
 @pytest.mark.parametrize("plant", ["paper", "physical"])
 def test_lockstep_hil_over_udp_multicast_matches_the_offline_run(
@@ -77,7 +72,7 @@ def test_lockstep_hil_over_udp_multicast_matches_the_offline_run(
     config.write_text(
         '[bus]\ninterface = "udp_multicast"\n\n'
         f'[daemon]\ncontroller = "{controller}"\nrate_hz = {int(RATE_HZ)}\nauto_engage = true\n\n'
-        + _static_pressure_table(scenario)
+        + daemon_static_pressure_table(scenario)
     )
     python = sys.executable
     script = (
