@@ -24,12 +24,12 @@ requests accepted just before the loss.
 
 from __future__ import annotations
 
-import json
 import os
 import stat
 from pathlib import Path
 
 from pneusus_hil.can.codec import Codec
+from pneusus_hil.can.freshness_store import FreshnessFile
 from pneusus_hil.can.secoc import (
     KEY_LENGTH_BYTES,
     MAXIMUM_FRESHNESS_VALUE,
@@ -87,53 +87,17 @@ def _key_material(path: Path, raw: bytes, source: str | None) -> bytes:
     return material
 
 
-class FreshnessStore:
-    """The latest accepted freshness value of one key, in the file ``path``."""
+class FreshnessStore(FreshnessFile):
+    """The latest accepted freshness value of one key, in the file ``path`` (no stream; saving
+    raises OSError when the file cannot be written: :mod:`pneusus_hil.daemon.resilient_io`
+    turns that into refused requests)."""
 
     def __init__(self, path: Path, key_id: str, source: str | None = None) -> None:
-        self.path = path
-        self.key_id = key_id
-        self._source = source
-        self.saved_value: int | None = None
-
-    def load(self) -> int:
-        """The stored value of this key; 0 when there is none (no file, or another key's)."""
-        try:
-            text = self.path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            return 0
-        except OSError as error:
-            raise self._error(f"cannot read it ({error.strerror})") from None
-        try:
-            content = json.loads(text)
-            key_id = content["key_id"]
-            value = content["freshness_value"]
-        except (ValueError, TypeError, KeyError):
-            raise self._error("not a freshness file; delete it only together with a key "
-                              "change") from None
-        if key_id != self.key_id:
-            return 0
-        if isinstance(value, bool) or not isinstance(value, int) or not (
-            0 <= value <= MAXIMUM_FRESHNESS_VALUE
-        ):
-            raise self._error(f"freshness_value {value!r} is not 0..{MAXIMUM_FRESHNESS_VALUE}")
-        self.saved_value = value
-        return value
+        super().__init__(path, key_id, None, MAXIMUM_FRESHNESS_VALUE, FRESHNESS_FIELD, source)
 
     def save(self, value: int) -> None:
         """Store ``value`` atomically (skipped when it is the value already stored)."""
-        if value == self.saved_value:
-            return
-        temporary = self.path.with_name(f".{self.path.name}.tmp")
-        content = json.dumps({"key_id": self.key_id, "freshness_value": int(value)})
-        descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
-            handle.write(content + "\n")
-        os.replace(temporary, self.path)
-        self.saved_value = value
-
-    def _error(self, allowed: str) -> ConfigError:
-        return ConfigError(FRESHNESS_FIELD, str(self.path), allowed, self._source)
+        self.write(value)
 
 
 def open_request_verifier(
