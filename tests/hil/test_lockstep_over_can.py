@@ -37,12 +37,6 @@ pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
 
 DURATION_S = 3.0
 RATE_HZ = 500.0
-#: The controller per plant. On the physical corner the paper's ``proposed`` re-plans its
-#: funnel 179 times in these 3 s and its run depends on how many identical pre-roll frames the
-#: daemon's estimators saw before it engaged, which the lock-step timing does not fix (277 on
-#: an idle machine, 771-791 under load: Wk 0.280 against 0.432); ``proposed_road``, the
-#: deploy configs' controller, is the one a HIL bench on a physical corner runs.
-CONTROLLER_ON = {"paper": "proposed", "physical": "proposed_road"}
 NAMESPACE_SETUP = (
     "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
 )
@@ -67,11 +61,10 @@ def test_lockstep_hil_over_udp_multicast_matches_the_offline_run(
     if reason:
         pytest.skip(reason)
     scenario = with_plant_model(paper_scenario(), plant)
-    controller = CONTROLLER_ON[plant]
     config = tmp_path / "daemon.toml"
     config.write_text(
         '[bus]\ninterface = "udp_multicast"\n\n'
-        f'[daemon]\ncontroller = "{controller}"\nrate_hz = {int(RATE_HZ)}\nauto_engage = true\n\n'
+        f'[daemon]\ncontroller = "proposed"\nrate_hz = {int(RATE_HZ)}\nauto_engage = true\n\n'
         + daemon_static_pressure_table(scenario)
     )
     python = sys.executable
@@ -90,7 +83,7 @@ def test_lockstep_hil_over_udp_multicast_matches_the_offline_run(
     hil = json.loads((tmp_path / "emulator" / "emulator_kpis.json").read_text())
     recorded = np.genfromtxt(tmp_path / "emulator" / "emulator_series.csv", delimiter=",",
                              names=True)
-    offline = run_hil_reference(scenario, controller, RATE_HZ, Codec.from_dbc(), DURATION_S)
+    offline = run_hil_reference(scenario, "proposed", RATE_HZ, Codec.from_dbc(), DURATION_S)
     assert offline.divergence_time_s is None
     # The emulator knows the plant only: its KPIs are those of its recorded plant columns,
     # the funnel ones against the scenario's funnel. The offline run's own KPIs judge the funnel
