@@ -62,6 +62,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     diverged_output,
+    keep_pressure_in_band,
     restart_reference_and_command,
 )
 from pneusus_hil.control.reference import make_reference
@@ -432,7 +433,11 @@ class LqrController(GuardedStep):
         if not math.isfinite(voltage):
             return diverged_output(_SIGNALS)
         return ControlOutput(
-            saturate(voltage, self.parameters.saturation_bound_v),
+            keep_pressure_in_band(
+                saturate(voltage, self.parameters.saturation_bound_v),
+                pressure_pa,
+                model.bellow_pressure_limit_pa,
+            ),
             {
                 "tracking_error_m": z_s - reference_height_m,
                 "reference_height_m": reference_height_m,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import random
 
 import pytest
 
@@ -121,3 +122,23 @@ def test_the_pressure_band_only_stops_commands_that_push_further_out() -> None:
     assert keep_pressure_in_band(+5.0, +4.0e5, 3.5e5) == 0.0  # no filling above it
     assert keep_pressure_in_band(-5.0, +4.0e5, 3.5e5) == -5.0
     assert keep_pressure_in_band(-5.0, 1.0e5, 3.5e5) == -5.0  # inside: untouched
+
+
+@pytest.mark.parametrize("name", [name for name in CONTROLLER_NAMES if name != "passive"])
+def test_no_active_controller_vents_below_the_pressure_band_or_fills_above_it(name: str) -> None:
+    """The band is for every active controller. Sky-hook and LQR once lacked it: their
+    volume-change feed-forward vents a bellow that is compressed fast whatever its pressure
+    (about one in ten of these samples did), and on the paper plant a class E road let it
+    collapse."""
+    limit_pa = ControllerParameters().nominal.bellow_pressure_limit_pa
+    generator = random.Random(1)
+    for _ in range(300):
+        pressure_pa = generator.choice((-1.0, 1.0)) * generator.uniform(1.02, 2.3) * limit_pa
+        measurement = Measurement(
+            generator.uniform(-0.05, 0.05), generator.uniform(-1.0, 1.0),
+            generator.uniform(-0.05, 0.05), generator.uniform(-2.0, 2.0), pressure_pa, 550.0,
+        )
+        controller = make_controller(name, ControllerParameters(), 500.0)
+        voltage_v = controller.step(0.0, measurement).valve_voltage_v
+        pushes_out = voltage_v < 0.0 if pressure_pa < 0.0 else voltage_v > 0.0
+        assert not pushes_out, (name, measurement, voltage_v)
