@@ -38,7 +38,9 @@ Reactions to faults (measured in :mod:`pneusus_hil.faults.reactions`):
   controller's funnel for ``funnel_loss_periods`` (default 5), its guarantee is lost and the
   output counts as invalid: SAFE, then re-engagement with a fresh funnel;
 * a sensor reading at the edge of its DBC range sets ``MEASUREMENT_RANGE`` in the status (not
-  SAFE: in the plant model, 0 V at a large negative bellow pressure diverges);
+  SAFE: in the plant model, 0 V at a large negative bellow pressure diverges); a command that
+  would drive a saturated pressure reading further out (venting at the bottom of the range,
+  filling at the top) becomes 0 V (:meth:`DaemonCore.guard_pressure_range`);
 * SAFE -> STANDBY after ``valid_periods_to_recover`` good periods, then ACTIVE (controller
   reset) if engagement is wanted.
 
@@ -196,6 +198,9 @@ class CoreCounters:
     """Times the funnel supervision declared the controller output invalid."""
     range_periods: int = 0
     """Periods with a sensor reading at the limit of its DBC range (a saturated sensor)."""
+    range_guarded_periods: int = 0
+    """Periods whose command was set to 0 V because it would have driven a saturated pressure
+    reading further beyond its range (:meth:`DaemonCore.guard_pressure_range`)."""
     requests_accepted: int = 0
     requests_forged: int = 0
     """Requests whose MAC matched no acceptable freshness value."""
@@ -541,6 +546,8 @@ class DaemonCore:
             self.last_output = output
             requested_v = output.valve_voltage_v
             self.last_requested_v = requested_v
+        if at_limit:
+            requested_v = self.guard_pressure_range(frame, requested_v)
         gated = self.gate.step(requested_v, self.period_s, decision.engaged)
         self.last_voltage_v = gated.voltage_v
         self.fault_flags = self._fault_flags(decision.fault_flags, gated.clamped)
@@ -608,6 +615,28 @@ class DaemonCore:
                 self.counters.range_periods += 1
                 return True
         return False
+
+    def guard_pressure_range(self, frame: SensorFrame | None, requested_v: float) -> float:
+        """``requested_v`` (V), or 0 V where it would vent while the bellow-pressure reading
+        sits at the bottom of its DBC range or fill while it sits at the top.
+
+        A saturated reading says only that the true pressure is at least that far out, so the
+        controllers' own pressure band (``bellow_pressure_limit_pa``, which they apply to the
+        value they are given) may never see the true value: on the paper plant, whose
+        deviation model reaches -350 kPa below the wire's -204 kPa, LQR and sky-hook vented on
+        at a reading of -204 kPa while the true pressure fell to -1.4 MPa and the corner
+        collapsed (ISO 8608 class E at 10 m/s, a 12 cm x 3 m bump at 8 m/s). 0 V closes the
+        valve, the safe state; the gate's rate limit still applies to the step."""
+        if frame is None or not requested_v:
+            return requested_v
+        low, high = self._sensor_limits["bellow_pressure_pa"]
+        pressure_pa = frame.bellow_pressure_pa
+        venting_at_bottom = pressure_pa <= low and requested_v < 0.0
+        filling_at_top = pressure_pa >= high and requested_v > 0.0
+        if venting_at_bottom or filling_at_top:
+            self.counters.range_guarded_periods += 1
+            return 0.0
+        return requested_v
 
     def _funnel_lost(self) -> bool:
         """The measured e1 touched the controller's funnel for ``funnel_loss_periods``."""

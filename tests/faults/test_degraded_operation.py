@@ -162,3 +162,19 @@ def test_a_reading_at_its_range_limit_is_flagged_not_safe() -> None:
     assert bench.core.state is DaemonState.ACTIVE
     bench.period()
     assert not bench.core.fault_flags & FaultFlag.MEASUREMENT_RANGE
+
+
+def test_a_command_that_drives_a_saturated_pressure_reading_further_out_becomes_0_v() -> None:
+    bench = Bench()
+    low_pa, high_pa = CODEC.limits(SensorFrame, "bellow_pressure_pa")
+    core = bench.core
+    at_bottom = SensorFrame(0.0, 0.0, low_pa)
+    at_top = SensorFrame(0.0, 0.0, high_pa)
+    inside = SensorFrame(0.0, 0.0, 0.5 * (low_pa + high_pa))
+    assert core.guard_pressure_range(at_bottom, -4.0) == 0.0  # venting at the bottom: stopped
+    assert core.guard_pressure_range(at_bottom, 4.0) == 4.0  # filling back: allowed
+    assert core.guard_pressure_range(at_top, 4.0) == 0.0  # filling at the top: stopped
+    assert core.guard_pressure_range(at_top, -4.0) == -4.0
+    assert core.guard_pressure_range(inside, -4.0) == -4.0
+    assert core.guard_pressure_range(None, -4.0) == -4.0
+    assert core.counters.range_guarded_periods == 2
