@@ -188,7 +188,7 @@ def _road_from_table(values: Any, source: str | None, duration_s: float) -> Road
             values, ("amplitude_m", "length_m", "speed_m_s", "start_time_s"), "road.", source
         )
         return BumpRoad(
-            amplitude_m=_field(values, "amplitude_m", 0.05, 0.0, 0.5, "road.", source),
+            amplitude_m=_field(values, "amplitude_m", 0.05, -0.5, 0.5, "road.", source),
             length_m=_field(values, "length_m", 2.0, 0.01, 100.0, "road.", source),
             speed_m_s=_field(values, "speed_m_s", 10.0, 0.01, 100.0, "road.", source),
             start_time_s=_field(values, "start_time_s", 1.0, 0.0, 3600.0, "road.", source),

@@ -157,10 +157,11 @@ def bump_case(
         duration_s = max(
             _BUMP_MINIMUM_DURATION_S, start_time_s + length_m / speed_m_s + _BUMP_SETTLE_S
         )
-    centimetres = _length_text(round(100.0 * height_m, 6))
+    centimetres = _length_text(round(100.0 * abs(height_m), 6))
+    kind = "pothole" if height_m < 0.0 else "bump"
     return RoadCase(
-        name=f"bump-{centimetres}cm-{_length_text(length_m)}m-{_length_text(speed_m_s)}ms",
-        group=f"bump-{centimetres}cm",
+        name=f"{kind}-{centimetres}cm-{_length_text(length_m)}m-{_length_text(speed_m_s)}ms",
+        group=f"{kind}-{centimetres}cm",
         spec=_with_plant({
             "base": "bump",
             "duration_s": duration_s,
@@ -379,7 +380,7 @@ def _bump_grid(values: Mapping[str, Any], prefix: str, source: str,
                plant: str = "paper") -> list[RoadCase]:
     reject_unknown_keys(values, _BUMP_GRID, prefix, source)
     plant = _grid_plant(values, prefix, source, plant)
-    heights = [number(v, f"{prefix}heights_m", low=0.0, high=0.5, source=source)
+    heights = [number(v, f"{prefix}heights_m", low=-0.5, high=0.5, source=source)
                for v in _list(values, "heights_m", prefix, source)]
     lengths = [number(v, f"{prefix}lengths_m", low=0.01, high=100.0, source=source)
                for v in _list(values, "lengths_m", prefix, source)]

@@ -159,7 +159,7 @@ name = "flat"
 group = "flat"
 road = { kind = "flat" }
 [[bump_grid]]
-heights_m = [0.01, 0.02]
+heights_m = [0.01, 0.02, -0.03]
 lengths_m = [1.0]
 speeds_m_s = [10.0]
 start_time_s = 0.1
@@ -179,10 +179,14 @@ def test_a_suite_file_defines_roads_controllers_and_rates(tmp_path: Path) -> Non
     assert suite.name == "mine"
     assert suite.controllers == ("passive", "skyhook") and suite.rates_hz == (250.0,)
     assert [case.name for case in suite.cases] == [
-        "flat", "bump-1cm-1m-10ms", "bump-2cm-1m-10ms", "iso8608-A-15ms-s4"]
+        "flat", "bump-1cm-1m-10ms", "bump-2cm-1m-10ms", "pothole-3cm-1m-10ms",
+        "iso8608-A-15ms-s4"]
     flat = suite.cases[0].scenario()
     assert flat.duration_s == 0.5 and flat.mass.mass_kg(0.0) == 600.0
     assert suite.cases[1].scenario().duration_s == 0.4
+    pothole = suite.cases[3]
+    assert pothole.group == "pothole-3cm"  # a negative height is a pothole
+    assert pothole.scenario().road.height_m(0.1 + 0.05) == pytest.approx(-0.03)
 
 
 @pytest.mark.parametrize(
@@ -192,7 +196,7 @@ def test_a_suite_file_defines_roads_controllers_and_rates(tmp_path: Path) -> Non
          "case 'x': road.kind = 'moon': allowed: sine, flat, bump, iso8608"),
         ("[[case]]\nroad = { kind = 'flat' }\n", "case[0].name = None: must be a string"),
         ("[[bump_grid]]\nheights_m = [0.9]\nlengths_m = [2.0]\nspeeds_m_s = [5.0]\n",
-         "bump_grid[0].heights_m = 0.9: allowed: >= 0 and <= 0.5"),
+         "bump_grid[0].heights_m = 0.9: allowed: >= -0.5 and <= 0.5"),
         ("[[iso8608_grid]]\nclasses = ['F']\nspeeds_m_s = [5.0]\nseeds = [1]\n",
          "iso8608_grid[0].classes = 'F': allowed: A, B, C, D, E"),
         ("[[iso8608_grid]]\nclasses = ['A']\nspeeds_m_s = [5.0]\nseeds = [1.5]\n",
