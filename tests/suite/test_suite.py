@@ -468,3 +468,12 @@ def test_no_controller_diverges_on_the_quick_suite(rate_hz: float) -> None:
         wk = result.kpis["rms_acceleration_iso_wk_m_s2"]
         assert math.isfinite(wk) and wk > 0.0, name
         assert math.isfinite(result.kpis["rms_valve_voltage_v"]), name
+
+
+def test_the_shipped_robustness_suite_loads_with_its_potholes() -> None:
+    path = Path(__file__).resolve().parents[2] / "scenarios" / "suite-robustness.toml"
+    suite = load_suite(path)
+    names = [case.name for case in suite.cases]
+    assert len(names) == 22 and "pothole-10cm-1m-25ms" in names and "iso-E-10ms" in names
+    for case in suite.cases:
+        case.scenario()  # every case builds

@@ -1,0 +1,98 @@
+"""The daemon core in lock-step over a suite's roads: time outside ACTIVE and collapses.
+
+Runs every road of a suite (a TOML file, or ``builtin`` / ``quick``) through
+:class:`pneusus_hil.faults.bench.BackToBackBench`: the emulator's plant, the sensor frames on
+the wire, the daemon's estimator, supervision, state machine, safety gate and range guard, in
+simulated time. Prints, per road x controller x rate, the periods not ACTIVE after the
+pre-roll, the Wk RMS of the true body acceleration and the plant's divergence time, then a
+summary. What ``suite --sensor-path`` does not show: SAFE episodes and what the supervision does.
+
+    .venv/bin/python benchmarks/daemon_roads.py scenarios/suite-robustness.toml \\
+        --controllers proposed_road,lqr --rate-hz 500 --jobs 2
+
+A measurement, not a test: nothing here asserts a number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from pneusus_hil.can.frames import DaemonState
+from pneusus_hil.daemon.core import CoreSettings
+from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
+from pneusus_hil.sim.scenario import daemon_static_pressure
+from pneusus_hil.suite.definition import RoadCase, load_suite
+
+
+@dataclass(frozen=True)
+class RoadRun:
+    """One lock-step run's outcome (periods, m/s^2, s)."""
+
+    case: str
+    controller: str
+    rate_hz: float
+    periods: int
+    periods_not_active: int
+    wk_rms_m_s2: float
+    divergence_time_s: float | None
+    range_guarded_periods: int
+    error: str = ""
+
+
+def run_road(job: tuple[RoadCase, str, float]) -> RoadRun:
+    """Run one road with one controller at one rate (never raises: an error is a row)."""
+    case, controller, rate_hz = job
+    try:
+        scenario = case.scenario()
+        core = CoreSettings(controller=controller, rate_hz=rate_hz,
+                            static_pressure=daemon_static_pressure(scenario))
+        run = BackToBackBench(scenario, BenchSettings(core=core)).run()
+    except Exception as error:  # a row, not a stopped measurement
+        return RoadRun(case.name, controller, rate_hz, 0, 0, float("nan"), None, 0, str(error))
+    states = run.series["daemon_state"]
+    return RoadRun(
+        case.name, controller, rate_hz, len(states),
+        int(np.sum(states != int(DaemonState.ACTIVE))),
+        float(run.kpis["rms_acceleration_iso_wk_m_s2"]), run.emulator.divergence_time_s,
+        run.core.counters.range_guarded_periods,
+    )
+
+
+def main() -> int:
+    """Parse the options, run every job, print a line per run and a summary."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("suite", help="a suite TOML file, or builtin / quick")
+    parser.add_argument("--controllers", default="passive,cfc,skyhook,lqr,proposed_road")
+    parser.add_argument("--rate-hz", default="500", help="comma-separated rates in Hz")
+    parser.add_argument("--jobs", type=int, default=2)
+    arguments = parser.parse_args()
+    suite = load_suite(arguments.suite)
+    controllers = [name for name in arguments.controllers.split(",") if name]
+    rates = [float(rate) for rate in arguments.rate_hz.split(",") if rate]
+    jobs = [(case, name, rate) for case in suite.cases for name in controllers for rate in rates]
+    runs: list[RoadRun] = []
+    with ProcessPoolExecutor(max(1, arguments.jobs)) as pool:
+        for index, run in enumerate(pool.map(run_road, jobs), start=1):
+            runs.append(run)
+            collapse = "-" if run.divergence_time_s is None else f"{run.divergence_time_s:.2f} s"
+            error = f" ERROR {run.error}" if run.error else ""
+            print(f"[{index}/{len(jobs)}] {run.case} {run.controller} @ {run.rate_hz:g} Hz: "
+                  f"not ACTIVE {run.periods_not_active}/{run.periods} periods, "
+                  f"Wk {run.wk_rms_m_s2:.4f} m/s^2, collapse {collapse}, "
+                  f"range-guarded {run.range_guarded_periods}{error}", flush=True)
+    collapsed = [run for run in runs if run.divergence_time_s is not None]
+    outside = [run for run in runs if run.periods_not_active]
+    print(f"{len(runs)} runs: {len(collapsed)} plant collapses "
+          f"({', '.join(f'{r.case}/{r.controller}' for r in collapsed) or 'none'}); "
+          f"{len(outside)} with periods outside ACTIVE; "
+          f"{sum(bool(r.error) for r in runs)} errors")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
