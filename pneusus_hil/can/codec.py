@@ -302,9 +302,10 @@ class Codec:
         ``counter`` (an E2E-protected frame only) replaces ``frame.counter``, so a sender need
         not copy the frame to number it. Values that pass the precomputed checks of the
         message's :class:`_Plan` (every one a plain number within its DBC range, every signal
-        present: what cantools' strict mode checks, and tighter) go to cantools without its
-        strict re-check; anything else takes the full path, which raises the error naming the
-        field, the signal, the bound and the value.
+        present: what cantools' strict mode checks, and tighter) are packed by the plan (each
+        signal's cantools conversion, its DBC bit position) without cantools' strict re-check;
+        anything else takes the full path, which raises the error naming the field, the
+        signal, the bound and the value.
         """
         frame_type = type(frame)
         plan = self._plans.get(frame_type)
@@ -312,13 +313,12 @@ class Codec:
             raise CodecError(f"{frame_type!r} is not a frame type of the pneusus DBC")
         if counter is None:
             counter = frame.counter if plan.counter_signal is not None else None
-        values = plan.fast_values(frame, counter)
-        if values is None:
+        data = plan.fast_payload(frame, counter)
+        if data is None:
             return self._encode_checked(frame, counter)
-        data = plan.message.encode(values, scaling=True, strict=False)
         if plan.e2e is not None:
             data = plan.e2e.protect(data, counter)
-        return bytes(data)
+        return data
 
     def _encode_checked(self, frame: Frame, counter: int | None) -> bytes:
         """:meth:`encode` with every check and its error message (the reference path)."""
@@ -566,8 +566,41 @@ def _strict_accepts(signal: Signal, value: int | float) -> bool:
 
 
 @dataclass(frozen=True)
+class _Bits:
+    """Where one signal's raw value sits in the payload read as a little-endian integer.
+
+    Only for an Intel (little-endian) signal with an integer raw value, the layout of every
+    signal of the pneusus DBC; cantools' bitstruct codec puts raw bit ``i`` of such a signal
+    at payload bit ``start + i`` (byte ``(start + i) // 8``, LSB first)."""
+
+    start: int
+    mask: int
+    """``2**length - 1``."""
+    sign_bit: int
+    """``2**(length - 1)`` for a two's-complement signal, 0 for an unsigned one."""
+    raw_low: int
+    raw_high: int
+    """The raw values the signal's bits can hold."""
+
+    def fits(self, raw: object) -> bool:
+        """``raw`` is an ``int`` the signal's bits can hold."""
+        return type(raw) is int and self.raw_low <= raw <= self.raw_high
+
+
+def _bits_of(signal: Signal) -> _Bits | None:
+    """The :class:`_Bits` of ``signal``, or ``None`` when the fast paths do not handle it."""
+    if signal.byte_order != "little_endian" or signal.conversion.is_float:
+        return None
+    length = signal.length
+    if signal.is_signed:
+        return _Bits(signal.start, (1 << length) - 1, 1 << (length - 1),
+                     -(1 << (length - 1)), (1 << (length - 1)) - 1)
+    return _Bits(signal.start, (1 << length) - 1, 0, 0, (1 << length) - 1)
+
+
+@dataclass(frozen=True)
 class _FieldPlan:
-    """One field's precomputed checks (see :class:`_Plan`)."""
+    """One field's precomputed checks and bits (see :class:`_Plan`)."""
 
     field: str
     signal: str
@@ -578,61 +611,111 @@ class _FieldPlan:
     """The signal has scale 1 and offset 0: a float must be a whole number (full path)."""
     to_scaled: Any
     """The signal's cantools ``raw_to_scaled`` (bound once)."""
+    to_raw: Any
+    """The signal's cantools ``numeric_scaled_to_raw`` (bound once)."""
     enum_type: type[enum.IntEnum] | None
     flag_bits: int
-    encodable: frozenset[int]
-    """Enum, bool and flag fields: the raw values cantools' strict mode accepts."""
+    encodable: dict[int, int]
+    """Enum, bool and flag fields: the values cantools' strict mode accepts (and the bits
+    hold), each with its raw value on the wire."""
+    index: int
+    """The signal's position in the message's signals (the raw values of a decode)."""
+    start: int
+    mask: int
+    raw_low: int
+    raw_high: int
+    """The field's signal :class:`_Bits`, flattened for the per-period loop."""
 
 
 class _Plan:
     """The per-period work of one message done once at start: its signals' DBC ranges (raw and
-    scaled), their conversions and the values cantools' strict mode accepts, so that encoding
-    and decoding an ordinary frame takes no look-up by name and no second range check.
+    scaled), their conversions, the values cantools' strict mode accepts and where each
+    signal's bits sit, so that encoding and decoding an ordinary frame takes no look-up by
+    name, no second range check and no trip through cantools' generic codec (a dictionary of
+    values per frame and two bitstruct passes): the payload is one integer, each signal's raw
+    value (converted by the signal's own cantools conversion) shifted to its start bit.
 
     Every fast method returns ``None`` for anything it does not handle exactly (a value out
     of range, not a plain number, an undefined enum value...); the codec then takes its full
-    path, which raises the error with its message. The fast results are the full path's
-    (tested equal in ``tests/can/test_codec_fast_path.py``)."""
+    path, which raises the error with its message. A message with a signal the bit layout
+    does not cover (Motorola byte order, a float raw value: none in the pneusus DBC) has no
+    fast path. The fast results are the full path's (tested equal in
+    ``tests/can/test_codec_fast_path.py``)."""
 
     def __init__(self, binding: _Binding, message: DbcMessage, spec_e2e: e2e.Profile2 | None
                  ) -> None:
         self.message = message
         self.frame_type = binding.frame_type
         self.e2e = spec_e2e
+        self.length_bytes = message.length
         self.counter_signal = binding.counter_signal
         self.crc_signal = binding.crc_signal
+        signals = list(message.signals)
+        bits = [_bits_of(signal) for signal in signals]
+        position = {signal.name: index for index, signal in enumerate(signals)}
+        self.fast = (all(item is not None for item in bits) and not message.is_multiplexed()
+                     and not message.is_container)
+        """The bit layout covers every signal: the fast paths run (else the full path)."""
+        no_bits = _Bits(0, 0, 0, 0, -1)
         fields: list[_FieldPlan] = []
         for item in binding.fields:
-            signal = message.get_signal_by_name(item.signal)
+            index = position[item.signal]
+            signal = signals[index]
+            field_bits = bits[index] or no_bits
             assert signal.minimum is not None and signal.maximum is not None
-            accepted = frozenset(
-                value for value in range(256) if _strict_accepts(signal, value)
-            ) if item.kind in ("enum", "bool", "flag") else frozenset()
+            to_raw = signal.conversion.numeric_scaled_to_raw
+            accepted = {
+                value: to_raw(value) for value in range(256)
+                if _strict_accepts(signal, value) and field_bits.fits(to_raw(value))
+            } if item.kind in ("enum", "bool", "flag") else {}
             fields.append(_FieldPlan(
                 field=item.field, signal=item.signal, kind=item.kind,
                 low=float(signal.minimum), high=float(signal.maximum),
                 integral=signal.scale == 1 and signal.offset == 0,
-                to_scaled=signal.conversion.raw_to_scaled, enum_type=item.enum_type,
-                flag_bits=int(item.flag), encodable=accepted,
+                to_scaled=signal.conversion.raw_to_scaled, to_raw=to_raw,
+                enum_type=item.enum_type, flag_bits=int(item.flag), encodable=accepted,
+                index=index, start=field_bits.start, mask=field_bits.mask,
+                raw_low=field_bits.raw_low, raw_high=field_bits.raw_high,
             ))
         self.fields = tuple(fields)
-        self.raw_ranges = tuple(
-            (signal.name, *_raw_range(signal)) for signal in message.signals
+        self.wire_signals = tuple(
+            (item.start, item.mask, item.sign_bit, *_raw_range(signal))
+            for item, signal in zip(bits, signals, strict=True) if item is not None
         )
+        """Per signal (message order): start bit, mask, sign bit and the raw range that
+        decodes into the DBC range (as :func:`_check_raw`)."""
         self.counter_range = (0, -1)
+        self.counter_wire: dict[int, int] = {}
+        """The E2E counter values and their raw values on the wire (the counter's bits)."""
+        self.counter_start = 0
+        self.counter_index = 0
         if binding.counter_signal is not None:
+            self.counter_index = position[binding.counter_signal]
             counter = message.get_signal_by_name(binding.counter_signal)
             assert counter.minimum is not None and counter.maximum is not None
             self.counter_range = (int(counter.minimum), int(counter.maximum))
-        crc_ok = binding.crc_signal is None or _strict_accepts(
-            message.get_signal_by_name(binding.crc_signal), 0)
-        self.fast_encoding = crc_ok
+            counter_bits = bits[position[binding.counter_signal]] or no_bits
+            self.counter_start = counter_bits.start
+            self.counter_wire = {
+                value: raw for value in range(self.counter_range[0], self.counter_range[1] + 1)
+                if counter_bits.fits(raw := counter.conversion.numeric_scaled_to_raw(value))
+            }
+        self.crc_word = 0
+        """The CRC signal's value 0 placed in the payload (E2E protection overwrites it)."""
+        if binding.crc_signal is not None:
+            crc = message.get_signal_by_name(binding.crc_signal)
+            crc_bits = bits[position[binding.crc_signal]] or no_bits
+            raw = crc.conversion.numeric_scaled_to_raw(0)
+            if not (_strict_accepts(crc, 0) and crc_bits.fits(raw)):
+                self.fast = False
+            else:
+                self.crc_word = (raw & crc_bits.mask) << crc_bits.start
 
-    def fast_values(self, frame: object, counter: int | None) -> dict[str, Any] | None:
-        """The signal values of ``frame`` for cantools (every one checked), or ``None``."""
-        if not self.fast_encoding:
+    def fast_payload(self, frame: object, counter: int | None) -> bytes | None:
+        """The payload of ``frame`` before E2E protection (every value checked), or ``None``."""
+        if not self.fast:
             return None
-        values: dict[str, Any] = {}
+        word = self.crc_word
         for item in self.fields:
             value = getattr(frame, item.field)
             kind = item.kind
@@ -646,7 +729,10 @@ class _Plan:
                         return None
                 else:
                     return None
-                values[item.signal] = value
+                raw = item.to_raw(value)
+                if type(raw) is not int or not item.raw_low <= raw <= item.raw_high:
+                    return None
+                word |= (raw & item.mask) << item.start
                 continue
             if kind == "enum":
                 if type(value) is not item.enum_type:
@@ -663,27 +749,33 @@ class _Plan:
                 if type(value) is not FaultFlag:
                     return None
                 raw = 1 if int(value) & item.flag_bits else 0
-            if raw not in item.encodable:
+            wire = item.encodable.get(raw)
+            if wire is None:
                 return None
-            values[item.signal] = raw
+            word |= (wire & item.mask) << item.start
         if self.counter_signal is not None:
-            low, high = self.counter_range
-            if type(counter) is not int or not low <= counter <= high:
+            wire = self.counter_wire.get(counter) if type(counter) is int else None
+            if wire is None:
                 return None
-            values[self.counter_signal] = counter
-        if self.crc_signal is not None:
-            values[self.crc_signal] = 0
-        return values
+            word |= wire << self.counter_start
+        return word.to_bytes(self.length_bytes, "little")
 
     def fast_frame(self, payload: bytes) -> Frame | None:
         """The frame of an intact ``payload`` (length and CRC checked), or ``None``."""
-        raw = self.message.decode(payload, decode_choices=False, scaling=False)
-        for name, low, high in self.raw_ranges:
-            if not low <= raw[name] <= high:
+        if not self.fast or len(payload) != self.length_bytes:
+            return None
+        word = int.from_bytes(payload, "little")
+        raws: list[int] = []
+        for start, mask, sign_bit, low, high in self.wire_signals:
+            raw = (word >> start) & mask
+            if raw & sign_bit:
+                raw -= sign_bit << 1
+            if not low <= raw <= high:
                 return None
+            raws.append(raw)
         arguments: dict[str, Any] = {}
         for item in self.fields:
-            value = item.to_scaled(raw[item.signal], False)
+            value = item.to_scaled(raws[item.index], False)
             kind = item.kind
             if kind == "number":
                 arguments[item.field] = float(value)
@@ -701,7 +793,7 @@ class _Plan:
                 current = arguments.get(item.field, FaultFlag.NONE)
                 arguments[item.field] = current | FaultFlag(item.flag_bits) if value else current
         if self.counter_signal is not None:
-            arguments["counter"] = int(raw[self.counter_signal])
+            arguments["counter"] = int(raws[self.counter_index])
         return self.frame_type(**arguments)
 
 

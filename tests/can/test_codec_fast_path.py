@@ -103,3 +103,11 @@ def test_packer_numbers_without_copying_and_equals_the_old_packing() -> None:
         assert message.data[1] & 0x0F == expected_counter
         assert bytes(message.data) == CODEC._encode_checked(frame, expected_counter)
     assert frame.counter == 9  # the frame itself is not renumbered
+
+
+def test_every_message_of_the_shipped_dbc_has_the_fast_paths() -> None:
+    # The bit layout covers every signal (Intel byte order, integer raw values): no message
+    # of the shipped DBC silently falls back to the full path in every period.
+    assert all(plan.fast for plan in CODEC._plans.values())
+    frame = ValveCommandFrame(-3.25, ControllerSelection.LQR, DaemonState.SAFE, 12)
+    assert CODEC._plans[ValveCommandFrame].fast_payload(frame, 5) is not None
