@@ -343,7 +343,8 @@ class ModelBasedEstimator:
         self._detector: _Filter | None = None
         self._started = False
         self._kinematic_starts = 0
-        self._last_kinematic = VelocityEstimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False)
+        self._accepted = (False, False)
+        """Whether the kinematic filter accepted the latest body and wheel heights."""
         self._pressure_pa = 0.0
         self._static_pressure_pa = 0.0
         self._level = self.settings.start_level
@@ -386,7 +387,7 @@ class ModelBasedEstimator:
     def settled(self) -> bool:
         """The latest estimate is settled (both heights ran on accepted samples for the
         kinematic filter's settling time since their last start)."""
-        return self._last_kinematic.settled
+        return self.kinematic.settled
 
     @property
     def road_level(self) -> int:
@@ -432,18 +433,19 @@ class ModelBasedEstimator:
         accumulates the time, as that filter does; the next accepted sample predicts over the
         whole gap, one design period at a time. An implausible pressure holds the last one.
         """
-        kinematic = self.kinematic.update(body_height_m, wheel_height_m, dt_s)
-        self._last_kinematic = kinematic
+        kinematic = self.kinematic
+        body_accepted, wheel_accepted = self._accepted = kinematic.step(
+            body_height_m, wheel_height_m, dt_s)
         self._static_pressure_pa = static_pressure_pa
         plausible = abs(bellow_pressure_pa) <= self.settings.maximum_abs_pressure_pa
         pressure_pa = bellow_pressure_pa if plausible else self._pressure_pa
-        if self.kinematic.initialised and self.kinematic.starts != self._kinematic_starts:
-            self._start(kinematic, pressure_pa)
-        elif self._started and math.isfinite(dt_s) and dt_s >= self.kinematic.settings.minimum_dt_s:
-            if kinematic.body_sample_accepted or kinematic.wheel_sample_accepted:
+        if kinematic.initialised and kinematic.starts != self._kinematic_starts:
+            self._start(self._kinematic_estimate(), pressure_pa)
+        elif self._started and math.isfinite(dt_s) and dt_s >= kinematic.settings.minimum_dt_s:
+            if body_accepted or wheel_accepted:
                 heights = (
-                    body_height_m if kinematic.body_sample_accepted else None,
-                    wheel_height_m if kinematic.wheel_sample_accepted else None,
+                    body_height_m if body_accepted else None,
+                    wheel_height_m if wheel_accepted else None,
                 )
                 periods = max(1, round((self._gap_s + dt_s) / dt_s))
                 self._gap_s = 0.0
@@ -452,7 +454,7 @@ class ModelBasedEstimator:
                 self._step(heights, pressure_pa, dt_s)
             else:
                 self._gap_s += dt_s
-        return self._estimate(kinematic)
+        return self._estimate()
 
     def restart(self) -> VelocityEstimate:
         """Restart the model part from the kinematic estimate of the latest sample.
@@ -461,10 +463,14 @@ class ModelBasedEstimator:
         been accepted once, nothing restarts and the kinematic estimate is returned.
         """
         if self.kinematic.initialised:
-            self._start(self._last_kinematic, self._pressure_pa)
-        return self._estimate(self._last_kinematic)
+            self._start(self._kinematic_estimate(), self._pressure_pa)
+        return self._estimate()
 
     # --- internals -----------------------------------------------------------------------
+    def _kinematic_estimate(self) -> VelocityEstimate:
+        """The kinematic filter's estimate of the latest sample (built only when needed)."""
+        return self.kinematic.estimate(*self._accepted)
+
     def _tables(self, dt_s: float) -> _StepTables:
         current = self._current_tables
         if current is not None and current.dt_s == dt_s:  # every period of a fixed-rate loop
@@ -526,7 +532,7 @@ class ModelBasedEstimator:
         state, innovation = main.step(tables, gain, heights, bellow_n, self._stiffness_n_m,
                                       saturated)
         if state is None:
-            self._start(self._last_kinematic, pressure_pa)  # defensive: bounded inputs
+            self._start(self._kinematic_estimate(), pressure_pa)  # defensive: bounded inputs
             return
         previous_velocity = self._state[BODY_VELOCITY]
         self._state = state
@@ -536,7 +542,7 @@ class ModelBasedEstimator:
         self._pressure_pa = pressure_pa
         self._steps_since_start += 1
         if not saturated:  # d holds while saturated, and k_a is identified from d
-            self._identify_stiffness(dt_s)
+            self._identify_stiffness(tables)
         self._output_height_m += 0.5 * dt_s * (previous_velocity + self._state[BODY_VELOCITY])
         self._output_height_m += tables.blend * (self._state[BODY_HEIGHT] - self._output_height_m)
 
@@ -617,10 +623,10 @@ class ModelBasedEstimator:
         x[ROAD_VELOCITY] += x[ROUGH_VELOCITY]
         x[ROUGH_HEIGHT] = x[ROUGH_VELOCITY] = 0.0
 
-    def _identify_stiffness(self, dt_s: float) -> None:
-        """One recursive least-squares step of k_a on d ~ -(k_a - k_a_hat) (z_s - z_u) / m_s."""
+    def _identify_stiffness(self, tables: _StepTables) -> None:
+        """One recursive least-squares step of k_a on d ~ -(k_a - k_a_hat) (z_s - z_u) / m_s
+        (``tables``: those of the period's sample period)."""
         s = self.settings
-        tables = self._tables(dt_s)
         forgetting = tables.forgetting
         regressor = -(self._state[BODY_HEIGHT] - self._state[WHEEL_HEIGHT]) / s.sprung_mass_kg
         self._stiffness_information = forgetting * self._stiffness_information + regressor**2
@@ -630,10 +636,12 @@ class ModelBasedEstimator:
             max(self._stiffness_n_m + step, s.minimum_stiffness_n_m), s.maximum_stiffness_n_m
         )
 
-    def _estimate(self, kinematic: VelocityEstimate) -> VelocityEstimate:
-        s = self.settings
+    def _estimate(self) -> VelocityEstimate:
+        """The estimate of the latest sample: the model's, or the kinematic one before the
+        model has started."""
         if not self._started:
-            return kinematic
+            return self._kinematic_estimate()
+        s = self.settings
         x = self._state
         deflection_m = x[BODY_HEIGHT] - x[WHEEL_HEIGHT]
         deflection_rate_m_s = x[BODY_VELOCITY] - x[WHEEL_VELOCITY]
@@ -645,17 +653,17 @@ class ModelBasedEstimator:
         tire_n = s.tire_stiffness_n_m * (x[WHEEL_HEIGHT] - x[ROAD_HEIGHT] - x[ROUGH_HEIGHT])
         tire_n += s.tire_damping_n_s_m * (x[WHEEL_VELOCITY] - x[ROAD_VELOCITY]
                                           - x[ROUGH_VELOCITY])
-        return VelocityEstimate(
-            body_velocity_m_s=x[BODY_VELOCITY],
-            wheel_velocity_m_s=x[WHEEL_VELOCITY],
-            body_height_m=self._output_height_m,
-            wheel_height_m=x[WHEEL_HEIGHT],
-            body_acceleration_m_s2=(bellow_n - suspension_n) / s.sprung_mass_kg
-            + x[DISTURBANCE],
-            wheel_acceleration_m_s2=(suspension_n - bellow_n - tire_n) / s.unsprung_mass_kg,
-            body_sample_accepted=kinematic.body_sample_accepted,
-            wheel_sample_accepted=kinematic.wheel_sample_accepted,
-            settled=kinematic.settled,
+        body_accepted, wheel_accepted = self._accepted
+        return VelocityEstimate(  # positional: a quarter cheaper than by keyword
+            x[BODY_VELOCITY],  # body_velocity_m_s
+            x[WHEEL_VELOCITY],  # wheel_velocity_m_s
+            self._output_height_m,  # body_height_m
+            x[WHEEL_HEIGHT],  # wheel_height_m
+            (bellow_n - suspension_n) / s.sprung_mass_kg + x[DISTURBANCE],  # body_acceleration
+            (suspension_n - bellow_n - tire_n) / s.unsprung_mass_kg,  # wheel_acceleration
+            body_accepted,
+            wheel_accepted,
+            self.kinematic.settled,
         )
 
 

@@ -168,6 +168,9 @@ class _AxisFilter:
         self._jerk_psd_m2_s5 = jerk_psd_m2_s5
         self._settings = settings
         self._gains: dict[int, tuple[float, float, float]] = {}
+        self._last_gain_dt_s = math.nan
+        self._last_gain = (0.0, 0.0, 0.0)
+        """The gain of the latest sample period (s) looked up: no cache key per period."""
         self.reset()
 
     def reset(self) -> None:
@@ -180,6 +183,8 @@ class _AxisFilter:
         self.starts = 0
 
     def gain(self, dt_s: float) -> tuple[float, float, float]:
+        if dt_s == self._last_gain_dt_s:  # every period of a fixed-rate loop
+            return self._last_gain
         key = round(dt_s * 1e6)
         gain = self._gains.get(key)
         if gain is None:
@@ -189,6 +194,7 @@ class _AxisFilter:
                 dt_s, self._jerk_psd_m2_s5, self._settings.measurement_variance_m2
             )
             self._gains[key] = gain
+        self._last_gain_dt_s, self._last_gain = dt_s, gain
         return gain
 
     def update(self, measured_m: float, dt_s: float) -> bool:
@@ -289,8 +295,24 @@ class VelocityEstimator:
         """How many times an axis (re)started since the last reset (both axes counted)."""
         return self._body.starts + self._wheel.starts
 
+    @property
+    def settled(self) -> bool:
+        """Both axes have run on accepted samples for ``settling_time_s`` since their last
+        (re)start."""
+        settling_s = self.settings.settling_time_s
+        body, wheel = self._body, self._wheel
+        return (body.initialised and wheel.initialised
+                and body.time_since_start_s >= settling_s
+                and wheel.time_since_start_s >= settling_s)
+
     def update(self, body_height_m: float, wheel_height_m: float, dt_s: float) -> VelocityEstimate:
         """Take one sample of both heights (m), ``dt_s`` seconds after the previous one."""
+        return self.estimate(*self.step(body_height_m, wheel_height_m, dt_s))
+
+    def step(self, body_height_m: float, wheel_height_m: float, dt_s: float
+             ) -> tuple[bool, bool]:
+        """:meth:`update` without building its estimate (a caller that needs only the
+        flags, once per period): whether the body and the wheel height were accepted."""
         if math.isfinite(dt_s) and dt_s >= self.settings.minimum_dt_s:
             body_accepted = self._body.update(body_height_m, dt_s)
             wheel_accepted = self._wheel.update(wheel_height_m, dt_s)
@@ -298,22 +320,13 @@ class VelocityEstimator:
             body_accepted = wheel_accepted = False
         self.rejected_body_samples += not body_accepted
         self.rejected_wheel_samples += not wheel_accepted
-        settling_s = self.settings.settling_time_s
+        return body_accepted, wheel_accepted
+
+    def estimate(self, body_accepted: bool, wheel_accepted: bool) -> VelocityEstimate:
+        """The estimate as of the latest sample, with its acceptance flags."""
         body, wheel = self._body, self._wheel
         return VelocityEstimate(
-            body_velocity_m_s=body.velocity_m_s,
-            wheel_velocity_m_s=wheel.velocity_m_s,
-            body_height_m=body.height_m,
-            wheel_height_m=wheel.height_m,
-            body_acceleration_m_s2=body.acceleration_m_s2,
-            wheel_acceleration_m_s2=wheel.acceleration_m_s2,
-            body_sample_accepted=body_accepted,
-            wheel_sample_accepted=wheel_accepted,
-            settled=(
-                body.initialised
-                and wheel.initialised
-                and body.time_since_start_s >= settling_s
-                and wheel.time_since_start_s >= settling_s
-            ),
+            body.velocity_m_s, wheel.velocity_m_s, body.height_m, wheel.height_m,
+            body.acceleration_m_s2, wheel.acceleration_m_s2, body_accepted, wheel_accepted,
+            self.settled,
         )
-
