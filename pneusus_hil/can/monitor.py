@@ -177,6 +177,12 @@ class ReceiveMonitor:
             self._trackers[frame_type] = _Tracker(spec, period_s, timeout_s)
         if not self._trackers:
             raise ValueError("a receive monitor needs at least one message to watch")
+        self._by_id: dict[tuple[int, bool], tuple[MessageSpec, _Tracker | None]] = {
+            (spec.arbitration_id, spec.is_extended_id): (spec, self._trackers.get(spec.frame_type))
+            for spec in codec.specs
+        }
+        """Every DBC message by identifier, with its tracker (``None``: not watched)."""
+        self._max_delta_counter = self._settings.max_delta_counter
         self._unknown_id = 0
         self._ignored = 0
         self._start_t_s: float | None = None
@@ -197,11 +203,11 @@ class ReceiveMonitor:
                  is_extended_id: bool = False) -> Frame | None:
         """Check one received frame at monotonic time ``t_s`` (s); the decoded frame or ``None``."""
         self._advance(t_s)
-        spec = self._codec.spec_for_id(arbitration_id, is_extended_id)
-        if spec is None:
+        known = self._by_id.get((arbitration_id, is_extended_id))
+        if known is None:
             self._unknown_id += 1
             return None
-        tracker = self._trackers.get(spec.frame_type)
+        spec, tracker = known
         if tracker is None:
             self._ignored += 1
             return None
@@ -209,20 +215,22 @@ class ReceiveMonitor:
         payload = bytes(data)
         if len(payload) != spec.length_bytes:
             return self._reject(tracker, "length")
-        if spec.e2e is not None and not spec.e2e.crc_is_valid(payload):
-            return self._reject(tracker, "crc")
+        protection = spec.e2e
         outcome, delta, counter = "in_order", 1, None
-        if spec.e2e is not None:
+        if protection is not None:
+            if not protection.crc_is_valid(payload):
+                return self._reject(tracker, "crc")
             counter = payload[1] & 0x0F  # e2e.counter_of (the length is checked above)
-            if tracker.reference_counter is None:
+            reference = tracker.reference_counter
+            if reference is None:
                 outcome = "initial"
             else:
-                delta = (counter - tracker.reference_counter) % e2e.COUNTER_MODULO
+                delta = (counter - reference) % e2e.COUNTER_MODULO
                 if delta == 0:
                     return self._reject(tracker, "repeated")
                 if delta >= 8:
                     return self._reject(tracker, "sequence")
-                if delta > self._settings.max_delta_counter:
+                if delta > self._max_delta_counter:
                     tracker.reference_counter = counter
                     return self._reject(tracker, "sequence")
                 if delta > 1:
@@ -247,9 +255,11 @@ class ReceiveMonitor:
     def check(self, t_s: float) -> bool:
         """Update timeouts and the aggregate validity at ``t_s``; call once per control cycle."""
         self._advance(t_s)
-        for tracker in self._trackers.values():
+        all_valid = True
+        for tracker in self._trackers.values():  # each tracker's validity after its timeout
             self._update_timeout(tracker, t_s)
-        if all(tracker.valid for tracker in self._trackers.values()):
+            all_valid = all_valid and tracker.valid
+        if all_valid:
             self._good_checks = min(self._good_checks + 1, self._settings.recovery_checks)
         else:
             self._good_checks = 0

@@ -99,6 +99,10 @@ AUTHENTICATION_WAIT_PERIODS = 0.5
 bridged on the held estimate (the MAC frame follows the data frame at once on the bus)."""
 
 
+_SAFE = DaemonState.SAFE
+"""Looked up once: an enum member's look-up costs about 0.1 us, per period."""
+
+
 class ReceivedFrame(Protocol):
     """A frame as it came off the bus (a ``can.Message`` is one)."""
 
@@ -322,10 +326,11 @@ class DaemonCore:
         self._last_frame: SensorFrame | None = None
         self._touches = 0
         self._touch_run = 0
-        self._sensor_limits = {
-            name: codec.limits(SensorFrame, name)
+        self._sensor_limits = tuple(
+            codec.limits(SensorFrame, name)
             for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
-        }
+        )
+        """The DBC ranges (low, high) of the body height, wheel height and bellow pressure."""
 
     @property
     def peer_layout_differs(self) -> bool:
@@ -509,7 +514,7 @@ class DaemonCore:
             )
         )
         self._previous_output_finite = True
-        if decision.state is DaemonState.SAFE and decision.previous_state is not DaemonState.SAFE:
+        if decision.state is _SAFE and decision.previous_state is not _SAFE:
             cause = safe_cause(decision.safe_reason)
             self.counters.safe_episodes[cause] = self.counters.safe_episodes.get(cause, 0) + 1
         switched = self._switch_if_requested()
@@ -551,7 +556,7 @@ class DaemonCore:
         return ValveCommandFrame(
             valve_voltage_v=gated.voltage_v,
             controller=self.selection,
-            daemon_state=self.state,
+            daemon_state=decision.state,  # self.state: nothing changed it since the step
             sensor_counter=frame.counter if frame is not None else 0,
         )
 
@@ -602,8 +607,9 @@ class DaemonCore:
         the true one (the emulator clips as a real sensor does). Flagged and counted only."""
         if frame is None:
             return False
-        for name, (low, high) in self._sensor_limits.items():
-            value = getattr(frame, name)
+        for value, (low, high) in zip(
+                (frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa),
+                self._sensor_limits, strict=True):
             if value <= low or value >= high:
                 self.counters.range_periods += 1
                 return True

@@ -128,10 +128,11 @@ class SafetyGate:
         if not engaged:
             self._disengaged += 1
             return self._send_safe(GateResult(SAFE_VOLTAGE_V))
-        if math.isnan(dt_s) or math.isinf(dt_s) or dt_s < 0.0:
+        if not 0.0 <= dt_s < math.inf:  # NaN, infinite or negative
             self._invalid_period += 1
             return self._send_safe(GateResult(SAFE_VOLTAGE_V, invalid_period=True))
-        requested_v = _as_float(requested_voltage_v)
+        requested_v = (requested_voltage_v if type(requested_voltage_v) is float
+                       else _as_float(requested_voltage_v))
         if not math.isfinite(requested_v):
             self._non_finite += 1
             return self._send_safe(GateResult(SAFE_VOLTAGE_V, non_finite=True))
@@ -146,7 +147,7 @@ class SafetyGate:
         self._clamped += clamped
         self._rate_limited += rate_limited
         self._previous_v = voltage_v
-        return GateResult(voltage_v, clamped=clamped, rate_limited=rate_limited)
+        return GateResult(voltage_v, clamped, rate_limited)  # positional: once per period
 
     def _send_safe(self, result: GateResult) -> GateResult:
         self._previous_v = SAFE_VOLTAGE_V
@@ -155,7 +156,7 @@ class SafetyGate:
 
 def _as_float(value: object) -> float:
     """``value`` as a float; NaN for anything that is not a real number a float can hold."""
-    if type(value) is float:  # the controllers' output: skip the ABC check (once per period)
+    if type(value) is float:
         return value
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return math.nan

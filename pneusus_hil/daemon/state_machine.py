@@ -125,6 +125,11 @@ class Decision:
     safe_reason: FaultFlag
 
 
+_INIT, _STANDBY, _ACTIVE, _SAFE = (
+    DaemonState.INIT, DaemonState.STANDBY, DaemonState.ACTIVE, DaemonState.SAFE)
+_NO_FAULT = FaultFlag.NONE
+
+
 class StateMachine:
     """INIT -> STANDBY -> ACTIVE, SAFE on faults (see the module docstring for the table)."""
 
@@ -148,45 +153,43 @@ class StateMachine:
     def step(self, events: PeriodEvents) -> Decision:
         """Advance one period with ``events``."""
         previous = self._state
-        input_faults = FaultFlag.NONE
-        if not events.inputs_fresh:
-            input_faults |= FaultFlag.SENSOR_TIMEOUT
-        if not events.inputs_valid:
-            input_faults |= FaultFlag.SENSOR_INVALID
+        fresh, valid = events.inputs_fresh, events.inputs_valid
+        good = fresh and valid
+        input_faults = _NO_FAULT
+        if not good:  # (an enum member's look-up and its | cost about 0.1 and 1 us each)
+            if not fresh:
+                input_faults |= FaultFlag.SENSOR_TIMEOUT
+            if not valid:
+                input_faults |= FaultFlag.SENSOR_INVALID
         flags = input_faults
         if not events.controller_output_finite:
             flags |= FaultFlag.NON_FINITE
-        good = input_faults == FaultFlag.NONE
         wanted = not events.disable_requested and (
             events.enable_requested or self.settings.auto_engage
         )
         reset_controller = False
-        if previous in (DaemonState.INIT, DaemonState.SAFE):
+        if previous is _INIT or previous is _SAFE:
             self._good_periods = self._good_periods + 1 if good else 0
             if self._good_periods >= self.settings.valid_periods_to_recover:
-                self._state = DaemonState.STANDBY
-        elif previous is DaemonState.STANDBY:
+                self._state = _STANDBY
+        elif previous is _STANDBY:
             if not good:
                 self._enter_safe(input_faults)
             elif wanted:
-                self._state = DaemonState.ACTIVE
+                self._state = _ACTIVE
                 reset_controller = True
                 self.engagements += 1
         else:  # ACTIVE
             if not good or not events.controller_output_finite:
                 self._enter_safe(flags)
             elif not wanted:
-                self._state = DaemonState.STANDBY
-        if self._state is not DaemonState.SAFE:
-            self._safe_reason = FaultFlag.NONE
-        return Decision(
-            state=self._state,
-            previous_state=previous,
-            engaged=self._state is DaemonState.ACTIVE,
-            reset_controller=reset_controller,
-            fault_flags=flags,
-            safe_reason=self._safe_reason,
-        )
+                self._state = _STANDBY
+        state = self._state
+        if state is not _SAFE:
+            self._safe_reason = _NO_FAULT
+        # state, previous_state, engaged, reset_controller, fault_flags, safe_reason
+        return Decision(state, previous, state is _ACTIVE, reset_controller, flags,
+                        self._safe_reason)
 
     def force_safe(self, reason: FaultFlag) -> None:
         """Go to SAFE now for ``reason``, whatever the state (the process is stopping or a
