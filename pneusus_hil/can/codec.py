@@ -23,6 +23,7 @@ import numpy as np
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
 from cantools.database.can.signal import Signal
+from cantools.database.conversion import LinearConversion
 
 from pneusus_hil.can import e2e
 from pneusus_hil.can.frames import (
@@ -613,6 +614,12 @@ class _FieldPlan:
     """The signal's cantools ``raw_to_scaled`` (bound once)."""
     to_raw: Any
     """The signal's cantools ``numeric_scaled_to_raw`` (bound once)."""
+    linear: bool
+    """The conversion is cantools' integer :class:`LinearConversion`, whose two methods are
+    ``raw * scale + offset`` and ``round((value - offset) / scale)``: written out in the
+    per-period loops (a call less per signal), the same operations on the same numbers."""
+    scale: float
+    offset: float
     enum_type: type[enum.IntEnum] | None
     flag_bits: int
     encodable: dict[int, int]
@@ -673,6 +680,9 @@ class _Plan:
                 low=float(signal.minimum), high=float(signal.maximum),
                 integral=signal.scale == 1 and signal.offset == 0,
                 to_scaled=signal.conversion.raw_to_scaled, to_raw=to_raw,
+                linear=type(signal.conversion) is LinearConversion
+                and not signal.conversion.is_float,
+                scale=signal.conversion.scale, offset=signal.conversion.offset,
                 enum_type=item.enum_type, flag_bits=int(item.flag), encodable=accepted,
                 index=index, start=field_bits.start, mask=field_bits.mask,
                 raw_low=field_bits.raw_low, raw_high=field_bits.raw_high,
@@ -729,7 +739,8 @@ class _Plan:
                         return None
                 else:
                     return None
-                raw = item.to_raw(value)
+                raw = (round((value - item.offset) / item.scale) if item.linear
+                       else item.to_raw(value))
                 if type(raw) is not int or not item.raw_low <= raw <= item.raw_high:
                     return None
                 word |= (raw & item.mask) << item.start
@@ -775,7 +786,8 @@ class _Plan:
             raws.append(raw)
         arguments: dict[str, Any] = {}
         for item in self.fields:
-            value = item.to_scaled(raws[item.index], False)
+            raw = raws[item.index]
+            value = raw * item.scale + item.offset if item.linear else item.to_scaled(raw, False)
             kind = item.kind
             if kind == "number":
                 arguments[item.field] = float(value)
