@@ -327,10 +327,11 @@ class DaemonCore:
         self._touches = 0
         self._touch_run = 0
         self._sensor_limits = tuple(
-            codec.limits(SensorFrame, name)
-            for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
+            bound for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
+            for bound in codec.limits(SensorFrame, name)
         )
-        """The DBC ranges (low, high) of the body height, wheel height and bellow pressure."""
+        """The DBC ranges of the body height, wheel height and bellow pressure: (low, high)
+        of each, in that order."""
 
     @property
     def peer_layout_differs(self) -> bool:
@@ -607,12 +608,13 @@ class DaemonCore:
         the true one (the emulator clips as a real sensor does). Flagged and counted only."""
         if frame is None:
             return False
-        for value, (low, high) in zip(
-                (frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa),
-                self._sensor_limits, strict=True):
-            if value <= low or value >= high:
-                self.counters.range_periods += 1
-                return True
+        body_low, body_high, wheel_low, wheel_high, pressure_low, pressure_high = (
+            self._sensor_limits)
+        body, wheel, pressure = frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa
+        if (body <= body_low or body >= body_high or wheel <= wheel_low or wheel >= wheel_high
+                or pressure <= pressure_low or pressure >= pressure_high):
+            self.counters.range_periods += 1
+            return True
         return False
 
     def _funnel_lost(self) -> bool:
