@@ -101,6 +101,10 @@ AUTHENTICATION_WAIT_PERIODS = 0.5
 bridged on the held estimate (the MAC frame follows the data frame at once on the bus)."""
 
 
+_SAFE = DaemonState.SAFE
+"""Looked up once: an enum member's look-up costs about 0.1 us, per period."""
+
+
 class ReceivedFrame(Protocol):
     """A frame as it came off the bus (a ``can.Message`` is one)."""
 
@@ -327,10 +331,12 @@ class DaemonCore:
         self._last_frame: SensorFrame | None = None
         self._touches = 0
         self._touch_run = 0
-        self._sensor_limits = {
-            name: codec.limits(SensorFrame, name)
-            for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
-        }
+        self._sensor_limits = tuple(
+            bound for name in ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
+            for bound in codec.limits(SensorFrame, name)
+        )
+        """The DBC ranges of the body height, wheel height and bellow pressure: (low, high)
+        of each, in that order."""
 
     @property
     def peer_layout_differs(self) -> bool:
@@ -514,7 +520,7 @@ class DaemonCore:
             )
         )
         self._previous_output_finite = True
-        if decision.state is DaemonState.SAFE and decision.previous_state is not DaemonState.SAFE:
+        if decision.state is _SAFE and decision.previous_state is not _SAFE:
             cause = safe_cause(decision.safe_reason)
             self.counters.safe_episodes[cause] = self.counters.safe_episodes.get(cause, 0) + 1
         switched = self._switch_if_requested()
@@ -558,7 +564,7 @@ class DaemonCore:
         return ValveCommandFrame(
             valve_voltage_v=gated.voltage_v,
             controller=self.selection,
-            daemon_state=self.state,
+            daemon_state=decision.state,  # self.state: nothing changed it since the step
             sensor_counter=frame.counter if frame is not None else 0,
         )
 
@@ -609,11 +615,13 @@ class DaemonCore:
         the true one (the emulator clips as a real sensor does). Flagged and counted only."""
         if frame is None:
             return False
-        for name, (low, high) in self._sensor_limits.items():
-            value = getattr(frame, name)
-            if value <= low or value >= high:
-                self.counters.range_periods += 1
-                return True
+        body_low, body_high, wheel_low, wheel_high, pressure_low, pressure_high = (
+            self._sensor_limits)
+        body, wheel, pressure = frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa
+        if (body <= body_low or body >= body_high or wheel <= wheel_low or wheel >= wheel_high
+                or pressure <= pressure_low or pressure >= pressure_high):
+            self.counters.range_periods += 1
+            return True
         return False
 
     def guard_pressure_range(self, frame: SensorFrame | None, requested_v: float) -> float:
