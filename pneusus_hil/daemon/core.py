@@ -637,7 +637,7 @@ class DaemonCore:
         valve, the safe state; the gate's rate limit still applies to the step."""
         if frame is None or not requested_v:
             return requested_v
-        low, high = self._sensor_limits["bellow_pressure_pa"]
+        low, high = self._sensor_limits[4:6]  # (body, wheel, pressure) x (low, high)
         pressure_pa = frame.bellow_pressure_pa
         venting_at_bottom = pressure_pa <= low and requested_v < 0.0
         filling_at_top = pressure_pa >= high and requested_v > 0.0
