@@ -32,11 +32,19 @@ chatters. This filter keeps the estimate smooth and still without lag by
 5. **conditioning the body height**: the height given to the controller is
    h' = v + a (z_s - h), the integral of the estimated velocity pulled towards the estimated
    height at ``height_blend_bandwidth_rad_s``, so its second difference is the velocity's first
-   difference (half the noise of the filter's own height in closed loop, measured).
+   difference (half the noise of the filter's own height in closed loop, measured);
+6. **identifying the sprung mass** (``mass``, :mod:`pneusus_hil.estimation.mass`): a least
+   squares fit of (m, k_a) on the band-passed force balance of the measured heights and
+   pressure, separate from this filter (so its lags and d do not enter the fit). The model keeps
+   the nominal mass and carries a_m = (m_nom / m_hat - 1) F_b / m_nom as a known body
+   acceleration, F_b its own force on the body, low-passed so a new fit never arrives as a
+   step. With the nominal mass in the model a 400 kg car gave a body-velocity error of 38 %
+   on class B at 20 m/s (proposed_road, 500 Hz, sensor path) and -1 % against passive where
+   full state gives -32 %; identified: 24 % and -17 %.
 
 Model (SI, nominal values of the controllers' :class:`NominalModel` plus the tire of Table 2)::
 
-    z_s'' = (A P + F_x - k_s (z_s - z_u) - c_a (z_s' - z_u') - F_k) / m_s + d
+    z_s'' = (A P + F_x - k_s (z_s - z_u) - c_a (z_s' - z_u') - F_k) / m_s + a_m + d
     z_u'' = (k_s (z_s - z_u) + c_a (z_s' - z_u') - A P - F_x + F_k - k_t (z_u - z_r)
              - c_t (z_u' - z_r')) / m_u
     d'   = w_d            (body disturbance: mass ratio, k_a residual, p(t) has no effect)
@@ -51,9 +59,10 @@ white noises of power spectral densities ``body_disturbance_rate_psd_m2_s5``,
 ``saturated_force_rate_psd_n2_s``. Discretised exactly (zero-order hold on the inputs via
 ``scipy.signal.cont2discrete``, process noise by Van Loan's method, once per sample period for
 every level: it is linear in the PSDs); the bellow force over a period is the mean of the two
-pressure samples. The mass is *not* estimated: in the release transient its effect cannot be
-separated from k_a (a two-parameter fit converged to m = 790 kg, k_a = 5500 N/m), and the
-disturbance d carries it.
+pressure samples. The mass is not a state of this filter: in the release transient its
+effect cannot be separated from k_a through d (a two-parameter fit converged to m = 790 kg,
+k_a = 5500 N/m); the separate fit of item 6 skips the first ``settling_time_s`` after every
+(re)start for that reason, and d carries what is left.
 
 Defaults (smooth road): tuned on the paper scenario through the daemon's measurement path
 (10 um heights, 10 Pa pressure), proposed controller and CFC at 1000, 500 and 200 Hz, by
@@ -199,6 +208,7 @@ import math
 import numpy as np
 
 from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.estimation.mass import MassIdentifier
 from pneusus_hil.estimation.model_design import (
     ADAPTIVE,
     BODY_HEIGHT,
@@ -239,7 +249,8 @@ class _StepTables:
             for level, intensity in enumerate(settings.road_intensities_m2_s)
         )
         first = self.designs[0]
-        #: [transition | input]: advances (state, bellow force, stiffness force).
+        #: [transition | input]: advances (state, bellow force, stiffness force, known body
+        #: acceleration).
         self.step_matrix = np.hstack([first.transition, first.input])
         self.gains = tuple(design.gain for design in self.designs)
         #: The same for a saturated pressure sensor (the force beyond it estimated too).
@@ -278,14 +289,17 @@ class _Filter:
 
     def step(self, tables: _StepTables, gain: np.ndarray,
              heights: tuple[float | None, float | None], bellow_n: float,
-             stiffness_n_m: float, saturated: bool) -> tuple[list[float] | None, float | None]:
+             stiffness_n_m: float, saturated: bool,
+             body_acceleration_m_s2: float = 0.0) -> tuple[list[float] | None, float | None]:
         """Predict one period, correct and keep the result; returns the corrected state as
         floats (None, and nothing kept, if it is not finite) and the raw wheel height's
         prediction error (None without a wheel sample). Without ``saturated`` the force
-        beyond the pressure sensor's range is 0."""
+        beyond the pressure sensor's range is 0. ``body_acceleration_m_s2`` is a known
+        acceleration of the body over the period (the identified mass's correction)."""
         extended = self.extended
-        extended[-2] = bellow_n
-        extended[-1] = stiffness_n_m * (extended[BODY_HEIGHT] - extended[WHEEL_HEIGHT])
+        extended[-3] = bellow_n
+        extended[-2] = stiffness_n_m * (extended[BODY_HEIGHT] - extended[WHEEL_HEIGHT])
+        extended[-1] = body_acceleration_m_s2
         # ndarray.dot, not @: the same product, a third of the call overhead on 17 x 19.
         predicted = tables.step_matrix.dot(extended)
         values = predicted.tolist()
@@ -309,7 +323,7 @@ class _Filter:
         values = corrected.tolist()
         if not math.isfinite(sum(values)):
             return None, None
-        extended[:-2] = corrected
+        extended[:-3] = corrected
         return values, None if heights[1] is None else innovations[RAW_WHEEL]
 
 
@@ -343,6 +357,9 @@ class ModelBasedEstimator:
         self._detector: _Filter | None = None
         self._started = False
         self._kinematic_starts = 0
+        self._mass_identifier: MassIdentifier | None = None
+        self._mass_enabled = self.settings.mass.enabled
+        self._mass_correction = 0.0
         self._accepted = (False, False)
         """Whether the kinematic filter accepted the latest body and wheel heights."""
         self._pressure_pa = 0.0
@@ -496,7 +513,7 @@ class ModelBasedEstimator:
         state[ROAD_HEIGHT] = wheel
         state[ROAD_VELOCITY] = kinematic.wheel_velocity_m_s
         self._state = state + [body] * order + [wheel] * order
-        self._filter = _Filter(np.array([*self._state, 0.0, 0.0]),
+        self._filter = _Filter(np.array([*self._state, 0.0, 0.0, 0.0]),
                                [[body] * order, [wheel] * order])
         self._detector = None
         self._level = self.settings.start_level
@@ -506,6 +523,8 @@ class ModelBasedEstimator:
         self._pressure_pa = pressure_pa
         self._stiffness_n_m = 0.0
         self._stiffness_information = 0.0
+        if self._mass_identifier is not None:  # the mass holds; the band-pass settles again
+            self._mass_identifier.pause()
         self._output_height_m = body
         self._steps_since_start = 0
         self._gap_s = 0.0
@@ -529,8 +548,11 @@ class ModelBasedEstimator:
             gain = tables.acquisition[self._steps_since_start]
         else:
             gain = tables.gains[self._level]
+        correction = self._mass_correction
+        correction_m_s2 = correction * self._body_force_n(
+            self._state, bellow_n) / s.sprung_mass_kg if correction else 0.0
         state, innovation = main.step(tables, gain, heights, bellow_n, self._stiffness_n_m,
-                                      saturated)
+                                      saturated, correction_m_s2)
         if state is None:
             self._start(self._kinematic_estimate(), pressure_pa)  # defensive: bounded inputs
             return
@@ -538,11 +560,13 @@ class ModelBasedEstimator:
         self._state = state
         adapting = self._adaptive and self._steps_since_start >= tables.adaptation_delay_steps
         if adapting and self._adapt(tables, innovation, heights, bellow_n, saturated):
-            self._state = main.extended[:-2].tolist()  # the rough road was folded
+            self._state = main.extended[:-3].tolist()  # the rough road was folded
         self._pressure_pa = pressure_pa
         self._steps_since_start += 1
         if not saturated:  # d holds while saturated, and k_a is identified from d
             self._identify_stiffness(tables)
+        if self._mass_enabled:
+            self._identify_mass(heights, pressure_pa, saturated, dt_s)
         self._output_height_m += 0.5 * dt_s * (previous_velocity + self._state[BODY_VELOCITY])
         self._output_height_m += tables.blend * (self._state[BODY_HEIGHT] - self._output_height_m)
 
@@ -560,8 +584,11 @@ class ModelBasedEstimator:
             detector = self._detector
             assert detector is not None
             gain = (tables.saturated_gains if saturated else tables.gains)[0]
+            correction = self._mass_correction
+            correction_m_s2 = correction * self._body_force_n(
+                detector.extended, bellow_n) / self.settings.sprung_mass_kg if correction else 0.0
             state, innovation = detector.step(tables, gain, heights, bellow_n,
-                                              self._stiffness_n_m, saturated)
+                                              self._stiffness_n_m, saturated, correction_m_s2)
             if state is None:  # defensive: restart the detector from the estimate
                 self._detector, innovation = self._smooth_copy(main), None
         if innovation is None or saturated:
@@ -636,6 +663,47 @@ class ModelBasedEstimator:
             max(self._stiffness_n_m + step, s.minimum_stiffness_n_m), s.maximum_stiffness_n_m
         )
 
+    def _identify_mass(self, heights: tuple[float | None, float | None], pressure_pa: float,
+                       saturated: bool, dt_s: float) -> None:
+        """One sample into the mass identification (:mod:`pneusus_hil.estimation.mass`): the
+        measured heights (the estimate where one was rejected) and the pressure (while the
+        sensor is saturated, the bellow force estimated beyond it); then the correction the
+        model carries, m_nom / m_hat - 1, low-passed with ``correction_time_s``."""
+        identifier = self._mass_identifier
+        if identifier is None or identifier.dt_s != dt_s:
+            s = self.settings
+            identifier = self._mass_identifier = MassIdentifier(
+                s.mass, s.sprung_mass_kg, s.suspension_stiffness_n_m,
+                s.suspension_damping_n_s_m, s.bellow_area_m2, dt_s)
+        body_m, wheel_m = heights
+        if body_m is None or wheel_m is None or saturated:
+            x = self._state
+            body_m = x[BODY_HEIGHT] if body_m is None else body_m
+            wheel_m = x[WHEEL_HEIGHT] if wheel_m is None else wheel_m
+            if saturated:
+                pressure_pa += x[EXCESS_FORCE] / self.settings.bellow_area_m2
+        identifier.update(body_m, wheel_m, pressure_pa)
+        # The fit moves once a block; the correction follows it smoothly, so a block's step
+        # never reaches the estimate (and the controller's differences) as a step.
+        self._mass_correction += identifier.smoothing * (
+            identifier.correction - self._mass_correction)
+
+    def _body_force_n(self, state: list[float] | np.ndarray, bellow_n: float) -> float:
+        """The nominal model's force on the body (N) in ``state`` with the bellow force
+        ``bellow_n``; the identified mass's correction is this force times m_nom / m_hat - 1,
+        over m_nom."""
+        s = self.settings
+        deflection_m = state[BODY_HEIGHT] - state[WHEEL_HEIGHT]
+        return (bellow_n + state[EXCESS_FORCE]
+                - (s.suspension_stiffness_n_m + self._stiffness_n_m) * deflection_m
+                - s.suspension_damping_n_s_m * (state[BODY_VELOCITY] - state[WHEEL_VELOCITY]))
+
+    @property
+    def mass_kg(self) -> float:
+        """The identified sprung mass in kg (the nominal one until it is identified)."""
+        identifier = self._mass_identifier
+        return self.settings.sprung_mass_kg if identifier is None else identifier.mass_kg
+
     def _estimate(self) -> VelocityEstimate:
         """The estimate of the latest sample: the model's, or the kinematic one before the
         model has started."""
@@ -659,7 +727,8 @@ class ModelBasedEstimator:
             x[WHEEL_VELOCITY],  # wheel_velocity_m_s
             self._output_height_m,  # body_height_m
             x[WHEEL_HEIGHT],  # wheel_height_m
-            (bellow_n - suspension_n) / s.sprung_mass_kg + x[DISTURBANCE],  # body_acceleration
+            (1.0 + self._mass_correction) * (bellow_n - suspension_n) / s.sprung_mass_kg
+            + x[DISTURBANCE],  # body_acceleration
             (suspension_n - bellow_n - tire_n) / s.unsprung_mass_kg,  # wheel_acceleration
             body_accepted,
             wheel_accepted,

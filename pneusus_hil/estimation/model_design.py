@@ -12,16 +12,17 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 from scipy.signal import cont2discrete
 
-from pneusus_hil.config import choice, replace_numbers
+from pneusus_hil.config import choice, replace_numbers, table
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.estimation.mass import MassIdentificationSettings
 
 #: Indices of the model states.
 BODY_HEIGHT, BODY_VELOCITY, WHEEL_HEIGHT, WHEEL_VELOCITY, DISTURBANCE = 0, 1, 2, 3, 4
@@ -163,6 +164,8 @@ class ModelBasedEstimatorSettings:
         pressure_sensor_maximum_pa: highest pressure the sensor reports.
         saturated_force_rate_psd_n2_s: PSD of the white rate of the bellow force beyond a
             saturated pressure sample.
+        mass: the identification of the sprung mass (:mod:`pneusus_hil.estimation.mass`;
+            ``[estimator.mass]``); the model's ``sprung_mass_kg`` is its prior.
     """
 
     sprung_mass_kg: float = 550.0
@@ -207,6 +210,7 @@ class ModelBasedEstimatorSettings:
     road_onset_time_s: float = 0.005
     road_onset_ratio: float = 16.0
     road_adaptation_delay_s: float = 0.25
+    mass: MassIdentificationSettings = field(default_factory=MassIdentificationSettings)
 
     def __post_init__(self) -> None:
         positive = (
@@ -279,8 +283,12 @@ class ModelBasedEstimatorSettings:
                    source: str | None = None) -> ModelBasedEstimatorSettings:
         """The daemon's ``[estimator]`` table: changes to :meth:`from_nominal` of ``nominal``;
         unknown fields and out-of-range values are ConfigErrors naming the field."""
-        numbers = {key: value for key, value in values.items() if key not in _TEXT_FIELDS}
-        texts: dict[str, str] = {}
+        numbers = {key: value for key, value in values.items()
+                   if key not in _TEXT_FIELDS and key != "mass"}
+        texts: dict[str, Any] = {}
+        if "mass" in values:
+            texts["mass"] = MassIdentificationSettings.from_table(
+                table(values["mass"], f"{prefix}mass", source), f"{prefix}mass.", source)
         if "road_class" in values:
             texts["road_class"] = choice(values["road_class"], f"{prefix}road_class",
                                          ROAD_CLASSES, source)
@@ -324,7 +332,8 @@ def continuous_model(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, Q, C) of the quarter-car model of the module docstring, continuous time.
 
-    B has two columns, the bellow force A P and the identified stiffness force F_k (N); Q is
+    B has three columns: the bellow force A P and the identified stiffness force F_k (N), and
+    a known body acceleration (m/s^2: the identified mass's correction); Q is
     the process-noise spectral density with the rough road's white velocity of two-sided PSD
     ``road_intensity_m2_s`` and, when the pressure sensor is ``saturated``, the white rate of
     the bellow force beyond it; C picks the two heights.
@@ -354,9 +363,9 @@ def continuous_model(
     a[ROAD_VELOCITY, ROAD_ACCELERATION] = 1.0
     a[ROUGH_HEIGHT, ROUGH_VELOCITY] = 1.0
     a[ROUGH_VELOCITY, [ROUGH_HEIGHT, ROUGH_VELOCITY]] = -low * high, -(low + high)
-    b = np.zeros((MODEL_STATES, 2))
-    b[BODY_VELOCITY] = 1.0 / ms, -1.0 / ms
-    b[WHEEL_VELOCITY] = -1.0 / mu, 1.0 / mu
+    b = np.zeros((MODEL_STATES, 3))
+    b[BODY_VELOCITY] = 1.0 / ms, -1.0 / ms, 1.0
+    b[WHEEL_VELOCITY] = -1.0 / mu, 1.0 / mu, 0.0
     q = np.zeros((MODEL_STATES, MODEL_STATES))
     q[DISTURBANCE, DISTURBANCE] = s.body_disturbance_rate_psd_m2_s5
     q[ROAD_ACCELERATION, ROAD_ACCELERATION] = s.road_jerk_psd_m2_s5
@@ -440,12 +449,12 @@ def discretise(settings: ModelBasedEstimatorSettings, dt_s: float) -> Discretisa
     a_c, b_c, _, c = continuous_model(s)
     n = MODEL_STATES
     transition = expm(a_c * dt_s)
-    _, input_d, *_ = cont2discrete((a_c, b_c, np.eye(n), np.zeros((n, 2))), dt_s, method="zoh")
+    _, input_d, *_ = cont2discrete((a_c, b_c, np.eye(n), np.zeros((n, 3))), dt_s, method="zoh")
     order = s.filter_order
     size = n + 2 * order
     aug = np.zeros((size, size))
     aug[:n, :n] = transition
-    aug_input = np.zeros((size, 2))
+    aug_input = np.zeros((size, 3))
     aug_input[:n] = input_d
     output = np.zeros((2, size))
     lags = (

@@ -29,6 +29,7 @@ from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.control.registry import make_controller
+from pneusus_hil.estimation.mass import MassIdentificationSettings
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for
@@ -49,11 +50,14 @@ CASES = {
     "bump-8cm-2m-5ms": bump_case(0.08, 2.0, 5.0),
     "bump-2cm-5m-20ms": bump_case(0.02, 5.0, 20.0),
 }
+_LIGHT = iso8608_case("B", 20.0, 4)
+LIGHT_CAR = RoadCase("iso-B-20-400kg", _LIGHT.group,
+                     {**_LIGHT.spec, "mass": {"kind": "constant", "value_kg": 400.0}})
 
 
 @functools.cache
 def _sensor(name: str, **changes: object) -> dict[str, float]:
-    case: RoadCase = CASES[name]
+    case: RoadCase = LIGHT_CAR if name == LIGHT_CAR.name else CASES[name]
     scenario = case.scenario()
     settings = ModelBasedEstimatorSettings.from_nominal(NominalModel(), **changes)
     run = run_hil_reference(scenario, CONTROLLER, RATE_HZ, Codec.from_dbc(), estimator=settings)
@@ -112,3 +116,18 @@ def test_the_clipped_pressure_is_treated_as_a_bound() -> None:
     aware = _sensor("bump-5cm-2m-5ms")
     assert unaware[BODY] > 0.2 and unaware[WK] > 1.5 * _full_state("bump-5cm-2m-5ms")[WK]
     assert aware[BODY] <= 0.06
+
+
+def test_a_light_car_keeps_most_of_its_gain_because_the_mass_is_identified() -> None:
+    """400 kg on a 550 kg model, ISO B at 20 m/s: the estimator's model with the nominal mass
+    left -1.2 % against passive through the sensor path (body-velocity error 38 %), where full
+    state gives -31.9 %; with the mass identified -17 % (error 24 %)."""
+    scenario = LIGHT_CAR.scenario()
+    passive = run_closed_loop(scenario, make_controller("passive", scenario.controller, RATE_HZ),
+                              RATE_HZ)
+    passive_wk = compute_kpis(passive.series, kpi_settings_for(scenario), None)[WK]
+    identified = _sensor(LIGHT_CAR.name)[WK] / passive_wk - 1.0
+    nominal = _sensor(LIGHT_CAR.name, mass=MassIdentificationSettings(enabled=False))[WK] / (
+        passive_wk) - 1.0
+    assert identified < -0.12
+    assert nominal > -0.05  # what the identification is for
