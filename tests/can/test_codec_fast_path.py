@@ -1,6 +1,6 @@
 """The codec's per-period fast paths equal its reference paths and cantools' own results.
 
-The fast paths (:class:`pneusus_hil.can.codec._Plan`, the table-driven E2E CRC) are derived
+The fast paths (:class:`pneusus_hil.can.fast_path._Plan`, the table-driven E2E CRC) are derived
 from the cantools message definitions and crccheck's CRC class; here every result they give
 is compared with the full path (strict cantools encode, every check by name) on random frames
 and random payloads, and every refusal is checked to be the full path's error.
