@@ -108,7 +108,7 @@ from pneusus_hil.telemetry.sink import SinkSettings
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
 MAXIMUM_BRIDGE_PERIODS = 6
 """``[daemon] bridge_limit_periods`` at most (the E2E counter accepts a gap of at most 7;
-the same bound as :data:`pneusus_hil.daemon.core.MAXIMUM_BRIDGE_PERIODS`)."""
+the same bound as :data:`pneusus_hil.daemon.core_settings.MAXIMUM_BRIDGE_PERIODS`)."""
 TABLES: tuple[str, ...] = (
     "bus", "daemon", "safety", "security", "estimator", "validator", "static_pressure",
     "telemetry", "log", "emulator",
