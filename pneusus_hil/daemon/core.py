@@ -6,9 +6,7 @@ frame's E2E counter, so a lock-step emulator knows which period the command answ
 watchdog tick (:meth:`DaemonCore.on_tick`) handles the periods in which no sensor frame came:
 after the monitor's timeout (3 periods) the state machine goes to SAFE and a 0 V command is
 sent. Status frames follow their own absolute schedule. Supervisor requests are authenticated
-(:mod:`pneusus_hil.can.secoc`, truncated CMAC and freshness): only an accepted request changes
-the enable request, which falls back to disabled 3 request periods (0.3 s) after the last
-accepted one; without a verifier (no key) every request is rejected and counted.
+before they change anything (:mod:`pneusus_hil.daemon.supervisor_requests`).
 
 Authenticated streams (optional, ``[security] authenticate_sensor_frames`` and
 ``authenticate_valve_commands``; :mod:`pneusus_hil.can.secoc`): with a ``sensor_verifier`` a
@@ -60,7 +58,6 @@ from pneusus_hil.can.codec import Codec, CodecError
 from pneusus_hil.can.frames import (
     SWITCH_COUNT_MODULO,
     AdaptationFrame,
-    AuthenticationDiagnosticsFrame,
     ControllerLayoutFrame,
     ControllerSelection,
     CornerLayoutFrame,
@@ -76,7 +73,7 @@ from pneusus_hil.can.frames import (
     saturate_count,
 )
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
-from pneusus_hil.can.secoc import RequestVerifier, StreamSender, StreamVerifier, Verdict
+from pneusus_hil.can.secoc import RequestVerifier, StreamSender, StreamVerifier
 from pneusus_hil.control.base import Controller, ControlOutput, Measurement
 from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.daemon.core_settings import (
@@ -85,6 +82,7 @@ from pneusus_hil.daemon.core_settings import (
 from pneusus_hil.daemon.core_settings import CoreCounters, CoreSettings, safe_cause
 from pneusus_hil.daemon.safety_gate import SafetyGate
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine
+from pneusus_hil.daemon.supervisor_requests import SupervisorRequests
 from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.model_based import estimator_for
 from pneusus_hil.estimation.model_design import iso8608_road_intensity_m2_s
@@ -106,7 +104,7 @@ class ReceivedFrame(Protocol):
     data: bytes | bytearray
 
 
-class DaemonCore:
+class DaemonCore(SupervisorRequests):
     """Pure control core of the daemon (see the module docstring).
 
     ``persist_freshness`` (if given) is called with the freshness value of every authentic,
@@ -453,19 +451,6 @@ class DaemonCore:
             sensor_counter=frame.counter if frame is not None else 0,
         )
 
-    def _switch_if_requested(self) -> bool:
-        """At a period boundary: make the controller an accepted request selected the one
-        that runs; True when it changed. Its start follows in the same period (an engagement
-        or, while ACTIVE, a bumpless start)."""
-        selection = self._pending_selection
-        self._pending_selection = None
-        if selection is None or selection is self.selection:
-            return False
-        self.selection = selection
-        self.controller = self.controllers[selection]
-        self.counters.controller_switches += 1
-        return True
-
     def _start_controller(self, measurement: Measurement | None) -> None:
         """(Re)start the controller that runs: its time from zero, the funnel supervision
         cleared; from the measurement and the gate's last voltage when bumpless."""
@@ -553,61 +538,6 @@ class DaemonCore:
             flags |= FaultFlag.INTERNAL
         return flags
 
-    def _on_request(self, t_s: float, data: bytes) -> None:
-        """Length, E2E CRC and ranges (codec), then MAC and freshness (verifier), then the
-        controller it names.
-
-        The E2E counter is not checked: the freshness value is a stronger replay check, and a
-        forged frame with a correct CRC must not move any receive state. A controller code
-        the DBC does not define decodes (instead of failing the range check) so that the
-        request is authenticated before it is refused: an authentic, fresh request naming an
-        unknown or not switchable controller changes nothing and is counted in
-        ``requests_unknown_controller``. Only an accepted request changes ``enable_requested``
-        and selects the controller: one other than the running one is switched to at the
-        next period boundary (:meth:`_switch_if_requested`), bumplessly, and acknowledged in
-        the adaptation frame.
-        """
-        try:
-            request = self.codec.decode(self._request_id, data, allow_undefined_choices=True)
-        except CodecError as error:
-            kind = error.kind if error.kind in ("length", "crc") else "out_of_range"
-            self.request_receive_counts = self.request_receive_counts + ReceiveCounts(
-                **{kind: 1}
-            )
-            return
-        assert isinstance(request, SupervisorRequest)
-        if self.verifier is None:
-            self.counters.requests_unauthenticated += 1
-            return
-        verdict = self.verifier.verify(data, request)
-        if verdict is Verdict.FORGED:
-            self.counters.requests_forged += 1
-            return
-        if verdict is Verdict.STALE:
-            self.counters.requests_stale += 1
-            return
-        if self.persist_freshness is not None and not self.persist_freshness(
-                self.verifier.latest_freshness_value):
-            self.counters.requests_unpersisted += 1
-            return
-        controller = request.controller
-        runnable = isinstance(controller, ControllerSelection) and (
-            controller in self.switchable or controller is self.selection)
-        if not runnable:
-            self.counters.requests_unknown_controller += 1
-            return
-        self.counters.requests_accepted += 1
-        self.enable_requested = request.enable_requested
-        self._request_t_s = t_s
-        self._pending_selection = controller
-
-    def _request_enables(self, t_s: float) -> bool:
-        """The latest accepted request asks for ACTIVE and is at most 3 periods old."""
-        return self.enable_requested and not self._request_timed_out(t_s)
-
-    def _request_timed_out(self, t_s: float) -> bool:
-        return self._request_t_s is None or t_s - self._request_t_s > self.request_timeout_s
-
     def fail_safe(self, reason: FaultFlag = FaultFlag.INTERNAL) -> list[Frame]:
         """Go to SAFE now and return the frames that say so: a 0 V command (SAFE) and the
         status frames. The service sends them before it stops or when a failure outside a
@@ -665,20 +595,6 @@ class DaemonCore:
             *diagnostics,
             *layout,
         ]
-
-    def authentication_diagnostics(self) -> AuthenticationDiagnosticsFrame:
-        """The rejected supervisor requests and sensor authentication frames so far."""
-        counters = self.counters
-        sensor_rejected = 0
-        if self.sensor_verifier is not None:
-            counts = self.sensor_verifier.counts
-            sensor_rejected = counts.forged + counts.stale + counts.unpersisted
-        return AuthenticationDiagnosticsFrame.from_totals(
-            forged=counters.requests_forged, stale=counters.requests_stale,
-            unknown_controller=counters.requests_unknown_controller,
-            unauthenticated=counters.requests_unauthenticated,
-            unpersisted=counters.requests_unpersisted, sensor_rejected=sensor_rejected,
-        )
 
 
 def _clip(value: float, low: float, high: float) -> float:
