@@ -56,9 +56,6 @@ from typing import Protocol
 
 from pneusus_hil.can.codec import Codec, CodecError
 from pneusus_hil.can.frames import (
-    SWITCH_COUNT_MODULO,
-    AdaptationFrame,
-    ControllerLayoutFrame,
     ControllerSelection,
     CornerLayoutFrame,
     DaemonState,
@@ -67,10 +64,8 @@ from pneusus_hil.can.frames import (
     ReceiveDiagnosticsFrame,
     SensorAuthenticationFrame,
     SensorFrame,
-    StatusFrame,
     SupervisorRequest,
     ValveCommandFrame,
-    saturate_count,
 )
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
 from pneusus_hil.can.secoc import RequestVerifier, StreamSender, StreamVerifier
@@ -80,6 +75,7 @@ from pneusus_hil.daemon.core_settings import (
     MAXIMUM_BRIDGE_PERIODS as MAXIMUM_BRIDGE_PERIODS,  # re-exported: defined there
 )
 from pneusus_hil.daemon.core_settings import CoreCounters, CoreSettings, safe_cause
+from pneusus_hil.daemon.core_status import StatusReporting
 from pneusus_hil.daemon.safety_gate import SafetyGate
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine
 from pneusus_hil.daemon.supervisor_requests import SupervisorRequests
@@ -104,7 +100,7 @@ class ReceivedFrame(Protocol):
     data: bytes | bytearray
 
 
-class DaemonCore(SupervisorRequests):
+class DaemonCore(SupervisorRequests, StatusReporting):
     """Pure control core of the daemon (see the module docstring).
 
     ``persist_freshness`` (if given) is called with the freshness value of every authentic,
@@ -220,20 +216,6 @@ class DaemonCore(SupervisorRequests):
         )
         """The DBC ranges of the body height, wheel height and bellow pressure: (low, high)
         of each, in that order."""
-
-    @property
-    def peer_layout_differs(self) -> bool:
-        """The corner reported a wire layout other than ours: it decodes the frames otherwise,
-        so its sensor frames count as invalid (SAFE) until it reports ours."""
-        return self.peer_fingerprint is not None and self.peer_fingerprint != self.codec.fingerprint
-
-    def _on_corner_layout(self, data: bytes) -> None:
-        try:
-            frame = self.codec.decode(self._corner_layout_id, data)
-        except CodecError:
-            return
-        assert isinstance(frame, CornerLayoutFrame)
-        self.peer_fingerprint = frame.fingerprint
 
     @property
     def state(self) -> DaemonState:
@@ -528,16 +510,6 @@ class DaemonCore(SupervisorRequests):
         self._touch_run = 0
         return True
 
-    def _fault_flags(self, machine_flags: FaultFlag, saturated: bool) -> FaultFlag:
-        flags = machine_flags
-        if saturated or abs(self.last_voltage_v) >= self.settings.safety.voltage_limit_v:
-            flags |= FaultFlag.VALVE_SATURATED
-        if self.counters.overruns:
-            flags |= FaultFlag.LOOP_OVERRUN
-        if self.degraded:
-            flags |= FaultFlag.INTERNAL
-        return flags
-
     def fail_safe(self, reason: FaultFlag = FaultFlag.INTERNAL) -> list[Frame]:
         """Go to SAFE now and return the frames that say so: a 0 V command (SAFE) and the
         status frames. The service sends them before it stops or when a failure outside a
@@ -553,52 +525,3 @@ class DaemonCore(SupervisorRequests):
             sensor_counter=self._last_frame.counter if self._last_frame is not None else 0,
         )
         return [*self._command_frames(command), *self.status_frames()]
-
-    # --- status ----------------------------------------------------------------------------
-    def status_frames(self) -> list[Frame]:
-        """Status, adaptation and receive-diagnostics frames for the current state, and once
-        a second our wire-layout fingerprint."""
-        signals = self.last_output.signals
-        parameters = self.settings.controller_parameters
-        error_m = signals.get("tracking_error_m", 0.0)
-        bound_m = signals.get("funnel_upper_m", parameters.performance.rho_inf_m)
-        zeta = signals.get("nussbaum_zeta", 0.0)
-        theta = signals.get("theta", 0.0)
-        error_low, error_high = self.codec.limits(StatusFrame, "tracking_error_m")
-        bound_low, bound_high = self.codec.limits(StatusFrame, "ppf_bound_m")
-        zeta_low, zeta_high = self.codec.limits(AdaptationFrame, "nussbaum_gain")
-        theta_low, theta_high = self.codec.limits(AdaptationFrame, "theta")
-        self._status_count += 1
-        layout: list[Frame] = []
-        if self._status_count % self._layout_every == 1 or self._layout_every == 1:
-            layout = [ControllerLayoutFrame(fingerprint=self.codec.fingerprint)]
-        diagnostics: list[Frame] = []
-        if self._status_count % self._diagnostics_every == 1 or self._diagnostics_every == 1:
-            diagnostics = [
-                (self.monitor.counts() + self.request_receive_counts).diagnostics_frame(),
-                self.authentication_diagnostics(),
-            ]
-        return [
-            StatusFrame(
-                daemon_state=self.state,
-                fault_flags=self.fault_flags,
-                tracking_error_m=_clip(error_m, error_low, error_high),
-                ppf_bound_m=_clip(bound_m, bound_low, bound_high),
-                overrun_count=saturate_count(self.counters.overruns),
-            ),
-            AdaptationFrame(
-                nussbaum_gain=_clip(zeta, zeta_low, zeta_high),
-                theta=_clip(theta, theta_low, theta_high),
-                controller=self.selection,
-                switch_count=self.counters.controller_switches % SWITCH_COUNT_MODULO,
-            ),
-            *diagnostics,
-            *layout,
-        ]
-
-
-def _clip(value: float, low: float, high: float) -> float:
-    """Clamp a telemetry value into its DBC range; non-finite becomes 0."""
-    if not math.isfinite(value):
-        return 0.0
-    return min(max(value, low), high)
