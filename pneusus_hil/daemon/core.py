@@ -5,8 +5,9 @@ machine -> controller step -> transmit safety gate -> valve command (which echoe
 frame's E2E counter, so a lock-step emulator knows which period the command answers). A
 watchdog tick (:meth:`DaemonCore.on_tick`) handles the periods in which no sensor frame came:
 after the monitor's timeout (3 periods) the state machine goes to SAFE and a 0 V command is
-sent. Status frames follow their own absolute schedule. Supervisor requests are authenticated
-before they change anything (:mod:`pneusus_hil.daemon.supervisor_requests`).
+sent. Status frames follow their own absolute schedule (:mod:`pneusus_hil.daemon.core_status`).
+Supervisor requests are authenticated before they change anything
+(:mod:`pneusus_hil.daemon.supervisor_requests`).
 
 Authenticated streams (optional, ``[security] authenticate_sensor_frames`` and
 ``authenticate_valve_commands``; :mod:`pneusus_hil.can.secoc`): with a ``sensor_verifier`` a
@@ -17,7 +18,8 @@ receive state and never reaches the controller, so injected frames cannot make t
 unhealthy either. With a ``command_sender`` every valve command is followed by its
 CommandAuthentication frame.
 
-Reactions to faults (measured in :mod:`pneusus_hil.faults.reactions`):
+Reactions to faults (decided in :mod:`pneusus_hil.daemon.fault_reactions`, measured in
+:mod:`pneusus_hil.faults.reactions`):
 
 * one or two missing sensor frames while ACTIVE (``hold_missing_periods``, default 2): degraded
   operation, 1.5 periods after the last frame the period runs on the held estimate (heights
@@ -45,6 +47,9 @@ Reactions to faults (measured in :mod:`pneusus_hil.faults.reactions`):
 The controller's time is the number of control periods since engagement times the period, so a
 lock-step run is deterministic and equals the offline loop. The bus, the clock and logging live
 in :mod:`pneusus_hil.daemon.service`; this class is what the tests drive in simulated time.
+Its settings and counters are in :mod:`pneusus_hil.daemon.core_settings`; the supervisor
+requests, the status and the fault reactions are mixed into :class:`DaemonCore` from the
+modules named above, whose state its constructor sets up.
 """
 
 from __future__ import annotations
