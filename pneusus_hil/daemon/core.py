@@ -5,10 +5,9 @@ machine -> controller step -> transmit safety gate -> valve command (which echoe
 frame's E2E counter, so a lock-step emulator knows which period the command answers). A
 watchdog tick (:meth:`DaemonCore.on_tick`) handles the periods in which no sensor frame came:
 after the monitor's timeout (3 periods) the state machine goes to SAFE and a 0 V command is
-sent. Status frames follow their own absolute schedule. Supervisor requests are authenticated
-(:mod:`pneusus_hil.can.secoc`, truncated CMAC and freshness): only an accepted request changes
-the enable request, which falls back to disabled 3 request periods (0.3 s) after the last
-accepted one; without a verifier (no key) every request is rejected and counted.
+sent. Status frames follow their own absolute schedule (:mod:`pneusus_hil.daemon.core_status`).
+Supervisor requests are authenticated before they change anything
+(:mod:`pneusus_hil.daemon.supervisor_requests`).
 
 Authenticated streams (optional, ``[security] authenticate_sensor_frames`` and
 ``authenticate_valve_commands``; :mod:`pneusus_hil.can.secoc`): with a ``sensor_verifier`` a
@@ -19,7 +18,8 @@ receive state and never reaches the controller, so injected frames cannot make t
 unhealthy either. With a ``command_sender`` every valve command is followed by its
 CommandAuthentication frame.
 
-Reactions to faults (measured in :mod:`pneusus_hil.faults.reactions`):
+Reactions to faults (decided in :mod:`pneusus_hil.daemon.fault_reactions`, measured in
+:mod:`pneusus_hil.faults.reactions`):
 
 * one or two missing sensor frames while ACTIVE (``hold_missing_periods``, default 2): degraded
   operation, 1.5 periods after the last frame the period runs on the held estimate (heights
@@ -47,22 +47,19 @@ Reactions to faults (measured in :mod:`pneusus_hil.faults.reactions`):
 The controller's time is the number of control periods since engagement times the period, so a
 lock-step run is deterministic and equals the offline loop. The bus, the clock and logging live
 in :mod:`pneusus_hil.daemon.service`; this class is what the tests drive in simulated time.
+Its settings and counters are in :mod:`pneusus_hil.daemon.core_settings`; the supervisor
+requests, the status and the fault reactions are mixed into :class:`DaemonCore` from the
+modules named above, whose state its constructor sets up.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Protocol
 
 from pneusus_hil.can.codec import Codec, CodecError
 from pneusus_hil.can.frames import (
-    SWITCH_COUNT_MODULO,
-    AdaptationFrame,
-    AuthenticationDiagnosticsFrame,
-    ControllerLayoutFrame,
     ControllerSelection,
     CornerLayoutFrame,
     DaemonState,
@@ -71,30 +68,26 @@ from pneusus_hil.can.frames import (
     ReceiveDiagnosticsFrame,
     SensorAuthenticationFrame,
     SensorFrame,
-    StatusFrame,
     SupervisorRequest,
     ValveCommandFrame,
-    saturate_count,
 )
 from pneusus_hil.can.monitor import MonitorSettings, ReceiveCounts, ReceiveMonitor
-from pneusus_hil.can.secoc import RequestVerifier, StreamSender, StreamVerifier, Verdict
+from pneusus_hil.can.secoc import RequestVerifier, StreamSender, StreamVerifier
 from pneusus_hil.control.base import Controller, ControlOutput, Measurement
-from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
-from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
-from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
+from pneusus_hil.daemon.core_settings import (
+    MAXIMUM_BRIDGE_PERIODS as MAXIMUM_BRIDGE_PERIODS,  # re-exported: defined there
+)
+from pneusus_hil.daemon.core_settings import CoreCounters, CoreSettings, safe_cause
+from pneusus_hil.daemon.core_status import StatusReporting
+from pneusus_hil.daemon.fault_reactions import FaultReactions
+from pneusus_hil.daemon.safety_gate import SafetyGate
+from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine
+from pneusus_hil.daemon.supervisor_requests import SupervisorRequests
 from pneusus_hil.estimation.measurement import measurement_from_estimate
 from pneusus_hil.estimation.model_based import estimator_for
-from pneusus_hil.estimation.model_design import (
-    ISO_8608_CLASS_PSD_M3,
-    ModelBasedEstimatorSettings,
-    iso8608_road_intensity_m2_s,
-)
-from pneusus_hil.estimation.static_pressure import StaticPressureEstimator, StaticPressureSettings
-from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
-
-MAXIMUM_BRIDGE_PERIODS = 6
-"""The longest gap the model-based prediction may bridge (the 7th frame's counter step)."""
+from pneusus_hil.estimation.model_design import iso8608_road_intensity_m2_s
+from pneusus_hil.estimation.static_pressure import StaticPressureEstimator
 
 AUTHENTICATION_WAIT_PERIODS = 0.5
 """How long a late sensor frame waits for its authentication frame before the period is
@@ -112,116 +105,7 @@ class ReceivedFrame(Protocol):
     data: bytes | bytearray
 
 
-@dataclass(frozen=True)
-class CoreSettings:
-    """Everything the control core needs besides the codec (SI units)."""
-
-    controller: str = "proposed"
-    rate_hz: float = 500.0
-    controller_parameters: ControllerParameters = field(default_factory=ControllerParameters)
-    state_machine: StateMachineSettings = field(
-        default_factory=lambda: StateMachineSettings(auto_engage=True)
-    )
-    safety: SafetyGateSettings = field(default_factory=SafetyGateSettings)
-    estimator: ModelBasedEstimatorSettings | None = None
-    """The model-based filter's model and tuning (``None``: the controllers' nominal model)."""
-    validator: VelocityEstimatorSettings | None = None
-    """The kinematic filter that validates the heights and starts the model-based one."""
-    static_pressure: StaticPressureSettings = field(default_factory=StaticPressureSettings)
-    """The static-pressure reference the controllers' pressure deviation is taken from (the
-    wire carries the gauge pressure; ``zero``, the default, passes it on: the paper corner)."""
-    sensor_timeout_periods: float = 3.0
-    status_period_s: float = 0.02
-    hold_missing_periods: int = 2
-    """Degraded operation: periods (0..2) run on the held estimate when a sensor frame is
-    missing while ACTIVE; the receive monitor then accepts a counter gap of this many lost
-    frames. 0: no hold (the emulator holds the last command, gaps of one frame accepted)."""
-    bridge_limit_periods: int = 0
-    """Degraded operation beyond the hold: while ACTIVE and the road model says it is safe
-    (the estimator runs at a road no rougher than ``bridge_road_class``), up to this many
-    missing sensor frames in a row (the hold's included) are bridged on the model-based
-    prediction. The receive monitor's timeout then becomes ``bridge_limit_periods + 1``
-    periods, the hard stop; ``sensor_timeout_periods`` still applies whenever the road model
-    does not say it is safe. 0 (or not above ``hold_missing_periods``): no bridging beyond
-    the hold. Allowed: 0..6 (the E2E counter accepts a gap of at most 7)."""
-    bridge_road_class: str = "B"
-    """The roughest ISO 8608 road (A..E, at the estimator's ``speed_m_s``) on which the
-    model-based prediction may bridge a gap beyond the hold."""
-    funnel_loss_periods: int = 5
-    """Supervision of the PPF-based controllers (ppf, proposed): after this many consecutive
-    periods with the measured e1 on or outside the controller's funnel (its ``funnel_touches``
-    count grows) the output counts as invalid, so the daemon goes SAFE and re-engages with a
-    funnel around the present error. 0 disables it."""
-    switchable_controllers: tuple[str, ...] | None = None
-    """Controllers an authenticated supervisor request may select at run time (``None``: every
-    registered controller). Each is built when the core starts (the LQR design, the
-    reference tables), so a switch costs a reset in the loop, not a design; a request naming
-    another is refused and counted."""
-    bumpless_engagement: bool = True
-    """Engagements and switches start the controller from the measured state and the last
-    applied voltage (:mod:`pneusus_hil.control.base`) and restart the estimator only when it
-    is suspect. ``False``: the engagement of earlier versions (plain ``reset()``, the
-    estimator restarted at every engagement), kept so the difference can be measured
-    (``benchmarks/fault_table.py --no-bumpless``)."""
-
-    def __post_init__(self) -> None:
-        if (isinstance(self.bridge_limit_periods, bool)
-                or not isinstance(self.bridge_limit_periods, int)
-                or not 0 <= self.bridge_limit_periods <= MAXIMUM_BRIDGE_PERIODS):
-            raise ValueError(f"bridge_limit_periods = {self.bridge_limit_periods!r}: allowed "
-                             f"0..{MAXIMUM_BRIDGE_PERIODS} (the E2E counter accepts a gap "
-                             "of at most 7 frames)")
-        if self.bridge_road_class not in ISO_8608_CLASS_PSD_M3:
-            raise ValueError(f"bridge_road_class = {self.bridge_road_class!r}: allowed "
-                             f"{', '.join(ISO_8608_CLASS_PSD_M3)}")
-        if self.switchable_controllers is not None:
-            unknown = [name for name in self.switchable_controllers
-                       if name not in CONTROLLER_NAMES]
-            if unknown:
-                raise ValueError(f"unknown switchable controllers {unknown}; known: "
-                                 f"{', '.join(CONTROLLER_NAMES)}")
-
-
-@dataclass
-class CoreCounters:
-    """Counts the daemon reports (status frame, telemetry, logs)."""
-
-    control_steps: int = 0
-    watchdog_periods: int = 0
-    engagements: int = 0
-    safe_episodes: dict[str, int] = field(default_factory=dict)
-    """Entries into SAFE while running, by cause (see :func:`safe_cause`)."""
-    non_finite_outputs: int = 0
-    overruns: int = 0
-    held_periods: int = 0
-    """Periods run on the held estimate because the sensor frame was missing."""
-    bridged_periods: int = 0
-    """Those of them beyond ``hold_missing_periods``: bridged because the road model said
-    it was safe (``bridge_limit_periods``)."""
-    funnel_losses: int = 0
-    """Times the funnel supervision declared the controller output invalid."""
-    range_periods: int = 0
-    """Periods with a sensor reading at the limit of its DBC range (a saturated sensor)."""
-    range_guarded_periods: int = 0
-    """Periods whose command was set to 0 V because it would have driven a saturated pressure
-    reading further beyond its range (:meth:`DaemonCore.guard_pressure_range`)."""
-    requests_accepted: int = 0
-    requests_forged: int = 0
-    """Requests whose MAC matched no acceptable freshness value."""
-    requests_stale: int = 0
-    """Authentic requests that were not fresh (replayed or delayed)."""
-    requests_unauthenticated: int = 0
-    """Requests received while no key is configured (all rejected)."""
-    requests_unpersisted: int = 0
-    """Authentic, fresh requests refused because their freshness value could not be stored."""
-    requests_unknown_controller: int = 0
-    """Authentic, fresh requests refused because they named a controller code the DBC does not
-    define or one not in ``switchable_controllers`` (nothing changed)."""
-    controller_switches: int = 0
-    """Controllers switched at a period boundary on an accepted request."""
-
-
-class DaemonCore:
+class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
     """Pure control core of the daemon (see the module docstring).
 
     ``persist_freshness`` (if given) is called with the freshness value of every authentic,
@@ -339,20 +223,6 @@ class DaemonCore:
         of each, in that order."""
 
     @property
-    def peer_layout_differs(self) -> bool:
-        """The corner reported a wire layout other than ours: it decodes the frames otherwise,
-        so its sensor frames count as invalid (SAFE) until it reports ours."""
-        return self.peer_fingerprint is not None and self.peer_fingerprint != self.codec.fingerprint
-
-    def _on_corner_layout(self, data: bytes) -> None:
-        try:
-            frame = self.codec.decode(self._corner_layout_id, data)
-        except CodecError:
-            return
-        assert isinstance(frame, CornerLayoutFrame)
-        self.peer_fingerprint = frame.fingerprint
-
-    @property
     def state(self) -> DaemonState:
         """The daemon state as on the bus."""
         return self.state_machine.state
@@ -460,30 +330,6 @@ class DaemonCore:
         return [command, self.command_sender.authenticate(self.codec.encode(command))]
 
     # --- one control period --------------------------------------------------------------
-    def _may_hold(self) -> bool:
-        """A missing frame may be bridged: ACTIVE, fresh inputs, fewer holds than allowed
-        (``hold_missing_periods``; up to ``bridge_limit_periods`` while the road model says
-        it is safe, :meth:`road_allows_bridging`)."""
-        if self.state is not DaemonState.ACTIVE or self._last_frame is None:
-            return False
-        if self._held < self.settings.hold_missing_periods:
-            return True
-        return self._held < self._bridge_periods and self.road_allows_bridging()
-
-    def road_allows_bridging(self) -> bool:
-        """The road model says the prediction may bridge a longer gap: the estimator is
-        settled and runs at a road no rougher than ``bridge_road_class``."""
-        return (self.estimator.settled
-                and self.estimator.road_intensity_m2_s <= self._bridge_intensity_m2_s)
-
-    def _past_soft_timeout(self, t_s: float) -> bool:
-        """No frame for ``sensor_timeout_periods`` and no bridge running any more: SAFE as if
-        the monitor had timed out (its own timeout is the bridge's hard stop)."""
-        received = self._last_received_t_s
-        return (self._bridge_periods + 1 > self.settings.sensor_timeout_periods
-                and received is not None and t_s - received > self._soft_timeout_s
-                and self.state is not DaemonState.SAFE)
-
     def _control_period(self, t_s: float, frame: SensorFrame | None,
                         held: bool = False) -> ValveCommandFrame:
         """One period on ``frame``; ``None``: a watchdog period (SAFE), or with ``held`` a
@@ -568,19 +414,6 @@ class DaemonCore:
             sensor_counter=frame.counter if frame is not None else 0,
         )
 
-    def _switch_if_requested(self) -> bool:
-        """At a period boundary: make the controller an accepted request selected the one
-        that runs; True when it changed. Its start follows in the same period (an engagement
-        or, while ACTIVE, a bumpless start)."""
-        selection = self._pending_selection
-        self._pending_selection = None
-        if selection is None or selection is self.selection:
-            return False
-        self.selection = selection
-        self.controller = self.controllers[selection]
-        self.counters.controller_switches += 1
-        return True
-
     def _start_controller(self, measurement: Measurement | None) -> None:
         """(Re)start the controller that runs: its time from zero, the funnel supervision
         cleared; from the measurement and the gate's last voltage when bumpless."""
@@ -591,137 +424,6 @@ class DaemonCore:
                                   self.settings.safety.rate_limit_v_s)
         self._engaged_steps = 0
         self._touches = self._touch_run = 0
-
-    def _held_measurement(self) -> tuple[Measurement, bool]:
-        """The estimator bridges the gap (a NaN sample holds its state and accumulates the
-        time, so the next frame predicts over the whole gap); heights are extrapolated."""
-        assert self._last_frame is not None
-        self._held += 1
-        self.counters.held_periods += 1
-        if self._held > self.settings.hold_missing_periods:
-            self.counters.bridged_periods += 1
-        estimate = self.estimator.update(math.nan, math.nan, self.period_s)
-        gap_s = self._held * self.period_s
-        extrapolated = dataclasses.replace(
-            estimate,
-            body_height_m=estimate.body_height_m + gap_s * estimate.body_velocity_m_s,
-            wheel_height_m=estimate.wheel_height_m + gap_s * estimate.wheel_velocity_m_s,
-        )
-        measurement = measurement_from_estimate(extrapolated, self.static_pressure.deviation_pa)
-        return measurement, estimate.settled
-
-    def _at_sensor_limit(self, frame: SensorFrame | None) -> bool:
-        """A reading at the edge of its DBC range: the sensor saturates and the value is not
-        the true one (the emulator clips as a real sensor does). Flagged and counted only."""
-        if frame is None:
-            return False
-        body_low, body_high, wheel_low, wheel_high, pressure_low, pressure_high = (
-            self._sensor_limits)
-        body, wheel, pressure = frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa
-        if (body <= body_low or body >= body_high or wheel <= wheel_low or wheel >= wheel_high
-                or pressure <= pressure_low or pressure >= pressure_high):
-            self.counters.range_periods += 1
-            return True
-        return False
-
-    def guard_pressure_range(self, frame: SensorFrame | None, requested_v: float) -> float:
-        """``requested_v`` (V), or 0 V where it would vent while the bellow-pressure reading
-        sits at the bottom of its DBC range or fill while it sits at the top.
-
-        A saturated reading says only that the true pressure is at least that far out, so the
-        controllers' own pressure band (``bellow_pressure_limit_pa``, which they apply to the
-        value they are given) may never see the true value: on the paper plant, whose
-        deviation model reaches -350 kPa below the wire's -204 kPa, LQR and sky-hook vented on
-        at a reading of -204 kPa while the true pressure fell to -1.4 MPa and the corner
-        collapsed (ISO 8608 class E at 10 m/s, a 12 cm x 3 m bump at 8 m/s). 0 V closes the
-        valve, the safe state; the gate's rate limit still applies to the step."""
-        if frame is None or not requested_v:
-            return requested_v
-        low, high = self._sensor_limits[4:6]  # (body, wheel, pressure) x (low, high)
-        pressure_pa = frame.bellow_pressure_pa
-        venting_at_bottom = pressure_pa <= low and requested_v < 0.0
-        filling_at_top = pressure_pa >= high and requested_v > 0.0
-        if venting_at_bottom or filling_at_top:
-            self.counters.range_guarded_periods += 1
-            return 0.0
-        return requested_v
-
-    def _funnel_lost(self) -> bool:
-        """The measured e1 touched the controller's funnel for ``funnel_loss_periods``."""
-        touches = self.controller.funnel_touches  # 0 for a controller without a funnel
-        if self.settings.funnel_loss_periods <= 0:
-            return False
-        self._touch_run = self._touch_run + 1 if touches > self._touches else 0
-        self._touches = touches
-        if self._touch_run < self.settings.funnel_loss_periods:
-            return False
-        self._touch_run = 0
-        return True
-
-    def _fault_flags(self, machine_flags: FaultFlag, saturated: bool) -> FaultFlag:
-        flags = machine_flags
-        if saturated or abs(self.last_voltage_v) >= self.settings.safety.voltage_limit_v:
-            flags |= FaultFlag.VALVE_SATURATED
-        if self.counters.overruns:
-            flags |= FaultFlag.LOOP_OVERRUN
-        if self.degraded:
-            flags |= FaultFlag.INTERNAL
-        return flags
-
-    def _on_request(self, t_s: float, data: bytes) -> None:
-        """Length, E2E CRC and ranges (codec), then MAC and freshness (verifier), then the
-        controller it names.
-
-        The E2E counter is not checked: the freshness value is a stronger replay check, and a
-        forged frame with a correct CRC must not move any receive state. A controller code
-        the DBC does not define decodes (instead of failing the range check) so that the
-        request is authenticated before it is refused: an authentic, fresh request naming an
-        unknown or not switchable controller changes nothing and is counted in
-        ``requests_unknown_controller``. Only an accepted request changes ``enable_requested``
-        and selects the controller: one other than the running one is switched to at the
-        next period boundary (:meth:`_switch_if_requested`), bumplessly, and acknowledged in
-        the adaptation frame.
-        """
-        try:
-            request = self.codec.decode(self._request_id, data, allow_undefined_choices=True)
-        except CodecError as error:
-            kind = error.kind if error.kind in ("length", "crc") else "out_of_range"
-            self.request_receive_counts = self.request_receive_counts + ReceiveCounts(
-                **{kind: 1}
-            )
-            return
-        assert isinstance(request, SupervisorRequest)
-        if self.verifier is None:
-            self.counters.requests_unauthenticated += 1
-            return
-        verdict = self.verifier.verify(data, request)
-        if verdict is Verdict.FORGED:
-            self.counters.requests_forged += 1
-            return
-        if verdict is Verdict.STALE:
-            self.counters.requests_stale += 1
-            return
-        if self.persist_freshness is not None and not self.persist_freshness(
-                self.verifier.latest_freshness_value):
-            self.counters.requests_unpersisted += 1
-            return
-        controller = request.controller
-        runnable = isinstance(controller, ControllerSelection) and (
-            controller in self.switchable or controller is self.selection)
-        if not runnable:
-            self.counters.requests_unknown_controller += 1
-            return
-        self.counters.requests_accepted += 1
-        self.enable_requested = request.enable_requested
-        self._request_t_s = t_s
-        self._pending_selection = controller
-
-    def _request_enables(self, t_s: float) -> bool:
-        """The latest accepted request asks for ACTIVE and is at most 3 periods old."""
-        return self.enable_requested and not self._request_timed_out(t_s)
-
-    def _request_timed_out(self, t_s: float) -> bool:
-        return self._request_t_s is None or t_s - self._request_t_s > self.request_timeout_s
 
     def fail_safe(self, reason: FaultFlag = FaultFlag.INTERNAL) -> list[Frame]:
         """Go to SAFE now and return the frames that say so: a 0 V command (SAFE) and the
@@ -738,77 +440,3 @@ class DaemonCore:
             sensor_counter=self._last_frame.counter if self._last_frame is not None else 0,
         )
         return [*self._command_frames(command), *self.status_frames()]
-
-    # --- status ----------------------------------------------------------------------------
-    def status_frames(self) -> list[Frame]:
-        """Status, adaptation and receive-diagnostics frames for the current state, and once
-        a second our wire-layout fingerprint."""
-        signals = self.last_output.signals
-        parameters = self.settings.controller_parameters
-        error_m = signals.get("tracking_error_m", 0.0)
-        bound_m = signals.get("funnel_upper_m", parameters.performance.rho_inf_m)
-        zeta = signals.get("nussbaum_zeta", 0.0)
-        theta = signals.get("theta", 0.0)
-        error_low, error_high = self.codec.limits(StatusFrame, "tracking_error_m")
-        bound_low, bound_high = self.codec.limits(StatusFrame, "ppf_bound_m")
-        zeta_low, zeta_high = self.codec.limits(AdaptationFrame, "nussbaum_gain")
-        theta_low, theta_high = self.codec.limits(AdaptationFrame, "theta")
-        self._status_count += 1
-        layout: list[Frame] = []
-        if self._status_count % self._layout_every == 1 or self._layout_every == 1:
-            layout = [ControllerLayoutFrame(fingerprint=self.codec.fingerprint)]
-        diagnostics: list[Frame] = []
-        if self._status_count % self._diagnostics_every == 1 or self._diagnostics_every == 1:
-            diagnostics = [
-                (self.monitor.counts() + self.request_receive_counts).diagnostics_frame(),
-                self.authentication_diagnostics(),
-            ]
-        return [
-            StatusFrame(
-                daemon_state=self.state,
-                fault_flags=self.fault_flags,
-                tracking_error_m=_clip(error_m, error_low, error_high),
-                ppf_bound_m=_clip(bound_m, bound_low, bound_high),
-                overrun_count=saturate_count(self.counters.overruns),
-            ),
-            AdaptationFrame(
-                nussbaum_gain=_clip(zeta, zeta_low, zeta_high),
-                theta=_clip(theta, theta_low, theta_high),
-                controller=self.selection,
-                switch_count=self.counters.controller_switches % SWITCH_COUNT_MODULO,
-            ),
-            *diagnostics,
-            *layout,
-        ]
-
-    def authentication_diagnostics(self) -> AuthenticationDiagnosticsFrame:
-        """The rejected supervisor requests and sensor authentication frames so far."""
-        counters = self.counters
-        sensor_rejected = 0
-        if self.sensor_verifier is not None:
-            counts = self.sensor_verifier.counts
-            sensor_rejected = counts.forged + counts.stale + counts.unpersisted
-        return AuthenticationDiagnosticsFrame.from_totals(
-            forged=counters.requests_forged, stale=counters.requests_stale,
-            unknown_controller=counters.requests_unknown_controller,
-            unauthenticated=counters.requests_unauthenticated,
-            unpersisted=counters.requests_unpersisted, sensor_rejected=sensor_rejected,
-        )
-
-
-def safe_cause(reason: FaultFlag) -> str:
-    """A few words for why the daemon went SAFE (the most specific of the fault bits)."""
-    if reason & FaultFlag.SENSOR_TIMEOUT:
-        return "sensor frames late or missing"
-    if reason & FaultFlag.SENSOR_INVALID:
-        return "sensor frames invalid"
-    if reason & FaultFlag.NON_FINITE:
-        return "controller output invalid or funnel lost"
-    return "other"
-
-
-def _clip(value: float, low: float, high: float) -> float:
-    """Clamp a telemetry value into its DBC range; non-finite becomes 0."""
-    if not math.isfinite(value):
-        return 0.0
-    return min(max(value, low), high)
