@@ -152,7 +152,6 @@ class MassIdentifier:
             settings.minimum_acceleration_m_s2**2 * window,
             settings.minimum_deflection_m**2 * window,
         ])
-        self._prior_vector = self._prior_information @ np.array([nominal_mass_kg, 0.0])
         self._buffer: list[tuple[float, float, float]] = []
         # Disabled: blocks never fill, so nothing is ever fitted.
         self._block_periods = settings.block_periods if settings.enabled else 0
@@ -162,21 +161,24 @@ class MassIdentifier:
 
     def reset(self) -> None:
         """Forget everything: the nominal mass again, the filters restart on the next sample."""
+        self.mass_kg = self.nominal_mass_kg
+        self.stiffness_n_m = 0.0
+        #: m_nom / mass_kg - 1: what a nominal-mass model's body acceleration is short by.
+        self.correction = 0.0
+        self.restart()
+
+    def restart(self) -> None:
+        """Start the fit afresh from the next sample, with the present estimate as its prior:
+        the signals jump at an estimator restart (a gap, an engagement) and the band-pass must
+        settle again, but the load has not changed. Before anything was fitted this is
+        :meth:`reset`'s state exactly, so a restart before the first fit changes nothing."""
         self._buffer.clear()
         self._settling_samples = round(self.settings.settling_time_s / self._dt_s)
         self._filter_state: np.ndarray | None = None
         self._tail: np.ndarray | None = None
         self._information = np.zeros((2, 2))
         self._vector = np.zeros(2)
-        self.mass_kg = self.nominal_mass_kg
-        self.stiffness_n_m = 0.0
-        #: m_nom / mass_kg - 1: what a nominal-mass model's body acceleration is short by.
-        self.correction = 0.0
-
-    def pause(self) -> None:
-        """Keep the estimate and what was learnt, but fit nothing for ``settling_time_s``: the
-        signals jump (an estimator restart, a gap) and the band-pass needs to settle."""
-        self._settling_samples = round(self.settings.settling_time_s / self._dt_s)
+        self._prior_vector = self._prior_information @ np.array([self.mass_kg, 0.0])
 
     def update(self, body_height_m: float, wheel_height_m: float, pressure_pa: float) -> None:
         """Take one sample (m, m, Pa deviation from static); every ``block_periods`` samples
@@ -212,6 +214,8 @@ class MassIdentifier:
         if self._settling_samples > 0:  # the block's first samples are still settling
             settling = min(self._settling_samples, len(force))
             self._settling_samples -= len(block)
+            if settling == len(force):
+                return  # nothing to fit: the estimate stays exactly what it was
             weights = weights.copy()
             weights[:settling] = 0.0
         regressors = np.stack([acceleration, middle])

@@ -523,8 +523,9 @@ class ModelBasedEstimator:
         self._pressure_pa = pressure_pa
         self._stiffness_n_m = 0.0
         self._stiffness_information = 0.0
-        if self._mass_identifier is not None:  # the mass holds; the band-pass settles again
-            self._mass_identifier.pause()
+        if self._mass_identifier is not None:  # the mass holds; the fit starts afresh
+            self._mass_identifier.restart()
+            self._mass_correction = self._mass_identifier.correction
         self._output_height_m = body
         self._steps_since_start = 0
         self._gap_s = 0.0
