@@ -97,6 +97,7 @@ from pneusus_hil.can.frames import SensorAuthenticationFrame, SensorFrame, Super
 from pneusus_hil.can.transport import TransportConfig
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.control.registry import CONTROLLER_NAMES
+from pneusus_hil.daemon.core_settings import MAXIMUM_BRIDGE_PERIODS
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.errors import ConfigError
@@ -106,9 +107,6 @@ from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.telemetry.sink import SinkSettings
 
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
-MAXIMUM_BRIDGE_PERIODS = 6
-"""``[daemon] bridge_limit_periods`` at most (the E2E counter accepts a gap of at most 7;
-the same bound as :data:`pneusus_hil.daemon.core_settings.MAXIMUM_BRIDGE_PERIODS`)."""
 TABLES: tuple[str, ...] = (
     "bus", "daemon", "safety", "security", "estimator", "validator", "static_pressure",
     "telemetry", "log", "emulator",
