@@ -180,9 +180,11 @@ under a millisecond each, where ``scipy.linalg.solve_discrete_are`` took 2-50 ms
 Lyapunov equation by Smith's doubling: 40-100 ms on this machine (the smooth-road filter alone
 took 5-10 ms), at the first sample with a new period unless :meth:`ModelBasedEstimator.
 prepare` did it before. Each update is one matrix-vector product of the augmented state, plus
-one more for the smooth-level copy on a rough level: 24 us (smooth level) and 31 us (rough)
-per update at 500 Hz here, against 28 us for the smooth-road filter before
-(``benchmarks/estimator_roads.py timing``).
+one more for the smooth-level copy on a rough level, plus the mass identification's sample
+(and its fit, about 0.2 ms, once every ``block_periods``): medians of 20 us (paper road, smooth
+level) and 27.5 us (ISO C, rough) per update at 500 Hz here, p99 64-164 us with the fits
+(``benchmarks/estimator_roads.py timing``; 24 / 31 us before the codec and estimator work of
+issue 12, item 6, and without the mass identification).
 
 Validity and restarts
 ---------------------
