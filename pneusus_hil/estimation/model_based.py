@@ -125,9 +125,14 @@ Under a fixed gain K the smooth level's prediction error e obeys e(k+1) = A (I -
 + w(k), so its covariance is linear in the process noise: a rough road of intensity q adds
 q P1 with P1 = F P1 F' + Q1 (F = A (I - K H), Q1 the discretised rough road of unit
 intensity), and the one-step prediction error of the raw wheel height, nu = z_u - z_u^-, has
-E[nu^2] = sigma^2 + q P1[z_u, z_u] (sigma^2: the sensor's variance;
-``FilterDesign.wheel_innovation_sensitivity_s``). So q_hat = (<nu^2> - sigma^2) / P1[z_u, z_u],
-with <nu^2> an exponential average over ``road_adaptation_time_s`` (started as a running mean).
+E[nu^2] = S sigma^2 + q P1[z_u, z_u] (sigma^2: the sensors' variance, quantisation and
+``height_noise_m``; ``FilterDesign.wheel_innovation_sensitivity_s``). S is what the noise
+puts into nu, the noise itself and the filter's own response to it (``_StepTables.
+noise_sensitivity``, from the impulse responses: 2.3, 1.7 and 1.4 at 200, 500 and 1000 Hz);
+with S = 1, as before, 0.1 mm of configured height noise on a car at rest kept the filter on
+the smooth level 38-55 % of the time, with S 96 %. So q_hat = (<nu^2> - S sigma^2) /
+P1[z_u, z_u], with <nu^2> an exponential average over ``road_adaptation_time_s`` (started as a
+running mean).
 Measured through the sensor path (proposed_road, 500 Hz, after 2 s) the prediction is within
 2-5 % of the measured E[nu^2] on classes A-C, and the median q_hat is 0.96x (A at 10 m/s) and
 0.95x (C at 20 m/s) of the road's q; on the paper road it is 1/1000 of class A at 20 m/s. The
@@ -274,6 +279,25 @@ class _StepTables:
                                    / settings.sprung_mass_kg) ** 2 / (1.0 - self.forgetting))
         #: The design period (s) these tables are for (the step's cache key).
         self.dt_s = dt_s
+        self.noise_sensitivity = self._noise_sensitivity(settings)
+
+    def _noise_sensitivity(self, settings: ModelBasedEstimatorSettings) -> float:
+        """E[nu^2] / sigma^2: what white noise of variance sigma^2 on both measured heights
+        adds to the smooth level's raw wheel-height prediction error nu, the noise itself
+        (1) plus what the filter's own response to it puts into the prediction (the sum of
+        the squared impulse responses from each height's noise to nu, over 1 s: the slowest
+        error pole, about 16 rad/s, has decayed by e^-16 there)."""
+        order = settings.filter_order
+        size = self.step_matrix.shape[0]
+        total = 0.0
+        for channel in (0, 1):
+            probe = _Filter(np.zeros(size + 3), [[0.0] * order, [0.0] * order])
+            for step in range(max(1, round(1.0 / self.dt_s))):
+                impulse = 1.0 if step == 0 else 0.0
+                heights = (impulse, 0.0) if channel == 0 else (0.0, impulse)
+                _, error = probe.step(self, self.gains[0], heights, 0.0, 0.0, False)
+                total += 0.0 if error is None else error * error
+        return total
 
 
 class _Filter:
@@ -424,7 +448,8 @@ class ModelBasedEstimator:
         tables = self._current_tables
         if tables is None or not self._adaptive:
             return 0.0
-        excess = self._innovation_power_m2 - self.settings.measurement_variance_m2
+        excess = self._innovation_power_m2 - (
+            self.settings.measurement_variance_m2 * tables.noise_sensitivity)
         return max(0.0, excess / tables.sensitivity_s)
 
     def design(self, dt_s: float, level: int = 0) -> FilterDesign:
@@ -625,7 +650,7 @@ class ModelBasedEstimator:
         """The level for the intensity that the innovation power ``power_m2`` indicates:
         unchanged while it stays within half a level step plus the hysteresis of the current
         level's intensity (in log2)."""
-        excess = power_m2 - self.settings.measurement_variance_m2
+        excess = power_m2 - self.settings.measurement_variance_m2 * tables.noise_sensitivity
         intensities = self._intensities
         lowest = intensities[1]
         if excess <= 0.0:

@@ -427,3 +427,33 @@ def test_settings_reject_an_unknown_road_class() -> None:
         ModelBasedEstimatorSettings(road_class="rough")
     assert dataclasses.replace(ModelBasedEstimatorSettings(), road_class="E").start_level == 1
     assert MODEL_STATES == 11
+
+
+def test_configured_height_noise_is_not_taken_for_road() -> None:
+    """White noise on both heights of a car at rest, ``height_noise_m`` configured: the
+    covariance matching subtracts what the noise adds to the smooth filter's prediction error,
+    its own response to the noise included (``noise_sensitivity``, 1.7 at 500 Hz). Subtracting
+    the noise's variance alone (as before) sent the filter to rough levels, where the raw wheel
+    height passes the noise to the controller. Measured smooth share, seeds 5 and 6: 0.1 mm
+    96 % (38-55 % before), 0.3 mm 42-48 % (0 %: the 0.2 s average's own fluctuation is then
+    as large as a class A road's share of the error)."""
+    import random
+
+    from pneusus_hil.estimation.model_based import ModelBasedEstimator
+
+    def smooth_share(noise_m: float, sensitivity: float | None) -> float:
+        estimator = ModelBasedEstimator(ModelBasedEstimatorSettings(height_noise_m=noise_m))
+        estimator.prepare(2e-3)
+        if sensitivity is not None:
+            estimator._tables(2e-3).noise_sensitivity = sensitivity
+        noise = random.Random(5)
+        levels = []
+        for _ in range(2500):
+            estimator.update(noise.gauss(0.0, noise_m), noise.gauss(0.0, noise_m), 2e-3, 0.0)
+            levels.append(estimator.road_level)
+        return sum(level == 0 for level in levels[500:]) / len(levels[500:])
+
+    assert smooth_share(1e-4, None) > 0.9
+    assert smooth_share(1e-4, 1.0) < 0.6  # the noise's variance alone
+    assert smooth_share(3e-4, None) > 0.3
+    assert smooth_share(3e-4, 1.0) < 0.05
