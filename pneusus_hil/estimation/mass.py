@@ -1,28 +1,29 @@
 """The sprung mass from the measured heights and bellow pressure: a band-passed force balance.
 
 The estimator's model has the nominal sprung mass, and its body-velocity error grows with the
-load's mismatch (through the sensor path on ISO 8608 class B/C at 20 m/s, 500 Hz: 6-8 % at
-500 and 600 kg against a 550 kg model, 14-21 % at 450 and 700 kg, 29-38 % at 400 kg). The
-body's force balance on the design model (states are deviations from the static equilibrium)
+load's mismatch (through the sensor path, proposed_road, ISO 8608 class B/C at 20 m/s, 500 Hz:
+7-9 % at 500 and 600 kg against a 550 kg model, 15-21 % at 450 and 700 kg, 29-38 % at 400 kg;
+with the mass identified 4-7 %, 9-13 % and 16-24 %). The body's force balance on the design
+model (states are deviations from the static equilibrium)
 
     m z_s'' = A P - k_s (z_s - z_u) - c (z_s' - z_u') - k_a (z_s - z_u)
 
 is linear in the unknown mass m and pneumatic stiffness k_a. Every measured quantity passes
 through the same band-pass H (``scipy.signal.butter``, ``band_low_hz`` .. ``band_high_hz``,
-applied with
-``scipy.signal.sosfilt`` in blocks of ``block_periods`` samples): below the band it removes the
-static offsets and drift the deviation model does not hold, above it the wheel hop and the
-height quantisation that the second difference would amplify. H commutes with the linear
+applied with ``scipy.signal.sosfilt`` in blocks of ``block_periods`` samples): below the band
+it removes the static offsets and drift the deviation model does not hold, above it the wheel
+hop and the height quantisation that the second difference would amplify. H commutes with the linear
 operators, so
 
     H[A P - k_s d - c d'] = m (H[z_s])'' + k_a H[d],         d = z_s - z_u,
 
 with (H[z_s])'' and H[d]' the central differences of the filtered signals. A recursive least
-squares with forgetting time ``forgetting_time_s`` fits (m, k_a), regularised towards the
-nominal mass and k_a = 0 with the information of ``minimum_acceleration_m_s2`` and
-``minimum_deflection_m`` RMS over the forgetting time, so without excitation the estimate
-stays at the nominal mass; it is bounded to ``minimum_mass_ratio`` .. ``maximum_mass_ratio``
-times the nominal one.
+squares with forgetting time ``forgetting_time_s`` fits (m, k_a), regularised towards the prior
+(the nominal mass, after a restart the present estimate) and k_a = 0 with the information of
+``minimum_acceleration_m_s2`` and ``minimum_deflection_m`` RMS over the forgetting time, so
+without excitation the estimate stays where it is; it is bounded to ``minimum_mass_ratio`` ..
+``maximum_mass_ratio`` times the nominal one. The first ``settling_time_s`` after every
+(re)start are filtered but not fitted.
 
 Pure: no clock, no I/O; the sample period is fixed at construction.
 """
