@@ -86,9 +86,9 @@ class FaultReactions:
         A saturated reading says only that the true pressure is at least that far out, so the
         controllers' own pressure band (``bellow_pressure_limit_pa``, which they apply to the
         value they are given) may never see the true value: on the paper plant, whose
-        deviation model reaches -350 kPa below the wire's -204 kPa, LQR and sky-hook vented on
-        at a reading of -204 kPa while the true pressure fell to -1.4 MPa and the corner
-        collapsed (ISO 8608 class E at 10 m/s, a 12 cm x 3 m bump at 8 m/s). 0 V closes the
+        deviation pressure goes on below the wire's -204 kPa past that band's -350 kPa, LQR and
+        sky-hook vented on at a reading of -204 kPa while the true pressure fell to -1.4 MPa
+        and the corner collapsed (ISO 8608 class E at 10 m/s, a 12 cm x 3 m bump at 8 m/s). 0 V closes the
         valve, the safe state; the gate's rate limit still applies to the step."""
         if frame is None or not requested_v:
             return requested_v

@@ -112,9 +112,9 @@ class MassIdentificationSettings:
                 base, enabled=boolean(values.pop("enabled"), f"{prefix}enabled", source))
         try:
             return replace_numbers(base, values, prefix, source, _BOUNDS)
+        except ConfigError:
+            raise
         except ValueError as error:  # a combination rejected by __post_init__
-            if isinstance(error, ConfigError):
-                raise
             raise ConfigError(prefix.rstrip("."), dict(values), str(error), source) from None
 
 
@@ -138,7 +138,7 @@ class MassIdentifier:
         self._stiffness_n_m = stiffness_n_m
         self._damping_n_s_m = damping_n_s_m
         self._area_m2 = bellow_area_m2
-        self.dt_s = self._dt_s = dt_s
+        self.dt_s = dt_s
         nyquist_hz = 0.5 / dt_s
         low_hz, high_hz = settings.band_low_hz, settings.band_high_hz
         self._sos = butter(settings.filter_order, [low_hz, min(high_hz, 0.9 * nyquist_hz)],
@@ -174,7 +174,7 @@ class MassIdentifier:
         settle again, but the load has not changed. Before anything was fitted this is
         :meth:`reset`'s state exactly, so a restart before the first fit changes nothing."""
         self._buffer.clear()
-        self._settling_samples = round(self.settings.settling_time_s / self._dt_s)
+        self._settling_samples = round(self.settings.settling_time_s / self.dt_s)
         self._filter_state: np.ndarray | None = None
         self._tail: np.ndarray | None = None
         self._information = np.zeros((2, 2))
@@ -204,7 +204,7 @@ class MassIdentifier:
         self._tail = joined[-2:].copy()
         if len(joined) < 3:
             return
-        dt = self._dt_s
+        dt = self.dt_s
         body, deflection, pressure = joined[:, 0], joined[:, 1], joined[:, 2]
         acceleration = (body[2:] - 2.0 * body[1:-1] + body[:-2]) / (dt * dt)
         deflection_rate = (deflection[2:] - deflection[:-2]) / (2.0 * dt)

@@ -576,11 +576,8 @@ class ModelBasedEstimator:
             gain = tables.acquisition[self._steps_since_start]
         else:
             gain = tables.gains[self._level]
-        correction = self._mass_correction
-        correction_m_s2 = correction * self._body_force_n(
-            self._state, bellow_n) / s.sprung_mass_kg if correction else 0.0
         state, innovation = main.step(tables, gain, heights, bellow_n, self._stiffness_n_m,
-                                      saturated, correction_m_s2)
+                                      saturated, self._mass_correction_m_s2(self._state, bellow_n))
         if state is None:
             self._start(self._kinematic_estimate(), pressure_pa)  # defensive: bounded inputs
             return
@@ -612,11 +609,9 @@ class ModelBasedEstimator:
             detector = self._detector
             assert detector is not None
             gain = (tables.saturated_gains if saturated else tables.gains)[0]
-            correction = self._mass_correction
-            correction_m_s2 = correction * self._body_force_n(
-                detector.extended, bellow_n) / self.settings.sprung_mass_kg if correction else 0.0
-            state, innovation = detector.step(tables, gain, heights, bellow_n,
-                                              self._stiffness_n_m, saturated, correction_m_s2)
+            state, innovation = detector.step(
+                tables, gain, heights, bellow_n, self._stiffness_n_m, saturated,
+                self._mass_correction_m_s2(detector.extended, bellow_n))
             if state is None:  # defensive: restart the detector from the estimate
                 self._detector, innovation = self._smooth_copy(main), None
         if innovation is None or saturated:
@@ -718,13 +713,22 @@ class ModelBasedEstimator:
 
     def _body_force_n(self, state: list[float] | np.ndarray, bellow_n: float) -> float:
         """The nominal model's force on the body (N) in ``state`` with the bellow force
-        ``bellow_n``; the identified mass's correction is this force times m_nom / m_hat - 1,
-        over m_nom."""
+        ``bellow_n`` (the force beyond a saturated sensor added): bellow minus suspension."""
         s = self.settings
-        deflection_m = state[BODY_HEIGHT] - state[WHEEL_HEIGHT]
-        return (bellow_n + state[EXCESS_FORCE]
-                - (s.suspension_stiffness_n_m + self._stiffness_n_m) * deflection_m
-                - s.suspension_damping_n_s_m * (state[BODY_VELOCITY] - state[WHEEL_VELOCITY]))
+        suspension_n = (
+            (s.suspension_stiffness_n_m + self._stiffness_n_m)
+            * (state[BODY_HEIGHT] - state[WHEEL_HEIGHT])
+            + s.suspension_damping_n_s_m * (state[BODY_VELOCITY] - state[WHEEL_VELOCITY])
+        )
+        return (bellow_n + state[EXCESS_FORCE]) - suspension_n
+
+    def _mass_correction_m_s2(self, state: list[float] | np.ndarray, bellow_n: float) -> float:
+        """The identified mass's known body acceleration over a period from ``state`` (m/s^2):
+        the model's body force times m_nom / m_hat - 1, over m_nom."""
+        correction = self._mass_correction
+        if not correction:
+            return 0.0
+        return correction * self._body_force_n(state, bellow_n) / self.settings.sprung_mass_kg
 
     @property
     def mass_kg(self) -> float:
@@ -739,13 +743,7 @@ class ModelBasedEstimator:
             return self._kinematic_estimate()
         s = self.settings
         x = self._state
-        deflection_m = x[BODY_HEIGHT] - x[WHEEL_HEIGHT]
-        deflection_rate_m_s = x[BODY_VELOCITY] - x[WHEEL_VELOCITY]
-        suspension_n = (
-            (s.suspension_stiffness_n_m + self._stiffness_n_m) * deflection_m
-            + s.suspension_damping_n_s_m * deflection_rate_m_s
-        )
-        bellow_n = s.bellow_area_m2 * self._pressure_pa + x[EXCESS_FORCE]
+        body_n = self._body_force_n(x, s.bellow_area_m2 * self._pressure_pa)
         tire_n = s.tire_stiffness_n_m * (x[WHEEL_HEIGHT] - x[ROAD_HEIGHT] - x[ROUGH_HEIGHT])
         tire_n += s.tire_damping_n_s_m * (x[WHEEL_VELOCITY] - x[ROAD_VELOCITY]
                                           - x[ROUGH_VELOCITY])
@@ -755,9 +753,9 @@ class ModelBasedEstimator:
             x[WHEEL_VELOCITY],  # wheel_velocity_m_s
             self._output_height_m,  # body_height_m
             x[WHEEL_HEIGHT],  # wheel_height_m
-            (1.0 + self._mass_correction) * (bellow_n - suspension_n) / s.sprung_mass_kg
+            (1.0 + self._mass_correction) * body_n / s.sprung_mass_kg
             + x[DISTURBANCE],  # body_acceleration
-            (suspension_n - bellow_n - tire_n) / s.unsprung_mass_kg,  # wheel_acceleration
+            (-body_n - tire_n) / s.unsprung_mass_kg,  # wheel_acceleration
             body_accepted,
             wheel_accepted,
             self.kinematic.settled,
