@@ -88,8 +88,9 @@ class FaultReactions:
         value they are given) may never see the true value: on the paper plant, whose
         deviation pressure goes on below the wire's -204 kPa past that band's -350 kPa, LQR and
         sky-hook vented on at a reading of -204 kPa while the true pressure fell to -1.4 MPa
-        and the corner collapsed (ISO 8608 class E at 10 m/s, a 12 cm x 3 m bump at 8 m/s). 0 V closes the
-        valve, the safe state; the gate's rate limit still applies to the step."""
+        and the corner collapsed (ISO 8608 class E at 10 m/s, a 12 cm x 3 m bump at 8 m/s).
+        0 V closes the valve, the safe state; the gate's rate limit still applies to the
+        step."""
         if frame is None or not requested_v:
             return requested_v
         low, high = self._sensor_limits[4:6]  # (body, wheel, pressure) x (low, high)
