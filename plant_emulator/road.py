@@ -107,6 +107,87 @@ class BumpRoad:
         return 0.5 * self.amplitude_m * omega * math.sin(omega * tau)
 
 
+@dataclass(frozen=True)
+class StepRoad:
+    """A change of road level crossed at constant speed: a kerb, a ramp or a table-top hump.
+
+    From ``start_time_s`` the road rises by ``amplitude_m`` (falls, if negative) along a
+    half-cosine ramp of ``ramp_length_m``: z_r = a/2 (1 - cos(pi tau / T)), T = ramp_length_m /
+    speed_m_s, tau = t - start_time_s. Without a plateau length the new level stays (a kerb or a
+    step onto a higher carriageway); with one the road returns to 0 along the same ramp after
+    ``plateau_length_m`` (a table-top speed hump, or a trench if negative). Height and velocity
+    are continuous and the velocity is the exact time derivative.
+
+    Attributes:
+        amplitude_m: level change a in m (negative: down).
+        ramp_length_m: length of each ramp along the road in m.
+        speed_m_s: vehicle speed V in m/s.
+        start_time_s: time t0 in s at which the tire reaches the ramp.
+        plateau_length_m: length of the raised (lowered) level in m; None: it stays.
+    """
+
+    amplitude_m: float = 0.05
+    ramp_length_m: float = 0.5
+    speed_m_s: float = 10.0
+    start_time_s: float = 1.0
+    plateau_length_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.amplitude_m):
+            raise ValueError(f"the step height must be finite, not {self.amplitude_m!r} m")
+        if not (math.isfinite(self.ramp_length_m) and self.ramp_length_m > 0.0):
+            raise ValueError(f"the ramp length must be positive, not {self.ramp_length_m!r} m")
+        if not (math.isfinite(self.speed_m_s) and self.speed_m_s > 0.0):
+            raise ValueError(f"the vehicle speed must be positive, not {self.speed_m_s!r} m/s")
+        if not (math.isfinite(self.start_time_s) and self.start_time_s >= 0.0):
+            raise ValueError(
+                f"the step start time may not be negative, not {self.start_time_s!r} s"
+            )
+        plateau = self.plateau_length_m
+        if plateau is not None and not (math.isfinite(plateau) and plateau > 0.0):
+            raise ValueError(f"the plateau length must be positive, not {plateau!r} m")
+
+    @property
+    def ramp_duration_s(self) -> float:
+        """Time in s the tire spends on one ramp, T = ramp_length_m / speed_m_s."""
+        return self.ramp_length_m / self.speed_m_s
+
+    def _phase(self, t_s: float) -> tuple[int, float]:
+        """(segment, time into it in s): 0 before, 1 rising, 2 level, 3 returning, 4 after."""
+        tau = t_s - self.start_time_s
+        ramp_s = self.ramp_length_m / self.speed_m_s
+        if tau < 0.0:
+            return 0, tau
+        if tau < ramp_s:
+            return 1, tau
+        if self.plateau_length_m is None:
+            return 2, tau - ramp_s
+        level_end_s = ramp_s + self.plateau_length_m / self.speed_m_s
+        if tau < level_end_s:
+            return 2, tau - ramp_s
+        if tau < level_end_s + ramp_s:
+            return 3, tau - level_end_s
+        return 4, tau - level_end_s - ramp_s
+
+    def height_m(self, t_s: float) -> float:
+        segment, tau = self._phase(t_s)
+        if segment == 1:
+            return 0.5 * self.amplitude_m * (1.0 - math.cos(math.pi * tau / self.ramp_duration_s))
+        if segment == 2:
+            return self.amplitude_m
+        if segment == 3:
+            return 0.5 * self.amplitude_m * (1.0 + math.cos(math.pi * tau / self.ramp_duration_s))
+        return 0.0
+
+    def velocity_m_s(self, t_s: float) -> float:
+        segment, tau = self._phase(t_s)
+        if segment not in (1, 3):
+            return 0.0
+        omega = math.pi / self.ramp_duration_s
+        rate = 0.5 * self.amplitude_m * omega * math.sin(omega * tau)
+        return rate if segment == 1 else -rate
+
+
 REFERENCE_SPATIAL_FREQUENCY_CYCLES_M = 0.1
 """n0 of ISO 8608, in cycles/m."""
 

@@ -32,7 +32,14 @@ from plant_emulator.parameters import PlantParameters
 from plant_emulator.physical import Bellow
 from plant_emulator.physical_parameters import PhysicalParameters, SensorParameters
 from plant_emulator.profiles import ConstantMass, MassProfile, SineMass, StepMass
-from plant_emulator.road import BumpRoad, FlatRoad, Iso8608Road, RoadProfile, SineRoad
+from plant_emulator.road import (
+    BumpRoad,
+    FlatRoad,
+    Iso8608Road,
+    RoadProfile,
+    SineRoad,
+    StepRoad,
+)
 from pneusus_hil.config import choice, integer, number, reject_unknown_keys, table
 from pneusus_hil.errors import ConfigError
 
@@ -172,7 +179,7 @@ def _field(values: Mapping[str, Any], key: str, default: float, low: float, high
 def _road_from_table(values: Any, source: str | None, duration_s: float) -> RoadProfile:
     values = dict(table(values, "road", source))
     kind = choice(
-        values.pop("kind", None), "road.kind", ("sine", "flat", "bump", "iso8608"), source
+        values.pop("kind", None), "road.kind", ("sine", "flat", "bump", "step", "iso8608"), source
     )
     if kind == "flat":
         reject_unknown_keys(values, (), "road.", source)
@@ -192,6 +199,23 @@ def _road_from_table(values: Any, source: str | None, duration_s: float) -> Road
             length_m=_field(values, "length_m", 2.0, 0.01, 100.0, "road.", source),
             speed_m_s=_field(values, "speed_m_s", 10.0, 0.01, 100.0, "road.", source),
             start_time_s=_field(values, "start_time_s", 1.0, 0.0, 3600.0, "road.", source),
+        )
+    if kind == "step":
+        reject_unknown_keys(
+            values,
+            ("amplitude_m", "ramp_length_m", "speed_m_s", "start_time_s", "plateau_length_m"),
+            "road.",
+            source,
+        )
+        plateau = values.get("plateau_length_m")
+        return StepRoad(
+            amplitude_m=_field(values, "amplitude_m", 0.05, -0.5, 0.5, "road.", source),
+            ramp_length_m=_field(values, "ramp_length_m", 0.5, 0.01, 100.0, "road.", source),
+            speed_m_s=_field(values, "speed_m_s", 10.0, 0.01, 100.0, "road.", source),
+            start_time_s=_field(values, "start_time_s", 1.0, 0.0, 3600.0, "road.", source),
+            plateau_length_m=None
+            if plateau is None
+            else _field(values, "plateau_length_m", 1.0, 0.01, 100000.0, "road.", source),
         )
     reject_unknown_keys(values, ("road_class", "speed_m_s", "seed"), "road.", source)
     return Iso8608Road(

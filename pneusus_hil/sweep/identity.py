@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from plant_emulator.profiles import ConstantMass, SineMass, StepMass
-from plant_emulator.road import BumpRoad, FlatRoad, Iso8608Road, SineRoad
+from plant_emulator.road import BumpRoad, FlatRoad, Iso8608Road, SineRoad, StepRoad
 from plant_emulator.scenario import INITIAL_STATE_LIMITS
 from pneusus_hil.sim.scenario import Scenario
 
@@ -52,7 +52,8 @@ RESULT_SOURCES: tuple[str, ...] = (
 NUMERIC_LIBRARIES: tuple[str, ...] = ("numpy", "scipy", "control")
 
 _ROAD_KINDS: dict[type, str] = {
-    SineRoad: "sine", FlatRoad: "flat", BumpRoad: "bump", Iso8608Road: "iso8608",
+    SineRoad: "sine", FlatRoad: "flat", BumpRoad: "bump", StepRoad: "step",
+    Iso8608Road: "iso8608",
 }
 _MASS_KINDS: dict[type, str] = {ConstantMass: "constant", SineMass: "sine", StepMass: "step"}
 

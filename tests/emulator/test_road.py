@@ -1,4 +1,4 @@
-"""Road profiles: the (1 - cos) bump and the seeded ISO 8608 random road."""
+"""Road profiles: the (1 - cos) bump, the level step and the seeded ISO 8608 random road."""
 
 from __future__ import annotations
 
@@ -14,8 +14,11 @@ from plant_emulator.road import (
     ISO_8608_CLASS_PSD_M3,
     BumpRoad,
     Iso8608Road,
+    StepRoad,
     iso8608_displacement_psd_m3,
 )
+from plant_emulator.scenario import PlantScenario, plant_fields_from_toml
+from pneusus_hil.errors import ConfigError
 
 
 def test_bump_shape_and_extent() -> None:
@@ -51,6 +54,75 @@ def test_bump_velocity_is_the_derivative_of_the_height() -> None:
 def test_bump_rejects_bad_fields(kwargs: dict, words: str) -> None:
     with pytest.raises(ValueError, match=words):
         BumpRoad(**kwargs)
+
+
+def test_a_kerb_rises_along_its_ramp_and_stays() -> None:
+    kerb = StepRoad(amplitude_m=0.05, ramp_length_m=0.3, speed_m_s=10.0, start_time_s=1.0)
+    assert kerb.ramp_duration_s == pytest.approx(0.03)
+    assert kerb.height_m(0.999) == 0.0
+    assert kerb.velocity_m_s(0.999) == 0.0
+    assert kerb.height_m(1.015) == pytest.approx(0.025)  # half way up the ramp
+    # peak slope a/2 * pi / T at the middle of the ramp
+    assert kerb.velocity_m_s(1.015) == pytest.approx(0.025 * math.pi / 0.03)
+    for t_s in (1.03, 2.0, 100.0):
+        assert kerb.height_m(t_s) == pytest.approx(0.05)
+        assert kerb.velocity_m_s(t_s) == 0.0
+
+
+def test_a_table_top_hump_returns_after_its_plateau() -> None:
+    hump = StepRoad(amplitude_m=0.07, ramp_length_m=1.0, speed_m_s=8.0, start_time_s=0.5,
+                    plateau_length_m=4.0)
+    ramp_s, level_s = 1.0 / 8.0, 4.0 / 8.0
+    assert hump.height_m(0.5 + ramp_s + 0.5 * level_s) == pytest.approx(0.07)
+    down_middle_s = 0.5 + ramp_s + level_s + 0.5 * ramp_s
+    assert hump.height_m(down_middle_s) == pytest.approx(0.035)
+    assert hump.velocity_m_s(down_middle_s) == pytest.approx(-0.035 * math.pi / ramp_s)
+    assert hump.height_m(0.5 + 2 * ramp_s + level_s + 1e-9) == 0.0
+    assert hump.height_m(10.0) == 0.0
+
+
+@pytest.mark.parametrize("plateau_m", [None, 0.7])
+def test_step_velocity_is_the_derivative_and_the_height_is_continuous(
+    plateau_m: float | None,
+) -> None:
+    road = StepRoad(amplitude_m=-0.06, ramp_length_m=0.15, speed_m_s=15.0, start_time_s=0.2,
+                    plateau_length_m=plateau_m)
+    h = 1e-7
+    times = np.linspace(0.0, 0.4, 4001)
+    heights = np.array([road.height_m(t) for t in times])
+    peak_slope_m_s = 0.5 * 0.06 * math.pi / road.ramp_duration_s
+    assert np.max(np.abs(np.diff(heights))) <= peak_slope_m_s * 1e-4 * 1.001  # no jump
+    for t_s in times[1:-1:37]:
+        numeric = (road.height_m(t_s + h) - road.height_m(t_s - h)) / (2.0 * h)
+        assert road.velocity_m_s(t_s) == pytest.approx(numeric, rel=1e-5, abs=1e-7)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"ramp_length_m": 0.0}, "ramp length"),
+        ({"speed_m_s": 0.0}, "vehicle speed"),
+        ({"start_time_s": -1.0}, "start time"),
+        ({"amplitude_m": math.inf}, "step height"),
+        ({"plateau_length_m": 0.0}, "plateau length"),
+    ],
+)
+def test_step_rejects_bad_fields(kwargs: dict, words: str) -> None:
+    with pytest.raises(ValueError, match=words):
+        StepRoad(**kwargs)
+
+
+def test_a_scenario_file_describes_a_step_road() -> None:
+    road = {"kind": "step", "amplitude_m": -0.08, "ramp_length_m": 0.2, "speed_m_s": 5.0,
+            "plateau_length_m": 3.0}
+    changes = plant_fields_from_toml({"road": road}, PlantScenario("s"), 5.0, "s.toml")
+    assert changes["road"] == StepRoad(amplitude_m=-0.08, ramp_length_m=0.2, speed_m_s=5.0,
+                                       start_time_s=1.0, plateau_length_m=3.0)
+    kerb = plant_fields_from_toml({"road": {"kind": "step"}}, PlantScenario("s"), 5.0, "s.toml")
+    assert kerb["road"].plateau_length_m is None  # without a plateau the new level stays
+    bad = {"road": {"kind": "step", "ramp_length_m": 0}}
+    with pytest.raises(ConfigError, match=r"road.ramp_length_m = 0: allowed: >= 0.01 and <= 100"):
+        plant_fields_from_toml(bad, PlantScenario("s"), 5.0, "s.toml")
 
 
 def _spatial_psd(road: Iso8608Road, length_m: float, step_m: float) -> tuple[np.ndarray, ...]:
