@@ -17,6 +17,20 @@ from pneusus_hil.control.base import Measurement
 from pneusus_hil.estimation.measurement import measurement_from_estimate
 
 
+def pressure_range_guard(
+    pressure_reading_pa: float, low_pa: float, high_pa: float, requested_v: float
+) -> float:
+    """``requested_v`` (V), or 0 V where it would vent while the bellow-pressure reading
+    (Pa) sits at or below the bottom of its range ``low_pa`` or fill while it sits at or above
+    the top ``high_pa``: the one rule of :meth:`FaultReactions.guard_pressure_range`, also used by
+    the offline sensor path (:func:`pneusus_hil.sim.hil_reference.run_hil_reference`)."""
+    if (pressure_reading_pa <= low_pa and requested_v < 0.0) or (
+        pressure_reading_pa >= high_pa and requested_v > 0.0
+    ):
+        return 0.0
+    return requested_v
+
+
 class FaultReactions:
     """The fault-reaction part of :class:`~pneusus_hil.daemon.core.DaemonCore`, a mixin: the
     state it uses (the settings, the estimators, the counters, the held-period count, the
@@ -94,13 +108,10 @@ class FaultReactions:
         if frame is None or not requested_v:
             return requested_v
         low, high = self._sensor_limits[4:6]  # (body, wheel, pressure) x (low, high)
-        pressure_pa = frame.bellow_pressure_pa
-        venting_at_bottom = pressure_pa <= low and requested_v < 0.0
-        filling_at_top = pressure_pa >= high and requested_v > 0.0
-        if venting_at_bottom or filling_at_top:
+        guarded_v = pressure_range_guard(frame.bellow_pressure_pa, low, high, requested_v)
+        if guarded_v != requested_v:
             self.counters.range_guarded_periods += 1
-            return 0.0
-        return requested_v
+        return guarded_v
 
     def _funnel_lost(self) -> bool:
         """The measured e1 touched the controller's funnel for ``funnel_loss_periods``."""

@@ -2,10 +2,10 @@
 
 Same scenario and controller, the daemon's measurement path (wire quantisation of the sensor
 frame, the daemon's model-based estimator built by
-:func:`pneusus_hil.estimation.estimator_for`, unknown mass) and its command path (safety gate,
-wire quantisation of the valve command). The run's series also hold what the controller was
-told of the velocities (:data:`ESTIMATED_COLUMNS`), so that
-:func:`velocity_estimation_errors` can say how good the estimate was.
+:func:`pneusus_hil.estimation.estimator_for`, unknown mass) and its command path (the
+pressure-range guard, the safety gate, wire quantisation of the valve command). The run's
+series also hold what the controller was told of the velocities (:data:`ESTIMATED_COLUMNS`),
+so that :func:`velocity_estimation_errors` can say how good the estimate was.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pneusus_hil.can.codec import Codec
 from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
 from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.registry import make_controller
+from pneusus_hil.daemon.fault_reactions import pressure_range_guard
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.estimation.model_based import estimator_for
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
@@ -70,17 +71,27 @@ def run_hil_reference(
     (:data:`ESTIMATED_COLUMNS`).
     """
     period_s = 1.0 / rate_hz
+    pressure_low_pa, pressure_high_pa = codec.limits(SensorFrame, "bellow_pressure_pa")
+    last_pressure_reading_pa = [0.0]
+
+    def pressure_reading(value_pa: float) -> float:
+        last_pressure_reading_pa[0] = reading = _sensor(codec, "bellow_pressure_pa", value_pa)
+        return reading
+
     path = SensorMeasurement(
         period_s,
         lambda value: _sensor(codec, "body_height_m", value),
-        lambda value: _sensor(codec, "bellow_pressure_pa", value),
+        pressure_reading,
         estimator=estimator_for(scenario.controller, validator, estimator),
         static_pressure=static_pressure or daemon_static_pressure(scenario),
     )
     gate = SafetyGate(safety)
 
     def actuator(voltage_v: float) -> float:
-        gated = gate.step(voltage_v, period_s, True).voltage_v
+        guarded_v = pressure_range_guard(
+            last_pressure_reading_pa[0], pressure_low_pa, pressure_high_pa, voltage_v
+        )
+        gated = gate.step(guarded_v, period_s, True).voltage_v
         return codec.quantize(ValveCommandFrame, "valve_voltage_v", gated)
 
     controller = make_controller(controller_name, scenario.controller, rate_hz)

@@ -31,12 +31,13 @@ import pytest
 from plant_emulator.model import QuarterCar, State
 from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.can.codec import Codec
+from pneusus_hil.can.frames import SensorFrame
 from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for, run_comparison
 from pneusus_hil.sim.hil_reference import run_hil_reference
-from pneusus_hil.sim.scenario import paper_scenario
+from pneusus_hil.sim.scenario import paper_scenario, scenario_from_mapping
 
 pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
 
@@ -153,3 +154,31 @@ def test_the_comparison_is_about_a_real_improvement() -> None:
     kinematic = compute_kpis(run.series, kpi_settings_for(scenario), run.divergence_time_s)
     full = _full_state("proposed", rate_hz)
     assert kinematic[TOTAL_VARIATION_KEY] > 50.0 * full[TOTAL_VARIATION_KEY]
+
+
+def test_the_offline_sensor_path_guards_a_saturated_pressure_reading_as_the_daemon_does() -> None:
+    """A 10 cm ramp over 20 m at 20 m/s on the paper plant: sky-hook's volume feed-forward vents
+    while the deviation pressure passes the wire's -204 kPa, where the reading saturates. The
+    daemon core stops venting there (``guard_pressure_range``); the offline sensor path
+    (``suite --sensor-path``) did not, and its corner collapsed at 1.79 s while the daemon's
+    ran on. Both now apply the same rule."""
+    scenario = scenario_from_mapping(
+        {
+            "road": {"kind": "step", "amplitude_m": 0.10, "ramp_length_m": 20.0,
+                     "speed_m_s": 20.0, "start_time_s": 1.0},
+            "mass": {"kind": "constant", "value_kg": 550.0},
+            "initial_state": {"body_height_m": 0.0, "body_velocity_m_s": 0.0,
+                              "wheel_height_m": 0.0, "wheel_velocity_m_s": 0.0,
+                              "bellow_pressure_pa": 0.0},
+            "duration_s": 2.5,
+        },
+        None,
+        "ramp",
+    )
+    codec = Codec.from_dbc()
+    low_pa, _ = codec.limits(SensorFrame, "bellow_pressure_pa")
+    result = run_hil_reference(scenario, "skyhook", 500.0, codec)
+    assert result.divergence_time_s is None
+    pressure_pa = result.series["bellow_pressure_pa"]
+    assert np.min(pressure_pa) < low_pa  # the true pressure did leave the reading's range
+    assert np.all(np.isfinite(result.series["valve_voltage_v"]))
