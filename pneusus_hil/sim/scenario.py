@@ -7,7 +7,7 @@ built-in scenario to start from), ``duration_s``, the plant-side tables of
 "physical"`` chooses the plant) and ``[controller]``. Every built-in scenario runs on the paper
 plant; :func:`with_plant_model` puts any scenario on the other plant (``pneusus-emulator
 --plant``), and :func:`daemon_static_pressure` is the ``[static_pressure]`` a daemon on the
-scenario's corner is configured with.
+scenario's corner is configured with (:func:`daemon_height_noise_m` its sensors' noise).
 """
 
 from __future__ import annotations
@@ -168,6 +168,15 @@ def daemon_static_pressure(scenario: Scenario) -> StaticPressureSettings:
         bump_stop_cubic_stiffness_n_m3=plant.bump_stop_cubic_stiffness_n_m3,
         gravity_m_s2=plant.gravity_m_s2,
     )
+
+
+def daemon_height_noise_m(scenario: Scenario) -> float:
+    """The height-sensor noise (standard deviation, m) a daemon on the scenario's corner is
+    configured with (``[estimator] height_noise_m`` and ``[validator] height_noise_m``): the
+    corner's sensor data (``plant.sensors.height_noise_std_m``, 0.1 mm by default on the
+    physical corner), 0 where the readings are exact (the paper plant; the wire's quantisation
+    is modelled by the estimator's own ``height_resolution_m``)."""
+    return 0.0 if scenario.sensors is None else scenario.sensors.height_noise_std_m
 
 
 def daemon_static_pressure_table(scenario: Scenario) -> str:

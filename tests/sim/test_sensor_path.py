@@ -34,10 +34,17 @@ from pneusus_hil.can.codec import Codec
 from pneusus_hil.can.frames import SensorFrame
 from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.registry import make_controller
+from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
+from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for, run_comparison
 from pneusus_hil.sim.hil_reference import run_hil_reference
-from pneusus_hil.sim.scenario import paper_scenario, scenario_from_mapping
+from pneusus_hil.sim.scenario import (
+    daemon_height_noise_m,
+    paper_scenario,
+    scenario_from_mapping,
+    with_plant_model,
+)
 
 pytestmark = pytest.mark.slow  # closed-loop runs of seconds or processes
 
@@ -182,3 +189,35 @@ def test_the_offline_sensor_path_guards_a_saturated_pressure_reading_as_the_daem
     pressure_pa = result.series["bellow_pressure_pa"]
     assert np.min(pressure_pa) < low_pa  # the true pressure did leave the reading's range
     assert np.all(np.isfinite(result.series["valve_voltage_v"]))
+
+
+def test_the_offline_sensor_path_is_told_the_physical_corners_sensor_noise() -> None:
+    """The physical corner's heights carry 0.1 mm of noise (its sensor data); a daemon on it is
+    configured with that (``height_noise_m``), and so is the offline sensor path. Told nothing,
+    the estimator takes the noise for motion and the valve works several times harder: here
+    (proposed_road, 5 cm kerb at 10 m/s at 0.5 s) total variation per second of the 4 s
+    1211/2380/1950/2320 V untold against 657/1613/723/150 V told; on a 6 s run 13,538 against
+    3,876 V (noise free 307 V), Wk within 1 %."""
+    scenario = with_plant_model(
+        scenario_from_mapping(
+            {"road": {"kind": "step", "amplitude_m": 0.05, "ramp_length_m": 0.3,
+                      "speed_m_s": 10.0, "start_time_s": 0.5},
+             "mass": {"kind": "constant", "value_kg": 550.0},
+             "duration_s": 4.0},
+            None,
+            "kerb",
+        ),
+        "physical",
+    )
+    assert daemon_height_noise_m(scenario) == pytest.approx(1e-4)
+    assert daemon_height_noise_m(paper_scenario()) == 0.0
+    codec = Codec.from_dbc()
+    told = run_hil_reference(scenario, "proposed_road", 500.0, codec)
+    untold = run_hil_reference(
+        scenario, "proposed_road", 500.0, codec,
+        estimator=ModelBasedEstimatorSettings.from_nominal(scenario.controller.nominal),
+        validator=VelocityEstimatorSettings(),
+    )
+    work = {name: float(np.sum(np.abs(np.diff(run.series["valve_voltage_v"]))))
+            for name, run in (("told", told), ("untold", untold))}
+    assert work["told"] < 0.5 * work["untold"], work
