@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from plant_emulator.model import QuarterCar
+from plant_emulator.physical_corner import PhysicalCorner
+from plant_emulator.plants import make_plant
 from pneusus_hil.cli import main
 from pneusus_hil.control.registry import CONTROLLER_NAMES
 from pneusus_hil.errors import ConfigError
@@ -470,10 +473,18 @@ def test_no_controller_diverges_on_the_quick_suite(rate_hz: float) -> None:
         assert math.isfinite(result.kpis["rms_valve_voltage_v"]), name
 
 
-def test_the_shipped_robustness_suite_loads_with_its_potholes() -> None:
-    path = Path(__file__).resolve().parents[2] / "scenarios" / "suite-robustness.toml"
+@pytest.mark.parametrize(
+    ("file_name", "plant"),
+    [("suite-robustness.toml", QuarterCar), ("suite-robustness-physical.toml", PhysicalCorner)],
+)
+def test_the_shipped_robustness_suites_load_with_their_potholes_and_steps(
+    file_name: str, plant: type
+) -> None:
+    path = Path(__file__).resolve().parents[2] / "scenarios" / file_name
     suite = load_suite(path)
     names = [case.name for case in suite.cases]
-    assert len(names) == 22 and "pothole-10cm-1m-25ms" in names and "iso-E-10ms" in names
+    assert len(names) == 27 and "pothole-10cm-1m-25ms" in names and "iso-E-10ms" in names
+    assert "kerb-down-8cm-5ms" in names and "table-hump-7cm-4m-8ms" in names
     for case in suite.cases:
-        case.scenario()  # every case builds
+        scenario = case.scenario()  # every case builds, on its plant
+        assert isinstance(make_plant(scenario), plant), case.name
