@@ -84,7 +84,7 @@ from pneusus_hil.daemon.fault_reactions import FaultReactions
 from pneusus_hil.daemon.safety_gate import SafetyGate
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine
 from pneusus_hil.daemon.supervisor_requests import SupervisorRequests
-from pneusus_hil.estimation.measurement import measurement_from_estimate
+from pneusus_hil.estimation.measurement import controller_mass_kg, measurement_from_estimate
 from pneusus_hil.estimation.model_based import estimator_for
 from pneusus_hil.estimation.model_design import iso8608_road_intensity_m2_s
 from pneusus_hil.estimation.static_pressure import StaticPressureEstimator
@@ -349,7 +349,8 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
                 static_pressure_pa=self.static_pressure.static_pressure_pa,
             )
             estimate_ok = estimate.settled and estimate.body_sample_accepted
-            measurement = measurement_from_estimate(estimate, pressure_pa)
+            measurement = measurement_from_estimate(
+                estimate, pressure_pa, controller_mass_kg(self.estimator))
         elif held:
             measurement, estimate_ok = self._held_measurement()
             self._estimate_suspect = True
@@ -374,7 +375,8 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
             bumpless = self.settings.bumpless_engagement
             if frame is not None and (self._estimate_suspect or not bumpless):
                 measurement = measurement_from_estimate(
-                    self.estimator.restart(), self.static_pressure.deviation_pa
+                    self.estimator.restart(), self.static_pressure.deviation_pa,
+                    controller_mass_kg(self.estimator),
                 )
             self._start_controller(measurement)
             self._estimate_suspect = False

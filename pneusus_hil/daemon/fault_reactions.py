@@ -14,7 +14,7 @@ import math
 
 from pneusus_hil.can.frames import DaemonState, SensorFrame
 from pneusus_hil.control.base import Measurement
-from pneusus_hil.estimation.measurement import measurement_from_estimate
+from pneusus_hil.estimation.measurement import controller_mass_kg, measurement_from_estimate
 
 
 def pressure_range_guard(
@@ -76,7 +76,8 @@ class FaultReactions:
             body_height_m=estimate.body_height_m + gap_s * estimate.body_velocity_m_s,
             wheel_height_m=estimate.wheel_height_m + gap_s * estimate.wheel_velocity_m_s,
         )
-        measurement = measurement_from_estimate(extrapolated, self.static_pressure.deviation_pa)
+        measurement = measurement_from_estimate(
+            extrapolated, self.static_pressure.deviation_pa, controller_mass_kg(self.estimator))
         return measurement, estimate.settled
 
     def _at_sensor_limit(self, frame: SensorFrame | None) -> bool:

@@ -4,11 +4,24 @@ offline sensor path build the controller's :class:`~pneusus_hil.control.base.Mea
 from __future__ import annotations
 
 from pneusus_hil.control.base import Measurement
-from pneusus_hil.estimation.velocity import VelocityEstimate
+from pneusus_hil.estimation.model_based import ModelBasedEstimator
+from pneusus_hil.estimation.velocity import VelocityEstimate, VelocityEstimator
 
 
-def measurement_from_estimate(estimate: VelocityEstimate, bellow_pressure_pa: float) -> Measurement:
-    """The controller's measurement: filtered heights and estimated velocities, mass unknown.
+def controller_mass_kg(estimator: ModelBasedEstimator | VelocityEstimator) -> float | None:
+    """The sprung mass in kg the controllers are told: the model-based estimator's identified
+    mass as its model carries it (:attr:`ModelBasedEstimator.carried_mass_kg`), None (the
+    controllers' nominal mass) without the mass identification or with the kinematic filter."""
+    if isinstance(estimator, ModelBasedEstimator):
+        return estimator.carried_mass_kg
+    return None
+
+
+def measurement_from_estimate(
+    estimate: VelocityEstimate, bellow_pressure_pa: float, sprung_mass_kg: float | None = None
+) -> Measurement:
+    """The controller's measurement: filtered heights and estimated velocities, the sprung
+    mass as identified (``sprung_mass_kg``, kg; None: unknown, the controllers' nominal one).
 
     The estimator's filtered heights are used rather than the raw quantised ones: the
     command-filtered controllers differentiate their virtual controls twice, and a raw
@@ -22,5 +35,5 @@ def measurement_from_estimate(estimate: VelocityEstimate, bellow_pressure_pa: fl
         wheel_height_m=estimate.wheel_height_m,
         wheel_velocity_m_s=estimate.wheel_velocity_m_s,
         bellow_pressure_pa=bellow_pressure_pa,
-        sprung_mass_kg=None,
+        sprung_mass_kg=sprung_mass_kg,
     )

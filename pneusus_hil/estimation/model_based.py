@@ -736,6 +736,16 @@ class ModelBasedEstimator:
         identifier = self._mass_identifier
         return self.settings.sprung_mass_kg if identifier is None else identifier.mass_kg
 
+    @property
+    def carried_mass_kg(self) -> float | None:
+        """The sprung mass in kg the model carries now, m_nom / (1 + its low-passed correction):
+        what the controllers are told (None without the mass identification: they keep their
+        nominal mass). It follows the identified mass smoothly (``correction_time_s``) and is
+        the nominal one until the first fit."""
+        if self._mass_identifier is None:
+            return None
+        return self.settings.sprung_mass_kg / (1.0 + self._mass_correction)
+
     def _estimate(self) -> VelocityEstimate:
         """The estimate of the latest sample: the model's, or the kinematic one before the
         model has started."""

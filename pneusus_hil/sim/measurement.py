@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 from plant_emulator.model import QuarterCar, State
 from pneusus_hil.control.base import Measurement
-from pneusus_hil.estimation.measurement import measurement_from_estimate
+from pneusus_hil.estimation.measurement import controller_mass_kg, measurement_from_estimate
 from pneusus_hil.estimation.model_based import ModelBasedEstimator
 from pneusus_hil.estimation.static_pressure import StaticPressureEstimator, StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimator, VelocityEstimatorSettings
@@ -68,7 +68,7 @@ class SensorMeasurement:
         self.static_pressure.reset()
 
     def measure(self, t_s: float, state: State, plant: QuarterCar) -> Measurement:
-        """Quantised heights and pressure, estimated velocities, unknown mass."""
+        """Quantised heights and pressure, estimated velocities, the identified mass."""
         body_read_m, wheel_read_m, gauge_read_pa = plant.sensor_reading(t_s, state)
         body_m = self.quantize_height(body_read_m)
         wheel_m = self.quantize_height(wheel_read_m)
@@ -81,7 +81,7 @@ class SensorMeasurement:
             )
         else:
             estimate = self.estimator.update(body_m, wheel_m, self.period_s)
-        return measurement_from_estimate(estimate, pressure_pa)
+        return measurement_from_estimate(estimate, pressure_pa, controller_mass_kg(self.estimator))
 
 
 class NominalMassFullState:

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import pytest
 
+from pneusus_hil.can.codec import Codec
 from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation.mass import MassIdentificationSettings, MassIdentifier
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.sim.closed_loop import run_closed_loop
+from pneusus_hil.sim.hil_reference import run_hil_reference
 from pneusus_hil.suite.definition import RoadCase, iso8608_case
 
 RATE_HZ = 500.0
@@ -77,3 +80,33 @@ def test_the_estimator_table_takes_a_mass_sub_table_and_names_bad_fields() -> No
                          ({"mass": 3}, "estimator.mass")):
         with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
             ModelBasedEstimatorSettings.from_table(table, ControllerParameters().nominal)
+
+
+def test_the_controllers_are_told_the_mass_the_estimators_model_carries() -> None:
+    """Through the daemon's measurement path (``run_hil_reference``, the functions the daemon
+    core calls) the controllers' ``sprung_mass_kg`` is the identified mass as the estimator's
+    model carries it: None (the nominal mass) until the model has started, the nominal mass
+    until the first fit, then smoothly towards the true 400 kg (measured under LQR: 533, 450,
+    424, 416 kg at 2, 4, 6, 8 s, at most 0.13 kg a period); switched off, None (the
+    controllers' nominal mass), as before."""
+    case = _case(iso8608_case("B", 20.0, 4, duration_s=8.0), 400.0)
+    scenario = case.scenario()
+    codec = Codec.from_dbc()
+
+    def told(estimator: ModelBasedEstimatorSettings | None) -> list[float | None]:
+        masses: list[float | None] = []
+        run_hil_reference(scenario, "lqr", RATE_HZ, codec, estimator=estimator,
+                          observer=lambda t_s, state, m: masses.append(m.sprung_mass_kg))
+        return masses
+
+    masses = told(None)
+    identified = [mass for mass in masses if mass is not None]
+    assert len(identified) > 0.95 * len(masses)  # None only before the model has started
+    assert identified[0] == pytest.approx(NOMINAL.sprung_mass_kg)
+    assert identified[-1] == pytest.approx(400.0, rel=0.1)
+    assert all(200.0 <= mass <= 1100.0 for mass in identified)
+    steps = [abs(b - a) for a, b in itertools.pairwise(identified)]
+    assert max(steps) < 1.0  # kg a period: a smooth change, no jump at each fit
+    switched_off = ModelBasedEstimatorSettings.from_nominal(
+        NOMINAL, mass=MassIdentificationSettings(enabled=False))
+    assert set(told(switched_off)) == {None}

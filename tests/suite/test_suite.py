@@ -196,7 +196,7 @@ def test_a_suite_file_defines_roads_controllers_and_rates(tmp_path: Path) -> Non
     ("content", "expected"),
     [
         ("[[case]]\nname = 'x'\nroad = { kind = 'moon' }\n",
-         "case 'x': road.kind = 'moon': allowed: sine, flat, bump, iso8608"),
+         "case 'x': road.kind = 'moon': allowed: sine, flat, bump, step, iso8608"),
         ("[[case]]\nroad = { kind = 'flat' }\n", "case[0].name = None: must be a string"),
         ("[[bump_grid]]\nheights_m = [0.9]\nlengths_m = [2.0]\nspeeds_m_s = [5.0]\n",
          "bump_grid[0].heights_m = 0.9: allowed: >= -0.5 and <= 0.5"),
