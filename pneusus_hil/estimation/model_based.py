@@ -175,7 +175,20 @@ F_x, d and road offset could not be told apart) and the raw body height is used 
 (design variance ``saturated_body_height_variance_m2`` plus the sensor's: through the body's
 lags F_x came out with the wrong sign); k_a is not identified and the level is not adapted
 meanwhile (the force is not known). Back in range, F_x is 0 again. 5 cm x 2 m bump at 5 m/s:
-body error 29 % -> 3 %, Wk ratio 2.17 -> 0.98.
+body error 29 % -> 3 %, Wk ratio 2.17 -> 0.98. The mode holds ``saturated_hold_s`` (0.05 s)
+after the last saturated sample: where the valve works against the limit (CFC holding the body
+at x_d = 0 on a 5 cm kerb, proposed_road on a 7 cm table-top hump) the reading touches it
+every few periods, and switching between the two gain sets at every touch was unstable (a
+switched system of two stable filters): the velocity estimates ran away to 1e11..1e30 m/s while
+the plant did not (``tests/sim/test_sensor_path.py``). With the hold: 17 % and 5 % body error;
+the built-in suite's sensor path unchanged within 1 % but the 8 cm bumps (their body error at
+most 16 % instead of 31 %).
+
+The identified k_a enters the prediction as k_a times the *measured* deflection of the last
+sample (the estimate's where a height was rejected), an input rather than a feedback of the
+filter's own state, so the error dynamics stay those the gain was designed for whatever k_a the
+identification reaches (it reaches its bound of 16,000 N/m at the start of a kerb, where d
+carries the transient; measured neutral on the built-in suite, within 0.3 %).
 
 Cost
 ----
@@ -273,6 +286,8 @@ class _StepTables:
         self.onset_weight = 1.0 - math.exp(-dt_s / settings.road_onset_time_s)
         self.adaptation_delay_steps = round(settings.road_adaptation_delay_s / dt_s)
         self.blend = 1.0 - math.exp(-settings.height_blend_bandwidth_rad_s * dt_s)
+        #: Periods the saturated mode holds after the last saturated sample.
+        self.saturated_hold_steps = round(settings.saturated_hold_s / dt_s)
         #: The stiffness identification's forgetting factor per period and its floor.
         self.forgetting = math.exp(-dt_s / settings.stiffness_forgetting_time_s)
         self.information_floor = ((settings.stiffness_minimum_deflection_m
@@ -315,16 +330,19 @@ class _Filter:
 
     def step(self, tables: _StepTables, gain: np.ndarray,
              heights: tuple[float | None, float | None], bellow_n: float,
-             stiffness_n_m: float, saturated: bool,
+             stiffness_force_n: float, saturated: bool,
              body_acceleration_m_s2: float = 0.0) -> tuple[list[float] | None, float | None]:
         """Predict one period, correct and keep the result; returns the corrected state as
         floats (None, and nothing kept, if it is not finite) and the raw wheel height's
         prediction error (None without a wheel sample). Without ``saturated`` the force
         beyond the pressure sensor's range is 0. ``body_acceleration_m_s2`` is a known
-        acceleration of the body over the period (the identified mass's correction)."""
+        acceleration of the body over the period (the identified mass's correction);
+        ``stiffness_force_n`` the identified k_a's force over it (N), k_a times the measured
+        deflection: an input, not a feedback of this filter's own state, so that the filter's
+        error dynamics stay those its gain was designed for whatever k_a is."""
         extended = self.extended
         extended[-3] = bellow_n
-        extended[-2] = stiffness_n_m * (extended[BODY_HEIGHT] - extended[WHEEL_HEIGHT])
+        extended[-2] = stiffness_force_n
         extended[-1] = body_acceleration_m_s2
         # ndarray.dot, not @: the same product, a third of the call overhead on 17 x 19.
         predicted = tables.step_matrix.dot(extended)
@@ -550,6 +568,8 @@ class ModelBasedEstimator:
         self._pressure_pa = pressure_pa
         self._stiffness_n_m = 0.0
         self._stiffness_information = 0.0
+        self._deflection_m = body - wheel
+        self._saturated_hold_steps = 0
         if self._mass_identifier is not None:  # the mass holds; the fit starts afresh
             self._mass_identifier.restart()
             self._mass_correction = self._mass_identifier.correction
@@ -569,6 +589,11 @@ class ModelBasedEstimator:
         gauge_pa = pressure_pa + self._static_pressure_pa
         saturated = not (s.pressure_sensor_minimum_pa < gauge_pa
                          < s.pressure_sensor_maximum_pa)
+        if saturated:  # the mode holds a while after the last saturated sample
+            self._saturated_hold_steps = tables.saturated_hold_steps
+        elif self._saturated_hold_steps > 0:
+            self._saturated_hold_steps -= 1
+            saturated = True
         acquiring = self._steps_since_start < len(tables.acquisition)
         if saturated:
             gain = tables.saturated_gains[self._level]
@@ -576,15 +601,21 @@ class ModelBasedEstimator:
             gain = tables.acquisition[self._steps_since_start]
         else:
             gain = tables.gains[self._level]
-        state, innovation = main.step(tables, gain, heights, bellow_n, self._stiffness_n_m,
+        stiffness_force_n = self._stiffness_n_m * self._deflection_m
+        state, innovation = main.step(tables, gain, heights, bellow_n, stiffness_force_n,
                                       saturated, self._mass_correction_m_s2(self._state, bellow_n))
         if state is None:
             self._start(self._kinematic_estimate(), pressure_pa)  # defensive: bounded inputs
             return
         previous_velocity = self._state[BODY_VELOCITY]
         self._state = state
+        body, wheel = heights
+        self._deflection_m = (  # measured where both heights are, else the estimate's
+            (state[BODY_HEIGHT] if body is None else body)
+            - (state[WHEEL_HEIGHT] if wheel is None else wheel))
         adapting = self._adaptive and self._steps_since_start >= tables.adaptation_delay_steps
-        if adapting and self._adapt(tables, innovation, heights, bellow_n, saturated):
+        if adapting and self._adapt(tables, innovation, heights, bellow_n, stiffness_force_n,
+                                    saturated):
             self._state = main.extended[:-3].tolist()  # the rough road was folded
         self._pressure_pa = pressure_pa
         self._steps_since_start += 1
@@ -597,7 +628,7 @@ class ModelBasedEstimator:
 
     def _adapt(self, tables: _StepTables, innovation: float | None,
                heights: tuple[float | None, float | None], bellow_n: float,
-               saturated: bool) -> bool:
+               stiffness_force_n: float, saturated: bool) -> bool:
         """Follow the road: covariance matching on the smooth-road filter's raw wheel-height
         prediction error, then the level nearest the estimated intensity (module doc). While
         the pressure sensor is saturated the bellow force is not known, so the prediction
@@ -610,7 +641,7 @@ class ModelBasedEstimator:
             assert detector is not None
             gain = (tables.saturated_gains if saturated else tables.gains)[0]
             state, innovation = detector.step(
-                tables, gain, heights, bellow_n, self._stiffness_n_m, saturated,
+                tables, gain, heights, bellow_n, stiffness_force_n, saturated,
                 self._mass_correction_m_s2(detector.extended, bellow_n))
             if state is None:  # defensive: restart the detector from the estimate
                 self._detector, innovation = self._smooth_copy(main), None

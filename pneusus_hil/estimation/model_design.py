@@ -104,6 +104,7 @@ _TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "pressure_sensor_maximum_pa": (0.0, 1e8),
     "saturated_force_rate_psd_n2_s": (1e-6, 1e12),
     "saturated_body_height_variance_m2": (1e-20, 1.0),
+    "saturated_hold_s": (0.0, 10.0),
     "road_onset_time_s": (1e-4, 100.0),
     "road_onset_ratio": (1.0, 1e6),
     "road_adaptation_delay_s": (0.0, 100.0),
@@ -164,6 +165,8 @@ class ModelBasedEstimatorSettings:
         pressure_sensor_maximum_pa: highest pressure the sensor reports.
         saturated_force_rate_psd_n2_s: PSD of the white rate of the bellow force beyond a
             saturated pressure sample.
+        saturated_hold_s: time in s the filter stays in its saturated mode after the last
+            saturated sample (module doc: a reading that touches the limit every few periods).
         mass: the identification of the sprung mass (:mod:`pneusus_hil.estimation.mass`;
             ``[estimator.mass]``); the model's ``sprung_mass_kg`` is its prior.
     """
@@ -207,6 +210,7 @@ class ModelBasedEstimatorSettings:
     pressure_sensor_maximum_pa: float = 1368000.0
     saturated_force_rate_psd_n2_s: float = 2e7
     saturated_body_height_variance_m2: float = 1e-10
+    saturated_hold_s: float = 0.05
     road_onset_time_s: float = 0.005
     road_onset_ratio: float = 16.0
     road_adaptation_delay_s: float = 0.25
@@ -231,7 +235,7 @@ class ModelBasedEstimatorSettings:
             "acquisition_time_s", "initial_disturbance_std_m_s2",
             "initial_road_velocity_std_m_s", "initial_road_acceleration_std_m_s2",
             "height_blend_bandwidth_rad_s", "road_levels_below_class_a",
-            "road_levels_above_class_e", "road_level_hysteresis",
+            "road_levels_above_class_e", "road_level_hysteresis", "saturated_hold_s",
         )
         for name in non_negative:
             if not getattr(self, name) >= 0.0:

@@ -38,7 +38,7 @@ from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for, run_comparison
-from pneusus_hil.sim.hil_reference import run_hil_reference
+from pneusus_hil.sim.hil_reference import run_hil_reference, velocity_estimation_errors
 from pneusus_hil.sim.scenario import (
     daemon_height_noise_m,
     paper_scenario,
@@ -221,3 +221,39 @@ def test_the_offline_sensor_path_is_told_the_physical_corners_sensor_noise() -> 
     work = {name: float(np.sum(np.abs(np.diff(run.series["valve_voltage_v"]))))
             for name, run in (("told", told), ("untold", untold))}
     assert work["told"] < 0.5 * work["untold"], work
+
+
+@pytest.mark.parametrize(("controller", "road", "duration_s"), [
+    ("cfc", {"kind": "step", "amplitude_m": 0.05, "ramp_length_m": 0.3, "speed_m_s": 10.0,
+             "start_time_s": 0.5}, 3.0),
+    ("proposed_road", {"kind": "step", "amplitude_m": 0.07, "ramp_length_m": 1.0,
+                       "speed_m_s": 8.0, "start_time_s": 1.0, "plateau_length_m": 4.0}, 6.0),
+])
+def test_a_pressure_reading_at_its_limit_every_few_periods_does_not_make_the_estimate_run_away(
+    controller: str, road: dict, duration_s: float,
+) -> None:
+    """A 5 cm kerb under CFC (it holds the body at x_d = 0, so the bellow sits near the wire's
+    -204 kPa) and a 7 cm table-top hump under proposed_road, 500 Hz: the valve works against
+    the limit and the pressure reading touches it every few periods. The estimator switched its
+    gains between the in-range and the saturated mode at every touch, and that switching was
+    unstable: the velocity estimates ran away (measured with ``saturated_hold_s = 0``: 2e11 m/s
+    on the kerb, 7e30 m/s on the hump; the plant did not, and a lock-step daemon went SAFE on
+    a funnel loss). The saturated mode now holds ``saturated_hold_s`` (0.05 s) after the last
+    saturated sample: body-velocity errors 17 % (kerb, CFC) and 5 % (hump)."""
+    scenario = scenario_from_mapping(
+        {"road": road, "mass": {"kind": "constant", "value_kg": 550.0},
+         "initial_state": {"body_height_m": 0.0, "body_velocity_m_s": 0.0,
+                           "wheel_height_m": 0.0, "wheel_velocity_m_s": 0.0,
+                           "bellow_pressure_pa": 0.0},
+         "duration_s": duration_s},
+        None,
+        "limit",
+    )
+    codec = Codec.from_dbc()
+    low_pa, _ = codec.limits(SensorFrame, "bellow_pressure_pa")
+    result = run_hil_reference(scenario, controller, 500.0, codec)
+    assert np.min(result.series["bellow_pressure_pa"]) <= low_pa + 24.0  # it reached the limit
+    estimate = result.series["estimated_body_velocity_m_s"]
+    assert np.max(np.abs(estimate)) < 2.0
+    errors = velocity_estimation_errors(result.series)
+    assert errors["body_velocity_estimation_error"] < 0.3
