@@ -215,7 +215,11 @@ restarts an axis, this filter restarts from the kinematic estimate (heights, vel
 disturbance, road offset and k_a at their initial values). :meth:`ModelBasedEstimator.restart`
 does the same on request: the daemon calls it when the controller engages, because a plant
 emulator that is frozen during its pre-roll (or any plant not moving as the model says) leaves
-a disturbance estimate that is wrong for the run.
+a disturbance estimate that is wrong for the run. And it restarts by itself, counted in
+``implausible_restarts``, when its estimate leaves what a corner can do (the body height
+``implausible_height_residual_m`` from the accepted measurement or the body velocity beyond
+``implausible_velocity_m_s``): a safety net under the filter, which should never need it (the
+saturated mode's switching once did; ``tests/sim/test_sensor_path.py``).
 
 The class is pure: no clock, no I/O; the gains are designed once per distinct sample period
 (cached per microsecond, at most ``DESIGN_CACHE_SIZE`` entries).
@@ -401,6 +405,8 @@ class ModelBasedEstimator:
         self._detector: _Filter | None = None
         self._started = False
         self._kinematic_starts = 0
+        self.implausible_restarts = 0
+        """Times the model restarted because its estimate left what a corner can do."""
         self._mass_identifier: MassIdentifier | None = None
         self._mass_enabled = self.settings.mass.enabled
         self._mass_correction = 0.0
@@ -604,7 +610,8 @@ class ModelBasedEstimator:
         stiffness_force_n = self._stiffness_n_m * self._deflection_m
         state, innovation = main.step(tables, gain, heights, bellow_n, stiffness_force_n,
                                       saturated, self._mass_correction_m_s2(self._state, bellow_n))
-        if state is None:
+        if state is None or self._implausible(state, heights[0]):
+            self.implausible_restarts += state is not None
             self._start(self._kinematic_estimate(), pressure_pa)  # defensive: bounded inputs
             return
         previous_velocity = self._state[BODY_VELOCITY]
@@ -625,6 +632,19 @@ class ModelBasedEstimator:
             self._identify_mass(heights, pressure_pa, saturated, dt_s)
         self._output_height_m += 0.5 * dt_s * (previous_velocity + self._state[BODY_VELOCITY])
         self._output_height_m += tables.blend * (self._state[BODY_HEIGHT] - self._output_height_m)
+
+    def _implausible(self, state: list[float], body_height_m: float | None) -> bool:
+        """The estimate has left what a corner can do: the body height further than
+        ``implausible_height_residual_m`` from the accepted measurement, or the body velocity
+        beyond ``implausible_velocity_m_s`` (the worst seen through the sensor path at 500 Hz:
+        2.2 mm and 0.53 m/s on the robustness suite, 12 mm and 1.3 m/s on its physical
+        variant's 12 cm bumps, where the body hits the bump stops). The wheel is not judged:
+        on a deep pothole at speed its true velocity reaches metres a second."""
+        s = self.settings
+        return abs(state[BODY_VELOCITY]) > s.implausible_velocity_m_s or (
+            body_height_m is not None
+            and abs(state[BODY_HEIGHT] - body_height_m) > s.implausible_height_residual_m
+        )
 
     def _adapt(self, tables: _StepTables, innovation: float | None,
                heights: tuple[float | None, float | None], bellow_n: float,

@@ -105,6 +105,8 @@ _TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "saturated_force_rate_psd_n2_s": (1e-6, 1e12),
     "saturated_body_height_variance_m2": (1e-20, 1.0),
     "saturated_hold_s": (0.0, 10.0),
+    "implausible_height_residual_m": (1e-4, 10.0),
+    "implausible_velocity_m_s": (0.01, 1e3),
     "road_onset_time_s": (1e-4, 100.0),
     "road_onset_ratio": (1.0, 1e6),
     "road_adaptation_delay_s": (0.0, 100.0),
@@ -167,6 +169,10 @@ class ModelBasedEstimatorSettings:
             saturated pressure sample.
         saturated_hold_s: time in s the filter stays in its saturated mode after the last
             saturated sample (module doc: a reading that touches the limit every few periods).
+        implausible_height_residual_m: a body height estimate further than this (m) from the
+            accepted measured one, or
+        implausible_velocity_m_s: a body velocity estimate beyond this (m/s), is not an
+            estimate any more: the model restarts from the kinematic one (counted).
         mass: the identification of the sprung mass (:mod:`pneusus_hil.estimation.mass`;
             ``[estimator.mass]``); the model's ``sprung_mass_kg`` is its prior.
     """
@@ -211,6 +217,8 @@ class ModelBasedEstimatorSettings:
     saturated_force_rate_psd_n2_s: float = 2e7
     saturated_body_height_variance_m2: float = 1e-10
     saturated_hold_s: float = 0.05
+    implausible_height_residual_m: float = 0.05
+    implausible_velocity_m_s: float = 5.0
     road_onset_time_s: float = 0.005
     road_onset_ratio: float = 16.0
     road_adaptation_delay_s: float = 0.25
@@ -225,7 +233,8 @@ class ModelBasedEstimatorSettings:
             "stiffness_forgetting_time_s", "stiffness_minimum_deflection_m",
             "maximum_abs_pressure_pa", "speed_m_s", "road_lowest_spatial_frequency_cycles_m",
             "rough_wheel_height_variance_m2", "road_adaptation_time_s",
-            "saturated_force_rate_psd_n2_s",
+            "saturated_force_rate_psd_n2_s", "implausible_height_residual_m",
+            "implausible_velocity_m_s",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:

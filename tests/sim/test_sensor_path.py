@@ -34,6 +34,7 @@ from pneusus_hil.can.codec import Codec
 from pneusus_hil.can.frames import SensorFrame
 from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.registry import make_controller
+from pneusus_hil.estimation.model_based import ModelBasedEstimator
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.closed_loop import run_closed_loop
@@ -257,3 +258,39 @@ def test_a_pressure_reading_at_its_limit_every_few_periods_does_not_make_the_est
     assert np.max(np.abs(estimate)) < 2.0
     errors = velocity_estimation_errors(result.series)
     assert errors["body_velocity_estimation_error"] < 0.3
+
+
+def test_an_estimate_that_runs_away_anyway_is_restarted_and_counted() -> None:
+    """The safety net under the fix above: with the hold switched off
+    (``saturated_hold_s = 0``, the unstable switching) the CFC kerb's estimate left what a
+    corner can do; the model now restarts from the kinematic estimate when its body height is
+    5 cm from the measurement or its body velocity beyond 5 m/s, so the estimate stays bounded
+    and the restarts are counted (without the restart: 2e11 m/s). The worst seen in normal
+    runs: 12 mm and 1.3 m/s (the physical corner's 12 cm bumps, into its bump stops)."""
+    scenario = scenario_from_mapping(
+        {"road": {"kind": "step", "amplitude_m": 0.05, "ramp_length_m": 0.3,
+                  "speed_m_s": 10.0, "start_time_s": 0.5},
+         "mass": {"kind": "constant", "value_kg": 550.0},
+         "initial_state": {"body_height_m": 0.0, "body_velocity_m_s": 0.0,
+                           "wheel_height_m": 0.0, "wheel_velocity_m_s": 0.0,
+                           "bellow_pressure_pa": 0.0},
+         "duration_s": 3.0},
+        None,
+        "kerb",
+    )
+    settings = ModelBasedEstimatorSettings.from_nominal(scenario.controller.nominal,
+                                                        saturated_hold_s=0.0)
+    estimators: list[ModelBasedEstimator] = []
+    original = ModelBasedEstimator.__init__
+
+    def keep(self: ModelBasedEstimator, *args: object, **kwargs: object) -> None:
+        original(self, *args, **kwargs)
+        estimators.append(self)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(ModelBasedEstimator, "__init__", keep)
+        result = run_hil_reference(scenario, "cfc", 500.0, Codec.from_dbc(), estimator=settings)
+    assert np.max(np.abs(result.series["estimated_body_velocity_m_s"])) < 5.0
+    assert estimators[-1].implausible_restarts >= 1
+    default = ModelBasedEstimatorSettings()
+    assert (default.implausible_height_residual_m, default.implausible_velocity_m_s) == (0.05, 5.0)
