@@ -233,6 +233,7 @@ _REFERENCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "high_cutoff_hz": (0.0, 50.0),
     "demand_time_constant_s": (1e-3, 100.0),
     "demand_full_fraction": (1e-3, 1.0),
+    "prefilter_cutoff_hz": (0.0, 50.0),
 }
 _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "k1": (1e-6, 1e4),

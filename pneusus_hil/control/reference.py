@@ -11,9 +11,23 @@ space and isolates it from the rest::
 a second-order low-pass of the measured wheel height z_u = x3 (plus the constant offset
 ``desired_height_m``). Its state (x_d, x_d') is discretised exactly for a zero-order-hold input
 (a closed form equal to ``scipy.signal.cont2discrete``, computed once at construction); x_d''
-and x_d''' come from the filter's own state and its input (x_d''' uses the measured wheel
-velocity x4), so nothing is differentiated numerically. ``sine`` (desired_height_m +
-amplitude sin(2 pi f t), exact derivatives) is a test reference.
+and x_d''' come from the filter's own state and its input, so nothing is differentiated
+numerically. But x_d'' then holds the raw wheel height and x_d''' the measured wheel velocity
+x4, each times w^2: the wheel-hop band (10-15 Hz) and the sensor noise pass into the
+controllers' feed-forward (x_d'' into every backstepping law's x2c rate, from which the
+command filter of ``proposed``/``cfc`` takes a rate again; x_d''' into the exact derivatives
+of ``backstepping`` and ``ppf``; sky-hook and LQR use x_d and x_d' only).
+
+With ``prefilter_cutoff_hz`` > 0 a first-order low-pass y' = w_p (z_u - y), w_p = 2 pi
+prefilter_cutoff_hz, comes first and the second-order filter follows y instead of z_u: a
+third-order filter with state (y, x_d, x_d'), discretised exactly for a held input as well
+(``scipy.linalg.expm`` at construction, about 1 ms for the 25 tables of a schedule). Then
+x_d'' = w^2 (y - x_d) - 2 damping w x_d' is a function of the filter state, and x_d''' =
+w^2 (w_p (z_u - y) - x_d') - 2 damping w x_d'' takes the wheel height alone; the wheel
+velocity is not used. Below the pre-filter's cut-off the reference is the second-order one;
+above it x_d'' falls by one more order (at 12 Hz, 12 / prefilter_cutoff_hz times less wheel
+hop). ``sine`` (desired_height_m + amplitude sin(2 pi f t), exact derivatives) is a test
+reference.
 
 Optionally (``high_cutoff_hz`` above ``cutoff_hz``) the road-following cut-off is scheduled on
 the valve's demand: the fraction of periods with the command at its bound, low-passed with
@@ -65,6 +79,10 @@ class ReferenceSettings:
         demand_time_constant_s: time constant in s of the valve-demand estimate.
         demand_full_fraction: saturated fraction (-) at which the cut-off reaches
             ``high_cutoff_hz``.
+        prefilter_cutoff_hz: cut-off in Hz of a first-order low-pass of the wheel height
+            ahead of the road-following filter (then third order: x_d'' a function of the
+            filter state, x_d''' of the wheel height alone); 0: none, the second-order filter
+            whose x_d''' takes the wheel velocity.
     """
 
     kind: str = "zero"
@@ -75,6 +93,7 @@ class ReferenceSettings:
     high_cutoff_hz: float = 0.0
     demand_time_constant_s: float = 3.0
     demand_full_fraction: float = 0.5
+    prefilter_cutoff_hz: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in REFERENCE_KINDS:
@@ -100,6 +119,10 @@ class ReferenceSettings:
         if not 0.0 < self.demand_full_fraction <= 1.0:
             raise ValueError(
                 f"the full-demand fraction must lie in (0, 1], not {self.demand_full_fraction!r}"
+            )
+        if not (math.isfinite(self.prefilter_cutoff_hz) and self.prefilter_cutoff_hz >= 0.0):
+            raise ValueError(
+                f"the pre-filter cut-off may not be negative, not {self.prefilter_cutoff_hz!r} Hz"
             )
 
 
@@ -224,8 +247,40 @@ def zoh_second_order(
     return ((a11, a12), (a21, a22)), (b1, b2)
 
 
+Transition3 = tuple[
+    tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]
+]
+
+
+def zoh_third_order(
+    cutoff_hz: float, damping: float, prefilter_cutoff_hz: float, period_s: float
+) -> tuple[Transition3, tuple[float, float, float]]:
+    """Exact ZOH discretisation of the pre-filtered low-pass with state (y, x, x').
+
+    y' = w_p (u - y) and x'' = w^2 (y - x) - 2 damping w x', with w = 2 pi cutoff_hz and
+    w_p = 2 pi prefilter_cutoff_hz (rad/s) and the input u (m) held over ``period_s`` (s).
+    The matrices are the blocks of the exponential of the augmented matrix [[A, B], [0, 0]] h,
+    which is what ``scipy.signal.cont2discrete(..., method="zoh")`` computes (the tests check
+    it), in about 40 us rather than its 15 ms. Returns the transition matrix and the input
+    vector as plain floats."""
+    import numpy as np
+    from scipy.linalg import expm
+
+    omega = 2.0 * math.pi * cutoff_hz
+    pole = 2.0 * math.pi * prefilter_cutoff_hz
+    augmented = np.zeros((4, 4))
+    augmented[0, 0], augmented[0, 3] = -pole, pole
+    augmented[1, 2] = 1.0
+    augmented[2, :3] = (omega * omega, -omega * omega, -2.0 * damping * omega)
+    exponential = expm(augmented * period_s)
+    rows = [tuple(float(value) for value in exponential[row, :3]) for row in range(3)]
+    input_vector = tuple(float(exponential[row, 3]) for row in range(3))
+    return (rows[0], rows[1], rows[2]), input_vector  # type: ignore[return-value]
+
+
 class RoadFollowingReference:
-    """Second-order low-pass of the measured wheel height, exact ZOH discretisation.
+    """Low-pass of the measured wheel height, exact ZOH discretisation: second order, or third
+    with a first-order pre-filter (module docstring).
 
     Args:
         cutoff_hz: natural frequency w / (2 pi) in Hz (the low end when scheduled).
@@ -235,9 +290,11 @@ class RoadFollowingReference:
         high_cutoff_hz: if above ``cutoff_hz``, the cut-off follows the valve demand up to it.
         demand_time_constant_s: time constant of the demand estimate, s.
         demand_full_fraction: saturated fraction at which the cut-off is ``high_cutoff_hz``.
+        prefilter_cutoff_hz: cut-off in Hz of the first-order pre-filter (fixed, not
+            scheduled); 0: none (second order, x_d''' takes the wheel velocity).
 
-    The filter starts at the first measured wheel height with zero velocity, so engaging on a
-    displaced wheel gives no step in x_d.
+    The filter starts at the first measured wheel height with zero velocity (and the
+    pre-filter on that height too), so engaging on a displaced wheel gives no step in x_d.
     """
 
     SCHEDULE_POINTS = 25
@@ -251,25 +308,43 @@ class RoadFollowingReference:
         high_cutoff_hz: float = 0.0,
         demand_time_constant_s: float = 3.0,
         demand_full_fraction: float = 0.5,
+        prefilter_cutoff_hz: float = 0.0,
     ) -> None:
         if not (cutoff_hz > 0.0 and damping > 0.0 and period_s > 0.0):
             raise ValueError("the cut-off, the damping and the period must be positive")
         if not (demand_time_constant_s > 0.0 and 0.0 < demand_full_fraction <= 1.0):
             raise ValueError("the demand time constant and full fraction must be positive")
+        if not (math.isfinite(prefilter_cutoff_hz) and prefilter_cutoff_hz >= 0.0):
+            raise ValueError("the pre-filter cut-off may not be negative")
         self.damping = damping
         self.offset_m = offset_m
+        self.prefilter_cutoff_hz = prefilter_cutoff_hz
         count = self.SCHEDULE_POINTS if high_cutoff_hz > cutoff_hz else 1
         self.cutoffs_hz = tuple(
             cutoff_hz + (high_cutoff_hz - cutoff_hz) * index / max(count - 1, 1)
             for index in range(count)
         )
-        self._tables = tuple(zoh_second_order(f, damping, period_s) for f in self.cutoffs_hz)
+        self._third_order = prefilter_cutoff_hz > 0.0
+        self._tables: tuple[tuple[Transition, tuple[float, float]], ...] = ()
+        self._tables_3: tuple[tuple[Transition3, tuple[float, float, float]], ...] = ()
+        if self._third_order:
+            self._tables_3 = tuple(
+                zoh_third_order(f, damping, prefilter_cutoff_hz, period_s) for f in self.cutoffs_hz
+            )
+        else:
+            self._tables = tuple(zoh_second_order(f, damping, period_s) for f in self.cutoffs_hz)
+        self._prefilter_omega_rad_s = 2.0 * math.pi * prefilter_cutoff_hz
         # Per cut-off, the gains of x_d'' and x_d''': w^2 and 2 damping w (w as omega_rad_s).
         omegas = tuple(2.0 * math.pi * f for f in self.cutoffs_hz)
         self._derivative_gains = tuple((w * w, 2.0 * damping * w) for w in omegas)
         self._demand_smoothing = 1.0 - math.exp(-period_s / demand_time_constant_s)
         self.demand_full_fraction = demand_full_fraction
         self.reset()
+
+    @property
+    def order(self) -> int:
+        """The filter's order: 2, or 3 with the pre-filter."""
+        return 3 if self._third_order else 2
 
     @property
     def cutoff_hz(self) -> float:
@@ -288,8 +363,9 @@ class RoadFollowingReference:
         self._index = 0
 
     def warm_reset(self) -> None:
-        """The next step starts on the measured wheel height with zero rate; the valve-demand
-        estimate and the cut-off it schedules are kept."""
+        """The next step starts on the measured wheel height with zero rate (the pre-filter on
+        that height too); the valve-demand estimate and the cut-off it schedules are kept."""
+        self._prefiltered_m = 0.0
         self._height_m = 0.0
         self._velocity_m_s = 0.0
         self._initialised = False
@@ -300,7 +376,11 @@ class RoadFollowingReference:
         self.demand += self._demand_smoothing * (float(saturated) - self.demand)
 
     def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
-        """Advance the filter over the last period (ZOH of the previous input) and sample it."""
+        """Advance the filter over the last period (ZOH of the previous input) and sample it.
+
+        The wheel velocity (m/s) is used by the second-order filter's x_d''' only."""
+        if self._third_order:
+            return self._step_third_order(wheel_height_m)
         if not self._initialised:
             self._height_m = wheel_height_m
             self._velocity_m_s = 0.0
@@ -311,15 +391,47 @@ class RoadFollowingReference:
             self._height_m = a11 * height + a12 * velocity + b1 * held
             self._velocity_m_s = a21 * height + a22 * velocity + b2 * held
         self._held_input_m = wheel_height_m
-        if len(self._tables) > 1:
-            level = min(1.0, self.demand / self.demand_full_fraction)
-            self._index = round(level * (len(self._tables) - 1))
+        self._schedule()
         omega_squared, two_damping_omega = self._derivative_gains[self._index]
         velocity = self._velocity_m_s
         acceleration = omega_squared * (wheel_height_m - self._height_m) - (
             two_damping_omega * velocity
         )
         jerk = omega_squared * (wheel_velocity_m_s - velocity) - two_damping_omega * acceleration
+        return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+
+    def _schedule(self) -> None:
+        """Pick the cut-off for the sample and the next period from the valve demand."""
+        if len(self.cutoffs_hz) > 1:
+            level = min(1.0, self.demand / self.demand_full_fraction)
+            self._index = round(level * (len(self.cutoffs_hz) - 1))
+
+    def _step_third_order(self, wheel_height_m: float) -> ReferenceSample:
+        """The step with the pre-filter: x_d'' from the state, x_d''' from the wheel height
+        (the pre-filter's rate w_p (z_u - y) with the new input, held over the next period)."""
+        if not self._initialised:
+            self._prefiltered_m = wheel_height_m
+            self._height_m = wheel_height_m
+            self._velocity_m_s = 0.0
+            self._initialised = True
+        else:
+            ((a11, a12, a13), (a21, a22, a23), (a31, a32, a33)), (b1, b2, b3) = self._tables_3[
+                self._index
+            ]
+            prefiltered, height, velocity = self._prefiltered_m, self._height_m, self._velocity_m_s
+            held = self._held_input_m
+            self._prefiltered_m = a11 * prefiltered + a12 * height + a13 * velocity + b1 * held
+            self._height_m = a21 * prefiltered + a22 * height + a23 * velocity + b2 * held
+            self._velocity_m_s = a31 * prefiltered + a32 * height + a33 * velocity + b3 * held
+        self._held_input_m = wheel_height_m
+        self._schedule()
+        omega_squared, two_damping_omega = self._derivative_gains[self._index]
+        prefiltered, velocity = self._prefiltered_m, self._velocity_m_s
+        acceleration = omega_squared * (prefiltered - self._height_m) - (
+            two_damping_omega * velocity
+        )
+        prefiltered_rate = self._prefilter_omega_rad_s * (wheel_height_m - prefiltered)
+        jerk = omega_squared * (prefiltered_rate - velocity) - two_damping_omega * acceleration
         return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
 
 
@@ -336,6 +448,7 @@ def make_reference(
             settings.high_cutoff_hz,
             settings.demand_time_constant_s,
             settings.demand_full_fraction,
+            settings.prefilter_cutoff_hz,
         )
     if settings.kind == "sine":
         return SineReference(
