@@ -84,7 +84,7 @@ class NominalModel:
 def _road_reference() -> ReferenceSettings:
     return ReferenceSettings(
         kind="road_following", cutoff_hz=0.5, damping=1.0, high_cutoff_hz=1.2,
-        demand_time_constant_s=3.0, demand_full_fraction=0.5,
+        demand_time_constant_s=3.0, demand_full_fraction=0.5, prefilter_cutoff_hz=4.0,
     )
 
 
@@ -96,7 +96,8 @@ class ProposedRoadSettings:
     Attributes:
         k1, k2, k3: its backstepping gains in 1/s (the paper's are 35, 25, 10).
         rho_inf_m: its funnel's steady-state half-width in m (the paper's is 2.9 mm).
-        reference: its x_d(t): road-following, cut-off scheduled on the valve demand.
+        reference: its x_d(t): road-following, cut-off scheduled on the valve demand, behind
+            a 4 Hz first-order pre-filter of the wheel height (third order).
     """
 
     k1: float = 3.0

@@ -31,6 +31,24 @@ the numbers are those of the tuning; the README's suite table is the current mea
    20 m/s) the low cut-off makes it fight a little (sharp +2.2 %, with a fixed 1 Hz -3.7 %);
    ``[controller.proposed_road.reference] high_cutoff_hz = 0`` and ``cutoff_hz = 1.0`` select
    that trade instead.
+6. **A pre-filtered reference**: a first-order 4 Hz low-pass of the wheel height ahead of the
+   road-following filter (``prefilter_cutoff_hz``, a third-order reference). The second-order
+   filter's x_d'' = w^2 (z_u - x_d) - 2 d w x_d' holds the raw wheel height, so the velocity
+   command's rate, and the rate the x5 command filter takes of it, carry the wheel hop and the
+   sensor noise; with the pre-filter x_d'' is a filter state. 4 Hz is the logarithmic middle
+   between the top of the cut-off schedule (1.2 Hz) and the wheel hop (12 Hz), chosen before
+   the measurement, not fitted to it (2 Hz: valve work -17 % but C -14.8 %; 8 Hz: the best
+   comfort, mean -37.3 %, but valve work only -6 %). Built-in suite, 500 Hz, full state, against the
+   second-order reference: mean Wk change vs passive -35.8 % -> -36.5 % (A -35.1 -> -37.4,
+   B -29.5 -> -30.1, C -18.7 -> -18.3, D -9.6 -> -9.2, bumps -47.3 -> -48.1), the worst case
+   +3.3 % -> +4.2 % (the 2 cm x 2 m bump at 20 m/s), max|RSD| >= 1 where passive's is below
+   on 4 -> 3 roads, no divergence; the valve's total variation -13 % (C -13 %, D -33 %, but
+   A, B and the bumps +9..+14 %: the reference no longer asks the body to follow part of the
+   wheel hop, so the valve isolates more of it). Through the daemon's sensor path -8 %; with
+   0.1-0.3 mm height noise (4 noise seeds) on class C -13 %, on B -2 %, on the 5 cm x 5 m
+   bump +4..+14 %. Most of the valve's noise work comes through the estimated states, not the
+   reference: on that bump it is still 12-22 times that without noise (13-28 before).
+   ``prefilter_cutoff_hz = 0`` restores the second-order reference.
 
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve

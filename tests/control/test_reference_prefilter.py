@@ -213,3 +213,17 @@ def test_a_bad_prefilter_names_file_field_value_and_range(
         load_scenario(path)
     assert str(error.value).startswith(f"{path}: ")
     assert expected in str(error.value)
+
+
+def test_proposed_road_uses_the_prefiltered_reference_and_the_paper_controllers_do_not() -> None:
+    from pneusus_hil.control.reference import ConstantReference
+    from pneusus_hil.control.registry import make_controller
+
+    road = make_controller("proposed_road", ControllerParameters(), 500.0)
+    assert isinstance(road.reference, RoadFollowingReference)  # type: ignore[attr-defined]
+    assert road.reference.order == 3  # type: ignore[attr-defined]
+    assert road.reference.prefilter_cutoff_hz == 4.0  # type: ignore[attr-defined]
+    for name in ("backstepping", "cfc", "ppf", "proposed", "skyhook", "lqr"):
+        controller = make_controller(name, ControllerParameters(), 500.0)
+        assert isinstance(controller.reference, ConstantReference)  # type: ignore[attr-defined]
+    assert ControllerParameters().reference.prefilter_cutoff_hz == 0.0
