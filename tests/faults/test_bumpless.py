@@ -153,7 +153,7 @@ def _swing_mark(first: str, second: str) -> list[pytest.MarkDecorator]:
     is not: out of skyhook 1.5-1.7 mm)."""
     if second in ROAD_FOLLOWING or first in ("proposed_road", "lqr"):
         return [pytest.mark.xfail(strict=True, reason=(
-            "measured 6.2-16.0 mm: a road-following controller's own fault-free e1 against the "
+            "measured 5.9-15.6 mm: a road-following controller's own fault-free e1 against the "
             "scenario's fixed x_d swings 9-14 mm in 0.5 s; the command criteria hold for every "
             "pair (README: bumpless engagement)"))]
     return []
