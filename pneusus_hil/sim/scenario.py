@@ -179,6 +179,16 @@ def daemon_height_noise_m(scenario: Scenario) -> float:
     return 0.0 if scenario.sensors is None else scenario.sensors.height_noise_std_m
 
 
+def daemon_height_noise_tables(scenario: Scenario) -> str:
+    """The daemon's ``[estimator]`` and ``[validator]`` ``height_noise_m`` for the scenario's
+    corner (:func:`daemon_height_noise_m`) as TOML, empty where the readings are exact."""
+    noise_m = daemon_height_noise_m(scenario)
+    if noise_m == 0.0:
+        return ""
+    line = f"height_noise_m = {noise_m!r}\n"
+    return f"[estimator]\n{line}\n[validator]\n{line}"
+
+
 def daemon_static_pressure_table(scenario: Scenario) -> str:
     """The daemon's ``[static_pressure]`` TOML table for the scenario's corner (what
     :func:`daemon_static_pressure` gives the offline reference), for a daemon config file."""

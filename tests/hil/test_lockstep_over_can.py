@@ -8,7 +8,9 @@ On the physical corner (``pneusus-emulator --plant physical``: the paper scenari
 and start on the physical plant, its sensors with lag and noise, the gauge pressure on the
 wire) the daemon is configured with ``[static_pressure] mode = "estimated"`` and the corner's
 data, as :func:`pneusus_hil.sim.scenario.daemon_static_pressure` gives them to the offline
-reference.
+reference, and with the corner's height-sensor noise (``[estimator]`` and ``[validator]``
+``height_noise_m``, :func:`pneusus_hil.sim.scenario.daemon_height_noise_tables`), as the
+offline reference is told it.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from pneusus_hil.can.codec import Codec
 from pneusus_hil.sim.comparison import kpi_settings_for, plant_kpis
 from pneusus_hil.sim.hil_reference import run_hil_reference
 from pneusus_hil.sim.scenario import (
+    daemon_height_noise_tables,
     daemon_static_pressure_table,
     paper_scenario,
     with_plant_model,
@@ -65,7 +68,7 @@ def test_lockstep_hil_over_udp_multicast_matches_the_offline_run(
     config.write_text(
         '[bus]\ninterface = "udp_multicast"\n\n'
         f'[daemon]\ncontroller = "proposed"\nrate_hz = {int(RATE_HZ)}\nauto_engage = true\n\n'
-        + daemon_static_pressure_table(scenario)
+        + daemon_static_pressure_table(scenario) + "\n" + daemon_height_noise_tables(scenario)
     )
     python = sys.executable
     script = (

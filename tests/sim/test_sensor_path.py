@@ -195,16 +195,16 @@ def test_the_offline_sensor_path_guards_a_saturated_pressure_reading_as_the_daem
 def test_the_offline_sensor_path_is_told_the_physical_corners_sensor_noise() -> None:
     """The physical corner's heights carry 0.1 mm of noise (its sensor data); a daemon on it is
     configured with that (``height_noise_m``), and so is the offline sensor path. Told nothing,
-    the estimator takes the noise for motion and the valve works several times harder: here
-    (proposed_road, 5 cm kerb at 10 m/s at 0.5 s) total variation per second of the 4 s
-    1211/2380/1950/2320 V untold against 657/1613/723/150 V told; on a 6 s run 13,538 against
-    3,876 V (noise free 307 V), Wk within 1 %."""
+    the estimator takes the noise for motion and the valve keeps working on a car at rest:
+    proposed_road, 5 cm kerb at 10 m/s at 0.5 s, total variation per second 1199, 2783, 1669,
+    2091, 2144, 1830 V untold against 990, 1885, 890, 162, 209, 234 V told (from 3 s on, at
+    rest on the new level, 6,065 against 605 V)."""
     scenario = with_plant_model(
         scenario_from_mapping(
             {"road": {"kind": "step", "amplitude_m": 0.05, "ramp_length_m": 0.3,
                       "speed_m_s": 10.0, "start_time_s": 0.5},
              "mass": {"kind": "constant", "value_kg": 550.0},
-             "duration_s": 4.0},
+             "duration_s": 6.0},
             None,
             "kerb",
         ),
@@ -219,9 +219,11 @@ def test_the_offline_sensor_path_is_told_the_physical_corners_sensor_noise() -> 
         estimator=ModelBasedEstimatorSettings.from_nominal(scenario.controller.nominal),
         validator=VelocityEstimatorSettings(),
     )
-    work = {name: float(np.sum(np.abs(np.diff(run.series["valve_voltage_v"]))))
-            for name, run in (("told", told), ("untold", untold))}
-    assert work["told"] < 0.5 * work["untold"], work
+    work = {}
+    for name, run in (("told", told), ("untold", untold)):
+        settled = run.series["time_s"] >= 3.0  # the car at rest on the new level
+        work[name] = float(np.sum(np.abs(np.diff(run.series["valve_voltage_v"][settled]))))
+    assert work["told"] < 0.25 * work["untold"], work
 
 
 @pytest.mark.parametrize(("controller", "road", "duration_s"), [
