@@ -43,6 +43,7 @@ from pneusus_hil.can.frames import ValveCommandFrame
 from pneusus_hil.can.loopback import LoopbackBroker
 from pneusus_hil.can.transport import TransportConfig, open_bus
 from pneusus_hil.sim.scenario import (
+    daemon_height_noise_tables,
     daemon_static_pressure_table,
     paper_scenario,
     with_plant_model,
@@ -88,7 +89,8 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
     config.write_text(
         f'[bus]\ninterface = "loopback"\nport = {port}\n\n'
         f'[daemon]\ncontroller = "{controller}"\nrate_hz = {int(rate_hz)}\nauto_engage = true\n'
-        f"{daemon_lines}\n" + daemon_static_pressure_table(scenario)
+        f"{daemon_lines}\n" + daemon_static_pressure_table(scenario) + "\n"
+        + daemon_height_noise_tables(scenario)
     )
     daemon = subprocess.Popen(
         [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config)],
