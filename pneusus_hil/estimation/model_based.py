@@ -127,7 +127,7 @@ q P1 with P1 = F P1 F' + Q1 (F = A (I - K H), Q1 the discretised rough road of u
 intensity), and the one-step prediction error of the raw wheel height, nu = z_u - z_u^-, has
 E[nu^2] = S sigma^2 + q P1[z_u, z_u] (sigma^2: the sensors' variance, quantisation and
 ``height_noise_m``; ``FilterDesign.wheel_innovation_sensitivity_s``). S is what the noise
-puts into nu, the noise itself and the filter's own response to it (``_StepTables.
+puts into nu, the noise itself and the filter's own response to it (``StepTables.
 noise_sensitivity``, from the impulse responses: 2.3, 1.7 and 1.4 at 200, 500 and 1000 Hz);
 with S = 1, as before, 0.1 mm of configured height noise on a car at rest kept the filter on
 the smooth level 38-55 % of the time, with S 96 %. So q_hat = (<nu^2> - S sigma^2) /
@@ -240,8 +240,6 @@ from pneusus_hil.estimation.model_design import (
     DISTURBANCE,
     EXCESS_FORCE,
     MODEL_STATES,
-    RAW_BODY,
-    RAW_WHEEL,
     ROAD_HEIGHT,
     ROAD_VELOCITY,
     ROUGH_HEIGHT,
@@ -250,9 +248,8 @@ from pneusus_hil.estimation.model_design import (
     WHEEL_VELOCITY,
     FilterDesign,
     ModelBasedEstimatorSettings,
-    design_filter,
-    discretise,
 )
+from pneusus_hil.estimation.model_step import FilterState, StepTables
 from pneusus_hil.estimation.velocity import (
     VelocityEstimate,
     VelocityEstimator,
@@ -261,118 +258,6 @@ from pneusus_hil.estimation.velocity import (
 
 DESIGN_CACHE_SIZE = 4
 """Most distinct sample periods whose designs are kept."""
-
-class _StepTables:
-    """Every level's :class:`FilterDesign` for one sample period, in the form the step uses."""
-
-    def __init__(self, settings: ModelBasedEstimatorSettings, dt_s: float) -> None:
-        start = settings.start_level
-        discrete = discretise(settings, dt_s)
-        self.designs = tuple(
-            design_filter(settings, dt_s, intensity, level == start, discretisation=discrete)
-            for level, intensity in enumerate(settings.road_intensities_m2_s)
-        )
-        first = self.designs[0]
-        #: [transition | input]: advances (state, bellow force, stiffness force, known body
-        #: acceleration).
-        self.step_matrix = np.hstack([first.transition, first.input])
-        self.gains = tuple(design.gain for design in self.designs)
-        #: The same for a saturated pressure sensor (the force beyond it estimated too).
-        self.saturated_gains = tuple(
-            design_filter(settings, dt_s, intensity, False, True, discrete).gain
-            for intensity in settings.road_intensities_m2_s
-        )
-        self.acquisition = self.designs[start].acquisition_gains
-        self.output_index = tuple(int(np.flatnonzero(row)[-1]) for row in first.filtered_output)
-        self.lags = first.lag_coefficient
-        self.sensitivity_s = first.wheel_innovation_sensitivity_s
-        self.adaptation_weight = 1.0 - math.exp(-dt_s / settings.road_adaptation_time_s)
-        self.onset_weight = 1.0 - math.exp(-dt_s / settings.road_onset_time_s)
-        self.adaptation_delay_steps = round(settings.road_adaptation_delay_s / dt_s)
-        self.blend = 1.0 - math.exp(-settings.height_blend_bandwidth_rad_s * dt_s)
-        #: Periods the saturated mode holds after the last saturated sample.
-        self.saturated_hold_steps = round(settings.saturated_hold_s / dt_s)
-        #: The stiffness identification's forgetting factor per period and its floor.
-        self.forgetting = math.exp(-dt_s / settings.stiffness_forgetting_time_s)
-        self.information_floor = ((settings.stiffness_minimum_deflection_m
-                                   / settings.sprung_mass_kg) ** 2 / (1.0 - self.forgetting))
-        #: The design period (s) these tables are for (the step's cache key).
-        self.dt_s = dt_s
-        self.noise_sensitivity = self._noise_sensitivity(settings)
-
-    def _noise_sensitivity(self, settings: ModelBasedEstimatorSettings) -> float:
-        """E[nu^2] / sigma^2: what white noise of variance sigma^2 on both measured heights
-        adds to the smooth level's raw wheel-height prediction error nu, the noise itself
-        (1) plus what the filter's own response to it puts into the prediction (the sum of
-        the squared impulse responses from each height's noise to nu, over 1 s: the slowest
-        error pole, about 16 rad/s, has decayed by e^-16 there)."""
-        order = settings.filter_order
-        size = self.step_matrix.shape[0]
-        total = 0.0
-        for channel in (0, 1):
-            probe = _Filter(np.zeros(size + 3), [[0.0] * order, [0.0] * order])
-            for step in range(max(1, round(1.0 / self.dt_s))):
-                impulse = 1.0 if step == 0 else 0.0
-                heights = (impulse, 0.0) if channel == 0 else (0.0, impulse)
-                _, error = probe.step(self, self.gains[0], heights, 0.0, 0.0, False)
-                total += 0.0 if error is None else error * error
-        return total
-
-
-class _Filter:
-    """One filter's state: the augmented state (plus two input slots) and the measured
-    heights' lag chains."""
-
-    __slots__ = ("chains", "extended")
-
-    def __init__(self, extended: np.ndarray, chains: list[list[float]]) -> None:
-        self.extended = extended
-        self.chains = chains
-
-    def copy(self) -> _Filter:
-        return _Filter(self.extended.copy(), [list(chain) for chain in self.chains])
-
-    def step(self, tables: _StepTables, gain: np.ndarray,
-             heights: tuple[float | None, float | None], bellow_n: float,
-             stiffness_force_n: float, saturated: bool,
-             body_acceleration_m_s2: float = 0.0) -> tuple[list[float] | None, float | None]:
-        """Predict one period, correct and keep the result; returns the corrected state as
-        floats (None, and nothing kept, if it is not finite) and the raw wheel height's
-        prediction error (None without a wheel sample). Without ``saturated`` the force
-        beyond the pressure sensor's range is 0. ``body_acceleration_m_s2`` is a known
-        acceleration of the body over the period (the identified mass's correction);
-        ``stiffness_force_n`` the identified k_a's force over it (N), k_a times the measured
-        deflection: an input, not a feedback of this filter's own state, so that the filter's
-        error dynamics stay those its gain was designed for whatever k_a is."""
-        extended = self.extended
-        extended[-3] = bellow_n
-        extended[-2] = stiffness_force_n
-        extended[-1] = body_acceleration_m_s2
-        # ndarray.dot, not @: the same product, a third of the call overhead on 17 x 19.
-        predicted = tables.step_matrix.dot(extended)
-        values = predicted.tolist()
-        lags = tables.lags
-        output_index = tables.output_index
-        innovations = [0.0, 0.0, 0.0, 0.0]
-        for channel, position in enumerate((BODY_HEIGHT, WHEEL_HEIGHT)):
-            height = heights[channel]
-            prediction = values[position]
-            filtered = prediction if height is None else height
-            lag = lags[channel]
-            chain = self.chains[channel]
-            for stage, value in enumerate(chain):
-                filtered = chain[stage] = lag * value + (1.0 - lag) * filtered
-            innovations[channel] = filtered - values[output_index[channel]]
-            if height is not None:
-                innovations[RAW_BODY + channel] = height - prediction
-        corrected = predicted + gain.dot(innovations)
-        if not saturated:
-            corrected[EXCESS_FORCE] = 0.0
-        values = corrected.tolist()
-        if not math.isfinite(sum(values)):
-            return None, None
-        extended[:-3] = corrected
-        return values, None if heights[1] is None else innovations[RAW_WHEEL]
 
 
 class ModelBasedEstimator:
@@ -391,8 +276,8 @@ class ModelBasedEstimator:
     ) -> None:
         self.settings = settings if settings is not None else ModelBasedEstimatorSettings()
         self.kinematic = VelocityEstimator(kinematic)
-        self._designs: dict[int, _StepTables] = {}
-        self._current_tables: _StepTables | None = None
+        self._designs: dict[int, StepTables] = {}
+        self._current_tables: StepTables | None = None
         self._intensities = self.settings.road_intensities_m2_s
         self._adaptive = self.settings.road_class == ADAPTIVE
         self.reset()
@@ -401,8 +286,8 @@ class ModelBasedEstimator:
     def reset(self) -> None:
         """Forget everything; the next valid samples start both filters again."""
         self.kinematic.reset()
-        self._filter: _Filter | None = None
-        self._detector: _Filter | None = None
+        self._filter: FilterState | None = None
+        self._detector: FilterState | None = None
         self._started = False
         self._kinematic_starts = 0
         self.implausible_restarts = 0
@@ -539,7 +424,7 @@ class ModelBasedEstimator:
         """The kinematic filter's estimate of the latest sample (built only when needed)."""
         return self.kinematic.estimate(*self._accepted)
 
-    def _tables(self, dt_s: float) -> _StepTables:
+    def _tables(self, dt_s: float) -> StepTables:
         current = self._current_tables
         if current is not None and current.dt_s == dt_s:  # every period of a fixed-rate loop
             return current
@@ -548,7 +433,7 @@ class ModelBasedEstimator:
         if tables is None:
             if len(self._designs) >= DESIGN_CACHE_SIZE:
                 del self._designs[next(iter(self._designs))]
-            tables = _StepTables(self.settings, dt_s)
+            tables = StepTables(self.settings, dt_s)
             self._designs[key] = tables
         self._current_tables = tables
         return tables
@@ -564,7 +449,7 @@ class ModelBasedEstimator:
         state[ROAD_HEIGHT] = wheel
         state[ROAD_VELOCITY] = kinematic.wheel_velocity_m_s
         self._state = state + [body] * order + [wheel] * order
-        self._filter = _Filter(np.array([*self._state, 0.0, 0.0, 0.0]),
+        self._filter = FilterState(np.array([*self._state, 0.0, 0.0, 0.0]),
                                [[body] * order, [wheel] * order])
         self._detector = None
         self._level = self.settings.start_level
@@ -646,7 +531,7 @@ class ModelBasedEstimator:
             and abs(state[BODY_HEIGHT] - body_height_m) > s.implausible_height_residual_m
         )
 
-    def _adapt(self, tables: _StepTables, innovation: float | None,
+    def _adapt(self, tables: StepTables, innovation: float | None,
                heights: tuple[float | None, float | None], bellow_n: float,
                stiffness_force_n: float, saturated: bool) -> bool:
         """Follow the road: covariance matching on the smooth-road filter's raw wheel-height
@@ -692,7 +577,7 @@ class ModelBasedEstimator:
         self._level = level
         return folded
 
-    def _selected_level(self, tables: _StepTables, power_m2: float) -> int:
+    def _selected_level(self, tables: StepTables, power_m2: float) -> int:
         """The level for the intensity that the innovation power ``power_m2`` indicates:
         unchanged while it stays within half a level step plus the hysteresis of the current
         level's intensity (in log2)."""
@@ -710,13 +595,13 @@ class ModelBasedEstimator:
             return 0
         return min(max(round(position), 0), len(intensities) - 1)
 
-    def _smooth_copy(self, main: _Filter) -> _Filter:
+    def _smooth_copy(self, main: FilterState) -> FilterState:
         copy = main.copy()
         self._fold_rough_road(copy)
         return copy
 
     @staticmethod
-    def _fold_rough_road(main: _Filter) -> None:
+    def _fold_rough_road(main: FilterState) -> None:
         """Move the rough road into the smooth road's states (the total is unchanged): the
         smooth level does not correct the rough ones."""
         x = main.extended
@@ -724,7 +609,7 @@ class ModelBasedEstimator:
         x[ROAD_VELOCITY] += x[ROUGH_VELOCITY]
         x[ROUGH_HEIGHT] = x[ROUGH_VELOCITY] = 0.0
 
-    def _identify_stiffness(self, tables: _StepTables) -> None:
+    def _identify_stiffness(self, tables: StepTables) -> None:
         """One recursive least-squares step of k_a on d ~ -(k_a - k_a_hat) (z_s - z_u) / m_s
         (``tables``: those of the period's sample period)."""
         s = self.settings
