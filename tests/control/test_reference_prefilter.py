@@ -15,8 +15,7 @@ from pneusus_hil.control.reference import (
     make_reference,
     zoh_third_order,
 )
-from pneusus_hil.errors import ConfigError
-from pneusus_hil.sim.scenario import load_scenario
+from tests.control.scenario_errors import assert_bad_scenario_names
 
 PERIOD_S = 2e-3
 
@@ -207,12 +206,7 @@ def test_the_prefilter_is_configured_and_validated() -> None:
 def test_a_bad_prefilter_names_file_field_value_and_range(
     tmp_path, content: str, expected: str
 ) -> None:
-    path = tmp_path / "bad.toml"
-    path.write_text(content)
-    with pytest.raises(ConfigError) as error:
-        load_scenario(path)
-    assert str(error.value).startswith(f"{path}: ")
-    assert expected in str(error.value)
+    assert_bad_scenario_names(tmp_path, content, expected)
 
 
 def test_proposed_road_uses_the_prefiltered_reference_and_the_paper_controllers_do_not() -> None:

@@ -22,11 +22,11 @@ from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 from pneusus_hil.control.reference import ReferenceSettings
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.control.skyhook import SkyhookController, SkyhookSettings
-from pneusus_hil.errors import ConfigError
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for
 from pneusus_hil.sim.scenario import load_scenario, paper_scenario
 from pneusus_hil.suite.definition import bump_case, iso8608_case
+from tests.control.scenario_errors import assert_bad_scenario_names
 
 MODEL = NominalModel()
 RATES_HZ = (1000.0, 500.0, 200.0)
@@ -112,12 +112,7 @@ def test_scenario_toml_sets_the_controller_sub_tables(tmp_path) -> None:
 def test_bad_controller_sub_tables_name_file_field_value_and_range(
     tmp_path, content: str, expected: str
 ) -> None:
-    path = tmp_path / "bad.toml"
-    path.write_text(content)
-    with pytest.raises(ConfigError) as error:
-        load_scenario(path)
-    assert str(error.value).startswith(f"{path}: ")
-    assert expected in str(error.value)
+    assert_bad_scenario_names(tmp_path, content, expected)
 
 
 # --- LQR design -------------------------------------------------------------------------------
