@@ -24,10 +24,8 @@ import numpy as np
 
 from pneusus_hil.can.frames import DaemonState
 from pneusus_hil.daemon.core import CoreSettings
-from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
-from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
-from pneusus_hil.sim.scenario import daemon_height_noise_m, daemon_static_pressure
+from pneusus_hil.sim.scenario import daemon_estimation_settings, daemon_static_pressure
 from pneusus_hil.suite.definition import RoadCase, load_suite
 
 
@@ -51,14 +49,10 @@ def run_road(job: tuple[RoadCase, str, float]) -> RoadRun:
     case, controller, rate_hz = job
     try:
         scenario = case.scenario()
-        noise_m = daemon_height_noise_m(scenario)
-        sensors = {} if noise_m == 0.0 else {
-            "estimator": ModelBasedEstimatorSettings.from_nominal(
-                scenario.controller.nominal, height_noise_m=noise_m),
-            "validator": VelocityEstimatorSettings(height_noise_m=noise_m),
-        }
+        estimator, validator = daemon_estimation_settings(scenario)
         core = CoreSettings(controller=controller, rate_hz=rate_hz,
-                            static_pressure=daemon_static_pressure(scenario), **sensors)
+                            static_pressure=daemon_static_pressure(scenario),
+                            estimator=estimator, validator=validator)
         run = BackToBackBench(scenario, BenchSettings(core=core)).run()
     except Exception as error:  # a row, not a stopped measurement
         return RoadRun(case.name, controller, rate_hz, 0, 0, float("nan"), None, 0, str(error))

@@ -496,7 +496,8 @@ class ModelBasedEstimator:
         state, innovation = main.step(tables, gain, heights, bellow_n, stiffness_force_n,
                                       saturated, self._mass_correction_m_s2(self._state, bellow_n))
         if state is None or self._implausible(state, heights[0]):
-            self.implausible_restarts += state is not None
+            if state is not None:
+                self.implausible_restarts += 1
             self._start(self._kinematic_estimate(), pressure_pa)  # defensive: bounded inputs
             return
         previous_velocity = self._state[BODY_VELOCITY]

@@ -28,7 +28,11 @@ from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.closed_loop import RunResult, run_closed_loop
 from pneusus_hil.sim.measurement import SensorMeasurement
-from pneusus_hil.sim.scenario import Scenario, daemon_height_noise_m, daemon_static_pressure
+from pneusus_hil.sim.scenario import (
+    Scenario,
+    daemon_estimation_settings,
+    daemon_static_pressure,
+)
 
 #: Series columns of the estimated velocities (m/s), one per control period like the plant's.
 ESTIMATED_COLUMNS: dict[str, str] = {
@@ -66,20 +70,17 @@ def run_hil_reference(
     ``static_pressure`` is the daemon's ``[static_pressure]`` (default: what a daemon on the
     scenario's corner is configured with, :func:`~pneusus_hil.sim.scenario.
     daemon_static_pressure`). Without ``validator`` and ``estimator`` both are told the
-    corner's height-sensor noise (:func:`~pneusus_hil.sim.scenario.daemon_height_noise_m`; 0.1 mm
-    on the physical corner by default, none on the paper plant), as its daemon is.
+    corner's height-sensor noise (:func:`~pneusus_hil.sim.scenario.
+    daemon_estimation_settings`; 0.1 mm on the physical corner by default, none on the paper
+    plant), as its daemon is.
     ``observer`` (if given) is called with the time, the true state and the controller's
     measurement of every period. The result's series include the estimated velocities
     (:data:`ESTIMATED_COLUMNS`).
     """
     period_s = 1.0 / rate_hz
-    noise_m = daemon_height_noise_m(scenario)
-    if estimator is None and noise_m > 0.0:
-        estimator = ModelBasedEstimatorSettings.from_nominal(
-            scenario.controller.nominal, height_noise_m=noise_m
-        )
-    if validator is None and noise_m > 0.0:
-        validator = VelocityEstimatorSettings(height_noise_m=noise_m)
+    corner_estimator, corner_validator = daemon_estimation_settings(scenario)
+    estimator = estimator or corner_estimator
+    validator = validator or corner_validator
     pressure_low_pa, pressure_high_pa = codec.limits(SensorFrame, "bellow_pressure_pa")
     last_pressure_reading_pa = [0.0]
 

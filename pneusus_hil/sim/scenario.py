@@ -32,7 +32,9 @@ from plant_emulator.scenario import (
 from pneusus_hil.config import choice, load_toml, number, reject_unknown_keys, text
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.static_pressure import StaticPressureSettings
+from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 
 
 @dataclass(frozen=True)
@@ -177,6 +179,23 @@ def daemon_height_noise_m(scenario: Scenario) -> float:
     physical corner), 0 where the readings are exact (the paper plant; the wire's quantisation
     is modelled by the estimator's own ``height_resolution_m``)."""
     return 0.0 if scenario.sensors is None else scenario.sensors.height_noise_std_m
+
+
+def daemon_estimation_settings(
+    scenario: Scenario,
+) -> tuple[ModelBasedEstimatorSettings | None, VelocityEstimatorSettings | None]:
+    """The daemon's ``[estimator]`` and ``[validator]`` for the scenario's corner: told its
+    height-sensor noise (:func:`daemon_height_noise_m`), or (None, None), the defaults, where
+    the readings are exact. The one place the offline sensor path and the benchmarks take them
+    from; :func:`daemon_height_noise_tables` writes the same as TOML."""
+    noise_m = daemon_height_noise_m(scenario)
+    if noise_m == 0.0:
+        return None, None
+    return (
+        ModelBasedEstimatorSettings.from_nominal(scenario.controller.nominal,
+                                                 height_noise_m=noise_m),
+        VelocityEstimatorSettings(height_noise_m=noise_m),
+    )
 
 
 def daemon_height_noise_tables(scenario: Scenario) -> str:
