@@ -4,8 +4,8 @@
 
 The RK4 stepper calls it four times per substep from pure Python, so a closed loop's cost is
 mostly this call. Prints the median and the minimum over the rounds for the paper scenario (sine
-road, sine mass, p(t)) and the ISO 8608 class C road (an interpolated table). A measurement, not
-a test: nothing is asserted.
+road, sine mass, p(t)) and the ISO 8608 class C road (an interpolated table), and the ISO road's
+own height + velocity evaluation. A measurement, not a test: nothing is asserted.
 """
 
 from __future__ import annotations
@@ -36,6 +36,16 @@ def main() -> None:
         times = [timeit.timeit(call, number=arguments.calls) / arguments.calls * 1e6
                  for _ in range(arguments.rounds)]
         print(f"| {scenario.name} | {statistics.median(times):.3f} | {min(times):.3f} |")
+    road = iso8608_scenario().road
+
+    def evaluate_road() -> None:
+        road.height_m(0.37)
+        road.velocity_m_s(0.37)
+
+    times = [timeit.timeit(evaluate_road, number=arguments.calls) / arguments.calls * 1e6
+             for _ in range(arguments.rounds)]
+    print(f"| ISO road height + velocity only | {statistics.median(times):.3f} | "
+          f"{min(times):.3f} |")
 
 
 if __name__ == "__main__":

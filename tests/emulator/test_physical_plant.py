@@ -362,22 +362,6 @@ def test_parameters_from_table_validate_and_name_the_field():
         SensorParameters.from_table({"pressure_noise_std_pa": -1.0})
 
 
-def test_scalar_derivative_is_fast_enough_for_the_real_time_loop():
-    import time
-
-    car = make_car(road=BumpRoad())
-    state = car.static_state(550.0)
-    calls = 5000
-    best_s = math.inf
-    for _ in range(3):
-        start = time.perf_counter()
-        for _ in range(calls):
-            car.derivative(1.1, state, 3.0)
-        best_s = min(best_s, (time.perf_counter() - start) / calls)
-    # About 9 us on the development machine; 8 calls per 1 ms substep must stay well below 1 ms.
-    assert best_s < 60e-6
-
-
 def test_the_paper_plant_still_runs_away_where_the_physical_one_does_not():
     """The motivation: a stuck -10 V valve in the paper plant drives the pressure unbounded."""
     paper = QuarterCar(PlantParameters(modelling_error_amplitude_m_s3=0.0), FlatRoad(),

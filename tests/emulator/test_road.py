@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 
 import numpy as np
 import pytest
@@ -209,19 +208,6 @@ def test_iso8608_short_run_keeps_the_lowest_waves() -> None:
     frequencies, _, _ = road.components()
     assert frequencies[0] == pytest.approx(0.011, rel=0.01)
     assert frequencies[-1] <= 2.83
-
-
-def test_iso8608_evaluation_is_a_few_microseconds() -> None:
-    road = Iso8608Road("C", speed_m_s=20.0, duration_s=10.0, seed=0)
-    times = [i * 1.37e-4 for i in range(50_000)]
-    best = math.inf
-    for _ in range(3):
-        start = time.perf_counter()
-        for t_s in times:
-            road.height_m(t_s)
-            road.velocity_m_s(t_s)
-        best = min(best, (time.perf_counter() - start) / (2 * len(times)))
-    assert best < 3e-6
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,6 @@ Every network access is to 127.0.0.1; the "absent viewer" is a free loopback por
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -58,12 +57,9 @@ def test_a_viewer_nobody_listens_on_loses_the_rows_in_one_line() -> None:
     url = viewer_url("127.0.0.1", free_loopback_port())
     channel = TelemetryChannel(SinkSettings("url", url=url),
                                StreamSettings("daemon", RATE_HZ, new_recording_id()))
-    started = time.perf_counter()
     for row in range(1000):
         channel.append([float(row)] * len(DAEMON_COLUMNS))
-    appending_s = time.perf_counter() - started
     report = channel.close()
-    assert appending_s < 0.5, "appending never waits for the logger"
     assert report.rows_recorded == 1000 and report.rows_written == 0
     line = report.line()
     assert "\n" not in line
@@ -77,12 +73,11 @@ def test_a_full_queue_drops_and_counts_instead_of_waiting(tmp_path: Path) -> Non
     channel = TelemetryChannel(SinkSettings("file", path=tmp_path / "part.rrd"),
                                StreamSettings("emulator", RATE_HZ, new_recording_id()),
                                block_rows=10, queue_blocks=2)
-    started = time.perf_counter()
     for row in _rows(5000):  # 500 blocks at once, long before the logger has imported Rerun
         channel.append(row)
-    appending_s = time.perf_counter() - started
     report = channel.close()
-    assert appending_s < 1.0
+    # rows dropped in the loop are the proof that a full pipe refuses instead of waiting (a
+    # blocking write would have waited for the logger and dropped none); no wall-clock bound
     assert report.rows_dropped_in_loop > 0
     assert report.rows_written + report.rows_dropped_in_loop == 5000
     assert f"{report.rows_dropped_in_loop} dropped at the full pipe" in report.line()

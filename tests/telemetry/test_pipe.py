@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing
-import time
+import os
 
 import numpy as np
 import pytest
@@ -40,9 +40,8 @@ def test_a_full_pipe_refuses_at_once_and_a_gone_reader_is_noticed() -> None:
     capacity = grow_pipe(writer_end.fileno(), 4 * MESSAGE_BYTES)
     writer = BlockWriter(writer_end.fileno())
     block = np.zeros((rows_per_message(COLUMNS), COLUMNS))
-    started = time.perf_counter()
+    assert not os.get_blocking(writer_end.fileno()), "the loop's end never waits"
     accepted = sum(writer.send(block) for _ in range(1000))
-    assert time.perf_counter() - started < 0.5
     assert 0 < accepted < 1000
     assert accepted * MESSAGE_BYTES // 2 <= capacity
     reader.close()
