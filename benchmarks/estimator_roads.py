@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/estimator_roads.py errors        # class x speed x rate, ~4 min
     .venv/bin/python benchmarks/estimator_roads.py robustness    # other speeds, seeds, masses..
     .venv/bin/python benchmarks/estimator_roads.py timing        # microseconds per update
+    .venv/bin/python benchmarks/estimator_roads.py mass          # loads other than nominal, ~3 min
 
 ``errors``: ISO 8608 classes A-D at 10, 20 and 30 m/s (the suite's cases: 10 s, constant
 550 kg, static-equilibrium start), each at 200, 500 and 1000 Hz through the daemon's
@@ -17,6 +18,12 @@ class E at 10 m/s, bumps of other sizes, masses 450 and 700 kg, a paper-road sta
 fixed class), each with the Wk-weighted comfort of the sensor path against the full-state run
 of the same controller (the suite's acceptance: within 10 %), the errors and the time the
 adaptive filter spent on each road level.
+
+``mass``: constant loads (``--masses``, default 300-900 kg) against the estimator's and the
+controllers' nominal 550 kg on ISO 8608 class B and C at 20 m/s (seed ``--seed``, default 4),
+500 Hz: the body-velocity error through the sensor path, the mass the controllers are told
+at 1 s, 2 s and the end, and the Wk change against passive of ``--controllers`` (default
+proposed_road, lqr) through the sensor path and on the full state.
 
 ``timing``: wall-clock microseconds per ``update`` (median, p99, max after the first sample),
 replaying the measurements of a closed-loop run, per road. Nothing is asserted: these are
@@ -179,6 +186,55 @@ def robustness(arguments: argparse.Namespace) -> None:
               f"{_percent(kpis['wheel_velocity_estimation_error'])} | {shares} |", flush=True)
 
 
+def _told_mass_run(case: RoadCase, controller: str, rate_hz: float,
+                   settings: ModelBasedEstimatorSettings) -> tuple[dict[str, float], list[float]]:
+    """KPIs and errors of ``case`` through the sensor path, and the mass the controller was
+    told each period (kg; NaN where it was told none)."""
+    masses: list[float] = []
+
+    def observe(t_s: float, state: Any, measurement: Any) -> None:
+        told = measurement.sprung_mass_kg
+        masses.append(math.nan if told is None else float(told))
+
+    scenario = case.scenario()
+    run = run_hil_reference(scenario, controller, rate_hz, Codec.from_dbc(), estimator=settings,
+                            observer=observe)
+    kpis = compute_kpis(run.series, kpi_settings_for(scenario), run.divergence_time_s)
+    kpis.update(velocity_estimation_errors(run.series))
+    return kpis, masses
+
+
+def mass(arguments: argparse.Namespace) -> None:
+    settings = estimator_settings(arguments.estimator)
+    controllers = arguments.controllers.split(",")
+    rate = 500.0
+    print(f"ISO 8608 class B / C at 20 m/s, seed {arguments.seed}, {rate:g} Hz, nominal "
+          f"{settings.sprung_mass_kg:g} kg; body error after 0.5 s (of {controllers[0]}'s "
+          "run); told mass at 1 s, 2 s, end; Wk change against passive, sensor path (full state)")
+    print()
+    print("| load | body-velocity error | told mass, kg | "
+          + " | ".join(f"{name} sensor path (full state)" for name in controllers) + " |")
+    print("|---|---:|---:|" + "---:|" * len(controllers))
+    for load_kg in (float(value) for value in arguments.masses.split(",")):
+        errors_text, told_text, cells = [], [], {name: [] for name in controllers}
+        for road_class in ("B", "C"):
+            case = _with_mass(iso8608_case(road_class, 20.0, arguments.seed,
+                                           arguments.duration_s), load_kg)
+            passive = full_state_run(case.scenario(), "passive", rate)[WK]
+            for index, name in enumerate(controllers):
+                kpis, masses = _told_mass_run(case, name, rate, settings)
+                full = full_state_run(case.scenario(), name, rate)[WK]
+                cells[name].append(f"{100 * (kpis[WK] / passive - 1):+.1f} "
+                                   f"({100 * (full / passive - 1):+.1f}) %")
+                if index == 0:
+                    errors_text.append(_percent(kpis["body_velocity_estimation_error"]))
+                    told = [masses[min(len(masses) - 1, round(t_s * rate) - 1)]
+                            for t_s in (1.0, 2.0)] + [masses[-1]]
+                    told_text.append("/".join(f"{value:.0f}" for value in told))
+        print(f"| {load_kg:g} kg | {' / '.join(errors_text)} | {' ; '.join(told_text)} | "
+              + " | ".join(" / ".join(cells[name]) for name in controllers) + " |", flush=True)
+
+
 def _measurements(case: RoadCase, rate_hz: float, settings: ModelBasedEstimatorSettings,
                   controller: str) -> list[tuple[tuple[Any, ...], Mapping[str, Any]]]:
     """The (arguments, keywords) of every ``update`` call of a closed-loop run."""
@@ -228,18 +284,26 @@ def timing(arguments: argparse.Namespace) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=("errors", "robustness", "timing"))
+    parser.add_argument("what", choices=("errors", "robustness", "timing", "mass"))
     parser.add_argument("--controller", default="proposed_road")
     parser.add_argument("--rates", default="200,500,1000", help="Hz, comma separated")
     parser.add_argument("--classes", default="A,B,C,D")
     parser.add_argument("--speeds", default="10,20,30", help="m/s, comma separated")
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=None,
+                        help="road seed (default: 1; mass: 4)")
+    parser.add_argument("--masses", default="300,350,400,450,500,600,700,900",
+                        help="mass: loads in kg, comma separated")
+    parser.add_argument("--controllers", default="proposed_road,lqr",
+                        help="mass: controllers, comma separated")
     parser.add_argument("--duration-s", type=float, default=10.0)
     parser.add_argument("--repeat", type=int, default=3, help="timing: replays per road")
     parser.add_argument("--estimator", action="append", default=[],
                         help="an [estimator] change field=value (repeatable)")
     arguments = parser.parse_args(argv)
-    {"errors": errors, "robustness": robustness, "timing": timing}[arguments.what](arguments)
+    if arguments.seed is None:
+        arguments.seed = 4 if arguments.what == "mass" else 1
+    {"errors": errors, "robustness": robustness, "timing": timing,
+     "mass": mass}[arguments.what](arguments)
     return 0
 
 

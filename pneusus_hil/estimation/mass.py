@@ -22,8 +22,20 @@ squares with forgetting time ``forgetting_time_s`` fits (m, k_a), regularised to
 (the nominal mass, after a restart the present estimate) and k_a = 0 with the information of
 ``minimum_acceleration_m_s2`` and ``minimum_deflection_m`` RMS over the forgetting time, so
 without excitation the estimate stays where it is; it is bounded to ``minimum_mass_ratio`` ..
-``maximum_mass_ratio`` times the nominal one. The first ``settling_time_s`` after every
-(re)start are filtered but not fitted.
+``maximum_mass_ratio`` times the nominal one.
+
+The start. The filters start on every (re)start as if each signal had been constant at its
+first sample before, so the filtered signals are H applied to (x - x(0)) from the start on.
+The balance of those deviations is the one above plus two terms the start adds: the net force
+of the first sample (f0 = A P(0) - (k_s + k_a) d(0), constant: not zero unless the car started
+at rest) through H's step response s, and the first sample's velocity (the central differences
+at the first sample see it as an impulse) through H's impulse response h. Both are fitted as
+two more unknowns of the same least squares, with s and h as their regressors (computed once
+from the filter); they fade with the band-pass's transient, so the mass is fitted from the
+first block on instead of after waiting for the transient (a displaced release, the paper
+scenario's 5 cm, fitted 275 kg and k_a = -11.5 kN/m in its first second without them). Only
+the first ``settling_time_s`` after a (re)start (default 0.1 s, the discrete edge) are
+filtered but not fitted.
 
 Pure: no clock, no I/O; the sample period is fixed at construction.
 """
@@ -41,6 +53,15 @@ from scipy.signal import butter, sosfilt, sosfilt_zi
 
 from pneusus_hil.config import boolean, replace_numbers
 from pneusus_hil.errors import ConfigError
+
+_START_TRANSIENT_CYCLES = 10.0
+"""Length of the start's regressors in periods of the band's low edge (its transient has
+faded to well below 1e-3 of its peak by then)."""
+_START_TRANSIENT_MAX_S = 120.0
+"""Upper bound of that length in s (a band edge far below 0.1 Hz)."""
+_START_PRIOR_INFORMATION = 1e-9
+"""Regularisation of the two start unknowns: next to nothing (they are free), enough to keep
+the normal equations regular once their regressors have faded."""
 
 _BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "band_low_hz": (1e-3, 100.0),
@@ -64,29 +85,37 @@ class MassIdentificationSettings:
     Attributes:
         enabled: identify the mass (off: the nominal mass for ever, as before).
         band_low_hz, band_high_hz: edges of the band-pass in Hz.
-        filter_order: order of the Butterworth band-pass (per edge).
+        filter_order: order of the Butterworth band-pass (per edge). The fit takes the second
+            difference of the filtered body height, which raises white height noise by
+            f^2: at order 2 the high edge's f^-2 only cancels that, so the noise passes up to
+            the Nyquist frequency and biases the mass low (errors in the regressor; on the
+            physical corner's 0.1 mm noise a 550 kg car at rest on a flat road drifted to
+            414 kg in 20 s, 537 kg at order 3, 542 kg at 4).
         forgetting_time_s: time constant of the least squares' forgetting, s.
         block_periods: samples filtered and fitted together: the fit costs about 0.2 ms, so
             it runs once every so many periods (0.2 s at 500 Hz), not every period.
-        settling_time_s: time after a (re)start whose samples are filtered but not fitted:
-            the band-pass starts as if the signals had been constant before, which the force
-            balance does not satisfy after a displaced start (the paper scenario's release
-            from 5 cm fitted 275 kg and k_a = -11.5 kN/m in its first second without it).
+        settling_time_s: time after a (re)start whose samples are filtered but not fitted
+            (the start's own transient is fitted, see the module's docstring; 1.5 s before
+            that was, which delayed a light car's mass by about 2 s).
         minimum_acceleration_m_s2: RMS band-passed body acceleration below which the estimate
             is held near the nominal mass (the regularisation's weight).
         minimum_deflection_m: the same for the band-passed deflection and k_a.
         minimum_mass_ratio, maximum_mass_ratio: bounds of the estimate over the nominal mass.
         correction_time_s: time constant in s with which the estimator's model follows the
-            estimate (it moves once a block; a step would reach the controller).
+            estimate (it moves once a block; a step would reach the controller). 0.3 s
+            reached a light car's mass sooner (300 kg, class B at 15 m/s, proposed_road
+            through the sensor path: Wk -10 -> -14 % against passive) but followed the paper
+            scenario's load swing too eagerly: its saturated share left the 10 % band of the
+            full-state run (tests/sim/test_sensor_path.py), so 1 s stays.
     """
 
     enabled: bool = True
     band_low_hz: float = 0.5
     band_high_hz: float = 4.0
-    filter_order: int = 2
+    filter_order: int = 4
     forgetting_time_s: float = 4.0
     block_periods: int = 100
-    settling_time_s: float = 1.5
+    settling_time_s: float = 0.1
     minimum_acceleration_m_s2: float = 0.05
     minimum_deflection_m: float = 0.001
     minimum_mass_ratio: float = 0.5
@@ -144,6 +173,13 @@ class MassIdentifier:
         self._sos = butter(settings.filter_order, [low_hz, min(high_hz, 0.9 * nyquist_hz)],
                            btype="bandpass", fs=1.0 / dt_s, output="sos")
         self._unit_state = sosfilt_zi(self._sos)
+        # The start's regressors: H's step and impulse responses from rest (the latter over
+        # dt, an acceleration-like scale), until the slower of the two has faded.
+        transient = round(min(_START_TRANSIENT_CYCLES / low_hz, _START_TRANSIENT_MAX_S) / dt_s)
+        impulse = np.zeros(transient)
+        impulse[0] = 1.0
+        self._start_regressors = np.stack([sosfilt(self._sos, np.ones(transient)),
+                                           sosfilt(self._sos, impulse) / dt_s])
         self._forgetting = math.exp(-dt_s / settings.forgetting_time_s)
         #: Per-sample weight of the estimator model's first-order follow of the estimate.
         self.smoothing = (1.0 - math.exp(-dt_s / settings.correction_time_s)
@@ -152,6 +188,8 @@ class MassIdentifier:
         self._prior_information = np.diag([
             settings.minimum_acceleration_m_s2**2 * window,
             settings.minimum_deflection_m**2 * window,
+            _START_PRIOR_INFORMATION,
+            _START_PRIOR_INFORMATION,
         ])
         self._buffer: list[tuple[float, float, float]] = []
         # Disabled: blocks never fill, so nothing is ever fitted.
@@ -177,9 +215,10 @@ class MassIdentifier:
         self._settling_samples = round(self.settings.settling_time_s / self.dt_s)
         self._filter_state: np.ndarray | None = None
         self._tail: np.ndarray | None = None
-        self._information = np.zeros((2, 2))
-        self._vector = np.zeros(2)
-        self._prior_vector = self._prior_information @ np.array([self.mass_kg, 0.0])
+        self._samples_since_start = 0
+        self._information = np.zeros((4, 4))
+        self._vector = np.zeros(4)
+        self._prior_vector = self._prior_information @ np.array([self.mass_kg, 0.0, 0.0, 0.0])
 
     def update(self, body_height_m: float, wheel_height_m: float, pressure_pa: float) -> None:
         """Take one sample (m, m, Pa deviation from static); every ``block_periods`` samples
@@ -200,6 +239,9 @@ class MassIdentifier:
             return
         # Heights and deflections with the previous block's last two samples for the
         # central differences; the fit is taken at the middle sample of each triple.
+        # Sample number (since the start) of the first triple's middle sample.
+        first_middle = self._samples_since_start + (1 if self._tail is None else -1)
+        self._samples_since_start += len(block)
         joined = filtered if self._tail is None else np.vstack([self._tail, filtered])
         self._tail = joined[-2:].copy()
         if len(joined) < 3:
@@ -219,13 +261,16 @@ class MassIdentifier:
                 return  # nothing to fit: the estimate stays exactly what it was
             weights = weights.copy()
             weights[:settling] = 0.0
-        regressors = np.stack([acceleration, middle])
+        start = np.zeros((2, len(force)))
+        transient = self._start_regressors[:, first_middle:first_middle + len(force)]
+        start[:, :transient.shape[1]] = transient
+        regressors = np.vstack([acceleration, middle, start])
         decay = self._forgetting ** len(force)
         weighted = regressors * weights
         self._information = decay * self._information + weighted @ regressors.T
         self._vector = decay * self._vector + weighted @ force
-        mass_kg, stiffness_n_m = np.linalg.solve(self._information + self._prior_information,
-                                                 self._vector + self._prior_vector)
+        mass_kg, stiffness_n_m, _, _ = np.linalg.solve(
+            self._information + self._prior_information, self._vector + self._prior_vector)
         low, high = self.settings.minimum_mass_ratio, self.settings.maximum_mass_ratio
         nominal = self.nominal_mass_kg
         self.mass_kg = float(min(max(mass_kg, low * nominal), high * nominal))

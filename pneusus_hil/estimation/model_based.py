@@ -61,8 +61,8 @@ white noises of power spectral densities ``body_disturbance_rate_psd_m2_s5``,
 every level: it is linear in the PSDs); the bellow force over a period is the mean of the two
 pressure samples. The mass is not a state of this filter: in the release transient its
 effect cannot be separated from k_a through d (a two-parameter fit converged to m = 790 kg,
-k_a = 5500 N/m); the separate fit of item 6 skips the first ``settling_time_s`` after every
-(re)start for that reason, and d carries what is left.
+k_a = 5500 N/m); the separate fit of item 6 fits the start's net force and velocity as
+unknowns of their own for that reason, and d carries what is left.
 
 Defaults (smooth road): tuned on the paper scenario through the daemon's measurement path
 (10 um heights, 10 Pa pressure), proposed controller and CFC at 1000, 500 and 200 Hz, by

@@ -15,7 +15,7 @@ from pneusus_hil.estimation.mass import MassIdentificationSettings, MassIdentifi
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.hil_reference import run_hil_reference
-from pneusus_hil.suite.definition import RoadCase, iso8608_case
+from pneusus_hil.suite.definition import RoadCase, iso8608_case, paper_cases
 
 RATE_HZ = 500.0
 NOMINAL = NominalModel()
@@ -56,9 +56,39 @@ def test_the_mass_is_found_on_a_rough_road(mass_kg: float, controller: str) -> N
     assert identifier.stiffness_n_m == pytest.approx(3000.0, rel=0.25)
 
 
+@pytest.mark.parametrize("duration_s", [1.0, 2.0])
+def test_a_light_car_is_found_in_its_first_seconds(duration_s: float) -> None:
+    """300 kg against the nominal 550 on class B at 15 m/s: within 10 % after 1 s and 5 %
+    after 2 s (measured 321 and 312 kg; with the 1.5 s wait before the first fit that the
+    start's regressors replaced, 550 and 406 kg)."""
+    case = _case(iso8608_case("B", 15.0, 9, duration_s=duration_s), 300.0)
+    assert _identified(case).mass_kg == pytest.approx(300.0, rel=0.1 if duration_s < 2 else 0.05)
+
+
+@pytest.mark.parametrize(("duration_s", "controller"),
+                         [(1.0, "passive"), (1.0, "proposed"), (2.0, "passive")])
+def test_a_displaced_release_is_not_mistaken_for_another_load(duration_s: float,
+                                                              controller: str) -> None:
+    """The paper scenario's start (5 cm up, 50 kPa, released at t = 0) on a constant 550 kg:
+    the start's net force and velocity are fitted as two more unknowns, so its transient is no
+    load change (measured 542 / 551 / 548 kg; without those two regressors 275 kg, the lower
+    bound, after 1 s and 411 kg after 2 s)."""
+    spec = dict(paper_cases()[0].spec)
+    spec.update(mass={"kind": "constant", "value_kg": 550.0}, duration_s=duration_s)
+    release = RoadCase("release", "paper", spec)
+    assert release.scenario().initial_state[0] == pytest.approx(0.05)
+    assert _identified(release, controller).mass_kg == pytest.approx(550.0, rel=0.03)
+
+
 def test_without_excitation_the_nominal_mass_stays() -> None:
-    flat = RoadCase("flat", "flat", {"base": "bump", "duration_s": 5.0, "road": {"kind": "flat"},
-                                     "mass": {"kind": "constant", "value_kg": 400.0}})
+    """A 400 kg car at rest on a flat road: nothing moves, so nothing is fitted. (Released
+    from the bump scenario's 50 kPa instead, the 15 mm rise is excitation: 493 kg after 5 s;
+    the 1.5 s wait before the first fit that the start's regressors replaced had skipped it.)"""
+    flat = RoadCase("flat", "flat", {
+        "base": "bump", "duration_s": 5.0, "road": {"kind": "flat"},
+        "mass": {"kind": "constant", "value_kg": 400.0},
+        "initial_state": {"body_height_m": 0.0, "bellow_pressure_pa": 0.0}})
+    assert flat.scenario().initial_state == (0.0, 0.0, 0.0, 0.0, 0.0)
     assert _identified(flat).mass_kg == pytest.approx(NOMINAL.sprung_mass_kg, rel=0.01)
 
 
@@ -110,3 +140,22 @@ def test_the_controllers_are_told_the_mass_the_estimators_model_carries() -> Non
     switched_off = ModelBasedEstimatorSettings.from_nominal(
         NOMINAL, mass=MassIdentificationSettings(enabled=False))
     assert set(told(switched_off)) == {None}
+
+
+@pytest.mark.slow
+def test_height_noise_does_not_pull_a_resting_car_light() -> None:
+    """The physical corner's 0.1 mm height noise, a 550 kg car at rest on a flat road for
+    20 s, through the daemon's measurement path: the mass the controllers are told stays
+    within 3 % (measured 542 kg). The fit's acceleration is the second difference of the
+    band-passed body height; with a second-order band-pass the noise passed it up to the
+    Nyquist frequency and biased the fit low (414 kg after 20 s)."""
+    resting = RoadCase("resting", "flat", {
+        "base": "bump", "duration_s": 20.0, "road": {"kind": "flat"},
+        "mass": {"kind": "constant", "value_kg": 550.0},
+        "initial_state": {"body_height_m": 0.0, "bellow_pressure_pa": 0.0},
+        "plant": {"model": "physical"}})
+    masses: list[float | None] = []
+    run_hil_reference(resting.scenario(), "proposed_road", RATE_HZ, Codec.from_dbc(),
+                      observer=lambda t_s, state, m: masses.append(m.sprung_mass_kg))
+    told = [mass for mass in masses if mass is not None]
+    assert min(told[len(told) // 2:]) == pytest.approx(550.0, rel=0.03)
