@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/estimator_roads.py errors        # class x speed x rate, ~4 min
     .venv/bin/python benchmarks/estimator_roads.py robustness    # other speeds, seeds, masses..
     .venv/bin/python benchmarks/estimator_roads.py timing        # microseconds per update
-    .venv/bin/python benchmarks/estimator_roads.py mass          # loads other than nominal, ~3 min
+    .venv/bin/python benchmarks/estimator_roads.py mass          # loads other than nominal, ~40 s
 
 ``errors``: ISO 8608 classes A-D at 10, 20 and 30 m/s (the suite's cases: 10 s, constant
 550 kg, static-equilibrium start), each at 200, 500 and 1000 Hz through the daemon's

@@ -49,7 +49,7 @@ def _identified(case: RoadCase, controller: str = "passive",
                          [(400.0, "passive"), (700.0, "proposed_road"), (550.0, "lqr")])
 def test_the_mass_is_found_on_a_rough_road(mass_kg: float, controller: str) -> None:
     """ISO 8608 class B at 20 m/s, 10 s: within 7 % and k_a near the paper plant's 3000 N/m
-    (measured: 400 kg passive 403 kg / 2978 N/m, 700 kg under proposed_road 660 kg, which
+    (measured: 400 kg passive 403 kg / 2986 N/m, 700 kg under proposed_road 652 kg, which
     holds the body stiller and so excites the fit less, 550 kg under LQR 549 kg)."""
     identifier = _identified(_case(iso8608_case("B", 20.0, 4), mass_kg), controller)
     assert identifier.mass_kg == pytest.approx(mass_kg, rel=0.07)
@@ -116,8 +116,8 @@ def test_the_controllers_are_told_the_mass_the_estimators_model_carries() -> Non
     """Through the daemon's measurement path (``run_hil_reference``, the functions the daemon
     core calls) the controllers' ``sprung_mass_kg`` is the identified mass as the estimator's
     model carries it: None (the nominal mass) until the model has started, the nominal mass
-    until the first fit, then smoothly towards the true 400 kg (measured under LQR: 533, 450,
-    424, 416 kg at 2, 4, 6, 8 s, at most 0.13 kg a period); switched off, None (the
+    until the first fit, then smoothly towards the true 400 kg (measured under LQR: 492, 446,
+    425, 417 kg at 2, 4, 6, 8 s, at most 0.13 kg a period); switched off, None (the
     controllers' nominal mass), as before."""
     case = _case(iso8608_case("B", 20.0, 4, duration_s=8.0), 400.0)
     scenario = case.scenario()
