@@ -49,7 +49,18 @@ further than ``maximum_innovation_m`` from the prediction is rejected (before it
 prediction itself may be that far off, starting from rest): that axis holds its estimate (no
 prediction, no update) and the elapsed time is accumulated. The next accepted sample predicts
 over the whole gap; after a gap longer than ``maximum_gap_s`` the axis restarts from that
-sample instead (velocity 0, settled again only after ``settling_time_s``). A sample period
+sample instead (velocity 0, settled again only after ``settling_time_s``). A rejected sample
+that the next one confirms was real motion the constant-acceleration prediction could not
+follow, not a spike: if the last accepted sample, the rejected one and the next one, each one
+period apart, lie on a path whose second difference is within ``maximum_innovation_m`` (a
+bounded acceleration), the axis re-acquires on them (height the newest sample, velocity and
+acceleration their differences) and stays settled; a lasting jump of the reading (a sensor
+fault: its second difference is the jump) still waits for the gap limit. Without that, a hold
+extrapolates the last velocity and
+acceleration into a growing miss: on the physical corner at 200 Hz, the wheel turning on the
+crest of a 12 cm x 1 m bump at 25 m/s missed a prediction by 2.1 cm and the next nine samples
+by up to 38 cm, until the gap limit; the daemon went SAFE for 150 ms ("sensor frames
+invalid"), with every controller, passive included. A sample period
 ``dt_s`` that is not finite or below ``minimum_dt_s`` rejects both samples. The estimate is
 finite whatever is passed in.
 
@@ -181,6 +192,12 @@ class _AxisFilter:
         self.gap_s = 0.0
         self.time_since_start_s = 0.0
         self.starts = 0
+        self.reacquisitions = 0
+        self._accepted_m = 0.0
+        """The latest accepted sample (m)."""
+        self._rejected_m: float | None = None
+        """The latest sample, if it was rejected against the prediction one period after the
+        latest accepted one (m)."""
 
     def gain(self, dt_s: float) -> tuple[float, float, float]:
         if dt_s == self._last_gain_dt_s:  # every period of a fixed-rate loop
@@ -202,6 +219,7 @@ class _AxisFilter:
         settings = self._settings
         if not (math.isfinite(measured_m) and abs(measured_m) <= settings.maximum_abs_height_m):
             self.gap_s += dt_s
+            self._rejected_m = None  # a confirmation must be the very next sample
             return False
         elapsed_s = self.gap_s + dt_s
         if not self.initialised or elapsed_s > settings.maximum_gap_s:
@@ -214,8 +232,17 @@ class _AxisFilter:
         innovation_m = measured_m - predicted_m
         settled = self.time_since_start_s >= settings.settling_time_s
         if settled and abs(innovation_m) > settings.maximum_innovation_m:
+            rejected_m = self._rejected_m
+            if rejected_m is not None and abs(
+                    measured_m - 2.0 * rejected_m + self._accepted_m) <= (
+                    settings.maximum_innovation_m):
+                self._reacquire(measured_m, rejected_m, dt_s)
+                return True
+            self._rejected_m = measured_m if self.gap_s == 0.0 else None
             self.gap_s = elapsed_s
             return False
+        self._rejected_m = None
+        self._accepted_m = measured_m
         gain_height, gain_velocity_1_s, gain_acceleration_1_s2 = self.gain(elapsed_s)
         height_m = predicted_m + gain_height * innovation_m
         velocity_m_s = predicted_velocity_m_s + gain_velocity_1_s * innovation_m
@@ -230,7 +257,21 @@ class _AxisFilter:
         self.time_since_start_s += elapsed_s
         return True
 
+    def _reacquire(self, measured_m: float, rejected_m: float, dt_s: float) -> None:
+        """Continue from the last accepted, the rejected and this sample, one period ``dt_s``
+        apart each (m, m, s)."""
+        self.height_m = measured_m
+        self.velocity_m_s = (measured_m - rejected_m) / dt_s
+        self.acceleration_m_s2 = (measured_m - 2.0 * rejected_m + self._accepted_m) / (dt_s * dt_s)
+        self.time_since_start_s += self.gap_s + dt_s
+        self.gap_s = 0.0
+        self._rejected_m = None
+        self._accepted_m = measured_m
+        self.reacquisitions += 1
+
     def _start(self, measured_m: float) -> None:
+        self._rejected_m = None
+        self._accepted_m = measured_m
         self.height_m = measured_m
         self.velocity_m_s = 0.0
         self.acceleration_m_s2 = 0.0
@@ -294,6 +335,11 @@ class VelocityEstimator:
     def starts(self) -> int:
         """How many times an axis (re)started since the last reset (both axes counted)."""
         return self._body.starts + self._wheel.starts
+
+    @property
+    def reacquisitions(self) -> int:
+        """How many times an axis re-acquired on a confirmed fast motion (both axes)."""
+        return self._body.reacquisitions + self._wheel.reacquisitions
 
     @property
     def settled(self) -> bool:

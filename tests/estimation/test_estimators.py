@@ -257,6 +257,23 @@ def test_spike_beyond_the_innovation_limit_is_rejected_and_a_lasting_jump_restar
     assert jumped[-1].body_height_m == 0.1
 
 
+def test_a_fast_motion_the_next_sample_confirms_is_reacquired_not_locked_out() -> None:
+    """The wheel hits a kerb at 200 Hz: from rest to 5 m/s between two samples. The first
+    sample (2.5 cm off the prediction of rest) is rejected; the next one lies on the same
+    bounded-acceleration path as the last accepted and the rejected one, so the axis
+    re-acquires on the three (velocity 5 m/s) instead of holding the prediction of rest and
+    rejecting every sample until the gap limit, as the code before re-acquisition did)."""
+    dt_s = 5e-3
+    estimator = VelocityEstimator()
+    _run(estimator, [(0.0, 0.0)] * 40, dt_s)
+    moving = _run(estimator, [(0.0, 0.025 * k) for k in range(1, 11)], dt_s)
+    assert [e.wheel_sample_accepted for e in moving] == [False] + [True] * 9
+    assert moving[1].wheel_velocity_m_s == pytest.approx(5.0)
+    assert moving[-1].wheel_velocity_m_s == pytest.approx(5.0, rel=1e-3)
+    assert moving[-1].wheel_height_m == pytest.approx(0.25, abs=1e-4)
+    assert all(e.body_sample_accepted for e in moving)
+
+
 @pytest.mark.parametrize(
     "bad_dt_s", [math.nan, math.inf, -math.inf, 0.0, -0.0, -2e-3, 9.9e-5, 5e-324]
 )
