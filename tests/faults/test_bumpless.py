@@ -150,10 +150,10 @@ def test_a_switch_is_acknowledged_and_within_the_rate_limit(switches, first: str
 def _swing_mark(first: str, second: str) -> list[pytest.MarkDecorator]:
     """The pairs measured above 3 mm (switch at 2.0 s): into a road-following controller, or out
     of proposed_road or lqr, whose e1 at the switch is far from the height holders' (skyhook's
-    is not: out of skyhook 1.5-1.7 mm)."""
+    is not at 2.0 s: out of skyhook 1.4-1.7 mm; at 3.0 s 3.2-6.6 mm)."""
     if second in ROAD_FOLLOWING or first in ("proposed_road", "lqr"):
         return [pytest.mark.xfail(strict=True, reason=(
-            "measured 5.9-15.6 mm: a road-following controller's own fault-free e1 against the "
+            "measured 5.7-15.5 mm: a road-following controller's own fault-free e1 against the "
             "scenario's fixed x_d swings 9-14 mm in 0.5 s; the command criteria hold for every "
             "pair (README: bumpless engagement)"))]
     return []

@@ -119,7 +119,7 @@ def _outside_the_wire_range(name: str) -> list[pytest.MarkDecorator]:
     if name != "bump-5cm-2m-5ms":
         return []
     return [pytest.mark.xfail(strict=True, reason=(
-        "measured +16.5 %: the full-state controller vents the paper plant's bellow to -289 kPa, "
+        "measured +16.4 %: the full-state controller vents the paper plant's bellow to -289 kPa, "
         "beyond the wire's -204 kPa, where the sensor path (as the daemon) reads a saturated "
         "pressure and the range guard stops venting; against full state with the same guard "
         "the sensor path is within 10 % (next test)"))]
