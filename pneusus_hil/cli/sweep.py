@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import signal
 import time
 from collections.abc import Iterator, Sequence
@@ -63,6 +64,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--retry-errors", action="store_true",
         help="run again the stored runs that raised (their error rows are kept otherwise)",
+    )
+    parser.add_argument(
+        "--sensor-path", action="store_true",
+        help="run every controller but passive through the daemon's measurement path (as the "
+        "spec's sensor_path = true; the runs are stored apart from full-state ones)",
     )
     parser.add_argument(
         "--dry-run", action="store_true",
@@ -151,6 +157,8 @@ def run(arguments: argparse.Namespace) -> int:
     batch_s = _seconds("--batch-s", arguments.batch_s) or DEFAULT_BATCH_TARGET_S
     max_runs = _integer("--max-runs", arguments.max_runs, 1, 10**9)
     spec = load_sweep(arguments.spec)
+    if arguments.sensor_path:
+        spec = dataclasses.replace(spec, sensor_path=True)
     version = code_version()
     runs = plan_sweep(spec, version)
     points = len({run.point for run in runs})
@@ -160,6 +168,8 @@ def run(arguments: argparse.Namespace) -> int:
              f"{len(spec.controllers)} controllers = {run_count(spec)} runs")
     if unique != len(runs):
         shape += f" ({unique} distinct)"
+    if spec.sensor_path:
+        shape += ", every controller but passive through the daemon's measurement path"
     if arguments.dry_run:
         print(f"sweep {spec.name}: {shape}; every scenario is valid")
         print(f"code: {code_version_text(version)}")

@@ -39,12 +39,18 @@ from pneusus_hil.sweep.engine import (
     execute,
 )
 from pneusus_hil.sweep.identity import code_version, flatten_scenario, run_key
-from pneusus_hil.sweep.run import STATUS_ERROR, STATUS_LOST, RunRecord, RunSpec, run_one
+from pneusus_hil.sweep.run import (
+    FULL_STATE,
+    SENSOR_PATH,
+    SENSOR_PATH_COST,
+    STATUS_ERROR,
+    STATUS_LOST,
+    RunRecord,
+    RunSpec,
+    keyed_scenario,
+    run_one,
+)
 from pneusus_hil.sweep.store import MemoryStore, ResultStore
-
-SENSOR_PATH_COST = 1.3
-"""A sensor-path run's wall time relative to the same full-state run (the estimator, measured
-on the ISO and bump roads at 500 Hz: 1.2-1.4)."""
 
 TINY_SUITE_S = 15.0
 """Estimated work (s) below which a suite runs in this process whatever ``workers`` says
@@ -53,9 +59,6 @@ TINY_SUITE_S = 15.0
 REFERENCE_CONTROLLER = "passive"
 COMFORT_KPI = "rms_acceleration_iso_wk_m_s2"
 REPLAN_KPI = "funnel_replans"
-FULL_STATE, SENSOR_PATH = "full_state", "sensor_path"
-"""Values of a row's ``measurement_path``."""
-
 
 @dataclass(frozen=True)
 class SuiteJob:
@@ -105,9 +108,7 @@ def job_spec(job: SuiteJob, version: Mapping[str, str] | None = None) -> RunSpec
     sensor-path run's key also names its measurement path (a full-state run's key is what it
     was before the sensor path existed)."""
     scenario = job.case.scenario()
-    resolved = flatten_scenario(scenario)
-    if job.sensor_path:
-        resolved["measurement_path"] = SENSOR_PATH
+    resolved = keyed_scenario(flatten_scenario(scenario), job.sensor_path)
     key = run_key(resolved, job.controller, job.rate_hz,
                   code_version() if version is None else version)
     return RunSpec(key=key, scenario=dict(job.case.spec), controller=job.controller,

@@ -42,6 +42,22 @@ STATUS_PENDING = "pending"
 """A run not executed in this invocation (stopped early): not stored, run next time."""
 
 
+FULL_STATE, SENSOR_PATH = "full_state", "sensor_path"
+"""The measurement paths a run can take (a table's ``measurement_path``)."""
+SENSOR_PATH_COST = 1.3
+"""A sensor-path run's wall time relative to the same full-state run (the estimator, measured
+on the ISO and bump roads at 500 Hz: 1.2-1.4)."""
+
+
+def keyed_scenario(resolved: Mapping[str, Any], sensor_path: bool) -> dict[str, Any]:
+    """The resolved scenario as a run's key holds it: a sensor-path run's also names its
+    measurement path (a full-state run's key is what it was before the sensor path existed)."""
+    keyed = dict(resolved)
+    if sensor_path:
+        keyed["measurement_path"] = SENSOR_PATH
+    return keyed
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One run to execute.

@@ -16,6 +16,9 @@ A sweep TOML (see ``scenarios/sweep-example.toml``)::
     "road.amplitude_m" = { start = 0.02, stop = 0.06, count = 3 }   # or step = 0.02
     mass = [{ kind = "constant", value_kg = 500.0 }, { kind = "step", final_kg = 700.0 }]
 
+    sensor_path = false                   # true: every controller but passive runs through
+                                          # the daemon's measurement path (default false)
+
     [monte_carlo]                         # N samples at every grid point, seeded
     samples = 10
     seed = 1
@@ -59,6 +62,7 @@ from typing import Any
 import numpy as np
 
 from pneusus_hil.config import (
+    boolean,
     integer,
     load_toml,
     number,
@@ -71,7 +75,7 @@ from pneusus_hil.sim.closed_loop import MAXIMUM_RATE_HZ, MINIMUM_RATE_HZ
 from pneusus_hil.sim.scenario import BUILTIN_SCENARIOS, Scenario, scenario_from_mapping
 from pneusus_hil.sweep.engine import estimate_run_s
 from pneusus_hil.sweep.identity import flatten_scenario, run_key, scenario_key
-from pneusus_hil.sweep.run import RunSpec
+from pneusus_hil.sweep.run import SENSOR_PATH_COST, RunSpec, keyed_scenario
 
 REFERENCE_CONTROLLER = "passive"
 DEFAULT_RATES_HZ: tuple[float, ...] = (500.0,)
@@ -79,7 +83,8 @@ MAXIMUM_RUNS = 1_000_000
 MAXIMUM_SAMPLES = 1_000_000
 MAXIMUM_RANGE_COUNT = 100_000
 
-_TOP_LEVEL = ("name", "controllers", "rates_hz", "scenario", "grid", "monte_carlo")
+_TOP_LEVEL = ("name", "controllers", "rates_hz", "scenario", "grid", "monte_carlo",
+              "sensor_path")
 _MONTE_CARLO = ("samples", "seed", "axes")
 _RANGE_KEYS = ("start", "stop", "count", "step")
 _KIND_TABLES = ("road", "mass")
@@ -159,6 +164,8 @@ class SweepSpec:
         base: the base scenario table in the scenario-file schema.
         grid: the grid axes (empty: one point).
         monte_carlo: the Monte Carlo axes (None: one sample per point).
+        sensor_path: every controller but passive (the reference) runs through the daemon's
+            measurement and command paths (``RunSpec.sensor_path``; its key says so).
     """
 
     name: str
@@ -168,6 +175,7 @@ class SweepSpec:
     base: Mapping[str, Any]
     grid: tuple[GridAxis, ...] = ()
     monte_carlo: MonteCarlo | None = None
+    sensor_path: bool = False
 
     @property
     def axis_paths(self) -> tuple[str, ...]:
@@ -233,7 +241,8 @@ def sweep_from_mapping(
     monte_carlo = None
     if "monte_carlo" in values:
         monte_carlo = _monte_carlo(values["monte_carlo"], base_scenario, source)
-    spec = SweepSpec(name, source, controllers, rates, base, grid, monte_carlo)
+    sensor_path = boolean(values.get("sensor_path", False), "sensor_path", source)
+    spec = SweepSpec(name, source, controllers, rates, base, grid, monte_carlo, sensor_path)
     seen: set[str] = set()
     for path in [a.path for a in grid] + [a.path for a in (monte_carlo.axes if monte_carlo
                                                             else ())]:
@@ -553,12 +562,16 @@ def plan_sweep(spec: SweepSpec, version: Mapping[str, str]) -> list[PlannedRun]:
                 shared = scenario_key(resolved, rate)
                 estimate = estimate_run_s(scenario.duration_s, rate)
                 for controller in spec.controllers:
-                    key = run_key(resolved, controller, rate, version)
+                    sensors = spec.sensor_path and controller != REFERENCE_CONTROLLER
+                    key = run_key(keyed_scenario(resolved, sensors), controller, rate, version)
                     runs.append(PlannedRun(
                         label=label, point=point, sample=sample, axes=axes,
                         resolved=resolved, scenario_key=shared,
                         spec=RunSpec(key=key, scenario=scenario_table, controller=controller,
-                                     rate_hz=rate, name=spec.name, estimated_s=estimate),
+                                     rate_hz=rate, name=spec.name,
+                                     estimated_s=estimate * (SENSOR_PATH_COST if sensors
+                                                             else 1.0),
+                                     sensor_path=sensors),
                     ))
     return runs
 

@@ -3,7 +3,8 @@
 Columns, in order:
 
 * ``run`` (``<label>/<controller>@<rate>Hz``), ``label``, ``point``, ``sample``,
-  ``controller``, ``rate_hz``, ``status`` (``ok``, ``diverged``, ``error``, ``lost``, ``pending``),
+  ``controller``, ``rate_hz``, ``measurement_path`` (``full_state`` or ``sensor_path``),
+  ``status`` (``ok``, ``diverged``, ``error``, ``lost``, ``pending``),
   ``wk_change_vs_passive``, ``error``, ``divergence_reason``, ``wall_time_s``, ``host``,
   ``key`` (the content hash the run is stored under);
 * ``axis.<path>``: the value every axis gave this run (a whole-table axis such as ``mass`` as
@@ -29,14 +30,21 @@ from pathlib import Path
 from typing import Any
 
 from pneusus_hil.analysis.kpi import KPI_DESCRIPTIONS
-from pneusus_hil.sweep.run import STATUS_OK, STATUS_PENDING, RunRecord
+from pneusus_hil.sweep.run import (
+    FULL_STATE,
+    SENSOR_PATH,
+    STATUS_OK,
+    STATUS_PENDING,
+    RunRecord,
+)
 from pneusus_hil.sweep.spec import REFERENCE_CONTROLLER, PlannedRun
 from pneusus_hil.sweep.store import write_atomically
 
 COMFORT_KPI = "rms_acceleration_iso_wk_m_s2"
 WK_CHANGE = "wk_change_vs_passive"
 IDENTITY_COLUMNS: tuple[str, ...] = (
-    "run", "label", "point", "sample", "controller", "rate_hz", "status", WK_CHANGE,
+    "run", "label", "point", "sample", "controller", "rate_hz", "measurement_path", "status",
+    WK_CHANGE,
     "error", "divergence_reason", "wall_time_s", "host", "key",
 )
 Row = dict[str, Any]
@@ -80,6 +88,7 @@ def sweep_rows(runs: Sequence[PlannedRun], records: Mapping[str, RunRecord]) -> 
             "sample": run.sample,
             "controller": run.spec.controller,
             "rate_hz": run.spec.rate_hz,
+            "measurement_path": SENSOR_PATH if run.spec.sensor_path else FULL_STATE,
             "status": record.status,
             WK_CHANGE: change,
             "error": record.error,

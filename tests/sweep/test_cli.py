@@ -82,6 +82,25 @@ def test_a_small_sweep_writes_parquet_csv_summary_and_figures_and_resumes(
     assert not same_rows(read_table(out / "sweep.parquet"), rows[::-1])
 
 
+def test_sensor_path_rows_say_so_and_carry_the_estimation_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # 0.8 s: the estimation errors are measured after the first 0.5 s
+    spec = write_spec(tmp_path, TINY.replace("duration_s = 0.3", "duration_s = 0.8"))
+    out = tmp_path / "out"
+    result = run_in_process(capsys, "sweep", str(spec), "--workers", "1", "--out", str(out),
+                            "--sensor-path")
+    assert result.returncode == 0, result.stderr
+    assert "through the daemon's measurement path" in result.stderr
+    rows = read_table(out / "sweep.parquet")
+    assert len(rows) == 8
+    for row in rows:
+        sensors = row["controller"] != "passive"
+        assert row["measurement_path"] == ("sensor_path" if sensors else "full_state")
+        assert row["status"] == "ok" and math.isfinite(row["wk_change_vs_passive"])
+        assert math.isfinite(row["body_velocity_estimation_error"]) == sensors
+
+
 def test_max_runs_stops_early_and_the_same_command_finishes(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

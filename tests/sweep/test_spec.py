@@ -93,6 +93,21 @@ scenario = "base.toml"
     assert spec.rates_hz == (500.0,)
 
 
+def test_sensor_path_runs_every_controller_but_passive_through_the_daemon_and_keys_them_apart(
+    tmp_path: Path,
+) -> None:
+    full = load_sweep(write_spec(tmp_path, MIXED))
+    sensors = load_sweep(write_spec(tmp_path, "sensor_path = true\n" + MIXED, "sensors.toml"))
+    assert not full.sensor_path and sensors.sensor_path
+    full_runs, sensor_runs = plan_sweep(full, code_version()), plan_sweep(sensors, code_version())
+    assert not any(run.spec.sensor_path for run in full_runs)
+    for plain, through in zip(full_runs, sensor_runs, strict=True):
+        assert through.spec.sensor_path == (through.spec.controller != "passive")
+        # passive, the reference, keeps its full-state key (and stored result); the others
+        # are stored apart from their full-state runs
+        assert (plain.spec.key == through.spec.key) == (plain.spec.controller == "passive")
+
+
 @pytest.mark.parametrize(
     ("content", "expected"),
     [
@@ -128,6 +143,7 @@ scenario = "base.toml"
          "monte_carlo.axes.road.speed_m_s.mean = None: give it"),
         ("controllers = ['lqr']\n[monte_carlo]\nsamples = 2\nseed = 1\n",
          "monte_carlo.axes = {}: name at least one axis"),
+        ("controllers = ['lqr']\nsensor_path = 1\n", "sensor_path = 1: must be true or false"),
         ("this = = not toml", "not valid TOML"),
     ],
 )
