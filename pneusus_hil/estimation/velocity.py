@@ -56,11 +56,10 @@ period apart, lie on a path whose second difference is within ``maximum_innovati
 bounded acceleration), the axis re-acquires on them (height the newest sample, velocity and
 acceleration their differences) and stays settled; a lasting jump of the reading (a sensor
 fault: its second difference is the jump) still waits for the gap limit. Without that, a hold
-extrapolates the last velocity and
-acceleration into a growing miss: on the physical corner at 200 Hz, the wheel turning on the
-crest of a 12 cm x 1 m bump at 25 m/s missed a prediction by 2.1 cm and the next nine samples
-by up to 38 cm, until the gap limit; the daemon went SAFE for 150 ms ("sensor frames
-invalid"), with every controller, passive included. A sample period
+extrapolates the last velocity and acceleration into a growing miss: on the physical corner at
+200 Hz, the wheel turning on the crest of a 12 cm x 1 m bump at 25 m/s missed a prediction by
+2.1 cm and the next nine samples by up to 38 cm, until the gap limit; the daemon went SAFE for
+150 ms ("sensor frames invalid"), with every controller, passive included. A sample period
 ``dt_s`` that is not finite or below ``minimum_dt_s`` rejects both samples. The estimate is
 finite whatever is passed in.
 
@@ -198,6 +197,8 @@ class _AxisFilter:
         self._rejected_m: float | None = None
         """The latest sample, if it was rejected against the prediction one period after the
         latest accepted one (m)."""
+        self._rejected_dt_s = 0.0
+        """That period (s): the confirmation must come one equal period later."""
 
     def gain(self, dt_s: float) -> tuple[float, float, float]:
         if dt_s == self._last_gain_dt_s:  # every period of a fixed-rate loop
@@ -233,12 +234,13 @@ class _AxisFilter:
         settled = self.time_since_start_s >= settings.settling_time_s
         if settled and abs(innovation_m) > settings.maximum_innovation_m:
             rejected_m = self._rejected_m
-            if rejected_m is not None and abs(
-                    measured_m - 2.0 * rejected_m + self._accepted_m) <= (
-                    settings.maximum_innovation_m):
+            if (rejected_m is not None and dt_s == self._rejected_dt_s
+                    and abs(measured_m - 2.0 * rejected_m + self._accepted_m)
+                    <= settings.maximum_innovation_m):
                 self._reacquire(measured_m, rejected_m, dt_s)
                 return True
             self._rejected_m = measured_m if self.gap_s == 0.0 else None
+            self._rejected_dt_s = dt_s
             self.gap_s = elapsed_s
             return False
         self._rejected_m = None
