@@ -54,6 +54,15 @@ class FlatRoad:
         return 0.0
 
 
+def _check_crossing(speed_m_s: float, start_time_s: float, feature: str) -> None:
+    """A road feature crossed at ``speed_m_s`` (m/s, positive) from ``start_time_s`` (s, not
+    negative); ValueError naming the ``feature`` otherwise."""
+    if not (math.isfinite(speed_m_s) and speed_m_s > 0.0):
+        raise ValueError(f"the vehicle speed must be positive, not {speed_m_s!r} m/s")
+    if not (math.isfinite(start_time_s) and start_time_s >= 0.0):
+        raise ValueError(f"the {feature} start time may not be negative, not {start_time_s!r} s")
+
+
 @dataclass(frozen=True)
 class BumpRoad:
     """A single (1 - cos) bump crossed at constant speed.
@@ -79,12 +88,7 @@ class BumpRoad:
             raise ValueError(f"the bump amplitude must be finite, not {self.amplitude_m!r} m")
         if not (math.isfinite(self.length_m) and self.length_m > 0.0):
             raise ValueError(f"the bump length must be positive, not {self.length_m!r} m")
-        if not (math.isfinite(self.speed_m_s) and self.speed_m_s > 0.0):
-            raise ValueError(f"the vehicle speed must be positive, not {self.speed_m_s!r} m/s")
-        if not (math.isfinite(self.start_time_s) and self.start_time_s >= 0.0):
-            raise ValueError(
-                f"the bump start time may not be negative, not {self.start_time_s!r} s"
-            )
+        _check_crossing(self.speed_m_s, self.start_time_s, "bump")
 
     @property
     def duration_s(self) -> float:
@@ -137,12 +141,7 @@ class StepRoad:
             raise ValueError(f"the step height must be finite, not {self.amplitude_m!r} m")
         if not (math.isfinite(self.ramp_length_m) and self.ramp_length_m > 0.0):
             raise ValueError(f"the ramp length must be positive, not {self.ramp_length_m!r} m")
-        if not (math.isfinite(self.speed_m_s) and self.speed_m_s > 0.0):
-            raise ValueError(f"the vehicle speed must be positive, not {self.speed_m_s!r} m/s")
-        if not (math.isfinite(self.start_time_s) and self.start_time_s >= 0.0):
-            raise ValueError(
-                f"the step start time may not be negative, not {self.start_time_s!r} s"
-            )
+        _check_crossing(self.speed_m_s, self.start_time_s, "step")
         plateau = self.plateau_length_m
         if plateau is not None and not (math.isfinite(plateau) and plateau > 0.0):
             raise ValueError(f"the plateau length must be positive, not {plateau!r} m")
@@ -155,7 +154,7 @@ class StepRoad:
     def _phase(self, t_s: float) -> tuple[int, float]:
         """(segment, time into it in s): 0 before, 1 rising, 2 level, 3 returning, 4 after."""
         tau = t_s - self.start_time_s
-        ramp_s = self.ramp_length_m / self.speed_m_s
+        ramp_s = self.ramp_duration_s
         if tau < 0.0:
             return 0, tau
         if tau < ramp_s:
