@@ -95,15 +95,24 @@ class _Levels:
 
 
 def sensor_run(case: RoadCase, controller: str, rate_hz: float,
-               settings: ModelBasedEstimatorSettings) -> tuple[dict[str, float], list[int]]:
-    """KPIs and velocity errors of ``case`` through the sensor path, and the levels."""
+               settings: ModelBasedEstimatorSettings,
+               observer: Callable[[float, Any, Any], None] | None = None,
+               ) -> tuple[dict[str, float], list[int]]:
+    """KPIs and velocity errors of ``case`` through the sensor path, and the levels;
+    ``observer`` also sees every period (time, true state, the controller's measurement)."""
     scenario = case.scenario()
     levels = _Levels()
+
+    def observe(t_s: float, state: Any, measurement: Any) -> None:
+        levels.observe(t_s, state, measurement)
+        if observer is not None:
+            observer(t_s, state, measurement)
+
     original = hil_reference.estimator_for
     hil_reference.estimator_for = levels.factory()
     try:
         run = run_hil_reference(scenario, controller, rate_hz, Codec.from_dbc(),
-                                estimator=settings, observer=levels.observe)
+                                estimator=settings, observer=observe)
     finally:
         hil_reference.estimator_for = original
     kpis = compute_kpis(run.series, kpi_settings_for(scenario), run.divergence_time_s)
@@ -186,22 +195,15 @@ def robustness(arguments: argparse.Namespace) -> None:
               f"{_percent(kpis['wheel_velocity_estimation_error'])} | {shares} |", flush=True)
 
 
-def _told_mass_run(case: RoadCase, controller: str, rate_hz: float,
-                   settings: ModelBasedEstimatorSettings) -> tuple[dict[str, float], list[float]]:
-    """KPIs and errors of ``case`` through the sensor path, and the mass the controller was
-    told each period (kg; NaN where it was told none)."""
-    masses: list[float] = []
+def _told_mass(masses: list[float]) -> Callable[[float, Any, Any], None]:
+    """An observer that appends the mass the controller is told each period (kg; NaN where
+    it is told none) to ``masses``."""
 
     def observe(t_s: float, state: Any, measurement: Any) -> None:
         told = measurement.sprung_mass_kg
         masses.append(math.nan if told is None else float(told))
 
-    scenario = case.scenario()
-    run = run_hil_reference(scenario, controller, rate_hz, Codec.from_dbc(), estimator=settings,
-                            observer=observe)
-    kpis = compute_kpis(run.series, kpi_settings_for(scenario), run.divergence_time_s)
-    kpis.update(velocity_estimation_errors(run.series))
-    return kpis, masses
+    return observe
 
 
 def mass(arguments: argparse.Namespace) -> None:
@@ -222,7 +224,8 @@ def mass(arguments: argparse.Namespace) -> None:
                                            arguments.duration_s), load_kg)
             passive = full_state_run(case.scenario(), "passive", rate)[WK]
             for index, name in enumerate(controllers):
-                kpis, masses = _told_mass_run(case, name, rate, settings)
+                masses: list[float] = []
+                kpis, _ = sensor_run(case, name, rate, settings, _told_mass(masses))
                 full = full_state_run(case.scenario(), name, rate)[WK]
                 cells[name].append(f"{100 * (kpis[WK] / passive - 1):+.1f} "
                                    f"({100 * (full / passive - 1):+.1f}) %")
