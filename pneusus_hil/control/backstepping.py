@@ -72,6 +72,7 @@ class Backstepping(GuardedStep):
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         self.parameters = parameters
         self.period_s = period_s
+        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
         self.reference = make_reference(
             parameters.reference, parameters.desired_height_m, period_s
         )
@@ -172,7 +173,7 @@ class Backstepping(GuardedStep):
             self.transfer.apply(keep_pressure_in_band(
                 saturate(voltage, p.saturation_bound_v),
                 measurement.bellow_pressure_pa,
-                model.bellow_pressure_limit_pa,
+                *self._pressure_band_pa,
             )),
             {
                 **funnel,

@@ -241,9 +241,12 @@ def adaptive_value_or(value: float, initial: float, low: float = -math.inf,
     return value if math.isfinite(value) and low <= value <= high else initial
 
 
-def keep_pressure_in_band(voltage_v: float, pressure_pa: float, limit_pa: float) -> float:
+def keep_pressure_in_band(
+    voltage_v: float, pressure_pa: float, low_pa: float, high_pa: float
+) -> float:
     """The valve command (V), set to 0 V where it would push the bellow pressure deviation
-    further outside [-limit_pa, +limit_pa] (no venting below -limit, no filling above +limit).
+    further outside [low_pa, high_pa] (no venting below low_pa, no filling above high_pa;
+    :meth:`~pneusus_hil.control.parameters.NominalModel.pressure_band_pa`).
 
     A departure from the paper, for every active controller. The plant's air spring acts on the
     pressure *deviation* from static (eq. 8 with the gauge P_as), so far below static its
@@ -252,9 +255,11 @@ def keep_pressure_in_band(voltage_v: float, pressure_pa: float, limit_pa: float)
     deviation to -0.6 MPa and diverged; with the band at +-350 kPa (30 % of the static gauge
     pressure m g / A = 1.15 MPa) neither does. No paper-scenario run reaches the band
     (|P_as| <= 323 kPa, backstepping at 200 Hz), so the paper table is unchanged.
+    ``proposed_road`` raises the floor to the pressure sensor's range (its
+    ``pressure_floor_pa``).
     """
-    venting_below = pressure_pa < -limit_pa and voltage_v < 0.0
-    filling_above = pressure_pa > limit_pa and voltage_v > 0.0
+    venting_below = pressure_pa < low_pa and voltage_v < 0.0
+    filling_above = pressure_pa > high_pa and voltage_v > 0.0
     if venting_below or filling_above:
         return 0.0
     return voltage_v

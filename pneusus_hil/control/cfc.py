@@ -72,6 +72,7 @@ class CommandFilteredController(GuardedStep):
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         self.parameters = parameters
         self.period_s = period_s
+        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
         self.velocity_filter = LevantDifferentiator(
             parameters.levant_r1, parameters.levant_r2, period_s
         )
@@ -132,7 +133,7 @@ class CommandFilteredController(GuardedStep):
             self.transfer.apply(keep_pressure_in_band(
                 saturate(voltage, p.saturation_bound_v),
                 measurement.bellow_pressure_pa,
-                model.bellow_pressure_limit_pa,
+                *self._pressure_band_pa,
             )),
             {
                 "tracking_error_m": e1,

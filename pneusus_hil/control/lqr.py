@@ -338,6 +338,7 @@ class LqrController(GuardedStep):
     ) -> None:
         self.parameters = parameters
         self.period_s = period_s
+        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
         self.settings = settings or _settings_of(parameters)
         try:
             self.design = design_lqr(parameters.nominal, self.settings, period_s)
@@ -436,7 +437,7 @@ class LqrController(GuardedStep):
             keep_pressure_in_band(
                 saturate(voltage, self.parameters.saturation_bound_v),
                 pressure_pa,
-                model.bellow_pressure_limit_pa,
+                *self._pressure_band_pa,
             ),
             {
                 "tracking_error_m": z_s - reference_height_m,

@@ -23,6 +23,7 @@ nominal mass to form x5 when the measurement path does not know the sprung mass.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import TypeVar
 
@@ -55,6 +56,15 @@ class NominalModel:
     bellow_pressure_limit_pa: float = 3.5e5
     """Pressure band (deviation from static, Pa) beyond which the controllers never push the
     bellow pressure further (:func:`~pneusus_hil.control.base.keep_pressure_in_band`)."""
+    bellow_pressure_floor_pa: float = -math.inf
+    """The band's lower edge (deviation from static, Pa) where it lies above -limit: -inf (no
+    floor of its own) for every controller but ``proposed_road``
+    (:attr:`ProposedRoadSettings.pressure_floor_pa`)."""
+
+    def pressure_band_pa(self) -> tuple[float, float]:
+        """(lowest, highest) bellow-pressure deviation in Pa the controllers drive towards."""
+        limit = self.bellow_pressure_limit_pa
+        return max(self.bellow_pressure_floor_pa, -limit), limit
 
     def f2(self, x1: float, x2: float, x3: float, x4: float) -> float:
         """f2 = (-k_s (x1 - x3) - c_a (x2 - x4)) / m_s in m/s^2 (eq. 18)."""
@@ -98,12 +108,20 @@ class ProposedRoadSettings:
         rho_inf_m: its funnel's steady-state half-width in m (the paper's is 2.9 mm).
         reference: its x_d(t): road-following, cut-off scheduled on the valve demand, behind
             a 4 Hz first-order pre-filter of the wheel height (third order).
+        pressure_floor_pa: the lowest bellow-pressure deviation from static in Pa it vents
+            to. The default is the bottom of SensorBellowPressure's DBC range, -204 kPa, in
+            the paper plant's coordinates (static pressure 0): below it the pressure sensor
+            reads a saturated value and the daemon's range guard closes the valve, so a
+            design that vents further offline plans a ride the car cannot have. On a
+            physical corner it lies 2.04 bar below the static pressure (3-7 bar gauge at
+            rest), above vacuum.
     """
 
     k1: float = 3.0
     k2: float = 15.0
     k3: float = 3.0
     rho_inf_m: float = 0.01
+    pressure_floor_pa: float = -2.04e5
     reference: ReferenceSettings = field(default_factory=_road_reference)
 
 
@@ -241,6 +259,7 @@ _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "k2": (1e-6, 1e4),
     "k3": (1e-6, 1e4),
     "rho_inf_m": (1e-6, 1.0),
+    "pressure_floor_pa": (-1e6, 0.0),
 }
 _FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "trigger_fraction": (0.05, 0.99),

@@ -146,6 +146,7 @@ class ProposedController(GuardedStep):
     ) -> None:
         self.parameters = parameters
         self.period_s = period_s
+        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
         self.variant = variant
         self.name = variant.name
         r1 = variant.levant_r1 if variant.levant_r1 is not None else parameters.levant_r1
@@ -268,7 +269,7 @@ class ProposedController(GuardedStep):
         voltage = self.transfer.apply(keep_pressure_in_band(
             saturate(unsaturated, bound),
             measurement.bellow_pressure_pa,
-            p.nominal.bellow_pressure_limit_pa,
+            *self._pressure_band_pa,
         ))
 
         # Adaptation (forward Euler), evaluated with this step's errors.

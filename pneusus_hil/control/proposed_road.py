@@ -49,6 +49,19 @@ the numbers are those of the tuning; the README's suite table is the current mea
    bump +4..+14 %. Most of the valve's noise work comes through the estimated states, not the
    reference: on that bump it is still 12-22 times that without noise (13-28 before).
    ``prefilter_cutoff_hz = 0`` restores the second-order reference.
+7. **No venting below the pressure sensor's range** (``pressure_floor_pa``, default -204 kPa,
+   the bottom of SensorBellowPressure's DBC range in the paper plant's coordinates; the
+   other controllers keep the symmetric +-350 kPa band of
+   :func:`~pneusus_hil.control.base.keep_pressure_in_band`). Below it the daemon reads a
+   saturated pressure and its range guard closes the valve, so the full-state design vented
+   where the car cannot: on the paper plant's sharp bumps to -289..-310 kPa, and the sensor
+   path then rode 16-17 % worse than "full state" on three bumps (5 cm x 2 m at 5 m/s, 8 cm
+   x 5 m at 10 m/s, 8 cm x 10 m at 20 m/s). With the floor (built-in suite, 500 Hz): every
+   sensor-path run within 10 % of its full-state run; full state mean -36.4 -> -36.6 %,
+   5 cm x 2 m at 10 m/s +2.6 -> -0.4 % and 8 cm x 2 m at 10 m/s +0.4 -> -0.4 % against
+   passive, the 5 cm x 5 m bump at 10 m/s -77.1 -> -77.0 %, ISO B and C unchanged;
+   the physical suite and the 27 roads of ``scenarios/suite-robustness.toml`` unchanged
+   (a physical corner never vents 2 bar below its static pressure there).
 
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
@@ -58,8 +71,9 @@ damper force, a rattle-space guard that blocks venting near the bump stops (bump
 N(zeta) scaled to about 1/g3 (zeta(0) = 1.75: worse on every rough road).
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
-ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m and its own ``reference``; the shared
-``[controller.reference]`` and ``[controller.performance] rho_inf_m`` do not apply to it.
+ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa and its own
+``reference``; the shared ``[controller.reference]`` and ``[controller.performance] rho_inf_m``
+do not apply to it.
 """
 
 from __future__ import annotations
@@ -73,9 +87,13 @@ ROAD_VARIANT = ProposedVariant(name="proposed_road")
 
 
 def road_ready_parameters(parameters: ControllerParameters) -> ControllerParameters:
-    """``parameters`` with the gains, funnel width and reference of ``proposed_road``."""
+    """``parameters`` with the gains, funnel width, reference and pressure floor of
+    ``proposed_road``."""
     road = parameters.proposed_road
     performance = dataclasses.replace(parameters.performance, rho_inf_m=road.rho_inf_m)
+    nominal = dataclasses.replace(
+        parameters.nominal, bellow_pressure_floor_pa=road.pressure_floor_pa
+    )
     return dataclasses.replace(
         parameters,
         k1=road.k1,
@@ -83,6 +101,7 @@ def road_ready_parameters(parameters: ControllerParameters) -> ControllerParamet
         k3=road.k3,
         performance=performance,
         reference=road.reference,
+        nominal=nominal,
     )
 
 

@@ -130,6 +130,7 @@ class SkyhookController(GuardedStep):
             raise ValueError(f"the control period must be positive, not {period_s!r} s")
         self.parameters = parameters
         self.period_s = period_s
+        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
         self.settings = settings or _settings_of(parameters)
         self.reference = make_reference(parameters.reference, parameters.desired_height_m,
                                         period_s)
@@ -192,7 +193,7 @@ class SkyhookController(GuardedStep):
             keep_pressure_in_band(
                 saturate(voltage, self.parameters.saturation_bound_v),
                 pressure_pa,
-                model.bellow_pressure_limit_pa,
+                *self._pressure_band_pa,
             ),
             {
                 "tracking_error_m": z_s - reference_height_m,

@@ -64,7 +64,8 @@ def test_the_new_tables_are_validated_and_reach_the_parameters() -> None:
         "reference": {"kind": "road_following", "cutoff_hz": 0.8, "damping": 0.9},
         "funnel": {"trigger_fraction": 0.95, "restart_fraction": 0.8, "maximum_rho_0_m": 0.05,
                    "saturation_time_s": 0.3},
-        "proposed_road": {"k1": 4.0, "rho_inf_m": 0.02, "reference": {"high_cutoff_hz": 1.5}},
+        "proposed_road": {"k1": 4.0, "rho_inf_m": 0.02, "pressure_floor_pa": -1.5e5,
+                          "reference": {"high_cutoff_hz": 1.5}},
     })
     assert parameters.reference.cutoff_hz == 0.8 and parameters.reference.damping == 0.9
     assert parameters.funnel.maximum_rho_0_m == 0.05 and parameters.funnel.restart_fraction == 0.8
@@ -72,6 +73,7 @@ def test_the_new_tables_are_validated_and_reach_the_parameters() -> None:
     assert (road.k1, road.k2, road.k3) == (4.0, 15.0, 3.0)
     assert road.performance.rho_inf_m == 0.02 and road.performance.rho_0_m == 0.058
     assert road.reference.kind == "road_following" and road.reference.high_cutoff_hz == 1.5
+    assert road.nominal.pressure_band_pa() == (-1.5e5, 3.5e5)
     for bad in (
         {"reference": {"kind": "ramp"}},
         {"reference": {"cutoff_hz": -1.0}},
@@ -79,6 +81,7 @@ def test_the_new_tables_are_validated_and_reach_the_parameters() -> None:
         {"funnel": {"restart_fraction": 0.98}},  # above the trigger
         {"funnel": {"unknown": 1}},
         {"proposed_road": {"k1": 0.0}},
+        {"proposed_road": {"pressure_floor_pa": 1.0e4}},  # above the static pressure
         {"proposed_road": {"reference": {"demand_full_fraction": 2.0}}},
     ):
         with pytest.raises(ConfigError):
@@ -117,11 +120,45 @@ def test_a_scheduled_reference_raises_its_cutoff_with_the_valve_demand() -> None
 def test_the_pressure_band_only_stops_commands_that_push_further_out() -> None:
     from pneusus_hil.control.base import keep_pressure_in_band
 
-    assert keep_pressure_in_band(-5.0, -4.0e5, 3.5e5) == 0.0  # no venting below the band
-    assert keep_pressure_in_band(+5.0, -4.0e5, 3.5e5) == 5.0  # filling back is allowed
-    assert keep_pressure_in_band(+5.0, +4.0e5, 3.5e5) == 0.0  # no filling above it
-    assert keep_pressure_in_band(-5.0, +4.0e5, 3.5e5) == -5.0
-    assert keep_pressure_in_band(-5.0, 1.0e5, 3.5e5) == -5.0  # inside: untouched
+    assert keep_pressure_in_band(-5.0, -4.0e5, -3.5e5, 3.5e5) == 0.0  # no venting below
+    assert keep_pressure_in_band(+5.0, -4.0e5, -3.5e5, 3.5e5) == 5.0  # filling back is allowed
+    assert keep_pressure_in_band(+5.0, +4.0e5, -3.5e5, 3.5e5) == 0.0  # no filling above it
+    assert keep_pressure_in_band(-5.0, +4.0e5, -3.5e5, 3.5e5) == -5.0
+    assert keep_pressure_in_band(-5.0, 1.0e5, -3.5e5, 3.5e5) == -5.0  # inside: untouched
+    assert keep_pressure_in_band(-5.0, -2.5e5, -2.04e5, 3.5e5) == 0.0  # an asymmetric band
+    assert keep_pressure_in_band(-5.0, -2.0e5, -2.04e5, 3.5e5) == -5.0
+
+
+def test_the_band_is_symmetric_but_for_proposed_road_whose_floor_is_the_sensor_range() -> None:
+    """Every controller drives the deviation within +-bellow_pressure_limit_pa; proposed_road
+    vents no lower than the bottom of SensorBellowPressure's DBC range (its pressure_floor_pa
+    default), where the daemon reads a saturated pressure and its range guard closes the
+    valve anyway; a floor below -limit does not widen the band."""
+    import dataclasses
+
+    from pneusus_hil.can.codec import Codec
+    from pneusus_hil.can.frames import SensorFrame
+    from pneusus_hil.control.parameters import NominalModel
+    from pneusus_hil.control.proposed_road import road_ready_parameters
+
+    parameters = ControllerParameters()
+    limit_pa = parameters.nominal.bellow_pressure_limit_pa
+    assert parameters.nominal.pressure_band_pa() == (-limit_pa, limit_pa)
+    low_pa, _ = Codec.from_dbc().limits(SensorFrame, "bellow_pressure_pa")
+    assert parameters.proposed_road.pressure_floor_pa == low_pa
+    assert road_ready_parameters(parameters).nominal.pressure_band_pa() == (low_pa, limit_pa)
+    wide = dataclasses.replace(NominalModel(), bellow_pressure_floor_pa=-1e6)
+    assert wide.pressure_band_pa() == (-limit_pa, limit_pa)
+    # The body 2 cm high and rising: proposed_road wants to vent, just below the floor.
+    measurement = Measurement(0.02, 0.3, 0.0, 0.0, low_pa - 6.0e3, 550.0)
+    road = parameters.proposed_road
+    deeper = dataclasses.replace(parameters, proposed_road=dataclasses.replace(
+        road, pressure_floor_pa=-limit_pa))
+    for floor_parameters, vents in ((parameters, False), (deeper, True)):
+        controller = make_controller("proposed_road", floor_parameters, 500.0)
+        for index in range(5):
+            voltage_v = controller.step(index * 2e-3, measurement).valve_voltage_v
+        assert (voltage_v < 0.0) is vents
 
 
 @pytest.mark.parametrize("name", [name for name in CONTROLLER_NAMES if name != "passive"])

@@ -5,19 +5,21 @@ equilibrium start) with ``proposed_road`` at 500 Hz through :func:`run_hil_refer
 quantised to 10 um and the pressure to 10 Pa, clipped to the DBC's range, the model-based
 estimator with its defaults, the identified mass, the pressure-range guard, the safety gate),
 against the same controller on the true states. Measured with the defaults (Wk sensor / Wk
-full, and against full state with the same range guard; RMS velocity error / RMS true
-velocity after 0.5 s, body and wheel):
+full; RMS velocity error / RMS true velocity after 0.5 s, body and wheel):
 
-    road                          Wk ratio (guarded)  body    wheel   (smooth-road filter only)
-    ISO C 20 m/s seed 1           0.999 (0.999)       0.8 %   3.1 %   (1.10, 29 %, 147 %)
-    ISO B 20 m/s seed 1           0.981 (0.981)       1.9 %   4.5 %   (1.19, 34 %, 134 %)
-    bump 5 cm x 2 m at 5 m/s      1.165 (1.060)       3.0 %   1.4 %   (2.17 before)
-    bump 8 cm x 2 m at 5 m/s      1.017 (1.019)       4.1 %   1.0 %
-    bump 2 cm x 5 m at 20 m/s     0.977 (0.977)       6.2 %   2.5 %
+    road                          Wk ratio   body    wheel   (smooth-road filter only)
+    ISO C 20 m/s seed 1           1.000      0.8 %   3.1 %   (1.10, 29 %, 147 %)
+    ISO B 20 m/s seed 1           0.982      1.9 %   4.4 %   (1.19, 34 %, 134 %)
+    bump 5 cm x 2 m at 5 m/s      1.059      3.0 %   1.4 %   (2.17 before)
+    bump 8 cm x 2 m at 5 m/s      1.025      3.9 %   1.0 %
+    bump 2 cm x 5 m at 20 m/s     0.977      6.2 %   2.5 %
 
 The last column is the estimator before the rough-road model (the smooth level alone); the
 bumps' "before" includes the pressure sensor's clipping at -2e5 Pa, which the estimator now
-treats as a bound.
+treats as a bound. The 5 cm x 2 m bump was 1.165 while proposed_road vented the paper plant's
+bellow below the wire's -204 kPa in full state (to -289 kPa), where the sensor path, like the
+daemon, reads a saturated pressure and its range guard stops venting; its pressure floor
+(``pressure_floor_pa``, the sensor's range) now keeps the full-state design out of there too.
 """
 
 from __future__ import annotations
@@ -115,33 +117,19 @@ def _full_state_guarded(name: str) -> dict[str, float]:
     return compute_kpis(run.series, kpi_settings_for(scenario), run.divergence_time_s)
 
 
-def _outside_the_wire_range(name: str) -> list[pytest.MarkDecorator]:
-    if name != "bump-5cm-2m-5ms":
-        return []
-    return [pytest.mark.xfail(strict=True, reason=(
-        "measured +16.4 %: the full-state controller vents the paper plant's bellow to -289 kPa, "
-        "beyond the wire's -204 kPa, where the sensor path (as the daemon) reads a saturated "
-        "pressure and the range guard stops venting; against full state with the same guard "
-        "the sensor path is within 10 % (next test)"))]
-
-
-@pytest.mark.parametrize(
-    "name", [pytest.param(name, marks=_outside_the_wire_range(name)) for name in sorted(CASES)]
-)
+@pytest.mark.parametrize("name", sorted(CASES))
 def test_comfort_within_ten_percent_of_the_full_state_run(name: str) -> None:
     """The issue's band as written."""
     sensor, full = _sensor(name), _full_state(name)
     assert sensor[WK] == pytest.approx(full[WK], rel=0.10)
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_comfort_within_ten_percent_of_the_full_state_run_with_the_same_range_guard(
-    name: str,
-) -> None:
-    """The estimator's own share: the same band against full state with the pressure-range
-    guard of the command path (measured within -2.3 .. +6.7 % on all 27 suite bumps)."""
-    sensor, full = _sensor(name), _full_state_guarded(name)
-    assert sensor[WK] == pytest.approx(full[WK], rel=0.10)
+def test_the_range_guard_has_nothing_left_to_stop_on_the_full_state_run() -> None:
+    """proposed_road's own floor is the wire's range, so the command path's range guard leaves
+    its full-state run as it is where it vents hardest (the 5 cm x 2 m bump at 5 m/s; before
+    the floor the guarded run was 9 % better and the plain one vented to -289 kPa)."""
+    name = "bump-5cm-2m-5ms"
+    assert _full_state_guarded(name)[WK] == pytest.approx(_full_state(name)[WK], rel=1e-3)
 
 
 def test_class_b_closes_the_gap_to_full_state() -> None:
