@@ -58,7 +58,7 @@ the numbers are those of the tuning; the README's suite table is the current mea
    path then rode 16-17 % worse than "full state" on three bumps (5 cm x 2 m at 5 m/s, 8 cm
    x 5 m at 10 m/s, 8 cm x 10 m at 20 m/s). With the floor (built-in suite, 500 Hz): every
    sensor-path run within 10 % of its full-state run; full state mean -36.4 -> -36.6 %,
-   5 cm x 2 m at 10 m/s +2.6 -> -0.4 % and 8 cm x 2 m at 10 m/s +0.4 -> -0.4 % against
+   5 cm x 2 m at 10 m/s +2.6 -> -3.4 % and 8 cm x 2 m at 10 m/s +0.4 -> -2.7 % against
    passive, the 5 cm x 5 m bump at 10 m/s -77.1 -> -77.0 %, ISO B and C unchanged;
    the physical suite and the 27 roads of ``scenarios/suite-robustness.toml`` unchanged
    (a physical corner never vents 2 bar below its static pressure there).
