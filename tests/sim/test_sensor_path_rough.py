@@ -13,13 +13,15 @@ full; RMS velocity error / RMS true velocity after 0.5 s, body and wheel):
     bump 5 cm x 2 m at 5 m/s      1.059      3.0 %   1.4 %   (2.17 before)
     bump 8 cm x 2 m at 5 m/s      1.025      3.9 %   1.0 %
     bump 2 cm x 5 m at 20 m/s     0.977      6.2 %   2.5 %
+    bump 8 cm x 5 m at 10 m/s     1.066      2.7 %   1.1 %
 
 The last column is the estimator before the rough-road model (the smooth level alone); the
 bumps' "before" includes the pressure sensor's clipping at -2e5 Pa, which the estimator now
-treats as a bound. The 5 cm x 2 m bump was 1.165 while proposed_road vented the paper plant's
-bellow below the wire's -204 kPa in full state (to -289 kPa), where the sensor path, like the
-daemon, reads a saturated pressure and its range guard stops venting; its pressure floor
-(``pressure_floor_pa``, the sensor's range) now keeps the full-state design out of there too.
+treats as a bound. The 5 cm x 2 m bump was 1.165 (8 cm x 5 m: 1.174) while proposed_road
+vented the paper plant's bellow below the wire's -204 kPa in full state (to -289 kPa), where
+the sensor path, like the daemon, reads a saturated pressure and its range guard stops
+venting; its pressure floor (``pressure_floor_pa``, the sensor's range) now keeps the
+full-state design out of there too.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ CASES = {
     "bump-5cm-2m-5ms": bump_case(0.05, 2.0, 5.0),
     "bump-8cm-2m-5ms": bump_case(0.08, 2.0, 5.0),
     "bump-2cm-5m-20ms": bump_case(0.02, 5.0, 20.0),
+    "bump-8cm-5m-10ms": bump_case(0.08, 5.0, 10.0),
 }
 _LIGHT = iso8608_case("B", 20.0, 4)
 LIGHT_CAR = RoadCase("iso-B-20-400kg", _LIGHT.group,
