@@ -245,7 +245,8 @@ def keep_pressure_in_band(
     voltage_v: float, pressure_pa: float, low_pa: float, high_pa: float
 ) -> float:
     """The valve command (V), set to 0 V where it would push the bellow pressure deviation
-    further outside [low_pa, high_pa] (no venting below low_pa, no filling above high_pa;
+    out of [low_pa, high_pa] from its edge or further out (no venting at or below low_pa, no
+    filling at or above high_pa, as the daemon's range guard does at a saturated reading;
     :meth:`~pneusus_hil.control.parameters.NominalModel.pressure_band_pa`).
 
     A departure from the paper, for every active controller. The plant's air spring acts on the
@@ -258,8 +259,8 @@ def keep_pressure_in_band(
     ``proposed_road`` raises the floor to the pressure sensor's range (its
     ``pressure_floor_pa``).
     """
-    venting_below = pressure_pa < low_pa and voltage_v < 0.0
-    filling_above = pressure_pa > high_pa and voltage_v > 0.0
+    venting_below = pressure_pa <= low_pa and voltage_v < 0.0
+    filling_above = pressure_pa >= high_pa and voltage_v > 0.0
     if venting_below or filling_above:
         return 0.0
     return voltage_v

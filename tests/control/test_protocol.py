@@ -127,6 +127,8 @@ def test_the_pressure_band_only_stops_commands_that_push_further_out() -> None:
     assert keep_pressure_in_band(-5.0, 1.0e5, -3.5e5, 3.5e5) == -5.0  # inside: untouched
     assert keep_pressure_in_band(-5.0, -2.5e5, -2.04e5, 3.5e5) == 0.0  # an asymmetric band
     assert keep_pressure_in_band(-5.0, -2.0e5, -2.04e5, 3.5e5) == -5.0
+    assert keep_pressure_in_band(-5.0, -2.04e5, -2.04e5, 3.5e5) == 0.0  # at the edge: a
+    # saturated reading says only that the pressure is at least that far out
 
 
 def test_the_band_is_symmetric_but_for_proposed_road_whose_floor_is_the_sensor_range() -> None:
