@@ -13,22 +13,8 @@ import dataclasses
 import math
 
 from pneusus_hil.can.frames import DaemonState, SensorFrame
-from pneusus_hil.control.base import Measurement
+from pneusus_hil.control.base import Measurement, keep_pressure_in_band
 from pneusus_hil.estimation.measurement import controller_mass_kg, measurement_from_estimate
-
-
-def pressure_range_guard(
-    pressure_reading_pa: float, low_pa: float, high_pa: float, requested_v: float
-) -> float:
-    """``requested_v`` (V), or 0 V where it would vent while the bellow-pressure reading
-    (Pa) sits at or below the bottom of its range ``low_pa`` or fill while it sits at or above
-    the top ``high_pa``: the one rule of :meth:`FaultReactions.guard_pressure_range`, also used by
-    the offline sensor path (:func:`pneusus_hil.sim.hil_reference.run_hil_reference`)."""
-    if (pressure_reading_pa <= low_pa and requested_v < 0.0) or (
-        pressure_reading_pa >= high_pa and requested_v > 0.0
-    ):
-        return 0.0
-    return requested_v
 
 
 class FaultReactions:
@@ -109,7 +95,9 @@ class FaultReactions:
         if frame is None or not requested_v:
             return requested_v
         low, high = self._sensor_limits[4:6]  # (body, wheel, pressure) x (low, high)
-        guarded_v = pressure_range_guard(frame.bellow_pressure_pa, low, high, requested_v)
+        # The controllers' own band rule, applied to the reading's DBC range (also the offline
+        # sensor path's, pneusus_hil.sim.hil_reference).
+        guarded_v = keep_pressure_in_band(requested_v, frame.bellow_pressure_pa, low, high)
         if guarded_v != requested_v:
             self.counters.range_guarded_periods += 1
         return guarded_v

@@ -18,9 +18,8 @@ import numpy as np
 from plant_emulator.model import QuarterCar, State
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
-from pneusus_hil.control.base import Measurement
+from pneusus_hil.control.base import Measurement, keep_pressure_in_band
 from pneusus_hil.control.registry import make_controller
-from pneusus_hil.daemon.fault_reactions import pressure_range_guard
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
 from pneusus_hil.estimation.model_based import estimator_for
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
@@ -98,8 +97,8 @@ def run_hil_reference(
     gate = SafetyGate(safety)
 
     def actuator(voltage_v: float) -> float:
-        guarded_v = pressure_range_guard(
-            last_pressure_reading_pa[0], pressure_low_pa, pressure_high_pa, voltage_v
+        guarded_v = keep_pressure_in_band(  # the daemon's range guard
+            voltage_v, last_pressure_reading_pa[0], pressure_low_pa, pressure_high_pa
         )
         gated = gate.step(guarded_v, period_s, True).voltage_v
         return codec.quantize(ValveCommandFrame, "valve_voltage_v", gated)

@@ -33,9 +33,9 @@ import pytest
 from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.can.frames import SensorFrame
+from pneusus_hil.control.base import keep_pressure_in_band
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.control.registry import make_controller
-from pneusus_hil.daemon.fault_reactions import pressure_range_guard
 from pneusus_hil.estimation.mass import MassIdentificationSettings
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.sim.closed_loop import FullStateMeasurement, run_closed_loop
@@ -115,7 +115,7 @@ def _full_state_guarded(name: str) -> dict[str, float]:
 
     run = run_closed_loop(
         scenario, make_controller(CONTROLLER, scenario.controller, RATE_HZ), RATE_HZ,
-        Recording(), actuator=lambda v: pressure_range_guard(pressure_pa[0], low_pa, high_pa, v),
+        Recording(), actuator=lambda v: keep_pressure_in_band(v, pressure_pa[0], low_pa, high_pa),
     )
     return compute_kpis(run.series, kpi_settings_for(scenario), run.divergence_time_s)
 
