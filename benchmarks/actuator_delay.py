@@ -1,13 +1,13 @@
 """Controllers against a dead time in the command path: Wk change against passive and divergence.
 
-Every road of a suite (a TOML file, ``builtin``, ``builtin-physical`` or ``quick``;
-``--roads PREFIX,...`` keeps the roads whose names start so) runs offline on the true states
-with the valve command applied ``--delays-ms`` later (a FIFO of whole control periods ahead of
-the valve, the
-``actuator`` hook of :func:`pneusus_hil.sim.closed_loop.run_closed_loop`): what a slower bus,
-a busy ECU or a valve driver with its own latency adds to the loop. Passive commands 0 V and is
-the reference without delay. Prints per controller and delay the mean and worst Wk change
-against passive over the roads and the roads that diverged.
+Every road of a suite (a TOML file or a built-in suite's name such as ``builtin``,
+``builtin-physical`` or ``quick``; ``--roads PREFIX,...`` keeps the roads whose names start
+so) runs offline on the true states with the valve command applied ``--delays-ms`` later (a
+FIFO of whole control periods ahead of the valve, the ``actuator`` hook of
+:func:`pneusus_hil.sim.closed_loop.run_closed_loop`): what a slower bus, a busy ECU or a
+valve driver with its own latency adds to the loop. Passive commands 0 V and is the reference
+without delay. Prints per controller and delay the mean and worst Wk change against passive
+over the roads and the roads that diverged.
 
     .venv/bin/python benchmarks/actuator_delay.py builtin --rate-hz 500 --delays-ms 0,4,10,20 \\
         --roads iso8608-B-20,iso8608-C-20,iso8608-D-30,bump-5cm,paper --jobs 2
@@ -28,7 +28,7 @@ from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.sim.closed_loop import FullStateMeasurement, run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for
-from pneusus_hil.suite.definition import RoadCase, builtin_suite, load_suite, quick_suite
+from pneusus_hil.suite.definition import RoadCase, load_suite
 
 COMFORT = "rms_acceleration_iso_wk_m_s2"
 
@@ -53,16 +53,14 @@ def run_delayed(job: tuple[RoadCase, str, float, int]) -> tuple[str, str, int, f
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("suite", help="a suite TOML file, or builtin / builtin-physical / quick")
+    parser.add_argument("suite", help="a suite TOML file or a built-in suite's name")
     parser.add_argument("--controllers", default="proposed_road,lqr,skyhook,cfc")
     parser.add_argument("--rate-hz", type=float, default=500.0)
     parser.add_argument("--delays-ms", default="0,4,10,20", help="comma-separated dead times")
     parser.add_argument("--roads", default="", help="comma-separated road-name prefixes")
     parser.add_argument("--jobs", type=int, default=1)
     arguments = parser.parse_args(argv)
-    definition = {"builtin": builtin_suite, "quick": quick_suite,
-                  "builtin-physical": lambda: builtin_suite("physical")}.get(
-        arguments.suite, lambda: load_suite(arguments.suite))()
+    definition = load_suite(arguments.suite)
     prefixes = tuple(name for name in arguments.roads.split(",") if name)
     cases = [case for case in definition.cases if not prefixes or case.name.startswith(prefixes)]
     controllers = [name for name in arguments.controllers.split(",") if name]
