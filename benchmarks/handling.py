@@ -6,6 +6,12 @@ service does between ``recv`` and ``send``; with ``--parts`` also the monitor, e
 controller, state machine, gate and packer on their own; with ``--profile`` a cProfile.
 
     .venv/bin/python benchmarks/handling.py --controller proposed_road --rate-hz 500 --parts
+    .venv/bin/python benchmarks/handling.py --idle-s 0.0018     # idle between frames
+
+Back to back, every frame finds the caches and the CPU as the previous one left them. The daemon
+in real time sleeps in ``recv`` for most of each period, and other processes run meanwhile;
+``--idle-s`` sleeps that long before each sensor frame (outside the timed part), so the same
+handling is measured as it starts after an idle gap.
 
 A measurement, not a test: nothing here asserts a number. The first third is left out.
 """
@@ -47,6 +53,8 @@ def main() -> int:
     parser.add_argument("--duration-s", type=float, default=6.0)
     parser.add_argument("--parts", action="store_true")
     parser.add_argument("--profile", action="store_true")
+    parser.add_argument("--idle-s", type=float, default=0.0,
+                        help="sleep this long (s) before each sensor frame, outside the timing")
     arguments = parser.parse_args()
     bench = BackToBackBench(paper_scenario(), BenchSettings(core=CoreSettings(
         controller=arguments.controller, rate_hz=arguments.rate_hz)),
@@ -54,10 +62,13 @@ def main() -> int:
     core, packer = bench.core, FramePacker(bench.codec)
     samples: dict[str, list[float]] = {"handling": []}
     iterate = core.iterate
+    idle_s = arguments.idle_s
 
     def handling(t_s: float, message: Any = None) -> Any:
         if message is None:
             return iterate(t_s)
+        if idle_s > 0.0:
+            time.sleep(idle_s)
         started = time.perf_counter()
         out = iterate(t_s, message)
         for frame in out:
@@ -82,7 +93,8 @@ def main() -> int:
         profile.disable()
         pstats.Stats(profile).sort_stats("tottime").print_stats(30)
     load = ", ".join(f"{value:.2f}" for value in os.getloadavg())
-    print(f"{arguments.controller}, {arguments.rate_hz:g} Hz, load average {load}")
+    print(f"{arguments.controller}, {arguments.rate_hz:g} Hz, idle {idle_s * 1e3:g} ms before "
+          f"each frame, load average {load}")
     for name, values in samples.items():
         microseconds = np.asarray(values[len(values) // 3:]) * 1e6
         print(f"{name:14s} p50 {np.percentile(microseconds, 50):7.1f} us  "
