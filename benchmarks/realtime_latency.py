@@ -15,6 +15,9 @@ daemon's ``[daemon]`` table, e.g. ``--daemon 'bridge_limit_periods = 0'``. Repor
 daemon's re-engagements per minute (engagements after the first) and SAFE episodes by cause,
 latency p50/p99 against the echo's round trip (and their ratio), period jitter p99, overruns,
 the daemon's handling p50 (its own histogram), and the load average before and after.
+Latency and round trip end when ``recv`` returns the answer, before the plant decodes and
+applies it. ``--daemon-cpu N`` pins the daemon (and later the echo) to CPU N and the plant and
+the broker to the other CPUs, as ``CPUAffinity=`` in the service unit would on the ECU.
 
 Prints a table and writes JSON next to it (``--out``). All traffic stays on 127.0.0.1. This is
 a measurement, not a test: nothing here asserts a number.
@@ -30,7 +33,7 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -79,9 +82,16 @@ def percentiles_ms(samples_s: list[float]) -> dict[str, float]:
     }
 
 
+def pinned_to(cpus: set[int] | None) -> Callable[[], None] | None:
+    """A ``preexec_fn`` that pins a child process to ``cpus`` (``None``: not pinned)."""
+    if cpus is None:
+        return None
+    return lambda: os.sched_setaffinity(0, cpus)
+
+
 def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path,
                      controller: str = "proposed_road", daemon_lines: str = "",
-                     plant: str = "paper") -> dict:
+                     plant: str = "paper", answer_cpus: set[int] | None = None) -> dict:
     """Daemon process + paced plant (the paper scenario on ``plant``); returns latency, jitter
     and the daemon's counts."""
     scenario = with_plant_model(paper_scenario(), plant)
@@ -94,6 +104,7 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
     )
     daemon = subprocess.Popen(
         [sys.executable, "-m", "pneusus_hil.cli", "run", "--config", str(config)],
+        preexec_fn=pinned_to(answer_cpus),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -129,11 +140,12 @@ def run_control_loop(port: int, rate_hz: float, duration_s: float, out_dir: Path
         # answer whose latency counts.
         while (remaining := next_deadline - time.monotonic()) > 0:
             reply = bus.recv(timeout=remaining)
+            received = time.monotonic()  # the latency ends here, before the plant's own work
             if reply is None or reply.arbitration_id != command_id:
                 continue
-            frame = core.on_command_data(time.monotonic() - start, reply.arbitration_id, reply.data)
+            frame = core.on_command_data(received - start, reply.arbitration_id, reply.data)
             if not answered and frame is not None and frame.sensor_counter == counter:
-                latencies_s.append(time.monotonic() - sent)
+                latencies_s.append(received - sent)
                 answered = True
         missed += not answered
         core.advance()
@@ -179,10 +191,13 @@ def daemon_counts(text: str, duration_s: float) -> dict:
     }
 
 
-def run_echo(port: int, rate_hz: float, duration_s: float) -> dict:
-    """Bare python-can ping/pong through the same broker at the same rate."""
+def run_echo(port: int, rate_hz: float, duration_s: float,
+             answer_cpus: set[int] | None = None) -> dict:
+    """Bare python-can ping/pong through the same broker at the same rate (the echo process
+    on ``answer_cpus``, as the daemon was)."""
     echo = subprocess.Popen(
-        [sys.executable, "-c", ECHO_SOURCE, str(port)], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", ECHO_SOURCE, str(port)], stdout=subprocess.PIPE, text=True,
+        preexec_fn=pinned_to(answer_cpus),
     )
     assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
     bus = open_bus(TransportConfig(interface="loopback", port=port))
@@ -198,12 +213,13 @@ def run_echo(port: int, rate_hz: float, duration_s: float) -> dict:
         deadline += period_s
         while (remaining := deadline - time.monotonic()) > 0:
             reply = bus.recv(timeout=remaining)
+            received = time.monotonic()
             if (
                 reply is not None
                 and reply.arbitration_id == PONG_ID
                 and bytes(reply.data) == payload
             ):
-                round_trips_s.append(time.monotonic() - sent)
+                round_trips_s.append(received - sent)
                 break
     bus.shutdown()
     echo.wait(timeout=10)
@@ -246,27 +262,39 @@ def main() -> int:
     parser.add_argument("--plant", default="paper", choices=("paper", "physical"),
                         help="the emulator's plant (the daemon gets the corner's static-pressure "
                         "reference on the physical one)")
+    parser.add_argument("--daemon-cpu", type=int, default=None,
+                        help="pin the daemon (and then the echo) to this CPU and this process and "
+                        "the broker to the others, as CPUAffinity= would on the ECU")
     parser.add_argument("--out", type=Path, default=Path("out/benchmarks"))
     arguments = parser.parse_args()
     arguments.out.mkdir(parents=True, exist_ok=True)
+    answer_cpus = None
+    if arguments.daemon_cpu is not None:
+        available = os.sched_getaffinity(0)
+        answer_cpus = {arguments.daemon_cpu}
+        if arguments.daemon_cpu not in available or len(available) < 2:
+            parser.error(f"--daemon-cpu {arguments.daemon_cpu}: choose one of "
+                         f"{sorted(available)}, and leave at least one CPU to the plant")
+        os.sched_setaffinity(0, available - answer_cpus)  # the broker inherits it
     load_before = load_average()
     with broker_on_free_port(arguments.broker) as port:
         loop = run_control_loop(port, arguments.rate_hz, arguments.duration_s, arguments.out,
                                 arguments.controller, arguments.daemon.replace("\\n", "\n"),
-                                arguments.plant)
-        echo = run_echo(port, arguments.rate_hz, arguments.duration_s)
+                                arguments.plant, answer_cpus)
+        echo = run_echo(port, arguments.rate_hz, arguments.duration_s, answer_cpus)
     load_after = load_average()
     lat, jit, rt = loop["latency"], loop["period_jitter"], echo["round_trip"]
     result = {"rate_hz": arguments.rate_hz, "duration_s": arguments.duration_s,
               "controller": arguments.controller, "broker": arguments.broker,
-              "plant": arguments.plant,
+              "plant": arguments.plant, "daemon_cpu": arguments.daemon_cpu,
               "daemon_options": arguments.daemon, "load_before": load_before,
               "load_after": load_after, "latency_ratio_p50": lat["p50_ms"] / rt["p50_ms"],
               "control_loop": loop, "bare_echo": echo}  # fmt: skip
     name = f"realtime_latency_{arguments.rate_hz:g}hz.json"
     (arguments.out / name).write_text(json.dumps(result, indent=2) + "\n")
     print(f"real time, {arguments.rate_hz:g} Hz, {arguments.duration_s:g} s, "
-          f"{arguments.controller}, loopback broker ({arguments.broker}); load average "
+          f"{arguments.controller}, loopback broker ({arguments.broker}), daemon on CPU "
+          f"{'any' if arguments.daemon_cpu is None else arguments.daemon_cpu}; load average "
           f"{load_before} before, {load_after} after")
     print("| measure | p50 ms | p99 ms | max ms |")
     print("|---|---:|---:|---:|")
