@@ -98,6 +98,10 @@ def _road_reference() -> ReferenceSettings:
     )
 
 
+#: ``velocity_error_rate`` of ``[controller.proposed_road]``.
+VELOCITY_ERROR_RATES: tuple[str, ...] = ("model", "filter")
+
+
 @dataclass(frozen=True)
 class ProposedRoadSettings:
     """What ``proposed_road`` changes in the shared parameters (SI; see
@@ -115,6 +119,10 @@ class ProposedRoadSettings:
             design that vents further offline plans a ride the car cannot have. On a
             physical corner it lies 2.04 bar below the static pressure (3-7 bar gauge at
             rest), above vacuum.
+        velocity_error_rate: where the rate of alpha2's -k2 e2 term comes from: ``model``
+            (x2' = x5 + f2 of the design model, eq. 18) or ``filter`` (the x5 command
+            filter's derivative of the measured or estimated body velocity, as the paper and
+            the other variants).
     """
 
     k1: float = 3.0
@@ -123,6 +131,12 @@ class ProposedRoadSettings:
     rho_inf_m: float = 0.01
     pressure_floor_pa: float = -2.04e5
     reference: ReferenceSettings = field(default_factory=_road_reference)
+    velocity_error_rate: str = "model"
+
+    def __post_init__(self) -> None:
+        if self.velocity_error_rate not in VELOCITY_ERROR_RATES:
+            raise ValueError(f"velocity_error_rate = {self.velocity_error_rate!r}: one of "
+                             f"{', '.join(VELOCITY_ERROR_RATES)}")
 
 
 _GAIN_BOUNDS: dict[str, tuple[float | None, float | None]] = {
@@ -294,11 +308,14 @@ def _sub_table(
 def _road_table(
     current: ProposedRoadSettings, raw: object, name: str, source: str | None
 ) -> ProposedRoadSettings:
-    """``[controller.proposed_road]``: gains and funnel width, its ``reference`` sub-table."""
+    """``[controller.proposed_road]``: gains, funnel width, pressure floor, the velocity
+    error's rate and its ``reference`` sub-table."""
     values = dict(table(raw, name, source))
-    reject_unknown_keys(values, (*_ROAD_BOUNDS, "reference"), f"{name}.", source)
+    reject_unknown_keys(values, (*_ROAD_BOUNDS, "reference", "velocity_error_rate"),
+                        f"{name}.", source)
     reference = values.pop("reference", None)
-    result = _sub_table(current, values, name, source, _ROAD_BOUNDS, {})
+    result = _sub_table(current, values, name, source, _ROAD_BOUNDS,
+                        {"velocity_error_rate": VELOCITY_ERROR_RATES})
     if reference is not None:
         result = dataclasses.replace(result, reference=_sub_table(
             result.reference, reference, f"{name}.reference", source,

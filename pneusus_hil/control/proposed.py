@@ -49,6 +49,18 @@ voltage last applied (:class:`~pneusus_hil.control.base.CommandTransfer`). Befor
 step all of this is the initial state, so a first engagement on the scenario's initial state
 is ``reset()``.
 
+``model_velocity_error_rate`` (``proposed_road``'s variant): the x5 command filter takes alpha2
+without its -k2 e2 term, and that term's rate -k2 (x2' - x2c') takes x2' = x5 + f2 from the
+design model (eq. 18) instead of the filter's derivative of the measured body velocity::
+
+    x3c = Levant(alpha2 + k2 e2) - k2 e2,  x3c' = Levant'(alpha2 + k2 e2) - k2 (x5 + f2 - x2c')
+
+In the daemon x2 is an estimate: differentiating it fed the estimate's error, largest at
+5-10 Hz, into the command with a gain that grows with frequency (about N k2 2 pi f). The model
+term misses what the design model does not know (k_a, the load, d(t)), which the adaptive terms
+and the feedback carry as for every other term (:mod:`pneusus_hil.control.proposed_road`, item
+8, for what it measured).
+
 The ``paper_literal`` variant drops all six changes (forward-Euler filters, R1 = 40, zeta(0) =
 0, gain 1, no limits) and uses the paper's funnel: it diverges, and the divergence is reported,
 not raised.
@@ -112,6 +124,7 @@ class ProposedVariant:
     limit_velocity_command: bool = True
     known_terms_outside_network: bool = True
     project_theta: bool = True
+    model_velocity_error_rate: bool = False
     levant_r1: float | None = None
     zeta_initial: float | None = None
     zeta_gain: float | None = None
@@ -180,6 +193,7 @@ class ProposedController(GuardedStep):
             else parameters.nussbaum_adaptation_gain
         )
         # Constants of the step's expressions, formed once (the same floats as in place).
+        self._nominal = parameters.nominal
         self._mass_kg = parameters.nominal.sprung_mass_kg
         self._area_m2 = parameters.nominal.bellow_area_m2
         self._two_r2_squared = 2.0 * parameters.r2**2
@@ -255,7 +269,16 @@ class ProposedController(GuardedStep):
         theta = self.theta
         damping_2 = z2 * energy_2 * theta / self._two_r2_squared
         alpha2 = -coupling - damping_2 + x2c_rate - z2 - p.k2 * e2
-        x3c, x3c_rate = self.x5_filter.step(alpha2)
+        if v.model_velocity_error_rate:
+            # The command filter takes alpha2 without -k2 e2, whose rate comes from the
+            # design model (eq. 18: x2' = x5 + f2) instead of the filter's derivative of the
+            # measured (in the daemon: estimated) body velocity (module docstring).
+            filtered_rest, rest_rate = self.x5_filter.step(alpha2 + p.k2 * e2)
+            body_acceleration = x5 + self._nominal.f2(x1, x2, x3, x4)
+            x3c = filtered_rest - p.k2 * e2
+            x3c_rate = rest_rate - p.k2 * (body_acceleration - x2c_rate)
+        else:
+            x3c, x3c_rate = self.x5_filter.step(alpha2)
 
         # Step 4: actual input through the Nussbaum gain and the saturation.
         z3 = x5 - x3c

@@ -63,6 +63,29 @@ the numbers are those of the tuning; the README's suite table is the current mea
    the physical suite and the 27 roads of ``scenarios/suite-robustness.toml`` unchanged
    (a physical corner never vents 2 bar below its static pressure there).
 
+8. **The velocity error's rate from the design model** (``velocity_error_rate = "model"``,
+   :class:`~pneusus_hil.control.proposed.ProposedVariant` ``model_velocity_error_rate``). The
+   x5 command filter differentiated alpha2 whole, and so -k2 e2 with the measured body
+   velocity in it; through the daemon that is an estimate whose error is largest at 5-10 Hz,
+   where it reached the command with a gain of about N k2 2 pi f (a 1 mm/s step: 11 V of
+   unsaturated command, 0.8 V now). Found off every suite (a Monte Carlo sweep of bumps and
+   potholes): on a physical corner's flat road with its 0.1 mm height noise the sensor path
+   rode +60.9 % against passive (full state -51 %), a 404 kg car on a 1 cm bump +33 % (the
+   estimator's model still at 550 kg). Now the filter takes alpha2 + k2 e2 and the term's
+   rate is -k2 (x5 + f2 - x2c'): +1.1 % and +6.6 %. Built-in suite, 500 Hz, full state: mean
+   -36.6 -> -36.5 %, ISO B -30.1..-29.5 -> -32.0..-31.4 %, C -18.8..-17.1 -> -20.0..-18.4 %,
+   the sharp bumps at 20 m/s +4.2 / +2.5 -> +2.8 / +1.5 %, but the 5 cm x 5 m bump at 10 m/s
+   -77.0 -> -74.3 % (the design model has no k_a, which the paper plant adds: with k_a in it
+   -77.0 %); the paper plant's slow road following loses the same way (robustness suite: a
+   0.5 Hz 4 cm sine -43 -> -31 %, the 10 cm ramp -57 -> -49 %, the +-300 kg load swing
+   -83 -> -75 %). On the physical corner (no hidden k_a): built-in suite -29.3 -> -30.1 %,
+   robustness suite through the sensor path -7.3 -> -8.1 % with 20-35 % less valve work, and
+   80 random bumps and potholes through the sensor path mean -25.5 -> -29.7 %, worst +28.8 ->
+   +10.8 %, better than passive on 64 -> 69 (LQR 64). ``filter`` restores the paper's rate
+   (bit for bit the law before). A complementary rate (the model plus the filtered velocity's
+   derivative below 0.3-4 Hz) was measured and left out: at 2 Hz it kept the 5 cm x 5 m bump
+   at -75.3 % but the flat noisy road at +19.7 %, the light car at +11.3 %.
+
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
 (the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and
@@ -83,7 +106,9 @@ import dataclasses
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.proposed import ProposedController, ProposedVariant
 
-ROAD_VARIANT = ProposedVariant(name="proposed_road")
+ROAD_VARIANT = ProposedVariant(name="proposed_road", model_velocity_error_rate=True)
+#: ``velocity_error_rate = "filter"``: the derivative of the command filter, as before.
+ROAD_FILTER_RATE_VARIANT = dataclasses.replace(ROAD_VARIANT, model_velocity_error_rate=False)
 
 
 def road_ready_parameters(parameters: ControllerParameters) -> ControllerParameters:
@@ -107,4 +132,6 @@ def road_ready_parameters(parameters: ControllerParameters) -> ControllerParamet
 
 def make_proposed_road(parameters: ControllerParameters, period_s: float) -> ProposedController:
     """The ``proposed_road`` controller stepping every ``period_s`` seconds."""
-    return ProposedController(road_ready_parameters(parameters), period_s, ROAD_VARIANT)
+    model_rate = parameters.proposed_road.velocity_error_rate == "model"
+    variant = ROAD_VARIANT if model_rate else ROAD_FILTER_RATE_VARIANT
+    return ProposedController(road_ready_parameters(parameters), period_s, variant)

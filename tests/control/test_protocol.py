@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 
@@ -82,10 +83,38 @@ def test_the_new_tables_are_validated_and_reach_the_parameters() -> None:
         {"funnel": {"unknown": 1}},
         {"proposed_road": {"k1": 0.0}},
         {"proposed_road": {"pressure_floor_pa": 1.0e4}},  # above the static pressure
+        {"proposed_road": {"velocity_error_rate": "fast"}},
         {"proposed_road": {"reference": {"demand_full_fraction": 2.0}}},
     ):
         with pytest.raises(ConfigError):
             ControllerParameters.from_table(bad, source="scenario.toml")
+
+
+def test_proposed_road_takes_the_velocity_errors_rate_from_the_model_unless_told_filter() -> None:
+    """``velocity_error_rate``: ``model`` (default) forms the rate of alpha2's -k2 e2 from the
+    design model, ``filter`` differentiates the measured velocity as the paper does. A body
+    velocity that jumps (as an estimate's error does) reaches the command through the filter's
+    derivative only with ``filter``; with ``model`` through k2 e2 and z2 alone."""
+    filtered = ControllerParameters.from_table({"proposed_road": {"velocity_error_rate": "filter"}})
+    assert filtered.proposed_road.velocity_error_rate == "filter"
+    assert ControllerParameters().proposed_road.velocity_error_rate == "model"
+    with pytest.raises(ValueError, match="velocity_error_rate"):
+        dataclasses.replace(ControllerParameters().proposed_road, velocity_error_rate="fast")
+    kicks = {}
+    for name, parameters in (("model", ControllerParameters()), ("filter", filtered)):
+        controller = make_controller("proposed_road", parameters, 500.0)
+        for k in range(50):
+            controller.step(k / 500.0, Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 550.0))
+        still = controller.step(50 / 500.0, Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 550.0))
+        kicked = make_controller("proposed_road", parameters, 500.0)
+        for k in range(50):
+            kicked.step(k / 500.0, Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 550.0))
+        jump = kicked.step(50 / 500.0, Measurement(0.0, 0.001, 0.0, 0.0, 0.0, 550.0))
+        kicks[name] = abs(jump.signals["unsaturated_voltage_v"]
+                          - still.signals["unsaturated_voltage_v"])
+    # 1 mm/s in one period: the filter's derivative makes it a rate of 0.5 m/s^2, times k2
+    # and N(zeta): 11.2 V of unsaturated command; the model's rate does not see it: 0.80 V.
+    assert kicks["model"] < 0.2 * kicks["filter"]
 
 
 def test_proposed_road_follows_the_wheel_and_keeps_the_paper_controller_unchanged() -> None:
@@ -136,8 +165,6 @@ def test_the_band_is_symmetric_but_for_proposed_road_whose_floor_is_the_sensor_r
     vents no lower than the bottom of SensorBellowPressure's DBC range (its pressure_floor_pa
     default), where the daemon reads a saturated pressure and its range guard closes the
     valve anyway; a floor below -limit does not widen the band."""
-    import dataclasses
-
     from pneusus_hil.can.codec import Codec
     from pneusus_hil.can.frames import SensorFrame
     from pneusus_hil.control.parameters import NominalModel

@@ -8,12 +8,15 @@ against the same controller on the true states. Measured with the defaults (Wk s
 full; RMS velocity error / RMS true velocity after 0.5 s, body and wheel):
 
     road                          Wk ratio   body    wheel   (smooth-road filter only)
-    ISO C 20 m/s seed 1           1.000      0.8 %   3.1 %   (1.10, 29 %, 147 %)
-    ISO B 20 m/s seed 1           0.982      1.9 %   4.4 %   (1.19, 34 %, 134 %)
-    bump 5 cm x 2 m at 5 m/s      1.059      3.0 %   1.4 %   (2.17 before)
-    bump 8 cm x 2 m at 5 m/s      1.025      3.9 %   1.0 %
-    bump 2 cm x 5 m at 20 m/s     0.977      6.2 %   2.5 %
-    bump 8 cm x 5 m at 10 m/s     1.066      2.7 %   1.1 %
+    ISO C 20 m/s seed 1           1.005      0.8 %   3.1 %   (1.10, 29 %, 147 %)
+    ISO B 20 m/s seed 1           1.003      1.9 %   4.4 %   (1.19, 34 %, 134 %)
+    bump 5 cm x 2 m at 5 m/s      1.087      3.1 %   1.2 %   (2.17 before)
+    bump 8 cm x 2 m at 5 m/s      1.003      4.0 %   1.0 %
+    bump 2 cm x 5 m at 20 m/s     0.988      6.9 %   2.1 %
+    bump 8 cm x 5 m at 10 m/s     0.980      2.5 %   0.9 %
+
+(with the velocity error's rate from the design model; before it, 1.000, 0.982, 1.059, 1.025,
+0.977, 1.066.)
 
 The last column is the estimator before the rough-road model (the smooth level alone); the
 bumps' "before" includes the pressure sensor's clipping at -2e5 Pa, which the estimator now
@@ -163,9 +166,11 @@ def test_the_clipped_pressure_is_treated_as_a_bound() -> None:
 
 
 def test_a_light_car_keeps_most_of_its_gain_because_the_mass_is_identified() -> None:
-    """400 kg on a 550 kg model, ISO B at 20 m/s: the estimator's model with the nominal mass
-    left -1.2 % against passive through the sensor path (body-velocity error 38 %), where full
-    state gives -31.9 %; with the mass identified -17 % (error 24 %)."""
+    """400 kg on a 550 kg model, ISO B at 20 m/s, through the sensor path: with the mass
+    identified -29.5 % against passive (body-velocity error 14 %), with the estimator's model
+    at the nominal mass -22.9 % (error 30 %); full state -31.9 %. Before proposed_road took
+    its velocity error's rate from the design model (it differentiated the estimate) the
+    nominal mass left -1.2 % (error 38 %) and the identified one -17 % (24 %)."""
     scenario = LIGHT_CAR.scenario()
     passive = run_closed_loop(scenario, make_controller("passive", scenario.controller, RATE_HZ),
                               RATE_HZ)
@@ -173,5 +178,5 @@ def test_a_light_car_keeps_most_of_its_gain_because_the_mass_is_identified() -> 
     identified = _sensor(LIGHT_CAR.name)[WK] / passive_wk - 1.0
     nominal = _sensor(LIGHT_CAR.name, mass=MassIdentificationSettings(enabled=False))[WK] / (
         passive_wk) - 1.0
-    assert identified < -0.12
-    assert nominal > -0.05  # what the identification is for
+    assert identified < -0.25
+    assert identified < nominal - 0.05  # what the identification is for
