@@ -218,3 +218,17 @@ def test_the_shipped_robustness_sweep_plans_its_360_runs(
     assert len(runs) == run_count(spec) == 360
     assert main(["sweep", str(path), "--dry-run"]) == 0
     assert "every scenario is valid" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["sweep-bumps.toml", "sweep-bumps-physical.toml"])
+def test_the_shipped_bump_sweeps_plan_their_400_runs(
+    name: str, capsys: pytest.CaptureFixture[str],
+) -> None:
+    """scenarios/sweep-bumps*.toml (README, "Off the suite"): 80 bumps and potholes x 5
+    controllers, every sampled scenario valid (on the physical corner: every load carried at
+    ride height by its supply; measured: 53 s and 143 s with 2 workers)."""
+    path = REPOSITORY / "scenarios" / name
+    spec = load_sweep(path)
+    assert len(plan_sweep(spec, code_version())) == run_count(spec) == 400
+    assert main(["sweep", str(path), "--dry-run"]) == 0
+    assert "every scenario is valid" in capsys.readouterr().out
