@@ -45,6 +45,17 @@ Modes (:class:`FunnelSettings`):
   chattered on the 8 cm x 10 m bump at 5 m/s (200 Hz: a re-plan every 20 ms, valve total
   variation 1,002 V, Wk +4.9 % against passive; with 0.97: 152 V, -50.9 %).
 
+Beyond the widest funnel (``beyond_widest``, replanning mode only). A re-plan never widens
+the funnel past ``maximum_rho_0_m``; a road that takes e1 further (on the physical corner a
+12 cm x 3 m bump at 8 m/s lifts the body 10 cm above a road-following reference still at
+0.6 cm) made the daemon's funnel supervision go SAFE although the controller was intact
+(its transform is bounded there). With ``move_reference`` (default) a controller whose
+reference moves shifts it instead, so that e1 stays at ``trigger_fraction`` of the widest
+bound: the plan the reference stands for is re-planned like the funnel's
+(:meth:`~pneusus_hil.control.reference.Reference.keep_error_within`; the funnel re-plans at
+the widest bound on every such sample, which ``funnel_replans`` counts). The paper's constant
+x_d cannot move: with it the funnel is touched as before, as with ``touch``.
+
 Bumpless start (:meth:`PpfFrontEnd.warm_start`, a controller's ``reset(initial_measurement,
 ...)``): instead of the designed funnel from rho_0 the plan continues from the rho it had at the
 controller's last step, rebased to the new time origin, and decays from there at phi; at the
@@ -64,6 +75,7 @@ from typing import NamedTuple
 from pneusus_hil.control.ppf import PerformanceFunction
 
 FUNNEL_MODES: tuple[str, ...] = ("replanning", "paper")
+BEYOND_WIDEST: tuple[str, ...] = ("move_reference", "touch")
 
 
 @dataclass(frozen=True)
@@ -79,6 +91,11 @@ class FunnelSettings:
         maximum_rho_0_m: widest rho_start a re-plan may choose, m.
         saturation_time_s: time in s the command may stay saturated while |e1| grows before
             the funnel re-plans.
+        beyond_widest: replanning mode, when e1 would pass ``trigger_fraction`` of the widest
+            funnel: ``move_reference`` (default) shifts a road-following reference so that e1
+            stays there (:attr:`PpfFrontEnd.error_limits_m`; a constant or sine reference
+            cannot move and the funnel is touched), ``touch`` leaves the reference alone and
+            the funnel is touched (the daemon's funnel supervision counts the touches).
     """
 
     mode: str = "replanning"
@@ -86,6 +103,7 @@ class FunnelSettings:
     restart_fraction: float = 0.97
     maximum_rho_0_m: float = 0.1
     saturation_time_s: float = 0.2
+    beyond_widest: str = "move_reference"
 
     def __post_init__(self) -> None:
         if self.mode not in FUNNEL_MODES:
@@ -106,6 +124,11 @@ class FunnelSettings:
         if not (math.isfinite(self.saturation_time_s) and self.saturation_time_s > 0.0):
             raise ValueError(
                 f"the saturation time must be positive, not {self.saturation_time_s!r} s"
+            )
+        if self.beyond_widest not in BEYOND_WIDEST:
+            raise ValueError(
+                f"beyond_widest must be one of {', '.join(BEYOND_WIDEST)}, "
+                f"not {self.beyond_widest!r}"
             )
 
 
@@ -185,6 +208,14 @@ class PpfFrontEnd:
         self._trigger_lower = fraction * performance.kappa_lower
         self._beta_low = -fraction * performance.kappa_lower
         self._saturation_trigger_s = settings.saturation_time_s - 1e-12
+        widest_m = max(settings.maximum_rho_0_m, performance.rho_0_m)
+        self.error_limits_m: tuple[float, float] | None = None
+        """(lower, upper) e1 in m that the widest funnel holds at its trigger, in replanning
+        mode with ``beyond_widest = "move_reference"`` (None otherwise): a controller with a
+        moving reference keeps e1 inside by shifting the reference
+        (:meth:`~pneusus_hil.control.reference.Reference.keep_error_within`)."""
+        if self.replanning and settings.beyond_widest == "move_reference":
+            self.error_limits_m = (-self._trigger_lower * widest_m, self._trigger_upper * widest_m)
         self.reset()
 
     def reset(self) -> None:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
-from pneusus_hil.control.funnel import FUNNEL_MODES, FunnelSettings
+from pneusus_hil.control.funnel import BEYOND_WIDEST, FUNNEL_MODES, FunnelSettings
 from pneusus_hil.control.lqr import LqrSettings
 from pneusus_hil.control.ppf import PerformanceFunction
 from pneusus_hil.control.reference import REFERENCE_KINDS, ReferenceSettings
@@ -242,7 +242,7 @@ class ControllerParameters:
         if sub_tables["funnel"] is not None:
             changes["funnel"] = _sub_table(
                 result.funnel, sub_tables["funnel"], f"{prefix}funnel", source,
-                _FUNNEL_BOUNDS, {"mode": FUNNEL_MODES},
+                _FUNNEL_BOUNDS, {"mode": FUNNEL_MODES, "beyond_widest": BEYOND_WIDEST},
             )
         if sub_tables["proposed_road"] is not None:
             changes["proposed_road"] = _road_table(

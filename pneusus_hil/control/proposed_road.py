@@ -85,6 +85,16 @@ the numbers are those of the tuning; the README's suite table is the current mea
    (bit for bit the law before). A complementary rate (the model plus the filtered velocity's
    derivative below 0.3-4 Hz) was measured and left out: at 2 Hz it kept the 5 cm x 5 m bump
    at -75.3 % but the flat noisy road at +19.7 %, the light car at +11.3 %.
+9. **A reference that moves beyond the widest funnel** (``[controller.funnel] beyond_widest
+   = "move_reference"``, shared by every funnel controller with a moving reference;
+   :mod:`pneusus_hil.control.funnel`). On the physical corner's 12 cm x 3 m bump at 8 m/s
+   (and on class E at 10 m/s) the body rose 10 cm above the road-following reference, past
+   0.97 of the widest re-planned funnel: the daemon's funnel supervision went SAFE with an
+   intact controller (22 and 11 periods at 500 Hz; the re-engagement restarted the reference
+   on the wheel in mid-bump, and the bump's down-slope lost the funnel a second time). Now the
+   reference shifts so that e1 stays at that limit: no SAFE episode, Wk -1.3 % and -0.0 %;
+   the built-in suite (528 runs, 500 Hz) is bit for bit the same, as is every other run of the
+   physical robustness suite through the daemon.
 
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve

@@ -43,6 +43,11 @@ whether the command saturated. On a bumpless start of its controller (:meth:`Ref
 warm_reset`) the road-following filter restarts on the present wheel height with zero rate, as
 after a reset, but keeps its valve-demand estimate (and so its scheduled cut-off): that is what
 it learned of the road, and it stays valid over a SAFE episode or a controller switch.
+A funnel controller whose body is further from x_d than its widest funnel holds
+(:attr:`~pneusus_hil.control.funnel.PpfFrontEnd.error_limits_m`) asks the reference to move
+(:meth:`Reference.keep_error_within`): the road-following filter shifts its heights so that the
+error sits at that limit (its rates kept, so x_d' does not jump) and then returns to the wheel
+at its own dynamics; constant and sine references never move.
 Controllers that take derivatives of closed-form virtual controls
 along the dynamics extrapolate the sample in time (:meth:`ReferenceSample.at`), exact up to the
 jerk.
@@ -170,6 +175,13 @@ class Reference(Protocol):
         """Told once per period, after the step, whether the valve command was at its bound."""
         ...
 
+    def keep_error_within(
+        self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
+    ) -> ReferenceSample:
+        """``sample`` (this period's) moved, if the reference can move, so that the tracking
+        error body_height_m - x_d lies in [lower_m, upper_m] (m); else ``sample`` itself."""
+        ...
+
 
 class ConstantReference:
     """x_d = height_m for ever (the paper's x_d = 0 by default)."""
@@ -189,6 +201,12 @@ class ConstantReference:
 
     def observe_command(self, saturated: bool) -> None:
         """Not used."""
+
+    def keep_error_within(
+        self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
+    ) -> ReferenceSample:
+        """A constant x_d is the objective itself: never moved."""
+        return sample
 
 
 class SineReference:
@@ -216,6 +234,12 @@ class SineReference:
 
     def observe_command(self, saturated: bool) -> None:
         """Not used."""
+
+    def keep_error_within(
+        self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
+    ) -> ReferenceSample:
+        """A test signal of time alone: never moved."""
+        return sample
 
 
 def zoh_second_order(
@@ -370,6 +394,8 @@ class RoadFollowingReference:
         self._velocity_m_s = 0.0
         self._initialised = False
         self._held_input_m = 0.0
+        self._held_velocity_m_s = 0.0
+        self.shifts = 0
 
     def observe_command(self, saturated: bool) -> None:
         """Update the valve-demand estimate (fraction of periods at the bound, low-passed)."""
@@ -391,14 +417,40 @@ class RoadFollowingReference:
             self._height_m = a11 * height + a12 * velocity + b1 * held
             self._velocity_m_s = a21 * height + a22 * velocity + b2 * held
         self._held_input_m = wheel_height_m
+        self._held_velocity_m_s = wheel_velocity_m_s
         self._schedule()
+        return self._sample_second_order()
+
+    def _sample_second_order(self) -> ReferenceSample:
+        """The second-order filter's sample from its state and the held wheel height and
+        velocity."""
         omega_squared, two_damping_omega = self._derivative_gains[self._index]
         velocity = self._velocity_m_s
-        acceleration = omega_squared * (wheel_height_m - self._height_m) - (
+        acceleration = omega_squared * (self._held_input_m - self._height_m) - (
             two_damping_omega * velocity
         )
-        jerk = omega_squared * (wheel_velocity_m_s - velocity) - two_damping_omega * acceleration
+        jerk = omega_squared * (self._held_velocity_m_s - velocity) - (
+            two_damping_omega * acceleration
+        )
         return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+
+    def keep_error_within(
+        self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
+    ) -> ReferenceSample:
+        """Shift the filter's heights (x_d and the pre-filter's, its rates kept) so that
+        body_height_m - x_d lies in [lower_m, upper_m] (m): the reference re-plans as if the
+        road were that much higher or lower, and then decays back to the wheel at its own
+        dynamics. ``sample`` is this period's (from :meth:`step`); counted in ``shifts``."""
+        error = body_height_m - sample.height_m
+        if lower_m <= error <= upper_m:
+            return sample
+        shift = error - (upper_m if error > upper_m else lower_m)
+        self._height_m += shift
+        self._prefiltered_m += shift
+        self.shifts += 1
+        if self._third_order:
+            return self._sample_third_order()
+        return self._sample_second_order()
 
     def _schedule(self) -> None:
         """Pick the cut-off for the sample and the next period from the valve demand."""
@@ -425,12 +477,16 @@ class RoadFollowingReference:
             self._velocity_m_s = a31 * prefiltered + a32 * height + a33 * velocity + b3 * held
         self._held_input_m = wheel_height_m
         self._schedule()
+        return self._sample_third_order()
+
+    def _sample_third_order(self) -> ReferenceSample:
+        """The pre-filtered filter's sample from its state and the held wheel height."""
         omega_squared, two_damping_omega = self._derivative_gains[self._index]
         prefiltered, velocity = self._prefiltered_m, self._velocity_m_s
         acceleration = omega_squared * (prefiltered - self._height_m) - (
             two_damping_omega * velocity
         )
-        prefiltered_rate = self._prefilter_omega_rad_s * (wheel_height_m - prefiltered)
+        prefiltered_rate = self._prefilter_omega_rad_s * (self._held_input_m - prefiltered)
         jerk = omega_squared * (prefiltered_rate - velocity) - two_damping_omega * acceleration
         return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
 

@@ -36,7 +36,9 @@ Reactions to faults (decided in :mod:`pneusus_hil.daemon.fault_reactions`, measu
   failures make the message unhealthy (score 5) and the inputs invalid: SAFE;
 * PPF-based controllers (ppf, proposed): when the measured e1 stays on or outside the
   controller's funnel for ``funnel_loss_periods`` (default 5), its guarantee is lost and the
-  output counts as invalid: SAFE, then re-engagement with a fresh funnel;
+  output counts as invalid: SAFE, then re-engagement with a fresh funnel (a re-planning
+  funnel is touched only beyond its widest plan, and not at all where the controller's
+  reference may move there: ``[controller.funnel] beyond_widest``);
 * a sensor reading at the edge of its DBC range sets ``MEASUREMENT_RANGE`` in the status (not
   SAFE: in the plant model, 0 V at a large negative bellow pressure diverges); a command that
   would drive a saturated pressure reading further out (venting at the bottom of the range,

@@ -1,0 +1,53 @@
+"""Through the daemon: a bump beyond the widest funnel is no SAFE episode any more.
+
+The physical corner's 12 cm x 3 m bump at 8 m/s (``scenarios/suite-robustness-physical.toml``)
+lifts the body 10 cm above proposed_road's road-following reference. With ``beyond_widest =
+"touch"`` (the behaviour before) the funnel supervision declared the intact controller's output
+invalid twice (22 periods SAFE, then a second loss after the re-engagement restarted the
+reference on the wheel in mid-bump); with the default ``move_reference`` the reference moves
+and the daemon stays ACTIVE. Simulated time (lock-step bench), 5 s of road.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pneusus_hil.can.frames import DaemonState
+from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.daemon.core import CoreSettings
+from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
+from pneusus_hil.sim.scenario import daemon_estimation_settings, daemon_static_pressure
+from pneusus_hil.suite.definition import load_suite
+
+SUITE = Path(__file__).resolve().parents[2] / "scenarios" / "suite-robustness-physical.toml"
+
+pytestmark = pytest.mark.slow
+
+
+def _run(beyond_widest: str):
+    case = next(c for c in load_suite(SUITE).cases if c.name == "bump-12cm-3m-8ms")
+    scenario = case.scenario()
+    estimator, validator = daemon_estimation_settings(scenario)
+    parameters = ControllerParameters.from_table({"funnel": {"beyond_widest": beyond_widest}})
+    core = CoreSettings(controller="proposed_road", rate_hz=500.0,
+                        controller_parameters=parameters,
+                        static_pressure=daemon_static_pressure(scenario),
+                        estimator=estimator, validator=validator)
+    return BackToBackBench(dataclasses.replace(scenario), BenchSettings(core=core)).run()
+
+
+def test_the_daemon_stays_active_where_the_touching_funnel_went_safe() -> None:
+    touching = _run("touch")
+    assert touching.core.counters.funnel_losses >= 1
+    moving = _run("move_reference")
+    states = moving.series["daemon_state"]
+    assert np.all(states == int(DaemonState.ACTIVE))
+    assert moving.core.counters.funnel_losses == 0
+    assert moving.emulator.divergence_time_s is None
+    # Not bought with comfort: no worse than the run with the SAFE episodes.
+    assert (moving.kpis["rms_acceleration_iso_wk_m_s2"]
+            <= 1.01 * touching.kpis["rms_acceleration_iso_wk_m_s2"])
