@@ -232,3 +232,16 @@ def test_the_shipped_bump_sweeps_plan_their_400_runs(
     assert len(plan_sweep(spec, code_version())) == run_count(spec) == 400
     assert main(["sweep", str(path), "--dry-run"]) == 0
     assert "every scenario is valid" in capsys.readouterr().out
+
+
+def test_the_shipped_plant_mismatch_sweep_plans_its_160_runs(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """scenarios/sweep-plant-mismatch.toml (README, "Off the suite"): 16 quarter cars the
+    controllers do not know x classes B and D x 5 controllers, every sampled scenario valid
+    (measured: 36 s with 2 workers, 70 s through the sensor path)."""
+    path = REPOSITORY / "scenarios" / "sweep-plant-mismatch.toml"
+    spec = load_sweep(path)
+    assert len(plan_sweep(spec, code_version())) == run_count(spec) == 160
+    assert main(["sweep", str(path), "--dry-run"]) == 0
+    assert "every scenario is valid" in capsys.readouterr().out
