@@ -60,6 +60,10 @@ class NominalModel:
     """The band's lower edge (deviation from static, Pa) where it lies above -limit: -inf (no
     floor of its own) for every controller but ``proposed_road``
     (:attr:`ProposedRoadSettings.pressure_floor_pa`)."""
+    rebound_guard_m: float = math.inf
+    """Suspension extension x1 - x3 in m beyond which ``proposed_road`` does not fill the bellow
+    while the suspension still extends (the rebound stop); inf (no guard) for every other
+    controller and by default (:attr:`ProposedRoadSettings.rebound_guard_m`)."""
 
     def pressure_band_pa(self) -> tuple[float, float]:
         """(lowest, highest) bellow-pressure deviation in Pa the controllers drive towards."""
@@ -123,6 +127,10 @@ class ProposedRoadSettings:
             (x2' = x5 + f2 of the design model, eq. 18) or ``filter`` (the x5 command
             filter's derivative of the measured or estimated body velocity, as the paper and
             the other variants).
+        rebound_guard_m: a suspension extension x1 - x3 in m beyond which it does not fill
+            the bellow while the suspension still extends (x2 > x4), so the command does not
+            drive the corner into its rebound stop; 0 (the default): no guard. A trade,
+            measured in :mod:`pneusus_hil.control.proposed_road` (item 10).
     """
 
     k1: float = 3.0
@@ -132,6 +140,7 @@ class ProposedRoadSettings:
     pressure_floor_pa: float = -2.04e5
     reference: ReferenceSettings = field(default_factory=_road_reference)
     velocity_error_rate: str = "model"
+    rebound_guard_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.velocity_error_rate not in VELOCITY_ERROR_RATES:
@@ -274,6 +283,7 @@ _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "k3": (1e-6, 1e4),
     "rho_inf_m": (1e-6, 1.0),
     "pressure_floor_pa": (-1e6, 0.0),
+    "rebound_guard_m": (0.0, 1.0),
 }
 _FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "trigger_fraction": (0.05, 0.99),

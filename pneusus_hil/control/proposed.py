@@ -194,6 +194,7 @@ class ProposedController(GuardedStep):
         )
         # Constants of the step's expressions, formed once (the same floats as in place).
         self._nominal = parameters.nominal
+        self._rebound_guard_m = parameters.nominal.rebound_guard_m
         self._mass_kg = parameters.nominal.sprung_mass_kg
         self._area_m2 = parameters.nominal.bellow_area_m2
         self._two_r2_squared = 2.0 * parameters.r2**2
@@ -292,11 +293,14 @@ class ProposedController(GuardedStep):
         nussbaum = nussbaum_gain(zeta)
         unsaturated = nussbaum * w
         bound = p.saturation_bound_v
-        voltage = self.transfer.apply(keep_pressure_in_band(
+        voltage = keep_pressure_in_band(
             saturate(unsaturated, bound),
             measurement.bellow_pressure_pa,
             *self._pressure_band_pa,
-        ))
+        )
+        if voltage > 0.0 and x1 - x3 > self._rebound_guard_m and x2 > x4:
+            voltage = 0.0  # no filling into the rebound stop (proposed_road's option)
+        voltage = self.transfer.apply(voltage)
 
         # Adaptation (forward Euler), evaluated with this step's errors.
         signals = {

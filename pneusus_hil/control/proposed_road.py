@@ -95,6 +95,20 @@ the numbers are those of the tuning; the README's suite table is the current mea
    reference shifts so that e1 stays at that limit: no SAFE episode, Wk -1.3 % and -0.0 %;
    the built-in suite (528 runs, 500 Hz) is bit for bit the same, as is every other run of the
    physical robustness suite through the daemon.
+10. **An optional rebound guard** (``rebound_guard_m``, default 0 = off): no filling while
+   the suspension is extended beyond it and still extending (x1 - x3 > guard, x2 > x4), so the
+   law does not hold the body up into the rebound stop when the wheel drops away. Measured
+   with 2 cm (half the 4 cm free travel), full state, 500 Hz, Wk against passive, off -> on:
+   the physical corner's 7 cm table-top hump at 8 m/s +29.9 -> +17.6 % (the law held the body
+   on the plateau and filled as the wheel left it: -10.4 m/s^2 at the stop), its potholes and
+   trench +1.9..+4.2 -> +0.4..+1.6 %, the physical robustness suite's mean -9.5 -> -9.6 %
+   (0.5 Hz sine -16.7 -> -12.2 %, class E -14.3 -> -17.9 %); the built-in physical suite
+   -30.1 -> -30.0 % (class D -12.1 -> -15.6 %, 8 cm bumps -35.4 -> -32.1 %); the paper plant,
+   which has no stops, -36.5 -> -36.1 % (8 cm bumps -39.1 -> -36.7 %); the 80 random physical
+   bumps through the sensor path mean -29.7 -> -29.1 %, worst +10.8 % both (1 cm: -27.3 %,
+   worst +7.7 %). A trade, not a gain everywhere, so it is off; a corner with hard rebound
+   stops may want it. The same rule on the compression side as well (no venting while
+   compressed beyond 3.2 cm and compressing) made the table-top hump worse (+36.2 %).
 
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
@@ -104,14 +118,15 @@ damper force, a rattle-space guard that blocks venting near the bump stops (bump
 N(zeta) scaled to about 1/g3 (zeta(0) = 1.75: worse on every rough road).
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
-ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa and its own
-``reference``; the shared ``[controller.reference]`` and ``[controller.performance] rho_inf_m``
-do not apply to it.
+ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,
+rebound_guard_m and its own ``reference``; the shared ``[controller.reference]`` and
+``[controller.performance] rho_inf_m`` do not apply to it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.proposed import ProposedController, ProposedVariant
@@ -127,7 +142,8 @@ def road_ready_parameters(parameters: ControllerParameters) -> ControllerParamet
     road = parameters.proposed_road
     performance = dataclasses.replace(parameters.performance, rho_inf_m=road.rho_inf_m)
     nominal = dataclasses.replace(
-        parameters.nominal, bellow_pressure_floor_pa=road.pressure_floor_pa
+        parameters.nominal, bellow_pressure_floor_pa=road.pressure_floor_pa,
+        rebound_guard_m=road.rebound_guard_m if road.rebound_guard_m > 0.0 else math.inf,
     )
     return dataclasses.replace(
         parameters,
