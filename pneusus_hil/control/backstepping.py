@@ -239,9 +239,11 @@ class PpfBackstepping(Backstepping):
         The update's point is the first step's at (t, x1) (the reference sample itself, the
         plan as updated), so it also fills that entry of the step's memo. A moving reference
         is first kept within the widest funnel's reach (:attr:`PpfFrontEnd.error_limits_m`)."""
-        limits = self.front_end.error_limits_m
+        limits = self.front_end.reference_limits()
         if limits is not None:
-            self._sample = self.reference.keep_error_within(x1, self._sample, *limits)
+            moved = self.reference.keep_error_within(x1, self._sample, *limits)
+            self.front_end.note_reference_moved(moved is not self._sample)
+            self._sample = moved
         point = self.front_end.update(t_s, x1 - self._sample.height_m)
         self._first_steps[(t_s, x1)] = self._first_step(self._sample, point)
         return {

@@ -54,7 +54,12 @@ reference moves shifts it instead, so that e1 stays at ``trigger_fraction`` of t
 bound: the plan the reference stands for is re-planned like the funnel's
 (:meth:`~pneusus_hil.control.reference.Reference.keep_error_within`; the funnel re-plans at
 the widest bound on every such sample, which ``funnel_replans`` counts). The paper's constant
-x_d cannot move: with it the funnel is touched as before, as with ``touch``.
+x_d cannot move: with it the funnel is touched as before, as with ``touch``. A reference
+moved for longer than ``move_reference_limit_s`` (0.5 s; the longest move measured on every
+suite and robustness road, both plants, is 96 ms, the physical 12 cm bump) stays put until e1
+is back within 90 % of the reach by itself, so a controller that has lost the body (a
+wrong-way valve, a runaway) still touches its funnel and the daemon's supervision still sees
+it.
 
 Bumpless start (:meth:`PpfFrontEnd.warm_start`, a controller's ``reset(initial_measurement,
 ...)``): instead of the designed funnel from rho_0 the plan continues from the rho it had at the
@@ -76,6 +81,10 @@ from pneusus_hil.control.ppf import PerformanceFunction
 
 FUNNEL_MODES: tuple[str, ...] = ("replanning", "paper")
 BEYOND_WIDEST: tuple[str, ...] = ("move_reference", "touch")
+REARM_FRACTION = 0.9
+"""After a reference stopped moving (``move_reference_limit_s``), the share of the widest
+funnel's reach e1 must be back within before the reference may move again (hysteresis: right
+after a move e1 sits at the reach's edge)."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +105,10 @@ class FunnelSettings:
             stays there (:attr:`PpfFrontEnd.error_limits_m`; a constant or sine reference
             cannot move and the funnel is touched), ``touch`` leaves the reference alone and
             the funnel is touched (the daemon's funnel supervision counts the touches).
+        move_reference_limit_s: the longest the reference may be moved in consecutive
+            periods, s; beyond it the reference stays where it is until e1 is back within 90 %
+            of the widest funnel's reach by itself, so the funnel is touched and the daemon's funnel
+            supervision still catches a controller that does not control the body.
     """
 
     mode: str = "replanning"
@@ -104,6 +117,7 @@ class FunnelSettings:
     maximum_rho_0_m: float = 0.1
     saturation_time_s: float = 0.2
     beyond_widest: str = "move_reference"
+    move_reference_limit_s: float = 0.5
 
     def __post_init__(self) -> None:
         if self.mode not in FUNNEL_MODES:
@@ -125,6 +139,9 @@ class FunnelSettings:
             raise ValueError(
                 f"the saturation time must be positive, not {self.saturation_time_s!r} s"
             )
+        if not (math.isfinite(self.move_reference_limit_s) and self.move_reference_limit_s > 0):
+            raise ValueError(f"move_reference_limit_s must be positive, not "
+                             f"{self.move_reference_limit_s!r} s")
         if self.beyond_widest not in BEYOND_WIDEST:
             raise ValueError(
                 f"beyond_widest must be one of {', '.join(BEYOND_WIDEST)}, "
@@ -216,6 +233,7 @@ class PpfFrontEnd:
         (:meth:`~pneusus_hil.control.reference.Reference.keep_error_within`)."""
         if self.replanning and settings.beyond_widest == "move_reference":
             self.error_limits_m = (-self._trigger_lower * widest_m, self._trigger_upper * widest_m)
+        self._move_limit_periods = max(1, round(settings.move_reference_limit_s / period_s))
         self.reset()
 
     def reset(self) -> None:
@@ -226,6 +244,8 @@ class PpfFrontEnd:
         self.funnel_replans = 0
         self.saturated_against_s = 0.0
         self._fit_pending = False
+        self._moved_periods = 0
+        self._moves_exhausted = False
 
     def warm_start(self, last_t_s: float) -> None:
         """Bumpless start (module docstring): the plan continues from rho(``last_t_s``), the
@@ -236,6 +256,22 @@ class PpfFrontEnd:
         self.reset()
         self.plan_rho_0_m = max(rho, self.performance.rho_inf_m * (1.0 + 1e-9))
         self._fit_pending = True
+
+    # --- a moving reference beyond the widest funnel ----------------------------------------
+    def reference_limits(self) -> tuple[float, float] | None:
+        """:attr:`error_limits_m` while the reference may move (None after it moved for
+        longer than ``move_reference_limit_s``, until e1 is back within 90 % of them by itself)."""
+        return None if self._moves_exhausted else self.error_limits_m
+
+    def note_reference_moved(self, moved: bool) -> None:
+        """Told once per step whether the controller moved its reference."""
+        if not moved:
+            self._moved_periods = 0
+            return
+        self._moved_periods += 1
+        if self._moved_periods > self._move_limit_periods:
+            self._moves_exhausted = True
+            self._moved_periods = 0
 
     # --- the current plan ------------------------------------------------------------------
     def _decay(self, t_s: float) -> float:
@@ -293,6 +329,10 @@ class PpfFrontEnd:
         """Re-plan if needed (replanning mode; after a warm start the first update fits the
         plan around the error in either mode), then evaluate and count a touch."""
         decay = self._decay(t_s)
+        if self._moves_exhausted:  # back within 90 % of the reach by itself: may move again
+            lower_m, upper_m = self.error_limits_m  # type: ignore[misc]
+            self._moves_exhausted = not REARM_FRACTION * lower_m <= error_m <= (
+                REARM_FRACTION * upper_m)
         if self._fit_pending:
             self._fit_pending = False
             if self._at_edge(error_m, decay):

@@ -290,6 +290,7 @@ _FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "restart_fraction": (0.05, 0.99),
     "maximum_rho_0_m": (1e-4, 1.0),
     "saturation_time_s": (1e-3, 60.0),
+    "move_reference_limit_s": (1e-3, 60.0),
 }
 
 

@@ -253,9 +253,11 @@ class ProposedController(GuardedStep):
 
         # Step 1-2: reference, PPF transform (the shared front end) and the virtual velocity.
         reference = self.reference.step(t_s, x3, x4)
-        limits = self.front_end.error_limits_m
+        limits = self.front_end.reference_limits()
         if limits is not None:
-            reference = self.reference.keep_error_within(x1, reference, *limits)
+            moved = self.reference.keep_error_within(x1, reference, *limits)
+            self.front_end.note_reference_moved(moved is not reference)
+            reference = moved
         point = self.front_end.update(t_s, x1 - reference.height_m)
         e1, z1 = point.error_m, point.transformed_error
         feedback = point.velocity_feedback_m_s(p.k1)

@@ -92,7 +92,8 @@ the numbers are those of the tuning; the README's suite table is the current mea
    0.97 of the widest re-planned funnel: the daemon's funnel supervision went SAFE with an
    intact controller (22 and 11 periods at 500 Hz; the re-engagement restarted the reference
    on the wheel in mid-bump, and the bump's down-slope lost the funnel a second time). Now the
-   reference shifts so that e1 stays at that limit: no SAFE episode, Wk -1.3 % and -0.0 %;
+   reference shifts so that e1 stays at that limit (for at most 0.5 s in a row, so a lost
+   controller still touches its funnel): no SAFE episode, Wk -1.3 % and -0.0 %;
    the built-in suite (528 runs, 500 Hz) is bit for bit the same, as is every other run of the
    physical robustness suite through the daemon.
 10. **An optional rebound guard** (``rebound_guard_m``, default 0 = off): no filling while

@@ -120,3 +120,33 @@ def test_the_setting_is_validated() -> None:
         ControllerParameters.from_table({"funnel": {"beyond_widest": "jump"}})
     with pytest.raises(ValueError, match="beyond_widest"):
         dataclasses.replace(FunnelSettings(), beyond_widest="jump")
+
+
+def test_a_reference_moved_for_longer_than_the_limit_stays_put_and_the_funnel_is_touched() -> None:
+    """A body held 20 cm above the wheel is no road (the longest move measured on every suite
+    road is 96 ms): after ``move_reference_limit_s`` = 0.5 s the reference stops following it,
+    the funnel is touched (the daemon's supervision sees a lost controller again), and once e1
+    is back within reach by itself the reference may move again."""
+    controller = make_controller("proposed_road", ControllerParameters(), 1.0 / PERIOD_S)
+    controller.step(0.0, Measurement(0.0, 0.0, 0.0, 0.0, 0.0, 550.0))
+    touches = []
+    for k in range(1, 400):  # 0.8 s far above the wheel
+        controller.step(k * PERIOD_S, Measurement(0.2, 0.0, 0.0, 0.0, 0.0, 550.0))
+        touches.append(controller.funnel_touches)
+    assert touches[240] == 0  # 0.48 s: still moving the reference
+    assert touches[-1] > 100  # after 0.5 s: touched every period
+    # The body comes back to the reference: within reach, so the next excursion moves it again.
+    reference_m = controller.step(400 * PERIOD_S, Measurement(
+        0.0, 0.0, 0.0, 0.0, 0.0, 550.0)).signals["reference_height_m"]
+    for k in range(401, 420):
+        controller.step(k * PERIOD_S, Measurement(reference_m, 0.0, 0.0, 0.0, 0.0, 550.0))
+    before = controller.funnel_touches
+    controller.step(420 * PERIOD_S, Measurement(reference_m + 0.2, 0.0, 0.0, 0.0, 0.0, 550.0))
+    assert controller.funnel_touches == before
+
+
+def test_the_move_limit_is_validated() -> None:
+    assert ControllerParameters.from_table(
+        {"funnel": {"move_reference_limit_s": 2.0}}).funnel.move_reference_limit_s == 2.0
+    with pytest.raises(ConfigError, match="move_reference_limit_s"):
+        ControllerParameters.from_table({"funnel": {"move_reference_limit_s": 0.0}})
