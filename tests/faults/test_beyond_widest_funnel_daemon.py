@@ -5,7 +5,9 @@ lifts the body 10 cm above proposed_road's road-following reference. With ``beyo
 "touch"`` (the behaviour before) the funnel supervision declared the intact controller's output
 invalid twice (22 periods SAFE, then a second loss after the re-engagement restarted the
 reference on the wheel in mid-bump); with the default ``move_reference`` the reference moves
-and the daemon stays ACTIVE. Simulated time (lock-step bench), 5 s of road.
+and the daemon stays ACTIVE. And the other way round: a runaway (a stuck valve) still ends
+in a funnel loss, because the reference moves for at most ``move_reference_limit_s``.
+Simulated time (lock-step bench), 5 and 2 x 4 s of road.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from plant_emulator.faults import FaultSpec
 from pneusus_hil.can.frames import DaemonState
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.core import CoreSettings
@@ -51,3 +54,27 @@ def test_the_daemon_stays_active_where_the_touching_funnel_went_safe() -> None:
     # Not bought with comfort: no worse than the run with the SAFE episodes.
     assert (moving.kpis["rms_acceleration_iso_wk_m_s2"]
             <= 1.01 * touching.kpis["rms_acceleration_iso_wk_m_s2"])
+
+
+def test_a_runaway_still_ends_in_a_funnel_loss() -> None:
+    """The paper plant with the valve stuck at +10 V from 1 s (class E at 10 m/s): the body
+    runs away (0.5 m). The moving reference follows it for at most ``move_reference_limit_s``
+    (0.5 s), so the funnel supervision still declares the output invalid; with a limit of
+    60 s it never would (measured: 6 funnel losses against 0)."""
+    suite = SUITE.with_name("suite-robustness.toml")
+    case = next(c for c in load_suite(suite).cases if c.name == "iso-E-10ms")
+    stuck = FaultSpec("valve_stuck", 1.0, 4.0, parameters={"voltage_v": 10.0})
+    scenario = dataclasses.replace(case.scenario(), faults=(stuck,), duration_s=4.0)
+    losses = {}
+    for limit_s in (0.5, 60.0):
+        estimator, validator = daemon_estimation_settings(scenario)
+        parameters = ControllerParameters.from_table(
+            {"funnel": {"move_reference_limit_s": limit_s}})
+        core = CoreSettings(controller="proposed_road", rate_hz=500.0,
+                            controller_parameters=parameters,
+                            static_pressure=daemon_static_pressure(scenario),
+                            estimator=estimator, validator=validator)
+        run = BackToBackBench(scenario, BenchSettings(core=core)).run()
+        losses[limit_s] = run.core.counters.funnel_losses
+    assert losses[0.5] >= 1
+    assert losses[60.0] == 0
