@@ -238,12 +238,9 @@ class PpfBackstepping(Backstepping):
 
         The update's point is the first step's at (t, x1) (the reference sample itself, the
         plan as updated), so it also fills that entry of the step's memo. A moving reference
-        is first kept within the widest funnel's reach (:attr:`PpfFrontEnd.error_limits_m`)."""
-        limits = self.front_end.reference_limits()
-        if limits is not None:
-            moved = self.reference.keep_error_within(x1, self._sample, *limits)
-            self.front_end.note_reference_moved(moved is not self._sample)
-            self._sample = moved
+        is first kept within the widest funnel's reach
+        (:meth:`PpfFrontEnd.keep_reference_within`)."""
+        self._sample = self.front_end.keep_reference_within(self.reference, x1, self._sample)
         point = self.front_end.update(t_s, x1 - self._sample.height_m)
         self._first_steps[(t_s, x1)] = self._first_step(self._sample, point)
         return {

@@ -75,9 +75,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from pneusus_hil.control.ppf import PerformanceFunction
+
+if TYPE_CHECKING:
+    from pneusus_hil.control.reference import Reference, ReferenceSample
 
 FUNNEL_MODES: tuple[str, ...] = ("replanning", "paper")
 BEYOND_WIDEST: tuple[str, ...] = ("move_reference", "touch")
@@ -258,20 +261,27 @@ class PpfFrontEnd:
         self._fit_pending = True
 
     # --- a moving reference beyond the widest funnel ----------------------------------------
-    def reference_limits(self) -> tuple[float, float] | None:
-        """:attr:`error_limits_m` while the reference may move (None after it moved for
-        longer than ``move_reference_limit_s``, until e1 is back within 90 % of them by itself)."""
-        return None if self._moves_exhausted else self.error_limits_m
-
-    def note_reference_moved(self, moved: bool) -> None:
-        """Told once per step whether the controller moved its reference."""
-        if not moved:
+    def keep_reference_within(
+        self, reference: Reference, body_height_m: float, sample: ReferenceSample
+    ) -> ReferenceSample:
+        """This step's reference ``sample``, moved if needed so that e1 = body_height_m -
+        x_d (m) stays within :attr:`error_limits_m` (module docstring, "Beyond the widest
+        funnel"); ``sample`` itself where nothing moves: in paper or ``touch`` mode, for a
+        reference that cannot move, and after it moved for longer than
+        ``move_reference_limit_s`` until e1 is back within 90 % of the limits by itself
+        (checked in :meth:`update`). Call before :meth:`update`."""
+        limits = self.error_limits_m
+        if limits is None or self._moves_exhausted:
+            return sample
+        moved = reference.keep_error_within(body_height_m, sample, *limits)
+        if moved is sample:
             self._moved_periods = 0
-            return
-        self._moved_periods += 1
-        if self._moved_periods > self._move_limit_periods:
-            self._moves_exhausted = True
-            self._moved_periods = 0
+        else:
+            self._moved_periods += 1
+            if self._moved_periods > self._move_limit_periods:
+                self._moves_exhausted = True
+                self._moved_periods = 0
+        return moved
 
     # --- the current plan ------------------------------------------------------------------
     def _decay(self, t_s: float) -> float:

@@ -252,12 +252,8 @@ class ProposedController(GuardedStep):
         energy_2, energy_3 = self.networks.energies(x1, x2, x5)  # S2'S2 at X2, S3'S3 at X3
 
         # Step 1-2: reference, PPF transform (the shared front end) and the virtual velocity.
-        reference = self.reference.step(t_s, x3, x4)
-        limits = self.front_end.reference_limits()
-        if limits is not None:
-            moved = self.reference.keep_error_within(x1, reference, *limits)
-            self.front_end.note_reference_moved(moved is not reference)
-            reference = moved
+        reference = self.front_end.keep_reference_within(
+            self.reference, x1, self.reference.step(t_s, x3, x4))
         point = self.front_end.update(t_s, x1 - reference.height_m)
         e1, z1 = point.error_m, point.transformed_error
         feedback = point.velocity_feedback_m_s(p.k1)

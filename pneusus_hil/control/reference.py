@@ -44,7 +44,7 @@ warm_reset`) the road-following filter restarts on the present wheel height with
 after a reset, but keeps its valve-demand estimate (and so its scheduled cut-off): that is what
 it learned of the road, and it stays valid over a SAFE episode or a controller switch.
 A funnel controller whose body is further from x_d than its widest funnel holds
-(:attr:`~pneusus_hil.control.funnel.PpfFrontEnd.error_limits_m`) asks the reference to move
+(:meth:`~pneusus_hil.control.funnel.PpfFrontEnd.keep_reference_within`) asks the reference to move
 (:meth:`Reference.keep_error_within`): the road-following filter shifts its heights so that the
 error sits at that limit (its rates kept, so x_d' does not jump) and then returns to the wheel
 at its own dynamics; constant and sine references never move.
