@@ -30,7 +30,13 @@ the numbers are those of the tuning; the README's suite table is the current mea
    bump -75.5 %, C -18..-19 %, B -30 %. The price: on the sharpest short bumps (0.1 s at
    20 m/s) the low cut-off makes it fight a little (sharp +2.2 %, with a fixed 1 Hz -3.7 %);
    ``[controller.proposed_road.reference] high_cutoff_hz = 0`` and ``cutoff_hz = 1.0`` select
-   that trade instead.
+   that trade instead. The cut-off moves continuously (blended between the schedule's 25
+   tables; :mod:`pneusus_hil.control.reference`): picking the nearest table stepped x_d''
+   whenever the demand crossed to the next one, and the x5 command filter's derivative of
+   that step saturated the valve. Built-in suite, 500 Hz, full state: the same comfort (mean
+   -36.46 % both; the 5 cm x 5 m bump at 10 m/s -74.3 -> -74.8 %) with 7 % less valve work
+   (total variation, ISO roads -7 %, bumps -27 %); on long road waves and ramps (0.2-0.8 Hz
+   sines of 4-13 cm, 10-15 cm ramps) a third of it (10,096 -> 3,380 V).
 6. **A pre-filtered reference**: a first-order 4 Hz low-pass of the wheel height ahead of the
    road-following filter (``prefilter_cutoff_hz``, a third-order reference). The second-order
    filter's x_d'' = w^2 (z_u - x_d) - 2 d w x_d' holds the raw wheel height, so the velocity

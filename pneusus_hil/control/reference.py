@@ -34,8 +34,13 @@ the valve's demand: the fraction of periods with the command at its bound, low-p
 ``demand_time_constant_s``, moves the cut-off linearly from ``cutoff_hz`` (valve idle: the body
 is held stiller, the best isolation) to ``high_cutoff_hz`` (saturated ``demand_full_fraction``
 of the time or more: the body follows more of the road, so less is asked of the valve). The
-filter is the exact ZOH discretisation at each of 25 cut-offs on that range, one chosen per
-period; the jerk neglects the slow change of the cut-off.
+filter is the exact ZOH discretisation at each of 25 cut-offs on that range, and the cut-off
+in use moves continuously between them: a period's propagation and the derivative gains (w^2
+and 2 damping w) are the linear blend of the two neighbouring tables', so x_d'' is continuous
+in time. (Picking the nearest table made x_d'' step by about d(w^2) (y - x_d) whenever the
+demand crossed to the next one; with the body 5-10 cm from the reference on a long road wave
+that step was 0.1 m/s^2 in one period, and the x5 command filter's derivative of it saturated
+the valve.) The jerk neglects the slow change of the cut-off.
 
 A reference is stepped once per control period with the time since engagement and the measured
 wheel height and velocity; it returns a :class:`ReferenceSample`, and is told after the step
@@ -302,6 +307,40 @@ def zoh_third_order(
     return (rows[0], rows[1], rows[2]), input_vector  # type: ignore[return-value]
 
 
+def _propagate_2(
+    table: tuple[Transition, tuple[float, float]], state: tuple[float, float, float]
+) -> tuple[float, float]:
+    """(x, x') after one period from ``state`` = (x, x', held input), by one exact table."""
+    ((a11, a12), (a21, a22)), (b1, b2) = table
+    height, velocity, held = state
+    return (a11 * height + a12 * velocity + b1 * held, a21 * height + a22 * velocity + b2 * held)
+
+
+def _propagate_3(
+    table: tuple[Transition3, tuple[float, float, float]],
+    state: tuple[float, float, float, float],
+) -> tuple[float, float, float]:
+    """(y, x, x') after one period from ``state`` = (y, x, x', held input), by one table."""
+    ((a11, a12, a13), (a21, a22, a23), (a31, a32, a33)), (b1, b2, b3) = table
+    prefiltered, height, velocity, held = state
+    return (
+        a11 * prefiltered + a12 * height + a13 * velocity + b1 * held,
+        a21 * prefiltered + a22 * height + a23 * velocity + b2 * held,
+        a31 * prefiltered + a32 * height + a33 * velocity + b3 * held,
+    )
+
+
+def _blend(low: tuple[float, ...], fraction: float, tables: tuple, index: int,
+           state: tuple[float, ...], propagate) -> tuple[float, ...]:
+    """``low`` (the propagation by table ``index``) moved ``fraction`` of the way to the
+    propagation by the next table: the linear blend of the two transitions (exactly ``low``
+    when the fraction is 0)."""
+    if fraction == 0.0:
+        return low
+    high = propagate(tables[index + 1], state)
+    return tuple(a + fraction * (b - a) for a, b in zip(low, high, strict=True))
+
+
 class RoadFollowingReference:
     """Low-pass of the measured wheel height, exact ZOH discretisation: second order, or third
     with a first-order pre-filter (module docstring).
@@ -372,8 +411,11 @@ class RoadFollowingReference:
 
     @property
     def cutoff_hz(self) -> float:
-        """The cut-off in use, Hz."""
-        return self.cutoffs_hz[self._index]
+        """The cut-off in use, Hz (between two tables' when scheduled)."""
+        low = self.cutoffs_hz[self._index]
+        if self._fraction == 0.0:
+            return low
+        return low + self._fraction * (self.cutoffs_hz[self._index + 1] - low)
 
     @property
     def omega_rad_s(self) -> float:
@@ -385,6 +427,7 @@ class RoadFollowingReference:
         self.warm_reset()
         self.demand = 0.0
         self._index = 0
+        self._fraction = 0.0
 
     def warm_reset(self) -> None:
         """The next step starts on the measured wheel height with zero rate (the pre-filter on
@@ -412,10 +455,10 @@ class RoadFollowingReference:
             self._velocity_m_s = 0.0
             self._initialised = True
         else:
-            ((a11, a12), (a21, a22)), (b1, b2) = self._tables[self._index]
-            height, velocity, held = self._height_m, self._velocity_m_s, self._held_input_m
-            self._height_m = a11 * height + a12 * velocity + b1 * held
-            self._velocity_m_s = a21 * height + a22 * velocity + b2 * held
+            state = (self._height_m, self._velocity_m_s, self._held_input_m)
+            self._height_m, self._velocity_m_s = _blend(
+                _propagate_2(self._tables[self._index], state), self._fraction,
+                self._tables, self._index, state, _propagate_2)
         self._held_input_m = wheel_height_m
         self._held_velocity_m_s = wheel_velocity_m_s
         self._schedule()
@@ -424,7 +467,7 @@ class RoadFollowingReference:
     def _sample_second_order(self) -> ReferenceSample:
         """The second-order filter's sample from its state and the held wheel height and
         velocity."""
-        omega_squared, two_damping_omega = self._derivative_gains[self._index]
+        omega_squared, two_damping_omega = self._gains()
         velocity = self._velocity_m_s
         acceleration = omega_squared * (self._held_input_m - self._height_m) - (
             two_damping_omega * velocity
@@ -453,10 +496,23 @@ class RoadFollowingReference:
         return self._sample_second_order()
 
     def _schedule(self) -> None:
-        """Pick the cut-off for the sample and the next period from the valve demand."""
-        if len(self.cutoffs_hz) > 1:
-            level = min(1.0, self.demand / self.demand_full_fraction)
-            self._index = round(level * (len(self.cutoffs_hz) - 1))
+        """Set the cut-off for the sample and the next period from the valve demand: the
+        table below it and the fraction of the way to the next one."""
+        count = len(self.cutoffs_hz)
+        if count > 1:
+            level = min(1.0, self.demand / self.demand_full_fraction) * (count - 1)
+            index = min(int(level), count - 2)
+            self._index = index
+            self._fraction = level - index
+
+    def _gains(self) -> tuple[float, float]:
+        """w^2 and 2 damping w of the cut-off in use (blended between two tables)."""
+        low = self._derivative_gains[self._index]
+        fraction = self._fraction
+        if fraction == 0.0:
+            return low
+        high = self._derivative_gains[self._index + 1]
+        return (low[0] + fraction * (high[0] - low[0]), low[1] + fraction * (high[1] - low[1]))
 
     def _step_third_order(self, wheel_height_m: float) -> ReferenceSample:
         """The step with the pre-filter: x_d'' from the state, x_d''' from the wheel height
@@ -467,21 +523,17 @@ class RoadFollowingReference:
             self._velocity_m_s = 0.0
             self._initialised = True
         else:
-            ((a11, a12, a13), (a21, a22, a23), (a31, a32, a33)), (b1, b2, b3) = self._tables_3[
-                self._index
-            ]
-            prefiltered, height, velocity = self._prefiltered_m, self._height_m, self._velocity_m_s
-            held = self._held_input_m
-            self._prefiltered_m = a11 * prefiltered + a12 * height + a13 * velocity + b1 * held
-            self._height_m = a21 * prefiltered + a22 * height + a23 * velocity + b2 * held
-            self._velocity_m_s = a31 * prefiltered + a32 * height + a33 * velocity + b3 * held
+            state = (self._prefiltered_m, self._height_m, self._velocity_m_s, self._held_input_m)
+            self._prefiltered_m, self._height_m, self._velocity_m_s = _blend(
+                _propagate_3(self._tables_3[self._index], state), self._fraction,
+                self._tables_3, self._index, state, _propagate_3)
         self._held_input_m = wheel_height_m
         self._schedule()
         return self._sample_third_order()
 
     def _sample_third_order(self) -> ReferenceSample:
         """The pre-filtered filter's sample from its state and the held wheel height."""
-        omega_squared, two_damping_omega = self._derivative_gains[self._index]
+        omega_squared, two_damping_omega = self._gains()
         prefiltered, velocity = self._prefiltered_m, self._velocity_m_s
         acceleration = omega_squared * (prefiltered - self._height_m) - (
             two_damping_omega * velocity

@@ -221,3 +221,32 @@ def test_proposed_road_uses_the_prefiltered_reference_and_the_paper_controllers_
         controller = make_controller(name, ControllerParameters(), 500.0)
         assert isinstance(controller.reference, ConstantReference)  # type: ignore[attr-defined]
     assert ControllerParameters().reference.prefilter_cutoff_hz == 0.0
+
+
+@pytest.mark.parametrize("prefilter_hz", [4.0, 0.0])
+def test_a_moving_schedule_keeps_the_acceleration_continuous(prefilter_hz: float) -> None:
+    """The cut-off moves continuously between its tables: with the wheel 10 cm from the
+    reference and the demand rising through every table, x_d'' changes from one period to
+    the next by little more than its own jerk accounts for (the jerk neglects the cut-off's
+    change: 4-5 mm/s^2 here). Nearest-table picking stepped it by about d(w^2) (y - x_d) at
+    each of the 24 crossings: 0.047-0.051 m/s^2 here."""
+    reference = RoadFollowingReference(
+        0.5, 1.0, PERIOD_S, high_cutoff_hz=1.2, demand_time_constant_s=0.5,
+        prefilter_cutoff_hz=prefilter_hz,
+    )
+    reference.step(0.0, 0.0, 0.0)
+    previous = reference.step(PERIOD_S, 0.0, 0.0)
+    worst = 0.0
+    cutoffs = []
+    for index in range(2, 1500):
+        reference.observe_command(True)
+        wheel_m = 0.1 * math.sin(2.0 * math.pi * 0.2 * index * PERIOD_S)
+        wheel_rate = 0.1 * 2.0 * math.pi * 0.2 * math.cos(2.0 * math.pi * 0.2 * index * PERIOD_S)
+        sample = reference.step(index * PERIOD_S, wheel_m, wheel_rate)
+        expected = 0.5 * (previous.jerk_m_s3 + sample.jerk_m_s3) * PERIOD_S
+        worst = max(worst, abs(sample.acceleration_m_s2 - previous.acceleration_m_s2 - expected))
+        cutoffs.append(reference.cutoff_hz)
+        previous = sample
+    assert cutoffs[0] < 0.6 and cutoffs[-1] == pytest.approx(1.2)
+    assert len(set(cutoffs)) > 100  # it moved through many values, not 25
+    assert worst < 0.015

@@ -7,8 +7,8 @@ built-in ISO 8608 class C road (seed 1, 20 m/s). For each run it holds every KPI
 the sum, the sum of absolute values and the last value (so a change that the KPIs happen to
 hide still shows). Every number must equal the stored one within 1e-9 relative. Only
 ``proposed_road``'s entries were written again since, each time for an intended change of its
-law (its 4 Hz reference pre-filter; the model-based rate of its velocity-error term), and only
-they changed.
+law (its 4 Hz reference pre-filter; the model-based rate of its velocity-error term; its
+reference's cut-off moving continuously between the schedule's tables), and only they changed.
 
 Regenerate only for an intended change of results::
 
