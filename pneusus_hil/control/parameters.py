@@ -127,6 +127,13 @@ class ProposedRoadSettings:
             (x2' = x5 + f2 of the design model, eq. 18) or ``filter`` (the x5 command
             filter's derivative of the measured or estimated body velocity, as the paper and
             the other variants).
+        replan_fraction: the fraction of the current funnel bound at which its funnel
+            re-plans, and at which the re-planned funnel puts e1 (its ``trigger_fraction``
+            and ``restart_fraction``; the shared ``[controller.funnel]`` default is 0.97).
+            0.8 keeps the PPF transform's gain at a re-plan at 1 / (1 - 0.8^2) = 2.8 times its
+            gain at e1 = 0 (17 times at 0.97), so a body that the valve cannot hold on a long
+            road wave does not ride at a funnel edge where the law asks for bursts (measured
+            in :mod:`pneusus_hil.control.proposed_road`, item 11).
         rebound_guard_m: a suspension extension x1 - x3 in m beyond which it does not fill
             the bellow while the suspension still extends (x2 > x4), so the command does not
             drive the corner into its rebound stop; 0 (the default): no guard. A trade,
@@ -141,8 +148,11 @@ class ProposedRoadSettings:
     reference: ReferenceSettings = field(default_factory=_road_reference)
     velocity_error_rate: str = "model"
     rebound_guard_m: float = 0.0
+    replan_fraction: float = 0.8
 
     def __post_init__(self) -> None:
+        if not 0.05 <= self.replan_fraction <= 0.99:
+            raise ValueError(f"replan_fraction = {self.replan_fraction!r}: in [0.05, 0.99]")
         if self.velocity_error_rate not in VELOCITY_ERROR_RATES:
             raise ValueError(f"velocity_error_rate = {self.velocity_error_rate!r}: one of "
                              f"{', '.join(VELOCITY_ERROR_RATES)}")
@@ -284,6 +294,7 @@ _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "rho_inf_m": (1e-6, 1.0),
     "pressure_floor_pa": (-1e6, 0.0),
     "rebound_guard_m": (0.0, 1.0),
+    "replan_fraction": (0.05, 0.99),
 }
 _FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "trigger_fraction": (0.05, 0.99),

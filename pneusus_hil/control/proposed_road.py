@@ -117,6 +117,26 @@ the numbers are those of the tuning; the README's suite table is the current mea
    stops may want it. The same rule on the compression side as well (no venting while
    compressed beyond 3.2 cm and compressing) made the table-top hump worse (+36.2 %).
 
+11. **A funnel that re-plans at 0.8 of its bound** (``replan_fraction``; the shared default
+   0.97 is every other funnel controller's). At 0.97 a body the valve cannot hold rides at
+   the funnel edge, where the PPF transform's gain is 1 / (1 - 0.97^2) = 17 times its gain
+   at e1 = 0; on a slow, large road wave (off every suite) the law then asked for bursts of
+   +-10 V: a 0.2 Hz sine of 10 cm rode +24 % against passive on the paper plant, with 80 %
+   of the Wk-weighted acceleration above 1.5 Hz. At 0.8 the gain at a re-plan is 2.8
+   times. Measured, 500 Hz, full state, Wk against passive, 0.97 -> 0.8: the built-in suite
+   mean -36.5 -> -37.4 % (bumps 5 cm -46.0 -> -48.1 %, 8 cm -39.1 -> -43.2 %, ISO A-D and
+   the 5 cm x 5 m bump at 10 m/s unchanged), the physical built-in suite -24.0 -> -24.2 %;
+   seven long waves and ramps (0.2-0.8 Hz sines of 4-13 cm, 10-15 cm ramps) on the paper
+   plant -23.2 -> -38.3 % (the 0.2 Hz sine +24.0 -> -26.2 %), on the physical corner
+   -22.0 -> -38.0 % (a 0.3 Hz sine of 13 cm +53.3 -> +2.3 %). The price: the physical
+   corner's 7 cm table-top hump at 8 m/s +29.8 -> +54.6 % (the rebound stop; with
+   ``rebound_guard_m = 0.02`` +34.1 %), the physical robustness suite's mean -9.5 -> -9.3 %,
+   and max|RSD| on ISO C at 30 m/s, seed 1, 0.99 -> 1.06 (passive 0.92). 0.9 and 0.6 were
+   measured beside it (long waves -33.9 / -39.4 %, suite mean -37.0 / -37.6 %, that ISO road's
+   RSD 1.02 / 1.10, the table-top hump +52.7 / +51.1 %); re-planning to below the trigger
+   (0.9 -> 0.75, 0.97 -> 0.8: a funnel that widens with a margin) made the long waves worse
+   than passive by up to +190 %: the step in the bound is a step in the law.
+
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
 (the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and
@@ -126,8 +146,9 @@ N(zeta) scaled to about 1/g3 (zeta(0) = 1.75: worse on every rough road).
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,
-rebound_guard_m and its own ``reference``; the shared ``[controller.reference]`` and
-``[controller.performance] rho_inf_m`` do not apply to it.
+rebound_guard_m, replan_fraction and its own ``reference``; the shared
+``[controller.reference]``, ``[controller.performance] rho_inf_m`` and ``[controller.funnel]``
+trigger and restart fractions do not apply to it.
 """
 
 from __future__ import annotations
@@ -144,10 +165,12 @@ ROAD_FILTER_RATE_VARIANT = dataclasses.replace(ROAD_VARIANT, model_velocity_erro
 
 
 def road_ready_parameters(parameters: ControllerParameters) -> ControllerParameters:
-    """``parameters`` with the gains, funnel width, reference and pressure floor of
-    ``proposed_road``."""
+    """``parameters`` with the gains, funnel width and re-plan fraction, reference and
+    pressure floor of ``proposed_road``."""
     road = parameters.proposed_road
     performance = dataclasses.replace(parameters.performance, rho_inf_m=road.rho_inf_m)
+    funnel = dataclasses.replace(parameters.funnel, trigger_fraction=road.replan_fraction,
+                                 restart_fraction=road.replan_fraction)
     nominal = dataclasses.replace(
         parameters.nominal, bellow_pressure_floor_pa=road.pressure_floor_pa,
         rebound_guard_m=road.rebound_guard_m if road.rebound_guard_m > 0.0 else math.inf,
@@ -158,6 +181,7 @@ def road_ready_parameters(parameters: ControllerParameters) -> ControllerParamet
         k2=road.k2,
         k3=road.k3,
         performance=performance,
+        funnel=funnel,
         reference=road.reference,
         nominal=nominal,
     )

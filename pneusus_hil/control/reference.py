@@ -338,7 +338,10 @@ def _blend(low: tuple[float, ...], fraction: float, tables: tuple, index: int,
     if fraction == 0.0:
         return low
     high = propagate(tables[index + 1], state)
-    return tuple(a + fraction * (b - a) for a, b in zip(low, high, strict=True))
+    if len(low) == 2:
+        return (low[0] + fraction * (high[0] - low[0]), low[1] + fraction * (high[1] - low[1]))
+    return (low[0] + fraction * (high[0] - low[0]), low[1] + fraction * (high[1] - low[1]),
+            low[2] + fraction * (high[2] - low[2]))
 
 
 class RoadFollowingReference:

@@ -87,7 +87,8 @@ def test_funnel_controllers_move_the_reference_instead_of_touching(
     name: str, table: dict
 ) -> None:
     """The body 20 cm above the wheel (far beyond the 10 cm widest funnel): with the default
-    the error stays at the widest funnel's trigger and nothing is touched; with ``touch`` the
+    the error stays at the widest funnel's trigger (0.97 of it, proposed_road's 0.8) and nothing
+    is touched; with ``touch`` the
     funnel is touched, as before this change."""
     results = {}
     for beyond in ("move_reference", "touch"):
@@ -98,8 +99,9 @@ def test_funnel_controllers_move_the_reference_instead_of_touching(
         results[beyond] = (controller.funnel_touches, output)
     touches, output = results["move_reference"]
     assert touches == 0
+    trigger = 0.8 if name == "proposed_road" else 0.97  # proposed_road's replan_fraction
     assert output.signals["tracking_error_m"] == pytest.approx(
-        0.97 * PerformanceFunction().kappa_upper * 0.1)
+        trigger * PerformanceFunction().kappa_upper * 0.1)
     assert output.signals["reference_height_m"] > 0.1
     assert results["touch"][0] == 1
     assert results["touch"][1].signals["reference_height_m"] == pytest.approx(0.0, abs=1e-6)

@@ -52,7 +52,8 @@ def test_the_guard_is_off_by_default_and_validated() -> None:
 def test_the_guard_softens_the_physical_table_top_hump() -> None:
     """The 7 cm table-top hump at 8 m/s on the physical corner (full state, 500 Hz): without
     the guard the law holds the body up as the wheel drops off the plateau and hits the rebound
-    stop (+29.9 % Wk against passive measured); with 2 cm +17.6 %."""
+    stop (+29.9 % Wk against passive measured with the shared 0.97 re-plan fraction, +54.6 %
+    with proposed_road's 0.8); with 2 cm +17.6 % and +34.1 %."""
     case = next(c for c in load_suite(PHYSICAL_SUITE).cases
                 if c.name == "table-hump-7cm-4m-8ms")
     scenario = case.scenario()
@@ -65,5 +66,5 @@ def test_the_guard_softens_the_physical_table_top_hump() -> None:
         kpis = compute_kpis(result.series, kpi_settings_for(scenario), result.divergence_time_s)
         assert result.divergence_time_s is None
         wk[guard_m] = kpis["rms_acceleration_iso_wk_m_s2"]
-    assert wk[0.0] == pytest.approx(0.8389, rel=1e-3)  # the run measured for the README
+    assert wk[0.0] == pytest.approx(0.9984, rel=1e-3)  # the run measured for the README
     assert wk[0.02] < 0.95 * wk[0.0]

@@ -8,7 +8,8 @@ the sum, the sum of absolute values and the last value (so a change that the KPI
 hide still shows). Every number must equal the stored one within 1e-9 relative. Only
 ``proposed_road``'s entries were written again since, each time for an intended change of its
 law (its 4 Hz reference pre-filter; the model-based rate of its velocity-error term; its
-reference's cut-off moving continuously between the schedule's tables), and only they changed.
+reference's cut-off moving continuously between the schedule's tables; its funnel re-planning
+at 0.8 of the bound), and only they changed.
 
 Regenerate only for an intended change of results::
 

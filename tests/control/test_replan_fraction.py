@@ -1,0 +1,58 @@
+"""proposed_road's funnel re-plans at ``replan_fraction`` (0.8) of its bound, not at the shared
+0.97 (:mod:`pneusus_hil.control.proposed_road`, item 11)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from pneusus_hil.analysis.kpi import compute_kpis
+from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.control.proposed_road import road_ready_parameters
+from pneusus_hil.control.registry import make_controller
+from pneusus_hil.errors import ConfigError
+from pneusus_hil.sim.closed_loop import run_closed_loop
+from pneusus_hil.sim.comparison import kpi_settings_for
+from pneusus_hil.sim.scenario import scenario_from_mapping
+
+RATE_HZ = 500.0
+
+
+def test_the_fraction_is_proposed_roads_own_and_validated() -> None:
+    parameters = ControllerParameters()
+    assert parameters.funnel.trigger_fraction == 0.97  # every other funnel controller's
+    road = road_ready_parameters(parameters)
+    assert road.funnel.trigger_fraction == road.funnel.restart_fraction == 0.8
+    configured = road_ready_parameters(ControllerParameters.from_table(
+        {"proposed_road": {"replan_fraction": 0.9}, "funnel": {"trigger_fraction": 0.5,
+                                                                "restart_fraction": 0.5}}))
+    assert configured.funnel.trigger_fraction == configured.funnel.restart_fraction == 0.9
+    with pytest.raises(ConfigError, match="replan_fraction"):
+        ControllerParameters.from_table({"proposed_road": {"replan_fraction": 1.2}})
+
+
+def _long_wave_wk(controller: str, replan_fraction: float = 0.8) -> float:
+    scenario = scenario_from_mapping({
+        "road": {"kind": "sine", "amplitude_m": 0.10, "frequency_hz": 0.2},
+        "mass": {"kind": "constant", "value_kg": 550.0},
+        "initial_state": {"body_height_m": 0.0, "body_velocity_m_s": 0.0,
+                          "wheel_height_m": 0.0, "wheel_velocity_m_s": 0.0,
+                          "bellow_pressure_pa": 0.0},
+        "duration_s": 10.0,
+    }, None, "long-wave")
+    road = dataclasses.replace(scenario.controller.proposed_road, replan_fraction=replan_fraction)
+    parameters = dataclasses.replace(scenario.controller, proposed_road=road)
+    result = run_closed_loop(scenario, make_controller(controller, parameters, RATE_HZ), RATE_HZ)
+    assert result.divergence_time_s is None
+    kpis = compute_kpis(result.series, kpi_settings_for(scenario), result.divergence_time_s)
+    return kpis["rms_acceleration_iso_wk_m_s2"]
+
+
+def test_a_long_road_wave_rides_better_than_passive() -> None:
+    """A 0.2 Hz sine of 10 cm, paper plant, full state, 500 Hz (off every suite): with the
+    shared 0.97 the body rode at the funnel edge and the law asked for +-10 V bursts, +24 %
+    Wk against passive (measured); at 0.8 -26 %."""
+    passive = _long_wave_wk("passive")
+    assert _long_wave_wk("proposed_road") < 0.85 * passive
+    assert _long_wave_wk("proposed_road", replan_fraction=0.97) > passive
