@@ -56,3 +56,36 @@ def test_a_long_road_wave_rides_better_than_passive() -> None:
     passive = _long_wave_wk("passive")
     assert _long_wave_wk("proposed_road") < 0.85 * passive
     assert _long_wave_wk("proposed_road", replan_fraction=0.97) > passive
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("file_name", ["suite-long-waves.toml", "suite-long-waves-physical.toml"])
+def test_the_shipped_long_waves_ride_better_with_the_lower_fraction(file_name: str) -> None:
+    """The seven long waves and ramps on each plant (full state, 500 Hz): proposed_road better
+    than passive on at least six, and its mean Wk change at least 10 points below that with the
+    shared 0.97 (measured: paper plant -38.3 against -23.2 %, physical -38.0 against -22.0 %)."""
+    from pathlib import Path
+
+    from pneusus_hil.suite.definition import load_suite
+
+    path = Path(__file__).resolve().parents[2] / "scenarios" / file_name
+    changes: dict[float, list[float]] = {0.8: [], 0.97: []}
+    for case in load_suite(path).cases:
+        scenario = case.scenario()
+        passive = run_closed_loop(scenario, make_controller("passive", scenario.controller,
+                                                            RATE_HZ), RATE_HZ)
+        passive_wk = compute_kpis(passive.series, kpi_settings_for(scenario),
+                                  None)["rms_acceleration_iso_wk_m_s2"]
+        for fraction in changes:
+            road = dataclasses.replace(scenario.controller.proposed_road, replan_fraction=fraction)
+            parameters = dataclasses.replace(scenario.controller, proposed_road=road)
+            result = run_closed_loop(
+                scenario, make_controller("proposed_road", parameters, RATE_HZ), RATE_HZ)
+            assert result.divergence_time_s is None, case.name
+            wk = compute_kpis(result.series, kpi_settings_for(scenario),
+                              None)["rms_acceleration_iso_wk_m_s2"]
+            changes[fraction].append(wk / passive_wk - 1.0)
+    assert len(changes[0.8]) == 7
+    assert sum(change < 0.0 for change in changes[0.8]) >= 6
+    mean = {fraction: sum(values) / len(values) for fraction, values in changes.items()}
+    assert mean[0.8] < mean[0.97] - 0.10
