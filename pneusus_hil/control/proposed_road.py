@@ -142,7 +142,11 @@ command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matche
 (the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and
 damper force, a rattle-space guard that blocks venting near the bump stops (bump -75 % ->
 -44 % and still RSD > 1 on the sharp bumps), a floor on x5 (trades one bump for another),
-N(zeta) scaled to about 1/g3 (zeta(0) = 1.75: worse on every rough road).
+N(zeta) scaled to about 1/g3 (zeta(0) = 1.75: worse on every rough road), dropping the x5
+command's rate from w while it points away from the error (z3 x3c' > 0; Lyapunov-wise only
+faster, and aimed at the physical table-top hump, where the law fills with the body above its
+reference): the switch chattered, 6-24 kV of valve travel on the long waves, ISO A-D 10-25
+points worse.
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,
