@@ -146,7 +146,10 @@ N(zeta) scaled to about 1/g3 (zeta(0) = 1.75: worse on every rough road), droppi
 command's rate from w while it points away from the error (z3 x3c' > 0; Lyapunov-wise only
 faster, and aimed at the physical table-top hump, where the law fills with the body above its
 reference): the switch chattered, 6-24 kV of valve travel on the long waves, ISO A-D 10-25
-points worse.
+points worse; its smooth form (x3c' / (1 + z3 x3c' / c) while z3 x3c' > 0, c = 1 and
+10 m^2/s^5) took the hump from +54.6 to +1.1 / +2.7 % and the long waves from -38.3 to
+-48.5 / -42.0 %, but the built-in suite's mean to -31.3 / -35.3 % (ISO A-D 1-7 points, the
+2 and 5 cm bumps up to +10 %) and the physical robustness suite's to -6.6 / -8.4 % (-9.3 %).
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,
