@@ -125,7 +125,14 @@ def test_daemon_has_one_row_per_control_step_aligned_with_the_plant(
         entity_times, values = scalars[entity].on(PLANT_TIMELINE)
         running = (entity_times >= 0) & (entity_times <= plant_ns[-1])
         assert set(entity_times[running]) <= set(plant_ns), entity
-        assert entity_times[running][-1] == plant_ns[-1], entity
+        # The series reaches the end of the run: its last kept row is the run's last period,
+        # or later when the daemon ran a period after the emulator stopped (a watchdog period
+        # in lock-step after the wall-clock silence: under load a row at 13.0 s of plant time
+        # was seen, the demo's shutdown taking that long), which ends the run of
+        # identical rows instead; the value at the last period is then the last kept row's at
+        # or before it, as for every period.
+        assert entity_times[running][-1] == plant_ns[-1] or (
+            entity_times.max() > plant_ns[-1]), entity
         assert np.all(np.isfinite(values[running])), entity
         if entity == "/loop_overruns/daemon":
             # In lock-step a period whose handling took longer than a period of wall time still
