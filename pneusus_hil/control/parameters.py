@@ -151,8 +151,6 @@ class ProposedRoadSettings:
     replan_fraction: float = 0.8
 
     def __post_init__(self) -> None:
-        if not 0.05 <= self.replan_fraction <= 0.99:
-            raise ValueError(f"replan_fraction = {self.replan_fraction!r}: in [0.05, 0.99]")
         if self.velocity_error_rate not in VELOCITY_ERROR_RATES:
             raise ValueError(f"velocity_error_rate = {self.velocity_error_rate!r}: one of "
                              f"{', '.join(VELOCITY_ERROR_RATES)}")

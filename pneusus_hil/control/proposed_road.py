@@ -125,7 +125,7 @@ the numbers are those of the tuning; the README's suite table is the current mea
    of the Wk-weighted acceleration above 1.5 Hz. At 0.8 the gain at a re-plan is 2.8
    times. Measured, 500 Hz, full state, Wk against passive, 0.97 -> 0.8: the built-in suite
    mean -36.5 -> -37.4 % (bumps 5 cm -46.0 -> -48.1 %, 8 cm -39.1 -> -43.2 %, ISO A-D and
-   the 5 cm x 5 m bump at 10 m/s unchanged), the physical built-in suite -24.0 -> -24.2 %;
+   the 5 cm x 5 m bump at 10 m/s unchanged), the physical built-in suite -30.1 -> -30.7 %;
    seven long waves and ramps (0.2-0.8 Hz sines of 4-13 cm, 10-15 cm ramps) on the paper
    plant -23.2 -> -38.3 % (the 0.2 Hz sine +24.0 -> -26.2 %), on the physical corner
    -22.0 -> -38.0 % (a 0.3 Hz sine of 13 cm +53.3 -> +2.3 %). The price: the physical

@@ -330,14 +330,9 @@ def _propagate_3(
     )
 
 
-def _blend(low: tuple[float, ...], fraction: float, tables: tuple, index: int,
-           state: tuple[float, ...], propagate) -> tuple[float, ...]:
-    """``low`` (the propagation by table ``index``) moved ``fraction`` of the way to the
-    propagation by the next table: the linear blend of the two transitions (exactly ``low``
-    when the fraction is 0)."""
-    if fraction == 0.0:
-        return low
-    high = propagate(tables[index + 1], state)
+def _lerp(low: tuple[float, ...], high: tuple[float, ...], fraction: float) -> tuple[float, ...]:
+    """``low`` moved ``fraction`` of the way to ``high``, element by element (two or three
+    values, written out: this runs every period)."""
     if len(low) == 2:
         return (low[0] + fraction * (high[0] - low[0]), low[1] + fraction * (high[1] - low[1]))
     return (low[0] + fraction * (high[0] - low[0]), low[1] + fraction * (high[1] - low[1]),
@@ -459,9 +454,11 @@ class RoadFollowingReference:
             self._initialised = True
         else:
             state = (self._height_m, self._velocity_m_s, self._held_input_m)
-            self._height_m, self._velocity_m_s = _blend(
-                _propagate_2(self._tables[self._index], state), self._fraction,
-                self._tables, self._index, state, _propagate_2)
+            moved = _propagate_2(self._tables[self._index], state)
+            if self._fraction:  # between two tables: the blend of their propagations
+                moved = _lerp(moved, _propagate_2(self._tables[self._index + 1], state),
+                              self._fraction)
+            self._height_m, self._velocity_m_s = moved
         self._held_input_m = wheel_height_m
         self._held_velocity_m_s = wheel_velocity_m_s
         self._schedule()
@@ -511,11 +508,9 @@ class RoadFollowingReference:
     def _gains(self) -> tuple[float, float]:
         """w^2 and 2 damping w of the cut-off in use (blended between two tables)."""
         low = self._derivative_gains[self._index]
-        fraction = self._fraction
-        if fraction == 0.0:
+        if not self._fraction:
             return low
-        high = self._derivative_gains[self._index + 1]
-        return (low[0] + fraction * (high[0] - low[0]), low[1] + fraction * (high[1] - low[1]))
+        return _lerp(low, self._derivative_gains[self._index + 1], self._fraction)  # type: ignore[return-value]
 
     def _step_third_order(self, wheel_height_m: float) -> ReferenceSample:
         """The step with the pre-filter: x_d'' from the state, x_d''' from the wheel height
@@ -527,9 +522,11 @@ class RoadFollowingReference:
             self._initialised = True
         else:
             state = (self._prefiltered_m, self._height_m, self._velocity_m_s, self._held_input_m)
-            self._prefiltered_m, self._height_m, self._velocity_m_s = _blend(
-                _propagate_3(self._tables_3[self._index], state), self._fraction,
-                self._tables_3, self._index, state, _propagate_3)
+            moved = _propagate_3(self._tables_3[self._index], state)
+            if self._fraction:  # between two tables: the blend of their propagations
+                moved = _lerp(moved, _propagate_3(self._tables_3[self._index + 1], state),
+                              self._fraction)
+            self._prefiltered_m, self._height_m, self._velocity_m_s = moved
         self._held_input_m = wheel_height_m
         self._schedule()
         return self._sample_third_order()

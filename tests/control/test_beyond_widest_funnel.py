@@ -17,6 +17,7 @@ from pneusus_hil.control.base import Measurement
 from pneusus_hil.control.funnel import FunnelSettings, PpfFrontEnd
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.ppf import PerformanceFunction
+from pneusus_hil.control.proposed_road import road_ready_parameters
 from pneusus_hil.control.reference import (
     ConstantReference,
     ReferenceSample,
@@ -99,7 +100,9 @@ def test_funnel_controllers_move_the_reference_instead_of_touching(
         results[beyond] = (controller.funnel_touches, output)
     touches, output = results["move_reference"]
     assert touches == 0
-    trigger = 0.8 if name == "proposed_road" else 0.97  # proposed_road's replan_fraction
+    parameters = ControllerParameters.from_table(table)
+    funnel = (road_ready_parameters(parameters) if name == "proposed_road" else parameters).funnel
+    trigger = funnel.trigger_fraction  # proposed_road re-plans at its own replan_fraction
     assert output.signals["tracking_error_m"] == pytest.approx(
         trigger * PerformanceFunction().kappa_upper * 0.1)
     assert output.signals["reference_height_m"] > 0.1

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
@@ -15,6 +16,7 @@ from pneusus_hil.errors import ConfigError
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for
 from pneusus_hil.sim.scenario import scenario_from_mapping
+from pneusus_hil.suite.definition import load_suite
 
 RATE_HZ = 500.0
 
@@ -64,10 +66,6 @@ def test_the_shipped_long_waves_ride_better_with_the_lower_fraction(file_name: s
     """The seven long waves and ramps on each plant (full state, 500 Hz): proposed_road better
     than passive on at least six, and its mean Wk change at least 10 points below that with the
     shared 0.97 (measured: paper plant -38.3 against -23.2 %, physical -38.0 against -22.0 %)."""
-    from pathlib import Path
-
-    from pneusus_hil.suite.definition import load_suite
-
     path = Path(__file__).resolve().parents[2] / "scenarios" / file_name
     changes: dict[float, list[float]] = {0.8: [], 0.97: []}
     for case in load_suite(path).cases:
