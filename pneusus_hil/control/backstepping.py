@@ -40,8 +40,8 @@ from pneusus_hil.control.base import (
     ControlOutput,
     GuardedStep,
     Measurement,
+    PressureGuard,
     diverged_output,
-    keep_pressure_in_band,
     measured_states,
     restart_reference_and_command,
 )
@@ -72,7 +72,7 @@ class Backstepping(GuardedStep):
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         self.parameters = parameters
         self.period_s = period_s
-        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
+        self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
         self.reference = make_reference(
             parameters.reference, parameters.desired_height_m, period_s
         )
@@ -170,10 +170,8 @@ class Backstepping(GuardedStep):
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         self.observe_command(voltage, x1, x2)
         return ControlOutput(
-            self.transfer.apply(keep_pressure_in_band(
-                saturate(voltage, p.saturation_bound_v),
-                measurement.bellow_pressure_pa,
-                *self._pressure_band_pa,
+            self.transfer.apply(self.pressure_guard.apply(
+                saturate(voltage, p.saturation_bound_v), measurement
             )),
             {
                 **funnel,

@@ -264,3 +264,56 @@ def keep_pressure_in_band(
     if venting_below or filling_above:
         return 0.0
     return voltage_v
+
+
+class PressureGuard:
+    """What every active controller does to its saturated command before it applies it: the
+    pressure band (:func:`keep_pressure_in_band`) and, a departure from the paper, no venting
+    at or below the *collapse floor* (:meth:`~pneusus_hil.control.parameters.NominalModel.
+    collapse_floor_pa`): the pressure from which the design model's suspension would lose its
+    stiffness if the present compression rate went on for ``horizon_s``.
+
+    Why: the model's air spring acts on the pressure deviation from static, so below static
+    its stiffness gamma P A / h is negative, and compression makes P more negative still (P
+    h^gamma constant). A controller that vents while the wheel drives the bellow in can take
+    the corner past the point where nothing stops it: measured on the paper plant on ISO 8608
+    classes D and E (Monte Carlo over 5-40 m/s, 380-850 kg, a valve 0.4-2x, k_a 1.5-6 kN/m;
+    README, "Off the suite"), proposed_road collapsed the corner on 3 of 60 runs at 500 Hz
+    (vented to -227 kPa at 7.9 cm of bellow while compressing at 1.2 m/s, then the pressure
+    fell to -2.9 MPa by compression alone) where passive collapsed on none. With a 50 ms
+    horizon none collapsed (nor on 120 runs of another sample at 200 and 1000 Hz); 30 ms left
+    one. At rest the floor is about -440 kPa, below the +-350 kPa band, so on smooth roads the
+    guard does nothing; it acts in fast deep compressions only.
+
+    Args:
+        nominal: the design model (its pressure band and collapse floor), duck-typed
+            :class:`~pneusus_hil.control.parameters.NominalModel`.
+        horizon_s: the collapse floor's look-ahead in s (0: the present height only).
+    """
+
+    def __init__(self, nominal: _NominalPressureModel, horizon_s: float) -> None:
+        self.nominal = nominal
+        self.horizon_s = horizon_s
+        self.low_pa, self.high_pa = nominal.pressure_band_pa()
+
+    def apply(self, voltage_v: float, measurement: Measurement) -> float:
+        """``voltage_v`` (V), or 0 V where it would vent below the band or the collapse floor
+        or fill above the band."""
+        pressure_pa = measurement.bellow_pressure_pa
+        voltage_v = keep_pressure_in_band(voltage_v, pressure_pa, self.low_pa, self.high_pa)
+        if voltage_v < 0.0 and pressure_pa < 0.0 and pressure_pa <= self.nominal.collapse_floor_pa(
+            measurement.body_height_m, measurement.body_velocity_m_s,
+            measurement.wheel_height_m, measurement.wheel_velocity_m_s, self.horizon_s,
+        ):
+            return 0.0
+        return voltage_v
+
+
+class _NominalPressureModel(Protocol):
+    """What :class:`PressureGuard` needs of the design model."""
+
+    def pressure_band_pa(self) -> tuple[float, float]: ...
+
+    def collapse_floor_pa(
+        self, x1: float, x2: float, x3: float, x4: float, horizon_s: float
+    ) -> float: ...

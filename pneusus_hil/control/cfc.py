@@ -39,8 +39,8 @@ from pneusus_hil.control.base import (
     ControlOutput,
     GuardedStep,
     Measurement,
+    PressureGuard,
     diverged_output,
-    keep_pressure_in_band,
     measured_states,
     restart_reference_and_command,
 )
@@ -72,7 +72,7 @@ class CommandFilteredController(GuardedStep):
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         self.parameters = parameters
         self.period_s = period_s
-        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
+        self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
         self.velocity_filter = LevantDifferentiator(
             parameters.levant_r1, parameters.levant_r2, period_s
         )
@@ -130,10 +130,8 @@ class CommandFilteredController(GuardedStep):
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         rho = p.performance.rho_m(t_s)  # upper_m and lower_m of the performance function
         return ControlOutput(
-            self.transfer.apply(keep_pressure_in_band(
-                saturate(voltage, p.saturation_bound_v),
-                measurement.bellow_pressure_pa,
-                *self._pressure_band_pa,
+            self.transfer.apply(self.pressure_guard.apply(
+                saturate(voltage, p.saturation_bound_v), measurement
             )),
             {
                 "tracking_error_m": e1,

@@ -61,8 +61,8 @@ from pneusus_hil.control.base import (
     ControlOutput,
     GuardedStep,
     Measurement,
+    PressureGuard,
     diverged_output,
-    keep_pressure_in_band,
     restart_reference_and_command,
 )
 from pneusus_hil.control.reference import make_reference
@@ -338,7 +338,7 @@ class LqrController(GuardedStep):
     ) -> None:
         self.parameters = parameters
         self.period_s = period_s
-        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
+        self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
         self.settings = settings or _settings_of(parameters)
         try:
             self.design = design_lqr(parameters.nominal, self.settings, period_s)
@@ -434,10 +434,8 @@ class LqrController(GuardedStep):
         if not math.isfinite(voltage):
             return diverged_output(_SIGNALS)
         return ControlOutput(
-            keep_pressure_in_band(
-                saturate(voltage, self.parameters.saturation_bound_v),
-                pressure_pa,
-                *self._pressure_band_pa,
+            self.pressure_guard.apply(
+                saturate(voltage, self.parameters.saturation_bound_v), measurement
             ),
             {
                 "tracking_error_m": z_s - reference_height_m,

@@ -65,6 +65,27 @@ class NominalModel:
     while the suspension still extends (the rebound stop); inf (no guard) for every other
     controller and by default (:attr:`ProposedRoadSettings.rebound_guard_m`)."""
 
+    def collapse_floor_pa(
+        self, x1: float, x2: float, x3: float, x4: float, horizon_s: float
+    ) -> float:
+        """The lowest bellow-pressure deviation (Pa) from which the design model's suspension
+        keeps a non-negative stiffness if the present compression rate went on for
+        ``horizon_s`` seconds (:class:`~pneusus_hil.control.base.PressureGuard`).
+
+        In the model (eq. 8, gauge pressure) the air spring's stiffness is gamma P A / h, and
+        under compression P h^gamma stays constant, so a bellow at height h and deviation P < 0
+        compressed to h_c has the stiffness gamma P A h^gamma / h_c^(1 + gamma); it stays at
+        least -k_s while P >= -k_s h_c^(1 + gamma) / (gamma A h^gamma). h_c = h + min(x2 - x4,
+        0) horizon_s, not below the model's minimum height."""
+        height_m = self.bellow_height_m(x1, x3)
+        rate_m_s = x2 - x4
+        compressed_m = height_m + rate_m_s * horizon_s if rate_m_s < 0.0 else height_m
+        compressed_m = max(compressed_m, self.minimum_bellow_height_m)
+        gamma = self.polytropic_index
+        return -self.suspension_stiffness_n_m * compressed_m ** (1.0 + gamma) / (
+            gamma * self.bellow_area_m2 * height_m**gamma
+        )
+
     def pressure_band_pa(self) -> tuple[float, float]:
         """(lowest, highest) bellow-pressure deviation in Pa the controllers drive towards."""
         limit = self.bellow_pressure_limit_pa
@@ -173,6 +194,7 @@ _GAIN_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "nussbaum_zeta_initial": (-100.0, 100.0),
     "nussbaum_adaptation_gain": (0.0, 100.0),
     "desired_height_m": (-0.2, 0.2),
+    "collapse_horizon_s": (0.0, 1.0),
 }
 
 
@@ -194,6 +216,10 @@ class ControllerParameters:
         nussbaum_adaptation_gain: gain on zeta' = gain z3 w (paper: 1).
         desired_height_m: x_d, constant body-height set point (the offset of every
             reference kind).
+        collapse_horizon_s: how far ahead (s) the pressure guard of every active controller
+            looks at the present compression rate (:class:`~pneusus_hil.control.base.
+            PressureGuard`, a departure from the paper): no venting at or below the pressure
+            from which the design model's suspension would lose its stiffness.
         performance: the prescribed performance funnel (PPF and proposed controllers).
         nominal: the nominal plant model the controllers use.
         reference: how x_d(t) is formed (``zero``, the paper, by default).
@@ -220,6 +246,7 @@ class ControllerParameters:
     nussbaum_zeta_initial: float = 2.0
     nussbaum_adaptation_gain: float = 0.0
     desired_height_m: float = 0.0
+    collapse_horizon_s: float = 0.05
     performance: PerformanceFunction = field(default_factory=PerformanceFunction)
     nominal: NominalModel = field(default_factory=NominalModel)
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)

@@ -78,9 +78,9 @@ from pneusus_hil.control.base import (
     ControlOutput,
     GuardedStep,
     Measurement,
+    PressureGuard,
     adaptive_value_or,
     diverged_output,
-    keep_pressure_in_band,
     measured_states,
 )
 from pneusus_hil.control.funnel import PpfFrontEnd
@@ -159,7 +159,7 @@ class ProposedController(GuardedStep):
     ) -> None:
         self.parameters = parameters
         self.period_s = period_s
-        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
+        self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
         self.variant = variant
         self.name = variant.name
         r1 = variant.levant_r1 if variant.levant_r1 is not None else parameters.levant_r1
@@ -291,11 +291,7 @@ class ProposedController(GuardedStep):
         nussbaum = nussbaum_gain(zeta)
         unsaturated = nussbaum * w
         bound = p.saturation_bound_v
-        voltage = keep_pressure_in_band(
-            saturate(unsaturated, bound),
-            measurement.bellow_pressure_pa,
-            *self._pressure_band_pa,
-        )
+        voltage = self.pressure_guard.apply(saturate(unsaturated, bound), measurement)
         if voltage > 0.0 and x1 - x3 > self._rebound_guard_m and x2 > x4:
             voltage = 0.0  # no filling into the rebound stop (proposed_road's option)
         voltage = self.transfer.apply(voltage)

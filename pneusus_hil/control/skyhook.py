@@ -47,8 +47,8 @@ from pneusus_hil.control.base import (
     ControlOutput,
     GuardedStep,
     Measurement,
+    PressureGuard,
     diverged_output,
-    keep_pressure_in_band,
     restart_reference_and_command,
 )
 from pneusus_hil.control.reference import make_reference
@@ -130,7 +130,7 @@ class SkyhookController(GuardedStep):
             raise ValueError(f"the control period must be positive, not {period_s!r} s")
         self.parameters = parameters
         self.period_s = period_s
-        self._pressure_band_pa = parameters.nominal.pressure_band_pa()
+        self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
         self.settings = settings or _settings_of(parameters)
         self.reference = make_reference(parameters.reference, parameters.desired_height_m,
                                         period_s)
@@ -190,10 +190,8 @@ class SkyhookController(GuardedStep):
         if not math.isfinite(voltage):
             return diverged_output(_SIGNALS)
         return ControlOutput(
-            keep_pressure_in_band(
-                saturate(voltage, self.parameters.saturation_bound_v),
-                pressure_pa,
-                *self._pressure_band_pa,
+            self.pressure_guard.apply(
+                saturate(voltage, self.parameters.saturation_bound_v), measurement
             ),
             {
                 "tracking_error_m": z_s - reference_height_m,

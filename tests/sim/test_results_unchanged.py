@@ -9,7 +9,9 @@ hide still shows). Every number must equal the stored one within 1e-9 relative. 
 ``proposed_road``'s entries were written again since, each time for an intended change of its
 law (its 4 Hz reference pre-filter; the model-based rate of its velocity-error term; its
 reference's cut-off moving continuously between the schedule's tables; its funnel re-planning
-at 0.8 of the bound), and only they changed.
+at 0.8 of the bound), and only they changed; and ``iso8608-c/backstepping`` and
+``iso8608-c/proposed`` once, for the collapse floor of every active controller's pressure guard
+(:class:`~pneusus_hil.control.base.PressureGuard`), the only entries it changed.
 
 Regenerate only for an intended change of results::
 

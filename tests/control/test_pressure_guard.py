@@ -1,0 +1,98 @@
+"""The pressure guard of every active controller: the band and the collapse floor
+(:class:`pneusus_hil.control.base.PressureGuard`)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pneusus_hil.control.base import Measurement, PressureGuard
+from pneusus_hil.control.parameters import ControllerParameters, NominalModel
+from pneusus_hil.control.registry import make_controller
+from pneusus_hil.errors import ConfigError
+from pneusus_hil.sim.closed_loop import run_closed_loop
+from pneusus_hil.sim.scenario import scenario_from_mapping
+
+RATE_HZ = 500.0
+HORIZON_S = ControllerParameters().collapse_horizon_s
+
+# Off every suite: a heavy car fast on ISO 8608 class E, a valve and a k_a the controllers do
+# not know (one sample of the Monte Carlo sweep in the README, "Off the suite"). Passive rides
+# it out; without the collapse floor proposed_road and LQR vent while the wheel drives the
+# bellow in, and the paper plant's air spring collapses.
+ROUGH_ROAD = {
+    "base": "iso8608-c",
+    "duration_s": 8.0,
+    "road": {"kind": "iso8608", "road_class": "E", "speed_m_s": 37.104215487499424, "seed": 1},
+    "mass": {"kind": "constant", "value_kg": 583.3984876213774},
+    "plant": {
+        "valve_flow_gain_kg_s_v": 0.0010256476603753167,
+        "pneumatic_stiffness_n_m": 3112.040483661216,
+    },
+}
+
+
+def _measurement(height_m: float, rate_m_s: float, pressure_pa: float) -> Measurement:
+    """A bellow compressed by -height_m... from its initial height, compressing at rate_m_s."""
+    return Measurement(
+        body_height_m=height_m, body_velocity_m_s=rate_m_s, wheel_height_m=0.0,
+        wheel_velocity_m_s=0.0, bellow_pressure_pa=pressure_pa,
+    )
+
+
+def test_at_the_floor_the_compressed_suspension_has_no_stiffness_left() -> None:
+    model = NominalModel()
+    gamma, area = model.polytropic_index, model.bellow_area_m2
+    for x1, rate in ((0.0, 0.0), (-0.05, -0.5), (-0.08, -1.2), (0.02, 0.3)):
+        floor = model.collapse_floor_pa(x1, rate, 0.0, 0.0, HORIZON_S)
+        height = model.bellow_height_m(x1, 0.0)
+        compressed = height + min(rate, 0.0) * HORIZON_S
+        # P h^gamma is constant under compression: the pressure at the compressed height.
+        pressure = floor * (height / compressed) ** gamma
+        stiffness = model.suspension_stiffness_n_m + gamma * pressure * area / compressed
+        assert stiffness == pytest.approx(0.0, abs=1e-6 * model.suspension_stiffness_n_m)
+
+
+def test_the_guard_is_idle_at_rest_and_blocks_venting_in_a_fast_deep_compression() -> None:
+    parameters = ControllerParameters()
+    guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
+    low, high = parameters.nominal.pressure_band_pa()
+    # At rest the floor lies below the +-350 kPa band: the band is the only limit.
+    assert parameters.nominal.collapse_floor_pa(0.0, 0.0, 0.0, 0.0, HORIZON_S) < low
+    assert guard.apply(-10.0, _measurement(0.0, 0.0, low + 1.0)) == -10.0
+    assert guard.apply(-10.0, _measurement(0.0, 0.0, low)) == 0.0
+    assert guard.apply(10.0, _measurement(0.0, 0.0, high)) == 0.0
+    # 8 cm in and compressing at 1.2 m/s: -100 kPa is past the floor, venting stops ...
+    deep = _measurement(-0.08, -1.2, -100e3)
+    assert parameters.nominal.collapse_floor_pa(-0.08, -1.2, 0.0, 0.0, HORIZON_S) > -100e3
+    assert guard.apply(-10.0, deep) >= 0.0
+    assert guard.apply(4.0, deep) == 4.0  # ... filling is never held back
+    # ... while at the same height and pressure without compression it may go on.
+    assert guard.apply(-10.0, _measurement(-0.08, 0.0, -100e3)) == -10.0
+
+
+def _diverges(controller: str) -> bool:
+    scenario = scenario_from_mapping(dict(ROUGH_ROAD), None, "rough-road")
+    made = make_controller(controller, scenario.controller, RATE_HZ)
+    return run_closed_loop(scenario, made, RATE_HZ).divergence_time_s is not None
+
+
+def test_passive_rides_out_the_rough_road() -> None:
+    assert not _diverges("passive")
+
+
+@pytest.mark.parametrize("controller", ["proposed_road", "lqr"])
+def test_the_collapse_floor_keeps_the_corner_from_collapsing(
+    controller: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert not _diverges(controller)
+    # The band alone (the guard before the collapse floor): the air spring collapses.
+    monkeypatch.setattr(NominalModel, "collapse_floor_pa", lambda *arguments: -math.inf)
+    assert _diverges(controller)
+
+
+def test_the_horizon_is_configured_and_validated() -> None:
+    assert ControllerParameters.from_table({"collapse_horizon_s": 0.1}).collapse_horizon_s == 0.1
+    with pytest.raises(ConfigError, match="collapse_horizon_s"):
+        ControllerParameters.from_table({"collapse_horizon_s": -0.01})
