@@ -220,6 +220,19 @@ def test_the_shipped_robustness_sweep_plans_its_360_runs(
     assert "every scenario is valid" in capsys.readouterr().out
 
 
+def test_the_shipped_rough_road_sweep_plans_its_300_runs(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """scenarios/sweep-rough-roads.toml (README, "Off the suite", the collapse floor): 2 road
+    classes x 30 samples x 5 controllers, every sampled scenario valid (measured: 40 s with 2
+    workers)."""
+    path = REPOSITORY / "scenarios" / "sweep-rough-roads.toml"
+    spec = load_sweep(path)
+    assert len(plan_sweep(spec, code_version())) == run_count(spec) == 300
+    assert main(["sweep", str(path), "--dry-run"]) == 0
+    assert "every scenario is valid" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("name", ["sweep-bumps.toml", "sweep-bumps-physical.toml"])
 def test_the_shipped_bump_sweeps_plan_their_400_runs(
     name: str, capsys: pytest.CaptureFixture[str],
