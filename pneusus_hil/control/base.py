@@ -297,14 +297,19 @@ class PressureGuard:
         self.low_pa, self.high_pa = nominal.pressure_band_pa()
 
     def apply(self, voltage_v: float, measurement: Measurement) -> float:
-        """``voltage_v`` (V), or 0 V where it would vent below the band or the collapse floor
-        or fill above the band."""
+        """``voltage_v`` (V), or 0 V where it would vent at or below the band's low edge or the
+        collapse floor, or fill at or above the band's high edge (the band's rule is
+        :func:`keep_pressure_in_band`'s; the floor is evaluated only for a venting command)."""
         pressure_pa = measurement.bellow_pressure_pa
-        voltage_v = keep_pressure_in_band(voltage_v, pressure_pa, self.low_pa, self.high_pa)
-        if voltage_v < 0.0 and pressure_pa < 0.0 and pressure_pa <= self.nominal.collapse_floor_pa(
-            measurement.body_height_m, measurement.body_velocity_m_s,
-            measurement.wheel_height_m, measurement.wheel_velocity_m_s, self.horizon_s,
-        ):
+        if voltage_v < 0.0:
+            if pressure_pa <= self.low_pa:
+                return 0.0
+            if pressure_pa < 0.0 and pressure_pa <= self.nominal.collapse_floor_pa(
+                measurement.body_height_m, measurement.body_velocity_m_s,
+                measurement.wheel_height_m, measurement.wheel_velocity_m_s, self.horizon_s,
+            ):
+                return 0.0
+        elif voltage_v > 0.0 and pressure_pa >= self.high_pa:
             return 0.0
         return voltage_v
 

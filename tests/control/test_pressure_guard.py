@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from pneusus_hil.control.base import Measurement, PressureGuard
+from pneusus_hil.control.base import Measurement, PressureGuard, keep_pressure_in_band
 from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.errors import ConfigError
@@ -34,7 +35,8 @@ ROUGH_ROAD = {
 
 
 def _measurement(height_m: float, rate_m_s: float, pressure_pa: float) -> Measurement:
-    """A bellow compressed by -height_m... from its initial height, compressing at rate_m_s."""
+    """The body height_m above a wheel at 0 (negative: the bellow compressed by that much),
+    the body moving at rate_m_s (negative: compressing), the pressure deviation pressure_pa."""
     return Measurement(
         body_height_m=height_m, body_velocity_m_s=rate_m_s, wheel_height_m=0.0,
         wheel_velocity_m_s=0.0, bellow_pressure_pa=pressure_pa,
@@ -70,6 +72,21 @@ def test_the_guard_is_idle_at_rest_and_blocks_venting_in_a_fast_deep_compression
     assert guard.apply(4.0, deep) == 4.0  # ... filling is never held back
     # ... while at the same height and pressure without compression it may go on.
     assert guard.apply(-10.0, _measurement(-0.08, 0.0, -100e3)) == -10.0
+
+
+def test_without_the_floor_the_guard_is_the_band(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(NominalModel, "collapse_floor_pa", lambda *arguments: -math.inf)
+    parameters = ControllerParameters()
+    guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
+    low, high = parameters.nominal.pressure_band_pa()
+    generator = np.random.default_rng(8)
+    for voltage, pressure in generator.uniform((-12.0, -5e5), (12.0, 5e5), (2000, 2)):
+        expected = keep_pressure_in_band(voltage, pressure, low, high)
+        assert guard.apply(voltage, _measurement(0.0, 0.0, pressure)) == expected
+    for pressure in (low, high, 0.0):
+        for voltage in (-1.0, 0.0, 1.0):
+            expected = keep_pressure_in_band(voltage, pressure, low, high)
+            assert guard.apply(voltage, _measurement(0.0, 0.0, pressure)) == expected
 
 
 def _diverges(controller: str) -> bool:
