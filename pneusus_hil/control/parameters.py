@@ -81,9 +81,12 @@ class NominalModel:
         rate_m_s = x2 - x4
         compressed_m = height_m + rate_m_s * horizon_s if rate_m_s < 0.0 else height_m
         compressed_m = max(compressed_m, self.minimum_bellow_height_m)
+        # h_c^(1 + gamma) / h^gamma written as h_c (h_c / h)^gamma: the ratio is at most 1, so
+        # no power overflows whatever the (finite) heights.
         gamma = self.polytropic_index
-        return -self.suspension_stiffness_n_m * compressed_m ** (1.0 + gamma) / (
-            gamma * self.bellow_area_m2 * height_m**gamma
+        ratio = compressed_m / height_m
+        return -self.suspension_stiffness_n_m * compressed_m * ratio**gamma / (
+            gamma * self.bellow_area_m2
         )
 
     def pressure_band_pa(self) -> tuple[float, float]:

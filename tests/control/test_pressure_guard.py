@@ -109,6 +109,16 @@ def test_the_collapse_floor_keeps_the_corner_from_collapsing(
     assert _diverges(controller)
 
 
+def test_the_floor_is_defined_for_any_state() -> None:
+    """Out-of-range states (the daemon's range checks stop them earlier) give a number or NaN,
+    never an exception: the powers are of a ratio of at most 1."""
+    model = NominalModel()
+    for state in ((1e200, 0.0, 0.0, 0.0), (0.0, -1e300, 0.0, 0.0), (-1e300, 0.0, 0.0, 0.0),
+                  (0.0, -math.inf, 0.0, 0.0), (0.0, 0.0, 1e300, -1e300)):
+        assert model.collapse_floor_pa(*state, HORIZON_S) < 0.0
+    assert math.isnan(model.collapse_floor_pa(math.nan, 0.0, 0.0, 0.0, HORIZON_S))
+
+
 def test_the_horizon_is_configured_and_validated() -> None:
     assert ControllerParameters.from_table({"collapse_horizon_s": 0.1}).collapse_horizon_s == 0.1
     with pytest.raises(ConfigError, match="collapse_horizon_s"):
