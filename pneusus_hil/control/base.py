@@ -268,48 +268,74 @@ def keep_pressure_in_band(
 
 class PressureGuard:
     """What every active controller does to its saturated command before it applies it: the
-    pressure band (:func:`keep_pressure_in_band`) and, a departure from the paper, no venting
-    at or below the *collapse floor* (:meth:`~pneusus_hil.control.parameters.NominalModel.
-    collapse_floor_pa`): the pressure from which the design model's suspension would lose its
-    stiffness if the present compression rate went on for ``horizon_s``.
+    pressure band (:func:`keep_pressure_in_band`) and, a departure from the paper, the
+    *collapse floor* (:meth:`~pneusus_hil.control.parameters.NominalModel.collapse_floor_pa`):
+
+    * no venting at or below the pressure from which the design model's suspension would lose
+      its stiffness if the present compression rate went on for ``horizon_s``;
+    * where it has lost it already (the floor of the present height, no look-ahead), the valve
+      fills at ``recovery_v`` whatever the law asks: holding the valve shut does not stop a
+      collapse that compression alone drives. The road-ready controllers (proposed_road,
+      sky-hook, LQR) have this recovery; the paper's laws (backstepping, PPF, CFC, proposed)
+      do not: they hold x_d = 0 through an 8 cm bump far below static pressure, past the
+      present height's floor without collapsing, and the recovery's filling there cost them
+      up to 18 points on the built-in suite's 8 cm bumps (backstepping -31 -> -13 %, proposed
+      -36 -> -20 % on average).
 
     Why: the model's air spring acts on the pressure deviation from static, so below static
     its stiffness gamma P A / h is negative, and compression makes P more negative still (P
     h^gamma constant). A controller that vents while the wheel drives the bellow in can take
     the corner past the point where nothing stops it: measured on the paper plant on ISO 8608
-    classes D and E (Monte Carlo over 5-40 m/s, 380-850 kg, a valve 0.4-2x, k_a 1.5-6 kN/m;
-    README, "Off the suite"), proposed_road collapsed the corner on 3 of 60 runs at 500 Hz
-    (vented to -227 kPa at 7.9 cm of bellow while compressing at 1.2 m/s, then the pressure
-    fell to -2.9 MPa by compression alone) where passive collapsed on none. With a 50 ms
-    horizon none collapsed (nor on 120 runs of another sample at 200 and 1000 Hz); 30 ms left
-    one. At rest the floor is about -440 kPa, below the +-350 kPa band, so on smooth roads the
-    guard does nothing; it acts in fast deep compressions only.
+    classes D and E (``scenarios/sweep-rough-roads.toml``: 5-40 m/s, 380-850 kg, a valve
+    0.4-2x, k_a 1.5-6 kN/m; README, "Off the suite"), proposed_road collapsed the corner on 3
+    of 60 runs at 500 Hz (vented to -227 kPa at 7.9 cm of bellow while compressing at
+    1.2 m/s, then the pressure fell to -2.9 MPa by compression alone), LQR on 4, CFC on 3,
+    sky-hook on 1, passive on none; through the sensor path 7, 8, 1 and 1. With the floor's
+    50 ms look-ahead (30 ms left one) full state 0, 1, 0, 0 and through the sensor path 1, 2,
+    0, 1, all on the roughest sample (class E at 38 m/s with 755 kg), where the valve was shut
+    at -71 kPa and 12 cm of bellow and the wheel went on 12 cm further; with the recovery no
+    run of the 600 collapses. At rest the floor is about -440 kPa, below the +-350 kPa band, and
+    the present height's floor is reached only in a collapse: on the suites the guard changed
+    4 of 200 proposed_road runs and 7 of 200 LQR runs, by at most 2.7 points.
 
     Args:
         nominal: the design model (its pressure band and collapse floor), duck-typed
             :class:`~pneusus_hil.control.parameters.NominalModel`.
         horizon_s: the collapse floor's look-ahead in s (0: the present height only).
+        recovery_v: the command (V) where the present height's floor is passed (the
+            controller's saturation bound), or None: no recovery.
     """
 
-    def __init__(self, nominal: _NominalPressureModel, horizon_s: float) -> None:
+    def __init__(
+        self, nominal: _NominalPressureModel, horizon_s: float, recovery_v: float | None = None
+    ) -> None:
         self.nominal = nominal
         self.horizon_s = horizon_s
+        self.recovery_v = recovery_v
         self.low_pa, self.high_pa = nominal.pressure_band_pa()
 
     def apply(self, voltage_v: float, measurement: Measurement) -> float:
-        """``voltage_v`` (V), or 0 V where it would vent at or below the band's low edge or the
-        collapse floor, or fill at or above the band's high edge (the band's rule is
-        :func:`keep_pressure_in_band`'s; the floor is evaluated only for a venting command)."""
+        """``voltage_v`` (V); ``recovery_v`` (if any) below the present height's floor; 0 V
+        where it would vent at or below the band's low edge or the look-ahead floor, or fill
+        at or above the band's high edge (the band's rule is :func:`keep_pressure_in_band`'s;
+        the floors are evaluated only below static pressure)."""
         pressure_pa = measurement.bellow_pressure_pa
-        if voltage_v < 0.0:
-            if pressure_pa <= self.low_pa:
-                return 0.0
-            if pressure_pa < 0.0 and pressure_pa <= self.nominal.collapse_floor_pa(
-                measurement.body_height_m, measurement.body_velocity_m_s,
-                measurement.wheel_height_m, measurement.wheel_velocity_m_s, self.horizon_s,
+        if pressure_pa < 0.0:
+            x1, x2 = measurement.body_height_m, measurement.body_velocity_m_s
+            x3, x4 = measurement.wheel_height_m, measurement.wheel_velocity_m_s
+            recovery_v = self.recovery_v
+            if recovery_v is not None and pressure_pa <= self.nominal.collapse_floor_pa(
+                x1, x2, x3, x4, 0.0
+            ):
+                return recovery_v  # unstable already: only air can stop the collapse
+            if voltage_v < 0.0 and (
+                pressure_pa <= self.low_pa
+                or pressure_pa <= self.nominal.collapse_floor_pa(x1, x2, x3, x4, self.horizon_s)
             ):
                 return 0.0
-        elif voltage_v > 0.0 and pressure_pa >= self.high_pa:
+        elif voltage_v < 0.0 and pressure_pa <= self.low_pa:
+            return 0.0
+        if voltage_v > 0.0 and pressure_pa >= self.high_pa:
             return 0.0
         return voltage_v
 

@@ -338,7 +338,9 @@ class LqrController(GuardedStep):
     ) -> None:
         self.parameters = parameters
         self.period_s = period_s
-        self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
+        self.pressure_guard = PressureGuard(
+            parameters.nominal, parameters.collapse_horizon_s, parameters.saturation_bound_v
+        )
         self.settings = settings or _settings_of(parameters)
         try:
             self.design = design_lqr(parameters.nominal, self.settings, period_s)

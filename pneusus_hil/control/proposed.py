@@ -129,6 +129,7 @@ class ProposedVariant:
     zeta_initial: float | None = None
     zeta_gain: float | None = None
     funnel_mode: str | None = None
+    collapse_recovery: bool = False
 
 
 DEFAULT_VARIANT = ProposedVariant()
@@ -159,7 +160,10 @@ class ProposedController(GuardedStep):
     ) -> None:
         self.parameters = parameters
         self.period_s = period_s
-        self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
+        self.pressure_guard = PressureGuard(
+            parameters.nominal, parameters.collapse_horizon_s,
+            parameters.saturation_bound_v if variant.collapse_recovery else None,
+        )
         self.variant = variant
         self.name = variant.name
         r1 = variant.levant_r1 if variant.levant_r1 is not None else parameters.levant_r1

@@ -166,7 +166,9 @@ import math
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.proposed import ProposedController, ProposedVariant
 
-ROAD_VARIANT = ProposedVariant(name="proposed_road", model_velocity_error_rate=True)
+ROAD_VARIANT = ProposedVariant(
+    name="proposed_road", model_velocity_error_rate=True, collapse_recovery=True
+)
 #: ``velocity_error_rate = "filter"``: the derivative of the command filter, as before.
 ROAD_FILTER_RATE_VARIANT = dataclasses.replace(ROAD_VARIANT, model_velocity_error_rate=False)
 

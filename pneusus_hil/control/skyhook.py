@@ -130,7 +130,9 @@ class SkyhookController(GuardedStep):
             raise ValueError(f"the control period must be positive, not {period_s!r} s")
         self.parameters = parameters
         self.period_s = period_s
-        self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
+        self.pressure_guard = PressureGuard(
+            parameters.nominal, parameters.collapse_horizon_s, parameters.saturation_bound_v
+        )
         self.settings = settings or _settings_of(parameters)
         self.reference = make_reference(parameters.reference, parameters.desired_height_m,
                                         period_s)

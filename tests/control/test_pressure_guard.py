@@ -58,7 +58,9 @@ def test_at_the_floor_the_compressed_suspension_has_no_stiffness_left() -> None:
 
 def test_the_guard_is_idle_at_rest_and_blocks_venting_in_a_fast_deep_compression() -> None:
     parameters = ControllerParameters()
-    guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
+    guard = PressureGuard(
+        parameters.nominal, parameters.collapse_horizon_s, parameters.saturation_bound_v
+    )
     low, high = parameters.nominal.pressure_band_pa()
     # At rest the floor lies below the +-350 kPa band: the band is the only limit.
     assert parameters.nominal.collapse_floor_pa(0.0, 0.0, 0.0, 0.0, HORIZON_S) < low
@@ -72,12 +74,20 @@ def test_the_guard_is_idle_at_rest_and_blocks_venting_in_a_fast_deep_compression
     assert guard.apply(4.0, deep) == 4.0  # ... filling is never held back
     # ... while at the same height and pressure without compression it may go on.
     assert guard.apply(-10.0, _measurement(-0.08, 0.0, -100e3)) == -10.0
+    # 13 cm in at -200 kPa the design model's suspension has lost its stiffness already:
+    # the valve fills at the bound whatever the law asks.
+    collapsing = _measurement(-0.13, -0.5, -200e3)
+    assert parameters.nominal.collapse_floor_pa(-0.13, -0.5, 0.0, 0.0, 0.0) > -200e3
+    for asked in (-10.0, 0.0, 3.0):
+        assert guard.apply(asked, collapsing) == parameters.saturation_bound_v
 
 
 def test_without_the_floor_the_guard_is_the_band(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(NominalModel, "collapse_floor_pa", lambda *arguments: -math.inf)
     parameters = ControllerParameters()
-    guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
+    guard = PressureGuard(
+        parameters.nominal, parameters.collapse_horizon_s, parameters.saturation_bound_v
+    )
     low, high = parameters.nominal.pressure_band_pa()
     generator = np.random.default_rng(8)
     for voltage, pressure in generator.uniform((-12.0, -5e5), (12.0, 5e5), (2000, 2)):
@@ -89,8 +99,8 @@ def test_without_the_floor_the_guard_is_the_band(monkeypatch: pytest.MonkeyPatch
             assert guard.apply(voltage, _measurement(0.0, 0.0, pressure)) == expected
 
 
-def _diverges(controller: str) -> bool:
-    scenario = scenario_from_mapping(dict(ROUGH_ROAD), None, "rough-road")
+def _diverges(controller: str, road: dict | None = None) -> bool:
+    scenario = scenario_from_mapping(dict(road or ROUGH_ROAD), None, "rough-road")
     made = make_controller(controller, scenario.controller, RATE_HZ)
     return run_closed_loop(scenario, made, RATE_HZ).divergence_time_s is not None
 
@@ -117,6 +127,42 @@ def test_the_floor_is_defined_for_any_state() -> None:
                   (0.0, -math.inf, 0.0, 0.0), (0.0, 0.0, 1e300, -1e300)):
         assert model.collapse_floor_pa(*state, HORIZON_S) < 0.0
     assert math.isnan(model.collapse_floor_pa(math.nan, 0.0, 0.0, 0.0, HORIZON_S))
+
+
+def test_where_the_suspension_has_collapsed_already_only_filling_saves_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The roughest sample of the sweep: LQR vents to -164 kPa at 11 cm of bellow between two
+    compressions; the look-ahead floor shuts the valve, and the next compression collapses the
+    corner unless the guard fills."""
+    roughest = {**ROUGH_ROAD,
+                "road": {**ROUGH_ROAD["road"], "speed_m_s": 37.9742304314687},
+                "mass": {"kind": "constant", "value_kg": 754.8072882950734},
+                "plant": {"valve_flow_gain_kg_s_v": 0.0017214441627443644,
+                          "pneumatic_stiffness_n_m": 3749.797600850373}}
+    assert not _diverges("passive", roughest)
+    assert not _diverges("lqr", roughest)
+    floor = NominalModel.collapse_floor_pa
+
+    def look_ahead_only(model: NominalModel, x1: float, x2: float, x3: float, x4: float,
+                        horizon_s: float) -> float:
+        # The present height's floor (no look-ahead) is the recovery's: never passed.
+        return floor(model, x1, x2, x3, x4, horizon_s) if horizon_s > 0.0 else -math.inf
+
+    monkeypatch.setattr(NominalModel, "collapse_floor_pa", look_ahead_only)
+    assert _diverges("lqr", roughest)
+
+
+@pytest.mark.parametrize(("controller", "recovers"), [
+    ("proposed_road", True), ("lqr", True), ("skyhook", True),
+    ("proposed", False), ("cfc", False), ("backstepping", False), ("ppf", False),
+])
+def test_only_the_road_ready_controllers_recover(controller: str, recovers: bool) -> None:
+    """The paper's laws hold x_d = 0 through deep compressions the recovery would fill in."""
+    parameters = ControllerParameters()
+    guard = make_controller(controller, parameters, RATE_HZ).pressure_guard
+    assert guard.horizon_s == HORIZON_S
+    assert guard.recovery_v == (parameters.saturation_bound_v if recovers else None)
 
 
 def test_the_horizon_is_configured_and_validated() -> None:
