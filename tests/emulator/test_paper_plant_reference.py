@@ -2,8 +2,10 @@
 rewritten against ``ops`` (plant_emulator.model): KPIs and final states to 1e-12 relative.
 
 The stored values (``data/paper_plant_reference.json``) were recorded with the previous
-``QuarterCar.derivative`` (commit "Record paper-plant reference runs"); record again only for a
-deliberate change of the plant::
+``QuarterCar.derivative`` (commit "Record paper-plant reference runs"), except
+``bump-lqr-500hz``, recorded again for a deliberate change of the controller (the collapse floor
+and recovery of the pressure guard, :class:`~pneusus_hil.control.base.PressureGuard`; the other
+four runs unchanged). Record again only for a deliberate change of the plant::
 
     .venv/bin/python -m tests.emulator.test_paper_plant_reference --record
 """
