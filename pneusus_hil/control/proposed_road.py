@@ -137,6 +137,15 @@ the numbers are those of the tuning; the README's suite table is the current mea
    (0.9 -> 0.75, 0.97 -> 0.8: a funnel that widens with a margin) made the long waves worse
    than passive by up to +190 %: the step in the bound is a step in the law.
 
+12. **The collapse recovery** (:class:`~pneusus_hil.control.base.PressureGuard`, as for
+   sky-hook and LQR; the collapse floor's look-ahead, ``[controller] collapse_horizon_s``, is
+   every active controller's): where the design model's suspension has lost its stiffness
+   already, the valve fills at the bound whatever the law asks. On ISO 8608 D and E off every
+   suite (``scenarios/sweep-rough-roads.toml``, 60 runs) proposed_road collapsed the paper
+   plant 3 times full state and 7 times through the sensor path before the floor, 0 and 1 with
+   the look-ahead floor alone, 0 and 0 with the recovery; the built-in suite's mean -37.41 %
+   before and after.
+
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
 (the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and
