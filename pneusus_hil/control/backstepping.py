@@ -72,8 +72,7 @@ class Backstepping(GuardedStep):
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         self.parameters = parameters
         self.period_s = period_s
-        # The paper's laws hold x_d (zero) through 8 cm bumps far below static pressure; the
-        # collapse floor's recovery would fill there (PressureGuard), so they have none.
+        # A paper law: the collapse floor without the recovery (PressureGuard says why).
         self.pressure_guard = PressureGuard(parameters.nominal, parameters.collapse_horizon_s)
         self.reference = make_reference(
             parameters.reference, parameters.desired_height_m, period_s

@@ -29,7 +29,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from pneusus_hil.control.parameters import NominalModel
 
 DEFAULT_COMMAND_RATE_LIMIT_V_S = 5000.0
 """The rate limit a bumpless start keeps to when the caller names none: the daemon's safety
@@ -299,15 +302,14 @@ class PressureGuard:
     4 of 200 proposed_road runs and 7 of 200 LQR runs, by at most 2.7 points.
 
     Args:
-        nominal: the design model (its pressure band and collapse floor), duck-typed
-            :class:`~pneusus_hil.control.parameters.NominalModel`.
+        nominal: the design model (its pressure band and collapse floor).
         horizon_s: the collapse floor's look-ahead in s (0: the present height only).
         recovery_v: the command (V) where the present height's floor is passed (the
             controller's saturation bound), or None: no recovery.
     """
 
     def __init__(
-        self, nominal: _NominalPressureModel, horizon_s: float, recovery_v: float | None = None
+        self, nominal: NominalModel, horizon_s: float, recovery_v: float | None = None
     ) -> None:
         self.nominal = nominal
         self.horizon_s = horizon_s
@@ -316,35 +318,19 @@ class PressureGuard:
 
     def apply(self, voltage_v: float, measurement: Measurement) -> float:
         """``voltage_v`` (V); ``recovery_v`` (if any) below the present height's floor; 0 V
-        where it would vent at or below the band's low edge or the look-ahead floor, or fill
-        at or above the band's high edge (the band's rule is :func:`keep_pressure_in_band`'s;
-        the floors are evaluated only below static pressure)."""
+        where it would vent at or below the look-ahead floor; then the band
+        (:func:`keep_pressure_in_band`). The present height's floor never lies above the
+        look-ahead floor (compression only shrinks h_c), so one floor is evaluated a period,
+        and only below static pressure; the second only where the first is passed."""
         pressure_pa = measurement.bellow_pressure_pa
-        if pressure_pa < 0.0:
+        recovery_v = self.recovery_v
+        if pressure_pa < 0.0 and (voltage_v < 0.0 or recovery_v is not None):
             x1, x2 = measurement.body_height_m, measurement.body_velocity_m_s
             x3, x4 = measurement.wheel_height_m, measurement.wheel_velocity_m_s
-            recovery_v = self.recovery_v
-            if recovery_v is not None and pressure_pa <= self.nominal.collapse_floor_pa(
-                x1, x2, x3, x4, 0.0
-            ):
-                return recovery_v  # unstable already: only air can stop the collapse
-            if voltage_v < 0.0 and (
-                pressure_pa <= self.low_pa
-                or pressure_pa <= self.nominal.collapse_floor_pa(x1, x2, x3, x4, self.horizon_s)
-            ):
-                return 0.0
-        elif voltage_v < 0.0 and pressure_pa <= self.low_pa:
-            return 0.0
-        if voltage_v > 0.0 and pressure_pa >= self.high_pa:
-            return 0.0
-        return voltage_v
-
-
-class _NominalPressureModel(Protocol):
-    """What :class:`PressureGuard` needs of the design model."""
-
-    def pressure_band_pa(self) -> tuple[float, float]: ...
-
-    def collapse_floor_pa(
-        self, x1: float, x2: float, x3: float, x4: float, horizon_s: float
-    ) -> float: ...
+            floor = self.nominal.collapse_floor_pa
+            if pressure_pa <= floor(x1, x2, x3, x4, self.horizon_s):
+                if recovery_v is not None and pressure_pa <= floor(x1, x2, x3, x4, 0.0):
+                    return recovery_v  # unstable already: only air can stop the collapse
+                if voltage_v < 0.0:
+                    return 0.0
+        return keep_pressure_in_band(voltage_v, pressure_pa, self.low_pa, self.high_pa)
