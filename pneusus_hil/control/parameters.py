@@ -162,6 +162,11 @@ class ProposedRoadSettings:
             the bellow while the suspension still extends (x2 > x4), so the command does not
             drive the corner into its rebound stop; 0 (the default): no guard. A trade,
             measured in :mod:`pneusus_hil.control.proposed_road` (item 10).
+        feed_forward_guard_rho_inf: a tracking error |e1|, in multiples of ``rho_inf_m``,
+            beyond which, while the body moves away from its reference, the x5 command's own
+            rate may cancel the x5 feedback but not reverse it (fully from one rho_inf_m
+            further out and a relative velocity of 5 cm/s); 0 (the default): no guard. A
+            trade, measured in :mod:`pneusus_hil.control.proposed_road` (item 13).
     """
 
     k1: float = 3.0
@@ -173,6 +178,7 @@ class ProposedRoadSettings:
     velocity_error_rate: str = "model"
     rebound_guard_m: float = 0.0
     replan_fraction: float = 0.8
+    feed_forward_guard_rho_inf: float = 0.0
 
     def __post_init__(self) -> None:
         if self.velocity_error_rate not in VELOCITY_ERROR_RATES:
@@ -323,6 +329,7 @@ _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "pressure_floor_pa": (-1e6, 0.0),
     "rebound_guard_m": (0.0, 1.0),
     "replan_fraction": (0.05, 0.99),
+    "feed_forward_guard_rho_inf": (0.0, 100.0),
 }
 _FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "trigger_fraction": (0.05, 0.99),

@@ -61,6 +61,11 @@ term misses what the design model does not know (k_a, the load, d(t)), which the
 and the feedback carry as for every other term (:mod:`pneusus_hil.control.proposed_road`, item
 8, for what it measured).
 
+``feed_forward_guard`` (``proposed_road``'s variant, off unless ``[controller.proposed_road]
+feed_forward_guard_rho_inf`` > 0): beyond that many rho_inf from its reference and moving away
+from it, the known terms z2 - x3c' may cancel the x5 feedback k3 z3 but not reverse it
+(:func:`guarded_known_terms`; :mod:`pneusus_hil.control.proposed_road`, item 13).
+
 The ``paper_literal`` variant drops all six changes (forward-Euler filters, R1 = 40, zeta(0) =
 0, gain 1, no limits) and uses the paper's funnel: it diverges, and the divergence is reported,
 not raised.
@@ -130,6 +135,40 @@ class ProposedVariant:
     zeta_gain: float | None = None
     funnel_mode: str | None = None
     collapse_recovery: bool = False
+    feed_forward_guard: bool = False
+
+
+#: The body's speed relative to its reference (m/s) from which the feed-forward guard acts fully.
+FEED_FORWARD_GUARD_SPEED_M_S = 0.05
+
+
+def guarded_known_terms(
+    known: float,
+    feedback: float,
+    error_m: float,
+    relative_velocity_m_s: float,
+    start_m: float,
+    width_m: float,
+) -> float:
+    """The known terms z2 - x3c' of w (``known``, in w's units) under the feed-forward guard.
+
+    While the body is more than ``start_m`` (m) from its reference and moving away from it
+    (``error_m`` e1 and ``relative_velocity_m_s`` x2 - x_d' of one sign), the known terms may
+    cancel the x5 feedback ``feedback`` = k3 z3 but not reverse it; the share of that limit
+    grows linearly to 1 over ``width_m`` (m) further out and up to a relative speed of
+    :data:`FEED_FORWARD_GUARD_SPEED_M_S`, so the law stays continuous. Elsewhere ``known``
+    is returned unchanged.
+    """
+    excess_m = abs(error_m) - start_m
+    if excess_m <= 0.0 or error_m * relative_velocity_m_s <= 0.0 or feedback == 0.0:
+        return known
+    limit = -feedback
+    clamped = max(known, limit) if feedback > 0.0 else min(known, limit)
+    share = min(excess_m / width_m, 1.0) * min(
+        abs(relative_velocity_m_s) / FEED_FORWARD_GUARD_SPEED_M_S, 1.0)
+    if share >= 1.0:
+        return clamped
+    return known + share * (clamped - known)
 
 
 DEFAULT_VARIANT = ProposedVariant()
@@ -199,6 +238,10 @@ class ProposedController(GuardedStep):
         # Constants of the step's expressions, formed once (the same floats as in place).
         self._nominal = parameters.nominal
         self._rebound_guard_m = parameters.nominal.rebound_guard_m
+        guard_widths = (parameters.proposed_road.feed_forward_guard_rho_inf
+                        if variant.feed_forward_guard else 0.0)
+        self._guard_width_m = parameters.performance.rho_inf_m
+        self._guard_start_m = guard_widths * self._guard_width_m
         self._mass_kg = parameters.nominal.sprung_mass_kg
         self._area_m2 = parameters.nominal.bellow_area_m2
         self._two_r2_squared = 2.0 * parameters.r2**2
@@ -290,7 +333,11 @@ class ProposedController(GuardedStep):
         z3 = x5 - x3c
         w = p.k3 * z3 + z3 * energy_3 * theta / self._two_r3_squared
         if v.known_terms_outside_network:
-            w += z2 - x3c_rate
+            known = z2 - x3c_rate
+            if self._guard_start_m > 0.0:
+                known = guarded_known_terms(known, p.k3 * z3, e1, x2 - reference.velocity_m_s,
+                                            self._guard_start_m, self._guard_width_m)
+            w += known
         zeta = self.zeta
         nussbaum = nussbaum_gain(zeta)
         unsaturated = nussbaum * w
