@@ -220,15 +220,18 @@ def test_the_shipped_robustness_sweep_plans_its_360_runs(
     assert "every scenario is valid" in capsys.readouterr().out
 
 
-def test_the_shipped_rough_road_sweep_plans_its_300_runs(
-    capsys: pytest.CaptureFixture[str],
+@pytest.mark.parametrize(("name", "runs"), [
+    ("sweep-rough-roads.toml", 300), ("sweep-humps-physical.toml", 200)])
+def test_the_shipped_rough_road_and_hump_sweeps_plan_their_runs(
+    name: str, runs: int, capsys: pytest.CaptureFixture[str],
 ) -> None:
-    """scenarios/sweep-rough-roads.toml (README, "Off the suite", the collapse floor): 2 road
-    classes x 30 samples x 5 controllers, every sampled scenario valid (measured: 40 s with 2
-    workers)."""
-    path = REPOSITORY / "scenarios" / "sweep-rough-roads.toml"
+    """README, "Off the suite": scenarios/sweep-rough-roads.toml (the collapse floor; 2 road
+    classes x 30 samples x 5 controllers, measured: 40 s with 2 workers) and
+    scenarios/sweep-humps-physical.toml (table-top humps; 40 humps x 5 controllers on the
+    physical corner, 97 s): every sampled scenario valid."""
+    path = REPOSITORY / "scenarios" / name
     spec = load_sweep(path)
-    assert len(plan_sweep(spec, code_version())) == run_count(spec) == 300
+    assert len(plan_sweep(spec, code_version())) == run_count(spec) == runs
     assert main(["sweep", str(path), "--dry-run"]) == 0
     assert "every scenario is valid" in capsys.readouterr().out
 
