@@ -6,6 +6,8 @@ the wire, the daemon's estimator, supervision, state machine, safety gate and ra
 simulated time. Prints, per road x controller x rate, the periods not ACTIVE after the
 pre-roll, the Wk RMS of the true body acceleration and the plant's divergence time, then a
 summary. What ``suite --sensor-path`` does not show: SAFE episodes and what the supervision does.
+The daemon runs with each road's controller parameters (a suite's ``controller`` tables, as the
+offline runs).
 
     .venv/bin/python benchmarks/daemon_roads.py scenarios/suite-robustness.toml \\
         --controllers proposed_road,lqr --rate-hz 500 --jobs 2
@@ -51,6 +53,7 @@ def run_road(job: tuple[RoadCase, str, float]) -> RoadRun:
         scenario = case.scenario()
         estimator, validator = daemon_estimation_settings(scenario)
         core = CoreSettings(controller=controller, rate_hz=rate_hz,
+                            controller_parameters=scenario.controller,
                             static_pressure=daemon_static_pressure(scenario),
                             estimator=estimator, validator=validator)
         run = BackToBackBench(scenario, BenchSettings(core=core)).run()

@@ -161,9 +161,11 @@ the numbers are those of the tuning; the README's suite table is the current mea
    plateaus, 3-14 m/s, 460-720 kg) -15.7 -> -26.4 % and -15.4 -> -28.2 % (worse than passive
    on 8 -> 4 and 9 -> 4 of 40); through the sensor path (``scenarios/sweep-humps-physical
    .toml``) -17.5 -> -27.7 %, better than passive on 32 -> 36 of 40 (sky-hook -29.6 %, 36);
-   on the paper plant's humps -39.5 -> -39.2 %. The built-in suite -37.41 -> -37.40 % (ISO
-   A-D and the 5 cm x 5 m bump unchanged), the physical one -30.74 -> -30.79 %, the physical
-   robustness suite -9.3 -> -11.1 %, the paper plant's long waves -38.3 -> -40.0 %. The price:
+   on the paper plant's humps -39.5 -> -39.2 %; through the daemon in lock-step the 40 humps
+   -14.8 -> -25.4 % (better on 30 -> 36), no period outside ACTIVE. The built-in suite
+   -37.41 -> -37.40 % (ISO A-D and the 5 cm x 5 m bump unchanged), the physical one
+   -30.74 -> -30.79 %, the physical robustness suite -9.3 -> -11.1 %, the paper plant's long
+   waves -38.3 -> -40.0 %. The price:
    the physical corner's long waves -38.0 -> -31.9 % (its 0.3 Hz sine of 13 cm, where the
    body rides between a lagging reference and the road and hits the stops either way, +2.3 ->
    +38.4 %) and the paper plant's robustness suite -19.6 -> -18.1 % (potholes -4.3 -> -1.4 %).
