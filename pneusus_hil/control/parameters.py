@@ -165,8 +165,12 @@ class ProposedRoadSettings:
         feed_forward_guard_rho_inf: a tracking error |e1|, in multiples of ``rho_inf_m``,
             beyond which, while the body moves away from its reference, the x5 command's own
             rate may cancel the x5 feedback but not reverse it (fully from one rho_inf_m
-            further out and a relative velocity of 5 cm/s); 0 (the default): no guard. A
-            trade, measured in :mod:`pneusus_hil.control.proposed_road` (item 13).
+            further out and a relative velocity of 5 cm/s); 0: no guard. Measured in
+            :mod:`pneusus_hil.control.proposed_road` (item 13).
+        feed_forward_guard_travel_m: the suspension travel from ride height (m) beyond which
+            that guard gives way where the x5 feedback would push the suspension further
+            towards its stop (fully 1 cm further), so the guard is gone before the stops
+            4 cm from ride height on both plants.
     """
 
     k1: float = 3.0
@@ -178,7 +182,8 @@ class ProposedRoadSettings:
     velocity_error_rate: str = "model"
     rebound_guard_m: float = 0.0
     replan_fraction: float = 0.8
-    feed_forward_guard_rho_inf: float = 0.0
+    feed_forward_guard_rho_inf: float = 2.0
+    feed_forward_guard_travel_m: float = 0.025
 
     def __post_init__(self) -> None:
         if self.velocity_error_rate not in VELOCITY_ERROR_RATES:
@@ -330,6 +335,7 @@ _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "rebound_guard_m": (0.0, 1.0),
     "replan_fraction": (0.05, 0.99),
     "feed_forward_guard_rho_inf": (0.0, 100.0),
+    "feed_forward_guard_travel_m": (0.0, 1.0),
 }
 _FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "trigger_fraction": (0.05, 0.99),

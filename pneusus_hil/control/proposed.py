@@ -61,10 +61,12 @@ term misses what the design model does not know (k_a, the load, d(t)), which the
 and the feedback carry as for every other term (:mod:`pneusus_hil.control.proposed_road`, item
 8, for what it measured).
 
-``feed_forward_guard`` (``proposed_road``'s variant, off unless ``[controller.proposed_road]
-feed_forward_guard_rho_inf`` > 0): beyond that many rho_inf from its reference and moving away
-from it, the known terms z2 - x3c' may cancel the x5 feedback k3 z3 but not reverse it
-(:func:`guarded_known_terms`; :mod:`pneusus_hil.control.proposed_road`, item 13).
+``feed_forward_guard`` (``proposed_road``'s variant; ``[controller.proposed_road]
+feed_forward_guard_rho_inf``, default 2, 0 = off): beyond that many rho_inf from its reference
+and moving away from it, the known terms z2 - x3c' may cancel the x5 feedback k3 z3 but not
+reverse it, except where that feedback pushes the suspension further towards a stop than
+``feed_forward_guard_travel_m`` (:func:`guarded_known_terms`;
+:mod:`pneusus_hil.control.proposed_road`, item 13).
 
 The ``paper_literal`` variant drops all six changes (forward-Euler filters, R1 = 40, zeta(0) =
 0, gain 1, no limits) and uses the paper's funnel: it diverges, and the divergence is reported,
@@ -140,6 +142,8 @@ class ProposedVariant:
 
 #: The body's speed relative to its reference (m/s) from which the feed-forward guard acts fully.
 FEED_FORWARD_GUARD_SPEED_M_S = 0.05
+#: The suspension travel (m) over which the feed-forward guard gives way near a stop.
+FEED_FORWARD_GUARD_TRAVEL_WIDTH_M = 0.01
 
 
 def guarded_known_terms(
@@ -149,6 +153,8 @@ def guarded_known_terms(
     relative_velocity_m_s: float,
     start_m: float,
     width_m: float,
+    deflection_m: float = 0.0,
+    travel_m: float = math.inf,
 ) -> float:
     """The known terms z2 - x3c' of w (``known``, in w's units) under the feed-forward guard.
 
@@ -158,14 +164,25 @@ def guarded_known_terms(
     grows linearly to 1 over ``width_m`` (m) further out and up to a relative speed of
     :data:`FEED_FORWARD_GUARD_SPEED_M_S`, so the law stays continuous. Elsewhere ``known``
     is returned unchanged.
+
+    The guard gives way near an end stop: where the feedback pushes the suspension towards a
+    stop (a body below its reference is lifted, extending it; one above is lowered,
+    compressing it) and the suspension deflection ``deflection_m`` = x1 - x3 (m, extension
+    positive) is already more than ``travel_m`` (m) that way, the share falls linearly to 0
+    over :data:`FEED_FORWARD_GUARD_TRAVEL_WIDTH_M` further. There the body moves with the
+    wheel whatever the bellow does, and holding the feedback's direction only loads the stop.
     """
     excess_m = abs(error_m) - start_m
     if excess_m <= 0.0 or error_m * relative_velocity_m_s <= 0.0 or feedback == 0.0:
         return known
+    towards_stop_m = -deflection_m if error_m > 0.0 else deflection_m
+    stop_share = 1.0 - (towards_stop_m - travel_m) / FEED_FORWARD_GUARD_TRAVEL_WIDTH_M
+    if stop_share <= 0.0:
+        return known
     limit = -feedback
     clamped = max(known, limit) if feedback > 0.0 else min(known, limit)
     share = min(excess_m / width_m, 1.0) * min(
-        abs(relative_velocity_m_s) / FEED_FORWARD_GUARD_SPEED_M_S, 1.0)
+        abs(relative_velocity_m_s) / FEED_FORWARD_GUARD_SPEED_M_S, 1.0) * min(stop_share, 1.0)
     if share >= 1.0:
         return clamped
     return known + share * (clamped - known)
@@ -242,6 +259,7 @@ class ProposedController(GuardedStep):
                         if variant.feed_forward_guard else 0.0)
         self._guard_width_m = parameters.performance.rho_inf_m
         self._guard_start_m = guard_widths * self._guard_width_m
+        self._guard_travel_m = parameters.proposed_road.feed_forward_guard_travel_m
         self._mass_kg = parameters.nominal.sprung_mass_kg
         self._area_m2 = parameters.nominal.bellow_area_m2
         self._two_r2_squared = 2.0 * parameters.r2**2
@@ -336,7 +354,8 @@ class ProposedController(GuardedStep):
             known = z2 - x3c_rate
             if self._guard_start_m > 0.0:
                 known = guarded_known_terms(known, p.k3 * z3, e1, x2 - reference.velocity_m_s,
-                                            self._guard_start_m, self._guard_width_m)
+                                            self._guard_start_m, self._guard_width_m,
+                                            x1 - x3, self._guard_travel_m)
             w += known
         zeta = self.zeta
         nussbaum = nussbaum_gain(zeta)

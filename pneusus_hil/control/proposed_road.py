@@ -146,7 +146,7 @@ the numbers are those of the tuning; the README's suite table is the current mea
    the look-ahead floor alone, 0 and 0 with the recovery; the built-in suite's mean -37.41 %
    before and after.
 
-13. **An optional feed-forward guard** (``feed_forward_guard_rho_inf``, default 0 = off;
+13. **The feed-forward guard** (``feed_forward_guard_rho_inf``, default 2, 0 = off;
    :func:`~pneusus_hil.control.proposed.guarded_known_terms`): beyond that many rho_inf from
    its reference and moving away from it, the x5 command's rate x3c' (with z2, the known terms
    of w) may cancel the x5 feedback k3 z3 but not reverse it; the share grows linearly over one
@@ -155,24 +155,31 @@ the numbers are those of the tuning; the README's suite table is the current mea
    overshoots the plateau 2-8 cm above its reference, the valve vents at the bound, and as the
    x5 command rises back (the body decelerating) its rate outweighs k3 = 3 times the error and
    reverses the valve: it re-fills the bellow it has just vented, holds the body up, and the
-   wheel dropping off the plateau meets the rebound stop. Measured with 2 rho_inf, full state,
-   500 Hz, Wk against passive, off -> on: that hump +54.6 -> -4.3 %; two independent samples
-   of 40 random table-top humps on the physical corner (3-10 cm, 0.3-2.5 m ramps, 1-8 m
-   plateaus, 3-14 m/s, 460-720 kg) -15.7 -> -26.4 % and -15.4 -> -28.2 % (worse than passive
-   on 8 -> 4 and 9 -> 4 of 40); through the sensor path (``scenarios/sweep-humps-physical
-   .toml``) -17.5 -> -27.7 %, better than passive on 32 -> 36 of 40 (sky-hook -29.6 %, 36);
-   on the paper plant's humps -39.5 -> -39.2 %; through the daemon in lock-step the 40 humps
-   -14.8 -> -25.4 % (better on 30 -> 36), no period outside ACTIVE. The built-in suite
-   -37.41 -> -37.40 % (ISO A-D and the 5 cm x 5 m bump unchanged), the physical one
-   -30.74 -> -30.79 %, the physical robustness suite -9.3 -> -11.1 %, the paper plant's long
-   waves -38.3 -> -40.0 %. The price:
-   the physical corner's long waves -38.0 -> -31.9 % (its 0.3 Hz sine of 13 cm, where the
-   body rides between a lagging reference and the road and hits the stops either way, +2.3 ->
-   +38.4 %) and the paper plant's robustness suite -19.6 -> -18.1 % (potholes -4.3 -> -1.4 %).
-   A trade, so it is off. Beside it: no threshold (the clamp wherever it reverses, or beyond
-   |z3| > 1 m/s^2) took the hump to +0.4 / +2.5 % but the built-in suite to -25.5 / -36.1 %
-   and the potholes up to +9 %; the clamp only after the valve saturated until z3 changes sign
-   -34.5 %; a hard switch at 2 or 3 rho_inf lost the same long wave (+43 / +46 %).
+   wheel dropping off the plateau meets the rebound stop. **It gives way near a stop**
+   (``feed_forward_guard_travel_m``, default 2.5 cm; the share falls to 0 over 1 cm more):
+   where the feedback would push the suspension further towards a stop (lift a body below its
+   reference while extended, lower one above it while compressed), the law's own terms pass.
+   Without it the guard was a trade: on the physical corner's 0.3 Hz sine of 13 cm the wheel
+   drops faster than the reference follows, the suspension rides on its rebound stop with the
+   body below its reference, and the guard filled the bellow against the stop (+2.3 -> +38.4 %
+   against passive). Measured, full state, 500 Hz, Wk against passive, off -> default: that
+   hump +54.6 -> -2.1 %; two independent samples of 40 random table-top humps on the physical
+   corner (3-10 cm, 0.3-2.5 m ramps, 1-8 m plateaus, 3-14 m/s, 460-720 kg) -15.7 -> -26.1 %
+   and -15.4 -> -26.4 % (worse than passive on 8 -> 4 and 9 -> 4 of 40); through the sensor
+   path (``scenarios/sweep-humps-physical.toml``) -17.5 -> -27.2 %, better than passive on
+   32 -> 36 of 40 (sky-hook -29.6 %, 36); through the daemon in lock-step -14.8 -> -24.9 %,
+   no period outside ACTIVE; the built-in suite -37.41 % both, the physical one -30.74 ->
+   -30.91 %, the robustness suites -9.3 -> -11.3 % (physical) and -19.6 -> -19.4 % (paper
+   plant), the long waves -38.0 % both (physical) and -38.3 -> -38.8 % (paper plant), ISO D/E
+   off the suites (60 samples) -10.6 -> -10.5 %. The largest losses: the physical 8 cm kerb
+   down at 5 m/s -1.9 -> +0.6 % and its 10 cm potholes +1.5..+1.9 -> +3.5..+3.8 %. The travel
+   was chosen on these roads (1.5 / 2 / 3 cm: humps -24.0 / -25.3 / -26.5 %, the hump +8.1 /
+   +0.5 / -2.1 %); the principle before them (both plants' stops 4 cm from ride height). Beside
+   it: no threshold (the clamp wherever it reverses, or beyond |z3| > 1 m/s^2) took the hump to
+   +0.4 / +2.5 % but the built-in suite to -25.5 / -36.1 % and the potholes up to +9 %; the
+   clamp only after the valve saturated until z3 changes sign -34.5 %; a hard switch at 2 or 3
+   rho_inf lost the 13 cm sine (+43 / +46 %), as did judging "moving away" by the body's own
+   velocity (+48.5 %) or its velocity relative to the wheel (+27.9 %).
 
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
@@ -190,9 +197,9 @@ points worse; its smooth form (x3c' / (1 + z3 x3c' / c) while z3 x3c' > 0, c = 1
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,
-rebound_guard_m, replan_fraction, feed_forward_guard_rho_inf and its own ``reference``; the shared
-``[controller.reference]``, ``[controller.performance] rho_inf_m`` and ``[controller.funnel]``
-trigger and restart fractions do not apply to it.
+rebound_guard_m, replan_fraction, feed_forward_guard_rho_inf, feed_forward_guard_travel_m and
+its own ``reference``; the shared ``[controller.reference]``, ``[controller.performance]
+rho_inf_m`` and ``[controller.funnel]`` trigger and restart fractions do not apply to it.
 """
 
 from __future__ import annotations
