@@ -250,14 +250,18 @@ def test_the_shipped_bump_sweeps_plan_their_400_runs(
     assert "every scenario is valid" in capsys.readouterr().out
 
 
-def test_the_shipped_plant_mismatch_sweep_plans_its_160_runs(
-    capsys: pytest.CaptureFixture[str],
+@pytest.mark.parametrize(("name", "runs"), [
+    ("sweep-plant-mismatch.toml", 160), ("sweep-plant-mismatch-physical.toml", 300)])
+def test_the_shipped_plant_mismatch_sweeps_plan_their_runs(
+    name: str, runs: int, capsys: pytest.CaptureFixture[str],
 ) -> None:
-    """scenarios/sweep-plant-mismatch.toml (README, "Off the suite"): 16 quarter cars the
-    controllers do not know x classes B and D x 5 controllers, every sampled scenario valid
-    (measured: 36 s with 2 workers, 70 s through the sensor path)."""
-    path = REPOSITORY / "scenarios" / "sweep-plant-mismatch.toml"
+    """scenarios/sweep-plant-mismatch*.toml (README, "Off the suite"): 16 quarter cars the
+    controllers do not know x classes B and D x 5 controllers (measured: 36 s with 2 workers,
+    70 s through the sensor path), and 20 physical corners x classes B-D x 5 controllers through
+    the sensor path (206 s): every sampled scenario valid (on the physical corner: every load
+    carried at ride height by its sampled supply)."""
+    path = REPOSITORY / "scenarios" / name
     spec = load_sweep(path)
-    assert len(plan_sweep(spec, code_version())) == run_count(spec) == 160
+    assert len(plan_sweep(spec, code_version())) == run_count(spec) == runs
     assert main(["sweep", str(path), "--dry-run"]) == 0
     assert "every scenario is valid" in capsys.readouterr().out
