@@ -16,7 +16,7 @@ Schema (every table and field is optional; the defaults are shown)::
     dbc = <the DBC shipped with pneusus-hil>
     rate_hz = 500                 # 200 | 500 | 1000
     controller = "proposed"       # passive | backstepping | cfc | ppf | proposed |
-                                  # proposed_paper_literal
+                                  # proposed_paper_literal | skyhook | lqr | proposed_road
     auto_engage = false           # engage without a supervisor enable request
     valid_periods_to_recover = 10 # 1..100000 consecutive good periods: INIT/SAFE -> STANDBY
     sensor_timeout_periods = 3.0  # 1.5..3 periods without a sensor frame -> stale -> SAFE
@@ -75,6 +75,11 @@ Schema (every table and field is optional; the defaults are shown)::
     path = ""                     # sink = "file": the .rrd file to write
     url = ""                      # sink = "url": rerun+http://HOST:PORT/proxy
     memory_limit = "1GB"          # sink = "spawn": memory limit of the spawned viewer
+    [controller]                  # the controllers' settings, the schema of a scenario file's
+                                  # [controller] table (ControllerParameters, pneusus_hil.control.
+                                  # parameters): gains, [controller.performance], .reference,
+                                  # .funnel, .proposed_road, .skyhook, .lqr; every controller the
+                                  # daemon builds (the selected and the switchable ones) uses it
     [log]
     candump = ""                  # a .log file (candump format) of every frame; "" = none
     [emulator]                    # reserved for pneusus-emulator, not read by the daemon
@@ -95,7 +100,7 @@ from typing import Any
 from pneusus_hil import config as helpers
 from pneusus_hil.can.frames import SensorAuthenticationFrame, SensorFrame, SupervisorRequest
 from pneusus_hil.can.transport import TransportConfig
-from pneusus_hil.control.parameters import NominalModel
+from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 from pneusus_hil.control.registry import CONTROLLER_NAMES
 from pneusus_hil.daemon.core_settings import MAXIMUM_BRIDGE_PERIODS
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
@@ -109,7 +114,7 @@ from pneusus_hil.telemetry.sink import SinkSettings
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
 TABLES: tuple[str, ...] = (
     "bus", "daemon", "safety", "security", "estimator", "validator", "static_pressure",
-    "telemetry", "log", "emulator",
+    "controller", "telemetry", "log", "emulator",
 )
 MAXIMUM_VOLTAGE_LIMIT_V = 10.0
 MAXIMUM_RATE_LIMIT_V_S = 1e6
@@ -192,6 +197,8 @@ class DaemonConfig:
         default_factory=lambda: ModelBasedEstimatorSettings.from_nominal(NominalModel()))
     validator: VelocityEstimatorSettings = field(default_factory=VelocityEstimatorSettings)
     static_pressure: StaticPressureSettings = field(default_factory=StaticPressureSettings)
+    controller: ControllerParameters = field(default_factory=ControllerParameters)
+    """Every controller's settings (``[controller]``, as in a scenario file)."""
     telemetry: SinkSettings = field(default_factory=SinkSettings)
     log: LogSettings = field(default_factory=LogSettings)
     source: str | None = None
@@ -244,6 +251,8 @@ def daemon_config_from_mapping(
         validator=validator,
         static_pressure=StaticPressureSettings.from_table(
             tables["static_pressure"], "static_pressure.", source),
+        controller=ControllerParameters.from_table(dict(tables["controller"]), "controller.",
+                                                   source),
         telemetry=SinkSettings.from_table(tables["telemetry"], "telemetry.", source, directory),
         log=_log(tables["log"], source, directory),
         source=source,

@@ -43,7 +43,6 @@ from pneusus_hil.can.codec import DEFAULT_DBC_PATH, Codec, FramePacker
 from pneusus_hil.can.frames import FaultFlag, Frame, SensorFrame
 from pneusus_hil.can.recording import FrameRecorder, epoch_offset_now
 from pneusus_hil.can.transport import ConnectInterruptedError, open_bus_within
-from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.authentication import open_request_verifier
 from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
@@ -94,7 +93,7 @@ def core_settings_from(config: DaemonConfig) -> CoreSettings:
     return CoreSettings(
         controller=config.daemon.controller,
         rate_hz=float(config.daemon.rate_hz),
-        controller_parameters=ControllerParameters(),
+        controller_parameters=config.controller,
         state_machine=config.state_machine,
         safety=config.safety,
         estimator=config.estimator,
@@ -338,4 +337,4 @@ def _open_telemetry(config: DaemonConfig, recording_id: str | None,
 
     return DaemonProbe.open(config.telemetry, recording_id or new_recording_id(), send_blueprint,
                             float(config.daemon.rate_hz),
-                            ControllerParameters().desired_height_m)
+                            config.controller.desired_height_m)

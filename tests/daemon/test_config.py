@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from pneusus_hil.control.parameters import NominalModel
-from pneusus_hil.control.registry import CONTROLLER_NAMES
+from pneusus_hil.control.parameters import ControllerParameters, NominalModel
+from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.daemon.config import (
     DaemonConfig,
     daemon_config_from_mapping,
@@ -236,6 +236,11 @@ BAD_VALUES = [
     ("[telemetry]\nurl = 9876", "telemetry.url", "string"),
     ('[telemetry]\nmemory_limit = "lots"', "telemetry.memory_limit", "2GB"),
     ('[telemetry]\nviewer = "x"', "telemetry.viewer", "unknown field"),
+    ("[controller]\nk1 = 0", "controller.k1", ">= 1e-06"),
+    ("[controller.proposed_road]\nfeed_forward_guard_travel_m = 3",
+     "controller.proposed_road.feed_forward_guard_travel_m", "<= 1"),
+    ("[controller.proposed_road]\nguard = 1", "controller.proposed_road.guard", "unknown field"),
+    ("[controller]\ngain = 1", "controller.gain", "unknown field"),
     ('[log]\ncandump = "bus.txt"', "log.candump", ".log"),
     ('[log]\nblf = "bus.blf"', "log.blf", "unknown field"),
     ("bus = 5", "bus", "table"),
@@ -268,6 +273,30 @@ def test_static_pressure_table_reaches_the_core(tmp_path: Path) -> None:
         mode="estimated", bellow_area_m2=0.005, spring_force_at_ride_height_n=3500.0,
         time_constant_s=0.1)
     assert core_settings_from(config).static_pressure == config.static_pressure
+
+
+def test_controller_table_reaches_every_controller_the_core_builds(tmp_path: Path) -> None:
+    """``[controller]`` is a scenario file's controller table: the daemon's controllers (the
+    selected one and the switchable ones) use it, not the defaults."""
+    from pneusus_hil.can.codec import Codec
+    from pneusus_hil.daemon.core import DaemonCore
+    from pneusus_hil.daemon.service import core_settings_from
+
+    config = load_daemon_config(_write(tmp_path, (
+        '[daemon]\ncontroller = "proposed_road"\n'
+        "[controller.proposed_road]\nfeed_forward_guard_rho_inf = 0.0\nk3 = 4.0\n"
+        "[controller.skyhook]\nskyhook_damping_n_s_m = 2500.0\n")))
+    road = config.controller.proposed_road
+    assert (road.feed_forward_guard_rho_inf, road.k3) == (0.0, 4.0)
+    assert config.controller.skyhook.skyhook_damping_n_s_m == 2500.0
+    settings = core_settings_from(config)
+    assert settings.controller_parameters == config.controller
+    core = DaemonCore(settings, Codec.from_dbc())
+    assert core.controller.parameters.proposed_road.k3 == 4.0
+    for controller in core.controllers.values():  # each as the registry builds it from the table
+        expected = make_controller(controller.name, config.controller, 500.0)
+        assert controller.parameters == expected.parameters, controller.name
+    assert load_daemon_config(_write(tmp_path, "")).controller == ControllerParameters()
 
 
 def test_emulator_table_is_reserved_not_validated() -> None:
