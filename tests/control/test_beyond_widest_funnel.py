@@ -139,9 +139,12 @@ def test_a_reference_moved_for_longer_than_the_limit_stays_put_and_the_funnel_is
         controller.step(k * PERIOD_S, Measurement(0.2, 0.0, 0.0, 0.0, 0.0, 550.0))
         touches.append(controller.funnel_touches)
     assert touches[240] == 0  # 0.48 s: still moving the reference
+    # Touched only after the 0.5 s limit, within 0.2 s of it (the reference's own low-pass
+    # move decides when e1 leaves the widest funnel: 0.59 s without the feed-forward guard,
+    # 0.61 s with it, where the valve saturates less), then every period.
     first = next(k for k, count in enumerate(touches) if count > 0)
-    assert first > 250 and touches[-1] > 50  # touched only after the 0.5 s limit ...
-    assert touches[first:] == list(range(1, len(touches) - first + 1))  # ... then every period
+    assert 250 < first < 350
+    assert touches[first:] == list(range(1, len(touches) - first + 1))
     # The body comes back to the reference: within reach, so the next excursion moves it again.
     reference_m = controller.step(400 * PERIOD_S, Measurement(
         0.0, 0.0, 0.0, 0.0, 0.0, 550.0)).signals["reference_height_m"]
