@@ -73,7 +73,7 @@ class FullAuthority:
         if self.sign is None:
             self.sign = -math.copysign(1.0, velocity)
         if velocity * self.sign < 0.0:
-            return dataclasses.replace(output, valve_voltage_v=self.sign * self.bound_v)
+            return output._replace(valve_voltage_v=self.sign * self.bound_v)
         self.starts = 1  # reversed: from now on the controller
         return output
 

@@ -28,8 +28,10 @@ Two ways to (re)start a controller:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 if TYPE_CHECKING:
     from pneusus_hil.control.parameters import NominalModel
@@ -37,6 +39,9 @@ if TYPE_CHECKING:
 DEFAULT_COMMAND_RATE_LIMIT_V_S = 5000.0
 """The rate limit a bumpless start keeps to when the caller names none: the daemon's safety
 gate default (``pneusus_hil.daemon.safety_gate``), V/s."""
+
+NO_SIGNALS: Mapping[str, float] = MappingProxyType({})
+"""The signals of an output that carries none (read-only, shared)."""
 
 
 @dataclass(frozen=True)
@@ -62,9 +67,12 @@ class Measurement:
     sprung_mass_kg: float | None = None
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """Result of one controller step.
+
+    Immutable (a named tuple, as :class:`~pneusus_hil.control.funnel.FunnelPoint`: every
+    controller makes one a period, and a tuple is about twice as cheap to build as a frozen
+    dataclass; change a field with ``_replace``).
 
     Attributes:
         valve_voltage_v: the saturated valve command u in V, always finite and within +-u_B.
@@ -75,7 +83,7 @@ class ControlOutput:
     """
 
     valve_voltage_v: float
-    signals: dict[str, float] = field(default_factory=dict)
+    signals: Mapping[str, float] = NO_SIGNALS
     valid: bool = True
 
 
@@ -131,13 +139,15 @@ def diverged_output(signal_names: tuple[str, ...]) -> ControlOutput:
 def measured_states(
     measurement: Measurement, nominal_mass_kg: float, area_m2: float
 ) -> tuple[float, float, float, float, float]:
-    """(x1, x2, x3, x4, x5) of the paper from a measurement (m, m/s, m, m/s, m/s^2)."""
+    """(x1, x2, x3, x4, x5) of the paper from a measurement (m, m/s, m, m/s, m/s^2); x5 as
+    :func:`x5_from_measurement` (written out: every controller calls this once a period)."""
+    mass_kg = measurement.sprung_mass_kg or nominal_mass_kg
     return (
         measurement.body_height_m,
         measurement.body_velocity_m_s,
         measurement.wheel_height_m,
         measurement.wheel_velocity_m_s,
-        x5_from_measurement(measurement, nominal_mass_kg, area_m2),
+        area_m2 * measurement.bellow_pressure_pa / mass_kg,
     )
 
 
@@ -333,4 +343,9 @@ class PressureGuard:
                     return recovery_v  # unstable already: only air can stop the collapse
                 if voltage_v < 0.0:
                     return 0.0
-        return keep_pressure_in_band(voltage_v, pressure_pa, self.low_pa, self.high_pa)
+        # keep_pressure_in_band written out (every active controller passes here each period)
+        if voltage_v < 0.0:
+            return 0.0 if pressure_pa <= self.low_pa else voltage_v
+        if voltage_v > 0.0 and pressure_pa >= self.high_pa:
+            return 0.0
+        return voltage_v

@@ -192,6 +192,9 @@ class FunnelPoint(NamedTuple):
         return self.rho_m * self.rho_m * self.transform_gain_1_m * self.transformed_error
 
 
+_new_tuple = tuple.__new__
+
+
 class PpfFrontEnd:
     """e1 -> (rho, beta, z1, varsigma, coupling), touch and re-plan counting, re-planning.
 
@@ -317,12 +320,17 @@ class PpfFrontEnd:
         beta = error_m / rho
         if self.replanning:
             touched = not lower < error_m < upper
-            beta = min(max(beta, self._beta_low), self._trigger_upper)
+            if beta < self._beta_low:  # min(max(beta, low), upper), without two calls
+                beta = self._beta_low
+            elif beta > self._trigger_upper:
+                beta = self._trigger_upper
         else:
             beta, touched = self.performance.clamp_beta(beta)
         # PerformanceFunction.transform and .transform_gain, sharing their two differences.
         inside_lower, inside_upper = beta + self._kappa_lower, self._kappa_upper - beta
-        return FunnelPoint(
+        # tuple.__new__ with the fields in order is FunnelPoint(...) without its Python-level
+        # __new__ (half the cost; every funnel controller builds one or more a period).
+        return _new_tuple(FunnelPoint, (
             error_m,
             rho,
             self._negative_decay_rate_1_s * span * decay,
@@ -332,13 +340,13 @@ class PpfFrontEnd:
             upper,
             lower,
             touched,
-        )
+        ))
 
     # --- per-step state updates ------------------------------------------------------------
     def update(self, t_s: float, error_m: float) -> FunnelPoint:
         """Re-plan if needed (replanning mode; after a warm start the first update fits the
         plan around the error in either mode), then evaluate and count a touch."""
-        decay = self._decay(t_s)
+        decay = math.exp(self._negative_decay_rate_1_s * (t_s - self.plan_start_s))  # _decay
         if self._moves_exhausted:  # back within 90 % of the reach by itself: may move again
             lower_m, upper_m = self.error_limits_m  # type: ignore[misc]
             self._moves_exhausted = not REARM_FRACTION * lower_m <= error_m <= (
@@ -348,8 +356,16 @@ class PpfFrontEnd:
             if self._at_edge(error_m, decay):
                 self._widen(t_s, error_m, decay)
                 decay = self._decay(t_s)
-        elif self.replanning and self._replan_if_needed(t_s, error_m, decay):
-            decay = self._decay(t_s)
+        elif self.replanning:
+            # The re-plan test, _at_edge written out (the same operations): every period
+            # of every funnel controller passes here.
+            trigger = self._trigger_upper if error_m >= 0.0 else self._trigger_lower
+            rho = (self.plan_rho_0_m - self._rho_inf_m) * decay + self._rho_inf_m
+            if (abs(error_m) >= trigger * rho
+                    or self.saturated_against_s >= self._saturation_trigger_s):
+                self._widen(t_s, error_m, decay)
+                self.funnel_replans += 1
+                decay = self._decay(t_s)
         point = self._point(error_m, decay)
         self.funnel_touches += point.touched
         return point
@@ -384,13 +400,3 @@ class PpfFrontEnd:
         self.plan_rho_0_m = max(wanted, self._rho(decay), p.rho_inf_m * (1.0 + 1e-9))
         self.plan_start_s = t_s
         self.saturated_against_s = 0.0
-
-    def _replan_if_needed(self, t_s: float, error_m: float, decay: float) -> bool:
-        """Re-plan (and count it) if e1 is at the trigger or the command has been saturated
-        against it for the saturation time; True if it did."""
-        saturated = self.saturated_against_s >= self._saturation_trigger_s
-        if not (self._at_edge(error_m, decay) or saturated):
-            return False
-        self._widen(t_s, error_m, decay)
-        self.funnel_replans += 1
-        return True

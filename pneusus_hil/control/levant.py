@@ -66,7 +66,10 @@ class LevantDifferentiator:
         self._start_derivative = kept if math.isfinite(kept) else 0.0
 
     def step(self, command: float) -> tuple[float, float]:
-        """Filter one new input sample; return (x_c, x_c') in the input's units and per s."""
+        """Filter one new input sample; return (x_c, x_c') in the input's units and per s.
+
+        The implicit step is written out here (it runs twice a period in every command-filtered
+        controller); the explicit one is :meth:`_step_explicit`."""
         if not self._initialised:
             self.value = command
             self.derivative = self._start_derivative
@@ -74,13 +77,9 @@ class LevantDifferentiator:
             self._start_derivative = 0.0
             self._initialised = True
             return self.value, self.derivative
-        if self.implicit:
-            self._step_implicit(command)
-        else:
+        if not self.implicit:
             self._step_explicit(command)
-        return self.value, self.derivative
-
-    def _step_implicit(self, command: float) -> None:
+            return self.value, self.derivative
         dt = self.period_s
         w = self.value - command + dt * self._integral_state
         threshold = dt * dt * self.r2
@@ -91,9 +90,11 @@ class LevantDifferentiator:
             sign = 1.0 if w > 0.0 else -1.0
             b = dt * self.r1
             root = 0.5 * (-b + math.sqrt(b * b + 4.0 * (abs(w) - threshold)))
-        self._integral_state -= dt * self.r2 * sign
-        self.derivative = self._integral_state - self.r1 * root * sign
-        self.value = command + sign * root * root
+        integral = self._integral_state - dt * self.r2 * sign
+        self._integral_state = integral
+        derivative = self.derivative = integral - self.r1 * root * sign
+        value = self.value = command + sign * root * root
+        return value, derivative
 
     def _step_explicit(self, command: float) -> None:
         dt = self.period_s

@@ -377,8 +377,8 @@ class LqrController(GuardedStep):
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
         if self.transfer.active and output.valid:
-            output = dataclasses.replace(
-                output, valve_voltage_v=self.transfer.apply(output.valve_voltage_v))
+            output = output._replace(
+                valve_voltage_v=self.transfer.apply(output.valve_voltage_v))
         return output
 
     def _tire_deflection_m(self, measurement: Measurement) -> float:

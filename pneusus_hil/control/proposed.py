@@ -98,6 +98,8 @@ from pneusus_hil.control.rbf import GaussianLayer, NestedEnergies
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 
+_new_tuple = tuple.__new__
+
 #: Operating box of the RBF inputs: x1 in m, x2 in m/s, x5 in m/s^2 (CONTROL_NOTES).
 RBF_BOX_LOW = (-0.06, -0.6, -15.0)
 RBF_BOX_HIGH = (0.06, 0.6, 15.0)
@@ -322,8 +324,9 @@ class ProposedController(GuardedStep):
         point = self.front_end.update(t_s, x1 - reference.height_m)
         e1, z1 = point.error_m, point.transformed_error
         feedback = point.velocity_feedback_m_s(p.k1)
-        if v.limit_velocity_command:
-            feedback = saturate(feedback, p.velocity_command_limit_m_s)
+        limit = p.velocity_command_limit_m_s
+        if v.limit_velocity_command and not -limit <= feedback <= limit:
+            feedback = saturate(feedback, limit)
         filtered, filtered_rate = self.velocity_filter.step(feedback)
         x2c = reference.velocity_m_s + filtered
         x2c_rate = reference.acceleration_m_s2 + filtered_rate
@@ -361,10 +364,12 @@ class ProposedController(GuardedStep):
         nussbaum = nussbaum_gain(zeta)
         unsaturated = nussbaum * w
         bound = p.saturation_bound_v
-        voltage = self.pressure_guard.apply(saturate(unsaturated, bound), measurement)
+        voltage = unsaturated if -bound <= unsaturated <= bound else saturate(unsaturated, bound)
+        voltage = self.pressure_guard.apply(voltage, measurement)
         if voltage > 0.0 and x1 - x3 > self._rebound_guard_m and x2 > x4:
             voltage = 0.0  # no filling into the rebound stop (proposed_road's option)
-        voltage = self.transfer.apply(voltage)
+        if self.transfer.active:  # a bumpless start's transfer (CommandTransfer.apply)
+            voltage = self.transfer.apply(voltage)
 
         # Adaptation (forward Euler), evaluated with this step's errors.
         signals = {
@@ -394,8 +399,11 @@ class ProposedController(GuardedStep):
             - p.leakage * theta
         )
         theta += dt * theta_rate
-        if v.project_theta:
-            theta = min(max(theta, 0.0), self.theta_max)
+        if v.project_theta:  # onto [0, theta_max]
+            if theta < 0.0:
+                theta = 0.0
+            elif theta > self.theta_max:
+                theta = self.theta_max
         self.theta = theta
         zeta += dt * self.zeta_gain * z3 * w
         self.zeta = zeta
@@ -405,4 +413,5 @@ class ProposedController(GuardedStep):
             and isfinite(compensation_2)
         ):
             return diverged_output(_SIGNALS)
-        return ControlOutput(voltage, signals)
+        # ControlOutput(voltage, signals) without the named tuple's Python-level __new__.
+        return _new_tuple(ControlOutput, (voltage, signals, True))

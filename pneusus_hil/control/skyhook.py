@@ -34,7 +34,6 @@ applied (:class:`~pneusus_hil.control.base.CommandTransfer`).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -156,8 +155,8 @@ class SkyhookController(GuardedStep):
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
         if self.transfer.active and output.valid:
-            output = dataclasses.replace(
-                output, valve_voltage_v=self.transfer.apply(output.valve_voltage_v))
+            output = output._replace(
+                valve_voltage_v=self.transfer.apply(output.valve_voltage_v))
         return output
 
     def command(

@@ -48,7 +48,7 @@ class WireQuantizedController:
     def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         output = self.inner.step(t_s, measurement)
         voltage = self.codec.quantize(ValveCommandFrame, "valve_voltage_v", output.valve_voltage_v)
-        return dataclasses.replace(output, valve_voltage_v=voltage)
+        return output._replace(valve_voltage_v=voltage)
 
 
 def command(voltage_v: float, sensor_counter: int = 0,

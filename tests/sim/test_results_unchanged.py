@@ -13,9 +13,19 @@ at 0.8 of the bound), and only they changed; and ``iso8608-c/backstepping`` and
 ``iso8608-c/proposed`` once, for the collapse floor of every active controller's pressure guard
 (:class:`~pneusus_hil.control.base.PressureGuard`), the only entries it changed.
 
-Regenerate only for an intended change of results::
+The array form of the RBF energies (:class:`~pneusus_hil.control.rbf.NestedEnergies`, for the
+proposed controller's step cost) changed them by rounding and so rewrote three entries whose
+runs amplify rounding: ``iso8608-c/proposed`` (the paper's x_d = 0 law on a rough road,
+saturated most of the time: with the code before, scaling both energies by 1 + k 2^-52, k =
++-1..5, gave Wk 0.7246-0.7450 m/s^2 and valve total variation 4,799-5,004 V where the stored
+run had 0.7284 and 4,834; the array form gives 0.7344 and 4,737), and both
+``proposed_paper_literal`` entries, whose KPIs and divergence times did not change, only the
+digests of the values at divergence (1e116-1e198). Every other entry, the paper scenario's
+included, is unchanged within 1e-9.
 
-    PYTHONPATH=$PWD .venv/bin/python tests/sim/test_results_unchanged.py
+Regenerate only for an intended change of results, every run or the runs named::
+
+    PYTHONPATH=$PWD .venv/bin/python tests/sim/test_results_unchanged.py [scenario/controller ...]
 """
 
 from __future__ import annotations
@@ -73,13 +83,18 @@ def run_summary(scenario_name: str, controller_name: str) -> dict[str, Any]:
     }
 
 
-def generate() -> None:
-    """Write :data:`DATA` from the current code."""
-    stored = {
-        f"{scenario}/{controller}": run_summary(scenario, controller)
-        for scenario in SCENARIOS
-        for controller in CONTROLLER_NAMES
-    }
+def generate(keys: list[str] | None = None) -> None:
+    """Write :data:`DATA` from the current code: every run, or only the ``scenario/controller``
+    ``keys`` named (the other entries stay as stored)."""
+    every = [f"{scenario}/{controller}" for scenario in SCENARIOS
+             for controller in CONTROLLER_NAMES]
+    unknown = sorted(set(keys or ()) - set(every))
+    if unknown:
+        raise SystemExit(f"unknown run(s) {', '.join(unknown)}; known: {', '.join(every)}")
+    stored = json.loads(DATA.read_text())["runs"] if keys else {}
+    for key in keys or every:
+        scenario, controller = key.split("/")
+        stored[key] = run_summary(scenario, controller)
     DATA.parent.mkdir(exist_ok=True)
     DATA.write_text(json.dumps({"rate_hz": RATE_HZ, "runs": stored}, indent=1, sort_keys=True)
                     + "\n")
@@ -143,4 +158,4 @@ def test_every_controller_and_scenario_is_stored(stored: dict[str, Any]) -> None
 
 
 if __name__ == "__main__":
-    sys.exit(generate())
+    sys.exit(generate(sys.argv[1:] or None))
