@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
@@ -44,9 +43,11 @@ NO_SIGNALS: Mapping[str, float] = MappingProxyType({})
 """The signals of an output that carries none (read-only, shared)."""
 
 
-@dataclass(frozen=True)
-class Measurement:
+class Measurement(NamedTuple):
     """What the controller is told about the plant at one sample, all SI.
+
+    Immutable (a named tuple: the loop builds one a period, and a tuple is about twice as cheap
+    to build as a frozen dataclass; change a field with ``_replace``).
 
     Attributes:
         body_height_m: z_s = x1, body displacement from its rest position.
