@@ -42,6 +42,12 @@ measured, so t = z_u - z_r is not known either. ``tire_deflection_estimate`` cho
   difference of the measured wheel velocity (c_t (z_u' - z_r') neglected). Better comfort
   offline (class B about -42 %) but twice the valve total variation, and it differentiates a
   velocity that the HIL measurement path itself estimates from heights: use it with care.
+
+The ride-height balance (:mod:`pneusus_hil.control.balance`, ``[controller]
+deflection_balance_*``, as for proposed_road) scales down, after the law and its pressure
+guard, the command that would move the suspension's mean deflection further off the design
+height once it is more than 1 cm off; its mean restarts at the measured deflection on a
+bumpless start.
 """
 
 from __future__ import annotations
@@ -55,6 +61,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
+from pneusus_hil.control.balance import deflection_balance
 from pneusus_hil.control.base import (
     DEFAULT_COMMAND_RATE_LIMIT_V_S,
     CommandTransfer,
@@ -353,6 +360,7 @@ class LqrController(GuardedStep):
         self._previous_wheel_velocity_m_s: float | None = None
         self.reference = make_reference(parameters.reference, parameters.desired_height_m,
                                         period_s)
+        self.balance = deflection_balance(parameters, period_s)
         self.transfer = CommandTransfer()
 
     def reset(
@@ -361,7 +369,9 @@ class LqrController(GuardedStep):
         initial_command_v: float = 0.0,
         command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
     ) -> None:
-        """Forget the previous wheel velocity and restart the reference (the gain is fixed).
+        """Forget the previous wheel velocity and restart the reference and the ride-height
+        balance (the gain is fixed; the balance's mean starts at 0 m, or at the measured
+        deflection on a bumpless start).
 
         With a measurement, a bumpless start (:mod:`pneusus_hil.control.base`): the same, the
         reference keeping its demand estimate, and the command continues from
@@ -369,6 +379,8 @@ class LqrController(GuardedStep):
         self._previous_wheel_velocity_m_s = None
         restart_reference_and_command(self.reference, self.transfer, initial_measurement,
                                       initial_command_v, command_rate_limit_v_s, self.period_s)
+        self.balance.reset(0.0 if initial_measurement is None else
+                           initial_measurement.body_height_m - initial_measurement.wheel_height_m)
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,
@@ -376,6 +388,11 @@ class LqrController(GuardedStep):
         output = self.command(measurement, sample.height_m, sample.velocity_m_s)
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
+        if self.balance.enabled and output.valid:  # the ride-height balance
+            balanced_v = self.balance.apply(
+                output.valve_voltage_v, measurement.body_height_m - measurement.wheel_height_m)
+            if balanced_v != output.valve_voltage_v:
+                output = output._replace(valve_voltage_v=balanced_v)
         if self.transfer.active and output.valid:
             output = output._replace(
                 valve_voltage_v=self.transfer.apply(output.valve_voltage_v))

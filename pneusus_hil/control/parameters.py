@@ -209,6 +209,9 @@ _GAIN_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "nussbaum_adaptation_gain": (0.0, 100.0),
     "desired_height_m": (-0.2, 0.2),
     "collapse_horizon_s": (0.0, 1.0),
+    "deflection_balance_time_constant_s": (0.0, 60.0),
+    "deflection_balance_start_m": (0.0, 1.0),
+    "deflection_balance_width_m": (1e-4, 1.0),
 }
 
 
@@ -234,6 +237,12 @@ class ControllerParameters:
             looks at the present compression rate (:class:`~pneusus_hil.control.base.
             PressureGuard`, a departure from the paper): no venting at or below the pressure
             from which the design model's suspension would lose its stiffness.
+        deflection_balance_time_constant_s, deflection_balance_start_m,
+        deflection_balance_width_m: the ride-height balance of the road-ready controllers
+            (proposed_road, sky-hook, LQR; :mod:`pneusus_hil.control.balance`, a departure
+            from the paper): with the mean suspension deflection (this time constant, s) more
+            than the start (m) off the design height, the command that would move it further
+            is scaled down to 0 over the width (m). Time constant 0: off.
         performance: the prescribed performance funnel (PPF and proposed controllers).
         nominal: the nominal plant model the controllers use.
         reference: how x_d(t) is formed (``zero``, the paper, by default).
@@ -261,6 +270,9 @@ class ControllerParameters:
     nussbaum_adaptation_gain: float = 0.0
     desired_height_m: float = 0.0
     collapse_horizon_s: float = 0.05
+    deflection_balance_time_constant_s: float = 1.0
+    deflection_balance_start_m: float = 0.01
+    deflection_balance_width_m: float = 0.01
     performance: PerformanceFunction = field(default_factory=PerformanceFunction)
     nominal: NominalModel = field(default_factory=NominalModel)
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)

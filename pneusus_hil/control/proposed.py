@@ -68,6 +68,11 @@ reverse it, except where that feedback pushes the suspension further towards a s
 ``feed_forward_guard_travel_m`` (:func:`guarded_known_terms`;
 :mod:`pneusus_hil.control.proposed_road`, item 13).
 
+``deflection_balance`` (``proposed_road``'s variant; ``[controller]
+deflection_balance_time_constant_s``, default 1 s, 0 = off): the ride-height balance of
+:mod:`pneusus_hil.control.balance` scales down the command that would move the suspension's
+mean deflection further from the design height once it is more than 1 cm off.
+
 The ``paper_literal`` variant drops all six changes (forward-Euler filters, R1 = 40, zeta(0) =
 0, gain 1, no limits) and uses the paper's funnel: it diverges, and the divergence is reported,
 not raised.
@@ -79,6 +84,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from pneusus_hil.control.balance import DeflectionBalance, deflection_balance
 from pneusus_hil.control.base import (
     DEFAULT_COMMAND_RATE_LIMIT_V_S,
     CommandTransfer,
@@ -140,6 +146,7 @@ class ProposedVariant:
     funnel_mode: str | None = None
     collapse_recovery: bool = False
     feed_forward_guard: bool = False
+    deflection_balance: bool = False
 
 
 #: The body's speed relative to its reference (m/s) from which the feed-forward guard acts fully.
@@ -268,6 +275,8 @@ class ProposedController(GuardedStep):
         self._two_r3_squared = 2.0 * parameters.r3**2
         self._theta_gain_2 = parameters.adaptation_gain / (2.0 * parameters.r2**2)
         self._theta_gain_3 = parameters.adaptation_gain / (2.0 * parameters.r3**2)
+        self.balance = (deflection_balance(parameters, period_s) if variant.deflection_balance
+                        else DeflectionBalance(0.0, 0.0, 1.0, period_s))
         self.transfer = CommandTransfer()
         self.theta = 0.0
         self.zeta = self.zeta_initial
@@ -296,12 +305,15 @@ class ProposedController(GuardedStep):
         self.x5_filter.reset()
         self.compensation_2_m_s = 0.0
         if initial_measurement is None:
+            self.balance.reset()
             self.reference.reset()
             self.front_end.reset()
             self.theta = 0.0
             self.zeta = self.zeta_initial
             self.transfer.stop()
         else:
+            self.balance.reset(
+                initial_measurement.body_height_m - initial_measurement.wheel_height_m)
             self.reference.warm_reset()
             self.front_end.warm_start(self._last_t_s)
             high = self.theta_max if self.variant.project_theta else math.inf
@@ -368,6 +380,8 @@ class ProposedController(GuardedStep):
         voltage = self.pressure_guard.apply(voltage, measurement)
         if voltage > 0.0 and x1 - x3 > self._rebound_guard_m and x2 > x4:
             voltage = 0.0  # no filling into the rebound stop (proposed_road's option)
+        if self.balance.enabled:  # proposed_road's ride-height balance
+            voltage = self.balance.apply(voltage, x1 - x3)
         if self.transfer.active:  # a bumpless start's transfer (CommandTransfer.apply)
             voltage = self.transfer.apply(voltage)
 

@@ -194,6 +194,14 @@ points worse; its smooth form (x3c' / (1 + z3 x3c' / c) while z3 x3c' > 0, c = 1
 10 m^2/s^5) took the hump from +54.6 to +1.1 / +2.7 % and the long waves from -38.3 to
 -48.5 / -42.0 %, but the built-in suite's mean to -31.3 / -35.3 % (ISO A-D 1-7 points, the
 2 and 5 cm bumps up to +10 %) and the physical robustness suite's to -6.6 / -8.4 % (-9.3 %).
+14. **The ride-height balance** (:mod:`pneusus_hil.control.balance`, shared with sky-hook
+    and LQR; ``[controller] deflection_balance_time_constant_s``, default 1 s, 0 = off): with
+    the suspension deflection's 1 s mean more than 1 cm off the design height, the command
+    that would move it further off is scaled to 0 over 1 cm more. Found on the physical corner
+    at light loads, where the valve vents a fraction of what it fills and a saturated law
+    pumps the bellow up (420 kg, ISO D at 30 m/s: +10.8 -> -3.8 % against passive; the
+    45-corner load grid 420-700 kg x ISO B-D x 10-30 m/s -14.6 -> -15.2 %, worse than passive
+    on 3 -> 0); the paper plant's built-in suite moves by at most 0.3 points (README).
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,
@@ -212,7 +220,7 @@ from pneusus_hil.control.proposed import ProposedController, ProposedVariant
 
 ROAD_VARIANT = ProposedVariant(
     name="proposed_road", model_velocity_error_rate=True, collapse_recovery=True,
-    feed_forward_guard=True,
+    feed_forward_guard=True, deflection_balance=True,
 )
 #: ``velocity_error_rate = "filter"``: the derivative of the command filter, as before.
 ROAD_FILTER_RATE_VARIANT = dataclasses.replace(ROAD_VARIANT, model_velocity_error_rate=False)

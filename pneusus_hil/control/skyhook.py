@@ -30,6 +30,12 @@ Bumpless start (``reset(initial_measurement, initial_command_v, command_rate_lim
 :mod:`pneusus_hil.control.base`): the law is static, so only the reference restarts (on the
 present wheel height, demand estimate kept) and the command continues from the voltage last
 applied (:class:`~pneusus_hil.control.base.CommandTransfer`).
+
+The ride-height balance (:mod:`pneusus_hil.control.balance`, ``[controller]
+deflection_balance_*``, as for proposed_road) scales down, after the law and its pressure
+guard, the command that would move the suspension's mean deflection further off the design
+height once it is more than 1 cm off; its mean restarts at the measured deflection on a
+bumpless start.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
+from pneusus_hil.control.balance import deflection_balance
 from pneusus_hil.control.base import (
     DEFAULT_COMMAND_RATE_LIMIT_V_S,
     CommandTransfer,
@@ -135,6 +142,7 @@ class SkyhookController(GuardedStep):
         self.settings = settings or _settings_of(parameters)
         self.reference = make_reference(parameters.reference, parameters.desired_height_m,
                                         period_s)
+        self.balance = deflection_balance(parameters, period_s)
         self.transfer = CommandTransfer()
 
     def reset(
@@ -143,10 +151,13 @@ class SkyhookController(GuardedStep):
         initial_command_v: float = 0.0,
         command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
     ) -> None:
-        """Only the reference has a state (the law itself has none). With a measurement: the
-        bumpless start of the module docstring."""
+        """Only the reference and the ride-height balance have a state (the law itself has
+        none). With a measurement: the bumpless start of the module docstring, the balance's
+        mean starting at the measured deflection."""
         restart_reference_and_command(self.reference, self.transfer, initial_measurement,
                                       initial_command_v, command_rate_limit_v_s, self.period_s)
+        self.balance.reset(0.0 if initial_measurement is None else
+                           initial_measurement.body_height_m - initial_measurement.wheel_height_m)
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,
@@ -154,6 +165,11 @@ class SkyhookController(GuardedStep):
         output = self.command(measurement, sample.height_m, sample.velocity_m_s)
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
+        if self.balance.enabled and output.valid:  # the ride-height balance
+            balanced_v = self.balance.apply(
+                output.valve_voltage_v, measurement.body_height_m - measurement.wheel_height_m)
+            if balanced_v != output.valve_voltage_v:
+                output = output._replace(valve_voltage_v=balanced_v)
         if self.transfer.active and output.valid:
             output = output._replace(
                 valve_voltage_v=self.transfer.apply(output.valve_voltage_v))

@@ -237,6 +237,8 @@ BAD_VALUES = [
     ('[telemetry]\nmemory_limit = "lots"', "telemetry.memory_limit", "2GB"),
     ('[telemetry]\nviewer = "x"', "telemetry.viewer", "unknown field"),
     ("[controller]\nk1 = 0", "controller.k1", ">= 1e-06"),
+    ("[controller]\ndeflection_balance_width_m = 0", "controller.deflection_balance_width_m",
+     ">= 0.0001"),
     ("[controller.proposed_road]\nfeed_forward_guard_travel_m = 3",
      "controller.proposed_road.feed_forward_guard_travel_m", "<= 1"),
     ("[controller.proposed_road]\nguard = 1", "controller.proposed_road.guard", "unknown field"),

@@ -1,0 +1,102 @@
+"""The ride-height balance of the valve command, for the road-ready controllers.
+
+A departure from the paper, whose valve moves air at k_v u both ways. A real valve does not: it
+fills from the supply and vents to the atmosphere through orifices whose flow follows the
+pressure ratio (ISO 6358), so at a light load, with a low bellow pressure, venting is much
+weaker than filling. On the physical corner at 420 kg (supply 8 bar) the exhaust passes about
+12 % of the flow the controllers assume, 52 % at 550 kg, 79 % at 650 kg. A law that is
+symmetric in u and saturates both ways on a rough road then pumps air into the bellow: measured
+(ISO D at 30 m/s, 420 kg, proposed_road, full state) the bellow held 2.5-3.0 g of air against
+passive's 1.77 g within the first second, the body rode 15 mm higher than passive's (mean
+deflection +22 mm), on its rebound stop 22 % of the time against 15 %, and the ride was 11 %
+worse than passive's although the law asked for venting 72 % of the time (mean -4.2 V).
+Nothing in the law sees this: its error to the road-following reference holds the reference's
+lag on long road waves as well, and the same balance on that error cost up to 17 points on
+class D (the 45-corner load grid: -32.8 -> -16.0 % at 650 kg).
+
+The balance: the suspension deflection x1 - x3 (m, extension positive; 0 at the design's
+static height) low-passed with ``time_constant_s``; while that mean is more than ``start_m``
+extended, a filling command is scaled down linearly to 0 over ``width_m`` further, and while
+it is more than ``start_m`` compressed, a venting command likewise. Venting from a corner that
+rides high, and filling one that rides low, are never touched, so the law's own authority to
+return is kept. With the defaults (1 s, 1 cm, 1 cm) it does not act on a corner that rides at
+its height on average: the deflection's fast part averages out, and the slow part of a long
+road wave or a ramp is what the road-following reference plans for.
+
+Stepping it is pure: :meth:`DeflectionBalance.apply` takes the period's deflection and the
+command; :meth:`DeflectionBalance.reset` starts the mean at a deflection (0 m, the design
+height, on a plain reset; the measured deflection on a bumpless start).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pneusus_hil.control.parameters import ControllerParameters
+
+
+class DeflectionBalance:
+    """Scales down the command that moves a corner's mean ride height further off (module
+    docstring).
+
+    Args:
+        time_constant_s: the mean deflection's first-order time constant in s; 0 turns the
+            balance off (every command passes unchanged).
+        start_m: mean deflection (m, >= 0) beyond which the command away from the design
+            height is scaled down.
+        width_m: the further mean deflection (m, > 0) over which the scale falls from 1 to 0.
+        period_s: the control period in s.
+    """
+
+    def __init__(
+        self, time_constant_s: float, start_m: float, width_m: float, period_s: float
+    ) -> None:
+        if not (time_constant_s >= 0.0 and width_m > 0.0 and start_m >= 0.0 and period_s > 0.0):
+            raise ValueError(
+                "the deflection balance needs a time constant >= 0, a start >= 0 and a positive "
+                f"width and period, not {time_constant_s!r} s, {start_m!r} m, {width_m!r} m, "
+                f"{period_s!r} s"
+            )
+        self.time_constant_s = time_constant_s
+        self.start_m = start_m
+        self.width_m = width_m
+        self.enabled = time_constant_s > 0.0
+        # Exact step of the mean for a deflection held over the period:
+        # m += (1 - exp(-dt / tau)) (d - m).
+        self._gain = -math.expm1(-period_s / time_constant_s) if self.enabled else 0.0
+        self.mean_deflection_m = 0.0
+
+    def reset(self, deflection_m: float = 0.0) -> None:
+        """Start the mean at ``deflection_m`` (m; a non-finite value starts it at 0)."""
+        self.mean_deflection_m = deflection_m if math.isfinite(deflection_m) else 0.0
+
+    def apply(self, voltage_v: float, deflection_m: float) -> float:
+        """The command (V) for the law's ``voltage_v`` (V) after this period's suspension
+        deflection ``deflection_m`` (m, x1 - x3) has updated the mean (a non-finite one does
+        not)."""
+        if not self.enabled:
+            return voltage_v
+        if math.isfinite(deflection_m):
+            self.mean_deflection_m += self._gain * (deflection_m - self.mean_deflection_m)
+        mean_m = self.mean_deflection_m
+        if voltage_v > 0.0:
+            beyond_m = mean_m - self.start_m  # riding high: do not fill further
+        elif voltage_v < 0.0:
+            beyond_m = -mean_m - self.start_m  # riding low: do not vent further
+        else:
+            return voltage_v
+        if beyond_m <= 0.0:
+            return voltage_v
+        return voltage_v * max(0.0, 1.0 - beyond_m / self.width_m)
+
+
+def deflection_balance(parameters: ControllerParameters, period_s: float) -> DeflectionBalance:
+    """The balance the parameters configure (``deflection_balance_*``), at ``period_s`` (s)."""
+    return DeflectionBalance(
+        parameters.deflection_balance_time_constant_s,
+        parameters.deflection_balance_start_m,
+        parameters.deflection_balance_width_m,
+        period_s,
+    )
