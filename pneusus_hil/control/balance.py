@@ -14,18 +14,22 @@ Nothing in the law sees this: its error to the road-following reference holds th
 lag on long road waves as well, and the same balance on that error cost up to 17 points on
 class D (the 45-corner load grid: -32.8 -> -16.0 % at 650 kg).
 
-The balance: the suspension deflection x1 - x3 (m, extension positive; 0 at the design's
-static height) low-passed with ``time_constant_s``; while that mean is more than ``start_m``
-extended, a filling command is scaled down linearly to 0 over ``width_m`` further, and while
-it is more than ``start_m`` compressed, a venting command likewise. Venting from a corner that
-rides high, and filling one that rides low, are never touched, so the law's own authority to
-return is kept. With the defaults (1 s, 1 cm, 1 cm) it does not act on a corner that rides at
-its height on average: the deflection's fast part averages out, and the slow part of a long
-road wave or a ramp is what the road-following reference plans for.
+The balance: the suspension deflection x1 - x3 (m, extension positive) low-passed with
+``time_constant_s``; while that mean is more than ``start_m`` above the ride height the
+controllers aim at (``target_m``: ``desired_height_m``, the offset of every reference, 0 m
+by default, the design's static height), a filling command is scaled down linearly to 0 over
+``width_m`` further, and while it is more than ``start_m`` below it, a venting command
+likewise. Venting from a corner that rides high, and filling one that rides low, are never
+touched, so the law's own authority to return is kept. With the defaults (1 s, 1 cm, 1 cm)
+it does not act on a corner that rides at its height on average: the deflection's fast part
+averages out, and the slow part of a long road wave or a ramp is what the road-following
+reference plans for. A raised or lowered ride height (``desired_height_m``) moves the band
+with it (without the target, a 3 cm raised physical corner settled 14-17 mm up instead of
+22-29 mm).
 
 Stepping it is pure: :meth:`DeflectionBalance.apply` takes the period's deflection and the
-command; :meth:`DeflectionBalance.reset` starts the mean at a deflection (0 m, the design
-height, on a plain reset; the measured deflection on a bumpless start).
+command; :meth:`DeflectionBalance.reset` starts the mean at a deflection (the target on a
+plain reset, the measured deflection on a bumpless start).
 """
 
 from __future__ import annotations
@@ -48,10 +52,17 @@ class DeflectionBalance:
             height is scaled down.
         width_m: the further mean deflection (m, > 0) over which the scale falls from 1 to 0.
         period_s: the control period in s.
+        target_m: the deflection (m) the controllers aim at on average, the centre of the
+            band (``desired_height_m``; 0 m is the design's static height).
     """
 
     def __init__(
-        self, time_constant_s: float, start_m: float, width_m: float, period_s: float
+        self,
+        time_constant_s: float,
+        start_m: float,
+        width_m: float,
+        period_s: float,
+        target_m: float = 0.0,
     ) -> None:
         if not (time_constant_s >= 0.0 and width_m > 0.0 and start_m >= 0.0 and period_s > 0.0):
             raise ValueError(
@@ -62,15 +73,17 @@ class DeflectionBalance:
         self.time_constant_s = time_constant_s
         self.start_m = start_m
         self.width_m = width_m
+        self.target_m = target_m
         self.enabled = time_constant_s > 0.0
         # Exact step of the mean for a deflection held over the period:
         # m += (1 - exp(-dt / tau)) (d - m).
         self._gain = -math.expm1(-period_s / time_constant_s) if self.enabled else 0.0
-        self.mean_deflection_m = 0.0
+        self.mean_deflection_m = target_m
 
-    def reset(self, deflection_m: float = 0.0) -> None:
-        """Start the mean at ``deflection_m`` (m; a non-finite value starts it at 0)."""
-        self.mean_deflection_m = deflection_m if math.isfinite(deflection_m) else 0.0
+    def reset(self, deflection_m: float | None = None) -> None:
+        """Start the mean at ``deflection_m`` (m; None or a non-finite value: the target)."""
+        finite = deflection_m is not None and math.isfinite(deflection_m)
+        self.mean_deflection_m = deflection_m if finite else self.target_m  # type: ignore[assignment]
 
     def apply(self, voltage_v: float, deflection_m: float) -> float:
         """The command (V) for the law's ``voltage_v`` (V) after this period's suspension
@@ -80,7 +93,7 @@ class DeflectionBalance:
             return voltage_v
         if math.isfinite(deflection_m):
             self.mean_deflection_m += self._gain * (deflection_m - self.mean_deflection_m)
-        mean_m = self.mean_deflection_m
+        mean_m = self.mean_deflection_m - self.target_m
         if voltage_v > 0.0:
             beyond_m = mean_m - self.start_m  # riding high: do not fill further
         elif voltage_v < 0.0:
@@ -99,4 +112,5 @@ def deflection_balance(parameters: ControllerParameters, period_s: float) -> Def
         parameters.deflection_balance_start_m,
         parameters.deflection_balance_width_m,
         period_s,
+        parameters.desired_height_m,
     )

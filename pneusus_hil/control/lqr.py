@@ -370,7 +370,7 @@ class LqrController(GuardedStep):
         command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
     ) -> None:
         """Forget the previous wheel velocity and restart the reference and the ride-height
-        balance (the gain is fixed; the balance's mean starts at 0 m, or at the measured
+        balance (the gain is fixed; the balance's mean starts at its target, or at the measured
         deflection on a bumpless start).
 
         With a measurement, a bumpless start (:mod:`pneusus_hil.control.base`): the same, the
@@ -379,7 +379,7 @@ class LqrController(GuardedStep):
         self._previous_wheel_velocity_m_s = None
         restart_reference_and_command(self.reference, self.transfer, initial_measurement,
                                       initial_command_v, command_rate_limit_v_s, self.period_s)
-        self.balance.reset(0.0 if initial_measurement is None else
+        self.balance.reset(None if initial_measurement is None else
                            initial_measurement.body_height_m - initial_measurement.wheel_height_m)
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:

@@ -156,7 +156,7 @@ class SkyhookController(GuardedStep):
         mean starting at the measured deflection."""
         restart_reference_and_command(self.reference, self.transfer, initial_measurement,
                                       initial_command_v, command_rate_limit_v_s, self.period_s)
-        self.balance.reset(0.0 if initial_measurement is None else
+        self.balance.reset(None if initial_measurement is None else
                            initial_measurement.body_height_m - initial_measurement.wheel_height_m)
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:

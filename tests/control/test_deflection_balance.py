@@ -101,6 +101,28 @@ def test_only_the_road_ready_controllers_balance(controller: str, balanced: bool
         assert max(commands[1][-250:]) <= 0.0  # riding 4 cm high: no filling any more
 
 
+def test_a_raised_ride_height_moves_the_band_with_it() -> None:
+    """desired_height_m = 3 cm: a corner riding 3 cm extended is at its height (nothing is
+    scaled), one at the design height rides 3 cm low (venting is scaled, filling is not)."""
+    raised = DeflectionBalance(1.0, START_M, WIDTH_M, PERIOD_S, target_m=0.03)
+    assert raised.mean_deflection_m == 0.03  # a plain start is at the target
+    for _ in range(2000):
+        assert raised.apply(7.0, 0.03) == 7.0
+        assert raised.apply(-7.0, 0.03) == -7.0
+    raised.reset(0.0)
+    assert raised.apply(-7.0, 0.0) == 0.0 and raised.apply(7.0, 0.0) == 7.0
+    parameters = ControllerParameters(desired_height_m=0.03)
+    measurements = [Measurement(0.03, 0.0, 0.0, 0.0, 0.0, 550.0)] * 1500
+    for controller in ("proposed_road", "skyhook", "lqr"):
+        commands = []
+        for time_constant_s in (0.0, 1.0):
+            made = make_controller(controller, dataclasses.replace(
+                parameters, deflection_balance_time_constant_s=time_constant_s), 500.0)
+            commands.append([made.step(k * PERIOD_S, m).valve_voltage_v
+                             for k, m in enumerate(measurements)])
+        assert commands[0] == commands[1], controller
+
+
 LIGHT_CORNER = {
     "base": "iso8608-c", "duration_s": 8.0,
     "road": {"kind": "iso8608", "road_class": "D", "speed_m_s": 30.0, "seed": 2},
