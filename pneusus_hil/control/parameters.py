@@ -241,8 +241,8 @@ class ControllerParameters:
         deflection_balance_width_m: the ride-height balance of the road-ready controllers
             (proposed_road, sky-hook, LQR; :mod:`pneusus_hil.control.balance`, a departure
             from the paper): with the mean suspension deflection (this time constant, s) more
-            than the start (m) off the design height, the command that would move it further
-            is scaled down to 0 over the width (m). Time constant 0: off.
+            than the start (m) off ``desired_height_m``, the command that would move it
+            further is scaled down to 0 over the width (m). Time constant 0: off.
         performance: the prescribed performance funnel (PPF and proposed controllers).
         nominal: the nominal plant model the controllers use.
         reference: how x_d(t) is formed (``zero``, the paper, by default).
