@@ -28,8 +28,12 @@ with it (without the target, a 3 cm raised physical corner settled 14-17 mm up i
 22-29 mm).
 
 Stepping it is pure: :meth:`DeflectionBalance.apply` takes the period's deflection and the
-command; :meth:`DeflectionBalance.reset` starts the mean at a deflection (the target on a
-plain reset, the measured deflection on a bumpless start).
+command; :meth:`DeflectionBalance.reset` starts the mean at the target (a plain reset) or at a
+given deflection. The controllers keep the mean over a bumpless start (an outage or a switch:
+with the valve shut the corner's air, and so its mean height, stays where it was); starting it
+at the measured deflection made the daemon's first engagement on the paper scenario's 5 cm
+start hold back filling for its first second and moved sky-hook's state at 2 s enough that a
+switch out of it swung e1 by 9-13 mm instead of 1.4-1.7 mm.
 """
 
 from __future__ import annotations

@@ -46,8 +46,8 @@ measured, so t = z_u - z_r is not known either. ``tire_deflection_estimate`` cho
 The ride-height balance (:mod:`pneusus_hil.control.balance`, ``[controller]
 deflection_balance_*``, as for proposed_road) scales down, after the law and its pressure
 guard, the command that would move the suspension's mean deflection further off the design
-height once it is more than 1 cm off; its mean restarts at the measured deflection on a
-bumpless start.
+height once it is more than 1 cm off; a bumpless start keeps its mean (the corner's air
+does not change while the valve is shut), a plain reset starts it at the target.
 """
 
 from __future__ import annotations
@@ -370,8 +370,8 @@ class LqrController(GuardedStep):
         command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
     ) -> None:
         """Forget the previous wheel velocity and restart the reference and the ride-height
-        balance (the gain is fixed; the balance's mean starts at its target, or at the measured
-        deflection on a bumpless start).
+        balance (the gain is fixed; the balance's mean starts at its target; a bumpless start
+        keeps it).
 
         With a measurement, a bumpless start (:mod:`pneusus_hil.control.base`): the same, the
         reference keeping its demand estimate, and the command continues from
@@ -379,8 +379,8 @@ class LqrController(GuardedStep):
         self._previous_wheel_velocity_m_s = None
         restart_reference_and_command(self.reference, self.transfer, initial_measurement,
                                       initial_command_v, command_rate_limit_v_s, self.period_s)
-        self.balance.reset(None if initial_measurement is None else
-                           initial_measurement.body_height_m - initial_measurement.wheel_height_m)
+        if initial_measurement is None:
+            self.balance.reset()  # a bumpless start keeps the mean: the corner's, not the law's
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,

@@ -312,8 +312,6 @@ class ProposedController(GuardedStep):
             self.zeta = self.zeta_initial
             self.transfer.stop()
         else:
-            self.balance.reset(
-                initial_measurement.body_height_m - initial_measurement.wheel_height_m)
             self.reference.warm_reset()
             self.front_end.warm_start(self._last_t_s)
             high = self.theta_max if self.variant.project_theta else math.inf

@@ -34,8 +34,8 @@ applied (:class:`~pneusus_hil.control.base.CommandTransfer`).
 The ride-height balance (:mod:`pneusus_hil.control.balance`, ``[controller]
 deflection_balance_*``, as for proposed_road) scales down, after the law and its pressure
 guard, the command that would move the suspension's mean deflection further off the design
-height once it is more than 1 cm off; its mean restarts at the measured deflection on a
-bumpless start.
+height once it is more than 1 cm off; a bumpless start keeps its mean (the corner's air
+does not change while the valve is shut), a plain reset starts it at the target.
 """
 
 from __future__ import annotations
@@ -153,11 +153,11 @@ class SkyhookController(GuardedStep):
     ) -> None:
         """Only the reference and the ride-height balance have a state (the law itself has
         none). With a measurement: the bumpless start of the module docstring, the balance's
-        mean starting at the measured deflection."""
+        mean kept."""
         restart_reference_and_command(self.reference, self.transfer, initial_measurement,
                                       initial_command_v, command_rate_limit_v_s, self.period_s)
-        self.balance.reset(None if initial_measurement is None else
-                           initial_measurement.body_height_m - initial_measurement.wheel_height_m)
+        if initial_measurement is None:
+            self.balance.reset()  # a bumpless start keeps the mean: the corner's, not the law's
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,

@@ -5,9 +5,12 @@ The stored values (``data/paper_plant_reference.json``) were recorded with the p
 ``QuarterCar.derivative`` (commit "Record paper-plant reference runs"), except
 ``bump-lqr-500hz``, recorded again for a deliberate change of the controller (the collapse floor
 and recovery of the pressure guard, :class:`~pneusus_hil.control.base.PressureGuard`; the other
-four runs unchanged). Record again only for a deliberate change of the plant::
+four runs unchanged), and ``iso8608-c-skyhook-500hz``, recorded again for the ride-height
+balance (:mod:`pneusus_hil.control.balance`; Wk 0.5038036020 -> 0.5038034760 m/s^2, the other
+four runs unchanged). Record again only for a deliberate change of the plant, every case or
+the cases named::
 
-    .venv/bin/python -m tests.emulator.test_paper_plant_reference --record
+    .venv/bin/python -m tests.emulator.test_paper_plant_reference --record [NAME ...]
 """
 
 from __future__ import annotations
@@ -79,6 +82,13 @@ def test_closed_loops_equal_the_stored_runs(name: str) -> None:
 
 
 if __name__ == "__main__" and "--record" in sys.argv:
-    REFERENCE_PATH.write_text(json.dumps(
-        {name: run_case(*rest) for name, *rest in CASES}, indent=1) + "\n")
+    named = [argument for argument in sys.argv[1:] if argument != "--record"]
+    unknown = sorted(set(named) - {case[0] for case in CASES})
+    if unknown:
+        sys.exit(f"unknown case(s) {', '.join(unknown)}; known: {', '.join(c[0] for c in CASES)}")
+    stored = json.loads(REFERENCE_PATH.read_text()) if named else {}
+    for name, *rest in CASES:
+        if not named or name in named:
+            stored[name] = run_case(*rest)
+    REFERENCE_PATH.write_text(json.dumps(stored, indent=1) + "\n")
     print(f"wrote {REFERENCE_PATH}")
