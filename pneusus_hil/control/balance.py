@@ -17,15 +17,26 @@ class D (the 45-corner load grid: -32.8 -> -16.0 % at 650 kg).
 The balance: the suspension deflection x1 - x3 (m, extension positive) low-passed with
 ``time_constant_s``; while that mean is more than ``start_m`` above the ride height the
 controllers aim at (``target_m``: ``desired_height_m``, the offset of every reference, 0 m
-by default, the design's static height), a filling command is scaled down linearly to 0 over
-``width_m`` further, and while it is more than ``start_m`` below it, a venting command
-likewise. Venting from a corner that rides high, and filling one that rides low, are never
-touched, so the law's own authority to return is kept. With the defaults (1 s, 1 cm, 1 cm)
+by default, the design's static height) and the bellow is above its static pressure, a
+filling command is scaled down linearly to 0 over ``width_m`` further, and while the mean is
+more than ``start_m`` below it, a venting command likewise. Venting from a corner that rides
+high, and filling one that rides low, are never touched, so the law's own authority to return
+is kept. With the defaults (1 s, 1 cm, 1 cm)
 it does not act on a corner that rides at its height on average: the deflection's fast part
 averages out, and the slow part of a long road wave or a ramp is what the road-following
 reference plans for. A raised or lowered ride height (``desired_height_m``) moves the band
 with it (without the target, a 3 cm raised physical corner settled 14-17 mm up instead of
 22-29 mm).
+
+The controllers apply it to the saturated law, before their pressure guard
+(:class:`~pneusus_hil.control.base.PressureGuard`), which keeps the last word: applied after
+it, the balance scaled down the guard's collapse recovery (a fill at the bound where the
+design model's suspension has lost its stiffness) on a corner riding high, and the paper
+plant collapsed on class E samples at 20-28 m/s where it had not (`sweep-robustness.toml`:
+sky-hook 5 runs, LQR 2, proposed_road 1). Before the guard it still held back the fills of
+a corner riding high with its bellow below static pressure, which deepened the next
+compression's low pressure (4 runs collapsed); so filling is held back only while the bellow
+is above its static pressure, where a valve that vents less than it fills has pumped it up.
 
 Stepping it is pure: :meth:`DeflectionBalance.apply` takes the period's deflection and the
 command; :meth:`DeflectionBalance.reset` starts the mean at the target (a plain reset) or at a
@@ -89,17 +100,21 @@ class DeflectionBalance:
         finite = deflection_m is not None and math.isfinite(deflection_m)
         self.mean_deflection_m = deflection_m if finite else self.target_m  # type: ignore[assignment]
 
-    def apply(self, voltage_v: float, deflection_m: float) -> float:
+    def apply(self, voltage_v: float, deflection_m: float, pressure_pa: float = 0.0) -> float:
         """The command (V) for the law's ``voltage_v`` (V) after this period's suspension
         deflection ``deflection_m`` (m, x1 - x3) has updated the mean (a non-finite one does
-        not)."""
+        not). Filling is held back only while the bellow pressure deviation ``pressure_pa``
+        (Pa, from the static pressure the controllers assume) is above 0: a bellow below its
+        static pressure has not been pumped up."""
         if not self.enabled:
             return voltage_v
         if math.isfinite(deflection_m):
             self.mean_deflection_m += self._gain * (deflection_m - self.mean_deflection_m)
         mean_m = self.mean_deflection_m - self.target_m
         if voltage_v > 0.0:
-            beyond_m = mean_m - self.start_m  # riding high: do not fill further
+            if not pressure_pa > 0.0:
+                return voltage_v
+            beyond_m = mean_m - self.start_m  # riding high, bellow full: do not fill further
         elif voltage_v < 0.0:
             beyond_m = -mean_m - self.start_m  # riding low: do not vent further
         else:

@@ -44,8 +44,8 @@ measured, so t = z_u - z_r is not known either. ``tire_deflection_estimate`` cho
   velocity that the HIL measurement path itself estimates from heights: use it with care.
 
 The ride-height balance (:mod:`pneusus_hil.control.balance`, ``[controller]
-deflection_balance_*``, as for proposed_road) scales down, after the law and its pressure
-guard, the command that would move the suspension's mean deflection further off the design
+deflection_balance_*``, as for proposed_road) scales down, after the law and before its
+pressure guard, the command that would move the suspension's mean deflection further off the design
 height once it is more than 1 cm off; a bumpless start keeps its mean (the corner's air
 does not change while the valve is shut), a plain reset starts it at the target.
 """
@@ -388,11 +388,6 @@ class LqrController(GuardedStep):
         output = self.command(measurement, sample.height_m, sample.velocity_m_s)
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
-        if self.balance.enabled and output.valid:  # the ride-height balance
-            balanced_v = self.balance.apply(
-                output.valve_voltage_v, measurement.body_height_m - measurement.wheel_height_m)
-            if balanced_v != output.valve_voltage_v:
-                output = output._replace(valve_voltage_v=balanced_v)
         if self.transfer.active and output.valid:
             output = output._replace(
                 valve_voltage_v=self.transfer.apply(output.valve_voltage_v))
@@ -452,10 +447,13 @@ class LqrController(GuardedStep):
         voltage = height_m / model.bellow_initial_height_m * design_v + feedforward_v
         if not math.isfinite(voltage):
             return diverged_output(_SIGNALS)
+        commanded_v = saturate(voltage, self.parameters.saturation_bound_v)
+        if self.balance.enabled:  # the ride-height balance, before the guard (its recovery)
+            commanded_v = self.balance.apply(
+                commanded_v, measurement.body_height_m - measurement.wheel_height_m,
+                measurement.bellow_pressure_pa)
         return ControlOutput(
-            self.pressure_guard.apply(
-                saturate(voltage, self.parameters.saturation_bound_v), measurement
-            ),
+            self.pressure_guard.apply(commanded_v, measurement),
             {
                 "tracking_error_m": z_s - reference_height_m,
                 "reference_height_m": reference_height_m,

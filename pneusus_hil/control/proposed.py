@@ -71,7 +71,8 @@ reverse it, except where that feedback pushes the suspension further towards a s
 ``deflection_balance`` (``proposed_road``'s variant; ``[controller]
 deflection_balance_time_constant_s``, default 1 s, 0 = off): the ride-height balance of
 :mod:`pneusus_hil.control.balance` scales down the command that would move the suspension's
-mean deflection further from the design height once it is more than 1 cm off.
+mean deflection further from ``desired_height_m`` once it is more than 1 cm off (fills only
+with the bellow above its static pressure), before the pressure guard.
 
 The ``paper_literal`` variant drops all six changes (forward-Euler filters, R1 = 40, zeta(0) =
 0, gain 1, no limits) and uses the paper's funnel: it diverges, and the divergence is reported,
@@ -375,11 +376,11 @@ class ProposedController(GuardedStep):
         unsaturated = nussbaum * w
         bound = p.saturation_bound_v
         voltage = unsaturated if -bound <= unsaturated <= bound else saturate(unsaturated, bound)
-        voltage = self.pressure_guard.apply(voltage, measurement)
+        if self.balance.enabled:  # proposed_road's ride-height balance, before the guards
+            voltage = self.balance.apply(voltage, x1 - x3, measurement.bellow_pressure_pa)
+        voltage = self.pressure_guard.apply(voltage, measurement)  # the last word: recovery
         if voltage > 0.0 and x1 - x3 > self._rebound_guard_m and x2 > x4:
             voltage = 0.0  # no filling into the rebound stop (proposed_road's option)
-        if self.balance.enabled:  # proposed_road's ride-height balance
-            voltage = self.balance.apply(voltage, x1 - x3)
         if self.transfer.active:  # a bumpless start's transfer (CommandTransfer.apply)
             voltage = self.transfer.apply(voltage)
 

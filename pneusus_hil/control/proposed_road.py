@@ -196,10 +196,11 @@ points worse; its smooth form (x3c' / (1 + z3 x3c' / c) while z3 x3c' > 0, c = 1
 2 and 5 cm bumps up to +10 %) and the physical robustness suite's to -6.6 / -8.4 % (-9.3 %).
 14. **The ride-height balance** (:mod:`pneusus_hil.control.balance`, shared with sky-hook
     and LQR; ``[controller] deflection_balance_time_constant_s``, default 1 s, 0 = off): with
-    the suspension deflection's 1 s mean more than 1 cm off the design height, the command
-    that would move it further off is scaled to 0 over 1 cm more. Found on the physical corner
+    the suspension deflection's 1 s mean more than 1 cm off ``desired_height_m``, the
+    command that would move it further off (a fill only with the bellow above its static
+    pressure) is scaled to 0 over 1 cm more, before the pressure guard. Found on the physical corner
     at light loads, where the valve vents a fraction of what it fills and a saturated law
-    pumps the bellow up (420 kg, ISO D at 30 m/s: +10.8 -> -3.8 % against passive; the
+    pumps the bellow up (420 kg, ISO D at 30 m/s: +10.8 -> -3.4 % against passive; the
     45-corner load grid 420-700 kg x ISO B-D x 10-30 m/s -14.6 -> -15.2 %, worse than passive
     on 3 -> 0); the paper plant's built-in suite moves by at most 0.3 points (README).
 

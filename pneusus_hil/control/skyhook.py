@@ -32,8 +32,8 @@ present wheel height, demand estimate kept) and the command continues from the v
 applied (:class:`~pneusus_hil.control.base.CommandTransfer`).
 
 The ride-height balance (:mod:`pneusus_hil.control.balance`, ``[controller]
-deflection_balance_*``, as for proposed_road) scales down, after the law and its pressure
-guard, the command that would move the suspension's mean deflection further off the design
+deflection_balance_*``, as for proposed_road) scales down, after the law and before its
+pressure guard, the command that would move the suspension's mean deflection further off the design
 height once it is more than 1 cm off; a bumpless start keeps its mean (the corner's air
 does not change while the valve is shut), a plain reset starts it at the target.
 """
@@ -165,11 +165,6 @@ class SkyhookController(GuardedStep):
         output = self.command(measurement, sample.height_m, sample.velocity_m_s)
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)
-        if self.balance.enabled and output.valid:  # the ride-height balance
-            balanced_v = self.balance.apply(
-                output.valve_voltage_v, measurement.body_height_m - measurement.wheel_height_m)
-            if balanced_v != output.valve_voltage_v:
-                output = output._replace(valve_voltage_v=balanced_v)
         if self.transfer.active and output.valid:
             output = output._replace(
                 valve_voltage_v=self.transfer.apply(output.valve_voltage_v))
@@ -206,10 +201,13 @@ class SkyhookController(GuardedStep):
         voltage = loop_v + feedforward_v
         if not math.isfinite(voltage):
             return diverged_output(_SIGNALS)
+        commanded_v = saturate(voltage, self.parameters.saturation_bound_v)
+        if self.balance.enabled:  # the ride-height balance, before the guard (its recovery)
+            commanded_v = self.balance.apply(
+                commanded_v, measurement.body_height_m - measurement.wheel_height_m,
+                measurement.bellow_pressure_pa)
         return ControlOutput(
-            self.pressure_guard.apply(
-                saturate(voltage, self.parameters.saturation_bound_v), measurement
-            ),
+            self.pressure_guard.apply(commanded_v, measurement),
             {
                 "tracking_error_m": z_s - reference_height_m,
                 "reference_height_m": reference_height_m,

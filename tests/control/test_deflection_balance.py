@@ -23,6 +23,7 @@ from pneusus_hil.sim.scenario import scenario_from_mapping
 
 PERIOD_S = 0.002
 START_M, WIDTH_M = 0.01, 0.01
+FULL_PA = 5e4  # a bellow above its static pressure (Pa, deviation)
 
 
 def _settled(deflection_m: float) -> DeflectionBalance:
@@ -36,20 +37,30 @@ def test_a_corner_at_its_height_on_average_is_never_touched() -> None:
     rng = np.random.default_rng(3)
     for deflection_m in rng.uniform(-0.05, 0.05, 5000):  # fast travel, zero mean
         voltage_v = float(rng.uniform(-10.0, 10.0))
-        assert balance.apply(voltage_v, float(deflection_m)) == voltage_v
+        assert balance.apply(voltage_v, float(deflection_m), FULL_PA) == voltage_v
     assert abs(balance.mean_deflection_m) < START_M
 
 
 def test_riding_high_stops_filling_and_riding_low_stops_venting() -> None:
     high = _settled(START_M + 2 * WIDTH_M)
-    assert high.apply(6.0, START_M + 2 * WIDTH_M) == 0.0
-    assert high.apply(-6.0, START_M + 2 * WIDTH_M) == -6.0  # venting brings it back: kept
+    assert high.apply(6.0, START_M + 2 * WIDTH_M, FULL_PA) == 0.0
+    assert high.apply(-6.0, START_M + 2 * WIDTH_M, FULL_PA) == -6.0  # venting back: kept
     low = _settled(-START_M - 2 * WIDTH_M)
-    assert low.apply(-6.0, -START_M - 2 * WIDTH_M) == 0.0
-    assert low.apply(6.0, -START_M - 2 * WIDTH_M) == 6.0
+    assert low.apply(-6.0, -START_M - 2 * WIDTH_M, -FULL_PA) == 0.0
+    assert low.apply(-6.0, -START_M - 2 * WIDTH_M, FULL_PA) == 0.0  # at any pressure
+    assert low.apply(6.0, -START_M - 2 * WIDTH_M, FULL_PA) == 6.0
     half = _settled(START_M + WIDTH_M / 2)
-    assert half.apply(8.0, START_M + WIDTH_M / 2) == pytest.approx(4.0)
-    assert _settled(START_M).apply(8.0, START_M) == 8.0  # from the start on, continuously
+    assert half.apply(8.0, START_M + WIDTH_M / 2, FULL_PA) == pytest.approx(4.0)
+    assert _settled(START_M).apply(8.0, START_M, FULL_PA) == 8.0  # from the start on
+
+
+def test_a_corner_riding_high_below_its_static_pressure_may_fill() -> None:
+    """Riding high with the bellow below static pressure is the road's doing, not a pumped-up
+    bellow: holding its fills back deepened the next compression (the paper plant collapsed on
+    class E samples), so they pass."""
+    high = _settled(START_M + 2 * WIDTH_M)
+    for pressure_pa in (0.0, -FULL_PA, math.nan):
+        assert high.apply(6.0, START_M + 2 * WIDTH_M, pressure_pa) == 6.0
 
 
 def test_the_mean_is_the_exact_first_order_step_and_ignores_bad_samples() -> None:
@@ -87,9 +98,10 @@ def test_time_constant_zero_is_off_and_the_settings_are_validated() -> None:
     ("proposed_road", True), ("skyhook", True), ("lqr", True),
     ("proposed", False), ("cfc", False), ("passive", False)])
 def test_only_the_road_ready_controllers_balance(controller: str, balanced: bool) -> None:
-    """A body held 4 cm extended for 3 s: the road-ready laws stop filling, the paper's do
-    not change (the same commands with the balance off)."""
-    measurements = [Measurement(0.04, 0.0, 0.0, 0.0, -2e4, 550.0)] * 1500
+    """A body held 4 cm extended for 3 s with its bellow above static pressure: the
+    road-ready laws stop filling, the paper's do not change (the same commands with the
+    balance off)."""
+    measurements = [Measurement(0.04, 0.0, 0.0, 0.0, 2e4, 550.0)] * 1500
     commands = []
     for time_constant_s in (0.0, 1.0):
         parameters = ControllerParameters(deflection_balance_time_constant_s=time_constant_s)
@@ -107,12 +119,12 @@ def test_a_raised_ride_height_moves_the_band_with_it() -> None:
     raised = DeflectionBalance(1.0, START_M, WIDTH_M, PERIOD_S, target_m=0.03)
     assert raised.mean_deflection_m == 0.03  # a plain start is at the target
     for _ in range(2000):
-        assert raised.apply(7.0, 0.03) == 7.0
-        assert raised.apply(-7.0, 0.03) == -7.0
+        assert raised.apply(7.0, 0.03, FULL_PA) == 7.0
+        assert raised.apply(-7.0, 0.03, FULL_PA) == -7.0
     raised.reset(0.0)
-    assert raised.apply(-7.0, 0.0) == 0.0 and raised.apply(7.0, 0.0) == 7.0
+    assert raised.apply(-7.0, 0.0) == 0.0 and raised.apply(7.0, 0.0, FULL_PA) == 7.0
     parameters = ControllerParameters(desired_height_m=0.03)
-    measurements = [Measurement(0.03, 0.0, 0.0, 0.0, 0.0, 550.0)] * 1500
+    measurements = [Measurement(0.03, 0.0, 0.0, 0.0, 2e4, 550.0)] * 1500
     for controller in ("proposed_road", "skyhook", "lqr"):
         commands = []
         for time_constant_s in (0.0, 1.0):

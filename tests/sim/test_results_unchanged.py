@@ -24,7 +24,7 @@ digests of the values at divergence (1e116-1e198). Every other entry, the paper 
 included, is unchanged within 1e-9. The ride-height balance of the road-ready controllers
 (:mod:`pneusus_hil.control.balance`, an intended change of their law) rewrote
 ``paper/proposed_road``, ``paper/skyhook``, ``paper/lqr`` (the paper scenario's start away
-from the design height; Wk 0.101668 -> 0.101664, 0.078090 -> 0.078196, 0.114086 -> 0.114092
+from the design height; Wk 0.101668 -> 0.101664, 0.078090 -> 0.078221, 0.114086 -> 0.114092
 m/s^2) and ``iso8608-c/skyhook`` (its digests; its KPIs within 1e-6).
 
 Regenerate only for an intended change of results, every run or the runs named::
