@@ -95,6 +95,11 @@ class DeflectionBalance:
         self._gain = -math.expm1(-period_s / time_constant_s) if self.enabled else 0.0
         self.mean_deflection_m = target_m
 
+    @classmethod
+    def off(cls, period_s: float) -> DeflectionBalance:
+        """A balance that never acts (a controller without one: every command passes)."""
+        return cls(0.0, 0.0, 1.0, period_s)
+
     def reset(self, deflection_m: float | None = None) -> None:
         """Start the mean at ``deflection_m`` (m; None or a non-finite value: the target)."""
         finite = deflection_m is not None and math.isfinite(deflection_m)

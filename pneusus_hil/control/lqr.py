@@ -45,9 +45,9 @@ measured, so t = z_u - z_r is not known either. ``tire_deflection_estimate`` cho
 
 The ride-height balance (:mod:`pneusus_hil.control.balance`, ``[controller]
 deflection_balance_*``, as for proposed_road) scales down, after the law and before its
-pressure guard, the command that would move the suspension's mean deflection further off the design
-height once it is more than 1 cm off; a bumpless start keeps its mean (the corner's air
-does not change while the valve is shut), a plain reset starts it at the target.
+pressure guard, the command that would move the suspension's mean deflection further from
+``desired_height_m`` once it is more than 1 cm off; a bumpless start keeps its mean (the
+corner's air does not change while the valve is shut), a plain reset starts it at the target.
 """
 
 from __future__ import annotations

@@ -277,7 +277,7 @@ class ProposedController(GuardedStep):
         self._theta_gain_2 = parameters.adaptation_gain / (2.0 * parameters.r2**2)
         self._theta_gain_3 = parameters.adaptation_gain / (2.0 * parameters.r3**2)
         self.balance = (deflection_balance(parameters, period_s) if variant.deflection_balance
-                        else DeflectionBalance(0.0, 0.0, 1.0, period_s))
+                        else DeflectionBalance.off(period_s))
         self.transfer = CommandTransfer()
         self.theta = 0.0
         self.zeta = self.zeta_initial

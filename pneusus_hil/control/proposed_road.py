@@ -181,6 +181,16 @@ the numbers are those of the tuning; the README's suite table is the current mea
    rho_inf lost the 13 cm sine (+43 / +46 %), as did judging "moving away" by the body's own
    velocity (+48.5 %) or its velocity relative to the wheel (+27.9 %).
 
+14. **The ride-height balance** (:mod:`pneusus_hil.control.balance`, shared with sky-hook
+    and LQR; ``[controller] deflection_balance_time_constant_s``, default 1 s, 0 = off): with
+    the suspension deflection's 1 s mean more than 1 cm off ``desired_height_m``, the
+    command that would move it further off (a fill only with the bellow above its static
+    pressure) is scaled to 0 over 1 cm more, before the pressure guard. Found on the physical
+    corner at light loads, where the valve vents a fraction of what it fills and a saturated
+    law pumps the bellow up (420 kg, ISO D at 30 m/s: +10.8 -> -3.4 % against passive; the
+    45-corner load grid 420-700 kg x ISO B-D x 10-30 m/s -14.6 -> -15.2 %, worse than passive
+    on 3 -> 0); the paper plant's built-in suite moves by at most 0.3 points (README).
+
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
 (the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and
@@ -194,15 +204,6 @@ points worse; its smooth form (x3c' / (1 + z3 x3c' / c) while z3 x3c' > 0, c = 1
 10 m^2/s^5) took the hump from +54.6 to +1.1 / +2.7 % and the long waves from -38.3 to
 -48.5 / -42.0 %, but the built-in suite's mean to -31.3 / -35.3 % (ISO A-D 1-7 points, the
 2 and 5 cm bumps up to +10 %) and the physical robustness suite's to -6.6 / -8.4 % (-9.3 %).
-14. **The ride-height balance** (:mod:`pneusus_hil.control.balance`, shared with sky-hook
-    and LQR; ``[controller] deflection_balance_time_constant_s``, default 1 s, 0 = off): with
-    the suspension deflection's 1 s mean more than 1 cm off ``desired_height_m``, the
-    command that would move it further off (a fill only with the bellow above its static
-    pressure) is scaled to 0 over 1 cm more, before the pressure guard. Found on the physical corner
-    at light loads, where the valve vents a fraction of what it fills and a saturated law
-    pumps the bellow up (420 kg, ISO D at 30 m/s: +10.8 -> -3.4 % against passive; the
-    45-corner load grid 420-700 kg x ISO B-D x 10-30 m/s -14.6 -> -15.2 %, worse than passive
-    on 3 -> 0); the paper plant's built-in suite moves by at most 0.3 points (README).
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,

@@ -77,9 +77,9 @@ def test_the_mean_is_the_exact_first_order_step_and_ignores_bad_samples() -> Non
 
 
 def test_time_constant_zero_is_off_and_the_settings_are_validated() -> None:
-    off = DeflectionBalance(0.0, 0.0, WIDTH_M, PERIOD_S)
-    assert not off.enabled
-    assert off.apply(10.0, 1.0) == 10.0
+    for off in (DeflectionBalance(0.0, 0.0, WIDTH_M, PERIOD_S), DeflectionBalance.off(PERIOD_S)):
+        assert not off.enabled
+        assert off.apply(10.0, 1.0, FULL_PA) == 10.0
     for arguments in ((-1.0, START_M, WIDTH_M, PERIOD_S), (1.0, -0.1, WIDTH_M, PERIOD_S),
                       (1.0, START_M, 0.0, PERIOD_S), (1.0, START_M, WIDTH_M, 0.0)):
         with pytest.raises(ValueError, match="deflection balance"):
