@@ -57,6 +57,10 @@ Schema (every table and field is optional; the defaults are shown)::
     road_adaptation_time_s = 0.2  # averaging of the wheel prediction error the level follows
                                   # (and the other road_*, rough_*, saturated_*, pressure_sensor_*
                                   # fields of that class; all SI, bounds checked)
+    bump_stop_stiffness_n_m = 0.0 # the corner's bump stops, a known force in the model (also
+                                  # bump_stop_cubic_stiffness_n_m3, compression_stop_gap_m,
+                                  # rebound_stop_gap_m); none named here: [static_pressure]'s
+                                  # with mode = "estimated" (a physical corner), else none
     [validator]                   # the kinematic filter that validates and starts it
                                   # (VelocityEstimatorSettings, pneusus_hil.estimation.velocity)
     [static_pressure]             # the reference the controllers' pressure deviation is taken
@@ -93,7 +97,7 @@ and what is allowed.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -106,7 +110,11 @@ from pneusus_hil.daemon.core_settings import MAXIMUM_BRIDGE_PERIODS
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.estimation.model_design import ISO_8608_CLASS_PSD_M3, ModelBasedEstimatorSettings
+from pneusus_hil.estimation.model_design import (
+    BUMP_STOP_FIELDS,
+    ISO_8608_CLASS_PSD_M3,
+    ModelBasedEstimatorSettings,
+)
 from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.telemetry.sink import SinkSettings
@@ -241,6 +249,10 @@ def daemon_config_from_mapping(
     validator = VelocityEstimatorSettings.from_table(
         dict(tables["validator"]), "validator.", source
     )
+    static_pressure = StaticPressureSettings.from_table(
+        tables["static_pressure"], "static_pressure.", source)
+    if not any(name in tables["estimator"] for name in BUMP_STOP_FIELDS):
+        estimator = replace(estimator, **static_pressure.bump_stops())
     return DaemonConfig(
         bus=TransportConfig.from_table(tables["bus"], "bus.", source,
                                        receive_frames=DAEMON_RECEIVES, dbc_path=daemon.dbc_path),
@@ -249,8 +261,7 @@ def daemon_config_from_mapping(
         security=_security(tables["security"], source, directory),
         estimator=estimator,
         validator=validator,
-        static_pressure=StaticPressureSettings.from_table(
-            tables["static_pressure"], "static_pressure.", source),
+        static_pressure=static_pressure,
         controller=ControllerParameters.from_table(dict(tables["controller"]), "controller.",
                                                    source),
         telemetry=SinkSettings.from_table(tables["telemetry"], "telemetry.", source, directory),

@@ -184,6 +184,23 @@ the plant did not (``tests/sim/test_sensor_path.py``). With the hold: 17 % and 5
 the built-in suite's sensor path unchanged within 1 % but the 8 cm bumps (their body error at
 most 16 % instead of 31 %).
 
+Bump stops
+----------
+A physical corner meets its jounce and rebound stops beyond its free travel; their force
+F_e(d) (:mod:`pneusus_hil.estimation.bump_stops`, the corner's gaps and rates:
+``compression_stop_gap_m``, ``rebound_stop_gap_m``, ``bump_stop_stiffness_n_m``,
+``bump_stop_cubic_stiffness_n_m3``; rates 0 by default, the paper corner has none) enters the
+prediction as a known force of the measured deflection, as k_a's does below, and the mass fit
+and the body force of the estimate carry it too. Unknown to the model, a stop contact of 1-2 cm
+(10-20 kN) is a force the filter attributes to d and the road over the next 0.1-0.3 s: through
+the sensor path on the physical corner (passive, 500 Hz, 3 m long obstacles at 8 m/s) the
+body-velocity error was 17.6 % on a 12 cm bump and 20.4 % in a 10 cm pothole, and is 1.4 % and
+1.0 % with the stops known (``tests/estimation/test_bump_stops.py``); over the 27 roads of
+``scenarios/suite-robustness-physical.toml`` (proposed_road and LQR, 500 Hz) the median error
+fell from 12.5-14.0 % to 6.0-6.2 %. The daemon's ``[estimator]`` takes the stops of its
+``[static_pressure]`` table (the corner's data sheet) when that is ``estimated`` and the
+``[estimator]`` table names none of the four fields.
+
 The identified k_a enters the prediction as k_a times the *measured* deflection of the last
 sample (the estimate's where a height was rejected), an input rather than a feedback of the
 filter's own state, so the error dynamics stay those the gain was designed for whatever k_a the
@@ -280,6 +297,7 @@ class ModelBasedEstimator:
         self._current_tables: StepTables | None = None
         self._intensities = self.settings.road_intensities_m2_s
         self._adaptive = self.settings.road_class == ADAPTIVE
+        self._bump_stops = self.settings.has_bump_stops
         self.reset()
 
     # --- public API ----------------------------------------------------------------------
@@ -493,6 +511,8 @@ class ModelBasedEstimator:
         else:
             gain = tables.gains[self._level]
         stiffness_force_n = self._stiffness_n_m * self._deflection_m
+        if self._bump_stops:  # known like F_k: F_e acts up on the body where F_k acts down
+            stiffness_force_n -= s.bump_stop_force_n(self._deflection_m)
         state, innovation = main.step(tables, gain, heights, bellow_n, stiffness_force_n,
                                       saturated, self._mass_correction_m_s2(self._state, bellow_n))
         if state is None or self._implausible(state, heights[0]):
@@ -642,6 +662,9 @@ class ModelBasedEstimator:
             wheel_m = x[WHEEL_HEIGHT] if wheel_m is None else wheel_m
             if saturated:
                 pressure_pa += x[EXCESS_FORCE] / self.settings.bellow_area_m2
+        if self._bump_stops:  # the fit's balance holds A P; the stops' force enters as one
+            pressure_pa += (self.settings.bump_stop_force_n(body_m - wheel_m)
+                            / self.settings.bellow_area_m2)
         identifier.update(body_m, wheel_m, pressure_pa)
         # The fit moves once a block; the correction follows it smoothly, so a block's step
         # never reaches the estimate (and the controller's differences) as a step.
@@ -657,7 +680,10 @@ class ModelBasedEstimator:
             * (state[BODY_HEIGHT] - state[WHEEL_HEIGHT])
             + s.suspension_damping_n_s_m * (state[BODY_VELOCITY] - state[WHEEL_VELOCITY])
         )
-        return (bellow_n + state[EXCESS_FORCE]) - suspension_n
+        force_n = (bellow_n + state[EXCESS_FORCE]) - suspension_n
+        if self._bump_stops:
+            force_n += s.bump_stop_force_n(state[BODY_HEIGHT] - state[WHEEL_HEIGHT])
+        return force_n
 
     def _mass_correction_m_s2(self, state: list[float] | np.ndarray, bellow_n: float) -> float:
         """The identified mass's known body acceleration over a period from ``state`` (m/s^2):

@@ -22,6 +22,7 @@ from scipy.signal import cont2discrete
 from pneusus_hil.config import choice, replace_numbers, table
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.estimation.bump_stops import bump_stop_force_n
 from pneusus_hil.estimation.mass import MassIdentificationSettings
 
 #: Indices of the model states.
@@ -110,7 +111,17 @@ _TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "road_onset_time_s": (1e-4, 100.0),
     "road_onset_ratio": (1.0, 1e6),
     "road_adaptation_delay_s": (0.0, 100.0),
+    "compression_stop_gap_m": (0.0, 1.0),
+    "rebound_stop_gap_m": (0.0, 1.0),
+    "bump_stop_stiffness_n_m": (0.0, 1e8),
+    "bump_stop_cubic_stiffness_n_m3": (0.0, 1e14),
 }
+BUMP_STOP_FIELDS: tuple[str, ...] = (
+    "compression_stop_gap_m", "rebound_stop_gap_m", "bump_stop_stiffness_n_m",
+    "bump_stop_cubic_stiffness_n_m3",
+)
+"""The corner's bump stops: the same fields (and meaning) as the static-pressure reference's
+(:class:`~pneusus_hil.estimation.static_pressure.StaticPressureSettings`)."""
 _TEXT_FIELDS = ("road_class",)
 
 
@@ -173,6 +184,12 @@ class ModelBasedEstimatorSettings:
             accepted measured one, or
         implausible_velocity_m_s: a body velocity estimate beyond this (m/s), is not an
             estimate any more: the model restarts from the kinematic one (counted).
+        compression_stop_gap_m: free compression from ride height before the jounce stop.
+        rebound_stop_gap_m: free extension from ride height before the rebound stop.
+        bump_stop_stiffness_n_m: k of both stops, F = k e + k3 e^3 for penetration e; with
+            both rates 0 (the default: the paper's corner has none) the model has no stops.
+        bump_stop_cubic_stiffness_n_m3: k3 of both stops (module doc of
+            :mod:`pneusus_hil.estimation.model_based`, "Bump stops").
         mass: the identification of the sprung mass (:mod:`pneusus_hil.estimation.mass`;
             ``[estimator.mass]``); the model's ``sprung_mass_kg`` is its prior.
     """
@@ -222,6 +239,10 @@ class ModelBasedEstimatorSettings:
     road_onset_time_s: float = 0.005
     road_onset_ratio: float = 16.0
     road_adaptation_delay_s: float = 0.25
+    compression_stop_gap_m: float = 0.04
+    rebound_stop_gap_m: float = 0.04
+    bump_stop_stiffness_n_m: float = 0.0
+    bump_stop_cubic_stiffness_n_m3: float = 0.0
     mass: MassIdentificationSettings = field(default_factory=MassIdentificationSettings)
 
     def __post_init__(self) -> None:
@@ -245,6 +266,7 @@ class ModelBasedEstimatorSettings:
             "initial_road_velocity_std_m_s", "initial_road_acceleration_std_m_s2",
             "height_blend_bandwidth_rad_s", "road_levels_below_class_a",
             "road_levels_above_class_e", "road_level_hysteresis", "saturated_hold_s",
+            *BUMP_STOP_FIELDS,
         )
         for name in non_negative:
             if not getattr(self, name) >= 0.0:
@@ -267,6 +289,17 @@ class ModelBasedEstimatorSettings:
     def measurement_variance_m2(self) -> float:
         """Variance of one raw height sample's error in m^2 (quantisation plus noise)."""
         return self.height_resolution_m**2 / 12.0 + self.height_noise_m**2
+
+    @property
+    def has_bump_stops(self) -> bool:
+        """Whether the model has bump stops (a rate above 0)."""
+        return self.bump_stop_stiffness_n_m > 0.0 or self.bump_stop_cubic_stiffness_n_m3 > 0.0
+
+    def bump_stop_force_n(self, deflection_m: float) -> float:
+        """The stops' force up on the body (N) at the deflection ``deflection_m`` (m)."""
+        return bump_stop_force_n(deflection_m, self.compression_stop_gap_m,
+                                 self.rebound_stop_gap_m, self.bump_stop_stiffness_n_m,
+                                 self.bump_stop_cubic_stiffness_n_m3)
 
     @property
     def road_intensities_m2_s(self) -> tuple[float, ...]:

@@ -80,6 +80,7 @@ from typing import Any
 
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
 from pneusus_hil.errors import ConfigError
+from pneusus_hil.estimation.bump_stops import bump_stop_force_n
 
 STATIC_PRESSURE_MODES: tuple[str, ...] = ("zero", "estimated")
 
@@ -138,6 +139,19 @@ class StaticPressureSettings:
         for name in ("bellow_area_m2", "gravity_m_s2", "time_constant_s"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive")
+
+    def bump_stops(self) -> dict[str, float]:
+        """The corner's bump stops for the model-based filter (the fields of the same names
+        of ``[estimator]``): this corner data in ``estimated`` mode (a physical corner), none
+        (an empty table) in ``zero`` mode (the paper corner has no stops)."""
+        if self.mode != "estimated":
+            return {}
+        return {
+            "compression_stop_gap_m": self.compression_stop_gap_m,
+            "rebound_stop_gap_m": self.rebound_stop_gap_m,
+            "bump_stop_stiffness_n_m": self.bump_stop_stiffness_n_m,
+            "bump_stop_cubic_stiffness_n_m3": self.bump_stop_cubic_stiffness_n_m3,
+        }
 
     @classmethod
     def from_table(cls, values: Mapping[str, Any], prefix: str = "static_pressure.",
@@ -227,15 +241,12 @@ class StaticPressureEstimator:
     def _force_n(self, gauge_pressure_pa: float, deflection_m: float) -> float:
         """A P_g + F_0 - k_s d + F_e(d): the suspension force on the body without the damper."""
         s = self.settings
-        k, k3 = s.bump_stop_stiffness_n_m, s.bump_stop_cubic_stiffness_n_m3
-        compression_m = max(-deflection_m - s.compression_stop_gap_m, 0.0)
-        rebound_m = max(deflection_m - s.rebound_stop_gap_m, 0.0)
         return (
             s.bellow_area_m2 * gauge_pressure_pa
             + s.spring_force_at_ride_height_n
             - s.suspension_stiffness_n_m * deflection_m
-            + compression_m * (k + k3 * compression_m * compression_m)
-            - rebound_m * (k + k3 * rebound_m * rebound_m)
+            + bump_stop_force_n(deflection_m, s.compression_stop_gap_m, s.rebound_stop_gap_m,
+                                s.bump_stop_stiffness_n_m, s.bump_stop_cubic_stiffness_n_m3)
         )
 
     def _combine(self, dt_s: float) -> None:

@@ -185,15 +185,19 @@ def daemon_estimation_settings(
     scenario: Scenario,
 ) -> tuple[ModelBasedEstimatorSettings | None, VelocityEstimatorSettings | None]:
     """The daemon's ``[estimator]`` and ``[validator]`` for the scenario's corner: told its
-    height-sensor noise (:func:`daemon_height_noise_m`), or (None, None), the defaults, where
-    the readings are exact. The one place the offline sensor path and the benchmarks take them
-    from; :func:`daemon_height_noise_tables` writes the same as TOML."""
+    height-sensor noise (:func:`daemon_height_noise_m`) and its bump stops (those of
+    :func:`daemon_static_pressure`, which a daemon's ``[estimator]`` takes from its
+    ``[static_pressure]``), or (None, None), the defaults, where the readings are exact and the
+    corner has no stops (the paper plant). The one place the offline sensor path and the
+    benchmarks take them from; :func:`daemon_height_noise_tables` and
+    :func:`daemon_static_pressure_table` write the same as TOML."""
     noise_m = daemon_height_noise_m(scenario)
-    if noise_m == 0.0:
+    stops = daemon_static_pressure(scenario).bump_stops()
+    if noise_m == 0.0 and not stops:
         return None, None
     return (
         ModelBasedEstimatorSettings.from_nominal(scenario.controller.nominal,
-                                                 height_noise_m=noise_m),
+                                                 height_noise_m=noise_m, **stops),
         VelocityEstimatorSettings(height_noise_m=noise_m),
     )
 
