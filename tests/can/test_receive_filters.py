@@ -17,7 +17,12 @@ from pneusus_hil.can.frames import (
     SupervisorRequest,
     ValveCommandFrame,
 )
-from pneusus_hil.can.loopback import FrameQueue, LoopbackBroker, frame_capacity_per_s
+from pneusus_hil.can.loopback import (
+    DEFAULT_QUEUE_FRAMES,
+    FrameQueue,
+    LoopbackBroker,
+    frame_capacity_per_s,
+)
 from pneusus_hil.can.loopback_client import RECEIVE_BUFFER_BYTES
 from pneusus_hil.can.transport import TransportConfig, open_bus
 from pneusus_hil.daemon.config import DAEMON_RECEIVES, daemon_config_from_mapping
@@ -37,6 +42,18 @@ def _drain(bus: can.BusABC, quiet_s: float = 0.3) -> list[can.Message]:
     while (message := bus.recv(timeout=quiet_s)) is not None:
         received.append(message)
     return received
+
+
+def _receive(bus: can.BusABC, count: int, timeout_s: float = 5.0) -> list[can.Message]:
+    """Up to ``count`` frames, waiting at most ``timeout_s`` in all (a loaded machine may pause
+    a delivering thread for longer than :func:`_drain`'s quiet time), then whatever else comes
+    within 0.1 s (so a surplus shows too)."""
+    received: list[can.Message] = []
+    deadline = time.monotonic() + timeout_s
+    while len(received) < count and (left := deadline - time.monotonic()) > 0.0:
+        if (message := bus.recv(timeout=left)) is not None:
+            received.append(message)
+    return received + _drain(bus, 0.1)
 
 
 def test_can_filters_pass_exactly_the_identifiers_of_the_frames(codec: Codec) -> None:
@@ -77,7 +94,14 @@ def test_a_filtered_virtual_bus_receives_only_its_frames(codec: Codec) -> None:
 
 def test_the_broker_filters_before_the_client_socket(codec: Codec) -> None:
     """python-can-remote's client does not filter at all, so what arrives was filtered by the
-    broker; its counts show the rest was never queued for the client."""
+    broker; its counts show the rest was never queued for the client.
+
+    The flood is two frames short of a client's queue bound: the unfiltered client reads only
+    after the daemon's drain, and with 300 foreign frames (302 > 256) whether it got every frame
+    depended on how many the kernel's socket buffers took off its queue meanwhile (once in CI,
+    under load, it read 297 of 302: the oldest dropped as the bounded queue is meant to, or a
+    delivery paused beyond the drain's 0.3 s quiet time; it now waits for the count)."""
+    flood_frames = DEFAULT_QUEUE_FRAMES - 2
     with LoopbackBroker.start("127.0.0.1", 0) as broker:
         config = TransportConfig(interface="loopback", port=broker.port)
         flooder = open_bus(config)
@@ -85,17 +109,18 @@ def test_the_broker_filters_before_the_client_socket(codec: Codec) -> None:
         plain = open_bus(config)
         try:
             packer = FramePacker(codec)
-            for index in range(300):
+            for index in range(flood_frames):
                 flooder.send(_message(FOREIGN_IDS[index % len(FOREIGN_IDS)], index))
             flooder.send(packer.pack(SensorFrame(0.0, 0.0, 0.0)))
             flooder.send(packer.pack(SensorAuthenticationFrame(1, 2)))
             received = _drain(daemon)
             assert [m.arbitration_id for m in received] == [0x100, 0x101]
-            assert len(_drain(plain)) == 302
+            assert len(_receive(plain, flood_frames + 2)) == flood_frames + 2
             counts = broker.client_counts()
-            assert sorted(c.filtered for c in counts) == [0, 0, 300]
+            assert sorted(c.filtered for c in counts) == [0, 0, flood_frames]
             (filtered,) = (c for c in counts if c.filtered)
-            assert filtered.delivered == 2 and filtered.dropped == 0
+            assert filtered.delivered == 2
+            assert [c.dropped for c in counts] == [0, 0, 0]  # within every queue's bound
         finally:
             for bus in (flooder, daemon, plain):
                 bus.shutdown()
