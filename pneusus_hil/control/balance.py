@@ -102,8 +102,9 @@ class DeflectionBalance:
 
     def reset(self, deflection_m: float | None = None) -> None:
         """Start the mean at ``deflection_m`` (m; None or a non-finite value: the target)."""
-        finite = deflection_m is not None and math.isfinite(deflection_m)
-        self.mean_deflection_m = deflection_m if finite else self.target_m  # type: ignore[assignment]
+        self.mean_deflection_m = (
+            deflection_m if deflection_m is not None and math.isfinite(deflection_m)
+            else self.target_m)
 
     def apply(self, voltage_v: float, deflection_m: float, pressure_pa: float = 0.0) -> float:
         """The command (V) for the law's ``voltage_v`` (V) after this period's suspension

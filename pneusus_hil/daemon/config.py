@@ -110,11 +110,8 @@ from pneusus_hil.daemon.core_settings import MAXIMUM_BRIDGE_PERIODS
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.estimation.model_design import (
-    BUMP_STOP_FIELDS,
-    ISO_8608_CLASS_PSD_M3,
-    ModelBasedEstimatorSettings,
-)
+from pneusus_hil.estimation.bump_stops import BUMP_STOP_FIELDS
+from pneusus_hil.estimation.model_design import ISO_8608_CLASS_PSD_M3, ModelBasedEstimatorSettings
 from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.telemetry.sink import SinkSettings

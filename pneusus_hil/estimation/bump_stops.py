@@ -16,6 +16,16 @@ daemon's estimation takes it from here: the static-pressure reference
 
 from __future__ import annotations
 
+BUMP_STOP_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "compression_stop_gap_m": (0.0, 1.0),
+    "rebound_stop_gap_m": (0.0, 1.0),
+    "bump_stop_stiffness_n_m": (0.0, 1e8),
+    "bump_stop_cubic_stiffness_n_m3": (0.0, 1e14),
+}
+"""The corner's stop data as configuration fields (the same names, meaning and bounds in
+``[static_pressure]`` and ``[estimator]``): the gaps in m, the rates in N/m and N/m^3."""
+BUMP_STOP_FIELDS: tuple[str, ...] = tuple(BUMP_STOP_BOUNDS)
+
 
 def bump_stop_force_n(
     deflection_m: float,

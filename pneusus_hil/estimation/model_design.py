@@ -22,7 +22,11 @@ from scipy.signal import cont2discrete
 from pneusus_hil.config import choice, replace_numbers, table
 from pneusus_hil.control.parameters import NominalModel
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.estimation.bump_stops import bump_stop_force_n
+from pneusus_hil.estimation.bump_stops import (
+    BUMP_STOP_BOUNDS,
+    BUMP_STOP_FIELDS,
+    bump_stop_force_n,
+)
 from pneusus_hil.estimation.mass import MassIdentificationSettings
 
 #: Indices of the model states.
@@ -111,17 +115,8 @@ _TABLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "road_onset_time_s": (1e-4, 100.0),
     "road_onset_ratio": (1.0, 1e6),
     "road_adaptation_delay_s": (0.0, 100.0),
-    "compression_stop_gap_m": (0.0, 1.0),
-    "rebound_stop_gap_m": (0.0, 1.0),
-    "bump_stop_stiffness_n_m": (0.0, 1e8),
-    "bump_stop_cubic_stiffness_n_m3": (0.0, 1e14),
+    **BUMP_STOP_BOUNDS,
 }
-BUMP_STOP_FIELDS: tuple[str, ...] = (
-    "compression_stop_gap_m", "rebound_stop_gap_m", "bump_stop_stiffness_n_m",
-    "bump_stop_cubic_stiffness_n_m3",
-)
-"""The corner's bump stops: the same fields (and meaning) as the static-pressure reference's
-(:class:`~pneusus_hil.estimation.static_pressure.StaticPressureSettings`)."""
 _TEXT_FIELDS = ("road_class",)
 
 

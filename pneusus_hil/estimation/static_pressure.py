@@ -80,7 +80,11 @@ from typing import Any
 
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.estimation.bump_stops import bump_stop_force_n
+from pneusus_hil.estimation.bump_stops import (
+    BUMP_STOP_BOUNDS,
+    BUMP_STOP_FIELDS,
+    bump_stop_force_n,
+)
 
 STATIC_PRESSURE_MODES: tuple[str, ...] = ("zero", "estimated")
 
@@ -89,10 +93,7 @@ _BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "spring_force_at_ride_height_n": (0.0, 1e6),
     "suspension_stiffness_n_m": (0.0, 1e7),
     "suspension_damping_n_s_m": (0.0, 1e6),
-    "compression_stop_gap_m": (0.0, 1.0),
-    "rebound_stop_gap_m": (0.0, 1.0),
-    "bump_stop_stiffness_n_m": (0.0, 1e8),
-    "bump_stop_cubic_stiffness_n_m3": (0.0, 1e14),
+    **BUMP_STOP_BOUNDS,
     "gravity_m_s2": (0.1, 100.0),
     "time_constant_s": (0.001, 100.0),
 }
@@ -146,12 +147,7 @@ class StaticPressureSettings:
         (an empty table) in ``zero`` mode (the paper corner has no stops)."""
         if self.mode != "estimated":
             return {}
-        return {
-            "compression_stop_gap_m": self.compression_stop_gap_m,
-            "rebound_stop_gap_m": self.rebound_stop_gap_m,
-            "bump_stop_stiffness_n_m": self.bump_stop_stiffness_n_m,
-            "bump_stop_cubic_stiffness_n_m3": self.bump_stop_cubic_stiffness_n_m3,
-        }
+        return {name: getattr(self, name) for name in BUMP_STOP_FIELDS}
 
     @classmethod
     def from_table(cls, values: Mapping[str, Any], prefix: str = "static_pressure.",

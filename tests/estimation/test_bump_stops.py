@@ -11,11 +11,16 @@ import tomllib
 import numpy as np
 import pytest
 
+from plant_emulator.ops import SCALAR_OPS
+from plant_emulator.physical_corner import PhysicalCorner
+from plant_emulator.physical_parameters import PhysicalParameters
+from plant_emulator.profiles import ConstantMass
+from plant_emulator.road import FlatRoad
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.daemon.config import daemon_config_from_mapping
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.estimation.bump_stops import bump_stop_force_n
-from pneusus_hil.estimation.model_design import BUMP_STOP_FIELDS, ModelBasedEstimatorSettings
+from pneusus_hil.estimation.bump_stops import BUMP_STOP_FIELDS, bump_stop_force_n
+from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.sim.hil_reference import run_hil_reference, velocity_estimation_errors
 from pneusus_hil.sim.scenario import (
@@ -49,13 +54,23 @@ def test_the_stop_force_is_zero_in_the_free_travel_and_k_e_plus_k3_e3_beyond() -
     assert bump_stop_force_n(0.04, 0.04, 0.03, k, k3) == pytest.approx(-(k * 0.01 + k3 * 1e-6))
 
 
-def test_the_static_pressure_reference_and_the_filter_use_the_same_law() -> None:
-    static = StaticPressureSettings(mode="estimated")
-    settings = ModelBasedEstimatorSettings(**static.bump_stops())
-    for deflection_m in np.linspace(-0.08, 0.08, 33):
-        assert settings.bump_stop_force_n(float(deflection_m)) == bump_stop_force_n(
-            float(deflection_m), static.compression_stop_gap_m, static.rebound_stop_gap_m,
-            static.bump_stop_stiffness_n_m, static.bump_stop_cubic_stiffness_n_m3)
+def test_the_law_is_the_plant_emulators_physical_corner() -> None:
+    """The estimation's stop force against the emulator's own model of the corner (written
+    separately, against its ops): its suspension force minus bellow, spring and damper, at rest
+    (velocities 0) over deflections inside and beyond both stops, with the corner's data as
+    ``[static_pressure]`` and so the daemon's ``[estimator]`` get it."""
+    corner = PhysicalParameters()
+    car = PhysicalCorner(corner, FlatRoad(), ConstantMass(550.0))
+    stops = StaticPressureSettings(mode="estimated").bump_stops()
+    assert stops == {name: getattr(corner, name) for name in BUMP_STOP_FIELDS}
+    settings = ModelBasedEstimatorSettings(**stops)
+    for deflection_m in np.linspace(-0.07, 0.07, 29):
+        state = car.initial_state((float(deflection_m), 0.0, 0.0, 0.0, 0.0))
+        suspension_n, _, bellow_n, *_ = car._forces(SCALAR_OPS, state, 0.0, 0.0)
+        plant_stop_n = (suspension_n - bellow_n - corner.spring_force_at_ride_height_n
+                        + corner.suspension_stiffness_n_m * float(deflection_m))
+        assert settings.bump_stop_force_n(float(deflection_m)) == pytest.approx(
+            plant_stop_n, rel=1e-9, abs=1e-6)
 
 
 # --- settings ------------------------------------------------------------------------------
