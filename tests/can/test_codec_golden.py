@@ -121,9 +121,9 @@ def test_golden_bytes_decode_the_same_in_canmatrix_and_cantools(
 
 def test_out_of_range_encode_names_field_signal_bound_and_value(codec: Codec) -> None:
     with pytest.raises(SignalRangeError) as error:
-        codec.encode(SensorFrame(0.25, 0.0, 0.0))
+        codec.encode(SensorFrame(0.35, 0.0, 0.0))
     assert str(error.value) == (
-        "SensorFrame.body_height_m = 0.25 m is above the maximum 0.2 m "
+        "SensorFrame.body_height_m = 0.35 m is above the maximum 0.32767 m "
         "(DBC signal CornerSensor.SensorBodyHeight)"
     )
     with pytest.raises(SignalRangeError) as error:
@@ -137,7 +137,8 @@ def test_out_of_range_encode_names_field_signal_bound_and_value(codec: Codec) ->
 @pytest.mark.parametrize(("frame", "text"), [
     (SensorFrame(0.0, 0.0, 1368024.0),
      "bellow_pressure_pa = 1368024 Pa is above the maximum 1368000"),
-    (SensorFrame(0.0, -0.20001, 0.0), "wheel_height_m = -0.20001 m is below the minimum -0.2 m"),
+    (SensorFrame(0.0, -0.32768, 0.0),
+     "wheel_height_m = -0.32768 m is below the minimum -0.32767 m"),
     (SensorFrame(math.nan, 0.0, 0.0), "body_height_m = nan: must be finite"),
     (SensorFrame(0.0, math.inf, 0.0), "wheel_height_m = inf: must be finite"),
     (SensorFrame(0.0, 0.0, 0.0, counter=16), "counter = 16 is above the maximum 15"),

@@ -183,10 +183,10 @@ def test_the_emulator_core_sends_faulty_values_and_executes_faulty_valves() -> N
     scenario = paper_scenario()
     plain = EmulatorCore(scenario, 0.002, CODEC, duration_s=0.1)
     faulty = EmulatorCore(scenario, 0.002, CODEC, duration_s=0.1, faults=injector(
-        spec("offset", 0.0, 1.0, channel="body_height_m", offset=-0.3),
+        spec("offset", 0.0, 1.0, channel="body_height_m", offset=-0.4),
         spec("valve_stuck", 0.0, 1.0, voltage_v=10.0),
     ))
-    assert faulty.sensor_frame().body_height_m == -0.2  # clipped to the sensor range
+    assert faulty.sensor_frame().body_height_m == -0.32767  # clipped to the sensor range
     assert plain.sensor_frame().body_height_m == 0.05
     for core in (plain, faulty):
         for _ in range(10):
