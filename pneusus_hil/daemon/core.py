@@ -39,10 +39,13 @@ Reactions to faults (decided in :mod:`pneusus_hil.daemon.fault_reactions`, measu
   output counts as invalid: SAFE, then re-engagement with a fresh funnel (a re-planning
   funnel is touched only beyond its widest plan, and not at all where the controller's
   reference may move there: ``[controller.funnel] beyond_widest``);
-* a sensor reading at the edge of its DBC range sets ``MEASUREMENT_RANGE`` in the status (not
-  SAFE: in the plant model, 0 V at a large negative bellow pressure diverges); a command that
-  would drive a saturated pressure reading further out (venting at the bottom of the range,
-  filling at the top) becomes 0 V (:meth:`DaemonCore.guard_pressure_range`);
+* a sensor reading at the edge of its DBC range sets ``MEASUREMENT_RANGE`` in the status. A
+  saturated pressure is not SAFE (in the plant model, 0 V at a large negative bellow pressure
+  diverges): a command that would drive it further out (venting at the bottom of the range,
+  filling at the top) becomes 0 V (:meth:`DaemonCore.guard_pressure_range`). A saturated
+  height makes the inputs invalid: SAFE until both heights are back in range (the absolute
+  heights leave their range together on a road whose level moves beyond it, and the estimate
+  built on clipped heights is not one to control on);
 * SAFE -> STANDBY after ``valid_periods_to_recover`` good periods, then ACTIVE (controller
   reset) if engagement is wanted.
 
@@ -359,10 +362,12 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         else:
             self.counters.watchdog_periods += 1
             self._estimate_suspect = True
-        at_limit = self._at_sensor_limit(frame)
+        at_limit, heights_at_limit = self._at_sensor_limit(frame)
+        if heights_at_limit:
+            self._estimate_suspect = True
         decision = self.state_machine.step(
             PeriodEvents(
-                inputs_valid=inputs_valid and estimate_ok,
+                inputs_valid=inputs_valid and estimate_ok and not heights_at_limit,
                 inputs_fresh=inputs_valid,
                 enable_requested=self._request_enables(t_s),
                 controller_output_finite=self._previous_output_finite,

@@ -116,6 +116,8 @@ class CoreCounters:
     """Times the funnel supervision declared the controller output invalid."""
     range_periods: int = 0
     """Periods with a sensor reading at the limit of its DBC range (a saturated sensor)."""
+    height_range_periods: int = 0
+    """Those of them with a height reading at its limit (the period's inputs are invalid)."""
     range_guarded_periods: int = 0
     """Periods whose command was set to 0 V because it would have driven a saturated pressure
     reading further beyond its range (:meth:`DaemonCore.guard_pressure_range`)."""

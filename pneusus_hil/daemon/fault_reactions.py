@@ -66,19 +66,31 @@ class FaultReactions:
             extrapolated, self.static_pressure.deviation_pa, controller_mass_kg(self.estimator))
         return measurement, estimate.settled
 
-    def _at_sensor_limit(self, frame: SensorFrame | None) -> bool:
-        """A reading at the edge of its DBC range: the sensor saturates and the value is not
-        the true one (the emulator clips as a real sensor does). Flagged and counted only."""
+    def _at_sensor_limit(self, frame: SensorFrame | None) -> tuple[bool, bool]:
+        """(any reading, a height reading) at the edge of its DBC range: the sensor saturates
+        and the value is not the true one (the emulator clips as a real sensor does).
+
+        A saturated pressure is flagged and counted (and :meth:`guard_pressure_range` keeps
+        the command from driving it further out). A saturated height is counted too and makes
+        the period's inputs invalid (SAFE, valve closed): both heights are absolute, a road
+        whose level leaves their range (a hill beyond 0.33 m) saturates them together, the
+        estimator takes the clipped values as measurements and the controllers rode such
+        hills 2.3 to 5.5 times passive's Wk (README, hills). Closed, the corner rides as
+        passive until the readings are back in range; the re-engagement then restarts the
+        estimator."""
         if frame is None:
-            return False
+            return False, False
         body_low, body_high, wheel_low, wheel_high, pressure_low, pressure_high = (
             self._sensor_limits)
         body, wheel, pressure = frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa
-        if (body <= body_low or body >= body_high or wheel <= wheel_low or wheel >= wheel_high
-                or pressure <= pressure_low or pressure >= pressure_high):
+        heights = (body <= body_low or body >= body_high or wheel <= wheel_low
+                   or wheel >= wheel_high)
+        if heights or pressure <= pressure_low or pressure >= pressure_high:
             self.counters.range_periods += 1
-            return True
-        return False
+            if heights:
+                self.counters.height_range_periods += 1
+            return True, heights
+        return False, False
 
     def guard_pressure_range(self, frame: SensorFrame | None, requested_v: float) -> float:
         """``requested_v`` (V), or 0 V where it would vent while the bellow-pressure reading

@@ -57,15 +57,19 @@ def test_the_daemon_stays_active_where_the_touching_funnel_went_safe() -> None:
 
 
 def test_a_runaway_still_ends_in_a_funnel_loss() -> None:
-    """The paper plant with the valve stuck at +10 V from 1 s (class E at 10 m/s): the body
-    runs away (0.5 m). The moving reference follows it for at most ``move_reference_limit_s``
+    """The paper plant with the valve stuck at +4 V from 1 s (class E at 10 m/s): the body
+    runs away. The moving reference follows it for at most ``move_reference_limit_s``
     (0.5 s), so the funnel supervision still declares the output invalid; with a limit of
-    60 s it never would (measured: 6 funnel losses against 0)."""
+    60 s it never would (measured: 2 funnel losses against 0). At +10 V (the test before the
+    heights' range made a saturated height SAFE) the body left the height sensors' range
+    first, and the range sent the daemon SAFE before the funnel could (3 SAFE episodes with
+    either limit)."""
     suite = SUITE.with_name("suite-robustness.toml")
     case = next(c for c in load_suite(suite).cases if c.name == "iso-E-10ms")
-    stuck = FaultSpec("valve_stuck", 1.0, 4.0, parameters={"voltage_v": 10.0})
+    stuck = FaultSpec("valve_stuck", 1.0, 4.0, parameters={"voltage_v": 4.0})
     scenario = dataclasses.replace(case.scenario(), faults=(stuck,), duration_s=4.0)
     losses = {}
+    heights_saturated = []
     for limit_s in (0.5, 60.0):
         estimator, validator = daemon_estimation_settings(scenario)
         parameters = ControllerParameters.from_table(
@@ -76,5 +80,7 @@ def test_a_runaway_still_ends_in_a_funnel_loss() -> None:
                             estimator=estimator, validator=validator)
         run = BackToBackBench(scenario, BenchSettings(core=core)).run()
         losses[limit_s] = run.core.counters.funnel_losses
+        heights_saturated.append(run.core.counters.height_range_periods)
     assert losses[0.5] >= 1
     assert losses[60.0] == 0
+    assert heights_saturated == [0, 0]  # the funnel, not the heights' range, caught it

@@ -164,6 +164,38 @@ def test_a_reading_at_its_range_limit_is_flagged_not_safe() -> None:
     assert not bench.core.fault_flags & FaultFlag.MEASUREMENT_RANGE
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_height_at_its_range_limit_closes_the_valve_until_it_is_back_in_range(
+        sign: float) -> None:
+    """Absolute heights beyond the sensor's range (a road whose level leaves it): SAFE, 0 V,
+    and after the readings are back in range the ordinary recovery re-engages, with the
+    estimator restarted (README, hills)."""
+    bench = Bench()
+    bench.run_until_active()
+    high_m = CODEC.limits(SensorFrame, "body_height_m")[1]
+    engagements = bench.core.counters.engagements
+    for _ in range(30):
+        bench.period(body_height_m=sign * high_m)
+    assert bench.core.state is DaemonState.SAFE
+    assert bench.core.fault_flags & FaultFlag.MEASUREMENT_RANGE
+    assert bench.core.counters.height_range_periods == 30
+    assert bench.core.counters.safe_episodes == {"sensor frames invalid": 1}
+    assert all(command.valve_voltage_v == 0.0 for _, command in bench.commands[-25:])
+    for _ in range(100):
+        bench.period()
+    assert bench.core.state is DaemonState.ACTIVE
+    assert bench.core.counters.engagements == engagements + 1
+
+
+def test_one_period_just_inside_the_height_range_is_not_saturated() -> None:
+    bench = Bench()
+    bench.run_until_active()
+    inside_m = CODEC.limits(SensorFrame, "body_height_m")[1] - 1e-4
+    bench.period(body_height_m=inside_m)
+    assert bench.core.counters.height_range_periods == 0
+    assert not bench.core.fault_flags & FaultFlag.MEASUREMENT_RANGE
+
+
 def test_a_command_that_drives_a_saturated_pressure_reading_further_out_becomes_0_v() -> None:
     bench = Bench()
     low_pa, high_pa = CODEC.limits(SensorFrame, "bellow_pressure_pa")
