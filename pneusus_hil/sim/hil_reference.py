@@ -2,8 +2,10 @@
 
 Same scenario and controller, the daemon's measurement path (wire quantisation of the sensor
 frame, the daemon's model-based estimator built by
-:func:`pneusus_hil.estimation.estimator_for`, unknown mass) and its command path (the
-pressure-range guard, the safety gate, wire quantisation of the valve command). The run's
+:func:`pneusus_hil.estimation.estimator_for`, unknown mass), its command path (the
+pressure-range guard, the safety gate, wire quantisation of the valve command) and its
+reaction to a saturated height (SAFE until back in range, :mod:`pneusus_hil.sim.
+range_supervision`). The run's
 series also hold what the controller was told of the velocities (:data:`ESTIMATED_COLUMNS`),
 so that :func:`velocity_estimation_errors` can say how good the estimate was.
 """
@@ -21,12 +23,14 @@ from pneusus_hil.can.frames import SensorFrame, ValveCommandFrame
 from pneusus_hil.control.base import Measurement, keep_pressure_in_band
 from pneusus_hil.control.registry import make_controller
 from pneusus_hil.daemon.safety_gate import SafetyGate, SafetyGateSettings
+from pneusus_hil.estimation.measurement import controller_mass_kg, measurement_from_estimate
 from pneusus_hil.estimation.model_based import estimator_for
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.static_pressure import StaticPressureSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
 from pneusus_hil.sim.closed_loop import RunResult, run_closed_loop
 from pneusus_hil.sim.measurement import SensorMeasurement
+from pneusus_hil.sim.range_supervision import RangeSupervision
 from pneusus_hil.sim.scenario import (
     Scenario,
     daemon_estimation_settings,
@@ -87,23 +91,33 @@ def run_hil_reference(
         last_pressure_reading_pa[0] = reading = _sensor(codec, "bellow_pressure_pa", value_pa)
         return reading
 
+    gate = SafetyGate(safety)
+
+    def restart_measurement() -> Measurement:  # the daemon's re-engagement on a suspect estimate
+        return measurement_from_estimate(path.estimator.restart(),  # type: ignore[union-attr]
+                                         path.static_pressure.deviation_pa,
+                                         controller_mass_kg(path.estimator))
+
+    controller = RangeSupervision(
+        make_controller(controller_name, scenario.controller, rate_hz), restart_measurement,
+        lambda: gate.previous_voltage_v, command_rate_limit_v_s=gate.settings.rate_limit_v_s,
+        limits_m=codec.limits(SensorFrame, "body_height_m"),
+    )
     path = SensorMeasurement(
         period_s,
-        lambda value: _sensor(codec, "body_height_m", value),
+        lambda value: controller.saw_height(_sensor(codec, "body_height_m", value)),
         pressure_reading,
         estimator=estimator_for(scenario.controller, validator, estimator),
         static_pressure=static_pressure or daemon_static_pressure(scenario),
     )
-    gate = SafetyGate(safety)
 
     def actuator(voltage_v: float) -> float:
         guarded_v = keep_pressure_in_band(  # the daemon's range guard
             voltage_v, last_pressure_reading_pa[0], pressure_low_pa, pressure_high_pa
         )
-        gated = gate.step(guarded_v, period_s, True).voltage_v
+        gated = gate.step(guarded_v, period_s, controller.engaged).voltage_v
         return codec.quantize(ValveCommandFrame, "valve_voltage_v", gated)
 
-    controller = make_controller(controller_name, scenario.controller, rate_hz)
     estimates: list[tuple[float, float]] = []
 
     def record(t_s: float, state: State, measurement: Measurement) -> None:

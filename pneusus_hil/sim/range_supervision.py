@@ -1,0 +1,104 @@
+"""The daemon's reaction to a saturated height reading, for the offline sensor path.
+
+A height at the limit of its DBC range is not a measurement: the daemon makes that period's
+inputs invalid, goes SAFE (0 V) and, once the heights have been back in range for
+``valid_periods_to_recover`` periods, passes STANDBY and re-engages the next period, bumpless,
+with the estimator restarted (:mod:`pneusus_hil.daemon.core`). :class:`RangeSupervision` wraps
+the controller of :func:`pneusus_hil.sim.hil_reference.run_hil_reference` so that the offline
+sensor path does the same (the daemon's other reasons for SAFE are not reproduced offline).
+Until a height saturates it passes every call through unchanged, so a run that never reaches
+the range is the run without it, float for float. Out of ACTIVE the output is 0 V with the
+last engaged step's signals held (its reference, funnel and counts: the KPIs judge the whole
+run against them; a run that saturates in its first period has none, and its KPIs end there).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from pneusus_hil.control.base import DEFAULT_COMMAND_RATE_LIMIT_V_S, ControlOutput, Measurement
+from pneusus_hil.daemon.state_machine import StateMachineSettings
+
+
+class RangeSupervision:
+    """A controller whose output is 0 V from a period with a saturated height until the
+    daemon's recovery would re-engage it.
+
+    Args:
+        controller: the controller to supervise (any :class:`~pneusus_hil.control.base.
+            Controller`).
+        restart_measurement: called at a re-engagement; restarts the path's estimator and
+            returns the measurement the daemon starts the controller from.
+        last_voltage_v: the voltage the safety gate applied last (V), for the bumpless start.
+        recover_periods: good periods in SAFE before STANDBY (the daemon's
+            ``valid_periods_to_recover``).
+        command_rate_limit_v_s: the safety gate's rate limit (V/s).
+
+    Call :meth:`saw_height` with every height reading the path delivers; :attr:`engaged` says
+    whether the safety gate is to be engaged this period.
+    """
+
+    def __init__(
+        self,
+        controller: object,
+        restart_measurement: Callable[[], Measurement],
+        last_voltage_v: Callable[[], float],
+        recover_periods: int = StateMachineSettings().valid_periods_to_recover,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+        limits_m: tuple[float, float] = (-float("inf"), float("inf")),
+    ) -> None:
+        self.controller = controller
+        self.name = controller.name  # type: ignore[attr-defined]
+        self.period_s = controller.period_s  # type: ignore[attr-defined]
+        self.signal_names = getattr(controller, "signal_names", ())
+        self._restart_measurement = restart_measurement
+        self._last_voltage_v = last_voltage_v
+        self.recover_periods = recover_periods
+        self.command_rate_limit_v_s = command_rate_limit_v_s
+        self.low_m, self.high_m = limits_m
+        self.reset()
+
+    def reset(self, *args: object, **kwargs: object) -> None:
+        """Reset the controller (same arguments) and the supervision."""
+        self.controller.reset(*args, **kwargs)  # type: ignore[attr-defined]
+        self._saturated = False
+        self.engaged = True
+        self._good_periods = 0
+        self._restarted = False
+        self._steps = 0
+        self._safe_output = ControlOutput(0.0)
+        self.safe_periods = 0
+        self.safe_episodes = 0
+
+    def saw_height(self, reading_m: float) -> float:
+        """Note a height reading (m) of this period; returns it unchanged."""
+        if reading_m <= self.low_m or reading_m >= self.high_m:
+            self._saturated = True
+        return reading_m
+
+    def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+        """The controller's output, or 0 V while the daemon would not be ACTIVE."""
+        saturated, self._saturated = self._saturated, False
+        if saturated:
+            if self.engaged:
+                self.safe_episodes += 1
+            self.engaged = False
+            self._good_periods = 0
+        if not self.engaged:
+            self._good_periods += 0 if saturated else 1
+            # SAFE counts the good periods, STANDBY takes one more, then ACTIVE.
+            if self._good_periods <= self.recover_periods:
+                self.safe_periods += 1
+                return self._safe_output
+            self.engaged = True
+            self._restarted = True
+            self._steps = 0
+            measurement = self._restart_measurement()
+            self.controller.reset(  # type: ignore[attr-defined]
+                measurement, self._last_voltage_v(), self.command_rate_limit_v_s)
+        if self._restarted:  # the daemon's time since engagement
+            t_s = self._steps * self.period_s
+            self._steps += 1
+        output = self.controller.step(t_s, measurement)  # type: ignore[attr-defined]
+        self._safe_output = ControlOutput(0.0, output.signals)  # what SAFE holds (0 V)
+        return output
