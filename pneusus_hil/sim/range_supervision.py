@@ -14,9 +14,15 @@ run against them; a run that saturates in its first period has none, and its KPI
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
-from pneusus_hil.control.base import DEFAULT_COMMAND_RATE_LIMIT_V_S, ControlOutput, Measurement
+from pneusus_hil.control.base import (
+    DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    Controller,
+    ControlOutput,
+    Measurement,
+)
 from pneusus_hil.daemon.state_machine import StateMachineSettings
 
 
@@ -33,6 +39,7 @@ class RangeSupervision:
         recover_periods: good periods in SAFE before STANDBY (the daemon's
             ``valid_periods_to_recover``).
         command_rate_limit_v_s: the safety gate's rate limit (V/s).
+        limits_m: the height signals' DBC range (m); a reading on or beyond it is saturated.
 
     Call :meth:`saw_height` with every height reading the path delivers; :attr:`engaged` says
     whether the safety gate is to be engaged this period.
@@ -40,17 +47,17 @@ class RangeSupervision:
 
     def __init__(
         self,
-        controller: object,
+        controller: Controller,
         restart_measurement: Callable[[], Measurement],
         last_voltage_v: Callable[[], float],
         recover_periods: int = StateMachineSettings().valid_periods_to_recover,
         command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
-        limits_m: tuple[float, float] = (-float("inf"), float("inf")),
+        limits_m: tuple[float, float] = (-math.inf, math.inf),
     ) -> None:
         self.controller = controller
-        self.name = controller.name  # type: ignore[attr-defined]
-        self.period_s = controller.period_s  # type: ignore[attr-defined]
-        self.signal_names = getattr(controller, "signal_names", ())
+        self.name = controller.name
+        self.period_s = controller.period_s
+        self.signal_names = controller.signal_names
         self._restart_measurement = restart_measurement
         self._last_voltage_v = last_voltage_v
         self.recover_periods = recover_periods
@@ -58,9 +65,24 @@ class RangeSupervision:
         self.low_m, self.high_m = limits_m
         self.reset()
 
-    def reset(self, *args: object, **kwargs: object) -> None:
+    @property
+    def funnel_touches(self) -> int:
+        """The supervised controller's (the Controller protocol)."""
+        return self.controller.funnel_touches
+
+    @property
+    def funnel_replans(self) -> int:
+        """The supervised controller's (the Controller protocol)."""
+        return self.controller.funnel_replans
+
+    def reset(
+        self,
+        initial_measurement: Measurement | None = None,
+        initial_command_v: float = 0.0,
+        command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
+    ) -> None:
         """Reset the controller (same arguments) and the supervision."""
-        self.controller.reset(*args, **kwargs)  # type: ignore[attr-defined]
+        self.controller.reset(initial_measurement, initial_command_v, command_rate_limit_v_s)
         self._saturated = False
         self.engaged = True
         self._good_periods = 0
@@ -94,11 +116,10 @@ class RangeSupervision:
             self._restarted = True
             self._steps = 0
             measurement = self._restart_measurement()
-            self.controller.reset(  # type: ignore[attr-defined]
-                measurement, self._last_voltage_v(), self.command_rate_limit_v_s)
+            self.controller.reset(measurement, self._last_voltage_v(), self.command_rate_limit_v_s)
         if self._restarted:  # the daemon's time since engagement
             t_s = self._steps * self.period_s
             self._steps += 1
-        output = self.controller.step(t_s, measurement)  # type: ignore[attr-defined]
+        output = self.controller.step(t_s, measurement)
         self._safe_output = ControlOutput(0.0, output.signals)  # what SAFE holds (0 V)
         return output
