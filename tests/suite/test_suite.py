@@ -488,3 +488,23 @@ def test_the_shipped_robustness_suites_load_with_their_potholes_and_steps(
     for case in suite.cases:
         scenario = case.scenario()  # every case builds, on its plant
         assert isinstance(make_plant(scenario), plant), case.name
+
+
+@pytest.mark.parametrize(
+    ("file_name", "plant"),
+    [("suite-hills.toml", QuarterCar), ("suite-hills-physical.toml", PhysicalCorner)],
+)
+def test_the_shipped_hill_suites_hold_the_same_five_level_changes(
+    file_name: str, plant: type
+) -> None:
+    path = Path(__file__).resolve().parents[2] / "scenarios" / file_name
+    suite = load_suite(path)
+    assert [case.name for case in suite.cases] == [
+        "hill-up-15cm-20m-10ms", "hill-up-25cm-30m-15ms", "hill-down-30cm-40m-20ms",
+        "hill-down-40cm-60m-15ms", "hill-up-50cm-100m-20ms"]
+    for case in suite.cases:
+        scenario = case.scenario()
+        assert isinstance(make_plant(scenario), plant), case.name
+        assert scenario.road.height_m(12.0) == pytest.approx(
+            {"up": 1.0, "down": -1.0}[case.name.split("-")[1]]
+            * float(case.name.split("-")[2].removesuffix("cm")) / 100.0)
