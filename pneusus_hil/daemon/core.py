@@ -83,7 +83,12 @@ from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.daemon.core_settings import (
     MAXIMUM_BRIDGE_PERIODS as MAXIMUM_BRIDGE_PERIODS,  # re-exported: defined there
 )
-from pneusus_hil.daemon.core_settings import CoreCounters, CoreSettings, safe_cause
+from pneusus_hil.daemon.core_settings import (
+    SATURATED_HEIGHT_CAUSE,
+    CoreCounters,
+    CoreSettings,
+    safe_cause,
+)
 from pneusus_hil.daemon.core_status import StatusReporting
 from pneusus_hil.daemon.fault_reactions import FaultReactions
 from pneusus_hil.daemon.safety_gate import SafetyGate
@@ -375,7 +380,8 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         )
         self._previous_output_finite = True
         if decision.state is _SAFE and decision.previous_state is not _SAFE:
-            cause = safe_cause(decision.safe_reason)
+            cause = SATURATED_HEIGHT_CAUSE if heights_at_limit else safe_cause(
+                decision.safe_reason)
             self.counters.safe_episodes[cause] = self.counters.safe_episodes.get(cause, 0) + 1
         switched = self._switch_if_requested()
         if decision.reset_controller:

@@ -137,6 +137,10 @@ class CoreCounters:
     """Controllers switched at a period boundary on an accepted request."""
 
 
+#: The SAFE cause counted when a height reading at its range limit made the inputs invalid.
+SATURATED_HEIGHT_CAUSE = "height readings at their range limit"
+
+
 def safe_cause(reason: FaultFlag) -> str:
     """A few words for why the daemon went SAFE (the most specific of the fault bits)."""
     if reason & FaultFlag.SENSOR_TIMEOUT:

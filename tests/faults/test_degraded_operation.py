@@ -179,7 +179,7 @@ def test_a_height_at_its_range_limit_closes_the_valve_until_it_is_back_in_range(
     assert bench.core.state is DaemonState.SAFE
     assert bench.core.fault_flags & FaultFlag.MEASUREMENT_RANGE
     assert bench.core.counters.height_range_periods == 30
-    assert bench.core.counters.safe_episodes == {"sensor frames invalid": 1}
+    assert bench.core.counters.safe_episodes == {"height readings at their range limit": 1}
     assert all(command.valve_voltage_v == 0.0 for _, command in bench.commands[-25:])
     for _ in range(100):
         bench.period()
