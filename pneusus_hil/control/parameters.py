@@ -337,6 +337,9 @@ _REFERENCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "demand_time_constant_s": (1e-3, 100.0),
     "demand_full_fraction": (1e-3, 1.0),
     "prefilter_cutoff_hz": (0.0, 50.0),
+    "travel_demand_start_m": (0.0, 1.0),
+    "travel_demand_full_m": (0.0, 1.0),
+    "travel_demand_mean_time_s": (1e-3, 100.0),
 }
 _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "k1": (1e-6, 1e4),

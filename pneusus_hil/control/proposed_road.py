@@ -191,6 +191,16 @@ the numbers are those of the tuning; the README's suite table is the current mea
     45-corner load grid 420-700 kg x ISO B-D x 10-30 m/s -14.6 -> -15.2 %, worse than passive
     on 3 -> 0); the paper plant's built-in suite moves by at most 0.3 points (README).
 
+15. **An optional travel demand** in the reference's cut-off schedule (``[controller.
+    proposed_road.reference] travel_demand_start_m`` / ``travel_demand_full_m``, off by
+    default, 1 / 2 cm in ``deploy/config/ecu.toml``; :mod:`pneusus_hil.control.reference`): a
+    lasting lag behind a change of road level raises the cut-off as a saturated valve does.
+    On the physical corner, whose bump stops the lagging reference rode into, its hills
+    +30.0 -> +8.2 % against passive and its long waves -37.5 -> -43.8 %, the built-in physical
+    suite -31.02 -> -30.70 %; on the paper plant (no stops) its hills +4.3 -> +13.8 % and the
+    built-in suite -37.41 -> -37.03 %. The controller does not know whether its corner has
+    stops, so the default stays off.
+
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
 (the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and

@@ -42,6 +42,20 @@ demand crossed to the next one; with the body 5-10 cm from the reference on a lo
 that step was 0.1 m/s^2 in one period, and the x5 command filter's derivative of it saturated
 the valve.) The jerk neglects the slow change of the cut-off.
 
+With the *travel demand* (``travel_demand_full_m`` > 0, off by default) the filter's lag
+behind its input joins the valve's demand: a period in which the mean of the signed lag
+y - x_d (time constant ``travel_demand_mean_time_s``, 0.5 s) lies beyond
+``travel_demand_start_m`` counts as that share of a saturated one, all of it from
+``travel_demand_full_m`` on, so the cut-off rises while the road's level keeps moving away
+from the reference (a hill, a long road wave) and the body follows it within the corner's
+travel. The mean of the signed lag is the lag attenuated on a sine (a 1 Hz one to about
+30 %: a 2 cm sine leaves the cut-off where it is, a 5 cm one takes it to 0.83 Hz, a 25 cm hill
+to the schedule's top) and over a short bump, and the demand estimate's own seconds-long
+smoothing lets mostly a lasting level change move the cut-off. Meant for a corner with bump
+stops, where a lag beyond the travel is a hit on a stop (README, hills: the physical corner's
+hills +30.0 -> +8.2 % against passive at 1 and 2 cm); on a plant without stops following
+costs what it saves (the paper plant's hills +4.3 -> +13.8 %).
+
 A reference is stepped once per control period with the time since engagement and the measured
 wheel height and velocity; it returns a :class:`ReferenceSample`, and is told after the step
 whether the command saturated. On a bumpless start of its controller (:meth:`Reference.
@@ -93,6 +107,12 @@ class ReferenceSettings:
             ahead of the road-following filter (then third order: x_d'' a function of the
             filter state, x_d''' of the wheel height alone); 0: none, the second-order filter
             whose x_d''' takes the wheel velocity.
+        travel_demand_start_m: the mean lag |y - x_d| (m) of the filter behind its input from
+            which the lag, like a saturated valve, raises the scheduled cut-off (the travel
+            demand, module docstring; needs ``high_cutoff_hz``).
+        travel_demand_full_m: the mean lag (m) at which it counts as a valve saturated all of
+            the time; 0: no travel demand.
+        travel_demand_mean_time_s: the time constant (s) of the lag's mean.
     """
 
     kind: str = "zero"
@@ -104,6 +124,9 @@ class ReferenceSettings:
     demand_time_constant_s: float = 3.0
     demand_full_fraction: float = 0.5
     prefilter_cutoff_hz: float = 0.0
+    travel_demand_start_m: float = 0.0
+    travel_demand_full_m: float = 0.0
+    travel_demand_mean_time_s: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kind not in REFERENCE_KINDS:
@@ -133,6 +156,19 @@ class ReferenceSettings:
         if not (math.isfinite(self.prefilter_cutoff_hz) and self.prefilter_cutoff_hz >= 0.0):
             raise ValueError(
                 f"the pre-filter cut-off may not be negative, not {self.prefilter_cutoff_hz!r} Hz"
+            )
+        if self.travel_demand_full_m != 0.0 and not (
+                0.0 <= self.travel_demand_start_m < self.travel_demand_full_m < math.inf):
+            raise ValueError(
+                "the travel demand's lags must satisfy 0 <= travel_demand_start_m < "
+                f"travel_demand_full_m, not {self.travel_demand_start_m!r} m and "
+                f"{self.travel_demand_full_m!r} m"
+            )
+        if not (math.isfinite(self.travel_demand_mean_time_s)
+                and self.travel_demand_mean_time_s > 0.0):
+            raise ValueError(
+                "the travel demand's time constant must be positive, not "
+                f"{self.travel_demand_mean_time_s!r} s"
             )
 
 
@@ -353,6 +389,8 @@ class RoadFollowingReference:
         demand_full_fraction: saturated fraction at which the cut-off is ``high_cutoff_hz``.
         prefilter_cutoff_hz: cut-off in Hz of the first-order pre-filter (fixed, not
             scheduled); 0: none (second order, x_d''' takes the wheel velocity).
+        travel_demand_start_m, travel_demand_full_m, travel_demand_mean_time_s: the travel
+            demand (:class:`ReferenceSettings`); ``travel_demand_full_m`` 0: none.
 
     The filter starts at the first measured wheel height with zero velocity (and the
     pre-filter on that height too), so engaging on a displaced wheel gives no step in x_d.
@@ -370,6 +408,9 @@ class RoadFollowingReference:
         demand_time_constant_s: float = 3.0,
         demand_full_fraction: float = 0.5,
         prefilter_cutoff_hz: float = 0.0,
+        travel_demand_start_m: float = 0.0,
+        travel_demand_full_m: float = 0.0,
+        travel_demand_mean_time_s: float = 0.5,
     ) -> None:
         if not (cutoff_hz > 0.0 and damping > 0.0 and period_s > 0.0):
             raise ValueError("the cut-off, the damping and the period must be positive")
@@ -399,6 +440,13 @@ class RoadFollowingReference:
         omegas = tuple(2.0 * math.pi * f for f in self.cutoffs_hz)
         self._derivative_gains = tuple((w * w, 2.0 * damping * w) for w in omegas)
         self._demand_smoothing = 1.0 - math.exp(-period_s / demand_time_constant_s)
+        self._travel_demand = travel_demand_full_m > 0.0
+        if self._travel_demand and not (0.0 <= travel_demand_start_m < travel_demand_full_m
+                                        and travel_demand_mean_time_s > 0.0):
+            raise ValueError("the travel demand needs 0 <= start < full and a positive time")
+        self.travel_demand_start_m = travel_demand_start_m
+        self.travel_demand_full_m = travel_demand_full_m
+        self._lag_smoothing = 1.0 - math.exp(-period_s / travel_demand_mean_time_s)
         self.demand_full_fraction = demand_full_fraction
         self.reset()
 
@@ -436,11 +484,26 @@ class RoadFollowingReference:
         self._initialised = False
         self._held_input_m = 0.0
         self._held_velocity_m_s = 0.0
+        self.mean_lag_m = 0.0
         self.shifts = 0
 
     def observe_command(self, saturated: bool) -> None:
-        """Update the valve-demand estimate (fraction of periods at the bound, low-passed)."""
-        self.demand += self._demand_smoothing * (float(saturated) - self.demand)
+        """Update the valve-demand estimate (fraction of periods at the bound, low-passed;
+        with the travel demand, a period counts as that share of saturated by the lag)."""
+        level = float(saturated)
+        if self._travel_demand and self._initialised:
+            level = max(level, self._travel_level())
+        self.demand += self._demand_smoothing * (level - self.demand)
+
+    def _travel_level(self) -> float:
+        """Update the mean signed lag y - x_d (m) and return the share of a saturated period
+        it counts as: 0 up to ``travel_demand_start_m``, 1 from ``travel_demand_full_m``."""
+        held = self._prefiltered_m if self._third_order else self._held_input_m
+        self.mean_lag_m += self._lag_smoothing * ((held - self._height_m) - self.mean_lag_m)
+        lag, start = abs(self.mean_lag_m), self.travel_demand_start_m
+        if lag <= start:
+            return 0.0
+        return min(1.0, (lag - start) / (self.travel_demand_full_m - start))
 
     def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
         """Advance the filter over the last period (ZOH of the previous input) and sample it.
@@ -557,6 +620,9 @@ def make_reference(
             settings.demand_time_constant_s,
             settings.demand_full_fraction,
             settings.prefilter_cutoff_hz,
+            settings.travel_demand_start_m,
+            settings.travel_demand_full_m,
+            settings.travel_demand_mean_time_s,
         )
     if settings.kind == "sine":
         return SineReference(
