@@ -92,11 +92,12 @@ def run_hil_reference(
         return reading
 
     gate = SafetyGate(safety)
+    model_estimator = estimator_for(scenario.controller, validator, estimator)
 
     def restart_measurement() -> Measurement:  # the daemon's re-engagement on a suspect estimate
-        return measurement_from_estimate(path.estimator.restart(),  # type: ignore[union-attr]
+        return measurement_from_estimate(model_estimator.restart(),
                                          path.static_pressure.deviation_pa,
-                                         controller_mass_kg(path.estimator))
+                                         controller_mass_kg(model_estimator))
 
     controller = RangeSupervision(
         make_controller(controller_name, scenario.controller, rate_hz), restart_measurement,
@@ -107,7 +108,7 @@ def run_hil_reference(
         period_s,
         lambda value: controller.saw_height(_sensor(codec, "body_height_m", value)),
         pressure_reading,
-        estimator=estimator_for(scenario.controller, validator, estimator),
+        estimator=model_estimator,
         static_pressure=static_pressure or daemon_static_pressure(scenario),
     )
 

@@ -5,7 +5,9 @@ inputs invalid, goes SAFE (0 V) and, once the heights have been back in range fo
 ``valid_periods_to_recover`` periods, passes STANDBY and re-engages the next period, bumpless,
 with the estimator restarted (:mod:`pneusus_hil.daemon.core`). :class:`RangeSupervision` wraps
 the controller of :func:`pneusus_hil.sim.hil_reference.run_hil_reference` so that the offline
-sensor path does the same (the daemon's other reasons for SAFE are not reproduced offline).
+sensor path does the same, with the daemon's own :class:`~pneusus_hil.daemon.state_machine.
+StateMachine` told only whether a height saturated (the daemon's other reasons for SAFE are
+not reproduced offline).
 Until a height saturates it passes every call through unchanged, so a run that never reaches
 the range is the run without it, float for float. Out of ACTIVE the output is 0 V with the
 last engaged step's signals held (its reference, funnel and counts: the KPIs judge the whole
@@ -17,13 +19,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from pneusus_hil.can.frames import DaemonState
 from pneusus_hil.control.base import (
     DEFAULT_COMMAND_RATE_LIMIT_V_S,
     Controller,
     ControlOutput,
     Measurement,
 )
-from pneusus_hil.daemon.state_machine import StateMachineSettings
+from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine, StateMachineSettings
+
+_GOOD = PeriodEvents(inputs_valid=True)
+_SATURATED = PeriodEvents(inputs_valid=False)
 
 
 class RangeSupervision:
@@ -60,7 +66,8 @@ class RangeSupervision:
         self.signal_names = controller.signal_names
         self._restart_measurement = restart_measurement
         self._last_voltage_v = last_voltage_v
-        self.recover_periods = recover_periods
+        self.state_machine = StateMachine(
+            StateMachineSettings(auto_engage=True, valid_periods_to_recover=recover_periods))
         self.command_rate_limit_v_s = command_rate_limit_v_s
         self.low_m, self.high_m = limits_m
         self.reset()
@@ -81,11 +88,14 @@ class RangeSupervision:
         initial_command_v: float = 0.0,
         command_rate_limit_v_s: float = DEFAULT_COMMAND_RATE_LIMIT_V_S,
     ) -> None:
-        """Reset the controller (same arguments) and the supervision."""
+        """Reset the controller (same arguments) and the supervision: the state machine walked
+        to ACTIVE, as the daemon's is before a run."""
         self.controller.reset(initial_measurement, initial_command_v, command_rate_limit_v_s)
+        self.state_machine.reset()
+        while self.state_machine.state is not DaemonState.ACTIVE:
+            self.state_machine.step(_GOOD)
         self._saturated = False
         self.engaged = True
-        self._good_periods = 0
         self._restarted = False
         self._steps = 0
         self._safe_output = ControlOutput(0.0)
@@ -101,18 +111,14 @@ class RangeSupervision:
     def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         """The controller's output, or 0 V while the daemon would not be ACTIVE."""
         saturated, self._saturated = self._saturated, False
-        if saturated:
-            if self.engaged:
-                self.safe_episodes += 1
-            self.engaged = False
-            self._good_periods = 0
-        if not self.engaged:
-            self._good_periods += 0 if saturated else 1
-            # SAFE counts the good periods, STANDBY takes one more, then ACTIVE.
-            if self._good_periods <= self.recover_periods:
-                self.safe_periods += 1
-                return self._safe_output
-            self.engaged = True
+        decision = self.state_machine.step(_SATURATED if saturated else _GOOD)
+        self.engaged = decision.engaged
+        if decision.state is DaemonState.SAFE and decision.previous_state is not DaemonState.SAFE:
+            self.safe_episodes += 1
+        if not decision.engaged:
+            self.safe_periods += 1
+            return self._safe_output
+        if decision.reset_controller:
             self._restarted = True
             self._steps = 0
             measurement = self._restart_measurement()
