@@ -236,7 +236,13 @@ a disturbance estimate that is wrong for the run. And it restarts by itself, cou
 ``implausible_restarts``, when its estimate leaves what a corner can do (the body height
 ``implausible_height_residual_m`` from the accepted measurement or the body velocity beyond
 ``implausible_velocity_m_s``): a safety net under the filter, which should never need it (the
-saturated mode's switching once did; ``tests/sim/test_sensor_path.py``).
+saturated mode's switching once did; ``tests/sim/test_sensor_path.py``). The smooth-road
+detector that runs beside a rough level restarts from the estimate on the same test, and a
+period whose arithmetic fails (an overflow, a value out of a function's domain) restarts the
+model, counted in ``numeric_restarts``: on an 11 Hz wheel hop of a physical corner (3.7 cm
+sine) the detector once fed a cubic stop force of its own deflection back into itself, its
+innovation power overflowed and the daemon stopped with an internal failure
+(``tests/estimation/test_wheel_hop.py``).
 
 The class is pure: no clock, no I/O; the gains are designed once per distinct sample period
 (cached per microsecond, at most ``DESIGN_CACHE_SIZE`` entries).
@@ -310,6 +316,9 @@ class ModelBasedEstimator:
         self._kinematic_starts = 0
         self.implausible_restarts = 0
         """Times the model restarted because its estimate left what a corner can do."""
+        self.numeric_restarts = 0
+        """Times the model restarted because a period's arithmetic failed (overflow, a value
+        out of a function's domain): never seen since the stops' force is an input."""
         self._mass_identifier: MassIdentifier | None = None
         self._mass_enabled = self.settings.mass.enabled
         self._mass_correction = 0.0
@@ -420,9 +429,13 @@ class ModelBasedEstimator:
                 )
                 periods = max(1, round((self._gap_s + dt_s) / dt_s))
                 self._gap_s = 0.0
-                for _ in range(periods - 1):
-                    self._step((None, None), self._pressure_pa, dt_s)
-                self._step(heights, pressure_pa, dt_s)
+                try:
+                    for _ in range(periods - 1):
+                        self._step((None, None), self._pressure_pa, dt_s)
+                    self._step(heights, pressure_pa, dt_s)
+                except (ArithmeticError, ValueError):  # a safety net, as the implausible one
+                    self.numeric_restarts += 1
+                    self._start(self._kinematic_estimate(), pressure_pa)
             else:
                 self._gap_s += dt_s
         return self._estimate()
@@ -569,7 +582,9 @@ class ModelBasedEstimator:
             state, innovation = detector.step(
                 tables, gain, heights, bellow_n, stiffness_force_n, saturated,
                 self._mass_correction_m_s2(detector.extended, bellow_n))
-            if state is None:  # defensive: restart the detector from the estimate
+            if state is None or self._implausible(state, heights[0]):
+                # defensive: restart the detector from the estimate (a smooth-road filter
+                # far off a rough road's wheel would otherwise feed its power unbounded)
                 self._detector, innovation = self._smooth_copy(main), None
         if innovation is None or saturated:
             return False
@@ -671,9 +686,12 @@ class ModelBasedEstimator:
         self._mass_correction += identifier.smoothing * (
             identifier.correction - self._mass_correction)
 
-    def _body_force_n(self, state: list[float] | np.ndarray, bellow_n: float) -> float:
+    def _body_force_n(self, state: list[float] | np.ndarray, bellow_n: float,
+                      deflection_m: float | None = None) -> float:
         """The nominal model's force on the body (N) in ``state`` with the bellow force
-        ``bellow_n`` (the force beyond a saturated sensor added): bellow minus suspension."""
+        ``bellow_n`` (the force beyond a saturated sensor added): bellow minus suspension.
+        The stops' force is that of ``deflection_m`` (m) where it is given, else of the
+        state's deflection."""
         s = self.settings
         suspension_n = (
             (s.suspension_stiffness_n_m + self._stiffness_n_m)
@@ -682,16 +700,21 @@ class ModelBasedEstimator:
         )
         force_n = (bellow_n + state[EXCESS_FORCE]) - suspension_n
         if self._bump_stops:
-            force_n += s.bump_stop_force_n(state[BODY_HEIGHT] - state[WHEEL_HEIGHT])
+            force_n += s.bump_stop_force_n(state[BODY_HEIGHT] - state[WHEEL_HEIGHT]
+                                           if deflection_m is None else deflection_m)
         return force_n
 
     def _mass_correction_m_s2(self, state: list[float] | np.ndarray, bellow_n: float) -> float:
         """The identified mass's known body acceleration over a period from ``state`` (m/s^2):
-        the model's body force times m_nom / m_hat - 1, over m_nom."""
+        the model's body force times m_nom / m_hat - 1, over m_nom. The stops' part of that
+        force is the measured deflection's (an input, as in ``stiffness_force_n``): of the
+        state's own deflection it was a cubic feedback that an explicit step cannot hold (a
+        smooth-road detector far off an 11 Hz wheel hop grew without bound)."""
         correction = self._mass_correction
         if not correction:
             return 0.0
-        return correction * self._body_force_n(state, bellow_n) / self.settings.sprung_mass_kg
+        return (correction * self._body_force_n(state, bellow_n, self._deflection_m)
+                / self.settings.sprung_mass_kg)
 
     @property
     def mass_kg(self) -> float:
