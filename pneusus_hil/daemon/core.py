@@ -81,13 +81,14 @@ from pneusus_hil.can.secoc import RequestVerifier, StreamSender, StreamVerifier
 from pneusus_hil.control.base import Controller, ControlOutput, Measurement
 from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.daemon.core_settings import (
-    MAXIMUM_BRIDGE_PERIODS as MAXIMUM_BRIDGE_PERIODS,  # re-exported: defined there
-)
-from pneusus_hil.daemon.core_settings import (
+    COMPUTATION_FAILURE_CAUSE,
     SATURATED_HEIGHT_CAUSE,
     CoreCounters,
     CoreSettings,
     safe_cause,
+)
+from pneusus_hil.daemon.core_settings import (
+    MAXIMUM_BRIDGE_PERIODS as MAXIMUM_BRIDGE_PERIODS,  # re-exported: defined there
 )
 from pneusus_hil.daemon.core_status import StatusReporting
 from pneusus_hil.daemon.fault_reactions import FaultReactions
@@ -272,7 +273,7 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         self._held = 0
         self._last_frame = frame
         self._buffered_sensor_t_s = None
-        return self._command_frames(self._control_period(t_s, frame))
+        return self._period_frames(t_s, frame)
 
     def on_tick(self, t_s: float) -> list[Frame]:
         """Watchdog and schedule at ``t_s``: a safe period if sensors are late, status if due."""
@@ -280,14 +281,14 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         self._last_tick_t_s = t_s
         late = self._last_sensor_t_s is None or t_s - self._last_sensor_t_s > 1.5 * self.period_s
         if late and not self.monitor.check(t_s):
-            out.extend(self._command_frames(self._control_period(t_s, None)))
+            out.extend(self._period_frames(t_s, None))
             self._last_sensor_t_s = t_s
         elif late and self._may_hold() and not self._awaiting_authentication(t_s):
             assert self._last_sensor_t_s is not None
-            out.extend(self._command_frames(self._control_period(t_s, None, held=True)))
+            out.extend(self._period_frames(t_s, None, held=True))
             self._last_sensor_t_s += self.period_s  # the time the missing frame was due
         elif late and self._past_soft_timeout(t_s):  # not bridged: the ordinary timeout
-            out.extend(self._command_frames(self._control_period(t_s, None)))
+            out.extend(self._period_frames(t_s, None))
             self._last_sensor_t_s = t_s
         if self._next_status_t_s is None:
             self._next_status_t_s = t_s
@@ -340,6 +341,27 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         return [command, self.command_sender.authenticate(self.codec.encode(command))]
 
     # --- one control period --------------------------------------------------------------
+    def _period_frames(self, t_s: float, frame: SensorFrame | None,
+                       held: bool = False) -> list[Frame]:
+        """The frames of one control period (:meth:`_control_period`). A period whose
+        arithmetic fails (an overflow, a value out of a function's domain: an input the
+        estimation or a controller could not take) ends in SAFE at 0 V, counted, with the
+        estimation restarted, and the ordinary recovery follows; the process keeps running.
+        The estimator and the controllers guard themselves (README, the wheel hop that once
+        stopped the daemon); this is the net under them. Any other exception is a bug and
+        still ends the process through the service's fail-safe."""
+        try:
+            return self._command_frames(self._control_period(t_s, frame, held))
+        except (ArithmeticError, ValueError):
+            self.counters.computation_failures += 1
+            if self.state_machine.state is not _SAFE:
+                episodes = self.counters.safe_episodes
+                episodes[COMPUTATION_FAILURE_CAUSE] = episodes.get(
+                    COMPUTATION_FAILURE_CAUSE, 0) + 1
+            self.estimator.reset()
+            self._estimate_suspect = True
+            return self.fail_safe(FaultFlag.INTERNAL)
+
     def _control_period(self, t_s: float, frame: SensorFrame | None,
                         held: bool = False) -> ValveCommandFrame:
         """One period on ``frame``; ``None``: a watchdog period (SAFE), or with ``held`` a

@@ -114,6 +114,9 @@ class CoreCounters:
     it was safe (``bridge_limit_periods``)."""
     funnel_losses: int = 0
     """Times the funnel supervision declared the controller output invalid."""
+    computation_failures: int = 0
+    """Control periods whose arithmetic failed (an overflow, a value out of a function's
+    domain) in the estimation or a controller: each ended in SAFE at 0 V."""
     range_periods: int = 0
     """Periods with a sensor reading at the limit of its DBC range (a saturated sensor)."""
     height_range_periods: int = 0
@@ -139,6 +142,9 @@ class CoreCounters:
 
 #: The SAFE cause counted when a height reading at its range limit made the inputs invalid.
 SATURATED_HEIGHT_CAUSE = "height readings at their range limit"
+#: The SAFE cause counted when a control period's arithmetic failed (DaemonCore: the period
+#: ends in SAFE at 0 V and the estimation restarts; the process keeps running).
+COMPUTATION_FAILURE_CAUSE = "a control period's computation failed"
 
 
 def safe_cause(reason: FaultFlag) -> str:

@@ -210,3 +210,33 @@ def test_a_command_that_drives_a_saturated_pressure_reading_further_out_becomes_
     assert core.guard_pressure_range(inside, -4.0) == -4.0
     assert core.guard_pressure_range(None, -4.0) == -4.0
     assert core.counters.range_guarded_periods == 2
+
+
+def test_a_period_whose_arithmetic_fails_ends_in_safe_and_the_daemon_recovers(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The net under the estimator's and the controllers' own guards: an OverflowError out of
+    a period (what the wheel hop once raised, README) is a SAFE episode at 0 V, counted, not
+    the end of the process; the ordinary recovery re-engages once the periods compute again."""
+    bench = Bench()
+    bench.run_until_active()
+    engagements = bench.core.counters.engagements
+    estimator = bench.core.estimator
+    update = estimator.update
+
+    def overflowing(*arguments: object, **keywords: object) -> object:
+        raise OverflowError("cannot convert float infinity to integer")
+
+    monkeypatch.setattr(estimator, "update", overflowing)
+    for _ in range(5):
+        bench.period()
+    assert bench.core.state is DaemonState.SAFE
+    assert bench.core.counters.computation_failures == 5
+    assert bench.core.counters.safe_episodes == {"a control period's computation failed": 1}
+    assert bench.core.fault_flags & FaultFlag.INTERNAL
+    assert all(command.valve_voltage_v == 0.0 for _, command in bench.commands[-5:])
+    monkeypatch.setattr(estimator, "update", update)
+    for _ in range(200):
+        bench.period()
+    assert bench.core.state is DaemonState.ACTIVE
+    assert bench.core.counters.engagements == engagements + 1
+    assert bench.core.counters.computation_failures == 5
