@@ -360,7 +360,9 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
                     COMPUTATION_FAILURE_CAUSE, 0) + 1
             self.estimator.reset()
             self._estimate_suspect = True
-            return self.fail_safe(FaultFlag.INTERNAL)
+            # the command only: status frames keep their schedule (on_tick), so a failure
+            # that repeats every period does not add to the bus load
+            return self._command_frames(self._safe_command(FaultFlag.INTERNAL))
 
     def _control_period(self, t_s: float, frame: SensorFrame | None,
                         held: bool = False) -> ValveCommandFrame:
@@ -466,14 +468,17 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         """Go to SAFE now and return the frames that say so: a 0 V command (SAFE) and the
         status frames. The service sends them before it stops or when a failure outside a
         control period was caught; the safety gate's memory returns to 0 V."""
+        return [*self._command_frames(self._safe_command(reason)), *self.status_frames()]
+
+    def _safe_command(self, reason: FaultFlag) -> ValveCommandFrame:
+        """SAFE now for ``reason``: the 0 V command, the gate's memory at 0 V."""
         self.state_machine.force_safe(reason)
         gated = self.gate.step(0.0, self.period_s, False)
         self.last_voltage_v = gated.voltage_v
         self.fault_flags = self._fault_flags(reason, False)
-        command = ValveCommandFrame(
+        return ValveCommandFrame(
             valve_voltage_v=gated.voltage_v,
             controller=self.selection,
             daemon_state=self.state,
             sensor_counter=self._last_frame.counter if self._last_frame is not None else 0,
         )
-        return [*self._command_frames(command), *self.status_frames()]

@@ -240,3 +240,23 @@ def test_a_period_whose_arithmetic_fails_ends_in_safe_and_the_daemon_recovers(
     assert bench.core.state is DaemonState.ACTIVE
     assert bench.core.counters.engagements == engagements + 1
     assert bench.core.counters.computation_failures == 5
+
+
+def test_a_failing_period_sends_one_command_and_no_extra_status_frames(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failure that repeats every period must not flood the bus: the failing period sends
+    its 0 V command as every period does, and the status frames keep their schedule."""
+    healthy, failing = Bench(), Bench()
+    for bench in (healthy, failing):
+        bench.run_until_active()
+    monkeypatch.setattr(failing.core.estimator, "update",
+                        lambda *arguments, **keywords: math.log(-1.0))  # ValueError
+    t_s = failing.k * PERIOD_S
+    frame = failing.packer.pack(SensorFrame(0.01, 0.0, 2000.0))
+    out = failing.core.iterate(t_s, frame)
+    reference = healthy.core.iterate(t_s, healthy.packer.pack(SensorFrame(0.01, 0.0, 2000.0)))
+    assert failing.core.counters.computation_failures == 1
+    assert [type(item) for item in out] == [type(item) for item in reference]
+    commands = [item for item in out if isinstance(item, ValveCommandFrame)]
+    assert len(commands) == 1 and commands[0].valve_voltage_v == 0.0
+    assert commands[0].daemon_state is DaemonState.SAFE
