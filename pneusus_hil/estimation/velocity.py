@@ -45,21 +45,33 @@ reported as settled after ``settling_time_s`` (0.1 s, the body's settling time).
 Invalid input
 -------------
 A height that is not finite, outside ``+-maximum_abs_height_m`` or, once the axis has settled,
-further than ``maximum_innovation_m`` from the prediction is rejected (before it has settled the
+further than the innovation bound from the prediction is rejected (before it has settled the
 prediction itself may be that far off, starting from rest): that axis holds its estimate (no
 prediction, no update) and the elapsed time is accumulated. The next accepted sample predicts
 over the whole gap; after a gap longer than ``maximum_gap_s`` the axis restarts from that
 sample instead (velocity 0, settled again only after ``settling_time_s``). A rejected sample
 that the next one confirms was real motion the constant-acceleration prediction could not
 follow, not a spike: if the last accepted sample, the rejected one and the next one, each one
-period apart, lie on a path whose second difference is within ``maximum_innovation_m`` (a
+period apart, lie on a path whose second difference is within the innovation bound (a
 bounded acceleration), the axis re-acquires on them (height the newest sample, velocity and
 acceleration their differences) and stays settled; a lasting jump of the reading (a sensor
 fault: its second difference is the jump) still waits for the gap limit. Without that, a hold
 extrapolates the last velocity and acceleration into a growing miss: on the physical corner at
 200 Hz, the wheel turning on the crest of a 12 cm x 1 m bump at 25 m/s missed a prediction by
 2.1 cm and the next nine samples by up to 38 cm, until the gap limit; the daemon went SAFE for
-150 ms ("sensor frames invalid"), with every controller, passive included. A sample period
+150 ms ("sensor frames invalid"), with every controller, passive included.
+
+The innovation bound is ``maximum_innovation_m`` or, where it is larger,
+``maximum_acceleration_m_s2 * dt_s**2``: a constant-acceleration prediction one period ahead
+misses a motion whose acceleration changes by up to twice that limit by at most that much, and
+so does the second difference of three samples on it. The fixed 2 cm alone holds only at fast
+rates: at 50 Hz the wheel of the physical corner on a 7.5 cm hump at 35 m/s (wheel
+acceleration up to 167 m/s^2, 1 kHz) missed a three-sample extrapolation by 4.4 cm, both samples
+were rejected and the daemon went SAFE for 0.3 s with every controller (lock-step,
+``scenarios/suite-random-physical.toml`` ``r06-hump``); at 100 Hz the worst miss on those 30
+roads was 1.1 cm. With the default 200 m/s^2 (20 g, a wheel's on rough roads) the fixed bound
+decides at 100 Hz and faster, so those rates behave as before; at 50 Hz the bound is 8 cm.
+A sample period
 ``dt_s`` that is not finite or below ``minimum_dt_s`` rejects both samples. The estimate is
 finite whatever is passed in.
 
@@ -96,7 +108,9 @@ class VelocityEstimatorSettings:
         wheel_jerk_psd_m2_s5: the same for the wheel.
         maximum_abs_height_m: a height further from rest than this is rejected.
         maximum_innovation_m: once settled, a height further than this from the prediction is
-            rejected.
+            rejected (at slow rates the acceleration bound below may be larger, and decides).
+        maximum_acceleration_m_s2: the largest acceleration a real motion has; the innovation
+            bound is at least this times the sample period squared (module docstring).
         maximum_gap_s: after a gap without accepted samples longer than this, an axis restarts.
         minimum_dt_s: a sample period below this (or not finite) rejects the sample.
         settling_time_s: time after a (re)start before the estimate is reported as settled.
@@ -108,6 +122,7 @@ class VelocityEstimatorSettings:
     wheel_jerk_psd_m2_s5: float = 100.0
     maximum_abs_height_m: float = 1.0
     maximum_innovation_m: float = 0.02
+    maximum_acceleration_m_s2: float = 200.0
     maximum_gap_s: float = 0.05
     minimum_dt_s: float = 1e-4
     settling_time_s: float = 0.1
@@ -137,6 +152,7 @@ class VelocityEstimatorSettings:
             "wheel_jerk_psd_m2_s5": (1e-6, 1e8),
             "maximum_abs_height_m": (1e-3, 10.0),
             "maximum_innovation_m": (1e-4, 10.0),
+            "maximum_acceleration_m_s2": (0.0, 1e5),
             "maximum_gap_s": (1e-3, 10.0),
             "minimum_dt_s": (1e-6, 1e-3),
             "settling_time_s": (0.0, 10.0),
@@ -232,11 +248,13 @@ class _AxisFilter:
         predicted_velocity_m_s = self.velocity_m_s + elapsed_s * self.acceleration_m_s2
         innovation_m = measured_m - predicted_m
         settled = self.time_since_start_s >= settings.settling_time_s
-        if settled and abs(innovation_m) > settings.maximum_innovation_m:
+        bound_m = settings.maximum_innovation_m
+        if settings.maximum_acceleration_m_s2 * dt_s * dt_s > bound_m:  # slow rates only
+            bound_m = settings.maximum_acceleration_m_s2 * dt_s * dt_s
+        if settled and abs(innovation_m) > bound_m:
             rejected_m = self._rejected_m
             if (rejected_m is not None and dt_s == self._rejected_dt_s
-                    and abs(measured_m - 2.0 * rejected_m + self._accepted_m)
-                    <= settings.maximum_innovation_m):
+                    and abs(measured_m - 2.0 * rejected_m + self._accepted_m) <= bound_m):
                 self._reacquire(measured_m, rejected_m, dt_s)
                 return True
             self._rejected_m = measured_m if self.gap_s == 0.0 else None

@@ -630,3 +630,34 @@ def test_model_based_estimate_is_always_finite(
 def test_model_based_settings_reject_inconsistent_values(arguments: dict[str, float]) -> None:
     with pytest.raises(ValueError):
         ModelBasedEstimatorSettings(**arguments)
+
+
+def _wheel_hump_m(t_s: float, height_m: float = 0.06, length_s: float = 0.1) -> float:
+    """A wheel lifted over a cosine hump from 1 s (peak acceleration
+    height_m / 2 * (2 pi / length_s)^2, 118 m/s^2 with the defaults)."""
+    if not 1.0 <= t_s <= 1.0 + length_s:
+        return 0.0
+    return 0.5 * height_m * (1.0 - math.cos(2.0 * math.pi * (t_s - 1.0) / length_s))
+
+
+def test_a_wheel_hump_at_50_hz_is_motion_not_a_fault() -> None:
+    # At 50 Hz a 6 cm x 0.1 s wheel hump misses the constant-acceleration prediction by more
+    # than the fixed 2 cm; the bound grows with the period (maximum_acceleration_m_s2 dt^2 =
+    # 8 cm), so every sample is accepted and the estimate stays settled.
+    dt_s = 0.02
+    estimator = VelocityEstimator()
+    estimates = _run(estimator, [(0.0, _wheel_hump_m(k * dt_s)) for k in range(100)], dt_s)
+    assert estimator.rejected_wheel_samples == 0
+    assert estimator.starts == 2  # the first sample of each axis, no restart
+    assert all(estimate.settled for estimate in estimates[10:])
+
+
+def test_the_fixed_innovation_bound_still_decides_at_fast_rates() -> None:
+    # The same acceleration limit allows 0.8 mm at 500 Hz: the 2 cm bound decides, and a
+    # 2.5 cm one-sample spike is rejected there as before, but passes at 50 Hz.
+    for dt_s, accepted in ((2e-3, False), (0.02, True)):
+        estimator = VelocityEstimator()
+        _run(estimator, [(0.0, 0.0)] * 100, dt_s)
+        assert estimator.update(0.0, 0.025, dt_s).wheel_sample_accepted is accepted
+    with pytest.raises(ConfigError, match="maximum_acceleration_m_s2"):
+        VelocityEstimatorSettings.from_table({"maximum_acceleration_m_s2": -1.0})
