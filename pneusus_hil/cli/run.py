@@ -96,6 +96,13 @@ def run(arguments: argparse.Namespace) -> int:
     if summary.safe_episodes:
         causes = ", ".join(f"{count} {cause}" for cause, count in summary.safe_episodes.items())
         print(f"SAFE episodes: {sum(summary.safe_episodes.values())} ({causes})", flush=True)
+    estimation = summary.estimation
+    if estimation.any() or summary.computation_failures:
+        print(f"estimation: {estimation.rejected_body_samples} body and "
+              f"{estimation.rejected_wheel_samples} wheel height samples rejected, "
+              f"{estimation.implausible_restarts} implausible-estimate restarts, "
+              f"{estimation.numeric_restarts} numeric restarts, "
+              f"{summary.computation_failures} failed control periods", flush=True)
     handling = summary.handling_times_s
     if handling.count:
         what = "step time" if lockstep else "loop timing: handling"

@@ -85,6 +85,7 @@ from pneusus_hil.daemon.core_settings import (
     SATURATED_HEIGHT_CAUSE,
     CoreCounters,
     CoreSettings,
+    EstimationCounts,
     safe_cause,
 )
 from pneusus_hil.daemon.core_settings import (
@@ -190,6 +191,8 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         """The controller's command in the latest control period before the safety gate (V);
         NaN when the controller did not run."""
         self.counters = CoreCounters()
+        self._earlier_estimation = EstimationCounts()
+        """The estimator's counts before its latest reset (a failed period resets it)."""
         self.enable_requested = False
         self.last_output = ControlOutput(0.0)
         self.last_voltage_v = 0.0
@@ -237,6 +240,13 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
     def state(self) -> DaemonState:
         """The daemon state as on the bus."""
         return self.state_machine.state
+
+    def estimation_counts(self) -> EstimationCounts:
+        """The run's rejected height samples and estimator restarts (the summary's)."""
+        estimator = self.estimator
+        return self._earlier_estimation + EstimationCounts(
+            estimator.rejected_body_samples, estimator.rejected_wheel_samples,
+            estimator.implausible_restarts, estimator.numeric_restarts)
 
     # --- inputs --------------------------------------------------------------------------
     def iterate(self, t_s: float, message: ReceivedFrame | None = None) -> list[Frame]:
@@ -358,6 +368,7 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
                 episodes = self.counters.safe_episodes
                 episodes[COMPUTATION_FAILURE_CAUSE] = episodes.get(
                     COMPUTATION_FAILURE_CAUSE, 0) + 1
+            self._earlier_estimation = self.estimation_counts()
             self.estimator.reset()
             self._estimate_suspect = True
             # the command only: status frames keep their schedule (on_tick), so a failure

@@ -96,6 +96,34 @@ class CoreSettings:
                                  f"{', '.join(CONTROLLER_NAMES)}")
 
 
+@dataclass(frozen=True)
+class EstimationCounts:
+    """What the daemon's estimation rejected or restarted over a run (the run's totals, across
+    the restarts after a failed period, which reset the estimator's own counters)."""
+
+    rejected_body_samples: int = 0
+    """Body-height samples the validator rejected (out of range, not finite, implausible)."""
+    rejected_wheel_samples: int = 0
+    """The same for the wheel height."""
+    implausible_restarts: int = 0
+    """Times the model restarted because its estimate left what a corner can do."""
+    numeric_restarts: int = 0
+    """Times the model restarted because a period's arithmetic failed inside it."""
+
+    def __add__(self, other: EstimationCounts) -> EstimationCounts:
+        return EstimationCounts(
+            self.rejected_body_samples + other.rejected_body_samples,
+            self.rejected_wheel_samples + other.rejected_wheel_samples,
+            self.implausible_restarts + other.implausible_restarts,
+            self.numeric_restarts + other.numeric_restarts,
+        )
+
+    def any(self) -> bool:
+        """Whether anything was rejected or restarted."""
+        return any((self.rejected_body_samples, self.rejected_wheel_samples,
+                    self.implausible_restarts, self.numeric_restarts))
+
+
 @dataclass
 class CoreCounters:
     """Counts the daemon reports (status frame, telemetry, logs)."""

@@ -46,6 +46,7 @@ from pneusus_hil.can.transport import ConnectInterruptedError, open_bus_within
 from pneusus_hil.daemon.authentication import open_request_verifier
 from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+from pneusus_hil.daemon.core_settings import EstimationCounts
 from pneusus_hil.daemon.frame_authentication import open_frame_authentication
 from pneusus_hil.daemon.resilient_io import BusLink, FreshnessPersistence, SafeRecording
 from pneusus_hil.daemon.timing import DurationHistogram
@@ -79,6 +80,10 @@ class DaemonSummary:
     """Those beyond the 2-period hold, bridged because the road model allowed it."""
     safe_episodes: dict[str, int] = field(default_factory=dict)
     """Entries into SAFE while running, by cause."""
+    computation_failures: int = 0
+    """Control periods whose arithmetic failed (each one ended in SAFE at 0 V)."""
+    estimation: EstimationCounts = field(default_factory=EstimationCounts)
+    """Rejected height samples and estimator restarts over the run."""
     handling_times_s: DurationHistogram = field(default_factory=DurationHistogram)
     """Time spent handling each sensor frame (bounded: a histogram, not a list)."""
     telemetry: str = ""
@@ -328,6 +333,8 @@ class _Loop:
         summary.held_periods = core.counters.held_periods
         summary.bridged_periods = core.counters.bridged_periods
         summary.safe_episodes = dict(core.counters.safe_episodes)
+        summary.computation_failures = core.counters.computation_failures
+        summary.estimation = core.estimation_counts()
 
 
 def _open_telemetry(config: DaemonConfig, recording_id: str | None,

@@ -260,3 +260,25 @@ def test_a_failing_period_sends_one_command_and_no_extra_status_frames(
     commands = [item for item in out if isinstance(item, ValveCommandFrame)]
     assert len(commands) == 1 and commands[0].valve_voltage_v == 0.0
     assert commands[0].daemon_state is DaemonState.SAFE
+
+
+def test_the_estimation_counts_outlive_the_reset_of_a_failed_period(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failed period resets the estimator, and with it its counters; the run's totals (the
+    daemon's summary) keep what was rejected before."""
+    bench = Bench()
+    bench.run_until_active()
+    bench.period(body_height_m=0.1)  # a 9 cm spike: rejected by the validator
+    assert bench.core.estimation_counts().rejected_body_samples == 1
+    estimator = bench.core.estimator
+    update = estimator.update
+    monkeypatch.setattr(estimator, "update",
+                        lambda *arguments, **keywords: math.log(-1.0))  # ValueError
+    bench.period()
+    monkeypatch.setattr(estimator, "update", update)
+    for _ in range(100):
+        bench.period()
+    assert estimator.rejected_body_samples == 0  # its own count restarted with it
+    counts = bench.core.estimation_counts()
+    assert counts.rejected_body_samples == 1 and counts.any()
+    assert bench.core.counters.computation_failures == 1
