@@ -26,6 +26,7 @@ import numpy as np
 
 from pneusus_hil.can.frames import DaemonState
 from pneusus_hil.daemon.core import CoreSettings
+from pneusus_hil.daemon.stuck_readings import StuckReadingSettings
 from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
 from pneusus_hil.sim.scenario import daemon_estimation_settings, daemon_static_pressure
 from pneusus_hil.suite.definition import RoadCase, load_suite
@@ -43,28 +44,31 @@ class RoadRun:
     wk_rms_m_s2: float
     divergence_time_s: float | None
     range_guarded_periods: int
+    stuck_reading_periods: int = 0
     error: str = ""
 
 
-def run_road(job: tuple[RoadCase, str, float]) -> RoadRun:
+def run_road(job: tuple[RoadCase, str, float, float]) -> RoadRun:
     """Run one road with one controller at one rate (never raises: an error is a row)."""
-    case, controller, rate_hz = job
+    case, controller, rate_hz, stuck_time_s = job
     try:
         scenario = case.scenario()
         estimator, validator = daemon_estimation_settings(scenario)
         core = CoreSettings(controller=controller, rate_hz=rate_hz,
                             controller_parameters=scenario.controller,
                             static_pressure=daemon_static_pressure(scenario),
-                            estimator=estimator, validator=validator)
+                            estimator=estimator, validator=validator,
+                            stuck_readings=StuckReadingSettings(time_s=stuck_time_s))
         run = BackToBackBench(scenario, BenchSettings(core=core)).run()
     except Exception as error:  # a row, not a stopped measurement
-        return RoadRun(case.name, controller, rate_hz, 0, 0, float("nan"), None, 0, str(error))
+        return RoadRun(case.name, controller, rate_hz, 0, 0, float("nan"), None, 0,
+                       error=str(error))
     states = run.series["daemon_state"]
     return RoadRun(
         case.name, controller, rate_hz, len(states),
         int(np.sum(states != int(DaemonState.ACTIVE))),
         float(run.kpis["rms_acceleration_iso_wk_m_s2"]), run.emulator.divergence_time_s,
-        run.core.counters.range_guarded_periods,
+        run.core.counters.range_guarded_periods, run.core.counters.stuck_reading_periods,
     )
 
 
@@ -75,11 +79,14 @@ def main() -> int:
     parser.add_argument("--controllers", default="passive,cfc,skyhook,lqr,proposed_road")
     parser.add_argument("--rate-hz", default="500", help="comma-separated rates in Hz")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--stuck-time-s", type=float, default=0.0,
+                        help="[stuck_readings] time_s of the daemon (default 0: off)")
     arguments = parser.parse_args()
     suite = load_suite(arguments.suite)
     controllers = [name for name in arguments.controllers.split(",") if name]
     rates = [float(rate) for rate in arguments.rate_hz.split(",") if rate]
-    jobs = [(case, name, rate) for case in suite.cases for name in controllers for rate in rates]
+    jobs = [(case, name, rate, arguments.stuck_time_s)
+            for case in suite.cases for name in controllers for rate in rates]
     runs: list[RoadRun] = []
     with ProcessPoolExecutor(max(1, arguments.jobs)) as pool:
         for index, run in enumerate(pool.map(run_road, jobs), start=1):
@@ -89,12 +96,14 @@ def main() -> int:
             print(f"[{index}/{len(jobs)}] {run.case} {run.controller} @ {run.rate_hz:g} Hz: "
                   f"not ACTIVE {run.periods_not_active}/{run.periods} periods, "
                   f"Wk {run.wk_rms_m_s2:.4f} m/s^2, collapse {collapse}, "
-                  f"range-guarded {run.range_guarded_periods}{error}", flush=True)
+                  f"range-guarded {run.range_guarded_periods}, "
+                  f"stuck readings {run.stuck_reading_periods}{error}", flush=True)
     collapsed = [run for run in runs if run.divergence_time_s is not None]
     outside = [run for run in runs if run.periods_not_active]
     print(f"{len(runs)} runs: {len(collapsed)} plant collapses "
           f"({', '.join(f'{r.case}/{r.controller}' for r in collapsed) or 'none'}); "
           f"{len(outside)} with periods outside ACTIVE; "
+          f"{sum(bool(r.stuck_reading_periods) for r in runs)} with a stuck reading; "
           f"{sum(bool(r.error) for r in runs)} errors")
     return 0
 

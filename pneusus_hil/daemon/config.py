@@ -74,6 +74,12 @@ Schema (every table and field is optional; the defaults are shown)::
                                   # rebound_stop_gap_m, bump_stop_stiffness_n_m,
                                   # bump_stop_cubic_stiffness_n_m3, gravity_m_s2,
                                   # time_constant_s = 0.05 (each of three lag stages)
+    [stuck_readings]              # a reading that keeps one value while another moves
+                                  # (StuckReadingSettings, pneusus_hil.daemon.stuck_readings)
+    time_s = 0.0                  # 0..60 s of one value make it stuck (inputs invalid: SAFE);
+                                  # 0 = off. 0.05 for sensors whose readings carry noise
+                                  # (a noise-free reading may keep still: README, Faults)
+    height_motion_m = 0.003       # meanwhile a height that moves it moved this far
     [telemetry]
     sink = "off"                  # off | file | url | spawn
     path = ""                     # sink = "file": the .rrd file to write
@@ -109,6 +115,7 @@ from pneusus_hil.control.registry import CONTROLLER_NAMES
 from pneusus_hil.daemon.core_settings import MAXIMUM_BRIDGE_PERIODS
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
+from pneusus_hil.daemon.stuck_readings import StuckReadingSettings
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.estimation.bump_stops import BUMP_STOP_FIELDS
 from pneusus_hil.estimation.model_design import ISO_8608_CLASS_PSD_M3, ModelBasedEstimatorSettings
@@ -119,7 +126,7 @@ from pneusus_hil.telemetry.sink import SinkSettings
 CONTROL_RATES_HZ: tuple[int, ...] = (200, 500, 1000)
 TABLES: tuple[str, ...] = (
     "bus", "daemon", "safety", "security", "estimator", "validator", "static_pressure",
-    "controller", "telemetry", "log", "emulator",
+    "stuck_readings", "controller", "telemetry", "log", "emulator",
 )
 MAXIMUM_VOLTAGE_LIMIT_V = 10.0
 MAXIMUM_RATE_LIMIT_V_S = 1e6
@@ -202,6 +209,7 @@ class DaemonConfig:
         default_factory=lambda: ModelBasedEstimatorSettings.from_nominal(NominalModel()))
     validator: VelocityEstimatorSettings = field(default_factory=VelocityEstimatorSettings)
     static_pressure: StaticPressureSettings = field(default_factory=StaticPressureSettings)
+    stuck_readings: StuckReadingSettings = field(default_factory=StuckReadingSettings)
     controller: ControllerParameters = field(default_factory=ControllerParameters)
     """Every controller's settings (``[controller]``, as in a scenario file)."""
     telemetry: SinkSettings = field(default_factory=SinkSettings)
@@ -259,6 +267,8 @@ def daemon_config_from_mapping(
         estimator=estimator,
         validator=validator,
         static_pressure=static_pressure,
+        stuck_readings=StuckReadingSettings.from_table(
+            dict(tables["stuck_readings"]), "stuck_readings.", source),
         controller=ControllerParameters.from_table(dict(tables["controller"]), "controller.",
                                                    source),
         telemetry=SinkSettings.from_table(tables["telemetry"], "telemetry.", source, directory),

@@ -83,6 +83,7 @@ from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.daemon.core_settings import (
     COMPUTATION_FAILURE_CAUSE,
     SATURATED_HEIGHT_CAUSE,
+    STUCK_READING_CAUSE,
     CoreCounters,
     CoreSettings,
     EstimationCounts,
@@ -95,6 +96,7 @@ from pneusus_hil.daemon.core_status import StatusReporting
 from pneusus_hil.daemon.fault_reactions import FaultReactions
 from pneusus_hil.daemon.safety_gate import SafetyGate
 from pneusus_hil.daemon.state_machine import PeriodEvents, StateMachine
+from pneusus_hil.daemon.stuck_readings import StuckReadingDetector
 from pneusus_hil.daemon.supervisor_requests import SupervisorRequests
 from pneusus_hil.estimation.measurement import controller_mass_kg, measurement_from_estimate
 from pneusus_hil.estimation.model_based import estimator_for
@@ -235,6 +237,8 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         )
         """The DBC ranges of the body height, wheel height and bellow pressure: (low, high)
         of each, in that order."""
+        self.stuck_readings = StuckReadingDetector(settings.stuck_readings, self.period_s,
+                                                   self._sensor_limits)
 
     @property
     def state(self) -> DaemonState:
@@ -403,11 +407,16 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
             self.counters.watchdog_periods += 1
             self._estimate_suspect = True
         at_limit, heights_at_limit = self._at_sensor_limit(frame)
-        if heights_at_limit:
+        stuck = frame is not None and True in self.stuck_readings.update(
+            frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa)
+        if stuck:
+            self.counters.stuck_reading_periods += 1
+        if heights_at_limit or stuck:
             self._estimate_suspect = True
         decision = self.state_machine.step(
             PeriodEvents(
-                inputs_valid=inputs_valid and estimate_ok and not heights_at_limit,
+                inputs_valid=(inputs_valid and estimate_ok and not heights_at_limit
+                              and not stuck),
                 inputs_fresh=inputs_valid,
                 enable_requested=self._request_enables(t_s),
                 controller_output_finite=self._previous_output_finite,
@@ -415,8 +424,8 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         )
         self._previous_output_finite = True
         if decision.state is _SAFE and decision.previous_state is not _SAFE:
-            cause = SATURATED_HEIGHT_CAUSE if heights_at_limit else safe_cause(
-                decision.safe_reason)
+            cause = (SATURATED_HEIGHT_CAUSE if heights_at_limit
+                     else STUCK_READING_CAUSE if stuck else safe_cause(decision.safe_reason))
             self.counters.safe_episodes[cause] = self.counters.safe_episodes.get(cause, 0) + 1
         switched = self._switch_if_requested()
         if decision.reset_controller:

@@ -15,6 +15,7 @@ from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.registry import CONTROLLER_NAMES
 from pneusus_hil.daemon.safety_gate import SafetyGateSettings
 from pneusus_hil.daemon.state_machine import StateMachineSettings
+from pneusus_hil.daemon.stuck_readings import StuckReadingSettings
 from pneusus_hil.estimation.model_design import (
     ISO_8608_CLASS_PSD_M3,
     ModelBasedEstimatorSettings,
@@ -71,6 +72,9 @@ class CoreSettings:
     registered controller). Each is built when the core starts (the LQR design, the
     reference tables), so a switch costs a reset in the loop, not a design; a request naming
     another is refused and counted."""
+    stuck_readings: StuckReadingSettings = field(default_factory=StuckReadingSettings)
+    """When a sensor reading that keeps one value while the corner moves counts as stuck
+    (:mod:`pneusus_hil.daemon.stuck_readings`): the period's inputs are then invalid."""
     bumpless_engagement: bool = True
     """Engagements and switches start the controller from the measured state and the last
     applied voltage (:mod:`pneusus_hil.control.base`) and restart the estimator only when it
@@ -148,6 +152,8 @@ class CoreCounters:
     range_periods: int = 0
     """Periods with a sensor reading at the limit of its DBC range (a saturated sensor)."""
     height_range_periods: int = 0
+    stuck_reading_periods: int = 0
+    """Periods with a sensor reading stuck while the corner moves (the inputs are invalid)."""
     """Those of them with a height reading at its limit (the period's inputs are invalid)."""
     range_guarded_periods: int = 0
     """Periods whose command was set to 0 V because it would have driven a saturated pressure
@@ -173,6 +179,7 @@ SATURATED_HEIGHT_CAUSE = "height readings at their range limit"
 #: The SAFE cause counted when a control period's arithmetic failed (DaemonCore: the period
 #: ends in SAFE at 0 V and the estimation restarts; the process keeps running).
 COMPUTATION_FAILURE_CAUSE = "a control period's computation failed"
+STUCK_READING_CAUSE = "a sensor reading stuck while the corner moves"
 
 
 def safe_cause(reason: FaultFlag) -> str:

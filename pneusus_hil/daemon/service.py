@@ -104,6 +104,7 @@ def core_settings_from(config: DaemonConfig) -> CoreSettings:
         estimator=config.estimator,
         validator=config.validator,
         static_pressure=config.static_pressure,
+        stuck_readings=config.stuck_readings,
         sensor_timeout_periods=config.daemon.sensor_timeout_periods,
         bridge_limit_periods=config.daemon.bridge_limit_periods,
         bridge_road_class=config.daemon.bridge_road_class,

@@ -283,6 +283,7 @@ def reaction_of(case: FaultCase, run: BenchRun, reference: BenchRun,
             "held": run.core.counters.held_periods,
             "funnel lost": run.core.counters.funnel_losses,
             "sensor at limit": run.core.counters.range_periods,
+            "stuck reading": run.core.counters.stuck_reading_periods,
         },
         takeovers=tuple(takeovers(run)),
     )

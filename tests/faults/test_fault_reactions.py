@@ -12,6 +12,7 @@ from pneusus_hil.can.codec import Codec
 from pneusus_hil.control.funnel import FunnelSettings
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.core import CoreSettings
+from pneusus_hil.daemon.stuck_readings import StuckReadingSettings
 from pneusus_hil.faults.bench import BenchRun, BenchSettings, run_back_to_back
 from pneusus_hil.faults.reactions import (
     FaultCase,
@@ -147,14 +148,17 @@ def test_funnel_supervision_turns_a_runaway_after_a_stuck_sensor_into_a_restart(
     """Without it the proposed controller drives the plant away once the sensor unsticks.
 
     With the paper's funnel, which breaks; the default re-planning funnel recovers without the
-    supervision (0.70 s after the fault, measured), so it is pinned here."""
+    supervision (0.70 s after the fault, measured), so it is pinned here. The stuck-reading
+    check, which would take the daemon SAFE 50 ms into the fault, is off: this is the net
+    under it, for a sensor that sticks where the corner does not visibly move."""
     scenario = paper_scenario()
     case = FaultCase("stuck body height", FaultSpec("stuck_sensor", 3.0, 3.5, "body_height_m"))
     paper_funnel = ControllerParameters(funnel=FunnelSettings(mode="paper"))
     results = {}
     for periods in (0, 5):
-        settings = BenchSettings(core=CoreSettings(funnel_loss_periods=periods,
-                                                   controller_parameters=paper_funnel))
+        settings = BenchSettings(core=CoreSettings(
+            funnel_loss_periods=periods, controller_parameters=paper_funnel,
+            stuck_readings=StuckReadingSettings(time_s=0.0)))
         reference = run_back_to_back(scenario, settings, duration_s=6.0)
         run = run_back_to_back(dataclasses.replace(scenario, faults=(case.spec,)), settings,
                                duration_s=6.0)
