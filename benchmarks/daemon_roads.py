@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tomllib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -48,9 +49,9 @@ class RoadRun:
     error: str = ""
 
 
-def run_road(job: tuple[RoadCase, str, float, float]) -> RoadRun:
+def run_road(job: tuple[RoadCase, str, float, StuckReadingSettings]) -> RoadRun:
     """Run one road with one controller at one rate (never raises: an error is a row)."""
-    case, controller, rate_hz, stuck_time_s = job
+    case, controller, rate_hz, stuck_readings = job
     try:
         scenario = case.scenario()
         estimator, validator = daemon_estimation_settings(scenario)
@@ -58,7 +59,7 @@ def run_road(job: tuple[RoadCase, str, float, float]) -> RoadRun:
                             controller_parameters=scenario.controller,
                             static_pressure=daemon_static_pressure(scenario),
                             estimator=estimator, validator=validator,
-                            stuck_readings=StuckReadingSettings(time_s=stuck_time_s))
+                            stuck_readings=stuck_readings)
         run = BackToBackBench(scenario, BenchSettings(core=core)).run()
     except Exception as error:  # a row, not a stopped measurement
         return RoadRun(case.name, controller, rate_hz, 0, 0, float("nan"), None, 0,
@@ -79,13 +80,17 @@ def main() -> int:
     parser.add_argument("--controllers", default="passive,cfc,skyhook,lqr,proposed_road")
     parser.add_argument("--rate-hz", default="500", help="comma-separated rates in Hz")
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--stuck-time-s", type=float, default=0.0,
-                        help="[stuck_readings] time_s of the daemon (default 0: off)")
+    parser.add_argument("--stuck-readings", default="",
+                        help="[stuck_readings] fields of the daemon, e.g. "
+                        "'body_height_time_s = 0.1, wheel_height_time_s = 0.05' "
+                        "(default: the daemon's defaults)")
     arguments = parser.parse_args()
     suite = load_suite(arguments.suite)
     controllers = [name for name in arguments.controllers.split(",") if name]
     rates = [float(rate) for rate in arguments.rate_hz.split(",") if rate]
-    jobs = [(case, name, rate, arguments.stuck_time_s)
+    stuck_readings = StuckReadingSettings.from_table(
+        tomllib.loads(arguments.stuck_readings.replace(",", "\n")), "--stuck-readings ")
+    jobs = [(case, name, rate, stuck_readings)
             for case in suite.cases for name in controllers for rate in rates]
     runs: list[RoadRun] = []
     with ProcessPoolExecutor(max(1, arguments.jobs)) as pool:

@@ -74,12 +74,18 @@ Schema (every table and field is optional; the defaults are shown)::
                                   # rebound_stop_gap_m, bump_stop_stiffness_n_m,
                                   # bump_stop_cubic_stiffness_n_m3, gravity_m_s2,
                                   # time_constant_s = 0.05 (each of three lag stages)
-    [stuck_readings]              # a reading that keeps one value while another moves
+    [stuck_readings]              # a reading that keeps one value while it must move is a
+                                  # stuck sensor: inputs invalid (SAFE) until it changes
                                   # (StuckReadingSettings, pneusus_hil.daemon.stuck_readings)
-    time_s = 0.0                  # 0..60 s of one value make it stuck (inputs invalid: SAFE);
-                                  # 0 = off. 0.05 for sensors whose readings carry noise
-                                  # (a noise-free reading may keep still: README, Faults)
-    height_motion_m = 0.003       # meanwhile a height that moves it moved this far
+    bellow_pressure_time_s = 0.05 # 0..60 s of one value with the valve held at valve_motion_v;
+                                  # 0 = not judged
+    body_height_time_s = 0.0      # 0..60 s of one value while the wheel moved
+                                  # height_motion_m: 0.1 where the heights carry noise (a
+                                  # noise-free, well controlled body can keep still)
+    wheel_height_time_s = 0.0     # 0..60 s while the body moved (off: no proof under active
+                                  # control)
+    height_motion_m = 0.003       # 1e-5..1 m
+    valve_motion_v = 1.0          # 0.01..10 V
     [telemetry]
     sink = "off"                  # off | file | url | spawn
     path = ""                     # sink = "file": the .rrd file to write

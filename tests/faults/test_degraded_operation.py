@@ -11,15 +11,21 @@ from pneusus_hil.can.frames import DaemonState, FaultFlag, SensorFrame, ValveCom
 from pneusus_hil.control.funnel import FunnelSettings
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
+from pneusus_hil.daemon.stuck_readings import StuckReadingSettings
 
 PERIOD_S = 0.002
 CODEC = Codec.from_dbc()
+
+NO_STUCK_CHECK = StuckReadingSettings(body_height_time_s=0.0, bellow_pressure_time_s=0.0)
 
 
 class Bench:
     """Sensor frames at the control period into a core, watchdog ticks at quarter periods."""
 
     def __init__(self, **settings: object) -> None:
+        # its sensor frames repeat one pressure beside an open valve: what the stuck-pressure
+        # check is for (tests/daemon/test_stuck_readings.py), not what this bench tests
+        settings.setdefault("stuck_readings", NO_STUCK_CHECK)
         self.core = DaemonCore(CoreSettings(rate_hz=1.0 / PERIOD_S, **settings), CODEC)
         self.packer = FramePacker(CODEC)
         self.k = 0

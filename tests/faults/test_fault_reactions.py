@@ -158,7 +158,7 @@ def test_funnel_supervision_turns_a_runaway_after_a_stuck_sensor_into_a_restart(
     for periods in (0, 5):
         settings = BenchSettings(core=CoreSettings(
             funnel_loss_periods=periods, controller_parameters=paper_funnel,
-            stuck_readings=StuckReadingSettings(time_s=0.0)))
+            stuck_readings=StuckReadingSettings(body_height_time_s=0.0)))
         reference = run_back_to_back(scenario, settings, duration_s=6.0)
         run = run_back_to_back(dataclasses.replace(scenario, faults=(case.spec,)), settings,
                                duration_s=6.0)

@@ -36,6 +36,7 @@ from pneusus_hil.daemon.config import SecuritySettings, daemon_config_from_mappi
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.daemon.service import run_daemon
 from pneusus_hil.daemon.state_machine import StateMachineSettings
+from pneusus_hil.daemon.stuck_readings import StuckReadingSettings
 from pneusus_hil.errors import ConfigError
 from tests.cli.conftest import run_in_process
 
@@ -45,6 +46,8 @@ OTHER_KEY = SecOcKey(bytes(16))
 PROPOSED = ControllerSelection.PROPOSED
 REQUEST_ID = CODEC.spec(SupervisorRequest).arbitration_id
 REPO = Path(__file__).resolve().parents[2]
+
+NO_STUCK_CHECK = StuckReadingSettings(body_height_time_s=0.0, bellow_pressure_time_s=0.0)
 
 
 def _data(message) -> bytes:
@@ -206,6 +209,9 @@ class Daemon:
         settings = settings or CoreSettings(
             rate_hz=500.0, state_machine=StateMachineSettings(auto_engage=False)
         )
+        # its sensor frames repeat one pressure beside an open valve: what the stuck-pressure
+        # check is for (tests/daemon/test_stuck_readings.py), not what this harness tests
+        settings = dataclasses.replace(settings, stuck_readings=NO_STUCK_CHECK)
         self.core = DaemonCore(settings, CODEC, verifier)
         self.sensors = FramePacker(CODEC)
         self.t_s = 0.0
