@@ -48,6 +48,7 @@ from pneusus_hil.daemon.config import DaemonConfig
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.daemon.core_settings import EstimationCounts
 from pneusus_hil.daemon.frame_authentication import open_frame_authentication
+from pneusus_hil.daemon.frame_rate import FrameRateCheck
 from pneusus_hil.daemon.resilient_io import BusLink, FreshnessPersistence, SafeRecording
 from pneusus_hil.daemon.timing import DurationHistogram
 from pneusus_hil.runtime import freeze_start_objects
@@ -82,6 +83,9 @@ class DaemonSummary:
     """Entries into SAFE while running, by cause."""
     computation_failures: int = 0
     """Control periods whose arithmetic failed (each one ended in SAFE at 0 V)."""
+    frame_rate_warning: str = ""
+    """The warning of :mod:`pneusus_hil.daemon.frame_rate` ("" when the rate was right or the
+    run was lock-step)."""
     estimation: EstimationCounts = field(default_factory=EstimationCounts)
     """Rejected height samples and estimator restarts over the run."""
     handling_times_s: DurationHistogram = field(default_factory=DurationHistogram)
@@ -246,6 +250,7 @@ class _Loop:
         self._frame_time_s = 0.0
         self._last_activity_s = 0.0
         self._losses = 0
+        self._frame_rate = None if lockstep else FrameRateCheck(core.period_s)
 
     def run(self, stopper: _Stopper, duration_s: float | None) -> None:
         core, summary = self.core, self.summary
@@ -267,6 +272,11 @@ class _Loop:
             if message is not None:
                 summary.received_frames += 1
                 self.recording.record(message, self.now_s)
+                if self._frame_rate is not None and message.arbitration_id == self._sensor_id:
+                    warning = self._frame_rate.update(self.now_s)
+                    if warning is not None:
+                        report_line(warning)
+                        summary.frame_rate_warning = warning
             out = core.iterate(self.now_s, message)
             self._send(out)
             if out and message is not None:
