@@ -407,9 +407,10 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
             self.counters.watchdog_periods += 1
             self._estimate_suspect = True
         at_limit, heights_at_limit = self._at_sensor_limit(frame)
-        stuck = frame is not None and True in self.stuck_readings.update(  # the voltage the
-            frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa,  # valve
-            self.last_voltage_v)  # applied since the previous frame
+        # last_voltage_v: what the valve has applied since the previous frame
+        stuck = frame is not None and True in self.stuck_readings.update(
+            frame.body_height_m, frame.wheel_height_m, frame.bellow_pressure_pa,
+            self.last_voltage_v)
         if stuck:
             self.counters.stuck_reading_periods += 1
         if heights_at_limit or stuck:

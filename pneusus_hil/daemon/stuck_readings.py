@@ -114,8 +114,6 @@ class StuckReadingDetector:
         """Periods each reading must keep one value (``None``: not judged)."""
         self._motion = settings.height_motion_m
         self._valve_motion_v = settings.valve_motion_v
-        self.stuck_periods = 0
-        """Periods with at least one reading flagged."""
         self.reset()
 
     def reset(self) -> None:
@@ -183,6 +181,5 @@ class StuckReadingDetector:
                               and self._limits[2 * channel] < value
                               < self._limits[2 * channel + 1])
         if flags[0] or flags[1] or flags[2]:
-            self.stuck_periods += 1
             latched[:] = flags
         return flags[0], flags[1], flags[2]

@@ -248,9 +248,8 @@ class _AxisFilter:
         predicted_velocity_m_s = self.velocity_m_s + elapsed_s * self.acceleration_m_s2
         innovation_m = measured_m - predicted_m
         settled = self.time_since_start_s >= settings.settling_time_s
-        bound_m = settings.maximum_innovation_m
-        if settings.maximum_acceleration_m_s2 * dt_s * dt_s > bound_m:  # slow rates only
-            bound_m = settings.maximum_acceleration_m_s2 * dt_s * dt_s
+        bound_m = max(settings.maximum_innovation_m,  # the second one only at slow rates
+                      settings.maximum_acceleration_m_s2 * dt_s * dt_s)
         if settled and abs(innovation_m) > bound_m:
             rejected_m = self._rejected_m
             if (rejected_m is not None and dt_s == self._rejected_dt_s

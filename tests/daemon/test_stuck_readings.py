@@ -38,7 +38,6 @@ def test_a_still_reading_is_stuck_once_another_one_moved_for_the_stuck_time() ->
     assert first == 25  # 25 periods of one value after the first reading
     assert all(flag[0] for flag in flags[first:])
     assert not any(flag[1] or flag[2] for flag in flags)  # the moving ones are not stuck
-    assert detector.stuck_periods == 60 - first
 
 
 def test_a_corner_at_rest_is_never_stuck() -> None:
