@@ -8,7 +8,8 @@ that deviation against the true one (after the first 0.5 s), the Wk RMS of the r
 same run with the true deviation, and for the load steps the time after the step until the
 error stays within 10 % and 1 % of the step's static-pressure change.
 
-    .venv/bin/python benchmarks/static_pressure.py [--time-constants 0.025,0.05,0.1]
+    .venv/bin/python benchmarks/static_pressure.py [--time-constants 0.025,0.05,0.1] \\
+        [--fast-time-constant 0]
 
 A measurement, not a test (the tests are ``tests/estimation/test_static_pressure.py``).
 """
@@ -64,7 +65,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--time-constants", default="0.025,0.05,0.1")
     parser.add_argument("--controller", default="lqr")
+    parser.add_argument("--fast-time-constant", type=float, default=None,
+                        help="fast_time_constant_s of the estimate (default: the settings' "
+                             "default; 0: the slow balance alone)")
     arguments = parser.parse_args()
+    fast = ({} if arguments.fast_time_constant is None
+            else {"fast_time_constant_s": arguments.fast_time_constant})
     taus = [float(text) for text in arguments.time_constants.split(",")]
     print(f"{arguments.controller}, {RATE_HZ:g} Hz, physical corner with its sensor model")
     print("| case | Wk true deviation | " + " | ".join(
@@ -79,7 +85,8 @@ def main() -> int:
         cells = [f"{compute_kpis(truth.series, settings)['rms_acceleration_iso_wk_m_s2']:.4f}"]
         for tau in taus:
             path = EstimatedPressureMeasurement(
-                dataclasses.replace(daemon_static_pressure(scenario), time_constant_s=tau),
+                dataclasses.replace(daemon_static_pressure(scenario), time_constant_s=tau,
+                                    **fast),
                 1.0 / RATE_HZ)
             run = run_closed_loop(scenario, make_controller(arguments.controller,
                                                             scenario.controller, RATE_HZ),

@@ -74,6 +74,8 @@ Schema (every table and field is optional; the defaults are shown)::
                                   # rebound_stop_gap_m, bump_stop_stiffness_n_m,
                                   # bump_stop_cubic_stiffness_n_m3, gravity_m_s2,
                                   # time_constant_s = 0.05 (each of three lag stages)
+    fast_time_constant_s = 0.03   # a faster balance beside it for a changing load (0: none),
+    fast_dead_band_pa = 10000.0   # followed where it departs by more than this
     [stuck_readings]              # a reading that keeps one value while it must move is a
                                   # stuck sensor: inputs invalid (SAFE) until it changes
                                   # (StuckReadingSettings, pneusus_hil.daemon.stuck_readings)

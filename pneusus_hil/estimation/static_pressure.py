@@ -49,7 +49,8 @@ after a 550 -> 700 kg step (the reference stayed at the old load, so the pressur
 The derivatives taken as tau s H (stage differences) instead of central differences were 2 % off
 at 500 Hz, 6 kPa of error while the body oscillated.
 
-Measured (``benchmarks/static_pressure.py``: physical corner under LQR at 500 Hz, true heights
+Measured (``benchmarks/static_pressure.py --fast-time-constant 0``, the slow balance alone:
+physical corner under LQR at 500 Hz, true heights
 and velocities, the pressure deviation from this estimate fed with the corner's sensor readings,
 0.1 mm and 500 Pa of noise, 100 and 200 Hz lags), RMS error of the deviation against the true one
 after 0.5 s, in kPa, for tau = 0.025 / 0.05 / 0.1 s: ISO B at 20 m/s 2.4 / 0.67 / 0.52, ISO D at
@@ -59,6 +60,38 @@ Wk RMS within 0.7 % of the true-deviation run there. A 550 -> 700 kg step (3.1 b
 exceeds 1 %); LQR's Wk grows from 0.166 to 0.179 / 0.221 / 0.340 m/s^2 meanwhile. Hence the
 default tau = 0.05 s. The paper's load m_s = 550 + 100 sin(pi t) (2.1 bar at 0.5 Hz) is a load no
 static estimate follows: 34 / 67 / 123 kPa RMS, and LQR's Wk 0.23 / 0.55 / 0.91 against 0.17.
+
+A changing load
+---------------
+The low-pass lags a load that changes by about 3 tau (0.15 s): a load swinging at 0.5 Hz (the
+paper's, or a load transfer in a slalom) is followed 0.5 rad late, and the controllers then
+act on the error. A shorter tau follows it but lets more of the height noise through the
+second difference (its RMS grows about as tau^-2.5), which costs comfort on constant loads. So
+a second balance with a shorter ``fast_time_constant_s`` (default 0.03 s) runs beside the slow
+one on the same samples, and the estimate is the slow one plus the fast one's departure from
+it beyond ``fast_dead_band_pa`` (default 10 kPa, continuous in the departure). On a constant
+load the departure is the fast filter's noise (the physical corner with its 0.1 mm height
+noise, at rest, over a 2 cm bump and on ISO B: 1.3 kPa RMS, at most 5.4 kPa in 4 s), so inside
+the band the estimate is the slow one bit for bit; a load that changes by more than the band
+within the lag is followed with the fast filter's lag. Both balances are exact for a constant
+load, so the estimate is too. On a stop, and for 10 fast time constants after, the fast share
+may shrink but not grow (the stops' model is the least exact part of the balance: on the
+physical corner's 12 cm x 3 m bump at 8 m/s, passive through the sensor path, following the
+fast balance there took the estimator's body-velocity error from 1.4 to 10.4 %).
+Measured through the offline sensor path (500 Hz, proposed_road,
+LQR, sky-hook; 170 roads of five physical suites: the built-in one, the random, robustness and
+long-wave suites and 40 more random roads, seed 2026), Wk change against passive, mean, slow
+balance alone -> with the fast one: LQR -20.4 -> -21.4 %, proposed_road -23.0 -> -23.2 %,
+sky-hook -18.7 -> -18.9 %; 397 of the 510 runs unchanged bit for bit, the valve's total
+variation +2 % on average (at most 1.55 times); the largest gains on swinging loads (LQR on
+the physical paper scenario -31.9 -> -47.7 %, a 542 +- 79 kg load at 0.56 Hz +35.2 ->
+-13.1 %), the largest loss on a 40 kg load step on a flat road (proposed_road -8.6 -> +1.9 %
+against a passive Wk of 0.068 m/s^2). Measured beside it: tau alone at 0.03 / 0.02 s (LQR
+-22.0 / -22.5 %, but proposed_road's long waves -35.1 -> -33.4 / -31.7 % and at 0.02 s the
+2 cm x 10 m bump at 5 m/s +47 points), a fast balance at 0.02 s with a 5 or 15 kPa band (LQR -22.5
+/ -21.8 %, but 1.35 / 1.13 times the valve work on average, up to 4 times), a four-stage filter
+with a lead (x4 + 3 (x3 - x4): a quarter of the lag, LQR -22.5 %, the long waves -33.6 %);
+these without the hold on the stops.
 
 * **Start.** The first sample initialises every stage on itself, i.e. assumes the corner at
   rest: m_hat g = A P_g + F_0 - k_s d + F_e(d). A corner that starts moving (the paper
@@ -96,9 +129,14 @@ _BOUNDS: dict[str, tuple[float | None, float | None]] = {
     **BUMP_STOP_BOUNDS,
     "gravity_m_s2": (0.1, 100.0),
     "time_constant_s": (0.001, 100.0),
+    "fast_time_constant_s": (0.0, 100.0),
+    "fast_dead_band_pa": (0.0, 1e7),
 }
 _MINIMUM_GRAVITY_SHARE = 0.1
 _STAGES = 3
+_HOLD_AFTER_STOP_TIME_CONSTANTS = 10.0
+"""The fast balance's share is held while on a stop and for this many of its time constants
+after (its stages carry the stops' model error that long)."""
 
 
 @dataclass(frozen=True)
@@ -119,6 +157,11 @@ class StaticPressureSettings:
         bump_stop_cubic_stiffness_n_m3: k3 of both stops.
         gravity_m_s2: g.
         time_constant_s: tau of each of the three lag stages.
+        fast_time_constant_s: tau of a second, faster force balance for a load that changes
+            (0: none, the estimate is the slow one alone); see "A changing load" in the module
+            docstring.
+        fast_dead_band_pa: how far, in Pa of static pressure, the fast estimate may depart
+            from the slow one before the estimate follows it (by the excess).
     """
 
     mode: str = "zero"
@@ -132,6 +175,8 @@ class StaticPressureSettings:
     bump_stop_cubic_stiffness_n_m3: float = 2e9
     gravity_m_s2: float = 9.80665
     time_constant_s: float = 0.05
+    fast_time_constant_s: float = 0.03
+    fast_dead_band_pa: float = 10_000.0
 
     def __post_init__(self) -> None:
         if self.mode not in STATIC_PRESSURE_MODES:
@@ -140,6 +185,9 @@ class StaticPressureSettings:
         for name in ("bellow_area_m2", "gravity_m_s2", "time_constant_s"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive")
+        for name in ("fast_time_constant_s", "fast_dead_band_pa"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
+                raise ValueError(f"{name} must be finite and not negative")
 
     def bump_stops(self) -> dict[str, float]:
         """The corner's bump stops for the model-based filter (the fields of the same names
@@ -166,84 +214,54 @@ class StaticPressureSettings:
             raise ConfigError(prefix.rstrip("."), dict(values), str(error), source) from None
 
 
-class StaticPressureEstimator:
-    """The static-pressure reference of :class:`StaticPressureSettings` (see the module
-    docstring); pure: no clock, the samples and their period are passed in."""
+class _ForceBalance:
+    """One force-balance filter of the module docstring at one time constant: the low-pass H
+    of the force, deflection and height and the load they balance. Pure; the caller checks
+    that the samples are finite."""
 
-    def __init__(self, settings: StaticPressureSettings | None = None) -> None:
-        self.settings = settings or StaticPressureSettings()
-        self.estimating = self.settings.mode == "estimated"
+    def __init__(self, settings: StaticPressureSettings, time_constant_s: float) -> None:
+        self.settings = settings
+        self.time_constant_s = time_constant_s
         self._gain_dt_s = math.nan
         self._gain = 0.0
         self.reset()
 
     def reset(self) -> None:
-        """Forget everything: the next sample initialises the filter."""
-        self._started = False
+        """Forget everything: the next sample initialises every stage on itself."""
+        self.started = False
         self._force = [0.0] * _STAGES
         self._deflection = [0.0] * _STAGES
         self._height = [0.0] * _STAGES
         self._history = [0.0] * 5
-        self.static_pressure_pa = 0.0
-        """The current static gauge pressure estimate P_static_hat in Pa (0 in ``zero``)."""
         self.mass_kg = math.nan
-        """The load the estimate stands for, m_hat in kg (NaN in ``zero`` or before a
-        sample)."""
-        self.deviation_pa = 0.0
-        """The controllers' pressure of the latest sample, P_g - P_static_hat, in Pa."""
-        self.held_samples = 0
-        """Samples that did not update the estimate (not finite)."""
+        """The load that balances the filtered forces, m_hat in kg."""
 
-    def update(self, gauge_pressure_pa: float, body_height_m: float, wheel_height_m: float,
-               dt_s: float) -> float:
-        """Take one sample (gauge pressure Pa, body and wheel height m, ``dt_s`` s after the
-        previous one) and return the controllers' pressure P_g - P_static_hat in Pa. In
-        ``zero`` mode that is ``gauge_pressure_pa`` itself."""
-        if not self.estimating:
-            self.deviation_pa = gauge_pressure_pa
-            return gauge_pressure_pa
-        deflection_m = body_height_m - wheel_height_m
-        usable = math.isfinite(gauge_pressure_pa) and math.isfinite(deflection_m)
-        if usable and not self._started:
-            force_n = self._force_n(gauge_pressure_pa, deflection_m)
-            self._force = [force_n] * _STAGES
-            self._deflection = [deflection_m] * _STAGES
-            self._height = [body_height_m] * _STAGES
-            self._history = [force_n, deflection_m, deflection_m, body_height_m, body_height_m]
-            self._started = True
-            self._combine(dt_s)
-        elif usable and math.isfinite(dt_s) and dt_s > 0.0:
-            if dt_s != self._gain_dt_s:
-                self._gain = -math.expm1(-dt_s / self.settings.time_constant_s)
-                self._gain_dt_s = dt_s
-            gain = self._gain
-            force, deflection, height = self._force, self._deflection, self._height
-            # the filtered force, deflection and height of the previous sample, and the
-            # deflection and height of the one before (for the central differences)
-            self._history = [force[2], deflection[2], self._history[1], height[2],
-                             self._history[3]]
-            force_n = self._force_n(gauge_pressure_pa, deflection_m)
-            for stages, sample in ((force, force_n), (deflection, deflection_m),
-                                   (height, body_height_m)):
-                stages[0] += gain * (sample - stages[0])
-                stages[1] += gain * (stages[0] - stages[1])
-                stages[2] += gain * (stages[1] - stages[2])
-            self._combine(dt_s)
-        else:
-            self.held_samples += 1
-        self.deviation_pa = gauge_pressure_pa - self.static_pressure_pa
-        return self.deviation_pa
+    def start(self, force_n: float, deflection_m: float, height_m: float, dt_s: float) -> None:
+        """The first sample: the corner taken to be at rest."""
+        self._force = [force_n] * _STAGES
+        self._deflection = [deflection_m] * _STAGES
+        self._height = [height_m] * _STAGES
+        self._history = [force_n, deflection_m, deflection_m, height_m, height_m]
+        self.started = True
+        self._combine(dt_s)
 
-    def _force_n(self, gauge_pressure_pa: float, deflection_m: float) -> float:
-        """A P_g + F_0 - k_s d + F_e(d): the suspension force on the body without the damper."""
-        s = self.settings
-        return (
-            s.bellow_area_m2 * gauge_pressure_pa
-            + s.spring_force_at_ride_height_n
-            - s.suspension_stiffness_n_m * deflection_m
-            + bump_stop_force_n(deflection_m, s.compression_stop_gap_m, s.rebound_stop_gap_m,
-                                s.bump_stop_stiffness_n_m, s.bump_stop_cubic_stiffness_n_m3)
-        )
+    def update(self, force_n: float, deflection_m: float, height_m: float, dt_s: float) -> None:
+        """One more sample, ``dt_s`` s (positive, finite) after the previous one."""
+        if dt_s != self._gain_dt_s:
+            self._gain = -math.expm1(-dt_s / self.time_constant_s)
+            self._gain_dt_s = dt_s
+        gain = self._gain
+        force, deflection, height = self._force, self._deflection, self._height
+        # the filtered force, deflection and height of the previous sample, and the
+        # deflection and height of the one before (for the central differences)
+        self._history = [force[2], deflection[2], self._history[1], height[2],
+                         self._history[3]]
+        for stages, sample in ((force, force_n), (deflection, deflection_m),
+                               (height, height_m)):
+            stages[0] += gain * (sample - stages[0])
+            stages[1] += gain * (stages[0] - stages[1])
+            stages[2] += gain * (stages[1] - stages[2])
+        self._combine(dt_s)
 
     def _combine(self, dt_s: float) -> None:
         """The force balance of the previous sample: its filtered force against the central
@@ -255,5 +273,99 @@ class StaticPressureEstimator:
         gravity = s.gravity_m_s2
         self.mass_kg = (force_n - s.suspension_damping_n_s_m * deflection_rate_m_s) / max(
             gravity + acceleration_m_s2, _MINIMUM_GRAVITY_SHARE * gravity)
+
+
+class StaticPressureEstimator:
+    """The static-pressure reference of :class:`StaticPressureSettings` (see the module
+    docstring); pure: no clock, the samples and their period are passed in."""
+
+    def __init__(self, settings: StaticPressureSettings | None = None) -> None:
+        self.settings = settings or StaticPressureSettings()
+        self.estimating = self.settings.mode == "estimated"
+        self._slow = _ForceBalance(self.settings, self.settings.time_constant_s)
+        self._fast = (_ForceBalance(self.settings, self.settings.fast_time_constant_s)
+                      if self.settings.fast_time_constant_s > 0.0 else None)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next sample initialises the filter."""
+        self._slow.reset()
+        if self._fast is not None:
+            self._fast.reset()
+        self.static_pressure_pa = 0.0
+        """The current static gauge pressure estimate P_static_hat in Pa (0 in ``zero``)."""
+        self.mass_kg = math.nan
+        """The load the estimate stands for, m_hat in kg (NaN in ``zero`` or before a
+        sample)."""
+        self.deviation_pa = 0.0
+        """The controllers' pressure of the latest sample, P_g - P_static_hat, in Pa."""
+        self.held_samples = 0
+        """Samples that did not update the estimate (not finite)."""
+        self._excess_kg = 0.0
+        self._hold_samples = 0
+
+    def update(self, gauge_pressure_pa: float, body_height_m: float, wheel_height_m: float,
+               dt_s: float) -> float:
+        """Take one sample (gauge pressure Pa, body and wheel height m, ``dt_s`` s after the
+        previous one) and return the controllers' pressure P_g - P_static_hat in Pa. In
+        ``zero`` mode that is ``gauge_pressure_pa`` itself."""
+        if not self.estimating:
+            self.deviation_pa = gauge_pressure_pa
+            return gauge_pressure_pa
+        deflection_m = body_height_m - wheel_height_m
+        usable = math.isfinite(gauge_pressure_pa) and math.isfinite(deflection_m)
+        if usable and not self._slow.started:
+            self._each("start", self._force_n(gauge_pressure_pa, deflection_m), deflection_m,
+                       body_height_m, dt_s)
+        elif usable and math.isfinite(dt_s) and dt_s > 0.0:
+            self._each("update", self._force_n(gauge_pressure_pa, deflection_m), deflection_m,
+                       body_height_m, dt_s)
+        else:
+            self.held_samples += 1
+        self.deviation_pa = gauge_pressure_pa - self.static_pressure_pa
+        return self.deviation_pa
+
+    def _each(self, step: str, force_n: float, deflection_m: float, height_m: float,
+              dt_s: float) -> None:
+        """Start or update the slow filter (and the fast one) and form the estimate."""
+        s = self.settings
+        getattr(self._slow, step)(force_n, deflection_m, height_m, dt_s)
+        mass_kg = self._slow.mass_kg
+        if self._fast is not None:
+            getattr(self._fast, step)(force_n, deflection_m, height_m, dt_s)
+            departure_kg = self._fast.mass_kg - mass_kg
+            dead_band_kg = s.fast_dead_band_pa * s.bellow_area_m2 / s.gravity_m_s2
+            excess_kg = (math.copysign(abs(departure_kg) - dead_band_kg, departure_kg)
+                         if abs(departure_kg) > dead_band_kg else 0.0)  # 0.0 for NaN
+            if self._on_stop(deflection_m):  # the stops' model is least exact there
+                self._hold_samples = math.ceil(_HOLD_AFTER_STOP_TIME_CONSTANTS
+                                               * s.fast_time_constant_s / dt_s)
+            elif self._hold_samples > 0:
+                self._hold_samples -= 1
+            if self._hold_samples > 0:  # no more than before the stop, and no more than now
+                held_kg = self._excess_kg
+                excess_kg = (min(held_kg, max(excess_kg, 0.0)) if held_kg >= 0.0
+                             else max(held_kg, min(excess_kg, 0.0)))
+            self._excess_kg = excess_kg
+            mass_kg += self._excess_kg
+        self.mass_kg = mass_kg
         self.static_pressure_pa = (
-            self.mass_kg * gravity - s.spring_force_at_ride_height_n) / s.bellow_area_m2
+            mass_kg * s.gravity_m_s2 - s.spring_force_at_ride_height_n) / s.bellow_area_m2
+
+    def _on_stop(self, deflection_m: float) -> bool:
+        """The deflection is beyond a stop gap of a corner with stops."""
+        s = self.settings
+        return bump_stop_force_n(deflection_m, s.compression_stop_gap_m, s.rebound_stop_gap_m,
+                                 s.bump_stop_stiffness_n_m,
+                                 s.bump_stop_cubic_stiffness_n_m3) != 0.0
+
+    def _force_n(self, gauge_pressure_pa: float, deflection_m: float) -> float:
+        """A P_g + F_0 - k_s d + F_e(d): the suspension force on the body without the damper."""
+        s = self.settings
+        return (
+            s.bellow_area_m2 * gauge_pressure_pa
+            + s.spring_force_at_ride_height_n
+            - s.suspension_stiffness_n_m * deflection_m
+            + bump_stop_force_n(deflection_m, s.compression_stop_gap_m, s.rebound_stop_gap_m,
+                                s.bump_stop_stiffness_n_m, s.bump_stop_cubic_stiffness_n_m3)
+        )

@@ -5,6 +5,7 @@ exactly where it was (the lock-step pre-roll)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 
@@ -96,12 +97,14 @@ def test_a_sample_that_is_not_finite_holds_the_estimate() -> None:
     assert estimator.update(3.1e5, 0.0, 0.0, PERIOD_S) > 0.0  # and it goes on
 
 
-def _open_loop(scenario, voltage_v: float) -> tuple[np.ndarray, np.ndarray]:
-    """Valve held at ``voltage_v``; the estimate fed with the corner's sensor readings (lag,
-    noise), one per period. Returns (estimate, true static gauge pressure) per period."""
+def _open_loop(scenario, voltage_v: float, **settings: float) -> tuple[np.ndarray, np.ndarray]:
+    """Valve held at ``voltage_v``; the estimate (the corner's settings with ``settings``
+    changed) fed with the corner's sensor readings (lag, noise), one per period. Returns
+    (estimate, true static gauge pressure) per period."""
     stepper = PlantStepper(scenario, PERIOD_S)
     plant = stepper.plant
-    estimator = StaticPressureEstimator(daemon_static_pressure(scenario))
+    estimator = StaticPressureEstimator(
+        dataclasses.replace(daemon_static_pressure(scenario), **settings))
     estimates, truths = [], []
     while not stepper.finished and stepper.check():
         t_s = stepper.t_s
@@ -131,6 +134,38 @@ def test_a_load_step_is_found_within_a_third_of_a_second(initial_kg: float,
     assert error[after:].max() < 0.10 * step_pa
     assert error[round(2.0 * RATE_HZ):].max() < 0.01 * step_pa
     assert np.sqrt(np.mean(error[round(2.0 * RATE_HZ):] ** 2)) < 2e3
+
+
+SLOW_ONLY = {"fast_time_constant_s": 0.0}
+SWINGING_LOAD = {"kind": "sine", "mean_kg": 550.0, "amplitude_kg": 100.0,
+                 "angular_frequency_rad_s": math.pi}
+
+
+def test_the_fast_balance_follows_a_swinging_load_closer() -> None:
+    """The paper's load, 550 + 100 sin(pi t) kg (+-2.1 bar at 0.5 Hz), valve closed: the slow
+    balance alone lags it by about 3 tau (67 kPa RMS); with the fast one beside it (the
+    default) the estimate follows it within 50 kPa RMS (the fast filter's own lag and the dead
+    band)."""
+    scenario = corner_scenario(duration_s=4.0, road={"kind": "flat"}, mass=SWINGING_LOAD)
+    errors = {}
+    for label, settings in (("slow", SLOW_ONLY), ("fast", {})):
+        estimates, truths = _open_loop(scenario, 0.0, **settings)
+        errors[label] = np.sqrt(np.mean((estimates - truths)[round(RATE_HZ):] ** 2))
+    assert errors["slow"] > 5e4
+    assert errors["fast"] < 0.8 * errors["slow"]
+
+
+def test_the_fast_balance_leaves_a_constant_load_to_the_slow_one() -> None:
+    """Within its dead band the fast balance changes nothing, bit for bit: a constant load at
+    rest and over a 2 cm bump, with the corner's sensor noise (its departure from the slow
+    balance stays below 5.4 kPa there, the band is 10 kPa)."""
+    scenario = corner_scenario(duration_s=3.0, mass={"kind": "constant", "value_kg": 620.0},
+                               road={"kind": "bump", "amplitude_m": 0.02, "length_m": 5.0,
+                                     "speed_m_s": 10.0, "start_time_s": 1.0})
+    slow, truths = _open_loop(scenario, 0.0, **SLOW_ONLY)
+    fast, _ = _open_loop(scenario, 0.0)
+    assert np.array_equal(slow, fast)
+    assert np.abs(slow - truths).max() > 100.0  # the noise is there
 
 
 def test_resting_on_the_bump_stop_keeps_the_load() -> None:
@@ -197,9 +232,15 @@ def test_settings_from_a_table_name_the_field() -> None:
     settings = StaticPressureSettings.from_table(
         {"mode": "estimated", "bellow_area_m2": 0.005, "time_constant_s": 0.1})
     assert settings.mode == "estimated" and settings.bellow_area_m2 == 0.005
+    assert (settings.fast_time_constant_s, settings.fast_dead_band_pa) == (0.03, 10e3)
+    slow = StaticPressureSettings.from_table({"mode": "estimated", **SLOW_ONLY})
+    assert slow.fast_time_constant_s == 0.0
     for values, field in (({"mode": "guess"}, "static_pressure.mode"),
                           ({"area": 1.0}, "static_pressure.area"),
                           ({"time_constant_s": 0.0}, "static_pressure.time_constant_s"),
+                          ({"fast_time_constant_s": -0.01},
+                           "static_pressure.fast_time_constant_s"),
+                          ({"fast_dead_band_pa": -1.0}, "static_pressure.fast_dead_band_pa"),
                           ({"gravity_m_s2": "g"}, "static_pressure.gravity_m_s2")):
         with pytest.raises(ConfigError) as error:
             StaticPressureSettings.from_table(values, source="daemon.toml")
