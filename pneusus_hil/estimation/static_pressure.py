@@ -338,8 +338,9 @@ class StaticPressureEstimator:
             excess_kg = (math.copysign(abs(departure_kg) - dead_band_kg, departure_kg)
                          if abs(departure_kg) > dead_band_kg else 0.0)  # 0.0 for NaN
             if self._on_stop(deflection_m):  # the stops' model is least exact there
-                self._hold_samples = math.ceil(_HOLD_AFTER_STOP_TIME_CONSTANTS
-                                               * s.fast_time_constant_s / dt_s)
+                self._hold_samples = (math.ceil(_HOLD_AFTER_STOP_TIME_CONSTANTS
+                                                * s.fast_time_constant_s / dt_s)
+                                      if math.isfinite(dt_s) and dt_s > 0.0 else 1)
             elif self._hold_samples > 0:
                 self._hold_samples -= 1
             if self._hold_samples > 0:  # no more than before the stop, and no more than now
