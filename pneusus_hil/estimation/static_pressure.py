@@ -236,17 +236,17 @@ class _ForceBalance:
         self.mass_kg = math.nan
         """The load that balances the filtered forces, m_hat in kg."""
 
-    def start(self, force_n: float, deflection_m: float, height_m: float, dt_s: float) -> None:
-        """The first sample: the corner taken to be at rest."""
-        self._force = [force_n] * _STAGES
-        self._deflection = [deflection_m] * _STAGES
-        self._height = [height_m] * _STAGES
-        self._history = [force_n, deflection_m, deflection_m, height_m, height_m]
-        self.started = True
-        self._combine(dt_s)
-
     def update(self, force_n: float, deflection_m: float, height_m: float, dt_s: float) -> None:
-        """One more sample, ``dt_s`` s (positive, finite) after the previous one."""
+        """One more sample, ``dt_s`` s (positive, finite) after the previous one; the first
+        sample initialises every stage on itself (the corner taken to be at rest)."""
+        if not self.started:
+            self._force = [force_n] * _STAGES
+            self._deflection = [deflection_m] * _STAGES
+            self._height = [height_m] * _STAGES
+            self._history = [force_n, deflection_m, deflection_m, height_m, height_m]
+            self.started = True
+            self._combine(dt_s)
+            return
         if dt_s != self._gain_dt_s:
             self._gain = -math.expm1(-dt_s / self.time_constant_s)
             self._gain_dt_s = dt_s
@@ -285,6 +285,8 @@ class StaticPressureEstimator:
         self._slow = _ForceBalance(self.settings, self.settings.time_constant_s)
         self._fast = (_ForceBalance(self.settings, self.settings.fast_time_constant_s)
                       if self.settings.fast_time_constant_s > 0.0 else None)
+        self._dead_band_kg = (self.settings.fast_dead_band_pa * self.settings.bellow_area_m2
+                              / self.settings.gravity_m_s2)
         self.reset()
 
     def reset(self) -> None:
@@ -314,30 +316,34 @@ class StaticPressureEstimator:
             return gauge_pressure_pa
         deflection_m = body_height_m - wheel_height_m
         usable = math.isfinite(gauge_pressure_pa) and math.isfinite(deflection_m)
-        if usable and not self._slow.started:
-            self._each("start", self._force_n(gauge_pressure_pa, deflection_m), deflection_m,
-                       body_height_m, dt_s)
-        elif usable and math.isfinite(dt_s) and dt_s > 0.0:
-            self._each("update", self._force_n(gauge_pressure_pa, deflection_m), deflection_m,
-                       body_height_m, dt_s)
+        if usable and (not self._slow.started or (math.isfinite(dt_s) and dt_s > 0.0)):
+            s = self.settings
+            stop_force_n = bump_stop_force_n(
+                deflection_m, s.compression_stop_gap_m, s.rebound_stop_gap_m,
+                s.bump_stop_stiffness_n_m, s.bump_stop_cubic_stiffness_n_m3)
+            force_n = (s.bellow_area_m2 * gauge_pressure_pa + s.spring_force_at_ride_height_n
+                       - s.suspension_stiffness_n_m * deflection_m + stop_force_n)
+            self._update_estimate(force_n, deflection_m, body_height_m, dt_s,
+                                  on_stop=stop_force_n != 0.0)
         else:
             self.held_samples += 1
         self.deviation_pa = gauge_pressure_pa - self.static_pressure_pa
         return self.deviation_pa
 
-    def _each(self, step: str, force_n: float, deflection_m: float, height_m: float,
-              dt_s: float) -> None:
-        """Start or update the slow filter (and the fast one) and form the estimate."""
+    def _update_estimate(self, force_n: float, deflection_m: float, height_m: float,
+                         dt_s: float, on_stop: bool) -> None:
+        """Update the slow balance (and the fast one) with the suspension force on the body
+        without the damper, A P_g + F_0 - k_s d + F_e(d), and form the estimate."""
         s = self.settings
-        getattr(self._slow, step)(force_n, deflection_m, height_m, dt_s)
+        self._slow.update(force_n, deflection_m, height_m, dt_s)
         mass_kg = self._slow.mass_kg
         if self._fast is not None:
-            getattr(self._fast, step)(force_n, deflection_m, height_m, dt_s)
+            self._fast.update(force_n, deflection_m, height_m, dt_s)
             departure_kg = self._fast.mass_kg - mass_kg
-            dead_band_kg = s.fast_dead_band_pa * s.bellow_area_m2 / s.gravity_m_s2
-            excess_kg = (math.copysign(abs(departure_kg) - dead_band_kg, departure_kg)
-                         if abs(departure_kg) > dead_band_kg else 0.0)  # 0.0 for NaN
-            if self._on_stop(deflection_m):  # the stops' model is least exact there
+            band_kg = self._dead_band_kg
+            excess_kg = (math.copysign(abs(departure_kg) - band_kg, departure_kg)
+                         if abs(departure_kg) > band_kg else 0.0)  # 0.0 for NaN
+            if on_stop:  # the stops' model is the least exact part of the balance
                 self._hold_samples = (math.ceil(_HOLD_AFTER_STOP_TIME_CONSTANTS
                                                 * s.fast_time_constant_s / dt_s)
                                       if math.isfinite(dt_s) and dt_s > 0.0 else 1)
@@ -348,25 +354,7 @@ class StaticPressureEstimator:
                 excess_kg = (min(held_kg, max(excess_kg, 0.0)) if held_kg >= 0.0
                              else max(held_kg, min(excess_kg, 0.0)))
             self._excess_kg = excess_kg
-            mass_kg += self._excess_kg
+            mass_kg += excess_kg
         self.mass_kg = mass_kg
         self.static_pressure_pa = (
             mass_kg * s.gravity_m_s2 - s.spring_force_at_ride_height_n) / s.bellow_area_m2
-
-    def _on_stop(self, deflection_m: float) -> bool:
-        """The deflection is beyond a stop gap of a corner with stops."""
-        s = self.settings
-        return bump_stop_force_n(deflection_m, s.compression_stop_gap_m, s.rebound_stop_gap_m,
-                                 s.bump_stop_stiffness_n_m,
-                                 s.bump_stop_cubic_stiffness_n_m3) != 0.0
-
-    def _force_n(self, gauge_pressure_pa: float, deflection_m: float) -> float:
-        """A P_g + F_0 - k_s d + F_e(d): the suspension force on the body without the damper."""
-        s = self.settings
-        return (
-            s.bellow_area_m2 * gauge_pressure_pa
-            + s.spring_force_at_ride_height_n
-            - s.suspension_stiffness_n_m * deflection_m
-            + bump_stop_force_n(deflection_m, s.compression_stop_gap_m, s.rebound_stop_gap_m,
-                                s.bump_stop_stiffness_n_m, s.bump_stop_cubic_stiffness_n_m3)
-        )
