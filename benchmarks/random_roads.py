@@ -5,7 +5,10 @@ Each case draws one road kind (ISO 8608 class A-E, a cosine bump or pothole, a c
 level, a table-top hump or trench, a sine), its size, speed and start, a load (constant,
 stepped or oscillating) and a duration from the ranges below, all from one seed, so a file is
 reproducible from its header. The physical corner gets the loads it can carry at its supply
-pressure (450-680 kg), the paper plant 400-800 kg. Every case starts at the static equilibrium.
+pressure (450-680 kg), the paper plant 400-800 kg. Every case starts at the static equilibrium,
+or with ``--moving-start`` away from it: the body +-5 cm from its rest height and moving at
++-0.3 m/s, the bellow +-0.5 bar from its static pressure (drawn from a second generator of the
+same seed, so the roads are those of the file without it).
 
     .venv/bin/python benchmarks/random_roads.py --seed 172 --cases 30 --plant physical \\
         --out scenarios/suite-random-physical.toml
@@ -67,16 +70,26 @@ def _road(rng: random.Random, kind: str, speed: float) -> str:
             f'{speed:.2f}, seed = {rng.randint(100, 10000)} }}')
 
 
-def random_suite(seed: int, cases: int, plant: str) -> str:
-    """The suite file's text: ``cases`` random roads on ``plant`` from ``seed``."""
+def _moving_start(rng: random.Random) -> str:
+    return (f"{{ body_height_m = {rng.uniform(-0.05, 0.05):.4f}, body_velocity_m_s = "
+            f"{rng.uniform(-0.3, 0.3):.3f}, wheel_height_m = 0.0, wheel_velocity_m_s = 0.0, "
+            f"bellow_pressure_pa = {rng.uniform(-0.5e5, 0.5e5):.0f} }}")
+
+
+def random_suite(seed: int, cases: int, plant: str, moving_start: bool = False) -> str:
+    """The suite file's text: ``cases`` random roads on ``plant`` from ``seed``; with
+    ``moving_start`` each starts away from rest."""
     rng = random.Random(seed)
+    start_rng = random.Random(seed * 7 + 1)
     low_kg, high_kg = MASS_RANGE_KG[plant]
+    option = " --moving-start" if moving_start else ""
+    kind_of_start = "moving-" if moving_start else ""
     lines = [
         "# Random roads off every shipped suite, written by",
         f"#   .venv/bin/python benchmarks/random_roads.py --seed {seed} --cases {cases} "
-        f"--plant {plant}",
+        f"--plant {plant}{option}",
         "# (the module doc of that script says what is drawn and how to run it).",
-        f'name = "random-{plant}-{seed}"',
+        f'name = "random-{kind_of_start}{plant}-{seed}"',
         f'plant = "{plant}"',
         "",
     ]
@@ -90,7 +103,7 @@ def random_suite(seed: int, cases: int, plant: str) -> str:
             f'group = "{kind}"',
             f"road = {road}",
             f"mass = {mass}",
-            f"initial_state = {AT_REST}",
+            f"initial_state = {_moving_start(start_rng) if moving_start else AT_REST}",
             f"duration_s = {rng.uniform(5.0, 9.0):.1f}",
             "",
         ]
@@ -105,10 +118,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="the plant of every case (default: physical)")
     parser.add_argument("--out", type=Path, default=None,
                         help="suite file to write (default: standard output)")
+    parser.add_argument("--moving-start", action="store_true",
+                        help="start every case away from rest (body +-5 cm, +-0.3 m/s; "
+                             "bellow +-0.5 bar)")
     args = parser.parse_args(argv)
     if not 1 <= args.cases <= 10_000:
         parser.error(f"--cases = {args.cases}: allowed 1..10000")
-    text = random_suite(args.seed, args.cases, args.plant)
+    text = random_suite(args.seed, args.cases, args.plant, args.moving_start)
     if args.out is None:
         sys.stdout.write(text)
         return 0

@@ -151,7 +151,7 @@ class Backstepping(GuardedStep):
         x1, x2, x3, x4, x5 = measured_states(
             measurement, model.sprung_mass_kg, model.bellow_area_m2
         )
-        self._sample = self.reference.step(t_s, x3, x4)
+        self._sample = self.reference.step(t_s, x3, x4, x1, x2)
         self._sample_time_s = t_s
         self._first_steps.clear()
         funnel = self.funnel_signals(t_s, x1)

@@ -15,7 +15,8 @@ Two ways to (re)start a controller:
   measured state and from what it knew before, each block as its module says: command filters
   restart on the present virtual controls, a funnel continues its plan and widens around the
   present error if needed, the adaptive parameters (theta, zeta) are kept while they are valid,
-  a road-following reference restarts on the present wheel height, compensating signals
+  a road-following reference restarts on the present wheel height (or with ``start =
+  "body"`` on the body's height and velocity), compensating signals
   restart at zero. Its command continues from ``initial_command_v``, the valve voltage last
   applied: the first command lies within one rate-limited step (``command_rate_limit_v_s``
   times the period) of it, and while the law's command is further away the command moves

@@ -24,8 +24,9 @@ first command jump: on a forced SAFE scan of the paper scenario its step from th
 voltage reached the gate's 10 V at 5 of 22 phases, against at most 8.4 V now, for the same e1),
 the compensating signals restart at zero (a filter on its input has no lag to compensate, and a
 non-zero omega would shift the compensated errors z1, z2 and with them the body for as long as
-it takes to decay), the reference restarts on the present wheel height with its demand
-estimate kept, and the command continues from the voltage last applied
+it takes to decay), the reference restarts as after a reset (on the present wheel height, or
+with ``start = "body"`` on the body's height and velocity) with its demand estimate kept,
+and the command continues from the voltage last applied
 (:class:`~pneusus_hil.control.base.CommandTransfer`).
 """
 
@@ -107,7 +108,7 @@ class CommandFilteredController(GuardedStep):
         x1, x2, x3, x4, x5 = measured_states(
             measurement, model.sprung_mass_kg, model.bellow_area_m2
         )
-        reference = self.reference.step(t_s, x3, x4)
+        reference = self.reference.step(t_s, x3, x4, x1, x2)
         e1 = x1 - reference.height_m
         feedback = -p.k1 * e1
         filtered, filtered_rate = self.velocity_filter.step(

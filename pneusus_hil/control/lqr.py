@@ -384,7 +384,8 @@ class LqrController(GuardedStep):
 
     def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         sample = self.reference.step(t_s, measurement.wheel_height_m,
-                                     measurement.wheel_velocity_m_s)
+                                     measurement.wheel_velocity_m_s, measurement.body_height_m,
+                                     measurement.body_velocity_m_s)
         output = self.command(measurement, sample.height_m, sample.velocity_m_s)
         self.reference.observe_command(
             abs(output.valve_voltage_v) >= self.parameters.saturation_bound_v)

@@ -31,7 +31,7 @@ from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, tab
 from pneusus_hil.control.funnel import BEYOND_WIDEST, FUNNEL_MODES, FunnelSettings
 from pneusus_hil.control.lqr import LqrSettings
 from pneusus_hil.control.ppf import PerformanceFunction
-from pneusus_hil.control.reference import REFERENCE_KINDS, ReferenceSettings
+from pneusus_hil.control.reference import REFERENCE_KINDS, REFERENCE_STARTS, ReferenceSettings
 from pneusus_hil.control.skyhook import SkyhookSettings
 from pneusus_hil.errors import ConfigError
 
@@ -123,6 +123,7 @@ def _road_reference() -> ReferenceSettings:
     return ReferenceSettings(
         kind="road_following", cutoff_hz=0.5, damping=1.0, high_cutoff_hz=1.2,
         demand_time_constant_s=3.0, demand_full_fraction=0.5, prefilter_cutoff_hz=4.0,
+        start="body", start_cutoff_hz=0.5,
     )
 
 
@@ -139,7 +140,8 @@ class ProposedRoadSettings:
         k1, k2, k3: its backstepping gains in 1/s (the paper's are 35, 25, 10).
         rho_inf_m: its funnel's steady-state half-width in m (the paper's is 2.9 mm).
         reference: its x_d(t): road-following, cut-off scheduled on the valve demand, behind
-            a 4 Hz first-order pre-filter of the wheel height (third order).
+            a 4 Hz first-order pre-filter of the wheel height (third order), starting on
+            the body's height and velocity.
         pressure_floor_pa: the lowest bellow-pressure deviation from static in Pa it vents
             to. The default is the bottom of SensorBellowPressure's DBC range, -204 kPa, in
             the paper plant's coordinates (static pressure 0): below it the pressure sensor
@@ -307,7 +309,7 @@ class ControllerParameters:
         if sub_tables["reference"] is not None:
             changes["reference"] = _sub_table(
                 result.reference, sub_tables["reference"], f"{prefix}reference", source,
-                _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS},
+                _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS, "start": REFERENCE_STARTS},
             )
         if sub_tables["funnel"] is not None:
             changes["funnel"] = _sub_table(
@@ -334,6 +336,7 @@ _REFERENCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "sine_amplitude_m": (-0.1, 0.1),
     "sine_frequency_hz": (0.0, 50.0),
     "high_cutoff_hz": (0.0, 50.0),
+    "start_cutoff_hz": (1e-3, 50.0),
     "demand_time_constant_s": (1e-3, 100.0),
     "demand_full_fraction": (1e-3, 1.0),
     "prefilter_cutoff_hz": (0.0, 50.0),
@@ -397,6 +400,6 @@ def _road_table(
     if reference is not None:
         result = dataclasses.replace(result, reference=_sub_table(
             result.reference, reference, f"{name}.reference", source,
-            _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS},
+            _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS, "start": REFERENCE_STARTS},
         ))
     return result

@@ -50,7 +50,8 @@ class PassiveController:
     def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         """Return 0 V; the tracking error e1 = x1 - x_d is reported for the figures."""
         reference = self.reference.step(
-            t_s, measurement.wheel_height_m, measurement.wheel_velocity_m_s
+            t_s, measurement.wheel_height_m, measurement.wheel_velocity_m_s,
+            measurement.body_height_m, measurement.body_velocity_m_s,
         )
         return ControlOutput(
             self.transfer.apply(0.0),

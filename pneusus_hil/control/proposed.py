@@ -44,7 +44,8 @@ omega2 restarts at 0 (consistent with filters that sit on their inputs), the fun
 the plan it had at the last step and widens around the present error if needed
 (:meth:`~pneusus_hil.control.funnel.PpfFrontEnd.warm_start`), theta and zeta are kept while
 they are finite (and theta within [0, theta_max] where it is projected), the reference restarts
-on the present wheel height with its demand estimate kept, and the command continues from the
+as after a reset (``proposed_road``'s on the body's height and velocity, its ``start``) with its
+demand estimate kept, and the command continues from the
 voltage last applied (:class:`~pneusus_hil.control.base.CommandTransfer`). Before the first
 step all of this is the initial state, so a first engagement on the scenario's initial state
 is ``reset()``.
@@ -331,7 +332,7 @@ class ProposedController(GuardedStep):
 
         # Step 1-2: reference, PPF transform (the shared front end) and the virtual velocity.
         reference = self.front_end.keep_reference_within(
-            self.reference, x1, self.reference.step(t_s, x3, x4))
+            self.reference, x1, self.reference.step(t_s, x3, x4, x1, x2))
         point = self.front_end.update(t_s, x1 - reference.height_m)
         e1, z1 = point.error_m, point.transformed_error
         feedback = point.velocity_feedback_m_s(p.k1)

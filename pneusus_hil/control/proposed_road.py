@@ -201,6 +201,29 @@ the numbers are those of the tuning; the README's suite table is the current mea
     built-in suite -37.41 -> -37.03 %. The controller does not know whether its corner has
     stops, so the default stays off.
 
+16. **A reference that starts on the body** (``[controller.proposed_road.reference] start =
+    "body"``, ``start_cutoff_hz = 0.5``; :mod:`pneusus_hil.control.reference`, "Start"): after
+    a reset or a bumpless start x_d begins at the body's measured height and velocity, and the
+    offset from the wheel decays at 0.5 Hz, critically damped (the filter's own low cut-off),
+    instead of starting on the wheel at rest with the whole offset as tracking error. Found off
+    every suite, on random roads starting away from rest (body +-5 cm, +-0.3 m/s, bellow
+    +-0.5 bar; 40 per plant): a 4 mm hump at 32 m/s starting 2.8 cm low and falling rode
+    +35.4 % against passive, a 1.8 cm bump +10.0 %, a 0.5 Hz sine +17.7 %, while passive
+    settled by itself. Measured, 500 Hz, wheel start -> body start, Wk against passive, full
+    state: paper plant mean -18.3 -> -24.5 %, worst +35.4 -> +2.0 %; physical corner -24.2 ->
+    -27.4 %, but max|RSD| above 1 where passive stays below on 0 -> 3 of its 40 roads (1.005,
+    1.10, 1.16: the body returns more slowly, so more travel is in use when the road event
+    comes); a faster return was worse for comfort (1.2 Hz: -16.9 / -24.0 %, 2 Hz physical
+    -24.5 %) and the body height alone, without its velocity, -20.3 / -25.0 %. Through the
+    sensor path the first sample's velocity is the fresh estimator's 0: -18.4 -> -19.9 % and
+    -18.0 -> -17.9 % (one physical road, 4.3 cm high and falling at 0.29 m/s, -0.3 -> +20.3 %);
+    the same through the daemon in lock-step, no period outside ACTIVE. On the built-in suite
+    only the three paper-scenario roads change (the rest start at rest): the paper scenario
+    -80.6 -> -80.9 % with 218 -> 149 re-plans, the mass step -83.9 -> -84.4 % with 67 -> 0.
+    A forced SAFE of the paper scenario at 22 phases: the restart's own deviation (against
+    the informed counterfactual) at most 3.90 -> 1.88 mm (``benchmarks/bumpless.py forced``).
+    ``start = "wheel"`` restores the start before.
+
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
 (the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and

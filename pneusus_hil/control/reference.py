@@ -59,9 +59,23 @@ costs what it saves (the paper plant's hills +4.3 -> +13.8 %).
 A reference is stepped once per control period with the time since engagement and the measured
 wheel height and velocity; it returns a :class:`ReferenceSample`, and is told after the step
 whether the command saturated. On a bumpless start of its controller (:meth:`Reference.
-warm_reset`) the road-following filter restarts on the present wheel height with zero rate, as
-after a reset, but keeps its valve-demand estimate (and so its scheduled cut-off): that is what
-it learned of the road, and it stays valid over a SAFE episode or a controller switch.
+warm_reset`) the road-following filter restarts as after a reset (below, "Start"), but keeps
+its valve-demand estimate (and so its scheduled cut-off): that is what it learned of the road,
+and it stays valid over a SAFE episode or a controller switch.
+
+*Start* (``start``). After a reset or a bumpless start the filter starts on the present wheel
+height at rest (``wheel``), so a body away from the road (the paper scenario's x1(0) = 5 cm,
+an engagement in mid-ride) begins with all of that as its tracking error, which the controller
+then removes at its own gains; or (``body``, ``proposed_road``'s default) x_d starts on the
+body's measured height and velocity: the filter starts on the wheel as before, and the start
+offset (o, o') = (x1 - x_d,0 - z_u, x2) is added to its samples, decaying as the free response
+of o'' = -w_s^2 o - 2 damping w_s o', w_s = 2 pi ``start_cutoff_hz`` (exact, the table of the
+ZOH discretisation with a zero input; its rates added to x_d's rates), dropped once below
+0.1 um and 1 um/s. The tracking error starts at zero and the body returns to the road at the
+filter's pace instead of the controller's. With ``start_cutoff_hz`` equal to the filter's
+cut-off (0.5 Hz, the default) that is the filter started on the body; a faster return was
+measured and is worse (README, "Where the reference starts"). The controllers pass the body's
+height and velocity to every :meth:`Reference.step`; only the first after a reset reads them.
 A funnel controller whose body is further from x_d than its widest funnel holds
 (:meth:`~pneusus_hil.control.funnel.PpfFrontEnd.keep_reference_within`) asks the reference to move
 (:meth:`Reference.keep_error_within`): the road-following filter shifts its heights so that the
@@ -80,6 +94,9 @@ from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 REFERENCE_KINDS: tuple[str, ...] = ("zero", "road_following", "sine")
+#: Where the road-following filter starts (``start``): on the wheel height at rest, or on the
+#: body's height and velocity.
+REFERENCE_STARTS: tuple[str, ...] = ("wheel", "body")
 
 Transition = tuple[tuple[float, float], tuple[float, float]]
 
@@ -113,6 +130,12 @@ class ReferenceSettings:
         travel_demand_full_m: the mean lag (m) at which it counts as a valve saturated all of
             the time; 0: no travel demand.
         travel_demand_mean_time_s: the time constant (s) of the lag's mean.
+        start: where the road-following filter starts after a reset or a bumpless start:
+            ``wheel`` (on the wheel height, at rest) or ``body`` (on the body's measured
+            height and velocity, so the tracking error starts at zero and the body returns to
+            the road at the filter's own dynamics; module docstring, "Start").
+        start_cutoff_hz: natural frequency in Hz at which a body start's offset from the
+            wheel decays (with the filter's ``damping``: critically damped at 1).
     """
 
     kind: str = "zero"
@@ -127,11 +150,18 @@ class ReferenceSettings:
     travel_demand_start_m: float = 0.0
     travel_demand_full_m: float = 0.0
     travel_demand_mean_time_s: float = 0.5
+    start: str = "wheel"
+    start_cutoff_hz: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kind not in REFERENCE_KINDS:
             raise ValueError(
                 f"the reference kind must be one of {', '.join(REFERENCE_KINDS)}, not {self.kind!r}"
+            )
+        if self.start not in REFERENCE_STARTS:
+            raise ValueError(
+                f"the reference start must be one of {', '.join(REFERENCE_STARTS)}, "
+                f"not {self.start!r}"
             )
         if not (math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0.0):
             raise ValueError(f"the reference cut-off must be positive, not {self.cutoff_hz!r} Hz")
@@ -152,6 +182,10 @@ class ReferenceSettings:
         if not 0.0 < self.demand_full_fraction <= 1.0:
             raise ValueError(
                 f"the full-demand fraction must lie in (0, 1], not {self.demand_full_fraction!r}"
+            )
+        if not (math.isfinite(self.start_cutoff_hz) and self.start_cutoff_hz > 0.0):
+            raise ValueError(
+                f"the start's cut-off must be positive, not {self.start_cutoff_hz!r} Hz"
             )
         if not (math.isfinite(self.prefilter_cutoff_hz) and self.prefilter_cutoff_hz >= 0.0):
             raise ValueError(
@@ -208,8 +242,12 @@ class Reference(Protocol):
         """Bumpless start: the next step starts afresh, learned settings are kept."""
         ...
 
-    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
-        """x_d at ``t_s`` (time since engagement, s) from the measured wheel height/velocity."""
+    def step(
+        self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float,
+        body_height_m: float = math.nan, body_velocity_m_s: float = 0.0,
+    ) -> ReferenceSample:
+        """x_d at ``t_s`` (time since engagement, s) from the measured wheel height and
+        velocity (m, m/s); the body's (m, m/s) for a filter that starts on the body."""
         ...
 
     def observe_command(self, saturated: bool) -> None:
@@ -236,7 +274,10 @@ class ConstantReference:
     def warm_reset(self) -> None:
         """Stateless."""
 
-    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+    def step(
+        self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float,
+        body_height_m: float = math.nan, body_velocity_m_s: float = 0.0,
+    ) -> ReferenceSample:
         """The constant sample."""
         return self.sample
 
@@ -264,7 +305,10 @@ class SineReference:
     def warm_reset(self) -> None:
         """Stateless (the time since engagement restarts, so does the sine)."""
 
-    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+    def step(
+        self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float,
+        body_height_m: float = math.nan, body_velocity_m_s: float = 0.0,
+    ) -> ReferenceSample:
         """The sine and its exact derivatives at ``t_s``."""
         w = self.angular_frequency_rad_s
         a = self.amplitude_m
@@ -411,6 +455,8 @@ class RoadFollowingReference:
         travel_demand_start_m: float = 0.0,
         travel_demand_full_m: float = 0.0,
         travel_demand_mean_time_s: float = 0.5,
+        start_on_body: bool = False,
+        start_cutoff_hz: float = 0.5,
     ) -> None:
         if not (cutoff_hz > 0.0 and damping > 0.0 and period_s > 0.0):
             raise ValueError("the cut-off, the damping and the period must be positive")
@@ -448,6 +494,12 @@ class RoadFollowingReference:
         self.travel_demand_full_m = travel_demand_full_m
         self._lag_smoothing = 1.0 - math.exp(-period_s / travel_demand_mean_time_s)
         self.demand_full_fraction = demand_full_fraction
+        self.start_on_body = start_on_body
+        if not (math.isfinite(start_cutoff_hz) and start_cutoff_hz > 0.0):
+            raise ValueError("the start's cut-off must be positive")
+        self._start_table = zoh_second_order(start_cutoff_hz, damping, period_s)
+        start_omega = 2.0 * math.pi * start_cutoff_hz
+        self._start_gains = (start_omega * start_omega, 2.0 * damping * start_omega)
         self.reset()
 
     @property
@@ -486,6 +538,8 @@ class RoadFollowingReference:
         self._held_velocity_m_s = 0.0
         self.mean_lag_m = 0.0
         self.shifts = 0
+        self._start_offset_m = 0.0
+        self._start_offset_rate_m_s = 0.0
 
     def observe_command(self, saturated: bool) -> None:
         """Update the valve-demand estimate (fraction of periods at the bound, low-passed;
@@ -505,16 +559,18 @@ class RoadFollowingReference:
             return 0.0
         return min(1.0, (lag - start) / (self.travel_demand_full_m - start))
 
-    def step(self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float) -> ReferenceSample:
+    def step(
+        self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float,
+        body_height_m: float = math.nan, body_velocity_m_s: float = 0.0,
+    ) -> ReferenceSample:
         """Advance the filter over the last period (ZOH of the previous input) and sample it.
 
-        The wheel velocity (m/s) is used by the second-order filter's x_d''' only."""
+        The wheel velocity (m/s) is used by the second-order filter's x_d''' only, the body's
+        height and velocity (m, m/s) by the first step after a reset if it starts on the body."""
         if self._third_order:
-            return self._step_third_order(wheel_height_m)
+            return self._step_third_order(wheel_height_m, body_height_m, body_velocity_m_s)
         if not self._initialised:
-            self._height_m = wheel_height_m
-            self._velocity_m_s = 0.0
-            self._initialised = True
+            self._start(wheel_height_m, body_height_m, body_velocity_m_s)
         else:
             state = (self._height_m, self._velocity_m_s, self._held_input_m)
             moved = _propagate_2(self._tables[self._index], state)
@@ -522,6 +578,8 @@ class RoadFollowingReference:
                 moved = _lerp(moved, _propagate_2(self._tables[self._index + 1], state),
                               self._fraction)
             self._height_m, self._velocity_m_s = moved
+            if self._start_offset_m or self._start_offset_rate_m_s:
+                self._decay_start_offset()
         self._held_input_m = wheel_height_m
         self._held_velocity_m_s = wheel_velocity_m_s
         self._schedule()
@@ -538,7 +596,8 @@ class RoadFollowingReference:
         jerk = omega_squared * (self._held_velocity_m_s - velocity) - (
             two_damping_omega * acceleration
         )
-        return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+        return self._with_start_offset(
+            ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk))
 
     def keep_error_within(
         self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
@@ -575,14 +634,47 @@ class RoadFollowingReference:
             return low
         return _lerp(low, self._derivative_gains[self._index + 1], self._fraction)  # type: ignore[return-value]
 
-    def _step_third_order(self, wheel_height_m: float) -> ReferenceSample:
+    def _start(self, wheel_height_m: float, body_height_m: float,
+               body_velocity_m_s: float) -> None:
+        """The first step's state: the pre-filter on the wheel height (m); x_d on it at rest,
+        or with ``start_on_body`` and a finite body height on the body's height and velocity
+        (m, m/s; a non-finite velocity counts as 0)."""
+        self._prefiltered_m = wheel_height_m
+        self._height_m = wheel_height_m
+        self._velocity_m_s = 0.0
+        self._initialised = True
+        if self.start_on_body and math.isfinite(body_height_m):
+            self._start_offset_m = body_height_m - self.offset_m - wheel_height_m
+            if math.isfinite(body_velocity_m_s):
+                self._start_offset_rate_m_s = body_velocity_m_s
+
+    def _decay_start_offset(self) -> None:
+        """One period of the start offset's free response (at ``start_cutoff_hz``); below
+        0.1 um and 1 um/s it is dropped."""
+        offset, rate = _propagate_2(
+            self._start_table, (self._start_offset_m, self._start_offset_rate_m_s, 0.0))
+        if abs(offset) < 1e-7 and abs(rate) < 1e-6:
+            offset = rate = 0.0
+        self._start_offset_m, self._start_offset_rate_m_s = offset, rate
+
+    def _with_start_offset(self, sample: ReferenceSample) -> ReferenceSample:
+        """``sample`` plus the start offset and its three rates (nothing while it is 0)."""
+        offset, rate = self._start_offset_m, self._start_offset_rate_m_s
+        if offset == 0.0 and rate == 0.0:
+            return sample
+        omega_squared, two_damping_omega = self._start_gains
+        acceleration = -omega_squared * offset - two_damping_omega * rate
+        jerk = -omega_squared * rate - two_damping_omega * acceleration
+        return ReferenceSample(sample.height_m + offset, sample.velocity_m_s + rate,
+                               sample.acceleration_m_s2 + acceleration,
+                               sample.jerk_m_s3 + jerk)
+
+    def _step_third_order(self, wheel_height_m: float, body_height_m: float,
+                          body_velocity_m_s: float) -> ReferenceSample:
         """The step with the pre-filter: x_d'' from the state, x_d''' from the wheel height
         (the pre-filter's rate w_p (z_u - y) with the new input, held over the next period)."""
         if not self._initialised:
-            self._prefiltered_m = wheel_height_m
-            self._height_m = wheel_height_m
-            self._velocity_m_s = 0.0
-            self._initialised = True
+            self._start(wheel_height_m, body_height_m, body_velocity_m_s)
         else:
             state = (self._prefiltered_m, self._height_m, self._velocity_m_s, self._held_input_m)
             moved = _propagate_3(self._tables_3[self._index], state)
@@ -590,6 +682,8 @@ class RoadFollowingReference:
                 moved = _lerp(moved, _propagate_3(self._tables_3[self._index + 1], state),
                               self._fraction)
             self._prefiltered_m, self._height_m, self._velocity_m_s = moved
+            if self._start_offset_m or self._start_offset_rate_m_s:
+                self._decay_start_offset()
         self._held_input_m = wheel_height_m
         self._schedule()
         return self._sample_third_order()
@@ -603,7 +697,8 @@ class RoadFollowingReference:
         )
         prefiltered_rate = self._prefilter_omega_rad_s * (self._held_input_m - prefiltered)
         jerk = omega_squared * (prefiltered_rate - velocity) - two_damping_omega * acceleration
-        return ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+        return self._with_start_offset(
+            ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk))
 
 
 def make_reference(
@@ -623,6 +718,8 @@ def make_reference(
             settings.travel_demand_start_m,
             settings.travel_demand_full_m,
             settings.travel_demand_mean_time_s,
+            settings.start == "body",
+            settings.start_cutoff_hz,
         )
     if settings.kind == "sine":
         return SineReference(

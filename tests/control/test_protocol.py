@@ -28,7 +28,8 @@ def test_signal_names_and_funnel_counts_are_part_of_every_controller(name: str) 
     assert set(output.signals) == set(controller.signal_names)
     assert "tracking_error_m" in output.signals
     assert "reference_height_m" in output.signals
-    expected_reference_m = MEASUREMENT.wheel_height_m if name == "proposed_road" else 0.0
+    # proposed_road's reference starts on the body (reference "start"), the others' is 0.
+    expected_reference_m = MEASUREMENT.body_height_m if name == "proposed_road" else 0.0
     assert output.signals["reference_height_m"] == pytest.approx(expected_reference_m)
     assert isinstance(controller.funnel_touches, int)
     assert isinstance(controller.funnel_replans, int)
@@ -122,8 +123,12 @@ def test_proposed_road_follows_the_wheel_and_keeps_the_paper_controller_unchange
     paper = make_controller("proposed", ControllerParameters(), 500.0)
     assert isinstance(road.reference, RoadFollowingReference)  # type: ignore[attr-defined]
     assert road.parameters.k1 == 3.0 and paper.parameters.k1 == 35.0  # type: ignore[attr-defined]
-    first = road.step(0.0, Measurement(0.0, 0.0, 0.02, 0.0, 0.0, 550.0))
-    assert first.signals["reference_height_m"] == pytest.approx(0.02)
+    wheel_up = Measurement(0.0, 0.0, 0.02, 0.0, 0.0, 550.0)
+    first = road.step(0.0, wheel_up)
+    assert first.signals["reference_height_m"] == pytest.approx(0.0)  # starts on the body
+    for k in range(1, 2000):  # 4 s: the reference has come to the wheel
+        later = road.step(k / 500.0, wheel_up)
+    assert later.signals["reference_height_m"] == pytest.approx(0.02, abs=1e-4)
     assert paper.step(0.0, Measurement(0.0, 0.0, 0.02, 0.0, 0.0, 550.0)).signals[
         "reference_height_m"] == 0.0
 
@@ -170,7 +175,9 @@ def test_the_band_is_symmetric_but_for_proposed_road_whose_floor_is_the_sensor_r
     from pneusus_hil.control.parameters import NominalModel
     from pneusus_hil.control.proposed_road import road_ready_parameters
 
-    parameters = ControllerParameters()
+    # The reference starts on the wheel, so the body 2 cm above it is an error from the start.
+    parameters = ControllerParameters.from_table(
+        {"proposed_road": {"reference": {"start": "wheel"}}})
     limit_pa = parameters.nominal.bellow_pressure_limit_pa
     assert parameters.nominal.pressure_band_pa() == (-limit_pa, limit_pa)
     low_pa, _ = Codec.from_dbc().limits(SensorFrame, "bellow_pressure_pa")

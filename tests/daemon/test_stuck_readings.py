@@ -106,7 +106,7 @@ def test_a_stuck_sensor_on_the_bench_is_safe_within_the_stuck_time_and_recovers(
         channel: str) -> None:
     """The paper plant, proposed_road, every reading judged after 50 ms, one stuck from 1.0
     to 1.6 s: SAFE (0 V) once it has kept its value 50 ms with its proof (the heights moved
-    3 mm: the paper road's 1 Hz sine takes 50 to 130 ms; the valve held open), ACTIVE again
+    3 mm: the paper road's 1 Hz sine takes 50 to 140 ms; the valve held open), ACTIVE again
     after it moves."""
     scenario = dataclasses.replace(
         paper_scenario(), faults=(FaultSpec("stuck_sensor", 1.0, 1.6, channel),))
@@ -115,7 +115,7 @@ def test_a_stuck_sensor_on_the_bench_is_safe_within_the_stuck_time_and_recovers(
     run = run_back_to_back(scenario, settings, duration_s=2.5)
     time_s, states = run.series["time_s"], run.series["daemon_state"]
     safe = time_s[states == int(DaemonState.SAFE)]
-    assert safe.size and 1.05 <= safe[0] <= 1.13 and safe[-1] < 1.65
+    assert safe.size and 1.05 <= safe[0] <= 1.15 and safe[-1] < 1.65
     assert run.core.counters.safe_episodes == {STUCK_READING_CAUSE: 1}
     assert states[-1] == int(DaemonState.ACTIVE)
     in_safe = (time_s > safe[0]) & (time_s < 1.6)

@@ -25,7 +25,11 @@ included, is unchanged within 1e-9. The ride-height balance of the road-ready co
 (:mod:`pneusus_hil.control.balance`, an intended change of their law) rewrote
 ``paper/proposed_road``, ``paper/skyhook``, ``paper/lqr`` (the paper scenario's start away
 from the design height; Wk 0.101668 -> 0.101664, 0.078090 -> 0.078221, 0.114086 -> 0.114092
-m/s^2) and ``iso8608-c/skyhook`` (its digests; its KPIs within 1e-6).
+m/s^2) and ``iso8608-c/skyhook`` (its digests; its KPIs within 1e-6). proposed_road's
+reference starting on the body (reference ``start = "body"``, an intended change of its law)
+rewrote ``paper/proposed_road`` (the paper scenario starts 5 cm above the wheel; Wk 0.101664 ->
+0.100273 m/s^2 at 1 kHz, re-plans 438 -> 301); ``iso8608-c/proposed_road`` starts at rest and did
+not change.
 
 Regenerate only for an intended change of results, every run or the runs named::
 
