@@ -596,8 +596,10 @@ class RoadFollowingReference:
         jerk = omega_squared * (self._held_velocity_m_s - velocity) - (
             two_damping_omega * acceleration
         )
-        return self._with_start_offset(
-            ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk))
+        sample = ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+        if self._start_offset_m or self._start_offset_rate_m_s:
+            return self._with_start_offset(sample)
+        return sample
 
     def keep_error_within(
         self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
@@ -658,10 +660,8 @@ class RoadFollowingReference:
         self._start_offset_m, self._start_offset_rate_m_s = offset, rate
 
     def _with_start_offset(self, sample: ReferenceSample) -> ReferenceSample:
-        """``sample`` plus the start offset and its three rates (nothing while it is 0)."""
+        """``sample`` plus the start offset and its three rates."""
         offset, rate = self._start_offset_m, self._start_offset_rate_m_s
-        if offset == 0.0 and rate == 0.0:
-            return sample
         omega_squared, two_damping_omega = self._start_gains
         acceleration = -omega_squared * offset - two_damping_omega * rate
         jerk = -omega_squared * rate - two_damping_omega * acceleration
@@ -697,8 +697,10 @@ class RoadFollowingReference:
         )
         prefiltered_rate = self._prefilter_omega_rad_s * (self._held_input_m - prefiltered)
         jerk = omega_squared * (prefiltered_rate - velocity) - two_damping_omega * acceleration
-        return self._with_start_offset(
-            ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk))
+        sample = ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+        if self._start_offset_m or self._start_offset_rate_m_s:
+            return self._with_start_offset(sample)
+        return sample
 
 
 def make_reference(
