@@ -12,6 +12,10 @@ offline runs).
     .venv/bin/python benchmarks/daemon_roads.py scenarios/suite-robustness.toml \\
         --controllers proposed_road,lqr --rate-hz 500 --jobs 2
 
+With ``--no-preroll`` the plant does not wait for the daemon: it runs from the first frame at
+0 V until the daemon engages (its INIT and STANDBY periods count as not ACTIVE), as on a car
+whose daemon starts or restarts while it drives.
+
 A measurement, not a test: nothing here asserts a number.
 """
 
@@ -49,9 +53,9 @@ class RoadRun:
     error: str = ""
 
 
-def run_road(job: tuple[RoadCase, str, float, StuckReadingSettings]) -> RoadRun:
+def run_road(job: tuple[RoadCase, str, float, StuckReadingSettings, bool]) -> RoadRun:
     """Run one road with one controller at one rate (never raises: an error is a row)."""
-    case, controller, rate_hz, stuck_readings = job
+    case, controller, rate_hz, stuck_readings, preroll = job
     try:
         scenario = case.scenario()
         estimator, validator = daemon_estimation_settings(scenario)
@@ -60,7 +64,7 @@ def run_road(job: tuple[RoadCase, str, float, StuckReadingSettings]) -> RoadRun:
                             static_pressure=daemon_static_pressure(scenario),
                             estimator=estimator, validator=validator,
                             stuck_readings=stuck_readings)
-        run = BackToBackBench(scenario, BenchSettings(core=core)).run()
+        run = BackToBackBench(scenario, BenchSettings(core=core, preroll=preroll)).run()
     except Exception as error:  # a row, not a stopped measurement
         return RoadRun(case.name, controller, rate_hz, 0, 0, float("nan"), None, 0,
                        error=str(error))
@@ -84,13 +88,15 @@ def main() -> int:
                         help="[stuck_readings] fields of the daemon, e.g. "
                         "'body_height_time_s = 0.1, wheel_height_time_s = 0.05' "
                         "(default: the daemon's defaults)")
+    parser.add_argument("--no-preroll", action="store_true",
+                        help="the plant runs from the first frame, not frozen until ACTIVE")
     arguments = parser.parse_args()
     suite = load_suite(arguments.suite)
     controllers = [name for name in arguments.controllers.split(",") if name]
     rates = [float(rate) for rate in arguments.rate_hz.split(",") if rate]
     stuck_readings = StuckReadingSettings.from_table(
         tomllib.loads(arguments.stuck_readings.replace(",", "\n")), "--stuck-readings ")
-    jobs = [(case, name, rate, stuck_readings)
+    jobs = [(case, name, rate, stuck_readings, not arguments.no_preroll)
             for case in suite.cases for name in controllers for rate in rates]
     runs: list[RoadRun] = []
     with ProcessPoolExecutor(max(1, arguments.jobs)) as pool:

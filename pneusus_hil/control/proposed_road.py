@@ -217,7 +217,9 @@ the numbers are those of the tuning; the README's suite table is the current mea
     -24.5 %) and the body height alone, without its velocity, -20.3 / -25.0 %. Through the
     sensor path the first sample's velocity is the fresh estimator's 0: -18.4 -> -19.9 % and
     -18.0 -> -17.9 % (one physical road, 4.3 cm high and falling at 0.29 m/s, -0.3 -> +20.3 %);
-    the same through the daemon in lock-step, no period outside ACTIVE. On the built-in suite
+    the same through the daemon in lock-step, no period outside ACTIVE; with the bench's plant
+    running from the first frame, as on a car (``benchmarks/daemon_roads.py --no-preroll``),
+    -19.9 -> -22.2 % and -22.2 -> -22.8 %. On the built-in suite
     only the three paper-scenario roads change (the rest start at rest): the paper scenario
     -80.6 -> -80.9 % with 218 -> 149 re-plans, the mass step -83.9 -> -84.4 % with 67 -> 0.
     A forced SAFE of the paper scenario at 22 phases: the restart's own deviation (against

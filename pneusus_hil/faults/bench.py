@@ -5,6 +5,9 @@ No bus and no clock: the emulator's encoded sensor frames go through the fault i
 and every valve command the daemon core returns is encoded and handed straight back to the
 emulator. Time is simulated: bench time ``tau`` (s) runs from 0 through a pre-roll, plant time
 ``t = tau - preroll_s`` starts when the daemon first answers ACTIVE, as in the emulator service.
+Without the pre-roll (``BenchSettings.preroll`` False) plant time starts with the first frame
+and the plant runs at the daemon's 0 V until it engages, as on a car whose daemon starts, or
+restarts, while it drives.
 
 Per control period k (period ``T``), in bench time ``[tau_k, tau_k + T)``:
 
@@ -57,11 +60,14 @@ class BenchSettings:
         core: the daemon core's settings (controller, rate, state machine, ...).
         ticks_per_period: watchdog ticks of the daemon core per control period (>= 1).
         preroll_limit_s: longest pre-roll (bench time) before the run is declared failed.
+        preroll: hold the plant at t = 0 until the daemon is ACTIVE (the emulator service's
+            pre-roll); False: the plant runs from the first frame (module docstring).
     """
 
     core: CoreSettings = field(default_factory=CoreSettings)
     ticks_per_period: int = 4
     preroll_limit_s: float = 5.0
+    preroll: bool = True
     forced_safe_s: tuple[float, ...] = ()
     """Plant times (s) at which the daemon core is forced SAFE (its ``fail_safe``)."""
 
@@ -127,18 +133,20 @@ class BackToBackBench:
         self._requested = np.full(self.emulator.step_count, np.nan)
 
     def run(self) -> BenchRun:
-        """Pre-roll to ACTIVE, then every period to the end of the scenario."""
+        """Pre-roll to ACTIVE (unless ``preroll`` is off), then every period to the end of
+        the scenario."""
         tau_s = 0.0
-        while True:
-            self._exchange(tau_s, None)
-            tau_s += self.period_s
-            if self.emulator.engaged_answer_pending:
-                break
-            self.emulator.discard_pending()
-            if tau_s > self.settings.preroll_limit_s:
-                raise RuntimeError(f"the daemon core was not ACTIVE after {tau_s:.3f} s")
+        if self.settings.preroll:
+            while True:
+                self._exchange(tau_s, None)
+                tau_s += self.period_s
+                if self.emulator.engaged_answer_pending:
+                    break
+                self.emulator.discard_pending()
+                if tau_s > self.settings.preroll_limit_s:
+                    raise RuntimeError(f"the daemon core was not ACTIVE after {tau_s:.3f} s")
+            self._record_and_advance()
         preroll_s = tau_s
-        self._record_and_advance()
         while not self.emulator.finished:
             self._exchange(tau_s, self.emulator.t_s)
             tau_s += self.period_s
