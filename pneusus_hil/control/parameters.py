@@ -309,7 +309,7 @@ class ControllerParameters:
         if sub_tables["reference"] is not None:
             changes["reference"] = _sub_table(
                 result.reference, sub_tables["reference"], f"{prefix}reference", source,
-                _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS, "start": REFERENCE_STARTS},
+                _REFERENCE_BOUNDS, _REFERENCE_CHOICES,
             )
         if sub_tables["funnel"] is not None:
             changes["funnel"] = _sub_table(
@@ -344,6 +344,10 @@ _REFERENCE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "travel_demand_full_m": (0.0, 1.0),
     "travel_demand_mean_time_s": (1e-3, 100.0),
 }
+#: The string fields of a ``reference`` table and their allowed values.
+_REFERENCE_CHOICES: dict[str, tuple[str, ...]] = {
+    "kind": REFERENCE_KINDS, "start": REFERENCE_STARTS}
+
 _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "k1": (1e-6, 1e4),
     "k2": (1e-6, 1e4),
@@ -400,6 +404,6 @@ def _road_table(
     if reference is not None:
         result = dataclasses.replace(result, reference=_sub_table(
             result.reference, reference, f"{name}.reference", source,
-            _REFERENCE_BOUNDS, {"kind": REFERENCE_KINDS, "start": REFERENCE_STARTS},
+            _REFERENCE_BOUNDS, _REFERENCE_CHOICES,
         ))
     return result

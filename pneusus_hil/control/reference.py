@@ -73,9 +73,12 @@ of o'' = -w_s^2 o - 2 damping w_s o', w_s = 2 pi ``start_cutoff_hz`` (exact, the
 ZOH discretisation with a zero input; its rates added to x_d's rates), dropped once below
 0.1 um and 1 um/s. The tracking error starts at zero and the body returns to the road at the
 filter's pace instead of the controller's. With ``start_cutoff_hz`` equal to the filter's
-cut-off (0.5 Hz, the default) that is the filter started on the body; a faster return was
-measured and is worse (README, "Where the reference starts"). The controllers pass the body's
-height and velocity to every :meth:`Reference.step`; only the first after a reset reads them.
+cut-off (0.5 Hz, the default) that is the filter started on the body while the cut-off stays
+there; the offset is a state of its own so that its return does not follow the valve-demand
+schedule and is no lag of the travel demand (the filter's own state still is the road's
+lag). A faster return was measured and is worse (README, "Where the reference starts").
+The controllers pass the body's height and velocity to every :meth:`Reference.step`; only the
+first after a reset reads them.
 A funnel controller whose body is further from x_d than its widest funnel holds
 (:meth:`~pneusus_hil.control.funnel.PpfFrontEnd.keep_reference_within`) asks the reference to move
 (:meth:`Reference.keep_error_within`): the road-following filter shifts its heights so that the

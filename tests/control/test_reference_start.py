@@ -128,3 +128,15 @@ def test_the_settings_are_checked_and_read() -> None:
 def test_a_bad_start_names_file_field_value_and_range(tmp_path, content: str,
                                                       expected: str) -> None:
     assert_bad_scenario_names(tmp_path, content, expected)
+
+
+def test_the_start_offset_is_no_lag_of_the_travel_demand() -> None:
+    """A body starting 4 cm off a flat road: the travel demand (1 / 2 cm) does not take the
+    start for a road level the reference lags behind, so the cut-off stays at its low end."""
+    reference = RoadFollowingReference(
+        0.5, 1.0, PERIOD_S, 0.0, **SCHEDULE, prefilter_cutoff_hz=4.0, start_on_body=True,
+        travel_demand_start_m=0.01, travel_demand_full_m=0.02)
+    rows = _ride(reference, 3.0, (0.04, 0.0), road=lambda t_s: 0.0)
+    assert rows[0].height_m == pytest.approx(0.04)
+    assert abs(reference.mean_lag_m) < 1e-12
+    assert reference.cutoff_hz == 0.5
