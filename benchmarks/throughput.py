@@ -10,7 +10,11 @@ fresh ``python`` with ``PYTHONPATH=PATH`` measures, on one core:
 * **throughput** of every controller on the paper scenario and on the built-in ISO 8608 class C
   road (10 s at ``--rate-hz``), run the way a sweep runs one (``pneusus_hil.sweep.run.run_one``:
   build the scenario and the controller, simulate, compute the KPIs): simulated seconds per
-  wall-clock second (and per CPU second of the process);
+  wall-clock second (and per CPU second of the process). As in a sweep worker, which imports
+  once and runs many, every controller first runs 0.05 s of each scenario untimed
+  (``--no-warm-up`` times each run cold, as earlier versions of this benchmark did: the first
+  LQR run then carried python-control's import, about 0.5 s of a 0.75 s run). Each worker
+  process gets the environment a Dask nanny gives a sweep worker (one BLAS thread);
 * the **proposed controller's step** at ``--rate-hz`` on the measurements of a paper-scenario run:
   every ``step`` timed on its own with ``perf_counter_ns``, beside a bare loop of the same length
   that times nothing between the two clock reads over the same measurements; the median of
@@ -34,14 +38,23 @@ from pathlib import Path
 SCENARIOS = ("paper", "iso8608-c")
 
 
-def _worker(rate_hz: float, steps: int) -> dict[str, object]:
-    """One round in this process (the tree is whatever ``pneusus_hil`` imports)."""
+def _worker(rate_hz: float, steps: int, warm_up: bool = True) -> dict[str, object]:
+    """One round in this process (the tree is whatever ``pneusus_hil`` imports); with
+    ``warm_up`` every controller first runs 0.05 s of each scenario, untimed."""
     import pneusus_hil
     from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
     from pneusus_hil.sim.closed_loop import FullStateMeasurement, run_closed_loop
     from pneusus_hil.sim.scenario import paper_scenario
     from pneusus_hil.sweep.run import RunSpec, run_one
 
+    if warm_up:
+        # What a sweep worker pays once, not per run: the imports behind each controller (LQR's
+        # python-control takes about 0.5 s) and the plant's compiled period. Without this the
+        # first run of each kind carries them and its throughput is the import's, not the loop's.
+        for scenario in SCENARIOS:
+            for controller in CONTROLLER_NAMES:
+                run_one(RunSpec(key="warm-up", scenario={"base": scenario, "duration_s": 0.05},
+                                controller=controller, rate_hz=rate_hz, name=scenario))
     throughput: dict[str, dict[str, float]] = {}
     for scenario in SCENARIOS:
         for controller in CONTROLLER_NAMES:
@@ -95,6 +108,18 @@ def _worker(rate_hz: float, steps: int) -> dict[str, object]:
     }
 
 
+def _sweep_worker_environment() -> dict[str, str]:
+    """The variables a Dask nanny sets before it starts a sweep worker (its config's
+    ``distributed.nanny.pre-spawn-environ``: one BLAS / OpenMP thread, and a malloc trim
+    threshold). Without them each run here also burnt about 0.11 s of CPU in BLAS threads
+    spinning on the other core, which a sweep worker does not."""
+    import dask
+    import distributed  # noqa: F401  (registers the distributed config defaults)
+
+    values = dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {}
+    return {str(name): str(value) for name, value in values.items()}
+
+
 def _load() -> str:
     return "/".join(f"{value:.2f}" for value in os.getloadavg())
 
@@ -107,10 +132,14 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--rate-hz", type=float, default=1000.0)
     parser.add_argument("--steps", type=int, default=10000)
+    parser.add_argument("--no-warm-up", action="store_true",
+                        help="time each run cold, imports and compilation included (the "
+                             "measurement of earlier versions of this benchmark)")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     arguments = parser.parse_args()
     if arguments.worker:
-        print(json.dumps(_worker(arguments.rate_hz, arguments.steps)))
+        print(json.dumps(_worker(arguments.rate_hz, arguments.steps,
+                                 warm_up=not arguments.no_warm_up)))
         return 0
     trees = [tree.split("=", 1) for tree in arguments.tree] or [
         ["after", str(Path(__file__).resolve().parents[1])]]
@@ -118,11 +147,13 @@ def main() -> int:
     print(f"{os.cpu_count()} cores; load average (1/5/15 min) at the start {_load()}")
     for round_index in range(arguments.rounds):
         for name, path in trees:
-            environment = {**os.environ, "PYTHONPATH": str(Path(path).resolve())}
+            environment = {**os.environ, **_sweep_worker_environment(),
+                           "PYTHONPATH": str(Path(path).resolve())}
             before = _load()
             output = subprocess.run(
                 [sys.executable, __file__, "--worker", "--rate-hz", str(arguments.rate_hz),
-                 "--steps", str(arguments.steps)],
+                 "--steps", str(arguments.steps),
+                 *(["--no-warm-up"] if arguments.no_warm_up else [])],
                 env=environment, capture_output=True, text=True, check=True).stdout
             result = json.loads(output.strip().splitlines()[-1])
             results[name].append(result)
