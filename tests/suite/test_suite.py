@@ -508,3 +508,23 @@ def test_the_shipped_hill_suites_hold_the_same_five_level_changes(
         assert scenario.road.height_m(12.0) == pytest.approx(
             {"up": 1.0, "down": -1.0}[case.name.split("-")[1]]
             * float(case.name.split("-")[2].removesuffix("cm")) / 100.0)
+
+
+@pytest.mark.parametrize(
+    ("file_name", "plant"),
+    [("suite-sine-sweep.toml", QuarterCar), ("suite-sine-sweep-physical.toml", PhysicalCorner)],
+)
+def test_the_shipped_sine_sweeps_hold_three_amplitudes_at_twelve_frequencies(
+    file_name: str, plant: type
+) -> None:
+    path = Path(__file__).resolve().parents[2] / "scenarios" / file_name
+    suite = load_suite(path)
+    assert len(suite.cases) == 36
+    assert {case.group for case in suite.cases} == {"sine-3mm", "sine-10mm", "sine-25mm"}
+    for case in suite.cases:
+        scenario = case.scenario()
+        assert isinstance(make_plant(scenario), plant), case.name
+        amplitude_mm, frequency_hz = case.name.removeprefix("sine-").split("mm-")
+        road = scenario.road
+        assert road.frequency_hz == float(frequency_hz.removesuffix("hz")), case.name
+        assert road.amplitude_m == pytest.approx(float(amplitude_mm) / 1000.0), case.name
