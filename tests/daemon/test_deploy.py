@@ -223,6 +223,9 @@ def test_units_have_the_directives_the_deployment_relies_on(unit: str, command: 
     assert "RestrictRealtime" not in directives  # would forbid SCHED_FIFO
     assert "PrivateNetwork" not in directives  # would hide can0
     assert directives["SuccessExitStatus"] == ["130"] and directives["KillSignal"] == ["SIGINT"]
+    environment = " ".join(directives["Environment"]).split()
+    for variable in ("OPENBLAS_NUM_THREADS=1", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1"):
+        assert variable in environment  # no BLAS threads spinning at the unit's FIFO priority
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="needs systemd-analyze")
