@@ -78,6 +78,15 @@ class PlantOutputs:
     wheel_lifted: bool
 
 
+def outputs_at(plant: Any, t_s: float, state: Sequence[float]) -> PlantOutputs:
+    """``plant.outputs(t_s, state)`` of either plant: its mass and road height at ``t_s``, then
+    its ``derived(ops, state, road height, road velocity, mass)`` on floats."""
+    mass_kg = plant.mass.mass_kg(t_s)
+    road_m = plant.road.height_m(t_s)
+    return PlantOutputs(mass_kg, road_m, *plant.derived(
+        SCALAR_OPS, state, road_m, plant.road.velocity_m_s(t_s), mass_kg))
+
+
 class QuarterCar:
     """The plant: parameters plus road and load profiles; ``derivative`` is pure in (t, x, u).
 
@@ -208,10 +217,7 @@ class QuarterCar:
 
     def outputs(self, t_s: float, state: State) -> PlantOutputs:
         """Derived quantities (accelerations, tire force, RSD, RTF, x5) of ``state`` at ``t_s``."""
-        mass_kg = self.mass.mass_kg(t_s)
-        road_m = self.road.height_m(t_s)
-        return PlantOutputs(mass_kg, road_m, *self.derived(
-            SCALAR_OPS, state, road_m, self.road.velocity_m_s(t_s), mass_kg))
+        return outputs_at(self, t_s, state)
 
     def derived(
         self,
@@ -245,9 +251,10 @@ class QuarterCar:
 
     def period_function(self, period_s: float, substeps: int) -> Callable[..., tuple[float, ...]]:
         """``f(t_s, x0, .., x4, u)`` -> (the state after ``rk4_hold`` over ``period_s`` in
-        ``substeps`` substeps, then the row's road height, mass, body acceleration, RSD and RTF
-        at ``t_s``): :meth:`derivative`, ``rk4_hold`` and :meth:`outputs` traced once into one
-        function (:mod:`plant_emulator.codegen`), bit-for-bit equal to calling them."""
+        ``substeps`` substeps, then the row at ``t_s`` between its time and its voltage: the
+        state itself, road height, mass, body acceleration, RSD and RTF): :meth:`derivative`,
+        ``rk4_hold`` and :meth:`outputs` traced once into one function
+        (:mod:`plant_emulator.codegen`), bit-for-bit equal to calling them."""
         from plant_emulator.integrator import rk4_hold  # the integrator imports this module
 
         p = self.parameters
@@ -273,5 +280,5 @@ class QuarterCar:
         road_m = tracer.call(height, t_s)
         derived = self.derived(TRACING_OPS, state, road_m, tracer.call(velocity, t_s), mass_kg)
         advanced = rk4_hold(derivative, t_s, state, voltage, period_s, substeps)  # type: ignore[arg-type]
-        return tracer.compile("paper_period", (*advanced, road_m, mass_kg, derived[0],
+        return tracer.compile("paper_period", (*advanced, *state, road_m, mass_kg, derived[0],
                                                derived[5], derived[6]))

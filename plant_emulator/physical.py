@@ -75,7 +75,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from plant_emulator.model import PlantOutputs
+from plant_emulator.model import PlantOutputs, outputs_at
 from plant_emulator.ops import SCALAR_OPS, MathOps
 from plant_emulator.physical_parameters import PhysicalParameters
 from plant_emulator.pneumatics import Iso6358Orifice, spool_openings
@@ -351,24 +351,32 @@ class PhysicalQuarterCar:
         ((m_s + m_u) g - F_t) / ((m_s + m_u) g): 1 when the wheel lifts off, as in eq. (16)
         of the paper plant.
         """
+        return outputs_at(self, t_s, state)
+
+    def derived(
+        self,
+        ops: MathOps,
+        state: Sequence[Any],
+        road_height_m: Any,
+        road_velocity_m_s: Any,
+        sprung_mass_kg: Any,
+    ) -> tuple[Any, ...]:
+        """The :class:`PlantOutputs` after the mass and the road height, in field order (see
+        :meth:`outputs`), with the functions of time given as inputs (floats or traced
+        symbols)."""
         p = self.parameters
-        mass_kg = self.mass.mass_kg(t_s)
-        road_m = self.road.height_m(t_s)
         suspension_n, tire_n, bellow_n, _, _, _ = self._forces(
-            SCALAR_OPS, state, road_m, self.road.velocity_m_s(t_s)
+            ops, state, road_height_m, road_velocity_m_s
         )
-        static_load_n = (mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2
-        static_bellow_n = mass_kg * p.gravity_m_s2 - p.spring_force_at_ride_height_n
-        return PlantOutputs(
-            sprung_mass_kg=mass_kg,
-            road_height_m=road_m,
-            body_acceleration_m_s2=suspension_n / mass_kg - p.gravity_m_s2,
-            wheel_acceleration_m_s2=(tire_n - suspension_n) / p.unsprung_mass_kg
-            - p.gravity_m_s2,
-            tire_force_n=tire_n,
-            bellow_force_n=bellow_n,
-            x5_m_s2=(bellow_n - static_bellow_n) / mass_kg,
-            relative_suspension_deflection=(state[0] - state[2]) / p.rattle_space_m,
-            relative_tire_force=(static_load_n - tire_n) / static_load_n,
-            wheel_lifted=tire_n <= 0.0,
+        static_load_n = (sprung_mass_kg + p.unsprung_mass_kg) * p.gravity_m_s2
+        static_bellow_n = sprung_mass_kg * p.gravity_m_s2 - p.spring_force_at_ride_height_n
+        return (
+            suspension_n / sprung_mass_kg - p.gravity_m_s2,
+            (tire_n - suspension_n) / p.unsprung_mass_kg - p.gravity_m_s2,
+            tire_n,
+            bellow_n,
+            (bellow_n - static_bellow_n) / sprung_mass_kg,
+            (state[0] - state[2]) / p.rattle_space_m,
+            (static_load_n - tire_n) / static_load_n,
+            tire_n <= 0.0,
         )

@@ -24,12 +24,18 @@ stepper's plant interface (:class:`plant_emulator.plants.SteppedPlant`):
   stepped once per sample time: asking again at the same time (the emulator's pre-roll repeats
   the t = 0 frame) returns the same reading, so the emulator and the offline sensor path read
   the same numbers. Without sensor parameters the readings are the true values.
+* **Compiled period.** :meth:`PhysicalCorner.period_function` is the stepper's fast path, as the
+  paper plant's: the ODE, RK4 and the row traced once into straight-line Python
+  (:mod:`plant_emulator.codegen`), bit for bit the generic path, about 3x cheaper a period.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
+from plant_emulator.codegen import TRACING_OPS, Tracer
+from plant_emulator.integrator import rk4_hold
 from plant_emulator.physical import PhysicalQuarterCar
 from plant_emulator.physical_parameters import PhysicalParameters, SensorParameters
 from plant_emulator.physical_sensors import SensorModel
@@ -118,3 +124,42 @@ class PhysicalCorner(PhysicalQuarterCar):
         self._reading = self.sensor_model.sample(self.sensor_values(t_s, state), period_s)
         self._reading_t_s = t_s
         return self._reading
+
+    # -- the compiled period (the stepper's fast path) ----------------------------------------
+
+    def period_function(self, period_s: float, substeps: int) -> Callable[..., tuple[float, ...]]:
+        """``f(t_s, x0, .., x6, u)`` -> (the state after ``rk4_hold`` over ``period_s`` in
+        ``substeps`` substeps, then row k at ``t_s`` without its time and voltage: the design
+        state, road height, mass, body acceleration, RSD and RTF, then the extra columns):
+        :meth:`derivative`, ``rk4_hold``, :meth:`design_state`, :meth:`outputs` and
+        :meth:`extra_values` traced once into one function (:mod:`plant_emulator.codegen`, as
+        the paper plant's :meth:`~plant_emulator.model.QuarterCar.period_function`),
+        bit-for-bit equal to calling them. The sensors are not in it (:meth:`sensor_reading`)."""
+        p = self.parameters
+        # One bound method each: the tracer shares a call only of the same function object.
+        height, velocity, load = self.road.height_m, self.road.velocity_m_s, self.mass.mass_kg
+        tracer = Tracer()
+        t_s = tracer.argument("t_s")
+        state = tuple(tracer.argument(f"x{i}") for i in range(len(self.state_names)))
+        voltage = tracer.argument("u")
+
+        def derivative(t: Any, x: Sequence[Any], u: Any) -> tuple[Any, ...]:
+            # What derivative() does, with its functions of time as calls.
+            return self.rhs(TRACING_OPS, x, u, tracer.call(height, t), tracer.call(velocity, t),
+                            tracer.call(load, t))
+
+        mass_kg = tracer.call(load, t_s)
+        road_m = tracer.call(height, t_s)
+        derived = self.derived(TRACING_OPS, state, road_m, tracer.call(velocity, t_s), mass_kg)
+        pressure_pa = self._air(TRACING_OPS, state)[0]  # what pressure_pa() computes
+        row = (
+            # design_state(): the heights, velocities and P - P_static(m_s(t))
+            state[0], state[1], state[2], state[3],
+            pressure_pa - self.static_pressure_pa(mass_kg),
+            # outputs(): road height, mass, body acceleration, RSD, RTF
+            road_m, mass_kg, derived[0], derived[5], derived[6],
+            # extra_values(): gauge pressure, air mass, spool position, polytropic constant
+            pressure_pa - p.atmospheric_pressure_pa, state[4], state[5], state[6],
+        )
+        advanced = rk4_hold(derivative, t_s, state, voltage, period_s, substeps)  # type: ignore[arg-type]
+        return tracer.compile("physical_period", (*advanced, *row))

@@ -49,6 +49,9 @@ PLANT_COLUMNS: tuple[str, ...] = (
     "valve_voltage_v",
 )
 
+_BEFORE_VOLTAGE = len(PLANT_COLUMNS) - 2
+"""Columns of a row between its time and its voltage (the design state and the derived ones)."""
+
 #: The paper plant's divergence limits (m, m/s, m, m/s, Pa); every plant has its own
 #: ``runaway_limits``.
 RUNAWAY_LIMITS: tuple[float, ...] = QuarterCar.runaway_limits
@@ -91,7 +94,9 @@ class PlantStepper:
         self._column_list = list(self._columns.values())
         make_period = getattr(self.plant, "period_function", None)
         self._period = None if make_period is None else make_period(period_s, self.substeps)
-        """The plant's compiled period (row values and RK4 in one call), where it has one."""
+        """The plant's compiled period (row values and RK4 in one call), where it has one:
+        ``f(t_s, *state, u)`` -> (the state after the period, then the row's values between
+        its time and its voltage, then the extra columns' values)."""
 
     @property
     def t_s(self) -> float:
@@ -129,8 +134,11 @@ class PlantStepper:
             except (ArithmeticError, ValueError):
                 pass  # the generic path below raises or diverges exactly as it always has
             else:
-                self._record((t_s, *self.state, *values[5:], voltage_v))
-                self.state = values[:5]
+                # (the state after the period, then row k without its time and voltage)
+                n = len(self.state)
+                self._record((t_s, *values[n:n + _BEFORE_VOLTAGE], voltage_v,
+                              *values[n + _BEFORE_VOLTAGE:]))
+                self.state = values[:n]
                 return
         state = self.state
         plant = self.plant

@@ -1,4 +1,5 @@
-"""The compiled paper-plant period equals the traced code bit for bit (one model, two speeds)."""
+"""The compiled plant periods (paper plant, physical corner) equal the traced code bit for bit
+(one model, two speeds)."""
 
 from __future__ import annotations
 
@@ -6,13 +7,21 @@ import math
 import random
 import re
 
+import numpy as np
 import pytest
 
 from plant_emulator.codegen import TRACING_OPS, Tracer
 from plant_emulator.integrator import rk4_hold
 from plant_emulator.model import QuarterCar
+from plant_emulator.plants import make_plant
 from plant_emulator.profiles import StepMass
-from pneusus_hil.sim.scenario import bump_scenario, iso8608_scenario, paper_scenario
+from plant_emulator.stepper import PlantStepper
+from pneusus_hil.sim.scenario import (
+    bump_scenario,
+    iso8608_scenario,
+    paper_scenario,
+    scenario_from_mapping,
+)
 
 SCENARIOS = {
     "paper": paper_scenario(),
@@ -38,10 +47,68 @@ def test_compiled_period_is_rk4_hold_and_outputs_exactly(name: str, substeps: in
         voltage = rng.uniform(-10.0, 10.0)
         expected_state = rk4_hold(car.derivative, t_s, state, voltage, period_s, substeps)
         outputs = car.outputs(t_s, state)
-        expected = (*expected_state, outputs.road_height_m, outputs.sprung_mass_kg,
+        expected = (*expected_state, *state, outputs.road_height_m, outputs.sprung_mass_kg,
                     outputs.body_acceleration_m_s2, outputs.relative_suspension_deflection,
                     outputs.relative_tire_force)
         assert period(t_s, *state, voltage) == expected
+
+
+PHYSICAL_ROADS = {
+    "iso8608-c": {"kind": "iso8608", "road_class": "C", "speed_m_s": 20.0, "seed": 1},
+    "bump": {"kind": "bump", "amplitude_m": 0.08, "length_m": 2.0, "speed_m_s": 10.0,
+             "start_time_s": 1.0},
+}
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 5])
+@pytest.mark.parametrize("road", sorted(PHYSICAL_ROADS))
+def test_the_physical_corners_compiled_period_is_its_generic_period_exactly(
+    road: str, substeps: int
+) -> None:
+    scenario = scenario_from_mapping({
+        "plant": {"model": "physical"}, "road": PHYSICAL_ROADS[road],
+        "mass": {"kind": "step", "initial_kg": 550.0, "final_kg": 650.0, "step_time_s": 0.5},
+    }, None, "test")
+    corner = make_plant(scenario)
+    period_s = 1e-3 * substeps
+    period = corner.period_function(period_s, substeps)
+    rest = corner.initial_state((0.0, 0.0, 0.0, 0.0, 0.0))
+    rng = random.Random(substeps)
+    for _ in range(300):
+        t_s = rng.uniform(0.0, 5.0)
+        # Heights into both bump stops and tire lift-off, the spool beyond its travel, air from
+        # 0.3 to 1.7 times the rest mass, heated and cooled.
+        state = (rng.gauss(0.0, 0.05), rng.gauss(0.0, 0.5), rng.gauss(0.0, 0.05),
+                 rng.gauss(0.0, 1.0), rest[4] * rng.uniform(0.3, 1.7), rng.uniform(-1.2, 1.2),
+                 rest[6] * rng.uniform(0.9, 1.1))
+        voltage = rng.uniform(-12.0, 12.0)
+        expected_state = rk4_hold(corner.derivative, t_s, state, voltage, period_s, substeps)
+        outputs = corner.outputs(t_s, state)
+        expected = (*expected_state, *corner.design_state(t_s, state), outputs.road_height_m,
+                    outputs.sprung_mass_kg, outputs.body_acceleration_m_s2,
+                    outputs.relative_suspension_deflection, outputs.relative_tire_force,
+                    *corner.extra_values(t_s, state))
+        assert period(t_s, *state, voltage) == expected
+
+
+def test_a_physical_run_through_the_compiled_period_is_the_generic_run_float_for_float(
+) -> None:
+    scenario = scenario_from_mapping({
+        "plant": {"model": "physical"}, "duration_s": 1.5, "road": PHYSICAL_ROADS["bump"],
+    }, None, "test")
+    runs = []
+    for compiled in (True, False):
+        stepper = PlantStepper(scenario, 2e-3)
+        assert stepper._period is not None  # the corner has a compiled period
+        if not compiled:
+            stepper._period = None
+        rng = random.Random(7)
+        while not stepper.finished and stepper.check():
+            stepper.advance(rng.uniform(-10.0, 10.0))
+        runs.append(stepper.series())
+    assert runs[0].keys() == runs[1].keys()
+    for name in runs[0]:
+        assert np.array_equal(runs[0][name], runs[1][name], equal_nan=True), name
 
 
 def test_the_road_and_load_are_evaluated_once_per_distinct_time() -> None:
