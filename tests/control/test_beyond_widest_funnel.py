@@ -4,7 +4,7 @@ On the physical corner a 12 cm x 3 m bump at 8 m/s lifts the body 10 cm above th
 road-following reference, more than the widest re-planned funnel (10 cm) holds; the daemon's
 funnel supervision then went SAFE with an intact controller (tests/faults/
 test_beyond_widest_funnel_daemon.py). ``[controller.funnel] beyond_widest = "move_reference"``
-shifts the reference instead (pneusus_hil/control/funnel.py, reference.py).
+shifts the reference instead (pneusus_hil/control/funnel.py, reference/road_following.py).
 """
 
 from __future__ import annotations

@@ -1,10 +1,7 @@
-"""The desired body height x_d(t) and its derivatives, for every controller.
+"""The road-following reference: a low-pass of the measured wheel height, exact for a held input.
 
-The paper regulates the body to a constant x_d (``zero``: ``desired_height_m``, 0 m by default).
-On a real road that asks the body to stand still in space while the road moves centimetres at
-low frequency, which the valve cannot deliver (CONTROL_NOTES, rough roads). ``road_following``
-(a departure from the paper) lets the body follow the slow road undulation inside the rattle
-space and isolates it from the rest::
+``road_following`` (a departure from the paper; the package docstring says why) lets the body
+follow the slow road undulation inside the rattle space and isolates it from the rest::
 
     x_d'' = w^2 (z_u + x_d,0 - x_d) - 2 damping w x_d',   w = 2 pi cutoff_hz
 
@@ -26,8 +23,7 @@ x_d'' = w^2 (y - x_d) - 2 damping w x_d' is a function of the filter state, and 
 w^2 (w_p (z_u - y) - x_d') - 2 damping w x_d'' takes the wheel height alone; the wheel
 velocity is not used. Below the pre-filter's cut-off the reference is the second-order one;
 above it x_d'' falls by one more order (at 12 Hz, 12 / prefilter_cutoff_hz times less wheel
-hop). ``sine`` (desired_height_m + amplitude sin(2 pi f t), exact derivatives) is a test
-reference.
+hop).
 
 Optionally (``high_cutoff_hz`` above ``cutoff_hz``) the road-following cut-off is scheduled on
 the valve's demand: the fraction of periods with the command at its bound, low-passed with
@@ -56,13 +52,6 @@ stops, where a lag beyond the travel is a hit on a stop (README, hills: the phys
 hills +30.0 -> +8.2 % against passive at 1 and 2 cm); on a plant without stops following
 costs what it saves (the paper plant's hills +4.3 -> +13.8 %).
 
-A reference is stepped once per control period with the time since engagement and the measured
-wheel height and velocity; it returns a :class:`ReferenceSample`, and is told after the step
-whether the command saturated. On a bumpless start of its controller (:meth:`Reference.
-warm_reset`) the road-following filter restarts as after a reset (below, "Start"), but keeps
-its valve-demand estimate (and so its scheduled cut-off): that is what it learned of the road,
-and it stays valid over a SAFE episode or a controller switch.
-
 *Start* (``start``). After a reset or a bumpless start the filter starts on the present wheel
 height at rest (``wheel``), so a body away from the road (the paper scenario's x1(0) = 5 cm,
 an engagement in mid-ride) begins with all of that as its tracking error, which the controller
@@ -79,255 +68,20 @@ schedule and is no lag of the travel demand (the filter's own state still is the
 lag). A faster return was measured and is worse (README, "Where the reference starts").
 The controllers pass the body's height and velocity to every :meth:`Reference.step`; only the
 first after a reset reads them.
-A funnel controller whose body is further from x_d than its widest funnel holds
-(:meth:`~pneusus_hil.control.funnel.PpfFrontEnd.keep_reference_within`) asks the reference to move
-(:meth:`Reference.keep_error_within`): the road-following filter shifts its heights so that the
-error sits at that limit (its rates kept, so x_d' does not jump) and then returns to the wheel
-at its own dynamics; constant and sine references never move.
-Controllers that take derivatives of closed-form virtual controls
-along the dynamics extrapolate the sample in time (:meth:`ReferenceSample.at`), exact up to the
-jerk.
+
+*Beyond the widest funnel* (:meth:`RoadFollowingReference.keep_error_within`): the filter
+shifts its heights so that the tracking error sits at the limit (its rates kept, so x_d'
+does not jump) and then returns to the wheel at its own dynamics.
 """
 
 from __future__ import annotations
 
 import cmath
 import math
-from dataclasses import dataclass
-from typing import NamedTuple, Protocol
 
-REFERENCE_KINDS: tuple[str, ...] = ("zero", "road_following", "sine")
-#: Where the road-following filter starts (``start``): on the wheel height at rest, or on the
-#: body's height and velocity.
-REFERENCE_STARTS: tuple[str, ...] = ("wheel", "body")
+from pneusus_hil.control.reference.base import ReferenceSample
 
 Transition = tuple[tuple[float, float], tuple[float, float]]
-
-
-@dataclass(frozen=True)
-class ReferenceSettings:
-    """How x_d(t) is formed (SI).
-
-    Attributes:
-        kind: ``zero`` (the paper: x_d = desired_height_m, constant), ``road_following``
-            (low-pass of the measured wheel height, a departure from the paper) or ``sine``
-            (a test reference around desired_height_m).
-        cutoff_hz: natural frequency of the road-following low-pass in Hz (its low end when
-            scheduled).
-        damping: damping ratio of the road-following low-pass (-).
-        sine_amplitude_m: amplitude of the ``sine`` reference in m.
-        sine_frequency_hz: frequency of the ``sine`` reference in Hz.
-        high_cutoff_hz: road-following cut-off in Hz when the valve is saturated
-            ``demand_full_fraction`` of the time; 0 (or not above ``cutoff_hz``) keeps the
-            cut-off fixed.
-        demand_time_constant_s: time constant in s of the valve-demand estimate.
-        demand_full_fraction: saturated fraction (-) at which the cut-off reaches
-            ``high_cutoff_hz``.
-        prefilter_cutoff_hz: cut-off in Hz of a first-order low-pass of the wheel height
-            ahead of the road-following filter (then third order: x_d'' a function of the
-            filter state, x_d''' of the wheel height alone); 0: none, the second-order filter
-            whose x_d''' takes the wheel velocity.
-        travel_demand_start_m: the mean lag |y - x_d| (m) of the filter behind its input from
-            which the lag, like a saturated valve, raises the scheduled cut-off (the travel
-            demand, module docstring; needs ``high_cutoff_hz``).
-        travel_demand_full_m: the mean lag (m) at which it counts as a valve saturated all of
-            the time; 0: no travel demand.
-        travel_demand_mean_time_s: the time constant (s) of the lag's mean.
-        start: where the road-following filter starts after a reset or a bumpless start:
-            ``wheel`` (on the wheel height, at rest) or ``body`` (on the body's measured
-            height and velocity, so the tracking error starts at zero and the body returns to
-            the road at the filter's own dynamics; module docstring, "Start").
-        start_cutoff_hz: natural frequency in Hz at which a body start's offset from the
-            wheel decays (with the filter's ``damping``: critically damped at 1).
-    """
-
-    kind: str = "zero"
-    cutoff_hz: float = 1.0
-    damping: float = 0.7
-    sine_amplitude_m: float = 0.01
-    sine_frequency_hz: float = 0.5
-    high_cutoff_hz: float = 0.0
-    demand_time_constant_s: float = 3.0
-    demand_full_fraction: float = 0.5
-    prefilter_cutoff_hz: float = 0.0
-    travel_demand_start_m: float = 0.0
-    travel_demand_full_m: float = 0.0
-    travel_demand_mean_time_s: float = 0.5
-    start: str = "wheel"
-    start_cutoff_hz: float = 0.5
-
-    def __post_init__(self) -> None:
-        if self.kind not in REFERENCE_KINDS:
-            raise ValueError(
-                f"the reference kind must be one of {', '.join(REFERENCE_KINDS)}, not {self.kind!r}"
-            )
-        if self.start not in REFERENCE_STARTS:
-            raise ValueError(
-                f"the reference start must be one of {', '.join(REFERENCE_STARTS)}, "
-                f"not {self.start!r}"
-            )
-        if not (math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0.0):
-            raise ValueError(f"the reference cut-off must be positive, not {self.cutoff_hz!r} Hz")
-        if not (math.isfinite(self.damping) and self.damping > 0.0):
-            raise ValueError(f"the reference damping must be positive, not {self.damping!r}")
-        if not (math.isfinite(self.sine_frequency_hz) and self.sine_frequency_hz >= 0.0):
-            raise ValueError(
-                f"the sine frequency may not be negative, not {self.sine_frequency_hz!r} Hz"
-            )
-        if not math.isfinite(self.sine_amplitude_m):
-            raise ValueError(f"the sine amplitude must be finite, not {self.sine_amplitude_m!r}")
-        if not (math.isfinite(self.high_cutoff_hz) and self.high_cutoff_hz >= 0.0):
-            raise ValueError(f"the high cut-off may not be negative, not {self.high_cutoff_hz!r}")
-        if not (math.isfinite(self.demand_time_constant_s) and self.demand_time_constant_s > 0):
-            raise ValueError(
-                f"the demand time constant must be positive, not {self.demand_time_constant_s!r}"
-            )
-        if not 0.0 < self.demand_full_fraction <= 1.0:
-            raise ValueError(
-                f"the full-demand fraction must lie in (0, 1], not {self.demand_full_fraction!r}"
-            )
-        if not (math.isfinite(self.start_cutoff_hz) and self.start_cutoff_hz > 0.0):
-            raise ValueError(
-                f"the start's cut-off must be positive, not {self.start_cutoff_hz!r} Hz"
-            )
-        if not (math.isfinite(self.prefilter_cutoff_hz) and self.prefilter_cutoff_hz >= 0.0):
-            raise ValueError(
-                f"the pre-filter cut-off may not be negative, not {self.prefilter_cutoff_hz!r} Hz"
-            )
-        if self.travel_demand_full_m != 0.0 and not (
-                0.0 <= self.travel_demand_start_m < self.travel_demand_full_m < math.inf):
-            raise ValueError(
-                "the travel demand's lags must satisfy 0 <= travel_demand_start_m < "
-                f"travel_demand_full_m, not {self.travel_demand_start_m!r} m and "
-                f"{self.travel_demand_full_m!r} m"
-            )
-        if not (math.isfinite(self.travel_demand_mean_time_s)
-                and self.travel_demand_mean_time_s > 0.0):
-            raise ValueError(
-                "the travel demand's time constant must be positive, not "
-                f"{self.travel_demand_mean_time_s!r} s"
-            )
-
-
-class ReferenceSample(NamedTuple):
-    """x_d and its first three time derivatives at one instant (m, m/s, m/s^2, m/s^3).
-
-    Immutable (a named tuple: the references make one a step and the backstepping laws one per
-    extrapolation, several times cheaper to build than a frozen dataclass)."""
-
-    height_m: float = 0.0
-    velocity_m_s: float = 0.0
-    acceleration_m_s2: float = 0.0
-    jerk_m_s3: float = 0.0
-
-    def at(self, offset_s: float) -> ReferenceSample:
-        """The sample ``offset_s`` later, extrapolated with constant jerk (exact for a cubic)."""
-        if offset_s == 0.0:
-            return self
-        h = offset_s
-        jerk = self.jerk_m_s3
-        acceleration = self.acceleration_m_s2 + h * jerk
-        velocity = self.velocity_m_s + h * (self.acceleration_m_s2 + 0.5 * h * jerk)
-        height = self.height_m + h * (
-            self.velocity_m_s + h * (0.5 * self.acceleration_m_s2 + h * jerk / 6.0)
-        )
-        return ReferenceSample(height, velocity, acceleration, jerk)
-
-
-class Reference(Protocol):
-    """A reference generator stepped once per control period."""
-
-    def reset(self) -> None:
-        """Forget the state; the next step starts afresh."""
-        ...
-
-    def warm_reset(self) -> None:
-        """Bumpless start: the next step starts afresh, learned settings are kept."""
-        ...
-
-    def step(
-        self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float,
-        body_height_m: float = math.nan, body_velocity_m_s: float = 0.0,
-    ) -> ReferenceSample:
-        """x_d at ``t_s`` (time since engagement, s) from the measured wheel height and
-        velocity (m, m/s); the body's (m, m/s) for a filter that starts on the body."""
-        ...
-
-    def observe_command(self, saturated: bool) -> None:
-        """Told once per period, after the step, whether the valve command was at its bound."""
-        ...
-
-    def keep_error_within(
-        self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
-    ) -> ReferenceSample:
-        """``sample`` (this period's) moved, if the reference can move, so that the tracking
-        error body_height_m - x_d lies in [lower_m, upper_m] (m); else ``sample`` itself."""
-        ...
-
-
-class ConstantReference:
-    """x_d = height_m for ever (the paper's x_d = 0 by default)."""
-
-    def __init__(self, height_m: float = 0.0) -> None:
-        self.sample = ReferenceSample(height_m)
-
-    def reset(self) -> None:
-        """Stateless."""
-
-    def warm_reset(self) -> None:
-        """Stateless."""
-
-    def step(
-        self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float,
-        body_height_m: float = math.nan, body_velocity_m_s: float = 0.0,
-    ) -> ReferenceSample:
-        """The constant sample."""
-        return self.sample
-
-    def observe_command(self, saturated: bool) -> None:
-        """Not used."""
-
-    def keep_error_within(
-        self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
-    ) -> ReferenceSample:
-        """A constant x_d is the objective itself: never moved."""
-        return sample
-
-
-class SineReference:
-    """x_d = offset_m + amplitude_m sin(2 pi frequency_hz t), exact derivatives (a test signal)."""
-
-    def __init__(self, offset_m: float, amplitude_m: float, frequency_hz: float) -> None:
-        self.offset_m = offset_m
-        self.amplitude_m = amplitude_m
-        self.angular_frequency_rad_s = 2.0 * math.pi * frequency_hz
-
-    def reset(self) -> None:
-        """Stateless."""
-
-    def warm_reset(self) -> None:
-        """Stateless (the time since engagement restarts, so does the sine)."""
-
-    def step(
-        self, t_s: float, wheel_height_m: float, wheel_velocity_m_s: float,
-        body_height_m: float = math.nan, body_velocity_m_s: float = 0.0,
-    ) -> ReferenceSample:
-        """The sine and its exact derivatives at ``t_s``."""
-        w = self.angular_frequency_rad_s
-        a = self.amplitude_m
-        sine, cosine = math.sin(w * t_s), math.cos(w * t_s)
-        return ReferenceSample(
-            self.offset_m + a * sine, a * w * cosine, -a * w * w * sine, -a * w * w * w * cosine
-        )
-
-    def observe_command(self, saturated: bool) -> None:
-        """Not used."""
-
-    def keep_error_within(
-        self, body_height_m: float, sample: ReferenceSample, lower_m: float, upper_m: float
-    ) -> ReferenceSample:
-        """A test signal of time alone: never moved."""
-        return sample
 
 
 def zoh_second_order(
@@ -704,30 +458,3 @@ class RoadFollowingReference:
         if self._start_offset_m or self._start_offset_rate_m_s:
             return self._with_start_offset(sample)
         return sample
-
-
-def make_reference(
-    settings: ReferenceSettings, desired_height_m: float, period_s: float
-) -> Reference:
-    """The reference generator ``settings`` describe, around ``desired_height_m`` (m)."""
-    if settings.kind == "road_following":
-        return RoadFollowingReference(
-            settings.cutoff_hz,
-            settings.damping,
-            period_s,
-            desired_height_m,
-            settings.high_cutoff_hz,
-            settings.demand_time_constant_s,
-            settings.demand_full_fraction,
-            settings.prefilter_cutoff_hz,
-            settings.travel_demand_start_m,
-            settings.travel_demand_full_m,
-            settings.travel_demand_mean_time_s,
-            settings.start == "body",
-            settings.start_cutoff_hz,
-        )
-    if settings.kind == "sine":
-        return SineReference(
-            desired_height_m, settings.sine_amplitude_m, settings.sine_frequency_hz
-        )
-    return ConstantReference(desired_height_m)
