@@ -24,6 +24,7 @@ whole state). For the paper plant the row is the state itself, as before.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 
 import numpy as np
@@ -58,9 +59,11 @@ RUNAWAY_LIMITS: tuple[float, ...] = QuarterCar.runaway_limits
 
 
 def state_is_sane(state: Sequence[float], limits: Sequence[float] = RUNAWAY_LIMITS) -> bool:
-    """True when every state is finite and inside ``limits`` (default: the paper plant's)."""
+    """True when every state is finite and inside ``limits`` (default: the paper plant's; one
+    limit per state, which :class:`PlantStepper` checks once)."""
     # abs(value) < limit is False for NaN and for infinities: finite and inside in one test.
-    return all(abs(value) < limit for value, limit in zip(state, limits, strict=True))
+    # map() instead of a generator: the same comparisons, about 1 us less a period.
+    return all(map(operator.lt, map(abs, state), limits))
 
 
 class PlantStepper:
@@ -85,6 +88,9 @@ class PlantStepper:
         self.substeps = substeps_for(period_s, scenario.maximum_plant_step_s)
         self.plant = make_plant(scenario, period_s)
         self.state: tuple[float, ...] = self.plant.initial_state(scenario.initial_state)
+        if len(self.plant.runaway_limits) != len(self.state):
+            raise ValueError(f"{len(self.plant.runaway_limits)} runaway limits for "
+                             f"{len(self.state)} states")
         self.index = 0
         self.divergence_time_s: float | None = None
         self.divergence_reason = ""
