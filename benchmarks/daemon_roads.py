@@ -39,7 +39,7 @@ from pneusus_hil.suite.definition import RoadCase, load_suite
 
 @dataclass(frozen=True)
 class RoadRun:
-    """One lock-step run's outcome (periods, m/s^2, s)."""
+    """One lock-step run's outcome (periods, m/s^2, s, V)."""
 
     case: str
     controller: str
@@ -50,6 +50,8 @@ class RoadRun:
     divergence_time_s: float | None
     range_guarded_periods: int
     stuck_reading_periods: int = 0
+    valve_total_variation_v: float = float("nan")
+    """Sum of |du| of the applied valve voltage over the run (V): the valve's work."""
     error: str = ""
 
 
@@ -74,6 +76,7 @@ def run_road(job: tuple[RoadCase, str, float, StuckReadingSettings, bool]) -> Ro
         int(np.sum(states != int(DaemonState.ACTIVE))),
         float(run.kpis["rms_acceleration_iso_wk_m_s2"]), run.emulator.divergence_time_s,
         run.core.counters.range_guarded_periods, run.core.counters.stuck_reading_periods,
+        float(np.sum(np.abs(np.diff(run.series["valve_voltage_v"])))),
     )
 
 
@@ -106,7 +109,8 @@ def main() -> int:
             error = f" ERROR {run.error}" if run.error else ""
             print(f"[{index}/{len(jobs)}] {run.case} {run.controller} @ {run.rate_hz:g} Hz: "
                   f"not ACTIVE {run.periods_not_active}/{run.periods} periods, "
-                  f"Wk {run.wk_rms_m_s2:.4f} m/s^2, collapse {collapse}, "
+                  f"Wk {run.wk_rms_m_s2:.4f} m/s^2, valve TV {run.valve_total_variation_v:.0f} V, "
+                  f"collapse {collapse}, "
                   f"range-guarded {run.range_guarded_periods}, "
                   f"stuck readings {run.stuck_reading_periods}{error}", flush=True)
     collapsed = [run for run in runs if run.divergence_time_s is not None]

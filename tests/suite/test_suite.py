@@ -528,3 +528,16 @@ def test_the_shipped_sine_sweeps_hold_three_amplitudes_at_twelve_frequencies(
         road = scenario.road
         assert road.frequency_hz == float(frequency_hz.removesuffix("hz")), case.name
         assert road.amplitude_m == pytest.approx(float(amplitude_mm) / 1000.0), case.name
+
+
+def test_the_shipped_height_noise_suite_puts_the_noise_on_both_heights() -> None:
+    path = Path(__file__).resolve().parents[2] / "scenarios" / "suite-height-noise.toml"
+    suite = load_suite(path)
+    assert len(suite.cases) == 6
+    for case in suite.cases:
+        std_m = float(case.name.rsplit("-", 1)[1].removesuffix("mm")) / 1000.0
+        faults = case.scenario().faults
+        assert len(faults) == (2 if std_m else 0), case.name
+        assert {fault.channel for fault in faults} <= {"body_height_m", "wheel_height_m"}
+        for fault in faults:
+            assert fault.kind == "noise" and fault.parameters["std"] == pytest.approx(std_m)
