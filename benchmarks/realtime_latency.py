@@ -185,7 +185,9 @@ def daemon_counts(text: str, duration_s: float) -> dict:
         "overruns": number(r"(\d+) overruns"),
         "safe_episodes": int(safe.group(1)) if safe else 0,
         "safe_causes": safe.group(2) if safe else "",
-        "bridged_periods": number(r"(\d+) periods bridged"),
+        # The daemon prints its degraded-operation line only when it held a period: none is 0.
+        "bridged_periods": number(r"(\d+) periods bridged") if "degraded operation" in text
+        else 0.0,
         "handling_us": {"p50": float(handling.group(1)), "p99": float(handling.group(2)),
                         "max": float(handling.group(3))} if handling else {},
     }
