@@ -4,7 +4,9 @@ Two measurements on the paper scenario at 500 Hz (simulated time; :mod:`pneusus_
 
 * ``forced``: the daemon is forced SAFE (``fail_safe``) at a phase of the run and re-engages
   after its 10 good periods (22 ms at 0 V); per controller and phase, the e1 swing after the
-  re-engagement (max |e1 - e1(t_e)| over 0.5 s), the deviation from the fault-free run, the
+  re-engagement (max |e1 - e1(t_e)| over 0.5 s, e1 against the scenario's x_d; beside it the
+  same against the x_d the controller in charge reports, its own tracking error, which moves
+  with a road-following reference), the deviation from the fault-free run, the
   deviation from the *informed* counterfactual (the same periods at 0 V through a valve fault
   the daemon does not see, the controller kept running: what the restart itself adds), the
   first command's step from the applied voltage and the largest applied step.
@@ -67,14 +69,15 @@ def forced(controllers: list[str], phases: list[float]) -> list[dict[str, object
                 informed = informed_counterfactual(run, settings, duration_s=phase + 1.0)
                 row = {
                     "controller": name, "bumpless": bumpless, "phase_s": phase,
-                    "swing_mm": item.swing_m * 1e3,
+                    "swing_mm": item.swing_m * 1e3, "own_swing_mm": item.own_swing_m * 1e3,
                     "deviation_mm": _window(run, reference, item.index, item.window_rows) * 1e3,
                     "vs_informed_mm": _window(run, informed, item.index, item.window_rows) * 1e3,
                     "first_step_v": item.first_step_v, "max_step_v": item.max_step_v,
                 }
                 rows.append(row)
                 print(f"  {name:14s} {'bumpless' if bumpless else 'old     '} {phase:4.2f} s: "
-                      f"swing {row['swing_mm']:6.2f}  deviation {row['deviation_mm']:6.2f}  "
+                      f"swing {row['swing_mm']:6.2f} (own x_d {row['own_swing_mm']:6.2f})  "
+                      f"deviation {row['deviation_mm']:6.2f}  "
                       f"vs informed {row['vs_informed_mm']:6.2f} mm  first step "
                       f"{item.first_step_v:5.2f} V  max step {item.max_step_v:5.2f} V",
                       file=sys.stderr, flush=True)
@@ -100,13 +103,15 @@ def switches(controllers: list[str], switch_s: float) -> list[dict[str, object]]
                 found = [item for item in takeovers(run) if item.kind == "switch"]
                 item = found[0]
                 row = {"from": first, "to": second, "bumpless": bumpless,
-                       "swing_mm": item.swing_m * 1e3, "first_step_v": item.first_step_v,
+                       "swing_mm": item.swing_m * 1e3, "own_swing_mm": item.own_swing_m * 1e3,
+                       "first_step_v": item.first_step_v,
                        "max_step_v": item.max_step_v,
                        "states_after": sorted(set(run.series["daemon_state"][item.index:]
                                                   .astype(int).tolist()))}
                 rows.append(row)
                 print(f"  {'bumpless' if bumpless else 'old     '} {first:14s} -> {second:14s}: "
-                      f"swing {row['swing_mm']:6.2f} mm  first step {item.first_step_v:5.2f} V  "
+                      f"swing {row['swing_mm']:6.2f} mm (own x_d {row['own_swing_mm']:6.2f})  "
+                      f"first step {item.first_step_v:5.2f} V  "
                       f"max step {item.max_step_v:5.2f} V  states {row['states_after']}",
                       file=sys.stderr, flush=True)
     return rows
@@ -144,6 +149,7 @@ def main() -> int:
     else:
         rows = switches(controllers, arguments.switch_s)
         _summary(rows, "swing_mm", "from")
+        _summary(rows, "own_swing_mm", "to")
     print(f"\nwall time {time.perf_counter() - started:.1f} s", file=sys.stderr)
     out = Path(arguments.out or f"out/bumpless-{arguments.measurement}.json")
     out.parent.mkdir(parents=True, exist_ok=True)

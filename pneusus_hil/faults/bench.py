@@ -131,6 +131,7 @@ class BackToBackBench:
         self._states = np.zeros(self.emulator.step_count, dtype=int)
         self._controllers = np.zeros(self.emulator.step_count, dtype=int)
         self._requested = np.full(self.emulator.step_count, np.nan)
+        self._references = np.full(self.emulator.step_count, np.nan)
 
     def run(self) -> BenchRun:
         """Pre-roll to ACTIVE (unless ``preroll`` is off), then every period to the end of
@@ -200,6 +201,7 @@ class BackToBackBench:
         self._states[index] = int(self.core.state)
         self._controllers[index] = int(self.core.selection)
         self._requested[index] = self.core.last_requested_v
+        self._references[index] = self.core.last_output.signals.get("reference_height_m", np.nan)
         self.emulator.advance()
 
     def _result(self, preroll_s: float) -> BenchRun:
@@ -212,6 +214,13 @@ class BackToBackBench:
         desired_m = self.scenario.controller.desired_height_m
         rho = np.array([funnel.rho_m(float(t)) for t in series["time_s"]])
         series["tracking_error_m"] = series["body_height_m"] - desired_m
+        # The controller in charge's own x_d where it reports one (a road-following reference
+        # moves), else the scenario's: its own tracking error.
+        references = self._references[:rows]
+        series["controller_reference_height_m"] = np.where(np.isfinite(references), references,
+                                                           desired_m)
+        series["own_tracking_error_m"] = (series["body_height_m"]
+                                          - series["controller_reference_height_m"])
         series["funnel_upper_m"] = funnel.kappa_upper * rho
         series["funnel_lower_m"] = -funnel.kappa_lower * rho
         kpis = plant_kpis(series, self.scenario, self.emulator.divergence_time_s)

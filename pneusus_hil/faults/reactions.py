@@ -71,7 +71,7 @@ class Takeover:
     error_m: float
     """e1 at the takeover."""
     swing_m: float
-    """max |e1(t) - e1(t_e)| over the window."""
+    """max |e1(t) - e1(t_e)| over the window, e1 against the scenario's x_d."""
     max_step_v: float
     """Largest change between consecutive applied voltages, the one before included."""
     first_step_v: float
@@ -80,6 +80,9 @@ class Takeover:
     """Largest step of the controller's command from the previously applied voltage."""
     window_rows: int
     """Rows in the window."""
+    own_swing_m: float = float("nan")
+    """The same with e1 against the x_d of the controller in charge (its own tracking error:
+    a road-following reference moves with the road)."""
 
 
 def takeovers(run: BenchRun, window_s: float = TAKEOVER_WINDOW_S) -> list[Takeover]:
@@ -101,6 +104,7 @@ def takeovers(run: BenchRun, window_s: float = TAKEOVER_WINDOW_S) -> list[Takeov
     applied = series["valve_voltage_v"]
     requested = series["requested_voltage_v"]
     error = series["tracking_error_m"]
+    own = series.get("own_tracking_error_m", error)
     for number, (kind, k) in enumerate(starts):
         end = min(len(states), k + window)
         if number + 1 < len(starts):
@@ -120,6 +124,7 @@ def takeovers(run: BenchRun, window_s: float = TAKEOVER_WINDOW_S) -> list[Takeov
             max_requested_step_v=float(np.nanmax(np.abs(asked))) if np.any(
                 np.isfinite(asked)) else 0.0,
             window_rows=end - k,
+            own_swing_m=float(np.max(np.abs(own[rows] - own[k]))),
         ))
     return result
 

@@ -166,6 +166,18 @@ def test_the_e1_swing_after_a_switch_is_at_most_3_mm(switches, first: str, secon
     assert item.swing_m <= SWING_LIMIT_M
 
 
+def test_the_swing_against_the_new_controllers_own_reference(switches) -> None:
+    """``own_swing_m`` takes e1 against the x_d the controller in charge reports: into
+    proposed_road, whose reference starts on the body and moves with the road, it is well under
+    the swing against the scenario's fixed x_d (measured 2.9-3.5 against 8.0-8.6 mm); into a
+    controller whose x_d is the scenario's constant the two are the same number."""
+    for first in ("proposed", "cfc", "ppf", "backstepping"):
+        _, item = switches[first, "proposed_road"]
+        assert item.own_swing_m < 0.5 * item.swing_m, first
+    _, item = switches["proposed_road", "proposed"]
+    assert item.own_swing_m == item.swing_m
+
+
 # --- forged and replayed switch requests --------------------------------------------------------
 
 
