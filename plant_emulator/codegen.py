@@ -244,3 +244,41 @@ TRACING_OPS = MathOps(
     if_else=_conditional("{1} if {0} else {2}", lambda c, a, b: a if c else b),
 )
 """The namespace that records: equations run on it produce :class:`Symbol` objects."""
+
+
+def compile_period(
+    plant: Any,
+    name: str,
+    period_s: float,
+    substeps: int,
+    rhs: Callable[..., tuple[Any, ...]],
+    row: Callable[..., tuple[Any, ...]],
+) -> Callable[..., tuple[Any, ...]]:
+    """A plant's period traced into one function ``f(t_s, x0, .., xn, u)`` -> (the state after
+    ``rk4_hold`` over ``period_s`` in ``substeps`` substeps, then ``row``'s values at ``t_s``).
+
+    ``rhs(t, x, u, road_height, road_velocity, mass)`` is the plant's derivative on traced
+    values with its functions of time given; ``row(state, road_height, road_velocity, mass)``
+    the recorded row's values at ``t_s`` (the stepper's layout). ``plant.road.height_m``,
+    ``.velocity_m_s`` and ``plant.mass.mass_kg`` enter as calls, each evaluated once per
+    distinct time."""
+    from plant_emulator.integrator import rk4_hold  # the integrator imports the paper model
+
+    # One bound method each: the tracer shares a call only of the same function object.
+    height, velocity, load = plant.road.height_m, plant.road.velocity_m_s, plant.mass.mass_kg
+    tracer = Tracer()
+    t_s = tracer.argument("t_s")
+    state = tuple(tracer.argument(f"x{i}") for i in range(len(plant.state_names)))
+    voltage = tracer.argument("u")
+
+    def derivative(t: Any, x: Sequence[Any], u: Any) -> tuple[Any, ...]:
+        # What the plant's derivative() does, with its functions of time as calls.
+        return rhs(t, x, u, tracer.call(height, t), tracer.call(velocity, t),
+                   tracer.call(load, t))
+
+    mass_kg = tracer.call(load, t_s)
+    road_m = tracer.call(height, t_s)
+    values = row(state, road_m, tracer.call(velocity, t_s), mass_kg)
+    advanced = rk4_hold(derivative, t_s, state, voltage, period_s, substeps)  # type: ignore[arg-type]
+    return tracer.compile(name, (*advanced, *values))
+

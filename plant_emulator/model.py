@@ -41,7 +41,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from plant_emulator.codegen import TRACING_OPS, Tracer
+from plant_emulator.codegen import TRACING_OPS, compile_period
 from plant_emulator.ops import SCALAR_OPS, MathOps
 from plant_emulator.parameters import PlantParameters
 from plant_emulator.profiles import MassProfile
@@ -255,30 +255,18 @@ class QuarterCar:
         state itself, road height, mass, body acceleration, RSD and RTF): :meth:`derivative`,
         ``rk4_hold`` and :meth:`outputs` traced once into one function
         (:mod:`plant_emulator.codegen`), bit-for-bit equal to calling them."""
-        from plant_emulator.integrator import rk4_hold  # the integrator imports this module
-
         p = self.parameters
-        # One bound method each: the tracer shares a call only of the same function object.
-        height, velocity, load = self.road.height_m, self.road.velocity_m_s, self.mass.mass_kg
-        tracer = Tracer()
-        t_s = tracer.argument("t_s")
-        state = tuple(tracer.argument(f"x{i}") for i in range(len(STATE_NAMES)))
-        voltage = tracer.argument("u")
 
-        def derivative(t: Any, x: Sequence[Any], u: Any) -> tuple[Any, ...]:
-            # What derivative() does, with its functions of time as calls.
-            return self.rhs(
-                TRACING_OPS, x, u,
-                tracer.call(height, t),
-                tracer.call(velocity, t),
-                tracer.call(load, t),
-                p.modelling_error_amplitude_m_s3
-                * TRACING_OPS.sin(p.modelling_error_frequency_rad_s * t),
-            )
+        def rhs(t: Any, x: Sequence[Any], u: Any, road_m: Any, road_velocity_m_s: Any,
+                mass_kg: Any) -> tuple[Any, ...]:
+            # What derivative() adds: the modelling error, a function of time.
+            return self.rhs(TRACING_OPS, x, u, road_m, road_velocity_m_s, mass_kg,
+                            p.modelling_error_amplitude_m_s3
+                            * TRACING_OPS.sin(p.modelling_error_frequency_rad_s * t))
 
-        mass_kg = tracer.call(load, t_s)
-        road_m = tracer.call(height, t_s)
-        derived = self.derived(TRACING_OPS, state, road_m, tracer.call(velocity, t_s), mass_kg)
-        advanced = rk4_hold(derivative, t_s, state, voltage, period_s, substeps)  # type: ignore[arg-type]
-        return tracer.compile("paper_period", (*advanced, *state, road_m, mass_kg, derived[0],
-                                               derived[5], derived[6]))
+        def row(state: Sequence[Any], road_m: Any, road_velocity_m_s: Any,
+                mass_kg: Any) -> tuple[Any, ...]:
+            derived = self.derived(TRACING_OPS, state, road_m, road_velocity_m_s, mass_kg)
+            return (*state, road_m, mass_kg, derived[0], derived[5], derived[6])
+
+        return compile_period(self, "paper_period", period_s, substeps, rhs, row)

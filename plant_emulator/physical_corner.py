@@ -34,8 +34,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from plant_emulator.codegen import TRACING_OPS, Tracer
-from plant_emulator.integrator import rk4_hold
+from plant_emulator.codegen import TRACING_OPS, compile_period
 from plant_emulator.physical import PhysicalQuarterCar
 from plant_emulator.physical_parameters import PhysicalParameters, SensorParameters
 from plant_emulator.physical_sensors import SensorModel
@@ -136,30 +135,23 @@ class PhysicalCorner(PhysicalQuarterCar):
         the paper plant's :meth:`~plant_emulator.model.QuarterCar.period_function`),
         bit-for-bit equal to calling them. The sensors are not in it (:meth:`sensor_reading`)."""
         p = self.parameters
-        # One bound method each: the tracer shares a call only of the same function object.
-        height, velocity, load = self.road.height_m, self.road.velocity_m_s, self.mass.mass_kg
-        tracer = Tracer()
-        t_s = tracer.argument("t_s")
-        state = tuple(tracer.argument(f"x{i}") for i in range(len(self.state_names)))
-        voltage = tracer.argument("u")
 
-        def derivative(t: Any, x: Sequence[Any], u: Any) -> tuple[Any, ...]:
-            # What derivative() does, with its functions of time as calls.
-            return self.rhs(TRACING_OPS, x, u, tracer.call(height, t), tracer.call(velocity, t),
-                            tracer.call(load, t))
+        def rhs(t: Any, x: Sequence[Any], u: Any, road_m: Any, road_velocity_m_s: Any,
+                mass_kg: Any) -> tuple[Any, ...]:
+            return self.rhs(TRACING_OPS, x, u, road_m, road_velocity_m_s, mass_kg)
 
-        mass_kg = tracer.call(load, t_s)
-        road_m = tracer.call(height, t_s)
-        derived = self.derived(TRACING_OPS, state, road_m, tracer.call(velocity, t_s), mass_kg)
-        pressure_pa = self._air(TRACING_OPS, state)[0]  # what pressure_pa() computes
-        row = (
-            # design_state(): the heights, velocities and P - P_static(m_s(t))
-            state[0], state[1], state[2], state[3],
-            pressure_pa - self.static_pressure_pa(mass_kg),
-            # outputs(): road height, mass, body acceleration, RSD, RTF
-            road_m, mass_kg, derived[0], derived[5], derived[6],
-            # extra_values(): gauge pressure, air mass, spool position, polytropic constant
-            pressure_pa - p.atmospheric_pressure_pa, state[4], state[5], state[6],
-        )
-        advanced = rk4_hold(derivative, t_s, state, voltage, period_s, substeps)  # type: ignore[arg-type]
-        return tracer.compile("physical_period", (*advanced, *row))
+        def row(state: Sequence[Any], road_m: Any, road_velocity_m_s: Any,
+                mass_kg: Any) -> tuple[Any, ...]:
+            derived = self.derived(TRACING_OPS, state, road_m, road_velocity_m_s, mass_kg)
+            pressure_pa = self._air(TRACING_OPS, state)[0]  # what pressure_pa() computes
+            return (
+                # design_state(): the heights, velocities and P - P_static(m_s(t))
+                state[0], state[1], state[2], state[3],
+                pressure_pa - self.static_pressure_pa(mass_kg),
+                # outputs(): road height, mass, body acceleration, RSD, RTF
+                road_m, mass_kg, derived[0], derived[5], derived[6],
+                # extra_values(): gauge pressure, air mass, spool position, polytropic constant
+                pressure_pa - p.atmospheric_pressure_pa, state[4], state[5], state[6],
+            )
+
+        return compile_period(self, "physical_period", period_s, substeps, rhs, row)
