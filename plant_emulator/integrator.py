@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
-from plant_emulator.model import State
-
-Derivative = Callable[[float, State, float], State]
+Derivative = Callable[[float, Sequence[float], float], tuple[float, ...]]
 
 
 def substeps_for(period_s: float, maximum_step_s: float) -> int:
@@ -20,15 +18,15 @@ def substeps_for(period_s: float, maximum_step_s: float) -> int:
 def rk4_hold(
     derivative: Derivative,
     t_s: float,
-    state: State,
+    state: Sequence[float],
     valve_voltage_v: float,
     period_s: float,
     substeps: int,
-) -> State:
+) -> tuple[float, ...]:
     """Advance ``state`` by ``period_s`` from ``t_s`` in ``substeps`` RK4 steps, u held."""
     h = period_s / substeps
     half = 0.5 * h
-    x = state
+    x = tuple(state)
     t = t_s
     u = valve_voltage_v
     for _ in range(substeps):
@@ -41,4 +39,4 @@ def rk4_hold(
             for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
         )
         t = t_s + h * (_ + 1)
-    return x  # type: ignore[return-value]
+    return x

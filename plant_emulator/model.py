@@ -179,7 +179,7 @@ class QuarterCar:
         p = self.parameters
         return p.modelling_error_amplitude_m_s3 * math.sin(p.modelling_error_frequency_rad_s * t_s)
 
-    def derivative(self, t_s: float, state: State, valve_voltage_v: float) -> State:
+    def derivative(self, t_s: float, state: Sequence[float], valve_voltage_v: float) -> State:
         """Time derivative of ``state`` at ``t_s`` under the valve command ``valve_voltage_v``."""
         p = self.parameters
         return self.rhs(
@@ -198,24 +198,24 @@ class QuarterCar:
         """The integrated state for the scenario's initial (design-model) state: itself."""
         return tuple(design_state)  # type: ignore[return-value]
 
-    def design_state(self, t_s: float, state: State) -> State:
+    def design_state(self, t_s: float, state: Sequence[float]) -> State:
         """The controllers' design-model state (z_s, z_s', z_u, z_u', P_as): the state."""
         return state
 
-    def extra_values(self, t_s: float, state: State) -> tuple[float, ...]:
+    def extra_values(self, t_s: float, state: Sequence[float]) -> tuple[float, ...]:
         """Values of :attr:`extra_columns` (none)."""
         return ()
 
-    def sensor_values(self, t_s: float, state: State) -> tuple[float, float, float]:
+    def sensor_values(self, t_s: float, state: Sequence[float]) -> tuple[float, float, float]:
         """True (body height m, wheel height m, bellow gauge pressure Pa): the gauge pressure of
         this deviation model is P_as (its static pressure is 0 by construction)."""
         return state[0], state[2], state[4]
 
-    def sensor_reading(self, t_s: float, state: State) -> tuple[float, float, float]:
+    def sensor_reading(self, t_s: float, state: Sequence[float]) -> tuple[float, float, float]:
         """What the corner's sensors read at ``t_s``: exactly :meth:`sensor_values`."""
         return state[0], state[2], state[4]
 
-    def outputs(self, t_s: float, state: State) -> PlantOutputs:
+    def outputs(self, t_s: float, state: Sequence[float]) -> PlantOutputs:
         """Derived quantities (accelerations, tire force, RSD, RTF, x5) of ``state`` at ``t_s``."""
         return outputs_at(self, t_s, state)
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from plant_emulator.integrator import rk4_hold, substeps_for
 from plant_emulator.model import QuarterCar
-from plant_emulator.plants import make_plant
+from plant_emulator.plants import SteppedPlant, make_plant
 from plant_emulator.scenario import PlantScenario
 
 #: Columns every run records, in SI units, in this order (then the plant's extra columns).
@@ -86,7 +86,7 @@ class PlantStepper:
         self.duration_s = scenario.duration_s if duration_s is None else duration_s
         self.step_count = round(self.duration_s / period_s) + 1
         self.substeps = substeps_for(period_s, scenario.maximum_plant_step_s)
-        self.plant = make_plant(scenario, period_s)
+        self.plant: SteppedPlant = make_plant(scenario, period_s)
         self.state: tuple[float, ...] = self.plant.initial_state(scenario.initial_state)
         if len(self.plant.runaway_limits) != len(self.state):
             raise ValueError(f"{len(self.plant.runaway_limits)} runaway limits for "

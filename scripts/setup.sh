@@ -25,6 +25,12 @@ if [ ! -f "$stamp" ]; then
 else
     say "the environment .venv/ is up to date with pyproject.toml (nothing to install)"
 fi
+# The offline loop's hot modules compiled with mypyc (pneusus_hil/native.py): rebuilt only when a
+# source changed (about a minute), skipped with a note where there is no C compiler, and never
+# needed: PNEUSUS_HIL_PURE_PYTHON=1 runs everything from source.
+if [ "${PNEUSUS_HIL_PURE_PYTHON:-0}" = "0" ] || [ -z "${PNEUSUS_HIL_PURE_PYTHON:-}" ]; then
+    .venv/bin/python scripts/build_native.py
+fi
 say "switching Rerun's usage analytics off"
 .venv/bin/rerun analytics disable >/dev/null 2>&1 || true
 say "ready: .venv/bin/pneusus-hil demo, bash scripts/test.sh"

@@ -51,7 +51,7 @@ from pneusus_hil.control.reference import ReferenceSample, make_reference
 from pneusus_hil.control.saturation import saturate
 
 _DERIVATIVE_STEP_S = 1e-5
-_SIGNALS = (
+_SIGNALS: tuple[str, ...] = (
     "tracking_error_m",
     "reference_height_m",
     "funnel_upper_m",
@@ -188,7 +188,7 @@ class PpfBackstepping(Backstepping):
     """Backstepping on the PPF-transformed error (the paper's "PPF" baseline)."""
 
     name = "ppf"
-    signal_names = (*_SIGNALS, "funnel_replans")
+    signal_names: tuple[str, ...] = (*_SIGNALS, "funnel_replans")
 
     def __init__(self, parameters: ControllerParameters, period_s: float) -> None:
         super().__init__(parameters, period_s)

@@ -50,7 +50,7 @@ from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
 
-_SIGNALS = (
+_SIGNALS: tuple[str, ...] = (
     "tracking_error_m",
     "reference_height_m",
     "funnel_upper_m",

@@ -77,6 +77,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
+from mypy_extensions import mypyc_attr
+
 from pneusus_hil.control.ppf import PerformanceFunction
 
 if TYPE_CHECKING:
@@ -90,6 +92,7 @@ funnel's reach e1 must be back within before the reference may move again (hyste
 after a move e1 sits at the reach's edge)."""
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class FunnelSettings:
     """How the funnel reacts when e1 approaches its edge (SI).

@@ -59,6 +59,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
 from pneusus_hil.control.balance import deflection_balance
@@ -90,8 +91,9 @@ STATE_NAMES: tuple[str, ...] = (
 
 TIRE_DEFLECTION_INDEX = 2
 TIRE_DEFLECTION_ESTIMATES: tuple[str, ...] = ("none", "wheel_force")
+_DEFAULT_TIRE_DEFLECTION_ESTIMATE = "none"
 
-_SIGNALS = (
+_SIGNALS: tuple[str, ...] = (
     "tracking_error_m",
     "reference_height_m",
     "tire_deflection_estimate_m",
@@ -110,6 +112,7 @@ _BOUNDS: dict[str, tuple[float | None, float | None]] = {
 }
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class LqrSettings:
     """Weights and tire data of the LQR design (scenario TOML ``[controller.lqr]``), SI.
@@ -137,7 +140,7 @@ class LqrSettings:
     voltage_scale_v: float = 10.0
     tire_stiffness_n_m: float = 145000.0
     tire_damping_n_s_m: float = 1100.0
-    tire_deflection_estimate: str = "none"
+    tire_deflection_estimate: str = _DEFAULT_TIRE_DEFLECTION_ESTIMATE
 
     @classmethod
     def from_table(
@@ -147,7 +150,7 @@ class LqrSettings:
         """Build from a TOML table; unknown fields and out-of-range values are ConfigErrors."""
         values = dict(table(values, prefix.rstrip("."), source))
         reject_unknown_keys(values, (*_BOUNDS, "tire_deflection_estimate"), prefix, source)
-        estimate = cls.tire_deflection_estimate
+        estimate = _DEFAULT_TIRE_DEFLECTION_ESTIMATE
         if "tire_deflection_estimate" in values:
             estimate = choice(
                 values.pop("tire_deflection_estimate"), f"{prefix}tire_deflection_estimate",
@@ -164,6 +167,7 @@ class LqrSettings:
             )
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class LqrDesign:
     """Result of :func:`design_lqr` (arrays in the units of :data:`STATE_NAMES`, V, s).

@@ -86,6 +86,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from mypy_extensions import mypyc_attr
+
 from pneusus_hil.control.balance import DeflectionBalance, deflection_balance
 from pneusus_hil.control.base import (
     DEFAULT_COMMAND_RATE_LIMIT_V_S,
@@ -112,7 +114,7 @@ _new_tuple = tuple.__new__
 RBF_BOX_LOW = (-0.06, -0.6, -15.0)
 RBF_BOX_HIGH = (0.06, 0.6, 15.0)
 
-_SIGNALS = (
+_SIGNALS: tuple[str, ...] = (
     "tracking_error_m",
     "reference_height_m",
     "funnel_upper_m",
@@ -131,6 +133,7 @@ _SIGNALS = (
 )
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class ProposedVariant:
     """Switches between the working discrete-time design and the literal transcription."""
@@ -280,6 +283,8 @@ class ProposedController(GuardedStep):
         self.balance = (deflection_balance(parameters, period_s) if variant.deflection_balance
                         else DeflectionBalance.off(period_s))
         self.transfer = CommandTransfer()
+        self._last_t_s: float = 0.0
+        """Time in s of the last step (a warm start continues the funnel's plan from it)."""
         self.theta = 0.0
         self.zeta = self.zeta_initial
         self.reset()

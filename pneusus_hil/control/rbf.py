@@ -67,7 +67,7 @@ class GaussianLayer:
         self.activations(inputs))`` (the same float), about four times faster.
         """
         exp = math.exp
-        total = 0
+        total = 0.0
         if len(self.inverse_widths) == 2:
             x0, x1 = inputs
             w0, w1 = self.inverse_widths

@@ -45,6 +45,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from mypy_extensions import mypyc_attr
+
 from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
 from pneusus_hil.control.balance import deflection_balance
 from pneusus_hil.control.base import (
@@ -63,7 +65,7 @@ from pneusus_hil.control.saturation import saturate
 if TYPE_CHECKING:
     from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 
-_SIGNALS = (
+_SIGNALS: tuple[str, ...] = (
     "tracking_error_m",
     "reference_height_m",
     "desired_bellow_force_n",
@@ -82,6 +84,7 @@ _BOUNDS: dict[str, tuple[float | None, float | None]] = {
 }
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class SkyhookSettings:
     """Gains of the sky-hook law (scenario TOML ``[controller.skyhook]``), SI.

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
-from plant_emulator.model import QuarterCar, State
+from plant_emulator.plants import SteppedPlant
 from plant_emulator.stepper import PlantStepper
 from pneusus_hil.control.base import Controller, Measurement
 from pneusus_hil.errors import ConfigError
@@ -70,7 +71,7 @@ class MeasurementPath(Protocol):
         """Forget any internal state (estimator)."""
         ...
 
-    def measure(self, t_s: float, state: State, plant: QuarterCar) -> Measurement:
+    def measure(self, t_s: float, state: Sequence[float], plant: SteppedPlant) -> Measurement:
         """The measurement at ``t_s`` of ``state``."""
         ...
 
@@ -81,12 +82,13 @@ class FullStateMeasurement:
     def reset(self) -> None:
         """Stateless."""
 
-    def measure(self, t_s: float, state: State, plant: QuarterCar) -> Measurement:
+    def measure(self, t_s: float, state: Sequence[float], plant: SteppedPlant) -> Measurement:
         """Exact design-model states (the paper plant's state itself; the physical corner's
         pressure as the deviation from the true load's static pressure) and the plant's mass."""
         return Measurement(*plant.design_state(t_s, state), sprung_mass_kg=plant.mass.mass_kg(t_s))
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass
 class RunResult:
     """Time series of one run (arrays of equal length, one row per control step)."""
@@ -116,10 +118,10 @@ class _SignalRecorder:
     def __init__(self, step_count: int) -> None:
         self.step_count = step_count
         self._columns: dict[str, np.ndarray] = {}
-        self._pending: list[dict[str, float]] = []
+        self._pending: list[Mapping[str, float]] = []
         self._start = 0
 
-    def append(self, signals: dict[str, float]) -> None:
+    def append(self, signals: Mapping[str, float]) -> None:
         """Record one step's signals."""
         pending = self._pending
         pending.append(signals)

@@ -99,8 +99,12 @@ def run_rows(duration_s: float, rate_hz: float) -> int:
 
 
 def count_signal_columns(controller: Controller, measurement: Measurement) -> int:
-    """How many signal columns ``controller`` records: the signals of the first step of a copy
-    of it (the controller itself is not touched)."""
+    """How many signal columns ``controller`` records: its ``signal_names`` (every step reports
+    exactly those, ``tests/control/test_protocol.py``); for an object without them, the signals
+    of the first step of a copy of it. The controller itself is not touched."""
+    names = getattr(controller, "signal_names", None)
+    if isinstance(names, tuple):
+        return len(names)
     try:
         probe = copy.deepcopy(controller)
         probe.reset()

@@ -123,7 +123,7 @@ def test_the_largest_in_range_run_has_72_million_rows() -> None:
     assert run_rows(3600.0, 20000.0) == 72_000_001
 
 
-def test_the_signal_count_comes_from_a_copy_of_the_controller() -> None:
+def test_the_signal_count_leaves_the_controller_untouched() -> None:
     scenario = paper_scenario()
     controller = make_controller("proposed", scenario.controller, 500.0)
     before = run_closed_loop(scenario, controller, 500.0, duration_s=0.2).series

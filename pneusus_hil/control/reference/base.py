@@ -12,12 +12,15 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
+from mypy_extensions import mypyc_attr
+
 REFERENCE_KINDS: tuple[str, ...] = ("zero", "road_following", "sine")
 #: Where the road-following filter starts (``start``): on the wheel height at rest, or on the
 #: body's height and velocity.
 REFERENCE_STARTS: tuple[str, ...] = ("wheel", "body")
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class ReferenceSettings:
     """How x_d(t) is formed (SI).

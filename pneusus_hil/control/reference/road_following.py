@@ -330,7 +330,7 @@ class RoadFollowingReference:
             self._start(wheel_height_m, body_height_m, body_velocity_m_s)
         else:
             state = (self._height_m, self._velocity_m_s, self._held_input_m)
-            moved = _propagate_2(self._tables[self._index], state)
+            moved: tuple[float, ...] = _propagate_2(self._tables[self._index], state)
             if self._fraction:  # between two tables: the blend of their propagations
                 moved = _lerp(moved, _propagate_2(self._tables[self._index + 1], state),
                               self._fraction)
@@ -434,11 +434,11 @@ class RoadFollowingReference:
             self._start(wheel_height_m, body_height_m, body_velocity_m_s)
         else:
             state = (self._prefiltered_m, self._height_m, self._velocity_m_s, self._held_input_m)
-            moved = _propagate_3(self._tables_3[self._index], state)
+            moved3: tuple[float, ...] = _propagate_3(self._tables_3[self._index], state)
             if self._fraction:  # between two tables: the blend of their propagations
-                moved = _lerp(moved, _propagate_3(self._tables_3[self._index + 1], state),
-                              self._fraction)
-            self._prefiltered_m, self._height_m, self._velocity_m_s = moved
+                moved3 = _lerp(moved3, _propagate_3(self._tables_3[self._index + 1], state),
+                               self._fraction)
+            self._prefiltered_m, self._height_m, self._velocity_m_s = moved3
             if self._start_offset_m or self._start_offset_rate_m_s:
                 self._decay_start_offset()
         self._held_input_m = wheel_height_m

@@ -1,0 +1,111 @@
+"""The compiled modules (pneusus_hil.native, scripts/build_native.py): the same floats as the
+sources, never a stale build, and PNEUSUS_HIL_PURE_PYTHON for running from source."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pneusus_hil import native
+from pneusus_hil.control.registry import CONTROLLER_NAMES as CONTROLLERS
+from pneusus_hil.control.registry import make_controller
+from pneusus_hil.sim.closed_loop import run_closed_loop
+from pneusus_hil.sim.scenario import bump_scenario, iso8608_scenario, paper_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SCENARIOS = {"paper": paper_scenario, "iso8608-c": iso8608_scenario, "bump": bump_scenario}
+
+
+def run_digests(rate_hz: float = 500.0, duration_s: float = 1.5) -> dict[str, str]:
+    """SHA-256 over every recorded column of every controller on the three built-in
+    scenarios (the bump one from 0.8 s, so it crosses the bump), keyed scenario/controller."""
+    digests: dict[str, str] = {}
+    for scenario_name, build in SCENARIOS.items():
+        scenario = build()
+        length_s = duration_s + (0.8 if scenario_name == "bump" else 0.0)
+        for name in CONTROLLERS:
+            result = run_closed_loop(scenario, make_controller(name, scenario.controller,
+                                                               rate_hz), rate_hz, None, length_s)
+            digest = hashlib.sha256(repr(result.divergence_time_s).encode())
+            for column in sorted(result.series):
+                digest.update(column.encode())
+                digest.update(np.ascontiguousarray(result.series[column], dtype=float).tobytes())
+            digests[f"{scenario_name}/{name}"] = digest.hexdigest()
+    return digests
+
+
+def _python(code: str, pure: bool) -> subprocess.CompletedProcess[str]:
+    environment = dict(os.environ)
+    environment[native.PURE_PYTHON_VARIABLE] = "1" if pure else "0"
+    environment["PYTHONPATH"] = os.pathsep.join(
+        filter(None, [str(ROOT), environment.get("PYTHONPATH", "")]))
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=environment, cwd=ROOT, timeout=600, check=False)
+
+
+def test_a_recorded_build_is_the_one_in_use() -> None:
+    """Wherever the build ran (scripts/setup.sh and scripts/test.sh run it before the tests),
+    the tests run the compiled modules: a build the guard refuses would leave them untested."""
+    if not native.manifest_path().exists():
+        pytest.skip(f"nothing compiled here ({native.status()}): no C compiler or no mypy")
+    assert native.status() == "compiled", native.status()
+    import pneusus_hil.control.proposed as proposed
+
+    assert not proposed.__file__.endswith(".py"), proposed.__file__
+
+
+def test_compiled_and_pure_runs_are_the_same_floats() -> None:
+    if native.status() != "compiled":
+        pytest.skip(f"the modules run from source here ({native.status()})")
+    code = ("import json, tests.test_native as t, pneusus_hil.native as n; "
+            "print(json.dumps([n.status(), t.run_digests()]))")
+    completed = _python(code, pure=True)
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    pure_status, pure_digests = json.loads(completed.stdout.strip().splitlines()[-1])
+    assert pure_status == f"pure: {native.PURE_PYTHON_VARIABLE} is set"
+    compiled = run_digests()
+    assert len(compiled) == 3 * len(CONTROLLERS)
+    different = sorted(key for key in compiled if compiled[key] != pure_digests[key])
+    assert not different, f"compiled and pure runs differ: {different}"
+
+
+def test_the_variable_loads_every_module_from_source() -> None:
+    code = ("import importlib, json, pneusus_hil.native as n; "
+            "print(json.dumps([n.status(), [importlib.import_module(m).__file__ "
+            "for m in n.COMPILED_MODULES]]))")
+    completed = _python(code, pure=True)
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    status, files = json.loads(completed.stdout.strip().splitlines()[-1])
+    assert status == f"pure: {native.PURE_PYTHON_VARIABLE} is set"
+    assert [Path(file).suffix for file in files] == [".py"] * len(native.COMPILED_MODULES)
+
+
+def test_a_changed_source_makes_the_build_stale(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    manifest = tmp_path / native.MANIFEST_NAME
+    monkeypatch.setattr(native, "manifest_path", lambda: manifest)
+    assert native.stale_reason() == "no build record"
+    digests = {module: native.source_digest(module) for module in native.COMPILED_MODULES}
+    monkeypatch.setattr(native, "built_extensions", lambda modules=(): list(modules))
+    manifest.write_text(json.dumps({"modules": digests}), encoding="utf-8")
+    assert native.stale_reason() is None
+    changed = native.COMPILED_MODULES[3]
+    manifest.write_text(json.dumps({"modules": {**digests, changed: "0" * 64}}),
+                        encoding="utf-8")
+    assert native.stale_reason() == f"{changed} changed since it was compiled"
+
+
+def test_every_compiled_module_exists_and_builds_are_not_committed() -> None:
+    for module in native.COMPILED_MODULES:
+        assert native.source_path(module).is_file(), module
+    ignored = (ROOT / ".gitignore").read_text(encoding="utf-8")
+    for pattern in ("*.cpython-*.so", "*__mypyc.*", "pneusus_hil/native-build.json"):
+        assert pattern in ignored.splitlines(), pattern
