@@ -110,6 +110,8 @@ class Tracer:
         self.lines: list[tuple[str, str]] = []
         """(local name, expression) of every recorded operation, in evaluation order."""
         self.names: dict[str, object] = {}
+        self.parameters: list[str] = []
+        """Names of the factory's numeric arguments (:meth:`parameter`), in order."""
         self._arguments: list[str] = []
         self._seen: dict[str, Symbol] = {}
         self._functions: dict[int, str] = {}
@@ -118,6 +120,12 @@ class Tracer:
     def argument(self, name: str) -> Symbol:
         """A parameter of the generated function."""
         self._arguments.append(name)
+        return Symbol(self, name)
+
+    def parameter(self, name: str) -> Symbol:
+        """A number the generated function's factory binds (a plant parameter traced as a
+        symbol instead of being folded in: the source then fits every value of it)."""
+        self.parameters.append(name)
         return Symbol(self, name)
 
     def _text(self, operand: Operand) -> str:
@@ -173,6 +181,25 @@ class Tracer:
         function = _factory(source)(*self.names.values())
         function.source = source  # type: ignore[attr-defined]
         return function  # type: ignore[no-any-return]
+
+    def typed_source(self, name: str, outputs: Sequence[Operand]) -> str:
+        """Module-level source of ``make_<name>(parameters..., functions...)`` returning the
+        function of the recorded arguments, annotated for mypyc (every number a float, every
+        called function of one float); it uses ``math``, which its module imports."""
+        returned = ", ".join(self._text(value) for value in outputs)
+        body, returned = _nested(self.lines, returned)
+        factory_arguments = [*(f"{parameter}: float" for parameter in self.parameters),
+                             *(f"{constant}: Callable[[float], float]"
+                               for constant in self.names)]
+        return "\n".join([
+            f"def make_{name}({', '.join(factory_arguments)}) -> Callable[..., tuple[float, ...]]:",
+            f"    def {name}({', '.join(f'{argument}: float' for argument in self._arguments)}"
+            f") -> tuple[float, ...]:",
+            *(f"        {local} = {expression.replace('_math.', 'math.')}"
+              for local, expression in body),
+            f"        return ({returned.replace('_math.', 'math.')},)",
+            f"    return {name}",
+        ])
 
 
 _LOCAL = re.compile(r"\bv\d+\b")
@@ -246,27 +273,27 @@ TRACING_OPS = MathOps(
 """The namespace that records: equations run on it produce :class:`Symbol` objects."""
 
 
-def compile_period(
+def trace_period(
+    tracer: Tracer,
     plant: Any,
-    name: str,
-    period_s: float,
+    period_s: Operand,
     substeps: int,
     rhs: Callable[..., tuple[Any, ...]],
     row: Callable[..., tuple[Any, ...]],
-) -> Callable[..., tuple[Any, ...]]:
-    """A plant's period traced into one function ``f(t_s, x0, .., xn, u)`` -> (the state after
-    ``rk4_hold`` over ``period_s`` in ``substeps`` substeps, then ``row``'s values at ``t_s``).
+) -> tuple[Any, ...]:
+    """Record ``rk4_hold`` of ``rhs`` over ``period_s`` in ``substeps`` substeps and ``row`` at
+    ``t_s`` on ``tracer``: the outputs (the state after the period, then the row's values), of
+    the arguments ``t_s, x0, .., xn, u``.
 
     ``rhs(t, x, u, road_height, road_velocity, mass)`` is the plant's derivative on traced
     values with its functions of time given; ``row(state, road_height, road_velocity, mass)``
     the recorded row's values at ``t_s`` (the stepper's layout). ``plant.road.height_m``,
     ``.velocity_m_s`` and ``plant.mass.mass_kg`` enter as calls, each evaluated once per
-    distinct time."""
+    distinct time. ``period_s`` is a number or a :meth:`Tracer.parameter`."""
     from plant_emulator.integrator import rk4_hold  # the integrator imports the paper model
 
     # One bound method each: the tracer shares a call only of the same function object.
     height, velocity, load = plant.road.height_m, plant.road.velocity_m_s, plant.mass.mass_kg
-    tracer = Tracer()
     t_s = tracer.argument("t_s")
     state = tuple(tracer.argument(f"x{i}") for i in range(len(plant.state_names)))
     voltage = tracer.argument("u")
@@ -279,6 +306,20 @@ def compile_period(
     mass_kg = tracer.call(load, t_s)
     road_m = tracer.call(height, t_s)
     values = row(state, road_m, tracer.call(velocity, t_s), mass_kg)
-    advanced = rk4_hold(derivative, t_s, state, voltage, period_s, substeps)  # type: ignore[arg-type]
-    return tracer.compile(name, (*advanced, *values))
+    advanced = rk4_hold(derivative, t_s, state, voltage, period_s, substeps)
+    return (*advanced, *values)
 
+
+def compile_period(
+    plant: Any,
+    name: str,
+    period_s: float,
+    substeps: int,
+    rhs: Callable[..., tuple[Any, ...]],
+    row: Callable[..., tuple[Any, ...]],
+) -> Callable[..., tuple[Any, ...]]:
+    """A plant's period traced into one function ``f(t_s, x0, .., xn, u)`` -> (the state after
+    ``rk4_hold`` over ``period_s`` in ``substeps`` substeps, then ``row``'s values at ``t_s``):
+    :func:`trace_period` with the plant's numbers folded in, compiled by Python."""
+    tracer = Tracer()
+    return tracer.compile(name, trace_period(tracer, plant, period_s, substeps, rhs, row))

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from plant_emulator.codegen import TRACING_OPS, compile_period
+from plant_emulator.compiled_periods import compiled_period
 from plant_emulator.ops import SCALAR_OPS, MathOps
 from plant_emulator.parameters import PlantParameters
 from plant_emulator.profiles import MassProfile
@@ -254,7 +255,21 @@ class QuarterCar:
         ``substeps`` substeps, then the row at ``t_s`` between its time and its voltage: the
         state itself, road height, mass, body acceleration, RSD and RTF): :meth:`derivative`,
         ``rk4_hold`` and :meth:`outputs` traced once into one function
-        (:mod:`plant_emulator.codegen`), bit-for-bit equal to calling them."""
+        (:mod:`plant_emulator.codegen`), bit-for-bit equal to calling them; compiled to C
+        where the build has it (:mod:`plant_emulator.compiled_periods`)."""
+        compiled = compiled_period(self, period_s, substeps)
+        if compiled is not None:
+            return compiled
+        return compile_period(self, "paper_period", period_s, substeps, *self.period_equations())
+
+    def symbolic_twin(self, parameters: Any) -> QuarterCar:
+        """The same plant (road and load included) with ``parameters`` standing for its
+        :class:`PlantParameters` (traced symbols: :mod:`plant_emulator.compiled_periods`)."""
+        return QuarterCar(parameters, self.road, self.mass)
+
+    def period_equations(self) -> tuple[Callable[..., tuple[Any, ...]],
+                                        Callable[..., tuple[Any, ...]]]:
+        """The ``rhs`` and ``row`` that :func:`~plant_emulator.codegen.trace_period` traces."""
         p = self.parameters
 
         def rhs(t: Any, x: Sequence[Any], u: Any, road_m: Any, road_velocity_m_s: Any,
@@ -269,4 +284,4 @@ class QuarterCar:
             derived = self.derived(TRACING_OPS, state, road_m, road_velocity_m_s, mass_kg)
             return (*state, road_m, mass_kg, derived[0], derived[5], derived[6])
 
-        return compile_period(self, "paper_period", period_s, substeps, rhs, row)
+        return rhs, row

@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
+from mypy_extensions import mypyc_attr
+
 
 class MassProfile(Protocol):
     """Sprung mass as a function of time."""
@@ -19,6 +21,7 @@ class MassProfile(Protocol):
         ...
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class ConstantMass:
     """m_s(t) = mass_kg."""
@@ -29,6 +32,7 @@ class ConstantMass:
         return self.value_kg
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class SineMass:
     """m_s(t) = mean_kg + amplitude_kg sin(angular_frequency_rad_s t); the paper's load profile."""
@@ -41,6 +45,7 @@ class SineMass:
         return self.mean_kg + self.amplitude_kg * math.sin(self.angular_frequency_rad_s * t_s)
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class StepMass:
     """m_s(t) = initial_kg before step_time_s and final_kg from then on (passengers boarding)."""

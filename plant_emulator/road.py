@@ -9,11 +9,11 @@ precomputed with numpy once and then read from Python lists (see :class:`Iso8608
 from __future__ import annotations
 
 import math
-from array import array
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Protocol
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
 
 class RoadProfile(Protocol):
@@ -28,6 +28,7 @@ class RoadProfile(Protocol):
         ...
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class SineRoad:
     """z_r = amplitude_m sin(2 pi frequency_hz t); the paper uses 0.02 m at 1 Hz."""
@@ -43,6 +44,7 @@ class SineRoad:
         return self.amplitude_m * omega * math.cos(omega * t_s)
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class FlatRoad:
     """z_r = 0."""
@@ -63,6 +65,7 @@ def _check_crossing(speed_m_s: float, start_time_s: float, feature: str) -> None
         raise ValueError(f"the {feature} start time may not be negative, not {start_time_s!r} s")
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class BumpRoad:
     """A single (1 - cos) bump crossed at constant speed.
@@ -111,6 +114,7 @@ class BumpRoad:
         return 0.5 * self.amplitude_m * omega * math.sin(omega * tau)
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class StepRoad:
     """A change of road level crossed at constant speed: a kerb, a ramp or a table-top hump.
@@ -215,6 +219,52 @@ _MAXIMUM_GRID_POINTS = 20_000_000
 _GRID_POINTS_PER_SHORTEST_WAVE = 20
 
 
+class HermiteTable:
+    """A periodic signal and its slope on a uniform grid (node ``count`` repeats node 0),
+    interpolated by cubic Hermite polynomials: the ISO 8608 road's height (m) and velocity
+    (m/s) at any time (s). ``slopes`` are the derivatives times the grid step (m).
+
+    A native class when compiled (the road's hot path); its road pickles without it
+    (:meth:`Iso8608Road.__reduce__` rebuilds it from the road's fields)."""
+
+    def __init__(self, heights: list[float], slopes: list[float], count: int,
+                 inverse_step_1_s: float) -> None:
+        self._heights = heights
+        self._slopes = slopes
+        self._count = count
+        self._inverse_step_1_s = inverse_step_1_s
+
+    def height_m(self, t_s: float) -> float:
+        position = t_s * self._inverse_step_1_s
+        index = math.floor(position)
+        s = position - index
+        index %= self._count
+        heights = self._heights
+        slopes = self._slopes
+        z0 = heights[index]
+        d0 = slopes[index]
+        d1 = slopes[index + 1]
+        change = heights[index + 1] - z0
+        c2 = 3.0 * change - 2.0 * d0 - d1
+        c3 = d0 + d1 - 2.0 * change
+        return z0 + s * (d0 + s * (c2 + s * c3))
+
+    def velocity_m_s(self, t_s: float) -> float:
+        position = t_s * self._inverse_step_1_s
+        index = math.floor(position)
+        s = position - index
+        index %= self._count
+        heights = self._heights
+        slopes = self._slopes
+        d0 = slopes[index]
+        d1 = slopes[index + 1]
+        change = heights[index + 1] - heights[index]
+        c2 = 3.0 * change - 2.0 * d0 - d1
+        c3 = d0 + d1 - 2.0 * change
+        return (d0 + s * (2.0 * c2 + 3.0 * s * c3)) * self._inverse_step_1_s
+
+
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class Iso8608Road:
     """Seeded random road of an ISO 8608 class, driven at constant speed.
@@ -257,10 +307,7 @@ class Iso8608Road:
     seed: int = 0
     lowest_spatial_frequency_cycles_m: float = 0.011
     highest_spatial_frequency_cycles_m: float = 2.83
-    _heights: array = field(init=False, repr=False, compare=False)
-    _slopes: array = field(init=False, repr=False, compare=False)
-    _count: int = field(init=False, repr=False, compare=False)
-    _inverse_step_1_s: float = field(init=False, repr=False, compare=False)
+    _table: HermiteTable = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.road_class not in ISO_8608_CLASS_PSD_M3:
@@ -274,8 +321,9 @@ class Iso8608Road:
             raise ValueError(
                 f"the road duration must be positive and at most 1e5 s, not {self.duration_s!r} s"
             )
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"the road seed must be a non-negative integer, not {self.seed!r}")
+        seed: object = vars(self)["seed"]  # as given: compiled, self.seed would insist on int
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"the road seed must be a non-negative integer, not {seed!r}")
         low = self.lowest_spatial_frequency_cycles_m
         high = self.highest_spatial_frequency_cycles_m
         if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low < high <= 100.0):
@@ -335,39 +383,19 @@ class Iso8608Road:
         # One extra node closes the period so that node i + 1 always exists.
         heights = np.append(height, height[0])
         slopes = step_s * np.append(velocity, velocity[0])
-        object.__setattr__(self, "_heights", array("d", heights.tobytes()))
-        object.__setattr__(self, "_slopes", array("d", slopes.tobytes()))
-        object.__setattr__(self, "_count", count)
-        object.__setattr__(self, "_inverse_step_1_s", 1.0 / step_s)
+        object.__setattr__(self, "_table", HermiteTable(heights.tolist(), slopes.tolist(),
+                                                        count, 1.0 / step_s))
+
+    def __reduce__(self) -> tuple[type[Iso8608Road], tuple[object, ...]]:
+        """Pickled as its fields; the table is rebuilt from them (the same floats)."""
+        return (type(self), tuple(getattr(self, field.name) for field in fields(self)
+                                  if field.init))
 
     def height_m(self, t_s: float) -> float:
-        position = t_s * self._inverse_step_1_s
-        index = math.floor(position)
-        s = position - index
-        index %= self._count
-        heights = self._heights
-        slopes = self._slopes
-        z0 = heights[index]
-        d0 = slopes[index]
-        d1 = slopes[index + 1]
-        change = heights[index + 1] - z0
-        c2 = 3.0 * change - 2.0 * d0 - d1
-        c3 = d0 + d1 - 2.0 * change
-        return z0 + s * (d0 + s * (c2 + s * c3))
+        return self._table.height_m(t_s)
 
     def velocity_m_s(self, t_s: float) -> float:
-        position = t_s * self._inverse_step_1_s
-        index = math.floor(position)
-        s = position - index
-        index %= self._count
-        heights = self._heights
-        slopes = self._slopes
-        d0 = slopes[index]
-        d1 = slopes[index + 1]
-        change = heights[index + 1] - heights[index]
-        c2 = 3.0 * change - 2.0 * d0 - d1
-        c3 = d0 + d1 - 2.0 * change
-        return (d0 + s * (2.0 * c2 + 3.0 * s * c3)) * self._inverse_step_1_s
+        return self._table.velocity_m_s(t_s)
 
 
 def _grid_count(period_s: float, target_step_s: float) -> int:

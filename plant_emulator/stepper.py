@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import operator
+from array import array
 from collections.abc import Sequence
 
 import numpy as np
@@ -56,6 +57,9 @@ _BEFORE_VOLTAGE = len(PLANT_COLUMNS) - 2
 #: The paper plant's divergence limits (m, m/s, m, m/s, Pa); every plant has its own
 #: ``runaway_limits``.
 RUNAWAY_LIMITS: tuple[float, ...] = QuarterCar.runaway_limits
+
+
+_NAN_ROW = array("d", [math.nan])
 
 
 def state_is_sane(state: Sequence[float], limits: Sequence[float] = RUNAWAY_LIMITS) -> bool:
@@ -96,8 +100,12 @@ class PlantStepper:
         self.divergence_reason = ""
         self.columns: tuple[str, ...] = (*PLANT_COLUMNS, *self.plant.extra_columns)
         """The recorded columns: :data:`PLANT_COLUMNS`, then the plant's extra ones."""
-        self._columns = {name: np.full(self.step_count, np.nan) for name in self.columns}
-        self._column_list = list(self._columns.values())
+        # Each column is a preallocated array("d") written one float at a time (a C double
+        # store, several times cheaper than a numpy scalar assignment), read through a numpy
+        # view of the same memory: column_buffer() readers see every new row, as before.
+        self._column_list = [array("d", _NAN_ROW) * self.step_count for _ in self.columns]
+        self._columns = {name: np.frombuffer(buffer, dtype=np.float64)
+                         for name, buffer in zip(self.columns, self._column_list, strict=True)}
         make_period = getattr(self.plant, "period_function", None)
         self._period = None if make_period is None else make_period(period_s, self.substeps)
         """The plant's compiled period (row values and RK4 in one call), where it has one:
@@ -140,10 +148,19 @@ class PlantStepper:
             except (ArithmeticError, ValueError):
                 pass  # the generic path below raises or diverges exactly as it always has
             else:
-                # (the state after the period, then row k without its time and voltage)
+                # (the state after the period, then row k without its time and voltage), written
+                # into the columns in place: the same values as _record() of the whole row
                 n = len(self.state)
-                self._record((t_s, *values[n:n + _BEFORE_VOLTAGE], voltage_v,
-                              *values[n + _BEFORE_VOLTAGE:]))
+                index = self.index
+                columns = self._column_list
+                columns[0][index] = t_s
+                voltage_column = 1 + _BEFORE_VOLTAGE
+                for column in range(1, voltage_column):
+                    columns[column][index] = values[n + column - 1]
+                columns[voltage_column][index] = voltage_v
+                for column in range(voltage_column + 1, len(columns)):
+                    columns[column][index] = values[n + column - 2]
+                self.index = index + 1
                 self.state = values[:n]
                 return
         state = self.state

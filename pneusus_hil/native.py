@@ -1,6 +1,7 @@
 """Compiled builds of the offline loop's hot modules, and the guard that never runs a stale one.
 
-The controllers, the closed loop and the plant stepper are plain, type-annotated Python.
+The controllers, the closed loop, the plant stepper and the road and load profiles are plain,
+type-annotated Python.
 ``scripts/build_native.py`` (run by ``scripts/setup.sh`` and ``scripts/test.sh``) compiles
 :data:`COMPILED_MODULES` with mypyc into C extension modules beside their sources: the same code
 and the same floats (every operation is the same IEEE operation on the same operands;
@@ -8,7 +9,8 @@ and the same floats (every operation is the same IEEE operation on the same oper
 without the interpreter's cost per operation. Without a C compiler or mypy, or with
 ``PNEUSUS_HIL_PURE_PYTHON=1``, everything runs from source, as before. Data classes in those
 modules stay plain Python classes (``mypyc_attr(native_class=False)``: they are pickled and
-validated as before); the road and load profiles, all data, are not compiled.
+validated as before, their methods compiled). The plants' periods are compiled from their
+traced equations (:mod:`plant_emulator.compiled_periods`).
 
 Python imports an extension module before a source file of the same name, so an edited source
 would lose to its old build. :func:`install` (run when :mod:`pneusus_hil` is imported) compares
@@ -32,6 +34,7 @@ from pathlib import Path
 from types import ModuleType
 
 COMPILED_MODULES: tuple[str, ...] = (
+    "pneusus_hil.control.parameters",
     "pneusus_hil.control.base",
     "pneusus_hil.control.saturation",
     "pneusus_hil.control.nussbaum",
@@ -52,6 +55,8 @@ COMPILED_MODULES: tuple[str, ...] = (
     "pneusus_hil.control.lqr",
     "pneusus_hil.sim.closed_loop",
     "plant_emulator.stepper",
+    "plant_emulator.road",
+    "plant_emulator.profiles",
 )
 """The modules ``scripts/build_native.py`` compiles (mypyc needs each to type-check:
 ``[tool.mypy]`` in ``pyproject.toml``)."""

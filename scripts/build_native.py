@@ -34,7 +34,8 @@ sys.path.insert(0, str(ROOT))
 _OWN_ENVIRONMENT = dict(os.environ)
 os.environ["PNEUSUS_HIL_PURE_PYTHON"] = "1"
 
-from pneusus_hil import native  # noqa: E402  (needs ROOT on the path when run as a script)
+from plant_emulator import compiled_periods  # noqa: E402  (needs ROOT on the path)
+from pneusus_hil import native  # noqa: E402
 
 LIBRARY_GLOB = "*__mypyc.*"
 """mypyc's shared library of all compiled modules (``<hash>__mypyc.<suffix>``)."""
@@ -69,8 +70,11 @@ def remove_build() -> None:
         library, recorded = str(record.get("library", "")), list(record.get("modules", {}))
     except (OSError, ValueError, AttributeError):
         library, recorded = "", []
-    for path in native.built_extensions([*dict.fromkeys([*recorded, *native.COMPILED_MODULES])]):
+    generated = compiled_periods.GENERATED_MODULE
+    for path in native.built_extensions(
+            [*dict.fromkeys([*recorded, *native.COMPILED_MODULES, generated])]):
         path.unlink()
+    native.source_path(generated).unlink(missing_ok=True)
     if library:
         for path in site_packages().glob(f"{library}.*"):
             path.unlink()
@@ -78,9 +82,11 @@ def remove_build() -> None:
 
 
 def compile_modules() -> None:
-    digests = {module: native.source_digest(module) for module in native.COMPILED_MODULES}
-    sources = [str(native.source_path(module).relative_to(ROOT))
-               for module in native.COMPILED_MODULES]
+    generated = compiled_periods.GENERATED_MODULE
+    native.source_path(generated).write_text(compiled_periods.module_source(), encoding="utf-8")
+    modules = (*native.COMPILED_MODULES, generated)
+    digests = {module: native.source_digest(module) for module in modules}
+    sources = [str(native.source_path(module).relative_to(ROOT)) for module in modules]
     say(f"compiling {len(sources)} modules with mypyc (about a minute)")
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="pneusus-native-") as scratch:
@@ -138,6 +144,10 @@ def main() -> int:
         say("removed; every module runs from source")
         return 0
     reason = native.stale_reason()
+    generated = native.source_path(compiled_periods.GENERATED_MODULE)
+    if reason is None and (not generated.exists() or generated.read_text(encoding="utf-8")
+                           != compiled_periods.module_source()):
+        reason = "the plant equations changed since their periods were compiled"
     if reason is None and not arguments.force:
         say("the compiled modules are up to date")
         return 0

@@ -109,3 +109,33 @@ def test_every_compiled_module_exists_and_builds_are_not_committed() -> None:
     ignored = (ROOT / ".gitignore").read_text(encoding="utf-8")
     for pattern in ("*.cpython-*.so", "*__mypyc.*", "pneusus_hil/native-build.json"):
         assert pattern in ignored.splitlines(), pattern
+
+
+def test_a_law_of_ones_own_may_subclass_the_compiled_base() -> None:
+    """GuardedStep and FullStateMeasurement stay open to interpreted subclasses (a user's law,
+    a test's recording path), compiled or not."""
+    from pneusus_hil.control.base import ControlOutput, GuardedStep, Measurement
+    from pneusus_hil.sim.closed_loop import FullStateMeasurement
+
+    class HoldOneVolt(GuardedStep):
+        name = "hold-one-volt"
+        signal_names = ("held_v",)
+
+        def reset(self, *arguments: object) -> None:
+            self.steps = 0
+
+        def _step(self, t_s: float, measurement: Measurement) -> ControlOutput:
+            self.steps += 1
+            return ControlOutput(1.0, {"held_v": 1.0})
+
+    class Counting(FullStateMeasurement):
+        count = 0
+
+        def measure(self, t_s, state, plant):  # type: ignore[no-untyped-def]
+            Counting.count += 1
+            return super().measure(t_s, state, plant)
+
+    law = HoldOneVolt()
+    result = run_closed_loop(paper_scenario(), law, 500.0, Counting(), 0.1)
+    assert law.steps == Counting.count == 51  # rows 0 .. 50 (0.1 s at 500 Hz)
+    assert result.series["valve_voltage_v"].tolist() == [1.0] * 51

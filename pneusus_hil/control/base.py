@@ -33,6 +33,8 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
+from mypy_extensions import mypyc_attr
+
 if TYPE_CHECKING:
     from pneusus_hil.control.parameters import NominalModel
 
@@ -153,6 +155,7 @@ def measured_states(
     )
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # a base for other paths and laws
 class GuardedStep:
     """Mixin: ``step`` runs the subclass' ``_step`` and turns an overflow or a math domain
     error (a diverging controller) into :func:`diverged_output` instead of raising.

@@ -25,7 +25,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import TypeVar
+from typing import Any, TypeVar
+
+from mypy_extensions import mypyc_attr
 
 from pneusus_hil.config import choice, reject_unknown_keys, replace_numbers, table
 from pneusus_hil.control.funnel import BEYOND_WIDEST, FUNNEL_MODES, FunnelSettings
@@ -38,6 +40,7 @@ from pneusus_hil.errors import ConfigError
 T = TypeVar("T")
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class NominalModel:
     """What the controllers know of the plant (SI): Table 2 values at the nominal mass."""
@@ -131,6 +134,7 @@ def _road_reference() -> ReferenceSettings:
 VELOCITY_ERROR_RATES: tuple[str, ...] = ("model", "filter")
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class ProposedRoadSettings:
     """What ``proposed_road`` changes in the shared parameters (SI; see
@@ -217,6 +221,7 @@ _GAIN_BOUNDS: dict[str, tuple[float | None, float | None]] = {
 }
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class ControllerParameters:
     """Gains and design constants shared by the five controllers (SI where dimensional).
@@ -296,7 +301,7 @@ class ControllerParameters:
             for name in ("performance", "reference", "funnel", "proposed_road", "skyhook", "lqr")
         }
         result = replace_numbers(cls(), values, prefix, source, _GAIN_BOUNDS)
-        changes: dict[str, object] = {
+        changes: dict[str, Any] = {
             name: kind.from_table(sub_tables[name], f"{prefix}{name}.", source)
             for name, kind in (("skyhook", SkyhookSettings), ("lqr", LqrSettings))
             if sub_tables[name] is not None
@@ -382,12 +387,12 @@ def _sub_table(
     picked = {key: choice(values.pop(key), f"{name}.{key}", allowed, source)
               for key, allowed in choices.items() if key in values}
     try:
-        result = replace_numbers(current, values, f"{name}.", source, bounds)
-        return dataclasses.replace(result, **picked)
+        result: Any = replace_numbers(current, values, f"{name}.", source, bounds)
+        return dataclasses.replace(result, **picked)  # type: ignore[no-any-return]
     except ValueError as error:
         if isinstance(error, ConfigError):
             raise
-        raise ConfigError(name, dict(raw), str(error), source) from None  # type: ignore[arg-type]
+        raise ConfigError(name, dict(raw), str(error), source) from None  # type: ignore[call-overload]
 
 
 def _road_table(

@@ -33,6 +33,8 @@ from pneusus_hil.sim.memory import (
 )
 from pneusus_hil.sim.scenario import Scenario
 
+_new_tuple = tuple.__new__
+
 MINIMUM_RATE_HZ = 50.0
 """Lowest control rate of an offline run, in Hz."""
 MAXIMUM_RATE_HZ = 20000.0
@@ -76,6 +78,7 @@ class MeasurementPath(Protocol):
         ...
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # a base for other paths and laws
 class FullStateMeasurement:
     """The paper's assumption: every state and the sprung mass m_s(t) are known exactly."""
 
@@ -85,7 +88,8 @@ class FullStateMeasurement:
     def measure(self, t_s: float, state: Sequence[float], plant: SteppedPlant) -> Measurement:
         """Exact design-model states (the paper plant's state itself; the physical corner's
         pressure as the deviation from the true load's static pressure) and the plant's mass."""
-        return Measurement(*plant.design_state(t_s, state), sprung_mass_kg=plant.mass.mass_kg(t_s))
+        # Measurement(*design, sprung_mass_kg=...) without the named tuple's Python __new__
+        return _new_tuple(Measurement, (*plant.design_state(t_s, state), plant.mass.mass_kg(t_s)))
 
 
 @mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled

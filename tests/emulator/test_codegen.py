@@ -3,19 +3,27 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import re
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
-from plant_emulator.codegen import TRACING_OPS, Tracer
+from plant_emulator.codegen import TRACING_OPS, Tracer, compile_period
+from plant_emulator.compiled_periods import (
+    GENERATED_SUBSTEPS,
+    compiled_period,
+    structural_period,
+)
 from plant_emulator.integrator import rk4_hold
 from plant_emulator.model import QuarterCar
 from plant_emulator.plants import make_plant
 from plant_emulator.profiles import StepMass
 from plant_emulator.stepper import PlantStepper
+from pneusus_hil import native
 from pneusus_hil.sim.scenario import (
     bump_scenario,
     iso8608_scenario,
@@ -113,11 +121,58 @@ def test_a_physical_run_through_the_compiled_period_is_the_generic_run_float_for
 
 def test_the_road_and_load_are_evaluated_once_per_distinct_time() -> None:
     scenario = SCENARIOS["paper"]
-    source = QuarterCar(scenario.plant, scenario.road, scenario.mass).period_function(
-        1e-3, 1).source
-    # Three times (t, t + h/2, t + h), three functions of time each (road, its rate, load).
-    assert len(re.findall(r"_c\d+\(", source)) == 9
-    assert len(re.findall(r"_c\d+\(t_s\)", source)) == 3
+    car = QuarterCar(scenario.plant, scenario.road, scenario.mass)
+    folded = compile_period(car, "paper_period", 1e-3, 1, *car.period_equations()).source
+    for source in (folded, structural_period(car, 1).source):
+        # Three times (t, t + h/2, t + h), three functions of time each (road, rate, load).
+        assert len(re.findall(r"_c\d+\(", source)) == 9
+        assert len(re.findall(r"_c\d+\(t_s\)", source)) == 3
+
+
+def _symbolic_period(car: QuarterCar, period_s: float, substeps: int) -> Callable[..., tuple]:
+    """The structural (symbolic-parameter) source of ``car``'s period, compiled by Python and
+    bound to its numbers as :func:`compiled_period` binds the C build."""
+    structure = structural_period(car, substeps)
+    namespace: dict[str, object] = {"math": math, "Callable": Callable}
+    exec(compile(structure.source, "<structural>", "exec"), namespace)
+    functions = (car.road.height_m, car.road.velocity_m_s, car.mass.mass_kg)
+    make = namespace[f"make_{structure.name}"]
+    return make(period_s, *(getattr(car.parameters, name) for name in structure.parameters),
+                *(functions[role] for role in structure.roles))
+
+
+@pytest.mark.parametrize("substeps", GENERATED_SUBSTEPS)
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_the_symbolic_parameter_source_is_the_folded_source_exactly(
+        name: str, substeps: int) -> None:
+    """What the build compiles to C computes the same floats as the folded source, for other
+    parameters than the ones traced (the structure is the model's, not a plant's)."""
+    scenario = SCENARIOS[name]
+    rng = random.Random(substeps)
+    plant = dataclasses.replace(scenario.plant, valve_flow_gain_kg_s_v=rng.uniform(5e-4, 3e-3),
+                                suspension_stiffness_n_m=rng.uniform(1e4, 2e4),
+                                modelling_error_amplitude_m_s3=rng.uniform(0.0, 0.5))
+    car = QuarterCar(plant, scenario.road, StepMass(550.0, 650.0, 0.5))
+    period_s = 1e-3 * substeps
+    folded = compile_period(car, "paper_period", period_s, substeps, *car.period_equations())
+    symbolic = _symbolic_period(car, period_s, substeps)
+    for _ in range(200):
+        t_s = rng.uniform(0.0, 10.0)
+        state = (rng.gauss(0, 0.05), rng.gauss(0, 0.5), rng.gauss(0, 0.05), rng.gauss(0, 1.0),
+                 rng.gauss(0, 2e5))
+        voltage = rng.uniform(-10.0, 10.0)
+        assert symbolic(t_s, *state, voltage) == folded(t_s, *state, voltage)
+
+
+def test_the_c_period_is_used_where_it_is_built() -> None:
+    scenario = SCENARIOS["paper"]
+    car = QuarterCar(scenario.plant, scenario.road, scenario.mass)
+    if native.status() != "compiled":
+        assert compiled_period(car, 1e-3, 1) is None
+        pytest.skip(f"the modules run from source here ({native.status()})")
+    assert compiled_period(car, 1e-3, 1) is not None
+    assert not hasattr(car.period_function(1e-3, 1), "source")  # the C build's
+    assert hasattr(car.period_function(7e-3, 7), "source")  # 7 substeps: not built, folded
 
 
 def test_traced_values_have_no_truth_value() -> None:
