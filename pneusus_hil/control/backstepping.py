@@ -41,6 +41,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     PressureGuard,
+    control_output,
     diverged_output,
     measured_states,
     restart_reference_and_command,
@@ -79,7 +80,11 @@ class Backstepping(GuardedStep):
         )
         self._sample = ReferenceSample(parameters.desired_height_m)
         self._sample_time_s = 0.0
-        self._first_steps: dict[tuple[float, float], tuple[float, float]] = {}
+        # The step's memo of first_step (see _first_step_at): parallel lists, searched in
+        # order; a handful of entries, cheaper than a dict keyed by float tuples.
+        self._memo_t_s: list[float] = []
+        self._memo_x1: list[float] = []
+        self._memo_values: list[tuple[float, float]] = []
         self.transfer = CommandTransfer()
 
     def reset(
@@ -127,11 +132,19 @@ class Backstepping(GuardedStep):
         the step's reference sample and funnel plan): the central differences revisit points
         (the centre of alpha2(t +- h) is a point of alpha1's difference at t), 10 evaluations
         a step of which 7 are distinct. The memo is emptied at the start of every step."""
-        key = (t_s, x1)
-        values = self._first_steps.get(key)
-        if values is None:
-            values = self._first_steps[key] = self.first_step(t_s, x1)
+        times, heights = self._memo_t_s, self._memo_x1
+        for index in range(len(times)):
+            if times[index] == t_s and heights[index] == x1:
+                return self._memo_values[index]
+        values = self.first_step(t_s, x1)
+        self._remember(t_s, x1, values)
         return values
+
+    def _remember(self, t_s: float, x1: float, values: tuple[float, float]) -> None:
+        """Keep ``first_step(t_s, x1)`` for the rest of the step."""
+        self._memo_t_s.append(t_s)
+        self._memo_x1.append(x1)
+        self._memo_values.append(values)
 
     def virtual_x5(self, t_s: float, x1: float, x2: float, x3: float, x4: float) -> float:
         """alpha2(t, x) in m/s^2: the x5 that makes e2' = -coupling - k2 e2."""
@@ -153,7 +166,9 @@ class Backstepping(GuardedStep):
         )
         self._sample = self.reference.step(t_s, x3, x4, x1, x2)
         self._sample_time_s = t_s
-        self._first_steps.clear()
+        self._memo_t_s.clear()
+        self._memo_x1.clear()
+        self._memo_values.clear()
         funnel = self.funnel_signals(t_s, x1)
         alpha1 = self._first_step_at(t_s, x1)[0]
         alpha2 = self.virtual_x5(t_s, x1, x2, x3, x4)
@@ -170,7 +185,7 @@ class Backstepping(GuardedStep):
             return diverged_output(self.signal_names)
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         self.observe_command(voltage, x1, x2)
-        return ControlOutput(
+        return control_output(
             self.transfer.apply(self.pressure_guard.apply(
                 saturate(voltage, p.saturation_bound_v), measurement
             )),
@@ -241,7 +256,7 @@ class PpfBackstepping(Backstepping):
         (:meth:`PpfFrontEnd.keep_reference_within`)."""
         self._sample = self.front_end.keep_reference_within(self.reference, x1, self._sample)
         point = self.front_end.update(t_s, x1 - self._sample.height_m)
-        self._first_steps[(t_s, x1)] = self._first_step(self._sample, point)
+        self._remember(t_s, x1, self._first_step(self._sample, point))
         return {
             "tracking_error_m": point.error_m,
             "reference_height_m": self._sample.height_m,

@@ -46,6 +46,9 @@ NO_SIGNALS: Mapping[str, float] = MappingProxyType({})
 """The signals of an output that carries none (read-only, shared)."""
 
 
+_new_tuple = tuple.__new__
+
+
 class Measurement(NamedTuple):
     """What the controller is told about the plant at one sample, all SI.
 
@@ -127,6 +130,12 @@ class Controller(Protocol):
     def step(self, t_s: float, measurement: Measurement) -> ControlOutput:
         """Advance one period; ``t_s`` is the time since engagement in seconds."""
         ...
+
+
+def control_output(voltage_v: float, signals: Mapping[str, float]) -> ControlOutput:
+    """``ControlOutput(voltage_v, signals)`` (valid) without the named tuple's Python-level
+    ``__new__``: every controller makes one a period."""
+    return _new_tuple(ControlOutput, (voltage_v, signals, True))
 
 
 def x5_from_measurement(measurement: Measurement, nominal_mass_kg: float, area_m2: float) -> float:

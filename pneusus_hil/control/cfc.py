@@ -41,6 +41,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     PressureGuard,
+    control_output,
     diverged_output,
     measured_states,
     restart_reference_and_command,
@@ -131,7 +132,7 @@ class CommandFilteredController(GuardedStep):
             return diverged_output(_SIGNALS)
         self.reference.observe_command(abs(voltage) >= p.saturation_bound_v)
         rho = p.performance.rho_m(t_s)  # upper_m and lower_m of the performance function
-        return ControlOutput(
+        return control_output(
             self.transfer.apply(self.pressure_guard.apply(
                 saturate(voltage, p.saturation_bound_v), measurement
             )),

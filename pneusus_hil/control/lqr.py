@@ -70,6 +70,7 @@ from pneusus_hil.control.base import (
     GuardedStep,
     Measurement,
     PressureGuard,
+    control_output,
     diverged_output,
     restart_reference_and_command,
 )
@@ -457,7 +458,7 @@ class LqrController(GuardedStep):
             commanded_v = self.balance.apply(
                 commanded_v, measurement.body_height_m - measurement.wheel_height_m,
                 measurement.bellow_pressure_pa)
-        return ControlOutput(
+        return control_output(
             self.pressure_guard.apply(commanded_v, measurement),
             {
                 "tracking_error_m": z_s - reference_height_m,

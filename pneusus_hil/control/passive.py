@@ -7,6 +7,7 @@ from pneusus_hil.control.base import (
     CommandTransfer,
     ControlOutput,
     Measurement,
+    control_output,
     restart_reference_and_command,
 )
 from pneusus_hil.control.parameters import ControllerParameters
@@ -53,7 +54,7 @@ class PassiveController:
             t_s, measurement.wheel_height_m, measurement.wheel_velocity_m_s,
             measurement.body_height_m, measurement.body_velocity_m_s,
         )
-        return ControlOutput(
+        return control_output(
             self.transfer.apply(0.0),
             {
                 "tracking_error_m": measurement.body_height_m - reference.height_m,

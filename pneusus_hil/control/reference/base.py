@@ -148,7 +148,18 @@ class ReferenceSample(NamedTuple):
         height = self.height_m + h * (
             self.velocity_m_s + h * (0.5 * self.acceleration_m_s2 + h * jerk / 6.0)
         )
-        return ReferenceSample(height, velocity, acceleration, jerk)
+        return reference_sample(height, velocity, acceleration, jerk)
+
+
+_new_tuple = tuple.__new__
+
+
+def reference_sample(height_m: float, velocity_m_s: float, acceleration_m_s2: float,
+                     jerk_m_s3: float) -> ReferenceSample:
+    """``ReferenceSample(height_m, velocity_m_s, acceleration_m_s2, jerk_m_s3)`` without the
+    named tuple's Python-level ``__new__`` (the references and the backstepping laws make
+    several a step)."""
+    return _new_tuple(ReferenceSample, (height_m, velocity_m_s, acceleration_m_s2, jerk_m_s3))
 
 
 class Reference(Protocol):

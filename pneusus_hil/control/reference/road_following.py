@@ -79,7 +79,7 @@ from __future__ import annotations
 import cmath
 import math
 
-from pneusus_hil.control.reference.base import ReferenceSample
+from pneusus_hil.control.reference.base import ReferenceSample, reference_sample
 
 Transition = tuple[tuple[float, float], tuple[float, float]]
 
@@ -353,7 +353,7 @@ class RoadFollowingReference:
         jerk = omega_squared * (self._held_velocity_m_s - velocity) - (
             two_damping_omega * acceleration
         )
-        sample = ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+        sample = reference_sample(self.offset_m + self._height_m, velocity, acceleration, jerk)
         if self._start_offset_m or self._start_offset_rate_m_s:
             return self._with_start_offset(sample)
         return sample
@@ -422,7 +422,7 @@ class RoadFollowingReference:
         omega_squared, two_damping_omega = self._start_gains
         acceleration = -omega_squared * offset - two_damping_omega * rate
         jerk = -omega_squared * rate - two_damping_omega * acceleration
-        return ReferenceSample(sample.height_m + offset, sample.velocity_m_s + rate,
+        return reference_sample(sample.height_m + offset, sample.velocity_m_s + rate,
                                sample.acceleration_m_s2 + acceleration,
                                sample.jerk_m_s3 + jerk)
 
@@ -454,7 +454,7 @@ class RoadFollowingReference:
         )
         prefiltered_rate = self._prefilter_omega_rad_s * (self._held_input_m - prefiltered)
         jerk = omega_squared * (prefiltered_rate - velocity) - two_damping_omega * acceleration
-        sample = ReferenceSample(self.offset_m + self._height_m, velocity, acceleration, jerk)
+        sample = reference_sample(self.offset_m + self._height_m, velocity, acceleration, jerk)
         if self._start_offset_m or self._start_offset_rate_m_s:
             return self._with_start_offset(sample)
         return sample

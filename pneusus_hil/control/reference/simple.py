@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from pneusus_hil.control.reference.base import ReferenceSample
+from pneusus_hil.control.reference.base import ReferenceSample, reference_sample
 
 
 class ConstantReference:
@@ -59,7 +59,7 @@ class SineReference:
         w = self.angular_frequency_rad_s
         a = self.amplitude_m
         sine, cosine = math.sin(w * t_s), math.cos(w * t_s)
-        return ReferenceSample(
+        return reference_sample(
             self.offset_m + a * sine, a * w * cosine, -a * w * w * sine, -a * w * w * w * cosine
         )
 
