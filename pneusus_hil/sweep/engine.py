@@ -27,6 +27,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from pneusus_hil import native
 from pneusus_hil.errors import PneususError
 from pneusus_hil.sweep.run import (
     STATUS_DIVERGED,
@@ -49,12 +50,19 @@ LOCAL_HOST = "127.0.0.1"
 
 _SECONDS_PER_SIMULATED_S = 0.05
 _SECONDS_PER_CONTROL_STEP = 4e-5
+_COMPILED_SECONDS_PER_SIMULATED_S = 0.002
+_COMPILED_SECONDS_PER_CONTROL_STEP = 1.2e-5
 
 
 def estimate_run_s(duration_s: float, rate_hz: float) -> float:
-    """A rough wall time of one run on this machine (batch sizing only): measured 0.03-0.17 s
-    per simulated second over the built-in scenarios, controllers and 200-1000 Hz, so the
-    plant's RK4 substeps ~0.05 s per simulated second plus ~0.04 ms per control step."""
+    """A rough wall time of one run on this machine (batch sizing and whether to start a
+    cluster only). From source: measured 0.03-0.17 s per simulated second over the built-in
+    scenarios, controllers and 200-1000 Hz, so the plant's RK4 substeps ~0.05 s per simulated
+    second plus ~0.04 ms per control step. Compiled (:mod:`pneusus_hil.native`): 6-18 ms per
+    simulated second at 1 kHz (passive to proposed_road), so ~2 ms plus ~0.012 ms a step."""
+    if native.status() == "compiled":
+        return duration_s * (_COMPILED_SECONDS_PER_SIMULATED_S
+                             + _COMPILED_SECONDS_PER_CONTROL_STEP * rate_hz)
     return duration_s * (_SECONDS_PER_SIMULATED_S + _SECONDS_PER_CONTROL_STEP * rate_hz)
 
 

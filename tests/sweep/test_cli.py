@@ -108,12 +108,15 @@ def test_max_runs_stops_early_and_the_same_command_finishes(
     part = run_in_process(capsys, "sweep", str(spec), "--workers", "1", "--out", str(out),
                           "--max-runs", "3", "--batch-s", "0.01")
     assert part.returncode == 1
-    assert "5 runs have no result yet" in part.stderr
     statuses = [row["status"] for row in read_table(out / "sweep.parquet")]
-    assert statuses.count("ok") == 3 and statuses.count("pending") == 5
+    # It stops at the end of the batch that reaches 3 (the smallest batches hold one run each
+    # from source, a few when the runs are compiled and estimated cheaper).
+    done = statuses.count("ok")
+    assert 3 <= done < 8 and statuses.count("pending") == 8 - done
+    assert f"{8 - done} runs have no result yet" in part.stderr
     rest = run_in_process(capsys, "sweep", str(spec), "--workers", "1", "--out", str(out))
     assert rest.returncode == 0
-    assert rest.stdout.splitlines()[-1].startswith("5 computed, 3 reused")
+    assert rest.stdout.splitlines()[-1].startswith(f"{8 - done} computed, {done} reused")
 
 
 def test_a_diverging_run_is_a_row_not_a_crashed_sweep(
