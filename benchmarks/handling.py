@@ -45,6 +45,16 @@ def timed(samples: list[float], function: Callable[..., Any]) -> Callable[..., A
     return wrapper
 
 
+class _Forwarding:
+    """``target`` with one attribute replaced (a compiled object's methods cannot be)."""
+
+    def __init__(self, target: Any, attribute: str, replacement: Any) -> None:
+        self._target, self._attribute, self._replacement = target, attribute, replacement
+
+    def __getattr__(self, name: str) -> Any:
+        return self._replacement if name == self._attribute else getattr(self._target, name)
+
+
 def main() -> int:
     """Run the bench once and print p50/p99 in us."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -84,7 +94,11 @@ def main() -> int:
                 ("state machine", core.state_machine, "step"), ("gate", core.gate, "step"),
                 ("packer", packer, "pack")):
             samples[name] = []
-            setattr(owner, attribute, timed(samples[name], getattr(owner, attribute)))
+            wrapped = timed(samples[name], getattr(owner, attribute))
+            try:
+                setattr(owner, attribute, wrapped)
+            except AttributeError:  # a compiled (native) controller: time it through a proxy
+                core.controller = _Forwarding(owner, attribute, wrapped)
     profile = cProfile.Profile() if arguments.profile else None
     if profile is not None:
         profile.enable()
