@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from mypy_extensions import mypyc_attr
+from plant_emulator.data_classes import PickledByFields
 
 
 class MassProfile(Protocol):
@@ -21,9 +21,8 @@ class MassProfile(Protocol):
         ...
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class ConstantMass:
+class ConstantMass(PickledByFields):
     """m_s(t) = mass_kg."""
 
     value_kg: float = 550.0
@@ -32,9 +31,8 @@ class ConstantMass:
         return self.value_kg
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class SineMass:
+class SineMass(PickledByFields):
     """m_s(t) = mean_kg + amplitude_kg sin(angular_frequency_rad_s t); the paper's load profile."""
 
     mean_kg: float = 550.0
@@ -45,9 +43,8 @@ class SineMass:
         return self.mean_kg + self.amplitude_kg * math.sin(self.angular_frequency_rad_s * t_s)
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class StepMass:
+class StepMass(PickledByFields):
     """m_s(t) = initial_kg before step_time_s and final_kg from then on (passengers boarding)."""
 
     initial_kg: float = 550.0

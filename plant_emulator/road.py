@@ -15,6 +15,8 @@ from typing import Protocol
 import numpy as np
 from mypy_extensions import mypyc_attr
 
+from plant_emulator.data_classes import PickledByFields
+
 
 class RoadProfile(Protocol):
     """Road height under the tire as a function of time."""
@@ -28,9 +30,8 @@ class RoadProfile(Protocol):
         ...
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class SineRoad:
+class SineRoad(PickledByFields):
     """z_r = amplitude_m sin(2 pi frequency_hz t); the paper uses 0.02 m at 1 Hz."""
 
     amplitude_m: float = 0.02
@@ -44,9 +45,8 @@ class SineRoad:
         return self.amplitude_m * omega * math.cos(omega * t_s)
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class FlatRoad:
+class FlatRoad(PickledByFields):
     """z_r = 0."""
 
     def height_m(self, t_s: float) -> float:
@@ -65,9 +65,8 @@ def _check_crossing(speed_m_s: float, start_time_s: float, feature: str) -> None
         raise ValueError(f"the {feature} start time may not be negative, not {start_time_s!r} s")
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class BumpRoad:
+class BumpRoad(PickledByFields):
     """A single (1 - cos) bump crossed at constant speed.
 
     z_r = amplitude_m / 2 (1 - cos(2 pi speed_m_s (t - start_time_s) / length_m)) while the tire is
@@ -114,9 +113,8 @@ class BumpRoad:
         return 0.5 * self.amplitude_m * omega * math.sin(omega * tau)
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class StepRoad:
+class StepRoad(PickledByFields):
     """A change of road level crossed at constant speed: a kerb, a ramp or a table-top hump.
 
     From ``start_time_s`` the road rises by ``amplitude_m`` (falls, if negative) along a

@@ -9,7 +9,9 @@ and the same floats (every operation is the same IEEE operation on the same oper
 without the interpreter's cost per operation. Without a C compiler or mypy, or with
 ``PNEUSUS_HIL_PURE_PYTHON=1``, everything runs from source, as before. Data classes in those
 modules stay plain Python classes (``mypyc_attr(native_class=False)``: they are pickled and
-validated as before, their methods compiled). The plants' periods are compiled from their
+validated as before, their methods compiled), but for the road and load profiles, which the
+plant's period calls several times a period: they are native and pickle as their fields
+(:class:`plant_emulator.data_classes.PickledByFields`). The plants' periods are compiled from their
 traced equations (:mod:`plant_emulator.compiled_periods`).
 
 Python imports an extension module before a source file of the same name, so an edited source
@@ -55,6 +57,7 @@ COMPILED_MODULES: tuple[str, ...] = (
     "pneusus_hil.control.lqr",
     "pneusus_hil.sim.closed_loop",
     "plant_emulator.stepper",
+    "plant_emulator.data_classes",
     "plant_emulator.road",
     "plant_emulator.profiles",
 )

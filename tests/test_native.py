@@ -56,6 +56,8 @@ def test_a_recorded_build_is_the_one_in_use() -> None:
     the tests run the compiled modules: a build the guard refuses would leave them untested."""
     if not native.manifest_path().exists():
         pytest.skip(f"nothing compiled here ({native.status()}): no C compiler or no mypy")
+    if os.environ.get(native.PURE_PYTHON_VARIABLE, "") not in ("", "0"):
+        pytest.skip(f"{native.PURE_PYTHON_VARIABLE} is set: running from source on purpose")
     assert native.status() == "compiled", native.status()
     import pneusus_hil.control.proposed as proposed
 
@@ -139,3 +141,27 @@ def test_a_law_of_ones_own_may_subclass_the_compiled_base() -> None:
     result = run_closed_loop(paper_scenario(), law, 500.0, Counting(), 0.1)
     assert law.steps == Counting.count == 51  # rows 0 .. 50 (0.1 s at 500 Hz)
     assert result.series["valve_voltage_v"].tolist() == [1.0] * 51
+
+
+def test_every_road_and_load_profile_pickles_as_itself() -> None:
+    """Native when compiled, the profiles pickle as their fields (PickledByFields); the ISO
+    road rebuilds its table from its own."""
+    import pickle
+
+    from plant_emulator.profiles import ConstantMass, SineMass, StepMass
+    from plant_emulator.road import BumpRoad, FlatRoad, Iso8608Road, SineRoad, StepRoad
+
+    roads = [SineRoad(0.03, 2.0), FlatRoad(), BumpRoad(0.05, 2.0, 10.0, 0.5),
+             StepRoad(0.04, 0.5, 8.0, 0.2, 3.0), StepRoad(-0.04, 0.5, 8.0, 0.2),
+             Iso8608Road("B", 15.0, 2.0, 3)]
+    for road in roads:
+        copy = pickle.loads(pickle.dumps(road))
+        assert copy == road and type(copy) is type(road)
+        for t_s in (0.0, 0.31, 0.77, 1.93):
+            assert (copy.height_m(t_s), copy.velocity_m_s(t_s)) == (
+                road.height_m(t_s), road.velocity_m_s(t_s))
+    for load in (ConstantMass(500.0), SineMass(550.0, 80.0, 2.0), StepMass(550.0, 700.0, 0.4)):
+        copy = pickle.loads(pickle.dumps(load))
+        assert copy == load and [copy.mass_kg(t) for t in (0.0, 0.5)] == [
+            load.mass_kg(t) for t in (0.0, 0.5)]
+    assert SineRoad(1, 2).height_m(0.1) == SineRoad(1.0, 2.0).height_m(0.1)  # ints are numbers
