@@ -27,6 +27,7 @@ import math
 import operator
 from array import array
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -150,16 +151,20 @@ class PlantStepper:
             else:
                 # (the state after the period, then row k without its time and voltage), written
                 # into the columns in place: the same values as _record() of the whole row
+                # (compiled: the row's index boxed once and the period's floats passed on as
+                # the objects they are, instead of a new int and a new float per column)
                 n = len(self.state)
                 index = self.index
+                row: Any = index
+                cells: Any = values
                 columns = self._column_list
-                columns[0][index] = t_s
+                columns[0][row] = t_s
                 voltage_column = 1 + _BEFORE_VOLTAGE
                 for column in range(1, voltage_column):
-                    columns[column][index] = values[n + column - 1]
-                columns[voltage_column][index] = voltage_v
+                    columns[column][row] = cells[n + column - 1]
+                columns[voltage_column][row] = voltage_v
                 for column in range(voltage_column + 1, len(columns)):
-                    columns[column][index] = values[n + column - 2]
+                    columns[column][row] = cells[n + column - 2]
                 self.index = index + 1
                 self.state = values[:n]
                 return

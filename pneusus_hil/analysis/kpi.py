@@ -164,8 +164,7 @@ def compute_kpis(
             columns["funnel_upper_m"] - error, error - columns["funnel_lower_m"]
         )
     else:
-        rho_m = funnel.rho_m  # the same floats as rho_m(float(t)), without numpy scalars
-        rho = np.array([rho_m(t) for t in time_s.tolist()])
+        rho = np.array(funnel.rho_m_values(time_s.tolist()))  # rho_m(t) of every sample
         margin = np.minimum(funnel.kappa_upper * rho - error, error + funnel.kappa_lower * rho)
     result["ppf_violation_samples"] = float(np.count_nonzero(margin <= 0.0))
     replans = columns.get(REPLAN_COLUMN)

@@ -48,6 +48,14 @@ class PerformanceFunction:
             -self.decay_rate_1_s * t_s
         ) + self.rho_inf_m
 
+    def rho_m_values(self, times_s: list[float]) -> list[float]:
+        """rho(t) in m at each of ``times_s`` (s): the same floats as :meth:`rho_m` one by one,
+        in one (compiled) loop."""
+        gap_m = self.rho_0_m - self.rho_inf_m
+        decay_rate_1_s = self.decay_rate_1_s
+        rho_inf_m = self.rho_inf_m
+        return [gap_m * math.exp(-decay_rate_1_s * t_s) + rho_inf_m for t_s in times_s]
+
     def rho_rate_m_s(self, t_s: float) -> float:
         """d rho / dt in m/s."""
         return (
