@@ -12,6 +12,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
+from plant_emulator import compiled_periods
 from plant_emulator.codegen import TRACING_OPS, Tracer, compile_period
 from plant_emulator.compiled_periods import (
     GENERATED_SUBSTEPS,
@@ -184,3 +185,16 @@ def test_traced_values_have_no_truth_value() -> None:
     assert f(4.0) == (8.0, 2.0, -4.0)
     assert f(0.25) == (1.0, 0.5, -0.25)
     assert math.isnan(f(math.nan)[0]) is False  # fmax(nan, 0.5) is 0.5, as SCALAR_OPS' fmax
+
+
+def test_a_model_changed_since_the_build_falls_back_to_the_folded_source(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    scenario = SCENARIOS["paper"]
+    car = QuarterCar(scenario.plant, scenario.road, scenario.mass)
+    if native.status() != "compiled":
+        pytest.skip(f"the modules run from source here ({native.status()})")
+    structure = structural_period(car, 1)
+    changed = structure._replace(digest="0" * 64)  # what another model's trace would record
+    monkeypatch.setitem(compiled_periods._structures, (QuarterCar, 1), changed)
+    assert compiled_period(car, 1e-3, 1) is None
+    assert hasattr(car.period_function(1e-3, 1), "source")  # the folded source, traced now
