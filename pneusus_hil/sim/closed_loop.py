@@ -138,13 +138,24 @@ class _SignalRecorder:
             return
         start, stop = self._start, self._start + len(pending)
         nan = math.nan
-        for name in dict.fromkeys(itertools.chain.from_iterable(pending)):
-            column = self._columns.get(name)
-            if column is None:
-                column = self._columns[name] = np.full(self.step_count, nan)
-            column[start:stop] = [signals.get(name, nan) for signals in pending]
+        names = list(pending[0])
+        if all(list(signals) == names for signals in pending):
+            # Every step reported the same signals in the same order (the usual case): one
+            # block of rows, each column a slice of it; the same floats as the general case.
+            block = np.array([list(signals.values()) for signals in pending], dtype=float)
+            for index, name in enumerate(names):
+                self._column(name)[start:stop] = block[:, index]
+        else:
+            for name in dict.fromkeys(itertools.chain.from_iterable(pending)):
+                self._column(name)[start:stop] = [signals.get(name, nan) for signals in pending]
         self._start = stop
         pending.clear()
+
+    def _column(self, name: str) -> np.ndarray:
+        column = self._columns.get(name)
+        if column is None:
+            column = self._columns[name] = np.full(self.step_count, math.nan)
+        return column
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every signal's column (full length), in the order the signals first appeared."""
