@@ -1,18 +1,18 @@
 """Compiled builds of the offline loop's hot modules, and the guard that never runs a stale one.
 
 The controllers, the closed loop, the plant stepper and the road and load profiles are plain,
-type-annotated Python.
-``scripts/build_native.py`` (run by ``scripts/setup.sh`` and ``scripts/test.sh``) compiles
-:data:`COMPILED_MODULES` with mypyc into C extension modules beside their sources: the same code
-and the same floats (every operation is the same IEEE operation on the same operands;
-``tests/test_native.py`` compares compiled and pure runs of every controller bit for bit),
-without the interpreter's cost per operation. Without a C compiler or mypy, or with
-``PNEUSUS_HIL_PURE_PYTHON=1``, everything runs from source, as before. Data classes in those
-modules stay plain Python classes (``mypyc_attr(native_class=False)``: they are pickled and
-validated as before, their methods compiled), but for the road and load profiles, which the
-plant's period calls several times a period: they are native and pickle as their fields
-(:class:`plant_emulator.data_classes.PickledByFields`). The plants' periods are compiled from their
-traced equations (:mod:`plant_emulator.compiled_periods`).
+type-annotated Python. ``scripts/build_native.py`` (run by ``scripts/setup.sh``, so by the test
+command and CI) compiles :data:`COMPILED_MODULES` with mypyc into C extension modules beside
+their sources: the same code and the same floats (every operation is the same IEEE operation on
+the same operands; ``tests/test_native.py`` compares compiled and pure runs of every controller
+bit for bit), without the interpreter's cost per operation. Without a C compiler or mypy, or
+with ``PNEUSUS_HIL_PURE_PYTHON=1``, everything runs from source, as before.
+
+Data classes in those modules stay plain Python classes (``mypyc_attr(native_class=False)``:
+they are pickled and validated as before, their methods compiled), but for the road and load
+profiles, which the plant's period calls nine times a period: they are native and pickle as
+their fields (:class:`plant_emulator.data_classes.PickledByFields`). The plants' periods are
+compiled from their traced equations (:mod:`plant_emulator.compiled_periods`).
 
 Python imports an extension module before a source file of the same name, so an edited source
 would lose to its old build. :func:`install` (run when :mod:`pneusus_hil` is imported) compares
