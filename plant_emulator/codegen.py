@@ -185,7 +185,8 @@ class Tracer:
     def typed_source(self, name: str, outputs: Sequence[Operand]) -> str:
         """Module-level source of ``make_<name>(parameters..., functions...)`` returning the
         function of the recorded arguments, annotated for mypyc (every number a float, every
-        called function of one float); it uses ``math``, which its module imports."""
+        called function of one float); it uses ``_math``, which its module imports (``import
+        math as _math``, the name :meth:`compile` binds)."""
         returned = ", ".join(self._text(value) for value in outputs)
         body, returned = _nested(self.lines, returned)
         factory_arguments = [*(f"{parameter}: float" for parameter in self.parameters),
@@ -195,9 +196,8 @@ class Tracer:
             f"def make_{name}({', '.join(factory_arguments)}) -> Callable[..., tuple[float, ...]]:",
             f"    def {name}({', '.join(f'{argument}: float' for argument in self._arguments)}"
             f") -> tuple[float, ...]:",
-            *(f"        {local} = {expression.replace('_math.', 'math.')}"
-              for local, expression in body),
-            f"        return ({returned.replace('_math.', 'math.')},)",
+            *(f"        {local} = {expression}" for local, expression in body),
+            f"        return ({returned},)",
             f"    return {name}",
         ])
 

@@ -12,10 +12,15 @@ from dataclasses import fields
 from typing import Any
 
 
+def reduce_by_fields(instance: Any) -> tuple[Any, tuple[Any, ...]]:
+    """``__reduce__`` of a data class rebuilt as ``type(instance)(*fields)`` (its ``init``
+    fields, in order): validated again, the same object."""
+    return (type(instance), tuple(getattr(instance, field.name) for field in fields(instance)
+                                  if field.init))
+
+
 class PickledByFields:
-    """Pickled as ``type(self)(*fields)`` (the data class's ``init`` fields, in order)."""
+    """Pickled as ``type(self)(*fields)`` (:func:`reduce_by_fields`)."""
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
-        return (type(self), tuple(getattr(self, field.name)
-                                  for field in fields(self)  # type: ignore[arg-type]
-                                  if field.init))
+        return reduce_by_fields(self)

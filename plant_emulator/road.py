@@ -9,13 +9,13 @@ precomputed with numpy once and then read from Python lists (see :class:`Iso8608
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
-from typing import Protocol
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 from mypy_extensions import mypyc_attr
 
-from plant_emulator.data_classes import PickledByFields
+from plant_emulator.data_classes import PickledByFields, reduce_by_fields
 
 
 class RoadProfile(Protocol):
@@ -384,10 +384,11 @@ class Iso8608Road:
         object.__setattr__(self, "_table", HermiteTable(heights.tolist(), slopes.tolist(),
                                                         count, 1.0 / step_s))
 
-    def __reduce__(self) -> tuple[type[Iso8608Road], tuple[object, ...]]:
-        """Pickled as its fields; the table is rebuilt from them (the same floats)."""
-        return (type(self), tuple(getattr(self, field.name) for field in fields(self)
-                                  if field.init))
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickled as its fields; the table is rebuilt from them (the same floats). A plain
+        class when compiled (its seed check needs the value as given), so not a
+        :class:`PickledByFields`."""
+        return reduce_by_fields(self)
 
     def height_m(self, t_s: float) -> float:
         return self._table.height_m(t_s)

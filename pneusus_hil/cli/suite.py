@@ -32,7 +32,7 @@ from pneusus_hil.cli.options import (
 from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.errors import ConfigError
 from pneusus_hil.files import final_paths, staged_directory, writing_outputs
-from pneusus_hil.sim.closed_loop import check_duration, initial_measurement
+from pneusus_hil.sim.closed_loop import check_duration
 from pneusus_hil.sim.comparison import print_stderr
 from pneusus_hil.sim.hil_reference import ESTIMATED_COLUMNS
 from pneusus_hil.sim.memory import (
@@ -237,7 +237,7 @@ def _check_jobs(jobs: list[SuiteJob], workers: int) -> None:
         key = (job.controller, job.rate_hz, job.sensor_path)
         if key not in signals:
             controller = make_controller(job.controller, scenario.controller, job.rate_hz)
-            signals[key] = count_signal_columns(controller, initial_measurement(scenario))
+            signals[key] = count_signal_columns(controller)
             if job.sensor_path:  # the estimated velocities are recorded too
                 signals[key] += len(ESTIMATED_COLUMNS)
         largest = max(largest, (run_rows(scenario.duration_s, job.rate_hz), signals[key]))

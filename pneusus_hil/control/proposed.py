@@ -97,6 +97,7 @@ from pneusus_hil.control.base import (
     Measurement,
     PressureGuard,
     adaptive_value_or,
+    control_output,
     diverged_output,
     measured_states,
 )
@@ -107,8 +108,6 @@ from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.control.rbf import GaussianLayer, NestedEnergies
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
-
-_new_tuple = tuple.__new__
 
 #: Operating box of the RBF inputs: x1 in m, x2 in m/s, x5 in m/s^2 (CONTROL_NOTES).
 RBF_BOX_LOW = (-0.06, -0.6, -15.0)
@@ -432,5 +431,4 @@ class ProposedController(GuardedStep):
             and isfinite(compensation_2)
         ):
             return diverged_output(_SIGNALS)
-        # ControlOutput(voltage, signals) without the named tuple's Python-level __new__.
-        return _new_tuple(ControlOutput, (voltage, signals, True))
+        return control_output(voltage, signals)

@@ -187,7 +187,7 @@ def run_closed_loop(
     check_duration(length_s, rate_hz)
     rows = run_rows(length_s, rate_hz)
     check_memory(
-        estimate_memory(rows, [count_signal_columns(controller, initial_measurement(scenario))]),
+        estimate_memory(rows, [count_signal_columns(controller)]),
         f"the run of {controller.name} ({length_s:g} s at {rate_hz:g} Hz)")
     stepper = PlantStepper(scenario, 1.0 / rate_hz, duration_s)
     plant = stepper.plant

@@ -24,7 +24,6 @@ from pneusus_hil.sim.closed_loop import (
     MeasurementPath,
     RunResult,
     check_duration,
-    initial_measurement,
     run_closed_loop,
 )
 from pneusus_hil.sim.memory import check_memory, count_signal_columns, estimate_memory, run_rows
@@ -130,11 +129,8 @@ def check_comparison(
     with ``figures``), would not fit in memory (:mod:`pneusus_hil.sim.memory`)."""
     length_s = scenario.duration_s if duration_s is None else duration_s
     check_duration(length_s, rate_hz)
-    measurement = initial_measurement(scenario)
-    signals = [
-        count_signal_columns(make_controller(name, scenario.controller, rate_hz), measurement)
-        for name in controllers
-    ]
+    signals = [count_signal_columns(make_controller(name, scenario.controller, rate_hz))
+               for name in controllers]
     what = (f"the run of {controllers[0]}" if len(controllers) == 1
             else f"the comparison of {len(controllers)} controllers")
     check_memory(estimate_memory(run_rows(length_s, rate_hz), signals, figures),

@@ -31,13 +31,12 @@ used.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from plant_emulator.stepper import PLANT_COLUMNS
-from pneusus_hil.control.base import Controller, Measurement
+from pneusus_hil.control.base import Controller
 from pneusus_hil.errors import PneususError
 
 BYTES_PER_VALUE = 8
@@ -55,9 +54,6 @@ the print figures: about 92)."""
 FIGURE_COLUMNS_PER_RUN = 36
 """Further columns per run while the figures are drawn (measured: about 34; each run is drawn
 in its overview and again in a zoom or per-controller panel)."""
-FALLBACK_SIGNAL_COLUMNS = 16
-"""Signal columns assumed for a controller whose first step cannot be tried (the most any
-registered controller reports is 13)."""
 USABLE_FRACTION = 0.8
 """Share of the available memory an offline run may take; the rest is left to the machine."""
 FALLBACK_AVAILABLE_BYTES = 4 * 1024**3
@@ -98,19 +94,10 @@ def run_rows(duration_s: float, rate_hz: float) -> int:
     return round(duration_s / (1.0 / rate_hz)) + 1
 
 
-def count_signal_columns(controller: Controller, measurement: Measurement) -> int:
+def count_signal_columns(controller: Controller) -> int:
     """How many signal columns ``controller`` records: its ``signal_names`` (every step reports
-    exactly those, ``tests/control/test_protocol.py``); for an object without them, the signals
-    of the first step of a copy of it. The controller itself is not touched."""
-    names = getattr(controller, "signal_names", None)
-    if isinstance(names, tuple):
-        return len(names)
-    try:
-        probe = copy.deepcopy(controller)
-        probe.reset()
-        return len(probe.step(0.0, measurement).signals)
-    except Exception:  # an estimate only: the real run reports its own errors
-        return FALLBACK_SIGNAL_COLUMNS
+    exactly those, ``tests/control/test_protocol.py``). The controller is not stepped."""
+    return len(controller.signal_names)
 
 
 def estimate_memory(rows: int, signal_counts: Sequence[int], figures: bool = False

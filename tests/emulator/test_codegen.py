@@ -134,7 +134,7 @@ def _symbolic_period(car: QuarterCar, period_s: float, substeps: int) -> Callabl
     """The structural (symbolic-parameter) source of ``car``'s period, compiled by Python and
     bound to its numbers as :func:`compiled_period` binds the C build."""
     structure = structural_period(car, substeps)
-    namespace: dict[str, object] = {"math": math, "Callable": Callable}
+    namespace: dict[str, object] = {"_math": math, "Callable": Callable}
     exec(compile(structure.source, "<structural>", "exec"), namespace)
     functions = (car.road.height_m, car.road.velocity_m_s, car.mass.mass_kg)
     make = namespace[f"make_{structure.name}"]

@@ -41,6 +41,7 @@ class WireQuantizedController:
         self.codec = codec
         self.name = inner.name
         self.period_s = inner.period_s
+        self.signal_names = inner.signal_names
 
     def reset(self) -> None:
         self.inner.reset()

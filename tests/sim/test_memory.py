@@ -9,11 +9,12 @@ from pathlib import Path
 
 import pytest
 
+from plant_emulator.stepper import PLANT_COLUMNS
 from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.cli import emulator
-from pneusus_hil.control.registry import make_controller
+from pneusus_hil.control.registry import CONTROLLER_NAMES, make_controller
 from pneusus_hil.sim import closed_loop, memory
-from pneusus_hil.sim.closed_loop import initial_measurement, run_closed_loop
+from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for, run_comparison, write_comparison
 from pneusus_hil.sim.memory import (
     MemoryEstimate,
@@ -46,7 +47,7 @@ def test_the_largest_in_range_run_is_refused_with_the_size_it_needs(
     completed = run_in_process(capsys, "simulate", "--rate-hz", "20000", "--duration-s", "3600",
                                "--out", str(tmp_path / "o"))
     signals = count_signal_columns(make_controller("proposed", paper_scenario().controller,
-                                                   20000.0), initial_measurement(paper_scenario()))
+                                                   20000.0))
     columns = 12 + signals + 2 + 24
     one_line(completed,
              f"the run of proposed (3600 s at 20000 Hz) needs about "
@@ -100,7 +101,7 @@ def test_the_suite_is_refused_for_its_largest_run_on_every_worker(
 def test_a_run_that_fits_is_not_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     scenario = paper_scenario()
     controller = make_controller("proposed", scenario.controller, 1000.0)
-    signals = count_signal_columns(controller, initial_measurement(scenario))
+    signals = count_signal_columns(controller)
     needed = estimate_memory(run_rows(1.0, 1000.0), [signals]).bytes
     monkeypatch.setattr(memory, "available_memory", lambda: (int(needed / 0.8) + 8, "the test"))
     assert run_closed_loop(scenario, controller, 1000.0, duration_s=1.0).series
@@ -123,15 +124,17 @@ def test_the_largest_in_range_run_has_72_million_rows() -> None:
     assert run_rows(3600.0, 20000.0) == 72_000_001
 
 
-def test_the_signal_count_leaves_the_controller_untouched() -> None:
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_the_signal_count_is_what_a_run_records(name: str) -> None:
     scenario = paper_scenario()
-    controller = make_controller("proposed", scenario.controller, 500.0)
-    before = run_closed_loop(scenario, controller, 500.0, duration_s=0.2).series
-    assert count_signal_columns(controller, initial_measurement(scenario)) == len(
-        controller.signal_names)
-    after = run_closed_loop(scenario, controller, 500.0, duration_s=0.2).series
-    for name, values in before.items():
-        assert values.tolist() == after[name].tolist(), name
+    controller = make_controller(name, scenario.controller, 500.0)
+    series = run_closed_loop(scenario, controller, 500.0, duration_s=0.2).series
+    # The loop adds one column of its own: the true tracking error (the controller's e1 is kept
+    # as measured_tracking_error_m), one of RESULT_EXTRA_COLUMNS.
+    recorded = set(series) - set(PLANT_COLUMNS) - {"tracking_error_m"}
+    assert count_signal_columns(controller) == len(recorded)
+    assert recorded == {"measured_tracking_error_m" if signal == "tracking_error_m" else signal
+                        for signal in controller.signal_names}
 
 
 @pytest.mark.parametrize(("name", "rate_hz", "duration_s"), [
@@ -150,7 +153,7 @@ def test_the_estimate_is_above_the_measured_peak_of_a_run(
         peak = tracemalloc.get_traced_memory()[1] - baseline
     finally:
         tracemalloc.stop()
-    signals = count_signal_columns(controller, initial_measurement(scenario))
+    signals = count_signal_columns(controller)
     estimate = estimate_memory(run_rows(duration_s, rate_hz), [signals]).bytes
     assert peak <= estimate <= 2.0 * peak, (peak, estimate)
 
@@ -169,8 +172,7 @@ def test_the_estimate_is_above_the_measured_peak_of_a_comparison(tmp_path: Path)
         peak = tracemalloc.get_traced_memory()[1] - baseline
     finally:
         tracemalloc.stop()
-    measurement = initial_measurement(scenario)
-    signals = [count_signal_columns(make_controller(n, scenario.controller, 4000.0), measurement)
+    signals = [count_signal_columns(make_controller(n, scenario.controller, 4000.0))
                for n in names]
     estimate = estimate_memory(run_rows(2.0, 4000.0), signals, figures=True).bytes
     assert peak <= estimate <= 2.0 * peak, (peak, estimate)
