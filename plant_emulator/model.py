@@ -105,6 +105,8 @@ class QuarterCar:
     """A state beyond these magnitudes counts as divergence (m, m/s, m, m/s, Pa)."""
     extra_columns: tuple[str, ...] = ()
     """Recorded columns besides :data:`plant_emulator.stepper.PLANT_COLUMNS`: none."""
+    design_state_is_state: bool = True
+    """The state is the controllers' design-model state (:meth:`design_state`)."""
 
     def __init__(self, parameters: PlantParameters, road: RoadProfile, mass: MassProfile) -> None:
         self.parameters = parameters

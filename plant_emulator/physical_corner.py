@@ -65,6 +65,8 @@ class PhysicalCorner(PhysicalQuarterCar):
     position 10 (the lag keeps it within +-1), polytropic constant 1e12 Pa (m^3/kg)^n (about
     1e5 at rest)."""
     extra_columns: tuple[str, ...] = PHYSICAL_EXTRA_COLUMNS
+    design_state_is_state: bool = False
+    """The design state's pressure is a deviation from the true load's static pressure."""
 
     def __init__(
         self,

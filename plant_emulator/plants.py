@@ -34,6 +34,8 @@ class SteppedPlant(Protocol):
         state_names: names of the integrated states, in order.
         runaway_limits: per state, the magnitude beyond which the run counts as diverged.
         extra_columns: recorded columns besides the common ones, in order.
+        design_state_is_state: True when :meth:`design_state` returns the state itself (the
+            paper plant), so a full-state measurement can skip the call.
         road, mass: the road and load profiles.
     """
 
@@ -41,6 +43,7 @@ class SteppedPlant(Protocol):
     state_names: tuple[str, ...]
     runaway_limits: tuple[float, ...]
     extra_columns: tuple[str, ...]
+    design_state_is_state: bool
     road: RoadProfile
     mass: MassProfile
 

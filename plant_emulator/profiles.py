@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from plant_emulator.data_classes import PickledByFields
+from pneusus_hil.data_classes import PickledByFields
 
 
 class MassProfile(Protocol):

@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 from mypy_extensions import mypyc_attr
 
-from plant_emulator.data_classes import PickledByFields, reduce_by_fields
+from pneusus_hil.data_classes import PickledByFields, reduce_by_fields
 
 
 class RoadProfile(Protocol):

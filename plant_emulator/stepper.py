@@ -24,7 +24,6 @@ whole state). For the paper plant the row is the state itself, as before.
 from __future__ import annotations
 
 import math
-import operator
 from array import array
 from collections.abc import Sequence
 from typing import Any
@@ -67,8 +66,9 @@ def state_is_sane(state: Sequence[float], limits: Sequence[float] = RUNAWAY_LIMI
     """True when every state is finite and inside ``limits`` (default: the paper plant's; one
     limit per state, which :class:`PlantStepper` checks once)."""
     # abs(value) < limit is False for NaN and for infinities: finite and inside in one test.
-    # map() instead of a generator: the same comparisons, about 1 us less a period.
-    return all(map(operator.lt, map(abs, state), limits))
+    # Compiled, all() of a generator is a loop comparing C doubles (about 0.1 us a period,
+    # against 0.8 us for the map() that was the fastest form interpreted).
+    return all(abs(state[index]) < limits[index] for index in range(len(limits)))
 
 
 class PlantStepper:
@@ -93,8 +93,9 @@ class PlantStepper:
         self.substeps = substeps_for(period_s, scenario.maximum_plant_step_s)
         self.plant: SteppedPlant = make_plant(scenario, period_s)
         self.state: tuple[float, ...] = self.plant.initial_state(scenario.initial_state)
-        if len(self.plant.runaway_limits) != len(self.state):
-            raise ValueError(f"{len(self.plant.runaway_limits)} runaway limits for "
+        self._runaway_limits: tuple[float, ...] = tuple(self.plant.runaway_limits)
+        if len(self._runaway_limits) != len(self.state):
+            raise ValueError(f"{len(self._runaway_limits)} runaway limits for "
                              f"{len(self.state)} states")
         self.index = 0
         self.divergence_time_s: float | None = None
@@ -126,7 +127,7 @@ class PlantStepper:
     def check(self) -> bool:
         """False (and the divergence recorded) when the current state is not sane."""
         if self.divergence_time_s is None and not state_is_sane(self.state,
-                                                                 self.plant.runaway_limits):
+                                                                 self._runaway_limits):
             self.diverge(self.t_s, "plant state non-finite or runaway")
         return self.divergence_time_s is None
 

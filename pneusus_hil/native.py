@@ -9,9 +9,11 @@ bit for bit), without the interpreter's cost per operation. Without a C compiler
 with ``PNEUSUS_HIL_PURE_PYTHON=1``, everything runs from source, as before.
 
 Data classes in those modules stay plain Python classes (``mypyc_attr(native_class=False)``:
-they are pickled and validated as before, their methods compiled), but for the road and load
-profiles, which the plant's period calls nine times a period: they are native and pickle as
-their fields (:class:`plant_emulator.data_classes.PickledByFields`). The plants' periods are
+they are pickled and validated as before, their methods compiled), but for those read every
+period: the road and load profiles (the plant's period calls them nine times a period), the
+controllers' nominal model and the sky-hook settings. They are native and pickle as their
+fields (:class:`pneusus_hil.data_classes.PickledByFields`); a native class cannot be
+monkeypatched. The plants' periods are
 compiled from their traced equations (:mod:`plant_emulator.compiled_periods`).
 
 Python imports an extension module before a source file of the same name, so an edited source
@@ -36,6 +38,7 @@ from pathlib import Path
 from types import ModuleType
 
 COMPILED_MODULES: tuple[str, ...] = (
+    "pneusus_hil.data_classes",
     "pneusus_hil.control.parameters",
     "pneusus_hil.control.base",
     "pneusus_hil.control.saturation",
@@ -57,7 +60,6 @@ COMPILED_MODULES: tuple[str, ...] = (
     "pneusus_hil.control.lqr",
     "pneusus_hil.sim.closed_loop",
     "plant_emulator.stepper",
-    "plant_emulator.data_classes",
     "plant_emulator.road",
     "plant_emulator.profiles",
 )

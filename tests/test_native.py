@@ -165,3 +165,25 @@ def test_every_road_and_load_profile_pickles_as_itself() -> None:
         assert copy == load and [copy.mass_kg(t) for t in (0.0, 0.5)] == [
             load.mass_kg(t) for t in (0.0, 0.5)]
     assert SineRoad(1, 2).height_m(0.1) == SineRoad(1.0, 2.0).height_m(0.1)  # ints are numbers
+
+
+def test_the_nominal_model_and_skyhook_settings_pickle_and_stay_frozen() -> None:
+    """Native when compiled (read every period), both pickle as their fields, compare and hash
+    as data, and refuse assignment as the frozen data classes they are."""
+    import dataclasses
+    import pickle
+
+    from pneusus_hil.control.parameters import ControllerParameters, NominalModel
+    from pneusus_hil.control.skyhook import SkyhookSettings
+
+    model = dataclasses.replace(NominalModel(), sprung_mass_kg=612.5,
+                                bellow_pressure_floor_pa=-2e5)
+    settings = SkyhookSettings(damper_share=0.25, pressure_gain_1_s=90.0)
+    for value in (model, settings, ControllerParameters(nominal=model)):
+        copy = pickle.loads(pickle.dumps(value))
+        assert copy == value and type(copy) is type(value) and hash(copy) == hash(value)
+    assert model.g3(0.01, -0.02) == pickle.loads(pickle.dumps(model)).g3(0.01, -0.02)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        model.sprung_mass_kg = 1.0  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        settings.damper_share = 1.0  # type: ignore[misc]

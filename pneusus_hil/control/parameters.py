@@ -35,15 +35,18 @@ from pneusus_hil.control.lqr import LqrSettings
 from pneusus_hil.control.ppf import PerformanceFunction
 from pneusus_hil.control.reference import REFERENCE_KINDS, REFERENCE_STARTS, ReferenceSettings
 from pneusus_hil.control.skyhook import SkyhookSettings
+from pneusus_hil.data_classes import PickledByFields
 from pneusus_hil.errors import ConfigError
 
 T = TypeVar("T")
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class NominalModel:
-    """What the controllers know of the plant (SI): Table 2 values at the nominal mass."""
+class NominalModel(PickledByFields):
+    """What the controllers know of the plant (SI): Table 2 values at the nominal mass.
+
+    Compiled, a native class (every controller reads it several times a period; pickled as its
+    fields, :class:`~pneusus_hil.data_classes.PickledByFields`)."""
 
     sprung_mass_kg: float = 550.0
     unsprung_mass_kg: float = 60.0

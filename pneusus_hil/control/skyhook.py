@@ -45,8 +45,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from mypy_extensions import mypyc_attr
-
 from pneusus_hil.config import reject_unknown_keys, replace_numbers, table
 from pneusus_hil.control.balance import deflection_balance
 from pneusus_hil.control.base import (
@@ -62,6 +60,7 @@ from pneusus_hil.control.base import (
 )
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
+from pneusus_hil.data_classes import PickledByFields
 
 if TYPE_CHECKING:
     from pneusus_hil.control.parameters import ControllerParameters, NominalModel
@@ -85,9 +84,8 @@ _BOUNDS: dict[str, tuple[float | None, float | None]] = {
 }
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
-class SkyhookSettings:
+class SkyhookSettings(PickledByFields):  # native when compiled: read every period
     """Gains of the sky-hook law (scenario TOML ``[controller.skyhook]``), SI.
 
     Attributes:

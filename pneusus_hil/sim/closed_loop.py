@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import operator
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -82,14 +83,29 @@ class MeasurementPath(Protocol):
 class FullStateMeasurement:
     """The paper's assumption: every state and the sprung mass m_s(t) are known exactly."""
 
+    def __init__(self) -> None:
+        self._plant: object = None
+        self._design_state_is_state = False
+        self._mass_kg: Callable[[float], float] = _no_mass
+
     def reset(self) -> None:
-        """Stateless."""
+        """Nothing is measured differently after a reset (the plant's look-ups are kept)."""
 
     def measure(self, t_s: float, state: Sequence[float], plant: SteppedPlant) -> Measurement:
         """Exact design-model states (the paper plant's state itself; the physical corner's
         pressure as the deviation from the true load's static pressure) and the plant's mass."""
+        if plant is not self._plant:  # the look-ups a period would repeat, once per plant
+            self._plant = plant
+            self._design_state_is_state = plant.design_state_is_state
+            self._mass_kg = plant.mass.mass_kg
+        design = state if self._design_state_is_state else plant.design_state(t_s, state)
         # Measurement(*design, sprung_mass_kg=...) without the named tuple's Python __new__
-        return _new_tuple(Measurement, (*plant.design_state(t_s, state), plant.mass.mass_kg(t_s)))
+        return _new_tuple(Measurement, (*design, self._mass_kg(t_s)))
+
+
+def _no_mass(t_s: float) -> float:
+    """The mass look-up before the first measurement (never called)."""
+    raise RuntimeError("no plant measured yet")
 
 
 @mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
@@ -139,10 +155,10 @@ class _SignalRecorder:
         start, stop = self._start, self._start + len(pending)
         nan = math.nan
         names = list(pending[0])
-        if all(list(signals) == names for signals in pending):
-            # Every step reported the same signals in the same order (the usual case): one
-            # block of rows, each column a slice of it; the same floats as the general case.
-            block = np.array([list(signals.values()) for signals in pending], dtype=float)
+        block = _block_of_same_signals(pending, names)
+        if block is not None:
+            # Every step reported the same signals (the usual case): one block of rows, each
+            # column a slice of it; the same floats as the general case.
             for index, name in enumerate(names):
                 self._column(name)[start:stop] = block[:, index]
         else:
@@ -161,6 +177,22 @@ class _SignalRecorder:
         """Every signal's column (full length), in the order the signals first appeared."""
         self._flush()
         return self._columns
+
+
+def _block_of_same_signals(
+    steps: Sequence[Mapping[str, float]], names: Sequence[str]
+) -> np.ndarray | None:
+    """The steps' values of ``names`` as one (steps x names) array when every step reported
+    exactly those signals (in any order), else None. Every step holds every name and their
+    lengths add up to names x steps: then each step holds exactly these names."""
+    count = len(names)
+    if count == 0 or sum(map(len, steps)) != count * len(steps):
+        return None
+    try:
+        rows = list(map(operator.itemgetter(*names), steps))  # one C call a step
+    except KeyError:
+        return None
+    return np.array(rows, dtype=float).reshape(len(steps), count)
 
 
 def run_closed_loop(

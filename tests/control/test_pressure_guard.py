@@ -4,10 +4,14 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
+from pneusus_hil import native
 from pneusus_hil.control.base import Measurement, PressureGuard, keep_pressure_in_band
 from pneusus_hil.control.parameters import ControllerParameters, NominalModel
 from pneusus_hil.control.registry import make_controller
@@ -32,6 +36,23 @@ ROUGH_ROAD = {
         "pneumatic_stiffness_n_m": 3112.040483661216,
     },
 }
+
+
+@pytest.fixture
+def ran_from_source(request: pytest.FixtureRequest) -> bool:
+    """True when this test has run, and passed, in a pytest of its own from source: compiled,
+    NominalModel is a native class, which cannot be monkeypatched. From source, False: the test
+    patches and runs here."""
+    if native.status() != "compiled":
+        return False
+    environment = {**os.environ, native.PURE_PYTHON_VARIABLE: "1"}
+    completed = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=",
+         request.node.nodeid], capture_output=True, text=True, env=environment,
+        cwd=native.ROOT, timeout=600, check=False)
+    assert completed.returncode == 0, completed.stdout[-4000:] + completed.stderr[-2000:]
+    assert "1 passed" in completed.stdout, completed.stdout[-2000:]
+    return True
 
 
 def _measurement(height_m: float, rate_m_s: float, pressure_pa: float) -> Measurement:
@@ -82,7 +103,10 @@ def test_the_guard_is_idle_at_rest_and_blocks_venting_in_a_fast_deep_compression
         assert guard.apply(asked, collapsing) == parameters.saturation_bound_v
 
 
-def test_without_the_floor_the_guard_is_the_band(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_without_the_floor_the_guard_is_the_band(monkeypatch: pytest.MonkeyPatch,
+                                                 ran_from_source: bool) -> None:
+    if ran_from_source:
+        return
     monkeypatch.setattr(NominalModel, "collapse_floor_pa", lambda *arguments: -math.inf)
     parameters = ControllerParameters()
     guard = PressureGuard(
@@ -111,8 +135,10 @@ def test_passive_rides_out_the_rough_road() -> None:
 
 @pytest.mark.parametrize("controller", ["proposed_road", "lqr"])
 def test_the_collapse_floor_keeps_the_corner_from_collapsing(
-    controller: str, monkeypatch: pytest.MonkeyPatch
+    controller: str, monkeypatch: pytest.MonkeyPatch, ran_from_source: bool
 ) -> None:
+    if ran_from_source:
+        return
     assert not _diverges(controller)
     # The band alone (the guard before the collapse floor): the air spring collapses.
     monkeypatch.setattr(NominalModel, "collapse_floor_pa", lambda *arguments: -math.inf)
@@ -130,7 +156,7 @@ def test_the_floor_is_defined_for_any_state() -> None:
 
 
 def test_where_the_suspension_has_collapsed_already_only_filling_saves_it(
-    monkeypatch: pytest.MonkeyPatch,
+    monkeypatch: pytest.MonkeyPatch, ran_from_source: bool
 ) -> None:
     """The roughest sample of the sweep: LQR vents to -164 kPa at 11 cm of bellow between two
     compressions; the look-ahead floor shuts the valve, and the next compression collapses the
@@ -140,6 +166,8 @@ def test_where_the_suspension_has_collapsed_already_only_filling_saves_it(
                 "mass": {"kind": "constant", "value_kg": 754.8072882950734},
                 "plant": {"valve_flow_gain_kg_s_v": 0.0017214441627443644,
                           "pneumatic_stiffness_n_m": 3749.797600850373}}
+    if ran_from_source:
+        return
     assert not _diverges("passive", roughest)
     assert not _diverges("lqr", roughest)
     floor = NominalModel.collapse_floor_pa

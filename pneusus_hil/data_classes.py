@@ -1,9 +1,10 @@
-"""The base of the road and load profiles: frozen data classes that pickle as their fields.
+"""The base of frozen data classes that pickle as their fields (the road and load profiles,
+the controllers' nominal model and the sky-hook settings).
 
-Compiled (:mod:`pneusus_hil.native`), the profiles are native classes, so that the plant's
-period calls them at C speed; a native frozen data class cannot be unpickled field by field, so
-:meth:`PickledByFields.__reduce__` rebuilds it from its constructor's fields (validated again,
-the same object). From source it is an ordinary base class.
+Compiled (:mod:`pneusus_hil.native`), they are native classes, so that the plant's period and
+the controllers' steps read them at C speed; a native frozen data class cannot be unpickled
+field by field, so :meth:`PickledByFields.__reduce__` rebuilds it from its constructor's fields
+(validated again, the same object). From source it is an ordinary base class.
 """
 
 from __future__ import annotations
