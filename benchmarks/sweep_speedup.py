@@ -3,7 +3,9 @@
     .venv/bin/python benchmarks/sweep_speedup.py [--runs 200] [--workers 2] [--quick]
 
 In one invocation, on the same planned runs (a bump road grid x Monte Carlo valve gain and
-sprung mass, passive + skyhook + lqr + cfc, 5 s at 500 Hz):
+sprung mass, passive + skyhook + lqr + cfc, 60 s at 1 kHz: since the loop is compiled a 5 s
+run at 500 Hz takes 0.02 s, and a sweep of 4 s of serial work is one the ``sweep`` command
+runs in its own process; ``--duration-s 5 --rate-hz 500`` gives the earlier benchmark):
 
 1. the serial loop: :func:`pneusus_hil.sweep.run.run_one` for every run in this process;
 2. the engine on a fresh ``LocalCluster`` of ``--workers`` processes with the default
@@ -75,8 +77,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--duration-s", type=float, default=5.0)
-    parser.add_argument("--rate-hz", type=float, default=500.0)
+    parser.add_argument("--duration-s", type=float, default=60.0)
+    parser.add_argument("--rate-hz", type=float, default=1000.0)
     parser.add_argument("--empty-tasks", type=int, default=400)
     parser.add_argument("--rounds", type=int, default=2,
                         help="serial loop and fresh cluster alternate this many times")

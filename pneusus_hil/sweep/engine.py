@@ -131,28 +131,34 @@ class DaskExecutor:
 
     Without ``address`` a ``LocalCluster`` of ``workers`` processes with one thread each (the
     loop is pure Python, threads would share one GIL) is started with its scheduler, workers
-    and dashboard bound to 127.0.0.1; with ``address`` (``tcp://host:8786``) the client
-    connects to a running ``dask scheduler`` and uses its workers, which must have the same
-    pneusus-hil installed (checked before anything is submitted).
+    and dashboard bound to 127.0.0.1, and without the ``MALLOC_TRIM_THRESHOLD_`` that Dask's
+    nannies give their workers by default (:func:`local_worker_environment`); with
+    ``address`` (``tcp://host:8786``) the client connects to a running ``dask scheduler`` and
+    uses its workers, which must have the same pneusus-hil installed (checked before
+    anything is submitted).
     """
 
     def __init__(self, address: str | None = None, workers: int | None = None,
                  connect_timeout_s: float = 30.0) -> None:
+        import dask
         from distributed import Client, LocalCluster
 
         self._cluster = None
         if address is None:
             count = workers or available_cores()
-            self._cluster = LocalCluster(
-                n_workers=count,
-                threads_per_worker=1,
-                processes=True,
-                host=LOCAL_HOST,
-                scheduler_port=0,
-                dashboard_address=f"{LOCAL_HOST}:0",
-                worker_dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
+            environment = local_worker_environment(
+                dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": environment}):
+                self._cluster = LocalCluster(
+                    n_workers=count,
+                    threads_per_worker=1,
+                    processes=True,
+                    host=LOCAL_HOST,
+                    scheduler_port=0,
+                    dashboard_address=f"{LOCAL_HOST}:0",
+                    worker_dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
             try:
                 self._client = Client(self._cluster, timeout=connect_timeout_s)
             except BaseException:
@@ -241,6 +247,17 @@ class DaskExecutor:
         finally:
             if self._cluster is not None:
                 self._cluster.close()
+
+
+def local_worker_environment(environment: Mapping[str, Any]) -> dict[str, Any]:
+    """The environment Dask's nannies set for the local cluster's workers: Dask's (one BLAS
+    thread) without ``MALLOC_TRIM_THRESHOLD_``. Setting it at all turns off glibc's adaptive
+    mmap threshold, so every run's arrays are mapped and faulted in afresh: measured here, 40
+    runs of 30 s at 1 kHz took 5.53-5.61 s with Dask's 65536 against 5.35-5.39 s without
+    (a worker's runs 5-7 % slower than the same runs in the client). A run frees what it
+    allocated, so the memory that trimming would return does not grow."""
+    return {name: value for name, value in environment.items()
+            if name != "MALLOC_TRIM_THRESHOLD_"}
 
 
 def available_cores() -> int:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from pneusus_hil.sweep.engine import DaskExecutor, execute
+from pneusus_hil.sweep.engine import DaskExecutor, execute, local_worker_environment
 from pneusus_hil.sweep.identity import code_version
 from pneusus_hil.sweep.run import RunSpec, run_one
 from pneusus_hil.sweep.spec import load_sweep, plan_sweep
@@ -184,6 +184,8 @@ def test_a_sweep_runs_on_a_scheduler_and_two_workers_started_apart(
 
 
 def test_the_local_cluster_listens_on_loopback_only() -> None:
+    # The nannies run in this process and copy their environment into its os.environ.
+    inherited = os.environ.get("MALLOC_TRIM_THRESHOLD_")
     executor = DaskExecutor(workers=1)
     try:
         info = executor._client.scheduler_info()
@@ -191,7 +193,19 @@ def test_the_local_cluster_listens_on_loopback_only() -> None:
                      *(worker["nanny"] for worker in info["workers"].values())]
         assert executor.dashboard_link is not None
         addresses.append(executor.dashboard_link)
+        environments = executor._client.run(lambda: {
+            name: os.environ.get(name) for name in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS")})
     finally:
         executor.close()
     assert len(addresses) == 4
     assert all(re.match(r"(tcp|http)://127\.0\.0\.1:\d+", address) for address in addresses)
+    # The workers keep Dask's one-thread BLAS setting but not its malloc trim threshold.
+    assert list(environments.values()) == [
+        {"MALLOC_TRIM_THRESHOLD_": inherited, "OMP_NUM_THREADS": "1"}]
+
+
+def test_the_local_worker_environment_drops_only_the_malloc_trim_threshold() -> None:
+    dask_default = {"MALLOC_TRIM_THRESHOLD_": 65536, "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1}
+    assert local_worker_environment(dask_default) == {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1}
+    assert local_worker_environment({}) == {}
+    assert dask_default["MALLOC_TRIM_THRESHOLD_"] == 65536  # the configured mapping is untouched
