@@ -88,17 +88,18 @@ def main() -> int:
 
     core.iterate = handling  # type: ignore[method-assign]
     if arguments.parts:
-        for name, owner, attribute in (
-                ("monitor", core.monitor, "on_frame"), ("estimator", core.estimator, "update"),
-                ("controller", core.controller, "step"),
-                ("state machine", core.state_machine, "step"), ("gate", core.gate, "step"),
-                ("packer", packer, "pack")):
+        for name, part, attribute in (
+                ("monitor", "monitor", "on_frame"), ("estimator", "estimator", "update"),
+                ("controller", "controller", "step"), ("state machine", "state_machine", "step"),
+                ("gate", "gate", "step"), ("packer", None, "pack")):
             samples[name] = []
+            owner = packer if part is None else getattr(core, part)
             wrapped = timed(samples[name], getattr(owner, attribute))
             try:
                 setattr(owner, attribute, wrapped)
-            except AttributeError:  # a compiled (native) controller: time it through a proxy
-                core.controller = _Forwarding(owner, attribute, wrapped)
+            except AttributeError:  # a compiled (native) object: time it through a proxy
+                assert part is not None
+                setattr(core, part, _Forwarding(owner, attribute, wrapped))
     profile = cProfile.Profile() if arguments.profile else None
     if profile is not None:
         profile.enable()

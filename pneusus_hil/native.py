@@ -106,12 +106,41 @@ def built_extensions(modules: Sequence[str] = COMPILED_MODULES) -> list[Path]:
     return found
 
 
-def stale_reason(modules: Sequence[str] = COMPILED_MODULES) -> str | None:
-    """Why the compiled modules must not run (None: every one is built from today's source)."""
+def _build_record() -> dict[str, object] | None:
+    """The build record (None when there is none or it cannot be read)."""
     try:
-        recorded = json.loads(manifest_path().read_text(encoding="utf-8"))["modules"]
-    except (OSError, ValueError, KeyError, TypeError):
+        record = json.loads(manifest_path().read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or not isinstance(record.get("modules"), dict):
+        return None
+    return record
+
+
+def stray_modules(modules: Sequence[str] = COMPILED_MODULES) -> list[str]:
+    """Modules a recorded build compiled that ``modules`` no longer names and whose extension
+    module is still beside its source (a checkout that dropped one from the list): Python
+    would import that old build ahead of the source. The build's generated modules (recorded
+    as ``generated``) are not strays."""
+    record = _build_record()
+    if record is None:
+        return []
+    generated = record.get("generated", [])
+    named = set(modules) | set(generated if isinstance(generated, list) else [])
+    recorded = record["modules"]
+    assert isinstance(recorded, dict)
+    return [module for module in recorded
+            if module not in named and built_extensions([module])]
+
+
+def stale_reason(modules: Sequence[str] = COMPILED_MODULES) -> str | None:
+    """Why the compiled modules must not run (None: every one is built from today's source
+    and the build compiled no module that ``modules`` no longer names)."""
+    record = _build_record()
+    if record is None:
         return "no build record"
+    recorded = record["modules"]
+    assert isinstance(recorded, dict)
     for module in modules:
         try:
             digest = source_digest(module)
@@ -121,6 +150,9 @@ def stale_reason(modules: Sequence[str] = COMPILED_MODULES) -> str | None:
             return f"{module} changed since it was compiled"
     if len(built_extensions(modules)) != len(modules):
         return "some compiled modules are missing"
+    strays = stray_modules(modules)
+    if strays:
+        return f"{strays[0]} was compiled but is no longer one of the compiled modules"
     return None
 
 
@@ -152,9 +184,10 @@ def install() -> str:
         return _status
     _decided = True
     reason: str | None
+    strays = stray_modules()
     if os.environ.get(PURE_PYTHON_VARIABLE, "") not in ("", "0"):
         reason = f"{PURE_PYTHON_VARIABLE} is set"
-    elif not built_extensions():
+    elif not built_extensions() and not strays:
         reason = "not built"
     else:
         reason = stale_reason()
@@ -166,6 +199,6 @@ def install() -> str:
         _status = "compiled"
         return _status
     _status = f"pure: {reason}"
-    if built_extensions():  # the sources must win over the extension modules beside them
-        sys.meta_path.insert(0, _SourceFirst(COMPILED_MODULES))
+    if built_extensions() or strays:  # the sources must win over the extension modules
+        sys.meta_path.insert(0, _SourceFirst((*COMPILED_MODULES, *strays)))
     return _status

@@ -111,7 +111,8 @@ def compile_modules() -> None:
         shutil.move(str(library), target)
     name = library.name.split(".")[0]
     native.manifest_path().write_text(json.dumps(
-        {"modules": digests, "library": name, "mypy": _mypy_version(),
+        {"modules": digests, "generated": [generated], "library": name,
+         "mypy": _mypy_version(),
          "python": sys.version.split()[0]}, indent=1) + "\n", encoding="utf-8")
     say(f"compiled in {time.monotonic() - started:.0f} s ({name} in {target.parent})")
 

@@ -105,6 +105,30 @@ def test_a_changed_source_makes_the_build_stale(tmp_path: Path,
     assert native.stale_reason() == f"{changed} changed since it was compiled"
 
 
+def test_a_module_dropped_from_the_list_makes_the_build_stale(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A build that compiled a module the list no longer names (a checkout that dropped it)
+    left its extension module beside the source, which Python would import first."""
+    manifest = tmp_path / native.MANIFEST_NAME
+    monkeypatch.setattr(native, "manifest_path", lambda: manifest)
+    monkeypatch.setattr(native, "built_extensions", lambda modules=(): list(modules))
+    digests = {module: native.source_digest(module) for module in native.COMPILED_MODULES}
+    generated = "plant_emulator.generated_periods"
+    dropped = "pneusus_hil.can.e2e"
+    manifest.write_text(json.dumps({"modules": {**digests, generated: "0" * 64},
+                                    "generated": [generated]}), encoding="utf-8")
+    assert native.stray_modules() == [] and native.stale_reason() is None
+    manifest.write_text(json.dumps({"modules": {**digests, dropped: "1" * 64, generated: "0" * 64},
+                                    "generated": [generated]}), encoding="utf-8")
+    assert native.stray_modules() == [dropped]
+    assert native.stale_reason() == (
+        f"{dropped} was compiled but is no longer one of the compiled modules")
+    # Gone from disk (the build removes what its record names): nothing stray is left.
+    monkeypatch.setattr(native, "built_extensions", lambda modules=(): [
+        module for module in modules if module != dropped])
+    assert native.stray_modules() == [] and native.stale_reason() is None
+
+
 def test_every_compiled_module_exists_and_builds_are_not_committed() -> None:
     for module in native.COMPILED_MODULES:
         assert native.source_path(module).is_file(), module
