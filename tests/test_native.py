@@ -42,6 +42,27 @@ def run_digests(rate_hz: float = 500.0, duration_s: float = 1.5) -> dict[str, st
     return digests
 
 
+def sensor_path_digests(rate_hz: float = 500.0, duration_s: float = 2.0) -> dict[str, str]:
+    """The same over runs through the daemon's measurement path (codec, validator, the
+    model-based estimator with its mass identification, the safety gate): paper and ISO C,
+    three controllers; 2 s, so the mass fit has run ten blocks."""
+    from pneusus_hil.can.codec import Codec
+    from pneusus_hil.sim.hil_reference import run_hil_reference
+
+    codec = Codec.from_dbc()
+    digests: dict[str, str] = {}
+    for scenario_name in ("paper", "iso8608-c"):
+        for name in ("proposed_road", "lqr", "cfc"):
+            result = run_hil_reference(SCENARIOS[scenario_name](), name, rate_hz, codec,
+                                       duration_s)
+            digest = hashlib.sha256(repr(result.divergence_time_s).encode())
+            for column in sorted(result.series):
+                digest.update(column.encode())
+                digest.update(np.ascontiguousarray(result.series[column], dtype=float).tobytes())
+            digests[f"{scenario_name}/{name}"] = digest.hexdigest()
+    return digests
+
+
 def _python(code: str, pure: bool) -> subprocess.CompletedProcess[str]:
     environment = dict(os.environ)
     environment[native.PURE_PYTHON_VARIABLE] = "1" if pure else "0"
@@ -77,6 +98,21 @@ def test_compiled_and_pure_runs_are_the_same_floats() -> None:
     assert len(compiled) == 3 * len(CONTROLLERS)
     different = sorted(key for key in compiled if compiled[key] != pure_digests[key])
     assert not different, f"compiled and pure runs differ: {different}"
+
+
+def test_compiled_and_pure_sensor_paths_are_the_same_floats() -> None:
+    """The daemon's modules that are compiled too (estimator, mass fit, validator, safety
+    gate, the codec's fast path) give the daemon's measurement path the same floats."""
+    if native.status() != "compiled":
+        pytest.skip(f"the modules run from source here ({native.status()})")
+    code = ("import json, tests.test_native as t; print(json.dumps(t.sensor_path_digests()))")
+    completed = _python(code, pure=True)
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    pure_digests = json.loads(completed.stdout.strip().splitlines()[-1])
+    compiled = sensor_path_digests()
+    assert len(compiled) == 6
+    different = sorted(key for key in compiled if compiled[key] != pure_digests[key])
+    assert not different, f"compiled and pure sensor paths differ: {different}"
 
 
 def test_the_variable_loads_every_module_from_source() -> None:

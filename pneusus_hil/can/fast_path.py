@@ -142,8 +142,8 @@ class _Plan:
             field_bits = bits[index] or no_bits
             assert signal.minimum is not None and signal.maximum is not None
             to_raw = signal.conversion.numeric_scaled_to_raw
-            accepted = {
-                value: to_raw(value) for value in range(256)
+            accepted = {  # fits() holds for ints only
+                value: int(to_raw(value)) for value in range(256)
                 if _strict_accepts(signal, value) and field_bits.fits(to_raw(value))
             } if item.kind in ("enum", "bool", "flag") else {}
             fields.append(_FieldPlan(
@@ -178,7 +178,8 @@ class _Plan:
             counter_bits = bits[position[binding.counter_signal]] or no_bits
             self.counter_start = counter_bits.start
             self.counter_wire = {
-                value: raw for value in range(self.counter_range[0], self.counter_range[1] + 1)
+                value: int(raw)  # fits() holds for ints only
+                for value in range(self.counter_range[0], self.counter_range[1] + 1)
                 if counter_bits.fits(raw := counter.conversion.numeric_scaled_to_raw(value))
             }
         self.crc_word = 0
@@ -190,9 +191,9 @@ class _Plan:
             if not (_strict_accepts(crc, 0) and crc_bits.fits(raw)):
                 self.fast = False
             else:
-                self.crc_word = (raw & crc_bits.mask) << crc_bits.start
+                self.crc_word = (int(raw) & crc_bits.mask) << crc_bits.start
 
-    def fast_payload(self, frame: object, counter: int | None) -> bytes | None:
+    def fast_payload(self, frame: object, counter: object) -> bytes | None:
         """The payload of ``frame`` before E2E protection (every value checked), or ``None``."""
         if not self.fast:
             return None
@@ -242,7 +243,7 @@ class _Plan:
             word |= wire << self.counter_start
         return word.to_bytes(self.length_bytes, "little")
 
-    def fast_frame(self, payload: bytes) -> Frame | None:
+    def fast_frame(self, payload: bytes | bytearray) -> Frame | None:
         """The frame of an intact ``payload`` (length and CRC checked), or ``None``."""
         if not self.fast or len(payload) != self.length_bytes:
             return None

@@ -34,12 +34,16 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import Any
+
+from mypy_extensions import mypyc_attr
 
 DEFAULT_VOLTAGE_LIMIT_V = 10.0
 DEFAULT_RATE_LIMIT_V_S = 5000.0
 SAFE_VOLTAGE_V = 0.0
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class SafetyGateSettings:
     """Limits of the gate.
@@ -61,6 +65,7 @@ class SafetyGateSettings:
                 raise ValueError(f"the {name} must be finite and positive, got {value!r}")
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True, slots=True)
 class GateResult:
     """What the gate sent and why it differs from the request.
@@ -80,6 +85,7 @@ class GateResult:
     invalid_period: bool = False
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True, slots=True)
 class GateCounts:
     """Number of periods each intervention happened since construction or reset."""
@@ -123,8 +129,9 @@ class SafetyGate:
             disengaged=self._disengaged,
         )
 
-    def step(self, requested_voltage_v: float, dt_s: float, engaged: bool) -> GateResult:
-        """Gate one command: ``requested_voltage_v`` in V, ``dt_s`` seconds since the last one."""
+    def step(self, requested_voltage_v: Any, dt_s: Any, engaged: bool) -> GateResult:
+        """Gate one command: ``requested_voltage_v`` in V, ``dt_s`` seconds since the last one
+        (``Any``: whatever it is given, a non-number included, is counted, never raised on)."""
         if not engaged:
             self._disengaged += 1
             return self._send_safe(GateResult(SAFE_VOLTAGE_V))

@@ -86,6 +86,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 from scipy.linalg import solve_discrete_are
 
 from pneusus_hil.config import replace_numbers
@@ -95,6 +96,7 @@ GAIN_CACHE_SIZE = 16
 """Most distinct sample periods whose gains are kept per axis."""
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class VelocityEstimatorSettings:
     """Tuning and plausibility limits of :class:`VelocityEstimator`, all SI.
@@ -300,6 +302,7 @@ class _AxisFilter:
         self.starts += 1
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True, slots=True)
 class VelocityEstimate:
     """One estimator output, all SI; always finite.
