@@ -13,11 +13,11 @@ they are pickled and validated as before, their methods compiled), but for those
 period: the road and load profiles (the plant's period calls them nine times a period), the
 controllers' nominal model and the sky-hook settings. They are native and pickle as their
 fields (:class:`pneusus_hil.data_classes.PickledByFields`); a native class cannot be
-monkeypatched. The model-based estimator stays a plain class too (tests and the handling
-benchmark wrap its methods on an instance; its methods are compiled). Where the daemon's
-modules take whatever they are given and count it (the safety gate's request), the parameter
-is typed ``Any``, so that a compiled signature does not raise where the source counts. The
-plants' periods are compiled from their traced equations
+monkeypatched. Where the daemon's modules take whatever they are given and count it (the
+safety gate's request), the parameter is typed ``Any``, so that a compiled signature does not
+raise where the source counts. The model-based estimator is not compiled: compiled as a plain
+class (tests and the handling benchmark wrap its methods on an instance), its numpy-bound
+period measured the same. The plants' periods are compiled from their traced equations
 (:mod:`plant_emulator.compiled_periods`).
 
 Python imports an extension module before a source file of the same name, so an edited source
@@ -68,10 +68,7 @@ COMPILED_MODULES: tuple[str, ...] = (
     "plant_emulator.profiles",
     # The daemon's per-frame path beside the controllers (issue 12, item 6).
     "pneusus_hil.can.fast_path",
-    "pneusus_hil.estimation.mass",
-    "pneusus_hil.estimation.model_step",
     "pneusus_hil.estimation.velocity",
-    "pneusus_hil.estimation.model_based",
     "pneusus_hil.daemon.safety_gate",
 )
 """The modules ``scripts/build_native.py`` compiles (mypyc needs each to type-check:

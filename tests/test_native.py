@@ -45,7 +45,7 @@ def run_digests(rate_hz: float = 500.0, duration_s: float = 1.5) -> dict[str, st
 def sensor_path_digests(rate_hz: float = 500.0, duration_s: float = 2.0) -> dict[str, str]:
     """The same over runs through the daemon's measurement path (codec, validator, the
     model-based estimator with its mass identification, the safety gate): paper and ISO C,
-    three controllers; 2 s, so the mass fit has run ten blocks."""
+    three controllers, 2 s."""
     from pneusus_hil.can.codec import Codec
     from pneusus_hil.sim.hil_reference import run_hil_reference
 
@@ -101,8 +101,8 @@ def test_compiled_and_pure_runs_are_the_same_floats() -> None:
 
 
 def test_compiled_and_pure_sensor_paths_are_the_same_floats() -> None:
-    """The daemon's modules that are compiled too (estimator, mass fit, validator, safety
-    gate, the codec's fast path) give the daemon's measurement path the same floats."""
+    """The daemon's modules that are compiled too (the validator, the safety gate, the
+    codec's fast path) give the daemon's measurement path the same floats."""
     if native.status() != "compiled":
         pytest.skip(f"the modules run from source here ({native.status()})")
     code = ("import json, tests.test_native as t; print(json.dumps(t.sensor_path_digests()))")

@@ -49,7 +49,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from mypy_extensions import mypyc_attr
 from scipy.signal import butter, sosfilt, sosfilt_zi
 
 from pneusus_hil.config import boolean, replace_numbers
@@ -79,7 +78,6 @@ _BOUNDS: dict[str, tuple[float | None, float | None]] = {
 }
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class MassIdentificationSettings:
     """How the sprung mass is identified (SI; ``[estimator.mass]`` in the daemon's config).

@@ -253,7 +253,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from mypy_extensions import mypyc_attr
 
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.estimation.mass import MassIdentifier
@@ -284,7 +283,6 @@ DESIGN_CACHE_SIZE = 4
 """Most distinct sample periods whose designs are kept."""
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: tests and tools wrap its methods
 class ModelBasedEstimator:
     """Heights, velocities and more from both heights and the bellow pressure (module doc).
 
@@ -430,7 +428,7 @@ class ModelBasedEstimator:
                     wheel_height_m if wheel_accepted else None,
                 )
                 periods = max(1, round((self._gap_s + dt_s) / dt_s))
-                self._gap_s: float = 0.0
+                self._gap_s = 0.0
                 try:
                     for _ in range(periods - 1):
                         self._step((None, None), self._pressure_pa, dt_s)
