@@ -40,6 +40,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 COMPILED_MODULES: tuple[str, ...] = (
     "pneusus_hil.data_classes",
@@ -114,7 +115,7 @@ def built_extensions(modules: Sequence[str] = COMPILED_MODULES) -> list[Path]:
     return found
 
 
-def _build_record() -> dict[str, object] | None:
+def _build_record() -> dict[str, Any] | None:
     """The build record (None when there is none or it cannot be read)."""
     try:
         record = json.loads(manifest_path().read_text(encoding="utf-8"))
@@ -125,20 +126,20 @@ def _build_record() -> dict[str, object] | None:
     return record
 
 
+def _strays(record: dict[str, Any], modules: Sequence[str]) -> list[str]:
+    generated = record.get("generated", [])
+    named = set(modules) | set(generated if isinstance(generated, list) else [])
+    return [module for module in record["modules"]
+            if module not in named and built_extensions([module])]
+
+
 def stray_modules(modules: Sequence[str] = COMPILED_MODULES) -> list[str]:
     """Modules a recorded build compiled that ``modules`` no longer names and whose extension
     module is still beside its source (a checkout that dropped one from the list): Python
     would import that old build ahead of the source. The build's generated modules (recorded
     as ``generated``) are not strays."""
     record = _build_record()
-    if record is None:
-        return []
-    generated = record.get("generated", [])
-    named = set(modules) | set(generated if isinstance(generated, list) else [])
-    recorded = record["modules"]
-    assert isinstance(recorded, dict)
-    return [module for module in recorded
-            if module not in named and built_extensions([module])]
+    return [] if record is None else _strays(record, modules)
 
 
 def stale_reason(modules: Sequence[str] = COMPILED_MODULES) -> str | None:
@@ -148,7 +149,6 @@ def stale_reason(modules: Sequence[str] = COMPILED_MODULES) -> str | None:
     if record is None:
         return "no build record"
     recorded = record["modules"]
-    assert isinstance(recorded, dict)
     for module in modules:
         try:
             digest = source_digest(module)
@@ -158,7 +158,7 @@ def stale_reason(modules: Sequence[str] = COMPILED_MODULES) -> str | None:
             return f"{module} changed since it was compiled"
     if len(built_extensions(modules)) != len(modules):
         return "some compiled modules are missing"
-    strays = stray_modules(modules)
+    strays = _strays(record, modules)
     if strays:
         return f"{strays[0]} was compiled but is no longer one of the compiled modules"
     return None

@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -24,6 +25,15 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = {"paper": paper_scenario, "iso8608-c": iso8608_scenario, "bump": bump_scenario}
 
 
+def _series_digest(result: Any) -> str:
+    """SHA-256 over a run's divergence time and every recorded column."""
+    digest = hashlib.sha256(repr(result.divergence_time_s).encode())
+    for column in sorted(result.series):
+        digest.update(column.encode())
+        digest.update(np.ascontiguousarray(result.series[column], dtype=float).tobytes())
+    return digest.hexdigest()
+
+
 def run_digests(rate_hz: float = 500.0, duration_s: float = 1.5) -> dict[str, str]:
     """SHA-256 over every recorded column of every controller on the three built-in
     scenarios (the bump one from 0.8 s, so it crosses the bump), keyed scenario/controller."""
@@ -34,11 +44,7 @@ def run_digests(rate_hz: float = 500.0, duration_s: float = 1.5) -> dict[str, st
         for name in CONTROLLERS:
             result = run_closed_loop(scenario, make_controller(name, scenario.controller,
                                                                rate_hz), rate_hz, None, length_s)
-            digest = hashlib.sha256(repr(result.divergence_time_s).encode())
-            for column in sorted(result.series):
-                digest.update(column.encode())
-                digest.update(np.ascontiguousarray(result.series[column], dtype=float).tobytes())
-            digests[f"{scenario_name}/{name}"] = digest.hexdigest()
+            digests[f"{scenario_name}/{name}"] = _series_digest(result)
     return digests
 
 
@@ -55,11 +61,7 @@ def sensor_path_digests(rate_hz: float = 500.0, duration_s: float = 2.0) -> dict
         for name in ("proposed_road", "lqr", "cfc"):
             result = run_hil_reference(SCENARIOS[scenario_name](), name, rate_hz, codec,
                                        duration_s)
-            digest = hashlib.sha256(repr(result.divergence_time_s).encode())
-            for column in sorted(result.series):
-                digest.update(column.encode())
-                digest.update(np.ascontiguousarray(result.series[column], dtype=float).tobytes())
-            digests[f"{scenario_name}/{name}"] = digest.hexdigest()
+            digests[f"{scenario_name}/{name}"] = _series_digest(result)
     return digests
 
 
