@@ -135,6 +135,8 @@ def _road_reference() -> ReferenceSettings:
 
 #: ``velocity_error_rate`` of ``[controller.proposed_road]``.
 VELOCITY_ERROR_RATES: tuple[str, ...] = ("model", "filter")
+#: ``saturation_compensation`` of ``[controller.proposed_road]``.
+SATURATION_COMPENSATIONS: tuple[str, ...] = ("auxiliary", "off")
 
 
 @mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
@@ -180,6 +182,16 @@ class ProposedRoadSettings:
             that guard gives way where the x5 feedback would push the suspension further
             towards its stop (fully 1 cm further), so the guard is gone before the stops
             4 cm from ride height on both plants.
+        saturation_compensation: ``auxiliary`` (an auxiliary system for the valve's bound:
+            the part of the x5 error that the bound and the guards caused is kept out of z3
+            and fed to omega2; :mod:`pneusus_hil.control.proposed`) or ``off`` (the law
+            before, float for float). Measured in :mod:`pneusus_hil.control.proposed_road`
+            (item 17).
+        saturation_compensation_decay_per_s: the decay rate of that auxiliary state in 1/s
+            (default 9, three times the default k3; it does not follow k3).
+        saturation_compensation_excess_limit_v: the most of the command beyond what was
+            applied (V, either sign) that the auxiliary state takes in; default 20 V, twice
+            the valve's bound.
     """
 
     k1: float = 3.0
@@ -193,11 +205,17 @@ class ProposedRoadSettings:
     replan_fraction: float = 0.8
     feed_forward_guard_rho_inf: float = 2.0
     feed_forward_guard_travel_m: float = 0.025
+    saturation_compensation: str = "auxiliary"
+    saturation_compensation_decay_per_s: float = 9.0
+    saturation_compensation_excess_limit_v: float = 20.0
 
     def __post_init__(self) -> None:
         if self.velocity_error_rate not in VELOCITY_ERROR_RATES:
             raise ValueError(f"velocity_error_rate = {self.velocity_error_rate!r}: one of "
                              f"{', '.join(VELOCITY_ERROR_RATES)}")
+        if self.saturation_compensation not in SATURATION_COMPENSATIONS:
+            raise ValueError(f"saturation_compensation = {self.saturation_compensation!r}: "
+                             f"one of {', '.join(SATURATION_COMPENSATIONS)}")
 
 
 _GAIN_BOUNDS: dict[str, tuple[float | None, float | None]] = {
@@ -366,6 +384,13 @@ _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "replan_fraction": (0.05, 0.99),
     "feed_forward_guard_rho_inf": (0.0, 100.0),
     "feed_forward_guard_travel_m": (0.0, 1.0),
+    "saturation_compensation_decay_per_s": (1e-3, 1e4),
+    "saturation_compensation_excess_limit_v": (1e-3, 1e6),
+}
+#: The string fields of ``[controller.proposed_road]`` and their allowed values.
+_ROAD_CHOICES: dict[str, tuple[str, ...]] = {
+    "velocity_error_rate": VELOCITY_ERROR_RATES,
+    "saturation_compensation": SATURATION_COMPENSATIONS,
 }
 _FUNNEL_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "trigger_fraction": (0.05, 0.99),
@@ -404,11 +429,10 @@ def _road_table(
     """``[controller.proposed_road]``: gains, funnel width, pressure floor, the velocity
     error's rate and its ``reference`` sub-table."""
     values = dict(table(raw, name, source))
-    reject_unknown_keys(values, (*_ROAD_BOUNDS, "reference", "velocity_error_rate"),
+    reject_unknown_keys(values, (*_ROAD_BOUNDS, "reference", *_ROAD_CHOICES),
                         f"{name}.", source)
     reference = values.pop("reference", None)
-    result = _sub_table(current, values, name, source, _ROAD_BOUNDS,
-                        {"velocity_error_rate": VELOCITY_ERROR_RATES})
+    result = _sub_table(current, values, name, source, _ROAD_BOUNDS, _ROAD_CHOICES)
     if reference is not None:
         result = dataclasses.replace(result, reference=_sub_table(
             result.reference, reference, f"{name}.reference", source,

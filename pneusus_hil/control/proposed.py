@@ -69,6 +69,25 @@ reverse it, except where that feedback pushes the suspension further towards a s
 ``feed_forward_guard_travel_m`` (:func:`guarded_known_terms`;
 :mod:`pneusus_hil.control.proposed_road`, item 13).
 
+``saturation_compensation`` (``proposed_road``'s variant; ``[controller.proposed_road]
+saturation_compensation``, default ``"auxiliary"``): an auxiliary system for the input
+saturation (the compensating-signal idea of the command filters, carried to the valve), in
+x5's units::
+
+    xi3' = -c3 xi3 + g3 sat(u_applied - N(zeta) w, du_max),    z3 = x5 - x3c - xi3,
+    omega2' = -k2 omega2 + (x3c - alpha2) + xi3
+
+with g3 the design model's input gain (eq. 18), c3 = ``saturation_compensation_decay_per_s``
+(default 9 1/s, three times k3) and du_max = ``saturation_compensation_excess_limit_v``
+(default 20 V, twice the valve's bound: a law that asks 20 times the bound, as on a physical
+table-top hump, does not leave an error 20 times what the bound alone left). xi3 is the part of
+the x5 error that the valve's bound (and the guards after it) caused rather than the law:
+without it, a command the valve cannot give keeps its whole error in z3 and in omega2, and
+the law goes on asking for it after the event that needed it is over. The paper's eq. 61 has
+no such term (its saturation enters only through sat(.)); this is a departure, measured in
+:mod:`pneusus_hil.control.proposed_road` (item 17). Off (``"off"``), xi3 stays 0 and every
+float is the law's without it.
+
 ``deflection_balance`` (``proposed_road``'s variant; ``[controller]
 deflection_balance_time_constant_s``, default 1 s, 0 = off): the ride-height balance of
 :mod:`pneusus_hil.control.balance` scales down the command that would move the suspension's
@@ -151,6 +170,9 @@ class ProposedVariant:
     collapse_recovery: bool = False
     feed_forward_guard: bool = False
     deflection_balance: bool = False
+    saturation_compensation: bool = False
+    saturation_compensation_decay_per_s: float = 9.0
+    saturation_compensation_excess_limit_v: float = 20.0
 
 
 #: The body's speed relative to its reference (m/s) from which the feed-forward guard acts fully.
@@ -279,6 +301,11 @@ class ProposedController(GuardedStep):
         self._two_r3_squared = 2.0 * parameters.r3**2
         self._theta_gain_2 = parameters.adaptation_gain / (2.0 * parameters.r2**2)
         self._theta_gain_3 = parameters.adaptation_gain / (2.0 * parameters.r3**2)
+        self._saturation_compensation = variant.saturation_compensation
+        if variant.saturation_compensation:
+            self.signal_names = (*_SIGNALS, "compensation_3_m_s2")
+        self._compensation_3_decay_per_s = variant.saturation_compensation_decay_per_s
+        self._compensation_3_excess_limit_v = variant.saturation_compensation_excess_limit_v
         self.balance = (deflection_balance(parameters, period_s) if variant.deflection_balance
                         else DeflectionBalance.off(period_s))
         self.transfer = CommandTransfer()
@@ -310,6 +337,7 @@ class ProposedController(GuardedStep):
         self.velocity_filter.reset()
         self.x5_filter.reset()
         self.compensation_2_m_s = 0.0
+        self.compensation_3_m_s2 = 0.0
         if initial_measurement is None:
             self.balance.reset()
             self.reference.reset()
@@ -367,7 +395,8 @@ class ProposedController(GuardedStep):
             x3c, x3c_rate = self.x5_filter.step(alpha2)
 
         # Step 4: actual input through the Nussbaum gain and the saturation.
-        z3 = x5 - x3c
+        compensation_3 = self.compensation_3_m_s2  # xi3: 0 unless saturation_compensation
+        z3 = x5 - x3c - compensation_3
         w = p.k3 * z3 + z3 * energy_3 * theta / self._two_r3_squared
         if v.known_terms_outside_network:
             known = z2 - x3c_rate
@@ -407,10 +436,21 @@ class ProposedController(GuardedStep):
             "unsaturated_voltage_v": unsaturated,
             "funnel_touched": float(point.touched),
         }
+        if self._saturation_compensation:
+            signals["compensation_3_m_s2"] = compensation_3
         self.front_end.observe_command(unsaturated, bound, e1, x2 - reference.velocity_m_s)
         self.reference.observe_command(abs(unsaturated) >= bound)
-        compensation_2 += dt * (-p.k2 * compensation_2 + (x3c - alpha2))
+        compensation_2 += dt * (-p.k2 * compensation_2 + (x3c - alpha2) + compensation_3)
         self.compensation_2_m_s = compensation_2
+        if self._saturation_compensation:  # what the bound and the guards took from the law
+            excess_v = voltage - unsaturated
+            limit_v = self._compensation_3_excess_limit_v
+            if not -limit_v <= excess_v <= limit_v:
+                excess_v = saturate(excess_v, limit_v)
+            compensation_3 += dt * (
+                -self._compensation_3_decay_per_s * compensation_3
+                + self._nominal.g3(x1, x3) * excess_v)
+            self.compensation_3_m_s2 = compensation_3
         theta_rate = (
             self._theta_gain_2 * z2 * z2 * energy_2
             + self._theta_gain_3 * z3 * z3 * energy_3
@@ -428,7 +468,7 @@ class ProposedController(GuardedStep):
         isfinite = math.isfinite
         if not (
             isfinite(unsaturated) and isfinite(theta) and isfinite(zeta)
-            and isfinite(compensation_2)
+            and isfinite(compensation_2) and isfinite(compensation_3)
         ):
-            return diverged_output(_SIGNALS)
+            return diverged_output(self.signal_names)
         return control_output(voltage, signals)

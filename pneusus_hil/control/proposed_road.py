@@ -88,9 +88,10 @@ the numbers are those of the tuning; the README's suite table is the current mea
    robustness suite through the sensor path -7.3 -> -8.1 % with 20-35 % less valve work, and
    80 random bumps and potholes through the sensor path mean -25.5 -> -29.7 %, worst +28.8 ->
    +10.8 %, better than passive on 64 -> 69 (LQR 64). ``filter`` restores the paper's rate
-   (bit for bit the law before). A complementary rate (the model plus the filtered velocity's
-   derivative below 0.3-4 Hz) was measured and left out: at 2 Hz it kept the 5 cm x 5 m bump
-   at -75.3 % but the flat noisy road at +19.7 %, the light car at +11.3 %.
+   (bit for bit the law before, with ``saturation_compensation = "off"``, item 17). A
+   complementary rate (the model plus the filtered velocity's derivative below 0.3-4 Hz) was
+   measured and left out: at 2 Hz it kept the 5 cm x 5 m bump at -75.3 % but the flat noisy
+   road at +19.7 %, the light car at +11.3 %.
 9. **A reference that moves beyond the widest funnel** (``[controller.funnel] beyond_widest
    = "move_reference"``, shared by every funnel controller with a moving reference;
    :mod:`pneusus_hil.control.funnel`). On the physical corner's 12 cm x 3 m bump at 8 m/s
@@ -226,6 +227,34 @@ the numbers are those of the tuning; the README's suite table is the current mea
     the informed counterfactual) at most 3.90 -> 1.88 mm (``benchmarks/bumpless.py forced``).
     ``start = "wheel"`` restores the start before.
 
+17. **An auxiliary system for the valve's bound** (``saturation_compensation = "auxiliary"``,
+    ``saturation_compensation_decay_per_s = 9``, ``saturation_compensation_excess_limit_v =
+    20``; :mod:`pneusus_hil.control.proposed`): xi3' = -9 xi3 + g3 sat(u_applied - N w, 20 V)
+    in x5's units, z3 = x5 - x3c - xi3, and omega2 takes xi3 as Farrell's compensating signals
+    take the next step's. The law kept the whole x5 error of a command the valve could not give
+    in z3 (and the velocity error it caused in e2), so after a short event it went on asking for
+    what the event had needed: on the 2 cm and 5 cm x 2 m bumps at 20 m/s (0.1 s) it re-filled
+    late and rode +2.8 / +1.5 % against passive, the only suite roads where it was worse.
+    Measured, 500 Hz, full state, Wk against passive, off -> on: the built-in suite's mean
+    -37.43 -> -38.87 % and roads worse than passive 2 -> 0 (those two -3.3 / -0.1 %), ISO A / B
+    / C / D -39.2 / -32.1 / -19.9 / -10.5 -> -39.3 / -33.8 / -23.0 / -12.8 %, the 8 cm bumps
+    -43.3 -> -42.9 %, the 5 cm x 5 m bump at 10 m/s -74.8 -> -74.7 %; valve total variation
+    +7 %; max|RSD| on ISO C at 30 m/s, seed 1, 1.06 -> 1.11 (passive 0.92). Off the suite:
+    physical built-in suite -31.00 -> -32.44 %, robustness suites -19.35 -> -20.80 % (paper
+    plant) and -11.32 -> -12.26 % (physical), long waves -38.8 -> -40.3 % and -37.5 -> -38.3 %,
+    40-road random suites -29.6 -> -31.8 % and -27.3 -> -28.3 %, moving starts -24.5 -> -26.3 %
+    and -27.4 -> -28.6 %, 80 random bumps -42.0 -> -43.9 % (paper plant; worse than passive on
+    11 -> 7) and -29.6 -> -31.3 % (physical, 11 -> 8), 40 random physical table-top humps
+    -27.7 % both (worst +41.6 -> +37.0 %). The two settings are a trade measured on the
+    physical corner: without the 20 V limit (a law asking -200 V on a table-top hump counted
+    in full) the physical 7 cm table-top hump at 8 m/s rode +9.1 % against passive (-0.1 %
+    with it), a 420 kg physical corner on ISO D at 30 m/s +1.7 % (-2.7 %) and the random humps
+    -26.0 %, while the built-in suite reached -39.04 % and the 5 cm x 2 m bump at 20 m/s
+    -3.0 % (10 / 30 V: -0.5 / +0.5 % on that bump, -1.9 / +1.1 % on the hump); a decay at k3
+    (3 1/s) took those humps to -14.1 %, at 30 1/s the robustness suite kept five roads worse
+    than passive. ``saturation_compensation = "off"`` gives the law before, float for float
+    (``tests/sim/test_results_unchanged.py``).
+
 Tried and left out (each made the suite worse): a first-order low-pass on the virtual x5
 command (2-10 Hz: limit cycles, or class C only -5 %), a rate limit on it matched to the valve
 (the sharp bumps 12-20 % worse than passive), a partial feed-forward of the nominal spring and
@@ -242,9 +271,11 @@ points worse; its smooth form (x3c' / (1 + z3 x3c' / c) while z3 x3c' > 0, c = 1
 
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,
-rebound_guard_m, replan_fraction, feed_forward_guard_rho_inf, feed_forward_guard_travel_m and
-its own ``reference``; the shared ``[controller.reference]``, ``[controller.performance]
-rho_inf_m`` and ``[controller.funnel]`` trigger and restart fractions do not apply to it.
+rebound_guard_m, replan_fraction, feed_forward_guard_rho_inf, feed_forward_guard_travel_m,
+saturation_compensation, saturation_compensation_decay_per_s,
+saturation_compensation_excess_limit_v and its own ``reference``; the shared
+``[controller.reference]``, ``[controller.performance] rho_inf_m`` and ``[controller.funnel]``
+trigger and restart fractions do not apply to it.
 """
 
 from __future__ import annotations
@@ -257,7 +288,7 @@ from pneusus_hil.control.proposed import ProposedController, ProposedVariant
 
 ROAD_VARIANT = ProposedVariant(
     name="proposed_road", model_velocity_error_rate=True, collapse_recovery=True,
-    feed_forward_guard=True, deflection_balance=True,
+    feed_forward_guard=True, deflection_balance=True, saturation_compensation=True,
 )
 #: ``velocity_error_rate = "filter"``: the derivative of the command filter, as before.
 ROAD_FILTER_RATE_VARIANT = dataclasses.replace(ROAD_VARIANT, model_velocity_error_rate=False)
@@ -288,6 +319,12 @@ def road_ready_parameters(parameters: ControllerParameters) -> ControllerParamet
 
 def make_proposed_road(parameters: ControllerParameters, period_s: float) -> ProposedController:
     """The ``proposed_road`` controller stepping every ``period_s`` seconds."""
-    model_rate = parameters.proposed_road.velocity_error_rate == "model"
-    variant = ROAD_VARIANT if model_rate else ROAD_FILTER_RATE_VARIANT
+    road = parameters.proposed_road
+    variant = ROAD_VARIANT if road.velocity_error_rate == "model" else ROAD_FILTER_RATE_VARIANT
+    variant = dataclasses.replace(
+        variant,
+        saturation_compensation=road.saturation_compensation == "auxiliary",
+        saturation_compensation_decay_per_s=road.saturation_compensation_decay_per_s,
+        saturation_compensation_excess_limit_v=road.saturation_compensation_excess_limit_v,
+    )
     return ProposedController(road_ready_parameters(parameters), period_s, variant)

@@ -54,14 +54,16 @@ def test_the_guard_softens_the_physical_table_top_hump() -> None:
     the guard the law holds the body up as the wheel drops off the plateau and hits the rebound
     stop (+29.9 % Wk against passive measured with the shared 0.97 re-plan fraction, +54.6 %
     with proposed_road's 0.8); with 2 cm +17.6 % and +34.1 %. Measured, as then, without the
-    feed-forward guard (which takes the hump below passive by itself, its own test)."""
+    feed-forward guard (which takes the hump below passive by itself, its own test) and without
+    the auxiliary system for the valve's bound (a later round's)."""
     case = next(c for c in load_suite(PHYSICAL_SUITE).cases
                 if c.name == "table-hump-7cm-4m-8ms")
     scenario = case.scenario()
     wk = {}
     for guard_m in (0.0, 0.02):
         road = dataclasses.replace(scenario.controller.proposed_road, rebound_guard_m=guard_m,
-                                   feed_forward_guard_rho_inf=0.0)
+                                   feed_forward_guard_rho_inf=0.0,
+                                   saturation_compensation="off")
         parameters = dataclasses.replace(scenario.controller, proposed_road=road)
         result = run_closed_loop(scenario, make_controller("proposed_road", parameters, 500.0),
                                  500.0)

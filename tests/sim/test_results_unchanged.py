@@ -29,7 +29,11 @@ m/s^2) and ``iso8608-c/skyhook`` (its digests; its KPIs within 1e-6). proposed_r
 reference starting on the body (reference ``start = "body"``, an intended change of its law)
 rewrote ``paper/proposed_road`` (the paper scenario starts 5 cm above the wheel; Wk 0.101664 ->
 0.100273 m/s^2 at 1 kHz, re-plans 438 -> 301); ``iso8608-c/proposed_road`` starts at rest and did
-not change.
+not change. proposed_road's auxiliary system for the valve's bound (``saturation_compensation =
+"auxiliary"``, an intended change of its law) rewrote both proposed_road entries (Wk at 1 kHz:
+paper 0.100273 -> 0.100022 m/s^2, re-plans 301 -> 324; ISO C 0.48110 -> 0.46113, 417 -> 364);
+the entries before it are kept as ``<scenario>/proposed_road:saturation_compensation=off``,
+and that option must still give them.
 
 Regenerate only for an intended change of results, every run or the runs named::
 
@@ -38,6 +42,7 @@ Regenerate only for an intended change of results, every run or the runs named::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -61,7 +66,25 @@ ABSOLUTE = 1e-12
 """Absolute floor for values that are (next to) zero, in their own SI unit."""
 
 #: The runs of the fast tier; the rest are ``slow``.
-FAST = {("paper", "proposed"), ("paper", "passive"), ("iso8608-c", "proposed_road")}
+FAST = {("paper", "proposed"), ("paper", "passive"), ("iso8608-c", "proposed_road"),
+        ("iso8608-c", "proposed_road:saturation_compensation=off")}
+
+#: Controllers stored with one option of their ``[controller.<name>]`` table changed, as
+#: ``name:option=value``: the law before an intended change, which the option keeps.
+OPTION_RUNS = ("proposed_road:saturation_compensation=off",)
+
+
+def _controller(scenario: Any, controller_name: str) -> Any:
+    """The controller of ``controller_name`` (``name`` or ``name:option=value``) for
+    ``scenario`` at :data:`RATE_HZ`."""
+    name, _, option = controller_name.partition(":")
+    parameters = scenario.controller
+    if option:
+        field, value = option.split("=")
+        table = getattr(parameters, name)
+        parameters = dataclasses.replace(
+            parameters, **{name: dataclasses.replace(table, **{field: value})})
+    return make_controller(name, parameters, RATE_HZ)
 
 
 def _float(value: float) -> float | str:
@@ -71,7 +94,7 @@ def _float(value: float) -> float | str:
 def run_summary(scenario_name: str, controller_name: str) -> dict[str, Any]:
     """KPIs, divergence time and column digests of one run at :data:`RATE_HZ`."""
     scenario = BUILTIN_SCENARIOS[scenario_name]()
-    controller = make_controller(controller_name, scenario.controller, RATE_HZ)
+    controller = _controller(scenario, controller_name)
     result = run_closed_loop(scenario, controller, RATE_HZ)
     kpis = compute_kpis(result.series, kpi_settings_for(scenario), result.divergence_time_s)
     columns = {}
@@ -95,7 +118,7 @@ def generate(keys: list[str] | None = None) -> None:
     """Write :data:`DATA` from the current code: every run, or only the ``scenario/controller``
     ``keys`` named (the other entries stay as stored)."""
     every = [f"{scenario}/{controller}" for scenario in SCENARIOS
-             for controller in CONTROLLER_NAMES]
+             for controller in (*CONTROLLER_NAMES, *OPTION_RUNS)]
     unknown = sorted(set(keys or ()) - set(every))
     if unknown:
         raise SystemExit(f"unknown run(s) {', '.join(unknown)}; known: {', '.join(every)}")
@@ -142,7 +165,7 @@ def _cases() -> list[Any]:
         pytest.param(scenario, controller, id=f"{scenario}-{controller}",
                      marks=() if (scenario, controller) in FAST else pytest.mark.slow)
         for scenario in SCENARIOS
-        for controller in CONTROLLER_NAMES
+        for controller in (*CONTROLLER_NAMES, *OPTION_RUNS)
     ]
 
 
@@ -162,7 +185,8 @@ def test_results_equal_the_stored_ones(stored: dict[str, Any], scenario: str,
 
 
 def test_every_controller_and_scenario_is_stored(stored: dict[str, Any]) -> None:
-    assert set(stored) == {f"{s}/{c}" for s in SCENARIOS for c in CONTROLLER_NAMES}
+    assert set(stored) == {f"{s}/{c}" for s in SCENARIOS
+                           for c in (*CONTROLLER_NAMES, *OPTION_RUNS)}
 
 
 if __name__ == "__main__":

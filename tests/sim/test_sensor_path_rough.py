@@ -170,13 +170,18 @@ def test_a_light_car_keeps_most_of_its_gain_because_the_mass_is_identified() -> 
     identified -29.5 % against passive (body-velocity error 14 %), with the estimator's model
     at the nominal mass -22.9 % (error 30 %); full state -31.9 %. Before proposed_road took
     its velocity error's rate from the design model (it differentiated the estimate) the
-    nominal mass left -1.2 % (error 38 %) and the identified one -17 % (24 %)."""
+    nominal mass left -1.2 % (error 38 %) and the identified one -17 % (24 %). Since its
+    auxiliary system for the valve's bound (proposed_road, item 17) the law itself copes better
+    with the wrong model: identified -31.1 %, nominal -26.8 %, so the identification is worth
+    4.3 points of Wk here (it was 6.6); the estimate's body-velocity error is what it fixes."""
     scenario = LIGHT_CAR.scenario()
     passive = run_closed_loop(scenario, make_controller("passive", scenario.controller, RATE_HZ),
                               RATE_HZ)
     passive_wk = compute_kpis(passive.series, kpi_settings_for(scenario), None)[WK]
-    identified = _sensor(LIGHT_CAR.name)[WK] / passive_wk - 1.0
-    nominal = _sensor(LIGHT_CAR.name, mass=MassIdentificationSettings(enabled=False))[WK] / (
-        passive_wk) - 1.0
+    identified_run = _sensor(LIGHT_CAR.name)
+    nominal_run = _sensor(LIGHT_CAR.name, mass=MassIdentificationSettings(enabled=False))
+    identified = identified_run[WK] / passive_wk - 1.0
+    nominal = nominal_run[WK] / passive_wk - 1.0
     assert identified < -0.25
-    assert identified < nominal - 0.05  # what the identification is for
+    assert identified < nominal - 0.03  # what the identification is for
+    assert identified_run[BODY] < 0.6 * nominal_run[BODY]
