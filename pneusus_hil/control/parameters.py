@@ -187,7 +187,7 @@ class ProposedRoadSettings:
             and fed to omega2; :mod:`pneusus_hil.control.proposed`) or ``off`` (the law
             before, float for float). Measured in :mod:`pneusus_hil.control.proposed_road`
             (item 17).
-        saturation_compensation_decay_per_s: the decay rate of that auxiliary state in 1/s
+        saturation_compensation_decay_rate_1_s: the decay rate of that auxiliary state in 1/s
             (default 9, three times the default k3; it does not follow k3).
         saturation_compensation_excess_limit_v: the most of the command beyond what was
             applied (V, either sign) that the auxiliary state takes in; default 20 V, twice
@@ -206,7 +206,7 @@ class ProposedRoadSettings:
     feed_forward_guard_rho_inf: float = 2.0
     feed_forward_guard_travel_m: float = 0.025
     saturation_compensation: str = "auxiliary"
-    saturation_compensation_decay_per_s: float = 9.0
+    saturation_compensation_decay_rate_1_s: float = 9.0
     saturation_compensation_excess_limit_v: float = 20.0
 
     def __post_init__(self) -> None:
@@ -384,7 +384,7 @@ _ROAD_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "replan_fraction": (0.05, 0.99),
     "feed_forward_guard_rho_inf": (0.0, 100.0),
     "feed_forward_guard_travel_m": (0.0, 1.0),
-    "saturation_compensation_decay_per_s": (1e-3, 1e4),
+    "saturation_compensation_decay_rate_1_s": (1e-3, 1e4),
     "saturation_compensation_excess_limit_v": (1e-3, 1e6),
 }
 #: The string fields of ``[controller.proposed_road]`` and their allowed values.

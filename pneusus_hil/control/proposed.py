@@ -77,7 +77,7 @@ x5's units::
     xi3' = -c3 xi3 + g3 sat(u_applied - N(zeta) w, du_max),    z3 = x5 - x3c - xi3,
     omega2' = -k2 omega2 + (x3c - alpha2) + xi3
 
-with g3 the design model's input gain (eq. 18), c3 = ``saturation_compensation_decay_per_s``
+with g3 the design model's input gain (eq. 18), c3 = ``saturation_compensation_decay_rate_1_s``
 (default 9 1/s, three times k3) and du_max = ``saturation_compensation_excess_limit_v``
 (default 20 V, twice the valve's bound: a law that asks 20 times the bound, as on a physical
 table-top hump, does not leave an error 20 times what the bound alone left). xi3 is the part of
@@ -171,7 +171,7 @@ class ProposedVariant:
     feed_forward_guard: bool = False
     deflection_balance: bool = False
     saturation_compensation: bool = False
-    saturation_compensation_decay_per_s: float = 9.0
+    saturation_compensation_decay_rate_1_s: float = 9.0
     saturation_compensation_excess_limit_v: float = 20.0
 
 
@@ -304,7 +304,7 @@ class ProposedController(GuardedStep):
         self._saturation_compensation = variant.saturation_compensation
         if variant.saturation_compensation:
             self.signal_names = (*_SIGNALS, "compensation_3_m_s2")
-        self._compensation_3_decay_per_s = variant.saturation_compensation_decay_per_s
+        self._compensation_3_decay_rate_1_s = variant.saturation_compensation_decay_rate_1_s
         self._compensation_3_excess_limit_v = variant.saturation_compensation_excess_limit_v
         self.balance = (deflection_balance(parameters, period_s) if variant.deflection_balance
                         else DeflectionBalance.off(period_s))
@@ -448,7 +448,7 @@ class ProposedController(GuardedStep):
             if not -limit_v <= excess_v <= limit_v:
                 excess_v = saturate(excess_v, limit_v)
             compensation_3 += dt * (
-                -self._compensation_3_decay_per_s * compensation_3
+                -self._compensation_3_decay_rate_1_s * compensation_3
                 + self._nominal.g3(x1, x3) * excess_v)
             self.compensation_3_m_s2 = compensation_3
         theta_rate = (

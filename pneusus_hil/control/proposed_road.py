@@ -228,7 +228,7 @@ the numbers are those of the tuning; the README's suite table is the current mea
     ``start = "wheel"`` restores the start before.
 
 17. **An auxiliary system for the valve's bound** (``saturation_compensation = "auxiliary"``,
-    ``saturation_compensation_decay_per_s = 9``, ``saturation_compensation_excess_limit_v =
+    ``saturation_compensation_decay_rate_1_s = 9``, ``saturation_compensation_excess_limit_v =
     20``; :mod:`pneusus_hil.control.proposed`): xi3' = -9 xi3 + g3 sat(u_applied - N w, 20 V)
     in x5's units, z3 = x5 - x3c - xi3, and omega2 takes xi3 as Farrell's compensating signals
     take the next step's. The law kept the whole x5 error of a command the valve could not give
@@ -272,7 +272,7 @@ points worse; its smooth form (x3c' / (1 + z3 x3c' / c) while z3 x3c' > 0, c = 1
 The ``[controller.proposed_road]`` table (:class:`~pneusus_hil.control.parameters.
 ProposedRoadSettings`) sets k1, k2, k3, rho_inf_m, pressure_floor_pa, velocity_error_rate,
 rebound_guard_m, replan_fraction, feed_forward_guard_rho_inf, feed_forward_guard_travel_m,
-saturation_compensation, saturation_compensation_decay_per_s,
+saturation_compensation, saturation_compensation_decay_rate_1_s,
 saturation_compensation_excess_limit_v and its own ``reference``; the shared
 ``[controller.reference]``, ``[controller.performance] rho_inf_m`` and ``[controller.funnel]``
 trigger and restart fractions do not apply to it.
@@ -324,7 +324,7 @@ def make_proposed_road(parameters: ControllerParameters, period_s: float) -> Pro
     variant = dataclasses.replace(
         variant,
         saturation_compensation=road.saturation_compensation == "auxiliary",
-        saturation_compensation_decay_per_s=road.saturation_compensation_decay_per_s,
+        saturation_compensation_decay_rate_1_s=road.saturation_compensation_decay_rate_1_s,
         saturation_compensation_excess_limit_v=road.saturation_compensation_excess_limit_v,
     )
     return ProposedController(road_ready_parameters(parameters), period_s, variant)

@@ -65,9 +65,9 @@ def test_it_stays_zero_while_the_valve_is_inside_its_bound() -> None:
 
 
 def test_it_decays_at_its_configured_rate_once_the_valve_is_back_inside() -> None:
-    decay_per_s = 40.0
-    controller = make_controller(
-        "proposed_road", _parameters(saturation_compensation_decay_per_s=decay_per_s), RATE_HZ)
+    decay_rate_1_s = 40.0
+    parameters = _parameters(saturation_compensation_decay_rate_1_s=decay_rate_1_s)
+    controller = make_controller("proposed_road", parameters, RATE_HZ)
     dt_s = 1.0 / RATE_HZ
     controller.step(0.0, _measurement(1e-4))
     controller.compensation_3_m_s2 = 1.0  # as after a saturation; the next step is inside
@@ -75,7 +75,7 @@ def test_it_decays_at_its_configured_rate_once_the_valve_is_back_inside() -> Non
     assert output.signals["compensation_3_m_s2"] == 1.0
     assert abs(output.signals["unsaturated_voltage_v"]) < 10.0
     assert controller.compensation_3_m_s2 == pytest.approx(
-        1.0 - dt_s * decay_per_s + dt_s * controller.parameters.nominal.g3(1e-4, 0.0)
+        1.0 - dt_s * decay_rate_1_s + dt_s * controller.parameters.nominal.g3(1e-4, 0.0)
         * (output.valve_voltage_v - output.signals["unsaturated_voltage_v"]), rel=1e-12)
 
 
@@ -97,11 +97,15 @@ def test_a_reset_clears_it() -> None:
     assert controller.compensation_3_m_s2 == 0.0
 
 
+DECAY = "saturation_compensation_decay_rate_1_s"
+LIMIT = "saturation_compensation_excess_limit_v"
+
+
 @pytest.mark.parametrize(("table", "message"), [
     ({"saturation_compensation": "on"}, "auxiliary, off"),
-    ({"saturation_compensation_decay_per_s": 0.0}, "saturation_compensation_decay_per_s"),
-    ({"saturation_compensation_decay_per_s": math.inf}, "saturation_compensation_decay_per_s"),
-    ({"saturation_compensation_excess_limit_v": -1.0}, "saturation_compensation_excess_limit_v"),
+    ({DECAY: 0.0}, DECAY),
+    ({DECAY: math.inf}, DECAY),
+    ({LIMIT: -1.0}, LIMIT),
 ])
 def test_bad_settings_name_the_field_and_what_is_allowed(table: dict[str, object],
                                                           message: str) -> None:
