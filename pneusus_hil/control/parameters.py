@@ -137,6 +137,9 @@ def _road_reference() -> ReferenceSettings:
 VELOCITY_ERROR_RATES: tuple[str, ...] = ("model", "filter")
 #: ``saturation_compensation`` of ``[controller.proposed_road]``.
 SATURATION_COMPENSATIONS: tuple[str, ...] = ("auxiliary", "off")
+#: Defaults of proposed_road's auxiliary system for the valve's bound (1/s and V).
+SATURATION_COMPENSATION_DECAY_RATE_1_S = 9.0
+SATURATION_COMPENSATION_EXCESS_LIMIT_V = 20.0
 
 
 @mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
@@ -206,8 +209,8 @@ class ProposedRoadSettings:
     feed_forward_guard_rho_inf: float = 2.0
     feed_forward_guard_travel_m: float = 0.025
     saturation_compensation: str = "auxiliary"
-    saturation_compensation_decay_rate_1_s: float = 9.0
-    saturation_compensation_excess_limit_v: float = 20.0
+    saturation_compensation_decay_rate_1_s: float = SATURATION_COMPENSATION_DECAY_RATE_1_S
+    saturation_compensation_excess_limit_v: float = SATURATION_COMPENSATION_EXCESS_LIMIT_V
 
     def __post_init__(self) -> None:
         if self.velocity_error_rate not in VELOCITY_ERROR_RATES:

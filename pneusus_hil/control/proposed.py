@@ -123,7 +123,11 @@ from pneusus_hil.control.base import (
 from pneusus_hil.control.funnel import PpfFrontEnd
 from pneusus_hil.control.levant import LevantDifferentiator
 from pneusus_hil.control.nussbaum import nussbaum_gain
-from pneusus_hil.control.parameters import ControllerParameters
+from pneusus_hil.control.parameters import (
+    SATURATION_COMPENSATION_DECAY_RATE_1_S,
+    SATURATION_COMPENSATION_EXCESS_LIMIT_V,
+    ControllerParameters,
+)
 from pneusus_hil.control.rbf import GaussianLayer, NestedEnergies
 from pneusus_hil.control.reference import make_reference
 from pneusus_hil.control.saturation import saturate
@@ -171,8 +175,8 @@ class ProposedVariant:
     feed_forward_guard: bool = False
     deflection_balance: bool = False
     saturation_compensation: bool = False
-    saturation_compensation_decay_rate_1_s: float = 9.0
-    saturation_compensation_excess_limit_v: float = 20.0
+    saturation_compensation_decay_rate_1_s: float = SATURATION_COMPENSATION_DECAY_RATE_1_S
+    saturation_compensation_excess_limit_v: float = SATURATION_COMPENSATION_EXCESS_LIMIT_V
 
 
 #: The body's speed relative to its reference (m/s) from which the feed-forward guard acts fully.
@@ -436,13 +440,12 @@ class ProposedController(GuardedStep):
             "unsaturated_voltage_v": unsaturated,
             "funnel_touched": float(point.touched),
         }
-        if self._saturation_compensation:
-            signals["compensation_3_m_s2"] = compensation_3
         self.front_end.observe_command(unsaturated, bound, e1, x2 - reference.velocity_m_s)
         self.reference.observe_command(abs(unsaturated) >= bound)
         compensation_2 += dt * (-p.k2 * compensation_2 + (x3c - alpha2) + compensation_3)
         self.compensation_2_m_s = compensation_2
         if self._saturation_compensation:  # what the bound and the guards took from the law
+            signals["compensation_3_m_s2"] = compensation_3  # the value this step used
             excess_v = voltage - unsaturated
             limit_v = self._compensation_3_excess_limit_v
             if not -limit_v <= excess_v <= limit_v:

@@ -250,7 +250,7 @@ the numbers are those of the tuning; the README's suite table is the current mea
     in full) the physical 7 cm table-top hump at 8 m/s rode +9.1 % against passive (-0.1 %
     with it), a 420 kg physical corner on ISO D at 30 m/s +1.7 % (-2.7 %) and the random humps
     -26.0 %, while the built-in suite reached -39.04 % and the 5 cm x 2 m bump at 20 m/s
-    -3.0 % (10 / 30 V: -0.5 / +0.5 % on that bump, -1.9 / +1.1 % on the hump); a decay at k3
+    -3.0 % (10 / 30 V: +0.5 / -0.7 % on that bump, -1.9 / +1.1 % on the hump); a decay at k3
     (3 1/s) took those humps to -14.1 %, at 30 1/s the robustness suite kept five roads worse
     than passive. ``saturation_compensation = "off"`` gives the law before, float for float
     (``tests/sim/test_results_unchanged.py``).
