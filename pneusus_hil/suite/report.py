@@ -88,9 +88,15 @@ def _csv_value(value: Any) -> Any:
 
 
 def _percent(value: float) -> str:
+    """``value`` (a fraction) in whole per cent; below 0.5 % in tenths, so that a change that
+    rounds to zero keeps its sign (-0.13 % is "-0.1 %", not "+0 %", which read as no better
+    than passive). Exactly 0 is "+0 %"."""
     if not _finite(value):
         return "-"
-    rounded = round(100.0 * value) + 0  # + 0 turns -0 into 0
+    percent = 100.0 * value
+    rounded = round(percent) + 0  # + 0 turns -0 into 0
+    if rounded == 0 and percent != 0.0:
+        return f"{percent:+.1f} %"
     return f"{rounded:+d} %"
 
 

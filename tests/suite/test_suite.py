@@ -117,6 +117,25 @@ def test_rows_compare_with_passive_on_the_same_road() -> None:
     assert rows[2]["diverged"] == 1.0
 
 
+def test_a_change_that_rounds_to_zero_keeps_its_sign() -> None:
+    # Found in the README's table: proposed_road better than passive on 66 of 66 roads but its
+    # "worst +0 %" (-0.13 %) read as a tie or a loss.
+    rows = suite_rows([
+        _result("a-1", "passive", 2.0),
+        _result("a-1", "x", 2.0 * (1.0 - 0.0013)),
+        _result("a-2", "passive", 2.0),
+        _result("a-2", "x", 2.0 * (1.0 + 0.004)),
+        _result("a-3", "passive", 2.0),
+        _result("a-3", "x", 2.0 * (1.0 - 0.3)),
+    ])
+    text = markdown_summary(rows, "t")
+    assert "| a (3) | +0 % [+0 %, +0 %] | -10 % [-30 %, +0.4 %] |" in text
+    assert "worst +0.4 % on a-2." in text
+    only_better = markdown_summary([row for row in rows if row["case"] != "a-2"], "t")
+    assert "better than passive on 2/2 roads" in only_better
+    assert "worst -0.1 % on a-1." in only_better
+
+
 def test_summary_counts_wins_losses_divergences_and_rsd() -> None:
     rows = suite_rows([
         _result("a-1", "passive", 2.0),
