@@ -4,11 +4,12 @@ Every combination of plant (paper, physical), ISO 8608 road (B at 30 m/s, C at 2
 30 m/s; 12 s, 550 kg, from rest), fault kind and controller runs through
 :class:`pneusus_hil.faults.bench.BackToBackBench` (the emulator's plant, the sensor frames on
 the wire and the fault injector, the daemon's estimator, supervision, state machine and safety
-gate) with the default ``[daemon]`` settings, in simulated time. Prints, per run, the share of
+gate) with the default ``[daemon]`` settings and the corner's static-pressure reference and
+estimator plant, in simulated time. Prints, per run, the share of
 the periods from 7 s on in the fault-free run's ACTIVE state, how often the daemon left it, and
 the Wk RMS against the same road without a fault; then the runs that did not come back.
 
-    .venv/bin/python benchmarks/rough_road_faults.py --controllers proposed_road,lqr,skyhook,cfc
+    .venv/bin/python benchmarks/rough_road_faults.py --controllers passive,proposed_road,lqr
 
 A measurement, not a test: nothing here asserts a number (README, section "Faults,
 supervision and authenticated requests", "Faults on rough roads").
@@ -28,7 +29,11 @@ from pneusus_hil.analysis.kpi import compute_kpis
 from pneusus_hil.daemon.core import CoreSettings
 from pneusus_hil.faults.bench import BenchSettings, run_back_to_back
 from pneusus_hil.sim.comparison import kpi_settings_for
-from pneusus_hil.sim.scenario import scenario_from_mapping
+from pneusus_hil.sim.scenario import (
+    daemon_estimation_settings,
+    daemon_static_pressure,
+    scenario_from_mapping,
+)
 
 ROADS: dict[str, dict[str, Any]] = {
     "iso-B-30ms": {"kind": "iso8608", "road_class": "B", "speed_m_s": 30.0, "seed": 5},
@@ -75,8 +80,14 @@ def run(job: tuple[str, str, str, str, float]) -> dict[str, Any]:
     plant, road, fault, controller, rate_hz = job
     name = f"{plant}-{road}-{fault}"
     scenario = scenario_from_mapping(_scenario_mapping(plant, road, fault), None, name)
-    bench = run_back_to_back(scenario, BenchSettings(
-        core=CoreSettings(controller=controller, rate_hz=int(rate_hz))))
+    # The daemon as it is configured for the corner (its static-pressure reference and its
+    # estimator's plant, as benchmarks/daemon_roads.py): the defaults are the paper plant's.
+    estimator, validator = daemon_estimation_settings(scenario)
+    core = CoreSettings(controller=controller, rate_hz=int(rate_hz),
+                        controller_parameters=scenario.controller,
+                        static_pressure=daemon_static_pressure(scenario),
+                        estimator=estimator, validator=validator)
+    bench = run_back_to_back(scenario, BenchSettings(core=core))
     series = bench.series
     kpis = compute_kpis(series, kpi_settings_for(scenario), None)
     return {"plant": plant, "road": road, "fault": fault, "controller": controller,
@@ -88,7 +99,7 @@ def run(job: tuple[str, str, str, str, float]) -> dict[str, Any]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--controllers", default="proposed_road,lqr,skyhook,cfc")
+    parser.add_argument("--controllers", default="passive,proposed_road,lqr,skyhook,cfc")
     parser.add_argument("--rate-hz", type=float, default=500.0, choices=(200.0, 500.0, 1000.0))
     parser.add_argument("--jobs", type=int, default=2)
     options = parser.parse_args()
