@@ -30,10 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pneusus_hil.can.frames import DaemonState
-from pneusus_hil.daemon.core import CoreSettings
 from pneusus_hil.daemon.stuck_readings import StuckReadingSettings
-from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
-from pneusus_hil.sim.scenario import daemon_estimation_settings, daemon_static_pressure
+from pneusus_hil.faults.bench import BackToBackBench, BenchSettings, corner_core_settings
 from pneusus_hil.suite.definition import RoadCase, load_suite
 
 
@@ -60,12 +58,8 @@ def run_road(job: tuple[RoadCase, str, float, StuckReadingSettings, bool]) -> Ro
     case, controller, rate_hz, stuck_readings, preroll = job
     try:
         scenario = case.scenario()
-        estimator, validator = daemon_estimation_settings(scenario)
-        core = CoreSettings(controller=controller, rate_hz=rate_hz,
-                            controller_parameters=scenario.controller,
-                            static_pressure=daemon_static_pressure(scenario),
-                            estimator=estimator, validator=validator,
-                            stuck_readings=stuck_readings)
+        core = corner_core_settings(scenario, controller, rate_hz,
+                                    stuck_readings=stuck_readings)
         run = BackToBackBench(scenario, BenchSettings(core=core, preroll=preroll)).run()
     except Exception as error:  # a row, not a stopped measurement
         return RoadRun(case.name, controller, rate_hz, 0, 0, float("nan"), None, 0,

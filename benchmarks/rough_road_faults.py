@@ -26,14 +26,9 @@ from typing import Any
 import numpy as np
 
 from pneusus_hil.analysis.kpi import compute_kpis
-from pneusus_hil.daemon.core import CoreSettings
-from pneusus_hil.faults.bench import BenchSettings, run_back_to_back
+from pneusus_hil.faults.bench import BenchSettings, corner_core_settings, run_back_to_back
 from pneusus_hil.sim.comparison import kpi_settings_for
-from pneusus_hil.sim.scenario import (
-    daemon_estimation_settings,
-    daemon_static_pressure,
-    scenario_from_mapping,
-)
+from pneusus_hil.sim.scenario import scenario_from_mapping
 
 ROADS: dict[str, dict[str, Any]] = {
     "iso-B-30ms": {"kind": "iso8608", "road_class": "B", "speed_m_s": 30.0, "seed": 5},
@@ -81,12 +76,8 @@ def run(job: tuple[str, str, str, str, float]) -> dict[str, Any]:
     name = f"{plant}-{road}-{fault}"
     scenario = scenario_from_mapping(_scenario_mapping(plant, road, fault), None, name)
     # The daemon as it is configured for the corner (its static-pressure reference and its
-    # estimator's plant, as benchmarks/daemon_roads.py): the defaults are the paper plant's.
-    estimator, validator = daemon_estimation_settings(scenario)
-    core = CoreSettings(controller=controller, rate_hz=int(rate_hz),
-                        controller_parameters=scenario.controller,
-                        static_pressure=daemon_static_pressure(scenario),
-                        estimator=estimator, validator=validator)
+    # estimator's plant): CoreSettings' defaults are the paper corner's.
+    core = corner_core_settings(scenario, controller, rate_hz)
     bench = run_back_to_back(scenario, BenchSettings(core=core))
     series = bench.series
     kpis = compute_kpis(series, kpi_settings_for(scenario), None)

@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +50,26 @@ from pneusus_hil.can.frames import SensorFrame, SupervisorRequest, ValveCommandF
 from pneusus_hil.can.secoc import RequestVerifier
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.sim.comparison import plant_kpis
-from pneusus_hil.sim.scenario import Scenario
+from pneusus_hil.sim.scenario import Scenario, daemon_estimation_settings, daemon_static_pressure
+
+
+def corner_core_settings(scenario: Scenario, controller: str, rate_hz: float = 500.0,
+                         **settings: Any) -> CoreSettings:
+    """The daemon core's settings for the corner of ``scenario``, as a daemon configured for it
+    would run: its controller parameters, its static-pressure reference and the estimator's
+    plant (as the offline sensor path takes them); ``settings`` sets any other
+    :class:`CoreSettings` field (or replaces one of these). ``CoreSettings()`` alone is the
+    paper corner's daemon: on a physical corner its ``zero`` static pressure takes the whole
+    static pressure for an error (README, Deployment)."""
+    estimator, validator = daemon_estimation_settings(scenario)
+    values: dict[str, Any] = {
+        "controller": controller, "rate_hz": rate_hz,
+        "controller_parameters": scenario.controller,
+        "static_pressure": daemon_static_pressure(scenario),
+        "estimator": estimator, "validator": validator,
+    }
+    values.update(settings)
+    return CoreSettings(**values)
 
 
 @dataclass(frozen=True)
