@@ -98,6 +98,8 @@ def run(arguments: argparse.Namespace) -> int:
         print(f"SAFE episodes: {sum(summary.safe_episodes.values())} ({causes})", flush=True)
     if summary.frame_rate_warning:
         print(f"warning: {summary.frame_rate_warning}", flush=True)
+    if summary.static_pressure_warning:
+        print(f"warning: {summary.static_pressure_warning}", flush=True)
     estimation = summary.estimation
     if estimation.any() or summary.computation_failures:
         print(f"estimation: {estimation.rejected_body_samples} body and "

@@ -86,6 +86,10 @@ class DaemonSummary:
     frame_rate_warning: str = ""
     """The warning of :mod:`pneusus_hil.daemon.frame_rate` ("" when the rate was right or the
     run was lock-step)."""
+    static_pressure_warning: str = ""
+    """The static-pressure reference's warning that ``zero`` mode meets a real corner
+    (:attr:`~pneusus_hil.estimation.static_pressure.StaticPressureEstimator.zero_mode_warning`;
+    "" when the readings fit the mode)."""
     estimation: EstimationCounts = field(default_factory=EstimationCounts)
     """Rejected height samples and estimator restarts over the run."""
     handling_times_s: DurationHistogram = field(default_factory=DurationHistogram)
@@ -279,6 +283,9 @@ class _Loop:
                         summary.frame_rate_warning = warning
             out = core.iterate(self.now_s, message)
             self._send(out)
+            if not summary.static_pressure_warning and core.static_pressure.zero_mode_warning:
+                summary.static_pressure_warning = core.static_pressure.zero_mode_warning
+                report_line(f"warning: {summary.static_pressure_warning}")
             if out and message is not None:
                 handling_s = time.perf_counter() - handling_started
                 summary.handling_times_s.add(handling_s)

@@ -133,6 +133,13 @@ _BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "fast_dead_band_pa": (0.0, 1e7),
 }
 _MINIMUM_GRAVITY_SHARE = 0.1
+ZERO_MODE_IMPLAUSIBLE_PA = 150e3
+"""A gauge reading above this (Pa) on every one of the first :data:`ZERO_MODE_CHECK_SAMPLES`
+samples in ``zero`` mode is a physical corner's static pressure, not the paper corner's
+deviation (whose static pressure is 0 and whose shipped starts are within +-50 kPa): the
+estimator then says so in :attr:`StaticPressureEstimator.zero_mode_warning`. A physical corner
+lighter than about 480 kg (static gauge pressure below 1.5 bar) is not recognised."""
+ZERO_MODE_CHECK_SAMPLES = 10
 _STAGES = 3
 _HOLD_AFTER_STOP_TIME_CONSTANTS = 10.0
 """The fast balance's share is held while on a stop and for this many of its time constants
@@ -282,6 +289,12 @@ class StaticPressureEstimator:
     def __init__(self, settings: StaticPressureSettings | None = None) -> None:
         self.settings = settings or StaticPressureSettings()
         self.estimating = self.settings.mode == "estimated"
+        self.zero_mode_warning = ""
+        """In ``zero`` mode, a one-line warning once the first samples show a physical
+        corner's static pressure (:data:`ZERO_MODE_IMPLAUSIBLE_PA`); "" otherwise. The
+        readings still pass unchanged: a warning, not a fault."""
+        self._zero_mode_checked = 0
+        self._zero_mode_lowest_pa = math.inf
         self._slow = _ForceBalance(self.settings, self.settings.time_constant_s)
         self._fast = (_ForceBalance(self.settings, self.settings.fast_time_constant_s)
                       if self.settings.fast_time_constant_s > 0.0 else None)
@@ -306,12 +319,30 @@ class StaticPressureEstimator:
         self._excess_kg = 0.0
         self._hold_samples = 0
 
+    def _check_zero_mode(self, gauge_pressure_pa: float) -> None:
+        """One of the first samples in ``zero`` mode (finite ones only)."""
+        if not math.isfinite(gauge_pressure_pa):
+            return
+        self._zero_mode_checked += 1
+        self._zero_mode_lowest_pa = min(self._zero_mode_lowest_pa, gauge_pressure_pa)
+        if (self._zero_mode_checked == ZERO_MODE_CHECK_SAMPLES
+                and self._zero_mode_lowest_pa > ZERO_MODE_IMPLAUSIBLE_PA):
+            self.zero_mode_warning = (
+                f"static_pressure.mode is \"zero\" (the paper corner, whose gauge pressure is "
+                f"the deviation) but the bellow read at least "
+                f"{self._zero_mode_lowest_pa / 1e3:.0f} kPa on each of the first "
+                f"{ZERO_MODE_CHECK_SAMPLES} sensor frames: a real corner's static pressure. "
+                f"The controllers take it for an error and vent; set static_pressure.mode = "
+                f"\"estimated\" and the corner's data (README, Deployment)")
+
     def update(self, gauge_pressure_pa: float, body_height_m: float, wheel_height_m: float,
                dt_s: float) -> float:
         """Take one sample (gauge pressure Pa, body and wheel height m, ``dt_s`` s after the
         previous one) and return the controllers' pressure P_g - P_static_hat in Pa. In
         ``zero`` mode that is ``gauge_pressure_pa`` itself."""
         if not self.estimating:
+            if self._zero_mode_checked < ZERO_MODE_CHECK_SAMPLES:
+                self._check_zero_mode(gauge_pressure_pa)
             self.deviation_pa = gauge_pressure_pa
             return gauge_pressure_pa
         deflection_m = body_height_m - wheel_height_m

@@ -27,7 +27,7 @@ from pneusus_hil.daemon import resilient_io, service
 from pneusus_hil.daemon.config import daemon_config_from_mapping
 from pneusus_hil.daemon.core import DaemonCore
 from pneusus_hil.daemon.service import DaemonSummary, run_daemon
-from pneusus_hil.sim.scenario import paper_scenario
+from pneusus_hil.sim.scenario import Scenario, paper_scenario, scenario_from_mapping
 
 _channels = itertools.count()
 CODEC = Codec.from_dbc()
@@ -81,9 +81,10 @@ def _config(channel: str, tmp_path: Path, extra: str = "") -> object:
 
 
 def _run(tmp_path: Path, duration_s: float = 0.4, extra: str = "",
-         stop_after_s: float | None = None) -> Run:
-    """The paper scenario for ``duration_s`` s of plant time between the emulator's lock-step
-    loop (this thread) and the daemon (a thread); then the daemon is stopped."""
+         stop_after_s: float | None = None, scenario: Scenario | None = None) -> Run:
+    """The paper scenario (or ``scenario``) for ``duration_s`` s of plant time between the
+    emulator's lock-step loop (this thread) and the daemon (a thread); then the daemon is
+    stopped."""
     channel = f"fail-safe-{next(_channels)}"
     config = _config(channel, tmp_path, extra)
     listener = _Listener(channel)
@@ -97,7 +98,8 @@ def _run(tmp_path: Path, duration_s: float = 0.4, extra: str = "",
     daemon.start()
     bus = can.Bus(interface="virtual", channel=channel)
     try:
-        core = EmulatorCore(paper_scenario(), 1.0 / RATE_HZ, CODEC, duration_s=duration_s)
+        core = EmulatorCore(scenario or paper_scenario(), 1.0 / RATE_HZ, CODEC,
+                            duration_s=duration_s)
         run_lockstep(core, bus, ServiceSettings(command_timeout_s=0.5, preroll_timeout_s=10.0,
                                                 peer_timeout_s=2.0))
     finally:
@@ -228,3 +230,21 @@ def test_a_failing_telemetry_probe_turns_telemetry_off_not_the_daemon(
     assert "Broken pipe" in line
     assert any(c.daemon_state == DaemonState.ACTIVE for c in run.commands())
     _assert_ends_safe(run)
+
+
+def test_a_paper_corner_daemon_on_a_real_corner_says_so_once(tmp_path: Path,
+                                                             reports: list[str]) -> None:
+    # The default [static_pressure] mode ("zero", the paper corner) on the physical corner: the
+    # controllers take its static pressure for an error and vent (README, Deployment). The
+    # daemon keeps running as configured but says what is wrong, once, as it starts.
+    corner = scenario_from_mapping({
+        "base": "iso8608-c", "duration_s": 0.3, "road": {"kind": "flat"},
+        "mass": {"kind": "constant", "value_kg": 550.0}, "plant": {"model": "physical"},
+    }, None, "flat physical corner")
+    run = _run(tmp_path, duration_s=0.3, scenario=corner)
+    warnings = [line for line in reports if "static_pressure.mode" in line]
+    assert len(warnings) == 1 and warnings[0].startswith("warning: ")
+    assert run.summary.static_pressure_warning in warnings[0]
+    quiet = _run(tmp_path, duration_s=0.3)  # the paper corner: no warning
+    assert quiet.summary.static_pressure_warning == ""
+    assert len([line for line in reports if "static_pressure.mode" in line]) == 1

@@ -260,3 +260,44 @@ def test_step_mass_profile_changes_the_static_pressure_the_test_expects() -> Non
     profile = StepMass(550.0, 700.0, 1.0)
     change_pa = static_gauge_pa(profile.mass_kg(2.0)) - static_gauge_pa(profile.mass_kg(0.0))
     assert change_pa == pytest.approx(150.0 * CORNER.gravity_m_s2 / CORNER.bellow_area_m2)
+
+
+@pytest.mark.parametrize("mass_kg", [550.0, 700.0])
+def test_zero_mode_warns_when_the_first_readings_are_a_real_corners_static_pressure(
+    mass_kg: float,
+) -> None:
+    # Found on the bench: the daemon's default ("zero", the paper corner) on the physical
+    # corner vented it 2.7-4.5 cm low while ACTIVE, silently (README, Deployment).
+    reference = StaticPressureEstimator(StaticPressureSettings(mode="zero"))
+    gauge_pa = static_gauge_pa(mass_kg)
+    for sample in range(9):
+        assert reference.update(gauge_pa, 0.0, 0.0, PERIOD_S) == gauge_pa  # passed unchanged
+        assert reference.zero_mode_warning == "", sample
+    reference.update(gauge_pa, 0.0, 0.0, PERIOD_S)
+    assert f"at least {gauge_pa / 1e3:.0f} kPa" in reference.zero_mode_warning
+    assert 'static_pressure.mode = "estimated"' in reference.zero_mode_warning
+    reference.reset()  # a restart of the estimation does not take the warning back
+    assert reference.zero_mode_warning
+
+
+@pytest.mark.parametrize("readings_pa", [
+    [50e3] * 20,                          # the paper scenario's start (x5(0) = 50 kPa)
+    [300e3] * 9 + [100e3] + [300e3] * 10,  # one of the first ten within the paper corner's range
+    [math.nan] * 5 + [0.0] * 20,          # non-finite samples do not count
+    [-200e3, 350e3] * 10,                 # a paper corner on a rough road
+])
+def test_zero_mode_stays_quiet_on_a_paper_corner(readings_pa: list[float]) -> None:
+    reference = StaticPressureEstimator(StaticPressureSettings(mode="zero"))
+    for reading_pa in readings_pa:
+        reference.update(reading_pa, 0.0, 0.0, PERIOD_S)
+    assert reference.zero_mode_warning == ""
+
+
+def test_only_the_first_readings_are_judged_and_estimated_mode_never_warns() -> None:
+    zero = StaticPressureEstimator(StaticPressureSettings(mode="zero"))
+    estimated = StaticPressureEstimator(StaticPressureSettings(mode="estimated"))
+    for sample in range(30):
+        reading_pa = 0.0 if sample < 10 else static_gauge_pa(550.0)
+        zero.update(reading_pa, 0.0, 0.0, PERIOD_S)
+        estimated.update(static_gauge_pa(550.0), 0.0, 0.0, PERIOD_S)
+    assert zero.zero_mode_warning == "" and estimated.zero_mode_warning == ""

@@ -47,7 +47,10 @@ def test_on_the_physical_corner_the_daemon_holds_ride_height_only_with_them() ->
     deflection_mm = {}
     for name, core in (("corner", corner_core_settings(corner, "proposed_road")),
                        ("default", CoreSettings(controller="proposed_road"))):
-        series = run_back_to_back(corner, BenchSettings(core=core)).series
+        run = run_back_to_back(corner, BenchSettings(core=core))
+        series = run.series
+        warned = bool(run.core.static_pressure.zero_mode_warning)
+        assert warned == (name == "default"), name  # the paper corner's daemon says so
         late = series["time_s"] >= 1.5
         deflection = series["body_height_m"][late] - series["wheel_height_m"][late]
         deflection_mm[name] = 1e3 * float(np.max(np.abs(deflection)))
