@@ -15,7 +15,7 @@ from pneusus_hil.daemon.core import CoreSettings
 from pneusus_hil.daemon.core_settings import STUCK_READING_CAUSE
 from pneusus_hil.daemon.stuck_readings import StuckReadingDetector, StuckReadingSettings
 from pneusus_hil.errors import ConfigError
-from pneusus_hil.faults.bench import BenchSettings, run_back_to_back
+from pneusus_hil.faults.bench import BenchSettings, corner_core_settings, run_back_to_back
 from pneusus_hil.sim.scenario import iso8608_scenario, paper_scenario
 
 PERIOD_S = 0.002
@@ -142,20 +142,13 @@ def test_no_fault_free_road_of_a_corner_with_noisy_sensors_is_taken_for_a_stuck_
     """Every reading judged after 50 ms on the physical corner, whose sensors carry noise
     (0.1 mm, 500 Pa): on the roads where the noise-free paper plant's readings kept still
     (class B at 10 m/s, a 5 cm x 2 m bump at 5 m/s, class C at 10 m/s), nothing is flagged."""
-    from pneusus_hil.sim.scenario import (
-        daemon_estimation_settings,
-        daemon_static_pressure,
-        with_plant_model,
-    )
+    from pneusus_hil.sim.scenario import with_plant_model
     from pneusus_hil.suite.definition import bump_case
 
     bump = bump_case(0.05, 2.0, 5.0).scenario()
     for scenario in (iso8608_scenario("B", 10.0, 1), bump, iso8608_scenario("C", 10.0, 1)):
         scenario = with_plant_model(scenario, "physical")
-        estimator, validator = daemon_estimation_settings(scenario)
-        core = CoreSettings(controller=controller, controller_parameters=scenario.controller,
-                            static_pressure=daemon_static_pressure(scenario),
-                            estimator=estimator, validator=validator, stuck_readings=ON)
+        core = corner_core_settings(scenario, controller, stuck_readings=ON)
         run = run_back_to_back(scenario, BenchSettings(core=core), duration_s=3.0)
         assert run.core.counters.stuck_reading_periods == 0, scenario.name
 

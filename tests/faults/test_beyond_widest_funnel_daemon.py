@@ -21,9 +21,7 @@ import pytest
 from plant_emulator.faults import FaultSpec
 from pneusus_hil.can.frames import DaemonState
 from pneusus_hil.control.parameters import ControllerParameters
-from pneusus_hil.daemon.core import CoreSettings
-from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
-from pneusus_hil.sim.scenario import daemon_estimation_settings, daemon_static_pressure
+from pneusus_hil.faults.bench import BackToBackBench, BenchSettings, corner_core_settings
 from pneusus_hil.suite.definition import load_suite
 
 SUITE = Path(__file__).resolve().parents[2] / "scenarios" / "suite-robustness-physical.toml"
@@ -34,12 +32,9 @@ pytestmark = pytest.mark.slow
 def _run(beyond_widest: str):
     case = next(c for c in load_suite(SUITE).cases if c.name == "bump-12cm-3m-8ms")
     scenario = case.scenario()
-    estimator, validator = daemon_estimation_settings(scenario)
     parameters = ControllerParameters.from_table({"funnel": {"beyond_widest": beyond_widest}})
-    core = CoreSettings(controller="proposed_road", rate_hz=500.0,
-                        controller_parameters=parameters,
-                        static_pressure=daemon_static_pressure(scenario),
-                        estimator=estimator, validator=validator)
+    core = corner_core_settings(scenario, "proposed_road", 500.0,
+                                controller_parameters=parameters)
     return BackToBackBench(dataclasses.replace(scenario), BenchSettings(core=core)).run()
 
 
@@ -71,13 +66,10 @@ def test_a_runaway_still_ends_in_a_funnel_loss() -> None:
     losses = {}
     heights_saturated = []
     for limit_s in (0.5, 60.0):
-        estimator, validator = daemon_estimation_settings(scenario)
         parameters = ControllerParameters.from_table(
             {"funnel": {"move_reference_limit_s": limit_s}})
-        core = CoreSettings(controller="proposed_road", rate_hz=500.0,
-                            controller_parameters=parameters,
-                            static_pressure=daemon_static_pressure(scenario),
-                            estimator=estimator, validator=validator)
+        core = corner_core_settings(scenario, "proposed_road", 500.0,
+                                    controller_parameters=parameters)
         run = BackToBackBench(scenario, BenchSettings(core=core)).run()
         losses[limit_s] = run.core.counters.funnel_losses
         heights_saturated.append(run.core.counters.height_range_periods)

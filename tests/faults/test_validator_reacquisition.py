@@ -6,10 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pneusus_hil.daemon.core import CoreSettings
 from pneusus_hil.daemon.state_machine import DaemonState
-from pneusus_hil.faults.bench import BackToBackBench, BenchSettings
-from pneusus_hil.sim.scenario import daemon_estimation_settings, daemon_static_pressure
+from pneusus_hil.faults.bench import BackToBackBench, BenchSettings, corner_core_settings
 from pneusus_hil.suite.definition import bump_case
 
 
@@ -22,10 +20,7 @@ def test_a_sharp_bump_at_200_hz_keeps_the_daemon_active(controller: str) -> None
     38 cm and the daemon went SAFE for 150 ms ("sensor frames invalid"), whatever the
     controller; the next sample now confirms the motion and the axis re-acquires."""
     scenario = bump_case(0.12, 1.0, 25.0, plant="physical").scenario()
-    estimator, validator = daemon_estimation_settings(scenario)
-    core = CoreSettings(controller=controller, rate_hz=200.0,
-                        static_pressure=daemon_static_pressure(scenario),
-                        estimator=estimator, validator=validator)
+    core = corner_core_settings(scenario, controller, 200.0)
     run = BackToBackBench(scenario, BenchSettings(core=core)).run()
     assert run.core.counters.safe_episodes == {}
     assert np.all(run.series["daemon_state"] == int(DaemonState.ACTIVE))
