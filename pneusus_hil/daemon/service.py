@@ -255,6 +255,7 @@ class _Loop:
         self._last_activity_s = 0.0
         self._losses = 0
         self._frame_rate = None if lockstep else FrameRateCheck(core.period_s)
+        self._judging_static_pressure = core.static_pressure.zero_mode_judging
 
     def run(self, stopper: _Stopper, duration_s: float | None) -> None:
         core, summary = self.core, self.summary
@@ -283,9 +284,8 @@ class _Loop:
                         summary.frame_rate_warning = warning
             out = core.iterate(self.now_s, message)
             self._send(out)
-            if not summary.static_pressure_warning and core.static_pressure.zero_mode_warning:
-                summary.static_pressure_warning = core.static_pressure.zero_mode_warning
-                report_line(f"warning: {summary.static_pressure_warning}")
+            if self._judging_static_pressure:  # the first frames only
+                self._report_static_pressure()
             if out and message is not None:
                 handling_s = time.perf_counter() - handling_started
                 summary.handling_times_s.add(handling_s)
@@ -295,6 +295,16 @@ class _Loop:
                              or (self.persistence is not None and self.persistence.failing))
             if self.telemetry is not None:
                 self._probe(out, handling_started)
+
+    def _report_static_pressure(self) -> None:
+        """Report the static-pressure reference's warning once it has judged the first
+        frames (:attr:`~pneusus_hil.estimation.static_pressure.StaticPressureEstimator.
+        zero_mode_warning`); after that the loop no longer asks."""
+        reference = self.core.static_pressure
+        self._judging_static_pressure = reference.zero_mode_judging
+        if not self._judging_static_pressure and reference.zero_mode_warning:
+            self.summary.static_pressure_warning = reference.zero_mode_warning
+            report_line(f"warning: {reference.zero_mode_warning}")
 
     def _time_of(self, message: object) -> float:
         """The core's time: the wall clock since start, or frame time in lock-step."""

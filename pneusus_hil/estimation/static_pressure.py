@@ -319,6 +319,12 @@ class StaticPressureEstimator:
         self._excess_kg = 0.0
         self._hold_samples = 0
 
+    @property
+    def zero_mode_judging(self) -> bool:
+        """True while ``zero`` mode has judged fewer than :data:`ZERO_MODE_CHECK_SAMPLES`
+        finite samples: until then :attr:`zero_mode_warning` may still appear."""
+        return not self.estimating and self._zero_mode_checked < ZERO_MODE_CHECK_SAMPLES
+
     def _check_zero_mode(self, gauge_pressure_pa: float) -> None:
         """One of the first samples in ``zero`` mode (finite ones only)."""
         if not math.isfinite(gauge_pressure_pa):

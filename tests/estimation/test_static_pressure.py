@@ -272,8 +272,9 @@ def test_zero_mode_warns_when_the_first_readings_are_a_real_corners_static_press
     gauge_pa = static_gauge_pa(mass_kg)
     for sample in range(9):
         assert reference.update(gauge_pa, 0.0, 0.0, PERIOD_S) == gauge_pa  # passed unchanged
-        assert reference.zero_mode_warning == "", sample
+        assert reference.zero_mode_warning == "" and reference.zero_mode_judging, sample
     reference.update(gauge_pa, 0.0, 0.0, PERIOD_S)
+    assert not reference.zero_mode_judging
     assert f"at least {gauge_pa / 1e3:.0f} kPa" in reference.zero_mode_warning
     assert 'static_pressure.mode = "estimated"' in reference.zero_mode_warning
     reference.reset()  # a restart of the estimation does not take the warning back
@@ -301,3 +302,4 @@ def test_only_the_first_readings_are_judged_and_estimated_mode_never_warns() -> 
         zero.update(reading_pa, 0.0, 0.0, PERIOD_S)
         estimated.update(static_gauge_pa(550.0), 0.0, 0.0, PERIOD_S)
     assert zero.zero_mode_warning == "" and estimated.zero_mode_warning == ""
+    assert not zero.zero_mode_judging and not estimated.zero_mode_judging
