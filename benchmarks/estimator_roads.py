@@ -244,16 +244,22 @@ def _measurements(case: RoadCase, rate_hz: float, settings: ModelBasedEstimatorS
     calls: list[tuple[tuple[Any, ...], Mapping[str, Any]]] = []
     original = hil_reference.estimator_for
 
-    def build(*arguments: Any, **keywords: Any) -> ModelBasedEstimator:
-        estimator = original(*arguments, **keywords)
-        update = estimator.update
+    class Recorded:
+        """The estimator with its ``update`` calls recorded (a compiled class: its methods
+        cannot be replaced on the instance)."""
 
-        def recorded(*values: Any, **named: Any) -> Any:
+        def __init__(self, inner: ModelBasedEstimator) -> None:
+            self.inner = inner
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self.inner, name)
+
+        def update(self, *values: Any, **named: Any) -> Any:
             calls.append((values, named))
-            return update(*values, **named)
+            return self.inner.update(*values, **named)
 
-        estimator.update = recorded  # type: ignore[method-assign]
-        return estimator
+    def build(*arguments: Any, **keywords: Any) -> Any:
+        return Recorded(original(*arguments, **keywords))
 
     hil_reference.estimator_for = build
     try:

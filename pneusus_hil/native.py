@@ -15,10 +15,10 @@ controllers' nominal model and the sky-hook settings. They are native and pickle
 fields (:class:`pneusus_hil.data_classes.PickledByFields`); a native class cannot be
 monkeypatched. Where the daemon's modules take whatever they are given and count it (the
 safety gate's request), the parameter is typed ``Any``, so that a compiled signature does not
-raise where the source counts. The model-based estimator is not compiled: compiled as a plain
-class (tests and the handling benchmark wrap its methods on an instance), its numpy-bound
-period measured the same. The plants' periods are compiled from their traced equations
-(:mod:`plant_emulator.compiled_periods`).
+raise where the source counts. The model-based estimator is compiled since its filter step
+is plain float arithmetic instead of numpy's calls on a 17 x 20 matrix (a native class: wrap
+an instance in a proxy, or subclass it, to change what it does in a test). The plants'
+periods are compiled from their traced equations (:mod:`plant_emulator.compiled_periods`).
 
 Python imports an extension module before a source file of the same name, so an edited source
 would lose to its old build. :func:`install` (run when :mod:`pneusus_hil` is imported) compares
@@ -70,6 +70,8 @@ COMPILED_MODULES: tuple[str, ...] = (
     # The daemon's per-frame path beside the controllers (issue 12, item 6).
     "pneusus_hil.can.fast_path",
     "pneusus_hil.estimation.velocity",
+    "pneusus_hil.estimation.model_step",
+    "pneusus_hil.estimation.model_based",
     "pneusus_hil.daemon.safety_gate",
 )
 """The modules ``scripts/build_native.py`` compiles (mypyc needs each to type-check:

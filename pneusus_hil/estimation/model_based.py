@@ -253,6 +253,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.estimation.mass import MassIdentifier
@@ -283,6 +284,7 @@ DESIGN_CACHE_SIZE = 4
 """Most distinct sample periods whose designs are kept."""
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # tests subclass it to fail a period
 class ModelBasedEstimator:
     """Heights, velocities and more from both heights and the bellow pressure (module doc).
 
@@ -330,6 +332,15 @@ class ModelBasedEstimator:
         self._innovation_power_m2 = 0.0
         self._onset_power_m2 = 0.0
         self._innovation_samples = 0
+        # Set by every start (:meth:`_start`); read only once the model has started.
+        self._state: list[float] = []
+        self._gap_s = 0.0
+        self._stiffness_n_m = 0.0
+        self._stiffness_information = 0.0
+        self._deflection_m = 0.0
+        self._saturated_hold_steps = 0
+        self._output_height_m = 0.0
+        self._steps_since_start = 0
 
     @property
     def rejected_body_samples(self) -> int:
@@ -480,7 +491,7 @@ class ModelBasedEstimator:
         state[ROAD_HEIGHT] = wheel
         state[ROAD_VELOCITY] = kinematic.wheel_velocity_m_s
         self._state = state + [body] * order + [wheel] * order
-        self._filter = FilterState(np.array([*self._state, 0.0, 0.0, 0.0]),
+        self._filter = FilterState([*self._state, 0.0, 0.0, 0.0],
                                [[body] * order, [wheel] * order])
         self._detector = None
         self._level = self.settings.start_level
@@ -542,7 +553,7 @@ class ModelBasedEstimator:
         adapting = self._adaptive and self._steps_since_start >= tables.adaptation_delay_steps
         if adapting and self._adapt(tables, innovation, heights, bellow_n, stiffness_force_n,
                                     saturated):
-            self._state = main.extended[:-3].tolist()  # the rough road was folded
+            self._state = main.extended[:-3]  # the rough road was folded
         self._pressure_pa = pressure_pa
         self._steps_since_start += 1
         if not saturated:  # d holds while saturated, and k_a is identified from d

@@ -40,16 +40,18 @@ class StepTables:
         first = self.designs[0]
         #: [transition | input]: advances (state, bellow force, stiffness force, known body
         #: acceleration).
-        self.step_matrix = np.hstack([first.transition, first.input])
-        self.gains = tuple(design.gain for design in self.designs)
+        #: acceleration), as rows of floats: the step is a few hundred products, which plain
+        #: float arithmetic (compiled) does in a fraction of numpy's per-call overhead.
+        self.step_rows = _rows(np.hstack([first.transition, first.input]))
+        self.gains = tuple(_rows(design.gain) for design in self.designs)
         #: The same for a saturated pressure sensor (the force beyond it estimated too).
         self.saturated_gains = tuple(
-            design_filter(settings, dt_s, intensity, False, True, discrete).gain
+            _rows(design_filter(settings, dt_s, intensity, False, True, discrete).gain)
             for intensity in settings.road_intensities_m2_s
         )
-        self.acquisition = self.designs[start].acquisition_gains
+        self.acquisition = tuple(_rows(gain) for gain in self.designs[start].acquisition_gains)
         self.output_index = tuple(int(np.flatnonzero(row)[-1]) for row in first.filtered_output)
-        self.lags = first.lag_coefficient
+        self.lags = tuple(float(lag) for lag in first.lag_coefficient)
         self.sensitivity_s = first.wheel_innovation_sensitivity_s
         self.adaptation_weight = 1.0 - math.exp(-dt_s / settings.road_adaptation_time_s)
         self.onset_weight = 1.0 - math.exp(-dt_s / settings.road_onset_time_s)
@@ -72,10 +74,10 @@ class StepTables:
         the squared impulse responses from each height's noise to nu, over 1 s: the slowest
         error pole, about 16 rad/s, has decayed by e^-16 there)."""
         order = settings.filter_order
-        size = self.step_matrix.shape[0]
+        size = len(self.step_rows)
         total = 0.0
         for channel in (0, 1):
-            probe = FilterState(np.zeros(size + 3), [[0.0] * order, [0.0] * order])
+            probe = FilterState([0.0] * (size + 3), [[0.0] * order, [0.0] * order])
             for step in range(max(1, round(1.0 / self.dt_s))):
                 impulse = 1.0 if step == 0 else 0.0
                 heights = (impulse, 0.0) if channel == 0 else (0.0, impulse)
@@ -84,20 +86,27 @@ class StepTables:
         return total
 
 
+def _rows(matrix: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    """``matrix`` as a tuple of rows of Python floats."""
+    return tuple(tuple(float(value) for value in row) for row in np.asarray(matrix).tolist())
+
+
 class FilterState:
     """One filter's state: the augmented state (plus two input slots) and the measured
     heights' lag chains."""
 
     __slots__ = ("chains", "extended")
 
-    def __init__(self, extended: np.ndarray, chains: list[list[float]]) -> None:
+    def __init__(self, extended: list[float], chains: list[list[float]]) -> None:
+        #: The augmented state followed by the three input slots (bellow force, stiffness
+        #: force, known body acceleration).
         self.extended = extended
         self.chains = chains
 
     def copy(self) -> FilterState:
-        return FilterState(self.extended.copy(), [list(chain) for chain in self.chains])
+        return FilterState(list(self.extended), [list(chain) for chain in self.chains])
 
-    def step(self, tables: StepTables, gain: np.ndarray,
+    def step(self, tables: StepTables, gain: tuple[tuple[float, ...], ...],
              heights: tuple[float | None, float | None], bellow_n: float,
              stiffness_force_n: float, saturated: bool,
              body_acceleration_m_s2: float = 0.0) -> tuple[list[float] | None, float | None]:
@@ -113,28 +122,39 @@ class FilterState:
         extended[-3] = bellow_n
         extended[-2] = stiffness_force_n
         extended[-1] = body_acceleration_m_s2
-        # ndarray.dot, not @: the same product, a third of the call overhead on 17 x 19.
-        predicted = tables.step_matrix.dot(extended)
-        values = predicted.tolist()
+        predicted: list[float] = []
+        for row in tables.step_rows:
+            total = 0.0
+            # rows are as long as ``extended``; mypyc makes a native loop of zip() only
+            # without keywords (with strict= it was 4 times slower)
+            for coefficient, value in zip(row, extended):  # noqa: B905
+                total += coefficient * value
+            predicted.append(total)
         lags = tables.lags
         output_index = tables.output_index
         innovations = [0.0, 0.0, 0.0, 0.0]
-        for channel, position in enumerate((BODY_HEIGHT, WHEEL_HEIGHT)):
+        for channel in (0, 1):
+            position = BODY_HEIGHT if channel == 0 else WHEEL_HEIGHT
             height = heights[channel]
-            prediction = values[position]
+            prediction = predicted[position]
             filtered = prediction if height is None else height
             lag = lags[channel]
             chain = self.chains[channel]
-            for stage, value in enumerate(chain):
-                filtered = chain[stage] = lag * value + (1.0 - lag) * filtered
-            innovations[channel] = filtered - values[output_index[channel]]
+            for stage in range(len(chain)):
+                filtered = lag * chain[stage] + (1.0 - lag) * filtered
+                chain[stage] = filtered
+            innovations[channel] = filtered - predicted[output_index[channel]]
             if height is not None:
                 innovations[RAW_BODY + channel] = height - prediction
-        corrected = predicted + gain.dot(innovations)
+        first, second, third, fourth = innovations
+        corrected: list[float] = []
+        for index in range(len(predicted)):
+            row = gain[index]
+            corrected.append(predicted[index] + (
+                row[0] * first + row[1] * second + row[2] * third + row[3] * fourth))
         if not saturated:
             corrected[EXCESS_FORCE] = 0.0
-        values = corrected.tolist()
-        if not math.isfinite(sum(values)):
+        if not math.isfinite(sum(corrected)):
             return None, None
         extended[:-3] = corrected
-        return values, None if heights[1] is None else innovations[RAW_WHEEL]
+        return corrected, None if heights[1] is None else innovations[RAW_WHEEL]

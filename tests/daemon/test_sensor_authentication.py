@@ -25,6 +25,7 @@ from pneusus_hil.daemon.config import SecuritySettings, daemon_config_from_mappi
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.daemon.frame_authentication import open_frame_authentication
 from pneusus_hil.errors import ConfigError
+from tests.estimation.replaced_update import ReplacedUpdate
 
 CODEC = Codec.from_dbc()
 KEY = SecOcKey(bytes.fromhex("000102030405060708090a0b0c0d0e0f"))
@@ -80,7 +81,7 @@ class Bench:
                 self.seen.append((body_m, wheel_m))
             return update(body_m, wheel_m, dt_s, **options)
 
-        self.core.estimator.update = spy  # type: ignore[method-assign]
+        self.core.estimator = ReplacedUpdate(self.core.estimator, spy)  # type: ignore[assignment]
 
     @property
     def t_s(self) -> float:

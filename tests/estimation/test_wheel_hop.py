@@ -48,10 +48,18 @@ def test_the_sensor_path_rides_a_wheel_hop_with_a_finite_estimate(controller: st
     assert np.all(np.abs(series["valve_voltage_v"]) <= 10.0)
 
 
-def test_a_failing_period_restarts_the_model_and_is_counted(monkeypatch) -> None:
+def test_a_failing_period_restarts_the_model_and_is_counted() -> None:
     """The safety net under the filter: an arithmetic failure inside a period restarts the
     model from the kinematic estimate instead of raising into the daemon's loop."""
-    estimator = ModelBasedEstimator()
+    class Failing(ModelBasedEstimator):  # the compiled class's methods are not replaceable
+        failing = False
+
+        def _step(self, *arguments):  # type: ignore[no-untyped-def]
+            if self.failing:
+                raise OverflowError("cannot convert float infinity to integer")
+            return super()._step(*arguments)
+
+    estimator = Failing()
     dt_s = 0.002
     for step in range(400):  # settle on a slow sine
         t_s = step * dt_s
@@ -59,14 +67,11 @@ def test_a_failing_period_restarts_the_model_and_is_counted(monkeypatch) -> None
                                     bellow_pressure_pa=0.0)
     assert estimator.numeric_restarts == 0
 
-    def overflowing(*_arguments) -> None:
-        raise OverflowError("cannot convert float infinity to integer")
-
-    monkeypatch.setattr(estimator, "_step", overflowing)
+    estimator.failing = True
     estimate = estimator.update(0.0101, 0.0101, dt_s, bellow_pressure_pa=0.0)
     assert estimator.numeric_restarts == 1
     assert math.isfinite(estimate.body_velocity_m_s)
     assert math.isfinite(estimate.wheel_velocity_m_s)
-    monkeypatch.undo()
+    estimator.failing = False
     estimate = estimator.update(0.0102, 0.0102, dt_s, bellow_pressure_pa=0.0)
     assert estimator.numeric_restarts == 1 and math.isfinite(estimate.body_velocity_m_s)

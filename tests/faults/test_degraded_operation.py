@@ -12,6 +12,7 @@ from pneusus_hil.control.funnel import FunnelSettings
 from pneusus_hil.control.parameters import ControllerParameters
 from pneusus_hil.daemon.core import CoreSettings, DaemonCore
 from pneusus_hil.daemon.stuck_readings import StuckReadingSettings
+from tests.estimation.replaced_update import ReplacedUpdate
 
 PERIOD_S = 0.002
 CODEC = Codec.from_dbc()
@@ -227,12 +228,11 @@ def test_a_period_whose_arithmetic_fails_ends_in_safe_and_the_daemon_recovers(
     bench.run_until_active()
     engagements = bench.core.counters.engagements
     estimator = bench.core.estimator
-    update = estimator.update
 
     def overflowing(*arguments: object, **keywords: object) -> object:
         raise OverflowError("cannot convert float infinity to integer")
 
-    monkeypatch.setattr(estimator, "update", overflowing)
+    monkeypatch.setattr(bench.core, "estimator", ReplacedUpdate(estimator, overflowing))
     for _ in range(5):
         bench.period()
     assert bench.core.state is DaemonState.SAFE
@@ -240,7 +240,7 @@ def test_a_period_whose_arithmetic_fails_ends_in_safe_and_the_daemon_recovers(
     assert bench.core.counters.safe_episodes == {"a control period's computation failed": 1}
     assert bench.core.fault_flags & FaultFlag.INTERNAL
     assert all(command.valve_voltage_v == 0.0 for _, command in bench.commands[-5:])
-    monkeypatch.setattr(estimator, "update", update)
+    monkeypatch.setattr(bench.core, "estimator", estimator)
     for _ in range(200):
         bench.period()
     assert bench.core.state is DaemonState.ACTIVE
@@ -255,8 +255,8 @@ def test_a_failing_period_sends_one_command_and_no_extra_status_frames(
     healthy, failing = Bench(), Bench()
     for bench in (healthy, failing):
         bench.run_until_active()
-    monkeypatch.setattr(failing.core.estimator, "update",
-                        lambda *arguments, **keywords: math.log(-1.0))  # ValueError
+    monkeypatch.setattr(failing.core, "estimator", ReplacedUpdate(
+        failing.core.estimator, lambda *arguments, **keywords: math.log(-1.0)))  # ValueError
     t_s = failing.k * PERIOD_S
     frame = failing.packer.pack(SensorFrame(0.01, 0.0, 2000.0))
     out = failing.core.iterate(t_s, frame)
@@ -277,11 +277,10 @@ def test_the_estimation_counts_outlive_the_reset_of_a_failed_period(
     bench.period(body_height_m=0.1)  # a 9 cm spike: rejected by the validator
     assert bench.core.estimation_counts().rejected_body_samples == 1
     estimator = bench.core.estimator
-    update = estimator.update
-    monkeypatch.setattr(estimator, "update",
-                        lambda *arguments, **keywords: math.log(-1.0))  # ValueError
+    monkeypatch.setattr(bench.core, "estimator", ReplacedUpdate(
+        estimator, lambda *arguments, **keywords: math.log(-1.0)))  # ValueError
     bench.period()
-    monkeypatch.setattr(estimator, "update", update)
+    monkeypatch.setattr(bench.core, "estimator", estimator)
     for _ in range(100):
         bench.period()
     assert estimator.rejected_body_samples == 0  # its own count restarted with it
