@@ -70,6 +70,7 @@ COMPILED_MODULES: tuple[str, ...] = (
     # The daemon's per-frame path beside the controllers (issue 12, item 6).
     "pneusus_hil.can.fast_path",
     "pneusus_hil.estimation.velocity",
+    "pneusus_hil.estimation.mass",
     "pneusus_hil.estimation.model_step",
     "pneusus_hil.estimation.model_based",
     "pneusus_hil.daemon.safety_gate",

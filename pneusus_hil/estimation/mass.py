@@ -10,7 +10,8 @@ model (states are deviations from the static equilibrium)
 
 is linear in the unknown mass m and pneumatic stiffness k_a. Every measured quantity passes
 through the same band-pass H (``scipy.signal.butter``, ``band_low_hz`` .. ``band_high_hz``,
-applied with ``scipy.signal.sosfilt`` in blocks of ``block_periods`` samples): below the band
+applied sample by sample in scipy's direct form II transposed; the estimate moves once every
+``block_periods`` samples): below the band
 it removes the static offsets and drift the deviation model does not hold, above it the wheel
 hop and the height quantisation that the second difference would amplify. H commutes with the linear
 operators, so
@@ -49,6 +50,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 from scipy.signal import butter, sosfilt, sosfilt_zi
 
 from pneusus_hil.config import boolean, replace_numbers
@@ -78,6 +80,7 @@ _BOUNDS: dict[str, tuple[float | None, float | None]] = {
 }
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class MassIdentificationSettings:
     """How the sprung mass is identified (SI; ``[estimator.mass]`` in the daemon's config).
@@ -92,8 +95,8 @@ class MassIdentificationSettings:
             physical corner's 0.1 mm noise a 550 kg car at rest on a flat road drifted to
             414 kg in 20 s, 537 kg at order 3, 542 kg at 4).
         forgetting_time_s: time constant of the least squares' forgetting, s.
-        block_periods: samples filtered and fitted together: the fit costs about 0.2 ms, so
-            it runs once every so many periods (0.2 s at 500 Hz), not every period.
+        block_periods: samples after which the estimate moves (one 4 x 4 solve; 0.2 s at
+            500 Hz); every sample is filtered and added to the fit when it comes.
         settling_time_s: time after a (re)start whose samples are filtered but not fitted
             (the start's own transient is fitted, see the module's docstring; 1.5 s before
             that was, which delayed a light car's mass by about 2 s).
@@ -150,6 +153,11 @@ class MassIdentificationSettings:
 class MassIdentifier:
     """Recursive least squares of (m, k_a) on the band-passed body force balance.
 
+    Every sample is filtered and its triple's products added to the normal equations at
+    once (a few dozen float operations); every ``block_periods`` samples the estimate moves
+    (one 4 x 4 solve). Filtering and accumulating a whole block at its end instead cost
+    0.25-0.45 ms once a block, the estimator's p99.
+
     Args:
         settings: see :class:`MassIdentificationSettings`.
         nominal_mass_kg: the model's sprung mass (the prior), kg.
@@ -170,16 +178,22 @@ class MassIdentifier:
         self.dt_s = dt_s
         nyquist_hz = 0.5 / dt_s
         low_hz, high_hz = settings.band_low_hz, settings.band_high_hz
-        self._sos = butter(settings.filter_order, [low_hz, min(high_hz, 0.9 * nyquist_hz)],
-                           btype="bandpass", fs=1.0 / dt_s, output="sos")
-        self._unit_state = sosfilt_zi(self._sos)
+        sos = butter(settings.filter_order, [low_hz, min(high_hz, 0.9 * nyquist_hz)],
+                     btype="bandpass", fs=1.0 / dt_s, output="sos")
+        #: The band-pass's sections as (b0, b1, b2, a1, a2), a0 = 1 (scipy's sos rows).
+        self._sections: list[tuple[float, float, float, float, float]] = [
+            (float(row[0]), float(row[1]), float(row[2]), float(row[4]), float(row[5]))
+            for row in sos]
+        #: The sections' states for a unit constant input in steady state (sosfilt_zi).
+        self._unit_state: list[tuple[float, float]] = [
+            (float(row[0]), float(row[1])) for row in sosfilt_zi(sos)]
         # The start's regressors: H's step and impulse responses from rest (the latter over
         # dt, an acceleration-like scale), until the slower of the two has faded.
         transient = round(min(_START_TRANSIENT_CYCLES / low_hz, _START_TRANSIENT_MAX_S) / dt_s)
         impulse = np.zeros(transient)
         impulse[0] = 1.0
-        self._start_regressors = np.stack([sosfilt(self._sos, np.ones(transient)),
-                                           sosfilt(self._sos, impulse) / dt_s])
+        self._start_step: list[float] = sosfilt(sos, np.ones(transient)).tolist()
+        self._start_impulse: list[float] = (sosfilt(sos, impulse) / dt_s).tolist()
         self._forgetting = math.exp(-dt_s / settings.forgetting_time_s)
         #: Per-sample weight of the estimator model's first-order follow of the estimate.
         self.smoothing = (1.0 - math.exp(-dt_s / settings.correction_time_s)
@@ -191,11 +205,8 @@ class MassIdentifier:
             _START_PRIOR_INFORMATION,
             _START_PRIOR_INFORMATION,
         ])
-        self._buffer: list[tuple[float, float, float]] = []
         # Disabled: blocks never fill, so nothing is ever fitted.
         self._block_periods = settings.block_periods if settings.enabled else 0
-        # Forgetting weights of a block's samples, oldest first.
-        self._weights = self._forgetting ** np.arange(settings.block_periods - 1, -1, -1)
         self.reset()
 
     def reset(self) -> None:
@@ -211,66 +222,117 @@ class MassIdentifier:
         the signals jump at an estimator restart (a gap, an engagement) and the band-pass must
         settle again, but the load has not changed. Before anything was fitted this is
         :meth:`reset`'s state exactly, so a restart before the first fit changes nothing."""
-        self._buffer.clear()
         self._settling_samples = round(self.settings.settling_time_s / self.dt_s)
-        self._filter_state: np.ndarray | None = None
-        self._tail: np.ndarray | None = None
+        #: Of the present block: samples taken, and triples fitted before this many are not.
+        self._block_samples = 0
+        self._block_settling = self._settling_samples
+        self._block_triples = 0
+        self._block_fitted = False
+        #: Per signal (body height, deflection, pressure), per section: the filter's state.
+        self._filter_state: list[list[float]] = []
+        #: The previous two filtered samples (older first), as (body, deflection, pressure).
+        self._tail: list[tuple[float, float, float]] = []
         self._samples_since_start = 0
-        self._information = np.zeros((4, 4))
-        self._vector = np.zeros(4)
+        #: The normal equations' upper triangle (row-major: 00 01 02 03 11 12 13 22 23 33)
+        #: and right-hand side.
+        self._information: list[float] = [0.0] * 10
+        self._vector: list[float] = [0.0] * 4
         self._prior_vector = self._prior_information @ np.array([self.mass_kg, 0.0, 0.0, 0.0])
 
     def update(self, body_height_m: float, wheel_height_m: float, pressure_pa: float) -> None:
         """Take one sample (m, m, Pa deviation from static); every ``block_periods`` samples
         the estimate moves (:attr:`mass_kg`, :attr:`stiffness_n_m`)."""
-        buffer = self._buffer
-        buffer.append((body_height_m, body_height_m - wheel_height_m, pressure_pa))
-        if len(buffer) == self._block_periods:
-            block = np.array(buffer)
-            buffer.clear()
-            self._fit_block(block)
-
-    def _fit_block(self, block: np.ndarray) -> None:
-        if self._filter_state is None:  # start the filters in steady state on the first sample
-            self._filter_state = self._unit_state[:, :, np.newaxis] * block[0]
-        filtered, self._filter_state = sosfilt(self._sos, block, axis=0, zi=self._filter_state)
-        if not np.all(np.isfinite(filtered)):
+        if not self._block_periods:
+            return
+        sample = (body_height_m, body_height_m - wheel_height_m, pressure_pa)
+        if not self._filter_state:  # start the filters in steady state on the first sample
+            self._filter_state = [
+                [value * state for pair in self._unit_state for state in pair]
+                for value in sample]
+        body = self._filtered(0, sample[0])
+        deflection = self._filtered(1, sample[1])
+        pressure = self._filtered(2, sample[2])
+        if not math.isfinite(body + deflection + pressure):
             self.reset()
             return
-        # Heights and deflections with the previous block's last two samples for the
-        # central differences; the fit is taken at the middle sample of each triple.
-        # Sample number (since the start) of the first triple's middle sample.
-        first_middle = self._samples_since_start + (1 if self._tail is None else -1)
-        self._samples_since_start += len(block)
-        joined = filtered if self._tail is None else np.vstack([self._tail, filtered])
-        self._tail = joined[-2:].copy()
-        if len(joined) < 3:
+        tail = self._tail
+        if len(tail) == 2:
+            self._add_triple(tail[0], tail[1], (body, deflection, pressure))
+            tail[0] = tail[1]
+            tail[1] = (body, deflection, pressure)
+        else:
+            tail.append((body, deflection, pressure))
+        self._samples_since_start += 1
+        self._block_samples += 1
+        if self._block_samples == self._block_periods:
+            self._end_block()
+
+    def _filtered(self, signal: int, value: float) -> float:
+        """``value`` through the band-pass of ``signal`` (direct form II transposed, as
+        scipy's sosfilt)."""
+        state = self._filter_state[signal]
+        for index, (b0, b1, b2, a1, a2) in enumerate(self._sections):
+            first, second = state[2 * index], state[2 * index + 1]
+            output = b0 * value + first
+            state[2 * index] = b1 * value - a1 * output + second
+            state[2 * index + 1] = b2 * value - a2 * output
+            value = output
+        return value
+
+    def _add_triple(self, older: tuple[float, float, float],
+                    middle: tuple[float, float, float],
+                    newer: tuple[float, float, float]) -> None:
+        """The balance at the middle sample of three filtered samples into the normal
+        equations, after the forgetting of one sample (not while the start settles)."""
+        triple = self._block_triples
+        self._block_triples += 1
+        if triple < self._block_settling:  # still settling: nothing fitted, nothing forgotten
             return
+        self._block_fitted = True
         dt = self.dt_s
-        body, deflection, pressure = joined[:, 0], joined[:, 1], joined[:, 2]
-        acceleration = (body[2:] - 2.0 * body[1:-1] + body[:-2]) / (dt * dt)
-        deflection_rate = (deflection[2:] - deflection[:-2]) / (2.0 * dt)
-        middle = deflection[1:-1]
-        force = (self._area_m2 * pressure[1:-1] - self._stiffness_n_m * middle
+        acceleration = (newer[0] - 2.0 * middle[0] + older[0]) / (dt * dt)
+        deflection = middle[1]
+        deflection_rate = (newer[1] - older[1]) / (2.0 * dt)
+        force = (self._area_m2 * middle[2] - self._stiffness_n_m * deflection
                  - self._damping_n_s_m * deflection_rate)
-        weights = self._weights[-len(force):]
-        if self._settling_samples > 0:  # the block's first samples are still settling
-            settling = min(self._settling_samples, len(force))
-            self._settling_samples -= len(block)
-            if settling == len(force):
-                return  # nothing to fit: the estimate stays exactly what it was
-            weights = weights.copy()
-            weights[:settling] = 0.0
-        start = np.zeros((2, len(force)))
-        transient = self._start_regressors[:, first_middle:first_middle + len(force)]
-        start[:, :transient.shape[1]] = transient
-        regressors = np.vstack([acceleration, middle, start])
-        decay = self._forgetting ** len(force)
-        weighted = regressors * weights
-        self._information = decay * self._information + weighted @ regressors.T
-        self._vector = decay * self._vector + weighted @ force
+        position = self._samples_since_start - 1  # the middle sample's number since the start
+        step = self._start_step[position] if position < len(self._start_step) else 0.0
+        impulse = self._start_impulse[position] if position < len(self._start_impulse) else 0.0
+        forgetting = self._forgetting
+        information, vector = self._information, self._vector
+        # regressor (acceleration, deflection, step, impulse), written out: a loop over a
+        # tuple indexed by a variable is a generic (slow) operation when compiled
+        information[0] = forgetting * information[0] + acceleration * acceleration
+        information[1] = forgetting * information[1] + acceleration * deflection
+        information[2] = forgetting * information[2] + acceleration * step
+        information[3] = forgetting * information[3] + acceleration * impulse
+        information[4] = forgetting * information[4] + deflection * deflection
+        information[5] = forgetting * information[5] + deflection * step
+        information[6] = forgetting * information[6] + deflection * impulse
+        information[7] = forgetting * information[7] + step * step
+        information[8] = forgetting * information[8] + step * impulse
+        information[9] = forgetting * information[9] + impulse * impulse
+        vector[0] = forgetting * vector[0] + acceleration * force
+        vector[1] = forgetting * vector[1] + deflection * force
+        vector[2] = forgetting * vector[2] + step * force
+        vector[3] = forgetting * vector[3] + impulse * force
+
+    def _end_block(self) -> None:
+        """Move the estimate: solve the normal equations with the prior."""
+        fitted = self._block_fitted
+        self._settling_samples -= self._block_samples
+        self._block_settling = max(self._settling_samples, 0)
+        self._block_samples = self._block_triples = 0
+        self._block_fitted = False
+        if not fitted:
+            return  # nothing fitted in this block: the estimate stays exactly what it was
+        i = self._information
+        information = np.array([[i[0], i[1], i[2], i[3]],
+                                [i[1], i[4], i[5], i[6]],
+                                [i[2], i[5], i[7], i[8]],
+                                [i[3], i[6], i[8], i[9]]])
         mass_kg, stiffness_n_m, _, _ = np.linalg.solve(
-            self._information + self._prior_information, self._vector + self._prior_vector)
+            information + self._prior_information, np.array(self._vector) + self._prior_vector)
         low, high = self.settings.minimum_mass_ratio, self.settings.maximum_mass_ratio
         nominal = self.nominal_mass_kg
         self.mass_kg = float(min(max(mass_kg, low * nominal), high * nominal))
