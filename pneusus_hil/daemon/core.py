@@ -102,6 +102,7 @@ from pneusus_hil.estimation.measurement import controller_mass_kg, measurement_f
 from pneusus_hil.estimation.model_based import estimator_for
 from pneusus_hil.estimation.model_design import iso8608_road_intensity_m2_s
 from pneusus_hil.estimation.static_pressure import StaticPressureEstimator
+from pneusus_hil.estimation.velocity import VelocityEstimate
 
 AUTHENTICATION_WAIT_PERIODS = 0.5
 """How long a late sensor frame waits for its authentication frame before the period is
@@ -192,6 +193,9 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         self.last_requested_v = math.nan
         """The controller's command in the latest control period before the safety gate (V);
         NaN when the controller did not run."""
+        self.last_estimate: VelocityEstimate | None = None
+        """The estimator's latest estimate (of the latest sensor frame, or of its restart):
+        what the controller was given (telemetry reads it)."""
         self.counters = CoreCounters()
         self._earlier_estimation = EstimationCounts()
         """The estimator's counts before its latest reset (a failed period resets it)."""
@@ -397,6 +401,7 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
                 bellow_pressure_pa=pressure_pa,
                 static_pressure_pa=self.static_pressure.static_pressure_pa,
             )
+            self.last_estimate = estimate
             estimate_ok = estimate.settled and estimate.body_sample_accepted
             measurement = measurement_from_estimate(
                 estimate, pressure_pa, controller_mass_kg(self.estimator))
@@ -433,8 +438,9 @@ class DaemonCore(SupervisorRequests, StatusReporting, FaultReactions):
         if decision.reset_controller:
             bumpless = self.settings.bumpless_engagement
             if frame is not None and (self._estimate_suspect or not bumpless):
+                self.last_estimate = self.estimator.restart()
                 measurement = measurement_from_estimate(
-                    self.estimator.restart(), self.static_pressure.deviation_pa,
+                    self.last_estimate, self.static_pressure.deviation_pa,
                     controller_mass_kg(self.estimator),
                 )
             self._start_controller(measurement)

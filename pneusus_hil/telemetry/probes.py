@@ -23,37 +23,10 @@ NAN = math.nan
 _NO_SIGNALS: dict[str, float] = {}
 
 
-class EstimateTap:
-    """Keeps the latest estimate the core's estimator returned.
-
-    The core has no accessor for the estimate its controller used (it is a local of the control
-    period), so the estimator's ``update`` and ``restart`` are wrapped on this one instance; each
-    returns a :class:`~pneusus_hil.estimation.velocity.VelocityEstimate` (both the kinematic and
-    the model-based estimator). One extra function call per period.
-    """
-
-    def __init__(self, estimator: Any) -> None:
-        self.latest: Any = None
-        for name in ("update", "restart"):
-            method = getattr(estimator, name, None)
-            if callable(method):
-                setattr(estimator, name, self._wrapped(method))
-
-    def _wrapped(self, method: Any) -> Any:
-        def wrapped(*arguments: Any, **keywords: Any) -> Any:
-            estimate = method(*arguments, **keywords)
-            self.latest = estimate
-            return estimate
-
-        return wrapped
-
-
-def _estimate_of(core: Any, tap: EstimateTap | None) -> tuple[float, float, float]:
-    """Body velocity, wheel velocity (m/s) and body acceleration (m/s²) of the latest estimate
-    (``core.last_estimate`` if the core has one, else the tap's); NaN before the first."""
+def _estimate_of(core: Any) -> tuple[float, float, float]:
+    """Body velocity, wheel velocity (m/s) and body acceleration (m/s²) of the core's latest
+    estimate (``core.last_estimate``); NaN before the first."""
     estimate = getattr(core, "last_estimate", None)
-    if estimate is None and tap is not None:
-        estimate = tap.latest
     if estimate is None:
         return NAN, NAN, NAN
     return (estimate.body_velocity_m_s, estimate.wheel_velocity_m_s,
@@ -77,10 +50,8 @@ class DaemonProbe:
         self._engaged_at_s: float | None = None
         self._control_steps = 0
         self._previous_start_s: float | None = None
-        self._tap: EstimateTap | None = None
         self._watchdog_periods = 0
         self._previous_without_frame = False
-        self._tapped: Any = None
 
     @classmethod
     def open(cls, sink: SinkSettings, recording_id: str, send_blueprint: bool, rate_hz: float,
@@ -101,10 +72,6 @@ class DaemonProbe:
         began; latency is measured up to this call, jitter between successive periods (none
         around a watchdog period, which is a timeout).
         """
-        if self._tapped is not core:  # first call: from now on the estimates are kept
-            self._tapped = core
-            if not hasattr(core, "last_estimate"):
-                self._tap = EstimateTap(core.estimator)
         if not out or type(out[0]) is not ValveCommandFrame:
             return
         latency_s = time.perf_counter() - handling_started_s
@@ -129,7 +96,7 @@ class DaemonProbe:
         upper_m = get("funnel_upper_m", NAN)
         lower_m = get("funnel_lower_m", NAN)
         sensor = core.monitor.latest(SensorFrame)
-        body_velocity, wheel_velocity, body_acceleration = _estimate_of(core, self._tap)
+        body_velocity, wheel_velocity, body_acceleration = _estimate_of(core)
         counts = core.monitor.counts(SensorFrame)
         desired_m = self.desired_height_m
         self.channel.append((

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -37,6 +38,7 @@ from pneusus_hil.control.registry import make_controller
 from pneusus_hil.estimation.model_based import ModelBasedEstimator
 from pneusus_hil.estimation.model_design import ModelBasedEstimatorSettings
 from pneusus_hil.estimation.velocity import VelocityEstimatorSettings
+from pneusus_hil.sim import hil_reference
 from pneusus_hil.sim.closed_loop import run_closed_loop
 from pneusus_hil.sim.comparison import kpi_settings_for, run_comparison
 from pneusus_hil.sim.hil_reference import run_hil_reference, velocity_estimation_errors
@@ -283,14 +285,15 @@ def test_an_estimate_that_runs_away_anyway_is_restarted_and_counted() -> None:
     settings = ModelBasedEstimatorSettings.from_nominal(scenario.controller.nominal,
                                                         saturated_hold_s=0.0)
     estimators: list[ModelBasedEstimator] = []
-    original = ModelBasedEstimator.__init__
+    original = hil_reference.estimator_for
 
-    def keep(self: ModelBasedEstimator, *args: object, **kwargs: object) -> None:
-        original(self, *args, **kwargs)
-        estimators.append(self)
+    def keep(*args: Any, **kwargs: Any) -> ModelBasedEstimator:
+        estimator = original(*args, **kwargs)  # a compiled class: its __init__ stays its own
+        estimators.append(estimator)
+        return estimator
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(ModelBasedEstimator, "__init__", keep)
+        patch.setattr(hil_reference, "estimator_for", keep)
         result = run_hil_reference(scenario, "cfc", 500.0, Codec.from_dbc(), estimator=settings)
     assert np.max(np.abs(result.series["estimated_body_velocity_m_s"])) < 5.0
     assert estimators[-1].implausible_restarts >= 1
