@@ -176,3 +176,24 @@ def test_the_controller_gets_the_gauge_pressure_minus_the_static_reference(mode:
     assert len(pressures) == 31
     expected = frame.bellow_pressure_pa if mode == "zero" else 0.0
     assert pressures == pytest.approx([expected] * len(pressures), abs=1.0)
+
+
+def test_the_core_keeps_the_estimate_its_controller_was_given() -> None:
+    """``last_estimate`` (what telemetry plots; the estimator is a compiled class that nothing
+    can wrap) is the estimate of the latest frame: the controller's measurement came from it."""
+    core = DaemonCore(CoreSettings(controller="passive", rate_hz=1.0 / PERIOD_S), CODEC)
+    assert core.last_estimate is None
+    recorder = _RecordingController(core.controller)
+    core.controller = recorder
+    packer = FramePacker(CODEC)
+    k = 0
+    while len(recorder.measurements) < 20 and k < 1000:
+        height_m = 0.002 * math.sin(6.0 * k * PERIOD_S)
+        core.iterate(k * PERIOD_S, packer.pack(SensorFrame(height_m, 0.0, 0.0)))
+        k += 1
+        estimate = core.last_estimate
+        assert estimate is not None and math.isfinite(estimate.body_velocity_m_s)
+    assert len(recorder.measurements) == 20
+    latest = recorder.measurements[-1]
+    assert latest.body_velocity_m_s == estimate.body_velocity_m_s
+    assert latest.wheel_velocity_m_s == estimate.wheel_velocity_m_s
