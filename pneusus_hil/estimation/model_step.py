@@ -39,7 +39,6 @@ class StepTables:
         )
         first = self.designs[0]
         #: [transition | input]: advances (state, bellow force, stiffness force, known body
-        #: acceleration).
         #: acceleration), as rows of floats: the step is a few hundred products, which plain
         #: float arithmetic (compiled) does in a fraction of numpy's per-call overhead.
         self.step_rows = _rows(np.hstack([first.transition, first.input]))
