@@ -222,11 +222,10 @@ class MassIdentifier:
         the signals jump at an estimator restart (a gap, an engagement) and the band-pass must
         settle again, but the load has not changed. Before anything was fitted this is
         :meth:`reset`'s state exactly, so a restart before the first fit changes nothing."""
+        #: Middle samples up to this number since the start are not fitted (the settling).
         self._settling_samples = round(self.settings.settling_time_s / self.dt_s)
-        #: Of the present block: samples taken, and triples fitted before this many are not.
+        #: Of the present block: samples taken, and whether any triple was fitted.
         self._block_samples = 0
-        self._block_settling = self._settling_samples
-        self._block_triples = 0
         self._block_fitted = False
         #: Per signal (body height, deflection, pressure), per section: the filter's state.
         self._filter_state: list[list[float]] = []
@@ -284,9 +283,8 @@ class MassIdentifier:
                     newer: tuple[float, float, float]) -> None:
         """The balance at the middle sample of three filtered samples into the normal
         equations, after the forgetting of one sample (not while the start settles)."""
-        triple = self._block_triples
-        self._block_triples += 1
-        if triple < self._block_settling:  # still settling: nothing fitted, nothing forgotten
+        position = self._samples_since_start - 1  # the middle sample's number since the start
+        if position <= self._settling_samples:  # settling: nothing fitted, nothing forgotten
             return
         self._block_fitted = True
         dt = self.dt_s
@@ -295,7 +293,6 @@ class MassIdentifier:
         deflection_rate = (newer[1] - older[1]) / (2.0 * dt)
         force = (self._area_m2 * middle[2] - self._stiffness_n_m * deflection
                  - self._damping_n_s_m * deflection_rate)
-        position = self._samples_since_start - 1  # the middle sample's number since the start
         step = self._start_step[position] if position < len(self._start_step) else 0.0
         impulse = self._start_impulse[position] if position < len(self._start_impulse) else 0.0
         forgetting = self._forgetting
@@ -320,9 +317,7 @@ class MassIdentifier:
     def _end_block(self) -> None:
         """Move the estimate: solve the normal equations with the prior."""
         fitted = self._block_fitted
-        self._settling_samples -= self._block_samples
-        self._block_settling = max(self._settling_samples, 0)
-        self._block_samples = self._block_triples = 0
+        self._block_samples = 0
         self._block_fitted = False
         if not fitted:
             return  # nothing fitted in this block: the estimate stays exactly what it was

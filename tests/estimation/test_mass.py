@@ -164,3 +164,75 @@ def test_height_noise_does_not_pull_a_resting_car_light() -> None:
                       observer=lambda t_s, state, m: masses.append(m.sprung_mass_kg))
     told = [mass for mass in masses if mass is not None]
     assert min(told[len(told) // 2:]) == pytest.approx(550.0, rel=0.03)
+
+
+@pytest.mark.parametrize("rate_hz", [200.0, 500.0, 1000.0])
+def test_sample_by_sample_fit_equals_the_whole_record_filtered_and_fitted_at_once(
+        rate_hz: float) -> None:
+    """The identifier filters and accumulates each sample as it comes; at every block's end its
+    estimate is the weighted least squares of the whole record band-passed at once
+    (``sosfilt``), the central differences, the start's regressors and the forgetting weights
+    written out here from the module docstring."""
+    import math
+
+    import numpy as np
+    from scipy.signal import butter, sosfilt, sosfilt_zi
+
+    settings = MassIdentificationSettings()
+    dt_s = 1.0 / rate_hz
+    area_m2, stiffness_n_m, damping_n_s_m = 0.005, 15000.0, 1500.0
+    identifier = MassIdentifier(settings, 550.0, stiffness_n_m, damping_n_s_m, area_m2, dt_s)
+    # a 650 kg body on two sines with a pressure of its own: its balance holds exactly
+    body_m, body_m_s, samples = 0.0, 0.0, []
+    for k in range(round(6.0 / dt_s)):
+        t_s = k * dt_s
+        wheel_m = 0.01 * math.sin(2 * math.pi * 1.1 * t_s) + 0.004 * math.sin(17.0 * t_s)
+        wheel_m_s = 0.022 * math.pi * math.cos(2 * math.pi * 1.1 * t_s) + 0.068 * math.cos(
+            17.0 * t_s)
+        pressure_pa = 3000.0 * math.sin(2 * math.pi * 0.9 * t_s + 1.0)
+        body_m_s += dt_s * (area_m2 * pressure_pa - stiffness_n_m * (body_m - wheel_m)
+                            - damping_n_s_m * (body_m_s - wheel_m_s)) / 650.0
+        body_m += dt_s * body_m_s
+        samples.append((body_m, body_m - wheel_m, pressure_pa))
+    record = np.array(samples)
+    sos = butter(settings.filter_order, [settings.band_low_hz,
+                                         min(settings.band_high_hz, 0.45 * rate_hz)],
+                 btype="bandpass", fs=rate_hz, output="sos")
+    filtered = sosfilt(sos, record, axis=0,
+                       zi=sosfilt_zi(sos)[:, :, np.newaxis] * record[0])[0]
+    body, deflection, pressure = filtered.T
+    middles = np.arange(1, len(record) - 1)
+    acceleration = (body[2:] - 2.0 * body[1:-1] + body[:-2]) / dt_s**2
+    rate = (deflection[2:] - deflection[:-2]) / (2.0 * dt_s)
+    force = area_m2 * pressure[1:-1] - stiffness_n_m * deflection[1:-1] - damping_n_s_m * rate
+    transient = round(10.0 / settings.band_low_hz / dt_s)
+    impulse = np.zeros(transient)
+    impulse[0] = 1.0
+    step_response = np.zeros(len(middles))
+    impulse_response = np.zeros(len(middles))
+    shown = min(transient, len(middles))
+    step_response[:shown] = sosfilt(sos, np.ones(transient))[1:shown + 1]
+    impulse_response[:shown] = (sosfilt(sos, impulse) / dt_s)[1:shown + 1]
+    regressors = np.vstack([acceleration, deflection[1:-1], step_response, impulse_response])
+    settling = round(settings.settling_time_s / dt_s)
+    fitted = middles > settling
+    forgetting = math.exp(-dt_s / settings.forgetting_time_s)
+    window = 1.0 / (1.0 - forgetting)
+    prior = np.diag([settings.minimum_acceleration_m_s2**2 * window,
+                     settings.minimum_deflection_m**2 * window, 1e-9, 1e-9])
+    block, fed, compared = settings.block_periods, 0, 0
+    for end in range(block, len(record) + 1, block):  # samples 0 .. end - 1 taken
+        for body_sample, deflection_sample, pressure_sample in samples[fed:end]:
+            identifier.update(body_sample, body_sample - deflection_sample, pressure_sample)
+        fed = end
+        taken = (middles <= end - 2) & fitted  # triples whose newest sample is in
+        if not taken.any():
+            assert identifier.mass_kg == 550.0  # nothing fitted yet: the prior
+            continue
+        weights = np.where(taken, forgetting ** (end - 2 - middles), 0.0)
+        information = (regressors * weights) @ regressors.T + prior
+        vector = (regressors * weights) @ force + prior @ np.array([550.0, 0.0, 0.0, 0.0])
+        expected_kg = float(np.clip(np.linalg.solve(information, vector)[0], 275.0, 1100.0))
+        assert identifier.mass_kg == pytest.approx(expected_kg, rel=1e-9, abs=1e-9)
+        compared += 1
+    assert compared >= 10 and identifier.mass_kg > 575.0  # it moved towards the true 650 kg
