@@ -184,9 +184,11 @@ class MassIdentifier:
         self._sections: list[tuple[float, float, float, float, float]] = [
             (float(row[0]), float(row[1]), float(row[2]), float(row[4]), float(row[5]))
             for row in sos]
-        #: The sections' states for a unit constant input in steady state (sosfilt_zi).
-        self._unit_state: list[tuple[float, float]] = [
-            (float(row[0]), float(row[1])) for row in sosfilt_zi(sos)]
+        #: The sections' states (two each, in order) for a unit constant input in steady
+        #: state (sosfilt_zi).
+        self._unit_state: list[float] = [float(value) for row in sosfilt_zi(sos) for value in row]
+        #: Middle samples up to this number since a start are not fitted (the settling).
+        self._settling_samples = round(settings.settling_time_s / dt_s)
         # The start's regressors: H's step and impulse responses from rest (the latter over
         # dt, an acceleration-like scale), until the slower of the two has faded.
         transient = round(min(_START_TRANSIENT_CYCLES / low_hz, _START_TRANSIENT_MAX_S) / dt_s)
@@ -205,7 +207,7 @@ class MassIdentifier:
             _START_PRIOR_INFORMATION,
             _START_PRIOR_INFORMATION,
         ])
-        # Disabled: blocks never fill, so nothing is ever fitted.
+        # Disabled: update takes no sample, so nothing is ever fitted.
         self._block_periods = settings.block_periods if settings.enabled else 0
         self.reset()
 
@@ -222,10 +224,7 @@ class MassIdentifier:
         the signals jump at an estimator restart (a gap, an engagement) and the band-pass must
         settle again, but the load has not changed. Before anything was fitted this is
         :meth:`reset`'s state exactly, so a restart before the first fit changes nothing."""
-        #: Middle samples up to this number since the start are not fitted (the settling).
-        self._settling_samples = round(self.settings.settling_time_s / self.dt_s)
-        #: Of the present block: samples taken, and whether any triple was fitted.
-        self._block_samples = 0
+        #: Whether a triple of the present block was fitted.
         self._block_fitted = False
         #: Per signal (body height, deflection, pressure), per section: the filter's state.
         self._filter_state: list[list[float]] = []
@@ -245,9 +244,8 @@ class MassIdentifier:
             return
         sample = (body_height_m, body_height_m - wheel_height_m, pressure_pa)
         if not self._filter_state:  # start the filters in steady state on the first sample
-            self._filter_state = [
-                [value * state for pair in self._unit_state for state in pair]
-                for value in sample]
+            self._filter_state = [[value * state for state in self._unit_state]
+                                  for value in sample]
         body = self._filtered(0, sample[0])
         deflection = self._filtered(1, sample[1])
         pressure = self._filtered(2, sample[2])
@@ -262,8 +260,7 @@ class MassIdentifier:
         else:
             tail.append((body, deflection, pressure))
         self._samples_since_start += 1
-        self._block_samples += 1
-        if self._block_samples == self._block_periods:
+        if self._samples_since_start % self._block_periods == 0:  # blocks count from a start
             self._end_block()
 
     def _filtered(self, signal: int, value: float) -> float:
@@ -317,7 +314,6 @@ class MassIdentifier:
     def _end_block(self) -> None:
         """Move the estimate: solve the normal equations with the prior."""
         fitted = self._block_fitted
-        self._block_samples = 0
         self._block_fitted = False
         if not fitted:
             return  # nothing fitted in this block: the estimate stays exactly what it was

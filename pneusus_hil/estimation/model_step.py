@@ -87,7 +87,7 @@ class StepTables:
 
 def _rows(matrix: np.ndarray) -> tuple[tuple[float, ...], ...]:
     """``matrix`` as a tuple of rows of Python floats."""
-    return tuple(tuple(float(value) for value in row) for row in np.asarray(matrix).tolist())
+    return tuple(tuple(row) for row in np.asarray(matrix, dtype=float).tolist())
 
 
 class FilterState:

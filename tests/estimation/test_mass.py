@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 
+import numpy as np
 import pytest
+from scipy.signal import butter, sosfilt, sosfilt_zi
 
 from pneusus_hil.can.codec import Codec
 from pneusus_hil.control.parameters import ControllerParameters, NominalModel
@@ -173,11 +176,6 @@ def test_sample_by_sample_fit_equals_the_whole_record_filtered_and_fitted_at_onc
     estimate is the weighted least squares of the whole record band-passed at once
     (``sosfilt``), the central differences, the start's regressors and the forgetting weights
     written out here from the module docstring."""
-    import math
-
-    import numpy as np
-    from scipy.signal import butter, sosfilt, sosfilt_zi
-
     settings = MassIdentificationSettings()
     dt_s = 1.0 / rate_hz
     area_m2, stiffness_n_m, damping_n_s_m = 0.005, 15000.0, 1500.0
