@@ -90,6 +90,8 @@ def main() -> int:
     if arguments.parts:
         for name, part, attribute in (
                 ("monitor", "monitor", "on_frame"), ("estimator", "estimator", "update"),
+                ("static pressure", "static_pressure", "update"),
+                ("stuck readings", "stuck_readings", "update"),
                 ("controller", "controller", "step"), ("state machine", "state_machine", "step"),
                 ("gate", "gate", "step"), ("packer", None, "pack")):
             samples[name] = []

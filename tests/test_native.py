@@ -152,7 +152,7 @@ def test_a_module_dropped_from_the_list_makes_the_build_stale(
     monkeypatch.setattr(native, "built_extensions", lambda modules=(): list(modules))
     digests = {module: native.source_digest(module) for module in native.COMPILED_MODULES}
     generated = "plant_emulator.generated_periods"
-    dropped = "pneusus_hil.can.e2e"
+    dropped = "pneusus_hil.can.codec"  # not one of the compiled modules
     manifest.write_text(json.dumps({"modules": {**digests, generated: "0" * 64},
                                     "generated": [generated]}), encoding="utf-8")
     assert native.stray_modules() == [] and native.stale_reason() is None

@@ -48,6 +48,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mypy_extensions import mypyc_attr
+
 from pneusus_hil.can.frames import DaemonState, FaultFlag
 
 __all__ = [
@@ -59,6 +61,7 @@ __all__ = [
 ]
 
 
+@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class StateMachineSettings:
     """Behaviour of the state machine.
