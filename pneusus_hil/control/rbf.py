@@ -107,25 +107,22 @@ class GaussianLayer:
         return np.exp(-np.sum(scaled * scaled, axis=2))
 
 
-_EXPANSION_LIMIT = 1e100
-"""|x_j| below which NestedEnergies uses its expanded form (x_j^2 stays finite)."""
-
-
 class NestedEnergies:
     """S'S of a two-input layer and of a three-input layer that extends it
-    (:meth:`GaussianLayer.extends`), both in four array operations.
+    (:meth:`GaussianLayer.extends`), in one pass over the nodes.
 
-    Node i's squared activation is S_i^2 = exp(-2 sum_j w_j^2 (x_j - c_ij)^2), and the
-    exponent, expanded, is linear in v = (x_j, x_j^2, 1): sum_j (4 w_j^2 c_ij x_j - 2 w_j^2
-    x_j^2 - 2 w_j^2 c_ij^2). So the 2 n exponents of both layers (the inner layer's on its
-    two axes, the outer's on three) are one product M v with M formed once here, one
-    ``numpy.exp``, and one product with a 2 x 2n matrix of ones sums each layer's half: the
-    energies of :meth:`GaussianLayer.energy`, to rounding (tested within 1e-12 relative),
-    about 1.5 times faster than the loop over the nodes in Python. An input beyond 1e100 in
-    magnitude or not a number takes the layers' own loops (an infinite input gives 0, NaN gives
-    NaN, as there). The proposed controller's networks X2 = [x1, x2] and X3 = [x1, x2, x5]
-    are such a pair (Halton centres over a box whose first two axes are X2's), and it needs
-    both energies every step.
+    The outer layer's centres and widths on the first two axes are the inner layer's, so node
+    i's two scaled distances a, b are shared: S_i(X2) = exp(-(a^2 + b^2)) and S_i(X3) =
+    exp(-(a^2 + b^2 + c^2)), both layers' :meth:`GaussianLayer.energy` to the last bit (the
+    same operations in the same order). The proposed controller's networks X2 = [x1, x2] and
+    X3 = [x1, x2, x5] are such a pair (Halton centres over a box whose first two axes are
+    X2's), and it needs both energies every step.
+
+    An earlier form computed the 2 n exponents as one product with a matrix formed once, one
+    ``numpy.exp`` and a second product (1.5 times faster than the loops in interpreted
+    Python); compiled, the loop takes about half their time (1.7 against 3.1 us a call here),
+    touches none of numpy's dispatch on a cold core, and gives the layers' own floats again
+    instead of theirs to rounding.
     """
 
     def __init__(self, inner: GaussianLayer, outer: GaussianLayer) -> None:
@@ -133,35 +130,23 @@ class NestedEnergies:
             raise ValueError("the outer layer must extend the two-input inner layer by one axis")
         self.inner = inner
         self.outer = outer
-        nodes = outer.node_count
-        centres = np.asarray(outer.centres)
-        weights = 2.0 * np.asarray(outer.inverse_widths) ** 2  # 2 w_j^2
-        # Rows 0..n-1: the inner layer (axes 0 and 1); rows n..2n-1: the outer (all three).
-        # Columns: x_0..x_2, x_0^2..x_2^2, 1.
-        self._exponents = np.zeros((2 * nodes, 7))
-        for row, axes in ((slice(0, nodes), 2), (slice(nodes, 2 * nodes), 3)):
-            for axis in range(axes):
-                self._exponents[row, axis] = 2.0 * weights[axis] * centres[:, axis]
-                self._exponents[row, 3 + axis] = -weights[axis]
-                self._exponents[row, 6] -= weights[axis] * centres[:, axis] ** 2
-        self._sums = np.zeros((2, 2 * nodes))
-        self._sums[0, :nodes] = 1.0
-        self._sums[1, nodes:] = 1.0
-        self._inputs = np.ones(7)
-        self._squared_activations = np.empty(2 * nodes)
+        self._centres: list[tuple[float, float, float]] = [
+            (centre[0], centre[1], centre[2]) for centre in outer.centres]
+        w0, w1, w2 = outer.inverse_widths
+        self._inverse_widths = (w0, w1, w2)
 
     def energies(self, x0: float, x1: float, x2: float) -> tuple[float, float]:
         """(S'S of the inner layer at (x0, x1), S'S of the outer layer at (x0, x1, x2))."""
-        limit = _EXPANSION_LIMIT
-        if not (-limit < x0 < limit and -limit < x1 < limit and -limit < x2 < limit):
-            # Far out (every energy is 0 there) or not a number: the loops, whose x^2 is
-            # never inf and whose zero terms never meet it (0 inf is NaN in the product).
-            return self.inner.energy((x0, x1)), self.outer.energy((x0, x1, x2))
-        inputs = self._inputs
-        inputs[0], inputs[1], inputs[2] = x0, x1, x2
-        inputs[3], inputs[4], inputs[5] = x0 * x0, x1 * x1, x2 * x2
-        squared = self._squared_activations
-        np.dot(self._exponents, inputs, out=squared)
-        np.exp(squared, out=squared)
-        inner, outer = np.dot(self._sums, squared).tolist()
+        exp = math.exp
+        w0, w1, w2 = self._inverse_widths
+        inner = outer = 0.0
+        for c0, c1, c2 in self._centres:
+            a = (x0 - c0) * w0
+            b = (x1 - c1) * w1
+            c = (x2 - c2) * w2
+            shared = a * a + b * b
+            activation = exp(-shared)
+            inner += activation * activation
+            activation = exp(-(shared + c * c))
+            outer += activation * activation
         return inner, outer

@@ -1,5 +1,5 @@
-"""The written-out S'S of the two- and three-input layers is the generic loop's float; the
-proposed controller's nested pair (array form) equals each layer's own to rounding."""
+"""The written-out S'S of the two- and three-input layers is the generic loop's float, and
+so is the proposed controller's nested pair (one pass over the nodes for both layers)."""
 
 from __future__ import annotations
 
@@ -25,33 +25,26 @@ def test_energy_is_exactly_the_sum_of_squared_activations(dimension: int) -> Non
     assert math.isnan(layer.energy((math.nan,) * dimension))
 
 
-def test_nested_energies_are_each_layers_own_to_rounding() -> None:
-    """The proposed controller's two networks in four array operations: each layer's own
-    energy within 1e-12 relative, in the box, around it and far out."""
+def test_nested_energies_are_each_layers_own_float() -> None:
+    """The proposed controller's two networks in one pass over the nodes: each layer's own
+    energy to the last bit, in the box, around it and far out (infinite: 0; NaN: NaN)."""
     inner = GaussianLayer((-0.06, -0.6), (0.06, 0.6), node_count=20, width_fraction=0.5)
     outer = GaussianLayer((-0.06, -0.6, -15.0), (0.06, 0.6, 15.0), node_count=20,
                           width_fraction=0.5)
     assert outer.extends(inner) and not inner.extends(outer)
     pair = NestedEnergies(inner, outer)
     rng = random.Random(7)
-    worst = 0.0
     for _ in range(2000):
         x = (rng.uniform(-0.2, 0.2), rng.uniform(-2.0, 2.0), rng.uniform(-50.0, 50.0))
-        for got, expected in zip(pair.energies(*x), (inner.energy(x[:2]), outer.energy(x)),
-                                 strict=True):
-            assert math.isclose(got, expected, rel_tol=1e-12, abs_tol=1e-300)
-            worst = max(worst, abs(got - expected) / expected)
-    assert worst > 0.0  # rounding differs somewhere: this is not the loop's float by accident
+        assert pair.energies(*x) == (inner.energy(x[:2]), outer.energy(x))
     for far in ((1e6, 1e6, 1e6), (0.0, 0.0, 1e99), (0.0, 0.0, 1e200), (-1e155, 0.0, 0.0),
                 (math.inf, 0.0, 0.0), (0.0, 0.0, -math.inf)):
-        assert pair.energies(*far)[1] == outer.energy(far) == 0.0
-    for x5 in (1e6, 1e99):
-        assert math.isclose(pair.energies(0.0, 0.0, x5)[0], inner.energy((0.0, 0.0)),
-                            rel_tol=1e-12)
-    for x5 in (1e101, math.inf):  # beyond the expansion: the loops themselves
-        assert pair.energies(0.0, 0.0, x5)[0] == inner.energy((0.0, 0.0))
+        assert pair.energies(*far) == (inner.energy(far[:2]), outer.energy(far))
+        assert pair.energies(*far)[1] == 0.0
     for bad in ((math.nan, 0.0, 0.0), (0.0, math.nan, 0.0), (0.0, 0.0, math.nan)):
         assert math.isnan(pair.energies(*bad)[1])
+    assert math.isnan(pair.energies(math.nan, 0.0, 0.0)[0])
+    assert pair.energies(0.0, 0.0, math.nan)[0] == inner.energy((0.0, 0.0))
 
 
 def test_nested_energies_need_a_layer_that_extends_the_other() -> None:

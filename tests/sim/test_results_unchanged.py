@@ -21,7 +21,11 @@ saturated most of the time: with the code before, scaling both energies by 1 + k
 run had 0.7284 and 4,834; the array form gives 0.7344 and 4,737), and both
 ``proposed_paper_literal`` entries, whose KPIs and divergence times did not change, only the
 digests of the values at divergence (1e116-1e198). Every other entry, the paper scenario's
-included, is unchanged within 1e-9. The ride-height balance of the road-ready controllers
+included, is unchanged within 1e-9. Those three were written again when the pair went back to
+the layers' own loops (one pass over the nodes, compiled: the same floats as
+:meth:`~pneusus_hil.control.rbf.GaussianLayer.energy`), and ``iso8608-c/proposed`` is again
+the loop's run (Wk 0.7284 m/s^2, valve total variation 4,834 V); nothing else moved.
+The ride-height balance of the road-ready controllers
 (:mod:`pneusus_hil.control.balance`, an intended change of their law) rewrote
 ``paper/proposed_road``, ``paper/skyhook``, ``paper/lqr`` (the paper scenario's start away
 from the design height; Wk 0.101668 -> 0.101664, 0.078090 -> 0.078221, 0.114086 -> 0.114092
