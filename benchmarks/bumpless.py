@@ -12,12 +12,16 @@ Two measurements on the paper scenario at 500 Hz (simulated time; :mod:`pneusus_
   first command's step from the applied voltage and the largest applied step.
 * ``switches``: the run starts with controller A; at ``--switch-s`` an authenticated request
   selects B; per pair, the swing after the switch, the first step and the largest applied step.
+* ``fault-free``: no fault and no switch; per controller the same swing measures over 0.5 s
+  windows starting at each ``--phases`` time: what the plant and the law do by themselves, the
+  yardstick for the two above (a road-following law's own tracking error moves with the road).
 
 Each with ``CoreSettings.bumpless_engagement`` False (the engagement of earlier versions: plain
 reset, estimator restarted) and True. A measurement, not a test.
 
     .venv/bin/python benchmarks/bumpless.py forced [--controllers proposed,cfc] [--phases 0.8,1.0]
     .venv/bin/python benchmarks/bumpless.py switches [--switch-s 3.0]
+    .venv/bin/python benchmarks/bumpless.py fault-free --phases 2,2.5,3,3.5,4,4.5,5
 """
 
 from __future__ import annotations
@@ -117,6 +121,28 @@ def switches(controllers: list[str], switch_s: float) -> list[dict[str, object]]
     return rows
 
 
+def fault_free(controllers: list[str], phases: list[float]) -> list[dict[str, object]]:
+    """The swing measures of a run without fault or switch (module docstring)."""
+    rows = []
+    for name in controllers:
+        run = run_back_to_back(paper_scenario(), BenchSettings(core=CoreSettings(controller=name)),
+                               duration_s=max(phases) + 1.0)
+        series = run.series
+        time_s = series["time_s"]
+        window = round(0.5 / float(time_s[1] - time_s[0]))
+        for phase in phases:
+            k = int(np.searchsorted(time_s, phase))
+            row: dict[str, object] = {"controller": name, "phase_s": phase, "bumpless": True}
+            for key, column in (("swing_mm", "tracking_error_m"),
+                                ("own_swing_mm", "own_tracking_error_m")):
+                error = series[column][k:k + window]
+                row[key] = float(np.max(np.abs(error - error[0]))) * 1e3
+            rows.append(row)
+            print(f"  {name:14s} {phase:4.2f} s: swing {row['swing_mm']:6.2f} "
+                  f"(own x_d {row['own_swing_mm']:6.2f}) mm", file=sys.stderr, flush=True)
+    return rows
+
+
 def _summary(rows: list[dict[str, object]], key: str, group: str) -> None:
     for bumpless in (False, True):
         chosen = [row for row in rows if row["bumpless"] is bumpless]
@@ -126,15 +152,17 @@ def _summary(rows: list[dict[str, object]], key: str, group: str) -> None:
         for name in dict.fromkeys(str(row[group]) for row in chosen):
             mine = [row for row in chosen if str(row[group]) == name]
             worst = max(mine, key=lambda row: float(row[key]))  # type: ignore[arg-type]
-            steps = max(float(row["max_step_v"]) for row in mine)  # type: ignore[arg-type]
+            steps = [float(row["max_step_v"]) for row in mine  # type: ignore[arg-type]
+                     if "max_step_v" in row]
+            step = f", largest applied step {max(steps):.2f} V" if steps else ""
             print(f"  {name:14s} {key} {float(worst[key]):6.2f} (at "  # type: ignore[arg-type]
-                  f"{worst.get('phase_s', worst.get('to'))}), largest applied step {steps:.2f} V")
+                  f"{worst.get('phase_s', worst.get('to'))}){step}")
 
 
 def main() -> int:
     """Run the chosen measurement; print a summary, write JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("measurement", choices=("forced", "switches"))
+    parser.add_argument("measurement", choices=("forced", "switches", "fault-free"))
     parser.add_argument("--controllers", default=",".join(CONTROLLERS))
     parser.add_argument("--phases", default=",".join(f"{p:g}" for p in PHASES))
     parser.add_argument("--switch-s", type=float, default=3.0)
@@ -146,6 +174,9 @@ def main() -> int:
         rows = forced(controllers, [float(p) for p in arguments.phases.split(",")])
         _summary(rows, "vs_informed_mm", "controller")
         _summary(rows, "swing_mm", "controller")
+    elif arguments.measurement == "fault-free":
+        rows = fault_free(controllers, [float(p) for p in arguments.phases.split(",")])
+        _summary(rows, "own_swing_mm", "controller")
     else:
         rows = switches(controllers, arguments.switch_s)
         _summary(rows, "swing_mm", "from")
