@@ -74,10 +74,6 @@ COMPILED_MODULES: tuple[str, ...] = (
     "pneusus_hil.estimation.model_step",
     "pneusus_hil.estimation.model_based",
     "pneusus_hil.daemon.safety_gate",
-    "pneusus_hil.can.e2e",
-    "pneusus_hil.can.monitor",
-    "pneusus_hil.daemon.stuck_readings",
-    "pneusus_hil.daemon.state_machine",
 )
 """The modules ``scripts/build_native.py`` compiles (mypyc needs each to type-check:
 ``[tool.mypy]`` in ``pyproject.toml``)."""

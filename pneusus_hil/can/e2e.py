@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 from cantools.autosar import end_to_end
 from crccheck.crc import Crc8Autosar
-from mypy_extensions import mypyc_attr
 
 from pneusus_hil.errors import PneususError
 
@@ -61,7 +60,6 @@ class E2eConfigurationError(PneususError, ValueError):
     """A Data ID list or a payload does not fit Profile 2."""
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class Profile2:
     """E2E Profile 2 settings of one message: its 16 Data IDs, one per counter value."""

@@ -41,7 +41,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import can
-from mypy_extensions import mypyc_attr
 
 from pneusus_hil.can import e2e
 from pneusus_hil.can.codec import Codec, CodecError, MessageSpec
@@ -52,7 +51,6 @@ MAXIMUM_TIMEOUT_PERIODS = 7.0
 """The longest timeout (in expected periods): a gap the E2E counter can still bridge."""
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class MonitorSettings:
     """Receive-monitor parameters; the defaults are the project's validity numbers."""
@@ -84,7 +82,6 @@ class MonitorSettings:
             raise ConfigError("control_period_s", self.control_period_s, "allowed: > 0 and <= 1 s")
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class ReceiveCounts:
     """Cumulative counts of each receive outcome."""
@@ -127,7 +124,6 @@ class ReceiveCounts:
         )
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class MessageHealth:
     """Snapshot of one watched message as of the last call."""

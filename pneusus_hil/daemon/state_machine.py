@@ -48,8 +48,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mypy_extensions import mypyc_attr
-
 from pneusus_hil.can.frames import DaemonState, FaultFlag
 
 __all__ = [
@@ -61,7 +59,6 @@ __all__ = [
 ]
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class StateMachineSettings:
     """Behaviour of the state machine.

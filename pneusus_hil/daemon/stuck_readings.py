@@ -52,15 +52,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mypy_extensions import mypyc_attr
-
 from pneusus_hil.config import replace_numbers
 
 CHANNELS: tuple[str, ...] = ("body_height_m", "wheel_height_m", "bellow_pressure_pa")
 """The judged readings, in the order of :meth:`StuckReadingDetector.update`'s arguments."""
 
 
-@mypyc_attr(native_class=False)  # a plain class when compiled: data, pickled
 @dataclass(frozen=True)
 class StuckReadingSettings:
     """When a reading counts as stuck (SI units).
