@@ -128,8 +128,6 @@ class NestedEnergies:
     def __init__(self, inner: GaussianLayer, outer: GaussianLayer) -> None:
         if len(inner.inverse_widths) != 2 or not outer.extends(inner):
             raise ValueError("the outer layer must extend the two-input inner layer by one axis")
-        self.inner = inner
-        self.outer = outer
         self._centres: list[tuple[float, float, float]] = [
             (centre[0], centre[1], centre[2]) for centre in outer.centres]
         w0, w1, w2 = outer.inverse_widths

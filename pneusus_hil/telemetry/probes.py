@@ -26,7 +26,7 @@ _NO_SIGNALS: dict[str, float] = {}
 def _estimate_of(core: Any) -> tuple[float, float, float]:
     """Body velocity, wheel velocity (m/s) and body acceleration (m/s²) of the core's latest
     estimate (``core.last_estimate``); NaN before the first."""
-    estimate = getattr(core, "last_estimate", None)
+    estimate = core.last_estimate
     if estimate is None:
         return NAN, NAN, NAN
     return (estimate.body_velocity_m_s, estimate.wheel_velocity_m_s,
